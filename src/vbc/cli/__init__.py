@@ -1,0 +1,52 @@
+"""The ``vbc`` command line. Each sub-command lives in its own module with ``register``."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from ..errors import VBCError
+
+# module name -> registers these sub-commands
+COMMAND_MODULES = ["simplices", "model", "baselines", "deform", "viz"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .. import __version__
+
+    p = argparse.ArgumentParser(
+        prog="vbc", description="Generalized barycentric coordinates and cage-based deformation.")
+    p.add_argument("--version", action="version", version=f"vbc {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            mod = importlib.import_module(f".{name}", __name__)
+        except ModuleNotFoundError as e:
+            if e.name == f"{__name__}.{name}":
+                continue  # command group not present in this build
+            raise
+        mod.register(sub)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except VBCError as e:
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        print(f"vbc: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("vbc: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

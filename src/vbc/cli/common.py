@@ -1,0 +1,101 @@
+"""Shared CLI plumbing: common flags, progress bars, JSON output, error exit codes."""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from contextlib import contextmanager
+
+import numpy as np
+
+
+def add_output_flags(p, json_flag: bool = True) -> None:
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+    if json_flag:
+        p.add_argument("--json", action="store_true", help="print one JSON object with the figures")
+
+
+def progress(total: int, desc: str, quiet: bool):
+    """A tqdm bar on stderr (disabled by --quiet)."""
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, disable=quiet, file=sys.stderr, leave=False,
+                dynamic_ncols=True)
+
+
+@contextmanager
+def spinner(desc: str, quiet: bool):
+    """A bar for a single long step without sub-steps: shows elapsed time on stderr."""
+    import threading
+
+    from tqdm.auto import tqdm
+
+    if quiet:
+        yield
+        return
+    bar = tqdm(total=None, desc=desc, file=sys.stderr, leave=False, bar_format="{desc} {elapsed}")
+    stop = threading.Event()
+
+    def tick():
+        while not stop.wait(0.25):
+            bar.refresh()
+
+    th = threading.Thread(target=tick, daemon=True)
+    if sys.stderr.isatty():  # a log file gets the start and end lines only
+        th.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        if th.is_alive():
+            th.join()
+        bar.close()
+
+
+def _default(o):
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+def emit_json(obj: dict) -> None:
+    print(json.dumps(obj, default=_default))
+
+
+class Timer:
+    def __enter__(self):
+        self.t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *a):
+        self.seconds = time.perf_counter() - self.t0
+
+
+def parse_int_list(s: str) -> list[int]:
+    from ..errors import VBCError
+
+    try:
+        return [int(x) for x in s.split(",") if x.strip()]
+    except ValueError:
+        raise VBCError(f"expected a comma-separated list of integers, got {s!r}")
+
+
+def resolve_device(name: str):
+    """'cpu', 'cuda', 'cuda:1' or 'auto' -> torch.device, with a clear error if unavailable."""
+    import torch
+
+    from ..errors import VBCError
+
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(name)
+    except RuntimeError:
+        raise VBCError(f"unknown device {name!r}; use cpu, cuda or auto")
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise VBCError("--device cuda was asked for but no CUDA GPU is available; use --device cpu")
+    return dev

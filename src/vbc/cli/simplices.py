@@ -1,0 +1,68 @@
+"""``vbc simplices``: enumerate, prune and report a cage's virtual simplices."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .common import Timer, add_output_flags, emit_json, spinner
+
+
+def register(sub) -> None:
+    p = sub.add_parser("simplices", help="virtual simplices of a cage (paper Table 2 statistics)",
+                       description="Enumerate the interior virtual simplices of a cage, prune them "
+                                   "(min longest edge) and ensure coverage (paper Algorithm 1).")
+    p.add_argument("cage", help="2D cage (.txt/.obj) or 3D cage (.obj/.off/.ply/.stl)")
+    p.add_argument("--mesh", help="interior mesh whose vertices must be covered")
+    p.add_argument("--max-per-vertex", type=int, default=None, metavar="M",
+                   help="M_p: simplices kept per cage vertex (default 28 in 2D, 80 in 3D)")
+    p.add_argument("--coverage", type=int, default=5, metavar="M",
+                   help="M_c: simplices added per uncovered point (default 5; 0 disables)")
+    p.add_argument("--samples", type=int, default=None,
+                   help="interior samples checked for coverage (default 20000 2D / 50000 3D)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--plot", metavar="PNG", help="draw the cage and its kept simplices")
+    add_output_flags(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..geometry.io import read_cage, read_mesh
+    from ..simplices.virtual import build_virtual_simplices
+
+    cage = read_cage(args.cage)
+    mesh_v = None
+    if args.mesh:
+        mesh_v = read_mesh(args.mesh).V
+        inside = cage.contains(mesh_v, tol=1e-6)
+        if not inside.all():
+            from ..errors import MeshError
+
+            raise MeshError(f"{args.mesh}: {int((~inside).sum())} mesh vertices lie outside the cage; "
+                            "the interior mesh must be inside its cage")
+    if args.plot and Path(args.plot).suffix.lower() != ".png":
+        from ..errors import VBCError
+
+        raise VBCError(f"--plot {args.plot}: the plot is a PNG; give a .png path")
+    with Timer() as t, spinner("virtual simplices", args.quiet or args.json):
+        vs = build_virtual_simplices(cage, mesh_v, max_per_vertex=args.max_per_vertex,
+                                     coverage=args.coverage, coverage_samples=args.samples,
+                                     seed=args.seed)
+    s = vs.stats
+    out = {"cage": str(args.cage), **s.as_dict(), "seconds": t.seconds}
+    if args.plot:
+        from ..viz.simplices import plot_simplices
+
+        plot_simplices(vs, args.plot)
+        out["plot"] = args.plot
+    if args.json:
+        emit_json(out)
+    elif not args.quiet:
+        print(f"{Path(args.cage).name}: {s.dim}D cage, {s.cage_vertices} vertices")
+        print(f"  possible simplices  {s.possible}")
+        print(f"  interior simplices  {s.interior}   ({s.candidates_tested} candidates tested)")
+        print(f"  used simplices      {s.used}   ({s.pruned} after pruning, +{s.coverage_added} for coverage)")
+        if s.uncoverable_points:
+            print(f"  warning: {s.uncoverable_points} points lie in no interior simplex")
+        print(f"  time                {t.seconds:.2f} s")
+        if args.plot:
+            print(f"  plot                {args.plot}")
+    return 0

@@ -1,0 +1,40 @@
+"""The common interface of every coordinate method (VBC models, MVC, harmonic, LBC).
+
+A coordinate function takes points in the cage's own units and returns their generalized
+barycentric coordinates, one column per cage vertex in file order.
+"""
+from __future__ import annotations
+
+from typing import Literal, Protocol, runtime_checkable
+
+import numpy as np
+
+from .geometry.cage import Cage, check_points
+
+
+@runtime_checkable
+class CoordinateFunction(Protocol):
+    """``W = f(X)``: X (n, d) in cage units -> W (n, K) float64."""
+
+    cage: Cage
+    name: str
+
+    def __call__(self, X: np.ndarray) -> np.ndarray: ...
+
+
+def evaluate(coords: CoordinateFunction, X, outside: Literal["error", "nan"] = "error",
+             tol: float = 1e-7) -> np.ndarray:
+    """Evaluate ``coords`` at X after checking that the points are inside the cage.
+
+    ``outside="error"`` raises :class:`vbc.errors.OutsideError` naming the outside points;
+    ``outside="nan"`` returns NaN rows for them.
+    """
+    X = check_points(X, coords.cage.dim)
+    if outside == "error":
+        coords.cage.require_inside(X, tol)
+        return coords(X)
+    inside = coords.cage.contains(X, tol)
+    W = np.full((len(X), coords.cage.n_vertices), np.nan)
+    if inside.any():
+        W[inside] = coords(X[inside])
+    return W

@@ -1,0 +1,361 @@
+"""The cage: a simple polygon (2D) or a closed, outward-oriented triangle mesh (3D).
+
+A :class:`Cage` keeps its vertices in the user's units and in the order they were read (the
+column order of every coordinate array ``W``), plus the normalization into the unit square/cube
+(paper §7.1) in which all hyperparameters are expressed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import CageError, OutsideError, VBCError
+from . import predicates as pr
+
+
+@dataclass(frozen=True)
+class Normalization:
+    """Affine map ``x_unit = (x - offset) * scale`` into the unit box, aspect ratio kept."""
+
+    offset: np.ndarray  # (d,)
+    scale: float
+
+    def to_unit(self, X: np.ndarray) -> np.ndarray:
+        return (np.asarray(X, dtype=np.float64) - self.offset) * self.scale
+
+    def from_unit(self, X: np.ndarray) -> np.ndarray:
+        return np.asarray(X, dtype=np.float64) / self.scale + self.offset
+
+    @staticmethod
+    def fit(V: np.ndarray) -> "Normalization":
+        lo, hi = V.min(0), V.max(0)
+        ext = float((hi - lo).max())
+        return Normalization(offset=lo.copy(), scale=1.0 / ext)
+
+
+@dataclass(frozen=True)
+class Cage:
+    """A validated cage.
+
+    Attributes
+    ----------
+    V : (K, d) float64 numpy array
+        Cage vertices in user units, in file order.
+    F : (m, d) int64 numpy array
+        2D: directed boundary edges, counter-clockwise. 3D: triangles, outward normals.
+    """
+
+    V: np.ndarray
+    F: np.ndarray
+    norm: Normalization = field(repr=False)
+
+    @property
+    def dim(self) -> int:
+        return self.V.shape[1]
+
+    @property
+    def n_vertices(self) -> int:
+        return self.V.shape[0]
+
+    @property
+    def Vn(self) -> np.ndarray:
+        """(K, d) vertices in the unit box."""
+        return self.norm.to_unit(self.V)
+
+    # ----------------------------------------------------------------- queries (unit frame)
+    def winding_number_unit(self, Xn: np.ndarray) -> np.ndarray:
+        """(n,) winding numbers of points given in the unit frame."""
+        Xn = np.ascontiguousarray(Xn, dtype=np.float64)
+        if self.dim == 2:
+            return pr.winding_number_2d(Xn, self.Vn, self.F)
+        return pr.winding_number_3d(Xn, self.Vn, self.F)
+
+    def boundary_distance_unit(self, Xn: np.ndarray) -> np.ndarray:
+        """(n,) distance to the cage boundary, unit frame."""
+        Xn = np.ascontiguousarray(Xn, dtype=np.float64)
+        if self.dim == 2:
+            return pr.boundary_distance_2d(Xn, self.Vn, self.F)
+        return pr.boundary_distance_3d(Xn, self.Vn, self.F)
+
+    def contains_unit(self, Xn: np.ndarray, tol: float = 1e-7) -> np.ndarray:
+        """(n,) bool: inside or on the boundary (within ``tol``), points in the unit frame."""
+        Xn = np.ascontiguousarray(Xn, dtype=np.float64)
+        inside = self.winding_number_unit(Xn) > 0.5
+        near = ~inside
+        if near.any():
+            inside[near] = self.boundary_distance_unit(Xn[near]) <= tol
+        return inside
+
+    def contains(self, X: np.ndarray, tol: float = 1e-7) -> np.ndarray:
+        """(n,) bool: points X (n, d) in user units inside or on the cage (tol in unit frame)."""
+        return self.contains_unit(self.norm.to_unit(check_points(X, self.dim)), tol)
+
+    def require_inside(self, X: np.ndarray, tol: float = 1e-7) -> np.ndarray:
+        """Raise :class:`OutsideError` naming the points outside; return the inside mask."""
+        inside = self.contains(X, tol)
+        if not inside.all():
+            bad = np.flatnonzero(~inside)
+            shown = ", ".join(map(str, bad[:10])) + (", ..." if bad.size > 10 else "")
+            raise OutsideError(
+                f"{bad.size} of {len(inside)} points lie outside the cage (indices {shown}); "
+                "move them inside or pass --outside nan to get NaN rows for them", bad)
+        return inside
+
+    def volume(self) -> float:
+        """Area (2D) / volume (3D) in user units."""
+        if self.dim == 2:
+            a, b = self.V[self.F[:, 0]], self.V[self.F[:, 1]]
+            return 0.5 * float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
+        a, b, c = (self.V[self.F[:, i]] for i in range(3))
+        return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+    def edges(self) -> np.ndarray:
+        """(e, 2) unique undirected boundary edges."""
+        if self.dim == 2:
+            return np.sort(self.F, axis=1)
+        E = np.concatenate([self.F[:, [0, 1]], self.F[:, [1, 2]], self.F[:, [2, 0]]])
+        return np.unique(np.sort(E, axis=1), axis=0)
+
+    def with_vertices(self, V_new: np.ndarray) -> np.ndarray:
+        """Check that ``V_new`` is a deformation of this cage (same count); return it as float64."""
+        V_new = np.asarray(V_new, dtype=np.float64)
+        if V_new.ndim != 2 or V_new.shape[1] < self.dim:
+            raise CageError(f"deformed cage has shape {V_new.shape}; expected ({self.n_vertices}, {self.dim})")
+        V_new = V_new[:, : self.dim]
+        if V_new.shape[0] != self.n_vertices:
+            raise CageError(
+                f"deformed cage has {V_new.shape[0]} vertices but the rest cage has {self.n_vertices}; "
+                "use a deformation of the same cage (same vertex count and order)")
+        if not np.isfinite(V_new).all():
+            raise CageError("deformed cage has NaN or infinite coordinates")
+        return V_new
+
+
+def check_points(X, dim: int, what: str = "points") -> np.ndarray:
+    """Validate an (n, dim) finite float array; accept (n, 3) with z = 0 for 2D."""
+    X = np.asarray(X, dtype=np.float64)
+    if X.ndim == 1 and X.shape[0] == dim:
+        X = X[None]
+    if X.ndim != 2:
+        raise VBCError(f"{what} must be an (n, {dim}) array, got shape {X.shape}")
+    if dim == 2 and X.shape[1] == 3:
+        if np.abs(X[:, 2]).max(initial=0) > 0:
+            raise VBCError(f"{what} have non-zero z but the cage is 2D; pass (n, 2) points")
+        X = X[:, :2]
+    if X.shape[1] != dim:
+        raise VBCError(f"{what} have {X.shape[1]} coordinates but the cage is {dim}D")
+    if not np.isfinite(X).all():
+        raise VBCError(f"{what} contain NaN or infinite values; remove them")
+    return X
+
+
+# ---------------------------------------------------------------------- construction
+def make_cage(V, F=None, name: str = "cage") -> Cage:
+    """Validate and build a cage.
+
+    Parameters
+    ----------
+    V : (K, d) array
+        Vertices. 2D: polygon vertices in loop order (F may be None). 3D: mesh vertices.
+    F : (m, 3) int array, optional
+        3D triangles (required in 3D); 2D: ignored unless an explicit loop order is given as
+        (K,) int array.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    if V.ndim != 2 or V.shape[1] not in (2, 3) or V.shape[0] < 3:
+        raise CageError(f"{name}: expected a (K, 2) or (K, 3) vertex array with K >= 3, got {V.shape}")
+    if not np.isfinite(V).all():
+        raise CageError(f"{name}: vertex coordinates contain NaN or infinity")
+    if F is None or (np.asarray(F).ndim == 1):
+        loop = np.arange(V.shape[0]) if F is None else np.asarray(F, dtype=np.int64)
+        if V.shape[1] == 3:
+            if np.abs(V[:, 2]).max() > 0 and F is None:
+                raise CageError(f"{name}: a 3D cage needs faces; a 2D cage needs z = 0")
+            V = V[:, :2]
+        return _make_polygon(V, loop, name)
+    F = np.asarray(F, dtype=np.int64)
+    if V.shape[1] == 2:
+        raise CageError(f"{name}: a 2D cage is a polygon loop, not a face list")
+    return _make_polyhedron(V, F, name)
+
+
+def _make_polygon(V: np.ndarray, loop: np.ndarray, name: str) -> Cage:
+    K = V.shape[0]
+    if loop.size != K or np.unique(loop).size != K:
+        raise CageError(f"{name}: the polygon loop must visit each of the {K} vertices exactly once")
+    V = V[np.argsort(loop)] if not np.array_equal(loop, np.arange(K)) else V
+    V = V.copy()
+    loop = np.sort(loop)
+    E = np.stack([np.arange(K), np.roll(np.arange(K), -1)], axis=1)
+    norm = Normalization.fit(V)
+    Vn = norm.to_unit(V)
+    # duplicate / coincident vertices
+    d = np.linalg.norm(Vn[:, None] - Vn[None], axis=-1) + np.eye(K)
+    if d.min() < 1e-9:
+        i, j = np.unravel_index(np.argmin(d), d.shape)
+        raise CageError(f"{name}: vertices {i} and {j} coincide; remove the duplicate")
+    if not _polygon_is_simple(Vn, E):
+        raise CageError(f"{name}: the polygon intersects itself; fix the cage so that its edges only meet at shared vertices")
+    a, b = Vn[E[:, 0]], Vn[E[:, 1]]
+    area = 0.5 * np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+    if abs(area) < 1e-12:
+        raise CageError(f"{name}: the polygon has zero area")
+    if area < 0:
+        E = E[:, ::-1][::-1].copy()
+    return Cage(V=V, F=np.ascontiguousarray(E), norm=norm)
+
+
+def _polygon_is_simple(Vn: np.ndarray, E: np.ndarray) -> bool:
+    K = E.shape[0]
+    for i in range(K):
+        a, b = Vn[E[i, 0]], Vn[E[i, 1]]
+        for j in range(i + 1, K):
+            c, d = Vn[E[j, 0]], Vn[E[j, 1]]
+            shared = len({E[i, 0], E[i, 1]} & {E[j, 0], E[j, 1]})
+            if shared == 0:
+                if _segments_touch(a, b, c, d):
+                    return False
+            else:  # adjacent edges: must not fold back onto each other
+                if K > 3:
+                    s = E[i, 1] if E[i, 1] in (E[j, 0], E[j, 1]) else E[i, 0]
+                    p = a if E[i, 0] != s else b
+                    q = c if E[j, 0] != s else d
+                    u, v = p - Vn[s], q - Vn[s]
+                    cr = u[0] * v[1] - u[1] * v[0]
+                    if abs(cr) < 1e-12 * np.linalg.norm(u) * np.linalg.norm(v) and u @ v > 0:
+                        return False
+    return True
+
+
+def _segments_touch(a, b, c, d, eps=1e-12) -> bool:
+    """Closed segments ab, cd intersect (including touching)."""
+    def orient(p, q, r):
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+
+    def on_seg(p, q, r):
+        return min(p[0], q[0]) - eps <= r[0] <= max(p[0], q[0]) + eps and \
+            min(p[1], q[1]) - eps <= r[1] <= max(p[1], q[1]) + eps
+
+    o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+    if ((o1 > eps and o2 < -eps) or (o1 < -eps and o2 > eps)) and \
+            ((o3 > eps and o4 < -eps) or (o3 < -eps and o4 > eps)):
+        return True
+    return (abs(o1) <= eps and on_seg(a, b, c)) or (abs(o2) <= eps and on_seg(a, b, d)) or \
+        (abs(o3) <= eps and on_seg(c, d, a)) or (abs(o4) <= eps and on_seg(c, d, b))
+
+
+def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str) -> Cage:
+    K = V.shape[0]
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise CageError(f"{name}: a 3D cage must be a triangle mesh (faces with 3 vertices)")
+    if F.min() < 0 or F.max() >= K:
+        raise CageError(f"{name}: face indices out of range")
+    used = np.zeros(K, bool)
+    used[F.ravel()] = True
+    if not used.all():
+        raise CageError(f"{name}: vertices {np.flatnonzero(~used)[:10].tolist()} are not used by any face; remove them")
+    norm = Normalization.fit(V)
+    Vn = norm.to_unit(V)
+    a, b, c = Vn[F[:, 0]], Vn[F[:, 1]], Vn[F[:, 2]]
+    area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    if area2.min() < 1e-14:
+        raise CageError(f"{name}: face {int(np.argmin(area2))} is degenerate (zero area); remove it")
+    directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    und = np.sort(directed, axis=1)
+    _, cnt = np.unique(und, axis=0, return_counts=True)
+    if (cnt == 1).any():
+        raise CageError(f"{name}: the mesh is not closed ({int((cnt == 1).sum())} boundary edges); close the holes")
+    if (cnt > 2).any():
+        raise CageError(f"{name}: the mesh is not edge-manifold ({int((cnt > 2).sum())} edges shared by more than two faces)")
+    _, dcnt = np.unique(directed, axis=0, return_counts=True)
+    if (dcnt > 1).any():
+        raise CageError(f"{name}: faces are not consistently oriented; reorient them (e.g. in MeshLab or trimesh.repair.fix_normals)")
+    d = np.linalg.norm(Vn[:, None] - Vn[None], axis=-1) + np.eye(K)
+    if d.min() < 1e-9:
+        i, j = np.unravel_index(np.argmin(d), d.shape)
+        raise CageError(f"{name}: vertices {i} and {j} coincide; merge them")
+    bad = _self_intersection(Vn, F)
+    if bad is not None:
+        raise CageError(f"{name}: faces {bad[0]} and {bad[1]} intersect; the cage must not self-intersect")
+    vol = np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0
+    if abs(vol) < 1e-12:
+        raise CageError(f"{name}: the mesh encloses no volume")
+    if vol < 0:
+        F = F[:, ::-1].copy()
+    return Cage(V=V.copy(), F=np.ascontiguousarray(F), norm=norm)
+
+
+def _self_intersection(Vn: np.ndarray, F: np.ndarray):
+    """Return a pair of intersecting faces or None (numba kernel does the work)."""
+    i, j = _self_intersection_kernel(Vn, F, 1e-10)
+    return None if i < 0 else (int(i), int(j))
+
+
+@pr.nb.njit(cache=True)
+def _self_intersection_kernel(Vn, F, tol):
+    m = F.shape[0]
+    lo = np.empty((m, 3))
+    hi = np.empty((m, 3))
+    for f in range(m):
+        for k in range(3):
+            lo[f, k] = min(Vn[F[f, 0], k], Vn[F[f, 1], k], Vn[F[f, 2], k])
+            hi[f, k] = max(Vn[F[f, 0], k], Vn[F[f, 1], k], Vn[F[f, 2], k])
+    A = np.empty((3, 3))
+    B = np.empty((3, 3))
+    eA = np.empty((3, 3))
+    eB = np.empty((3, 3))
+    normals = np.empty((8, 3))
+    for f in range(m):
+        for g in range(f + 1, m):
+            if (lo[f] > hi[g] + tol).any() or (lo[g] > hi[f] + tol).any():
+                continue
+            shared = 0
+            for a in range(3):
+                for b in range(3):
+                    if F[f, a] == F[g, b]:
+                        shared += 1
+            for k in range(3):
+                A[k] = Vn[F[f, k]]
+                B[k] = Vn[F[g, k]]
+            for k in range(3):
+                eA[k] = A[(k + 1) % 3] - A[k]
+                eB[k] = B[(k + 1) % 3] - B[k]
+            nA = pr.tri_normal(A[0], A[1], A[2])
+            nB = pr.tri_normal(B[0], B[1], B[2])
+            normals[0] = nA
+            normals[1] = nB
+            for k in range(3):
+                normals[2 + k] = pr._cross3(nA, eA[k])
+                normals[5 + k] = pr._cross3(nB, eB[k])
+            if shared == 2:
+                # folded onto each other: g's opposite vertex in f's plane, on the side of f's
+                p = A[0]
+                q = B[0]
+                s0 = A[0]
+                s1 = A[0]
+                ns = 0
+                for a in range(3):
+                    hit = False
+                    for b in range(3):
+                        if F[f, a] == F[g, b]:
+                            hit = True
+                    if not hit:
+                        p = A[a]
+                    elif ns == 0:
+                        s0 = A[a]
+                        ns = 1
+                    else:
+                        s1 = A[a]
+                for b in range(3):
+                    if F[g, b] != F[f, 0] and F[g, b] != F[f, 1] and F[g, b] != F[f, 2]:
+                        q = B[b]
+                ln = np.sqrt(pr._dot3(nA, nA))
+                if abs(pr._dot3(q - A[0], nA)) / ln < tol:
+                    e = s1 - s0
+                    if pr._dot3(pr._cross3(e, p - s0), pr._cross3(e, q - s0)) > 0:
+                        return f, g
+                continue
+            if pr.convex_overlap_strict(A, eA, B, eB, normals, tol):
+                return f, g
+    return -1, -1

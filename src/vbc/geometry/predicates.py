@@ -1,0 +1,223 @@
+"""Geometric predicates compiled with numba.
+
+Why by hand: the virtual-simplex test needs "does this cage face meet the *open* interior of this
+triangle/tetrahedron", decided robustly for touching contacts (a tetrahedron edge passing exactly
+through a cage edge, a face lying on the cage surface). No maintained Python library offers a
+batched, tolerance-aware separating-axis test for that, and a per-pair Python loop is far too slow
+for the 10^5-10^6 candidates of a 3D cage, so the loops are written here and compiled by numba.
+
+All functions work in float64 in the cage's normalized (unit-box) frame, where tolerances are
+absolute.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+_JIT = dict(cache=True)
+
+
+@nb.njit(**_JIT)
+def _dot3(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@nb.njit(**_JIT)
+def _cross3(a, b):
+    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
+
+
+@nb.njit(**_JIT)
+def _overlap_on_axis(A, B, ax):
+    """Penetration depth of the projections of point sets A (n,3), B (m,3) on unit axis ax.
+
+    ``min(bmax - amin, amax - bmin)``: positive when the intervals overlap by more than a touch,
+    also when one of them is a single point (a flat set seen along its normal) strictly inside
+    the other. <= 0 means the axis weakly separates the two sets.
+    """
+    amin = 1e300
+    amax = -1e300
+    for i in range(A.shape[0]):
+        p = A[i, 0] * ax[0] + A[i, 1] * ax[1] + A[i, 2] * ax[2]
+        amin = min(amin, p)
+        amax = max(amax, p)
+    bmin = 1e300
+    bmax = -1e300
+    for i in range(B.shape[0]):
+        p = B[i, 0] * ax[0] + B[i, 1] * ax[1] + B[i, 2] * ax[2]
+        bmin = min(bmin, p)
+        bmax = max(bmax, p)
+    return min(bmax - amin, amax - bmin)
+
+
+@nb.njit(**_JIT)
+def convex_overlap_strict(A, edgesA, B, edgesB, normals, tol):
+    """True if convex hulls of A and B overlap by more than ``tol`` along every candidate axis.
+
+    Separating-axis test. Candidate axes: ``normals`` (k,3) (face normals of both polytopes and,
+    for flat ones, in-plane edge normals) plus cross products of every edge direction of A with
+    every edge direction of B. Touching contacts (overlap <= tol on some axis) count as disjoint,
+    so this decides whether B meets the *open* interior of a full-dimensional A.
+    """
+    for k in range(normals.shape[0]):
+        ax = normals[k]
+        n = math.sqrt(_dot3(ax, ax))
+        if n < 1e-14:
+            continue
+        if _overlap_on_axis(A, B, ax / n) <= tol:
+            return False
+    for i in range(edgesA.shape[0]):
+        for j in range(edgesB.shape[0]):
+            ax = _cross3(edgesA[i], edgesB[j])
+            n = math.sqrt(_dot3(ax, ax))
+            if n < 1e-12:
+                continue
+            if _overlap_on_axis(A, B, ax / n) <= tol:
+                return False
+    return True
+
+
+@nb.njit(**_JIT)
+def tri_normal(a, b, c):
+    return _cross3(b - a, c - a)
+
+
+@nb.njit(**_JIT)
+def seg_seg_cross_2d(a, b, c, d, tol):
+    """True if 2D segments ab and cd cross properly (interiors intersect transversally)."""
+    d1 = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+    d2 = (b[0] - a[0]) * (d[1] - a[1]) - (b[1] - a[1]) * (d[0] - a[0])
+    d3 = (d[0] - c[0]) * (a[1] - c[1]) - (d[1] - c[1]) * (a[0] - c[0])
+    d4 = (d[0] - c[0]) * (b[1] - c[1]) - (d[1] - c[1]) * (b[0] - c[0])
+    lab = math.hypot(b[0] - a[0], b[1] - a[1])
+    lcd = math.hypot(d[0] - c[0], d[1] - c[1])
+    t1 = tol * lab
+    t2 = tol * lcd
+    return ((d1 > t1 and d2 < -t1) or (d1 < -t1 and d2 > t1)) and (
+        (d3 > t2 and d4 < -t2) or (d3 < -t2 and d4 > t2))
+
+
+@nb.njit(**_JIT)
+def point_segment_dist_2d(p, a, b):
+    ab0 = b[0] - a[0]
+    ab1 = b[1] - a[1]
+    L = ab0 * ab0 + ab1 * ab1
+    t = 0.0
+    if L > 0:
+        t = ((p[0] - a[0]) * ab0 + (p[1] - a[1]) * ab1) / L
+        t = min(1.0, max(0.0, t))
+    dx = a[0] + t * ab0 - p[0]
+    dy = a[1] + t * ab1 - p[1]
+    return math.sqrt(dx * dx + dy * dy)
+
+
+@nb.njit(**_JIT)
+def point_triangle_dist(p, a, b, c):
+    """Euclidean distance from p to the closed triangle abc (Ericson, Real-Time Collision Det.)."""
+    ab = b - a
+    ac = c - a
+    ap = p - a
+    d1 = _dot3(ab, ap)
+    d2 = _dot3(ac, ap)
+    if d1 <= 0 and d2 <= 0:
+        q = a
+    else:
+        bp = p - b
+        d3 = _dot3(ab, bp)
+        d4 = _dot3(ac, bp)
+        if d3 >= 0 and d4 <= d3:
+            q = b
+        else:
+            vc = d1 * d4 - d3 * d2
+            if vc <= 0 and d1 >= 0 and d3 <= 0:
+                q = a + (d1 / (d1 - d3)) * ab
+            else:
+                cp = p - c
+                d5 = _dot3(ab, cp)
+                d6 = _dot3(ac, cp)
+                if d6 >= 0 and d5 <= d6:
+                    q = c
+                else:
+                    vb = d5 * d2 - d1 * d6
+                    if vb <= 0 and d2 >= 0 and d6 <= 0:
+                        q = a + (d2 / (d2 - d6)) * ac
+                    else:
+                        va = d3 * d6 - d5 * d4
+                        if va <= 0 and (d4 - d3) >= 0 and (d5 - d6) >= 0:
+                            q = b + ((d4 - d3) / ((d4 - d3) + (d5 - d6))) * (c - b)
+                        else:
+                            den = 1.0 / (va + vb + vc)
+                            q = a + ab * (vb * den) + ac * (vc * den)
+    r = p - q
+    return math.sqrt(_dot3(r, r))
+
+
+@nb.njit(parallel=True, cache=True)
+def winding_number_2d(P, V, E):
+    """Winding numbers (n,) of points P (n,2) w.r.t. the closed polyline with edges E (m,2)."""
+    n = P.shape[0]
+    out = np.zeros(n)
+    for i in nb.prange(n):
+        s = 0.0
+        for e in range(E.shape[0]):
+            a = V[E[e, 0]]
+            b = V[E[e, 1]]
+            ax = a[0] - P[i, 0]
+            ay = a[1] - P[i, 1]
+            bx = b[0] - P[i, 0]
+            by = b[1] - P[i, 1]
+            s += math.atan2(ax * by - ay * bx, ax * bx + ay * by)
+        out[i] = s / (2 * math.pi)
+    return out
+
+
+@nb.njit(parallel=True, cache=True)
+def winding_number_3d(P, V, F):
+    """Generalized winding numbers (n,) of points P (n,3) w.r.t. triangles F (m,3).
+
+    Van Oosterom & Strackee solid angle, summed over faces, divided by 4 pi.
+    """
+    n = P.shape[0]
+    out = np.zeros(n)
+    for i in nb.prange(n):
+        s = 0.0
+        for f in range(F.shape[0]):
+            a = V[F[f, 0]] - P[i]
+            b = V[F[f, 1]] - P[i]
+            c = V[F[f, 2]] - P[i]
+            la = math.sqrt(_dot3(a, a))
+            lb = math.sqrt(_dot3(b, b))
+            lc = math.sqrt(_dot3(c, c))
+            num = _dot3(a, _cross3(b, c))
+            den = la * lb * lc + _dot3(a, b) * lc + _dot3(a, c) * lb + _dot3(b, c) * la
+            s += 2.0 * math.atan2(num, den)
+        out[i] = s / (4 * math.pi)
+    return out
+
+
+@nb.njit(parallel=True, cache=True)
+def boundary_distance_2d(P, V, E):
+    """Distance (n,) from points P (n,2) to the polyline edges E (m,2)."""
+    n = P.shape[0]
+    out = np.empty(n)
+    for i in nb.prange(n):
+        best = 1e300
+        for e in range(E.shape[0]):
+            best = min(best, point_segment_dist_2d(P[i], V[E[e, 0]], V[E[e, 1]]))
+        out[i] = best
+    return out
+
+
+@nb.njit(parallel=True, cache=True)
+def boundary_distance_3d(P, V, F):
+    """Distance (n,) from points P (n,3) to the triangle mesh (V, F)."""
+    n = P.shape[0]
+    out = np.empty(n)
+    for i in nb.prange(n):
+        best = 1e300
+        for f in range(F.shape[0]):
+            best = min(best, point_triangle_dist(P[i], V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]))
+        out[i] = best
+    return out

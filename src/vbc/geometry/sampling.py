@@ -1,0 +1,43 @@
+"""Uniform samples inside a cage and in a thin shell just outside it (unit frame)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .cage import Cage
+
+
+def sample_inside(cage: Cage, n: int, rng: np.random.Generator, min_boundary_dist: float = 0.0,
+                  unit: bool = True) -> np.ndarray:
+    """(n, d) points uniformly distributed inside the cage by rejection from its bounding box.
+
+    ``min_boundary_dist`` (unit frame) drops points closer than that to the boundary. Returns
+    unit-frame coordinates unless ``unit=False``.
+    """
+    d = cage.dim
+    lo, hi = cage.Vn.min(0), cage.Vn.max(0)
+    frac = abs(cage.volume()) * cage.norm.scale ** d / np.prod(hi - lo)
+    out, have = [], 0
+    while have < n:
+        m = int(max(1024, 1.3 * (n - have) / max(frac, 1e-3)))
+        X = lo + (hi - lo) * rng.random((m, d))
+        keep = cage.winding_number_unit(X) > 0.5
+        X = X[keep]
+        if min_boundary_dist > 0 and len(X):
+            X = X[cage.boundary_distance_unit(X) >= min_boundary_dist]
+        out.append(X)
+        have += len(X)
+    X = np.concatenate(out)[:n]
+    return X if unit else cage.norm.from_unit(X)
+
+
+def sample_near_outside(cage: Cage, n: int, rng: np.random.Generator, shell: float = 0.05) -> np.ndarray:
+    """(n, d) unit-frame points outside the cage within ``shell`` of its bounding box."""
+    d = cage.dim
+    lo, hi = cage.Vn.min(0) - shell, cage.Vn.max(0) + shell
+    out, have = [], 0
+    while have < n:
+        X = lo + (hi - lo) * rng.random((4 * n, d))
+        X = X[cage.winding_number_unit(X) < 0.5]
+        out.append(X)
+        have += len(X)
+    return np.concatenate(out)[:n]

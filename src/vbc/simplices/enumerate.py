@@ -1,0 +1,397 @@
+"""Enumerate the virtual simplices of a cage that are valid for VBC (SPEC §2).
+
+A candidate simplex (triangle in 2D, tetrahedron in 3D, corners = cage vertices) is *interior* when
+1. it is non-degenerate (every altitude longer than ``min_height``, unit frame);
+2. no other cage vertex lies in the closed simplex (interior, edge or face, within ``tol``);
+3. no part of the cage boundary meets its open interior, decided exactly by a strict
+   separating-axis test of every nearby cage edge/face against the simplex (touching contacts
+   on the simplex boundary are allowed; a tetrahedron leaving the cage through a notch exactly at
+   a cage edge is caught, because the faces at that edge enter its interior);
+4. its centroid lies inside the cage (so, with 3., the whole simplex does).
+
+In 3D the candidates are not all tested: a tetrahedron can only be interior when its six edges
+and four faces lie in the closed cage, so edges, then triangles, then tetrahedra are filtered by
+necessary conditions (an edge or triangle that strictly crosses the cage surface, has a sample
+point clearly outside, or holds another cage vertex rules out every tetrahedron built on it).
+The ``interior`` count is still exact: only simplices that cannot pass are skipped.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from ..geometry import predicates as pr
+from ..geometry.cage import Cage
+
+_J = dict(cache=True)
+
+
+@dataclass
+class EnumerationResult:
+    """Interior simplices (m, d+1) int64 (sorted corner indices) and statistics."""
+
+    simplices: np.ndarray
+    possible: int
+    tested: int
+    non_degenerate: int
+    interior: int
+    seconds: float
+    method: str
+
+
+# ----------------------------------------------------------------------------------- 2D
+@nb.njit(parallel=True, **_J)
+def _classify_triangles_2d(V, E, cand, tol, min_height):
+    """Status per candidate: 0 interior, 1 degenerate, 2 holds a vertex, 3 crosses, 4 outside."""
+    n = cand.shape[0]
+    K = V.shape[0]
+    status = np.zeros(n, np.int8)
+    for c in nb.prange(n):
+        i, j, k = cand[c, 0], cand[c, 1], cand[c, 2]
+        a, b, d = V[i], V[j], V[k]
+        area2 = (b[0] - a[0]) * (d[1] - a[1]) - (b[1] - a[1]) * (d[0] - a[0])
+        if area2 < 0:
+            b, d = d, b
+            area2 = -area2
+        lab = math.hypot(b[0] - a[0], b[1] - a[1])
+        lbd = math.hypot(d[0] - b[0], d[1] - b[1])
+        lda = math.hypot(a[0] - d[0], a[1] - d[1])
+        if area2 / max(lab, lbd, lda) <= min_height:
+            status[c] = 1
+            continue
+        bad = False
+        for v in range(K):
+            if v == i or v == j or v == k:
+                continue
+            p = V[v]
+            s1 = ((b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0])) / lab
+            s2 = ((d[0] - b[0]) * (p[1] - b[1]) - (d[1] - b[1]) * (p[0] - b[0])) / lbd
+            s3 = ((a[0] - d[0]) * (p[1] - d[1]) - (a[1] - d[1]) * (p[0] - d[0])) / lda
+            if s1 >= -tol and s2 >= -tol and s3 >= -tol:
+                bad = True
+                break
+        if bad:
+            status[c] = 2
+            continue
+        for e in range(E.shape[0]):
+            p, q = V[E[e, 0]], V[E[e, 1]]
+            if pr.seg_seg_cross_2d(a, b, p, q, tol) or pr.seg_seg_cross_2d(b, d, p, q, tol) or \
+                    pr.seg_seg_cross_2d(d, a, p, q, tol):
+                bad = True
+                break
+        if bad:
+            status[c] = 3
+            continue
+        # centroid winding number
+        cx = (a[0] + b[0] + d[0]) / 3.0
+        cy = (a[1] + b[1] + d[1]) / 3.0
+        s = 0.0
+        for e in range(E.shape[0]):
+            p, q = V[E[e, 0]], V[E[e, 1]]
+            ax, ay, bx, by = p[0] - cx, p[1] - cy, q[0] - cx, q[1] - cy
+            s += math.atan2(ax * by - ay * bx, ax * bx + ay * by)
+        if s / (2 * math.pi) < 0.5:
+            status[c] = 4
+    return status
+
+
+def _combinations(K: int, r: int) -> np.ndarray:
+    from itertools import combinations
+
+    return np.fromiter((x for c in combinations(range(K), r) for x in c), dtype=np.int64).reshape(-1, r)
+
+
+# ----------------------------------------------------------------------------------- 3D
+@nb.njit(**_J)
+def _outside_clearly(p, V, F, tol):
+    """True if p is outside the cage and farther than tol from its surface."""
+    s = 0.0
+    for f in range(F.shape[0]):
+        a = V[F[f, 0]] - p
+        b = V[F[f, 1]] - p
+        c = V[F[f, 2]] - p
+        la = math.sqrt(pr._dot3(a, a))
+        lb = math.sqrt(pr._dot3(b, b))
+        lc = math.sqrt(pr._dot3(c, c))
+        num = pr._dot3(a, pr._cross3(b, c))
+        den = la * lb * lc + pr._dot3(a, b) * lc + pr._dot3(a, c) * lb + pr._dot3(b, c) * la
+        s += 2.0 * math.atan2(num, den)
+    if s / (4 * math.pi) >= 0.5:
+        return False
+    for f in range(F.shape[0]):
+        if pr.point_triangle_dist(p, V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]) <= tol:
+            return False
+    return True
+
+
+@nb.njit(**_J)
+def _face_data(V, F):
+    m = F.shape[0]
+    lo = np.empty((m, 3))
+    hi = np.empty((m, 3))
+    P = np.empty((m, 3, 3))
+    Ed = np.empty((m, 3, 3))
+    N = np.empty((m, 4, 3))
+    for f in range(m):
+        for k in range(3):
+            P[f, k] = V[F[f, k]]
+        for k in range(3):
+            Ed[f, k] = P[f, (k + 1) % 3] - P[f, k]
+        n = pr.tri_normal(P[f, 0], P[f, 1], P[f, 2])
+        N[f, 0] = n
+        for k in range(3):
+            N[f, 1 + k] = pr._cross3(n, Ed[f, k])
+        for k in range(3):
+            lo[f, k] = P[f, :, k].min()
+            hi[f, k] = P[f, :, k].max()
+    return P, Ed, N, lo, hi
+
+
+@nb.njit(**_J)
+def _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
+    """True if some cage face strictly overlaps the convex set spanned by points Q."""
+    qlo = np.empty(3)
+    qhi = np.empty(3)
+    for k in range(3):
+        qlo[k] = Q[:, k].min()
+        qhi[k] = Q[:, k].max()
+    normals = np.empty((NQ.shape[0] + 4, 3))
+    normals[: NQ.shape[0]] = NQ
+    for f in range(P.shape[0]):
+        sep = False
+        for k in range(3):
+            if lo[f, k] > qhi[k] - tol or hi[f, k] < qlo[k] + tol:
+                sep = True
+        if sep:
+            continue
+        normals[NQ.shape[0]:] = N[f]
+        if pr.convex_overlap_strict(Q, EQ, P[f], Ed[f], normals, tol):
+            return True
+    return False
+
+
+@nb.njit(parallel=True, **_J)
+def _valid_edges(V, F, cand, tol):
+    P, Ed, N, lo, hi = _face_data(V, F)
+    n = cand.shape[0]
+    K = V.shape[0]
+    ok = np.ones(n, np.bool_)
+    for c in nb.prange(n):
+        i, j = cand[c, 0], cand[c, 1]
+        a, b = V[i], V[j]
+        ab = b - a
+        L2 = pr._dot3(ab, ab)
+        for v in range(K):
+            if v == i or v == j:
+                continue
+            t = pr._dot3(V[v] - a, ab) / L2
+            if t > 0 and t < 1:
+                r = a + t * ab - V[v]
+                if math.sqrt(pr._dot3(r, r)) <= tol:
+                    ok[c] = False
+                    break
+        if not ok[c]:
+            continue
+        Q = np.empty((2, 3))
+        Q[0] = a
+        Q[1] = b
+        EQ = np.empty((1, 3))
+        EQ[0] = ab
+        NQ = np.zeros((1, 3))
+        if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
+            ok[c] = False
+            continue
+        for s in range(1, 4):
+            if _outside_clearly(a + (s / 4.0) * ab, V, F, tol):
+                ok[c] = False
+                break
+    return ok
+
+
+@nb.njit(parallel=True, **_J)
+def _valid_triangles(V, F, cand, tol, min_height):
+    P, Ed, N, lo, hi = _face_data(V, F)
+    n = cand.shape[0]
+    K = V.shape[0]
+    ok = np.ones(n, np.bool_)
+    for c in nb.prange(n):
+        i, j, k = cand[c, 0], cand[c, 1], cand[c, 2]
+        Q = np.empty((3, 3))
+        Q[0] = V[i]
+        Q[1] = V[j]
+        Q[2] = V[k]
+        EQ = np.empty((3, 3))
+        for e in range(3):
+            EQ[e] = Q[(e + 1) % 3] - Q[e]
+        nq = pr._cross3(EQ[0], -EQ[2])
+        area2 = math.sqrt(pr._dot3(nq, nq))
+        lmax = 0.0
+        for e in range(3):
+            lmax = max(lmax, math.sqrt(pr._dot3(EQ[e], EQ[e])))
+        if area2 / lmax <= min_height:
+            ok[c] = False
+            continue
+        for v in range(K):
+            if v == i or v == j or v == k:
+                continue
+            if pr.point_triangle_dist(V[v], Q[0], Q[1], Q[2]) <= tol:
+                ok[c] = False
+                break
+        if not ok[c]:
+            continue
+        NQ = np.empty((4, 3))
+        NQ[0] = nq
+        for e in range(3):
+            NQ[1 + e] = pr._cross3(nq, EQ[e])
+        if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
+            ok[c] = False
+            continue
+        if _outside_clearly((Q[0] + Q[1] + Q[2]) / 3.0, V, F, tol):
+            ok[c] = False
+    return ok
+
+
+@nb.njit(**_J)
+def _tets_from_triangles(tri, tri_ok, K):
+    valid = np.zeros((K, K, K), np.bool_)
+    for t in range(tri.shape[0]):
+        if tri_ok[t]:
+            valid[tri[t, 0], tri[t, 1], tri[t, 2]] = True
+    count = 0
+    for t in range(tri.shape[0]):
+        if not tri_ok[t]:
+            continue
+        i, j, k = tri[t, 0], tri[t, 1], tri[t, 2]
+        for l in range(k + 1, K):
+            if valid[i, j, l] and valid[i, k, l] and valid[j, k, l]:
+                count += 1
+    out = np.empty((count, 4), np.int64)
+    c = 0
+    for t in range(tri.shape[0]):
+        if not tri_ok[t]:
+            continue
+        i, j, k = tri[t, 0], tri[t, 1], tri[t, 2]
+        for l in range(k + 1, K):
+            if valid[i, j, l] and valid[i, k, l] and valid[j, k, l]:
+                out[c, 0] = i
+                out[c, 1] = j
+                out[c, 2] = k
+                out[c, 3] = l
+                c += 1
+    return out
+
+
+@nb.njit(parallel=True, **_J)
+def _classify_tets(V, F, cand, tol, min_height):
+    """Status per candidate: 0 interior, 1 degenerate, 2 holds a vertex, 3 crosses, 4 outside."""
+    P, Ed, N, lo, hi = _face_data(V, F)
+    n = cand.shape[0]
+    K = V.shape[0]
+    status = np.zeros(n, np.int8)
+    faces = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
+    edges = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+    for c in nb.prange(n):
+        Q = np.empty((4, 3))
+        for k in range(4):
+            Q[k] = V[cand[c, k]]
+        vol6 = pr._dot3(Q[1] - Q[0], pr._cross3(Q[2] - Q[0], Q[3] - Q[0]))
+        if vol6 < 0:
+            tmp = Q[1].copy()
+            Q[1] = Q[2]
+            Q[2] = tmp
+            vol6 = -vol6
+        # outward face normals and altitudes
+        NQ = np.empty((4, 3))
+        off = np.empty(4)
+        hmin = 1e300
+        for f in range(4):
+            a, b, d = Q[faces[f, 0]], Q[faces[f, 1]], Q[faces[f, 2]]
+            nn = pr._cross3(b - a, d - a)
+            ln = math.sqrt(pr._dot3(nn, nn))
+            NQ[f] = nn / max(ln, 1e-300)
+            off[f] = pr._dot3(NQ[f], a)
+            hmin = min(hmin, vol6 / max(ln, 1e-300))
+        if hmin <= min_height:
+            status[c] = 1
+            continue
+        bad = False
+        for v in range(K):
+            if v == cand[c, 0] or v == cand[c, 1] or v == cand[c, 2] or v == cand[c, 3]:
+                continue
+            inside = True
+            for f in range(4):
+                if pr._dot3(NQ[f], V[v]) - off[f] > tol:
+                    inside = False
+                    break
+            if inside:
+                bad = True
+                break
+        if bad:
+            status[c] = 2
+            continue
+        EQ = np.empty((6, 3))
+        for e in range(6):
+            EQ[e] = Q[edges[e, 1]] - Q[edges[e, 0]]
+        if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
+            status[c] = 3
+            continue
+        cen = (Q[0] + Q[1] + Q[2] + Q[3]) / 4.0
+        s = 0.0
+        for f in range(F.shape[0]):
+            a = V[F[f, 0]] - cen
+            b = V[F[f, 1]] - cen
+            d = V[F[f, 2]] - cen
+            la = math.sqrt(pr._dot3(a, a))
+            lb = math.sqrt(pr._dot3(b, b))
+            lc = math.sqrt(pr._dot3(d, d))
+            num = pr._dot3(a, pr._cross3(b, d))
+            den = la * lb * lc + pr._dot3(a, b) * lc + pr._dot3(a, d) * lb + pr._dot3(b, d) * la
+            s += 2.0 * math.atan2(num, den)
+        if s / (4 * math.pi) < 0.5:
+            status[c] = 4
+    return status
+
+
+# ----------------------------------------------------------------------------------- API
+def interior_simplices(cage: Cage, tol: float = 1e-7, min_height: float = 1e-5) -> EnumerationResult:
+    """All interior virtual simplices of ``cage`` (see module docstring).
+
+    Parameters
+    ----------
+    tol : float
+        Contact tolerance in the unit frame (vertices closer than this to a simplex count as
+        inside it; overlaps shorter than this count as touching).
+    min_height : float
+        Simplices with an altitude at most this (unit frame) are degenerate.
+    """
+    t0 = time.perf_counter()
+    V = np.ascontiguousarray(cage.Vn)
+    K = cage.n_vertices
+    d = cage.dim
+    possible = math.comb(K, d + 1)
+    if d == 2:
+        cand = _combinations(K, 3)
+        status = _classify_triangles_2d(V, cage.F, cand, tol, min_height)
+        method = "all candidates tested exactly"
+    else:
+        F = np.ascontiguousarray(cage.F)
+        edges = _combinations(K, 2)
+        e_ok = _valid_edges(V, F, edges, tol)
+        ok_pair = np.zeros((K, K), bool)
+        ok_pair[edges[e_ok, 0], edges[e_ok, 1]] = True
+        tri = _combinations(K, 3)
+        tri = tri[ok_pair[tri[:, 0], tri[:, 1]] & ok_pair[tri[:, 0], tri[:, 2]] & ok_pair[tri[:, 1], tri[:, 2]]]
+        t_ok = _valid_triangles(V, F, np.ascontiguousarray(tri), tol, min_height)
+        cand = _tets_from_triangles(tri, t_ok, K)
+        status = _classify_tets(V, F, cand, tol, min_height)
+        method = ("exact test of every tetrahedron whose edges and faces pass necessary "
+                  "conditions (hierarchical edge -> triangle -> tetrahedron filter)")
+    keep = status == 0
+    return EnumerationResult(
+        simplices=cand[keep].copy(), possible=possible, tested=int(len(cand)),
+        non_degenerate=int((status != 1).sum()), interior=int(keep.sum()),
+        seconds=time.perf_counter() - t0, method=method)

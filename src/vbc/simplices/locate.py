@@ -1,0 +1,281 @@
+"""Point location: which virtual simplices contain each query point, and where.
+
+A uniform grid over the unit box stores, per cell, the simplices whose bounding box meets it
+(CSR arrays). A query gathers the candidates of each point's cell, computes barycentrics with
+precomputed per-simplex affine inverses, keeps those inside (within ``tol``) and packs them into
+padded tensors. Everything after construction is torch, on the locator's device.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+import numba as nb
+
+from ..geometry.barycentric import affine_inverse
+
+
+@nb.njit(parallel=True, cache=True)
+def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, counts):
+    """CPU point location (numba): candidates of each point's cell -> padded (n, m) arrays.
+
+    Why by hand: on the CPU the gather-heavy torch formulation spends ~60 ns per candidate pair
+    in tensor traffic; a fused loop is an order of magnitude faster. Points with more than m
+    containing simplices report their true count in ``counts`` (caller retries with larger m).
+    """
+    n, d = X.shape
+    m_cap = out_idx.shape[1]
+    for i in nb.prange(n):
+        cid = 0
+        stride = 1
+        for k in range(d):
+            ck = int(np.floor((X[i, k] - lo[k]) / cell))
+            ck = min(max(ck, 0), res - 1)
+            cid += ck * stride
+            stride *= res
+        m = 0
+        for q in range(ptr[cid], ptr[cid + 1]):
+            s = items[q]
+            w = min(m, m_cap - 1)
+            tot = 0.0
+            ok = True
+            for r in range(d):
+                v = 0.0
+                for c in range(d):
+                    v += A[s, r, c] * (X[i, c] - o[s, c])
+                if v < -tol:
+                    ok = False
+                    break
+                out_bary[i, w, r + 1] = v
+                tot += v
+            if not ok or 1.0 - tot < -tol:
+                continue
+            out_bary[i, w, 0] = 1.0 - tot
+            ssum = 0.0
+            for r in range(d + 1):
+                v = max(out_bary[i, w, r], 0.0)
+                out_bary[i, w, r] = v
+                ssum += v
+            for r in range(d + 1):
+                out_bary[i, w, r] /= ssum
+            out_idx[i, w] = s
+            m += 1
+        counts[i] = m
+        for w in range(min(m, m_cap), m_cap):
+            out_idx[i, w] = 0
+            for r in range(d + 1):
+                out_bary[i, w, r] = 0.0
+
+
+@dataclass
+class Located:
+    """Simplices containing each point.
+
+    idx : (n, m) int64, simplex indices (0 where ``mask`` is False)
+    bary : (n, m, d+1) float, barycentric coordinates of the point in each (0 where masked)
+    mask : (n, m) bool
+    """
+
+    idx: torch.Tensor
+    bary: torch.Tensor
+    mask: torch.Tensor
+
+    @property
+    def covered(self) -> torch.Tensor:
+        """(n,) bool: the point lies in at least one simplex."""
+        return self.mask.any(1)
+
+
+class SimplexLocator:
+    """Grid-accelerated point-in-simplex queries.
+
+    Parameters
+    ----------
+    corners : (s, d+1, d) float array
+        Simplex corners in the unit frame.
+    resolution : int, optional
+        Grid cells per axis (default picked from the simplex count and size).
+    device, dtype : torch device and dtype of queries.
+    """
+
+    def __init__(self, corners: np.ndarray, resolution: int | None = None, device="cpu",
+                 dtype=torch.float32):
+        corners = np.asarray(corners, dtype=np.float64)
+        self.n_simplices, dp1, self.dim = corners.shape
+        d = self.dim
+        A, o = affine_inverse(corners)
+        lo_s, hi_s = corners.min(1), corners.max(1)
+        self.lo = lo_s.min(0) - 1e-6
+        span = float((hi_s.max(0) + 1e-6 - self.lo).max())
+        if resolution is None:
+            resolution = self._pick_resolution(lo_s, hi_s, span)
+        self.res = resolution
+        self.cell = span / resolution
+        cells, sid = self._bbox_cells(lo_s, hi_s, resolution)
+        # drop (cell, simplex) pairs whose cell provably misses the simplex: barycentric b_i is
+        # affine with gradient g_i, so over the cell b_i >= b_i(centre) - |g_i|_1 * cell / 2
+        G = np.concatenate([-A.sum(1, keepdims=True), A], axis=1)  # (s, d+1, d) gradients
+        idx = np.stack(np.unravel_index(cells, (resolution,) * d, order="F"), axis=1)
+        centre = self.lo + (idx + 0.5) * self.cell
+        hit = np.ones(len(cells), bool)
+        for c in range(0, len(cells), 1 << 20):
+            sl = slice(c, c + (1 << 20))
+            s_ = sid[sl]
+            b = np.einsum("pij,pj->pi", A[s_], centre[sl] - o[s_])
+            b = np.concatenate([1 - b.sum(1, keepdims=True), b], axis=1)
+            slack = np.abs(G[s_]).sum(-1) * (0.5 * self.cell) * (1 + 1e-6) + 1e-6
+            hit[sl] = (b + slack >= 0).all(1)
+        cells, sid = cells[hit], sid[hit]
+        order = np.argsort(cells, kind="stable")
+        counts = np.bincount(cells, minlength=resolution ** d)
+        ptr = np.concatenate([[0], np.cumsum(counts)])
+        self.max_per_cell = int(counts.max())
+        dev = torch.device(device)
+        self.device, self.dtype = dev, dtype
+        self._ptr = torch.as_tensor(ptr, device=dev)
+        self._items = torch.as_tensor(sid[order], device=dev)
+        self._A = torch.as_tensor(A, dtype=dtype, device=dev)
+        self._o = torch.as_tensor(o, dtype=dtype, device=dev)
+        self._lo = torch.as_tensor(self.lo, dtype=dtype, device=dev)
+        self._strides = torch.as_tensor([resolution ** k for k in range(d)], device=dev)
+
+    def _bbox_cells(self, lo_s, hi_s, resolution):
+        """(cell id, simplex id) for every grid cell that each simplex's bounding box meets."""
+        d = self.dim
+        cell = (float((hi_s.max(0) + 1e-6 - self.lo).max())) / resolution
+        c0 = np.clip(np.floor((lo_s - self.lo) / cell).astype(np.int64), 0, resolution - 1)
+        c1 = np.clip(np.floor((hi_s - self.lo) / cell).astype(np.int64), 0, resolution - 1)
+        sizes = np.prod(c1 - c0 + 1, axis=1)
+        sid = np.repeat(np.arange(len(lo_s)), sizes)
+        start = np.repeat(np.cumsum(sizes) - sizes, sizes)
+        local = np.arange(sid.size) - start
+        ext = (c1 - c0 + 1)[sid]
+        cells = np.zeros(sid.size, np.int64)
+        stride = 1
+        for k in range(d):
+            cells += (c0[sid, k] + local % ext[:, k]) * stride
+            local = local // ext[:, k]
+            stride *= resolution
+        return cells, sid
+
+    def _pick_resolution(self, lo_s, hi_s, span, budget: int = 8_000_000) -> int:
+        """Finest grid whose bounding-box (cell, simplex) table stays within ``budget``."""
+        best = 8
+        for R in (8, 16, 24, 32, 48, 64, 96, 128, 192, 256):
+            if self.dim == 3 and R > 64:
+                break
+            cell = span / R
+            pairs = float(np.prod(np.floor((hi_s - self.lo) / cell) - np.floor((lo_s - self.lo) / cell) + 1,
+                                  axis=1).sum())
+            if pairs > budget:
+                break
+            best = R
+        return best
+
+    def to(self, device) -> "SimplexLocator":
+        dev = torch.device(device)
+        for k in ("_ptr", "_items", "_A", "_o", "_lo", "_strides"):
+            setattr(self, k, getattr(self, k).to(dev))
+        self.device = dev
+        return self
+
+    def cells_of(self, X: torch.Tensor) -> torch.Tensor:
+        c = torch.floor((X - self._lo) / self.cell).long().clamp_(0, self.res - 1)
+        return (c * self._strides).sum(-1)
+
+    def query(self, X: torch.Tensor, tol: float = 1e-6, max_pairs: int = 4_000_000) -> Located:
+        """Locate points ``X`` (n, d) given in the unit frame (any float dtype)."""
+        X = X.to(self.device, self.dtype)
+        if self.device.type == "cpu":
+            return self._query_cpu(X, tol)
+        return self._query_torch(X, tol, max_pairs)
+
+    def _query_torch(self, X: torch.Tensor, tol: float = 1e-6, max_pairs: int = 4_000_000) -> Located:
+        """Pure-torch location (any device): gather the cell candidates, test, pack."""
+        n = X.shape[0]
+        cell = self.cells_of(X)
+        start, stop = self._ptr[cell], self._ptr[cell + 1]
+        cnt = stop - start
+        total = int(cnt.sum())
+        if total > max_pairs and n > 1:  # bound memory: split the batch
+            parts = max(2, -(-total // max_pairs))
+            return _concat([self._query_torch(Xc, tol, max_pairs) for Xc in X.chunk(parts)])
+        pt = torch.repeat_interleave(torch.arange(n, device=self.device), cnt)
+        offs = torch.arange(pt.numel(), device=self.device) - torch.repeat_interleave(
+            torch.cumsum(cnt, 0) - cnt, cnt)
+        sid = self._items[start[pt] + offs]
+        b = torch.einsum("pij,pj->pi", self._A[sid], X[pt] - self._o[sid])
+        b = torch.cat([1.0 - b.sum(-1, keepdim=True), b], dim=-1)
+        keep = (b >= -tol).all(-1)
+        return self._pack(n, pt[keep], sid[keep], b[keep])
+
+    def _query_cpu(self, X: torch.Tensor, tol: float) -> Located:
+        if not hasattr(self, "_np"):
+            self._np = (self.lo.astype(np.float64), self._ptr.numpy(), self._items.numpy(),
+                        self._A.numpy().astype(np.float64), self._o.numpy().astype(np.float64))
+            self._m_guess = 8
+        lo, ptr, items, A, o = self._np
+        Xn = X.detach().numpy().astype(np.float64)
+        n, d = Xn.shape
+        counts = np.zeros(n, np.int64)
+        dt = np.float32 if self.dtype == torch.float32 else np.float64
+        while True:
+            m = self._m_guess
+            idx = np.empty((n, m), np.int64)
+            bary = np.empty((n, m, d + 1), dt)
+            _locate_kernel(Xn, lo, self.cell, self.res, ptr, items, A, o, tol, idx, bary, counts)
+            need = int(counts.max()) if n else 0
+            if need <= m:
+                break
+            self._m_guess = need
+        m_used = max(need, 1)
+        mask = np.arange(m_used)[None] < counts[:, None]
+        return Located(idx=torch.from_numpy(idx[:, :m_used]), bary=torch.from_numpy(bary[:, :m_used]),
+                       mask=torch.from_numpy(mask))
+
+    def query_bruteforce(self, X: torch.Tensor, tol: float = 1e-6) -> Located:
+        """Reference implementation: every point against every simplex."""
+        X = X.to(self.device, self.dtype)
+        n = X.shape[0]
+        per = max(1, 2_000_000 // max(self.n_simplices, 1))
+        if n > per:
+            return _concat([self.query_bruteforce(Xc, tol) for Xc in X.split(per)])
+        b = torch.einsum("sij,nsj->nsi", self._A, X[:, None] - self._o[None])
+        b = torch.cat([1.0 - b.sum(-1, keepdim=True), b], dim=-1)
+        keep = (b >= -tol).all(-1)
+        pt, sid = keep.nonzero(as_tuple=True)
+        return self._pack(n, pt, sid, b[pt, sid])
+
+    def _pack(self, n, pt, sid, b) -> Located:
+        d1 = self.dim + 1
+        cnt = torch.bincount(pt, minlength=n)
+        m = int(cnt.max()) if n and pt.numel() else 0
+        m = max(m, 1)
+        rank = torch.arange(pt.numel(), device=self.device) - torch.repeat_interleave(
+            torch.cumsum(cnt, 0) - cnt, cnt)
+        idx = torch.zeros((n, m), dtype=torch.long, device=self.device)
+        bary = torch.zeros((n, m, d1), dtype=b.dtype, device=self.device)
+        mask = torch.zeros((n, m), dtype=torch.bool, device=self.device)
+        idx[pt, rank] = sid
+        # clamp the tolerance band so that barycentrics are non-negative and sum to one
+        bc = b.clamp_min(0)
+        bary[pt, rank] = bc / bc.sum(-1, keepdim=True)
+        mask[pt, rank] = True
+        return Located(idx=idx, bary=bary, mask=mask)
+
+
+def _concat(parts: list[Located]) -> Located:
+    m = max(p.idx.shape[1] for p in parts)
+
+    def pad(t, fill=0):
+        extra = m - t.shape[1]
+        if extra == 0:
+            return t
+        shape = (t.shape[0], extra) + tuple(t.shape[2:])
+        return torch.cat([t, torch.full(shape, fill, dtype=t.dtype, device=t.device)], 1)
+
+    return Located(idx=torch.cat([pad(p.idx) for p in parts]),
+                   bary=torch.cat([pad(p.bary) for p in parts]),
+                   mask=torch.cat([pad(p.mask, False) for p in parts]))

@@ -1,0 +1,145 @@
+"""Cages, I/O, normalization, winding numbers, sampling, simplex barycentrics."""
+import numpy as np
+import pytest
+import torch
+
+from vbc.errors import CageError, VBCError
+from vbc.geometry import (make_cage, read_cage, read_mesh, read_points, sample_inside,
+                          sample_near_outside, simplex_barycentric, simplex_barycentric_torch)
+
+from .conftest import L_SHAPE, cube_mesh, data_path
+
+
+def test_simplex_barycentric_reproduces_points_and_sums_to_one(rng):
+    for d in (2, 3):
+        S = rng.normal(size=(500, d + 1, d))
+        X = rng.normal(size=(500, d))
+        B = simplex_barycentric(X, S)
+        assert np.allclose(B.sum(1), 1)
+        assert np.allclose(np.einsum("nk,nkd->nd", B, S), X)
+        Bt = simplex_barycentric_torch(torch.tensor(X), torch.tensor(S))
+        assert torch.allclose(Bt, torch.tensor(B))
+
+
+def test_simplex_barycentric_is_lagrange_at_corners(rng):
+    S = rng.normal(size=(3, 4))[None].repeat(1, 0).reshape(1, 4, 3)
+    B = simplex_barycentric(S[0], np.repeat(S, 4, 0))
+    assert np.allclose(B, np.eye(4))
+
+
+def test_polygon_orientation_is_fixed_and_vertex_order_kept():
+    cw = L_SHAPE[::-1].copy()
+    c = make_cage(cw)
+    assert np.array_equal(c.V, cw)  # file order kept
+    assert c.volume() > 0  # edges counter-clockwise
+
+
+def test_self_intersecting_polygon_is_rejected():
+    with pytest.raises(CageError, match="intersects itself"):
+        make_cage(np.array([[0, 0], [1, 1], [1, 0], [0, 1]], float))
+
+
+def test_duplicate_vertex_is_rejected():
+    with pytest.raises(CageError, match="coincide"):
+        make_cage(np.array([[0, 0], [1, 0], [1, 0], [0, 1]], float))
+
+
+def test_open_or_misoriented_mesh_is_rejected():
+    V, F = cube_mesh()
+    with pytest.raises(CageError, match="not closed"):
+        make_cage(V, F[:-1])
+    F2 = F.copy()
+    F2[0] = F2[0, ::-1]
+    with pytest.raises(CageError, match="consistently oriented"):
+        make_cage(V, F2)
+
+
+def test_self_intersecting_mesh_is_rejected():
+    V, F = cube_mesh()
+    V2 = V.copy()
+    V2[7] = [-0.5, -0.5, -0.5]  # pull a corner through the opposite corner
+    with pytest.raises(CageError):
+        make_cage(V2, F)
+
+
+def test_inward_mesh_is_flipped_outward():
+    V, F = cube_mesh()
+    c = make_cage(V, F[:, ::-1])
+    assert c.volume() > 0
+
+
+def test_normalization_keeps_aspect_and_round_trips(l_cage, rng):
+    Vn = l_cage.Vn
+    assert np.isclose(Vn.min(), 0) and np.isclose(Vn.max(), 1)
+    X = rng.normal(size=(10, 2))
+    assert np.allclose(l_cage.norm.from_unit(l_cage.norm.to_unit(X)), X)
+
+
+def test_winding_number_inside_outside_and_boundary(l_cage, cube_cage):
+    assert l_cage.contains(np.array([[0.5, 0.5], [1.5, 0.5], [0.5, 1.5]])).all()
+    assert not l_cage.contains(np.array([[1.5, 1.5], [3, 3]])).any()
+    assert l_cage.contains(np.array([[1.0, 1.5], [2.0, 0.5], [1, 1]])).all()  # on edges / vertex
+    assert cube_cage.contains(np.array([[0.5, 0.5, 0.5], [1, 0.5, 0.5], [1, 1, 1]])).all()
+    assert not cube_cage.contains(np.array([[1.5, 0.5, 0.5]])).any()
+
+
+def test_samples_inside_and_outside(l_cage, cube_cage, rng):
+    for c in (l_cage, cube_cage):
+        X = sample_inside(c, 2000, rng)
+        assert (c.winding_number_unit(X) > 0.5).all()
+        Y = sample_near_outside(c, 500, rng)
+        assert (c.winding_number_unit(Y) < 0.5).all()
+        Z = sample_inside(c, 500, rng, min_boundary_dist=0.05)
+        assert (c.boundary_distance_unit(Z) >= 0.05).all()
+
+
+@pytest.mark.parametrize("name", ["2d/woody_cage.txt", "2d/woody_cage.obj", "2d/gecko_cage.txt"])
+def test_read_real_2d_cages(name):
+    c = read_cage(data_path(name))
+    assert c.dim == 2 and c.volume() > 0
+
+
+def test_txt_and_obj_give_the_same_2d_cage():
+    a = read_cage(data_path("2d/woody_cage.txt"))
+    b = read_cage(data_path("2d/woody_cage.obj"))
+    assert np.allclose(a.V, b.V) and np.array_equal(a.F, b.F)
+
+
+@pytest.mark.parametrize("name", ["horse", "armadillo", "cactus", "botijo", "bishop", "cube", "sphere"])
+def test_read_real_3d_cages_and_meshes_inside(name):
+    c = read_cage(data_path(f"3d/{name}_cage.obj"))
+    assert c.dim == 3 and c.volume() > 0
+    m = read_mesh(data_path(f"3d/{name}_mesh.obj"))
+    assert c.contains(m.V[::50], tol=1e-6).all()
+
+
+def test_off_ply_stl_cages_read_like_obj(tmp_path):
+    import trimesh
+
+    V, F = cube_mesh()
+    for ext in ("off", "ply", "stl"):
+        p = tmp_path / f"c.{ext}"
+        trimesh.Trimesh(V, F, process=False).export(p)
+        c = read_cage(p)
+        assert c.dim == 3 and np.isclose(c.volume(), 1.0)
+
+
+def test_bad_files_raise_clear_errors(tmp_path):
+    with pytest.raises(VBCError, match="no such file"):
+        read_cage(tmp_path / "missing.obj")
+    p = tmp_path / "bad.txt"
+    p.write_text("1 2\nfoo bar\n")
+    with pytest.raises(VBCError):
+        read_cage(p)
+    p = tmp_path / "x.xyz"
+    p.write_text("0 0\n")
+    with pytest.raises(VBCError, match="unknown cage format"):
+        read_cage(p)
+    q = tmp_path / "nan.npy"
+    np.save(q, np.array([[0.0, np.nan]]))
+    with pytest.raises(VBCError, match="NaN"):
+        read_points(q, 2)
+    q3 = tmp_path / "p3.npy"
+    np.save(q3, np.zeros((4, 3)) + 1)
+    with pytest.raises(VBCError, match="non-zero z"):
+        read_points(q3, 2)

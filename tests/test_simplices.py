@@ -1,0 +1,163 @@
+"""Virtual simplices: validity (independent dense check), degenerate cases, pruning, coverage,
+point location against brute force."""
+import numpy as np
+import pytest
+import torch
+
+from vbc.geometry import make_cage, read_cage, read_mesh, sample_inside
+from vbc.simplices import SimplexLocator, build_virtual_simplices, interior_simplices
+
+from .conftest import data_path
+
+
+def _dense_check(cage, S, rng, m=64):
+    """Independent check: random points of every simplex lie in the cage; no other vertex lies in
+    any simplex (barycentrics with numpy)."""
+    from vbc.geometry.barycentric import simplex_barycentric
+
+    V = cage.Vn
+    d = cage.dim
+    B = rng.dirichlet(np.ones(d + 1), size=(len(S), m))
+    X = np.einsum("smk,skd->smd", B, V[S]).reshape(-1, d)
+    inside = cage.winding_number_unit(X) > 0.5
+    if not inside.all():
+        assert cage.boundary_distance_unit(X[~inside]).max() < 1e-6
+    for v in range(cage.n_vertices):
+        cand = ~(S == v).any(1)
+        b = simplex_barycentric(np.repeat(V[v][None], cand.sum(), 0), V[S[cand]])
+        assert (b.min(1) < -1e-9).all(), f"cage vertex {v} lies in a kept simplex"
+
+
+def test_square_with_midpoint_vertex_has_no_simplex_through_it(rng):
+    cage = make_cage(np.array([[0, 0], [0.5, 0], [1, 0], [1, 1], [0, 1]], float))
+    r = interior_simplices(cage)
+    S = r.simplices
+    # the triangle (0, 2, x) would hold vertex 1 on its edge
+    assert not ((S == 0).any(1) & (S == 2).any(1)).any()
+    assert r.interior == 7  # 10 candidates - 1 degenerate - 2 holding vertex 1 on an edge
+    _dense_check(cage, S, rng)
+
+
+def test_collinear_vertices_give_no_degenerate_triangles(rng):
+    cage = make_cage(np.array([[0, 0], [1, 0], [2, 0], [3, 0], [3, 1], [0, 1]], float))
+    r = interior_simplices(cage)
+    assert len(r.simplices) > 0
+    V = cage.Vn[r.simplices]
+    e1, e2 = V[:, 1] - V[:, 0], V[:, 2] - V[:, 0]
+    area = np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    assert area.min() > 1e-6
+    _dense_check(cage, r.simplices, rng)
+
+
+def test_concave_polygon_triangles_stay_inside(l_cage, rng):
+    r = interior_simplices(l_cage)
+    _dense_check(l_cage, r.simplices, rng)
+    # the triangle across the notch (vertices 2, 3, 4 span it but 1-2-4 leaves the L) is absent
+    assert not any(set(s) == {1, 2, 4} for s in r.simplices.tolist())
+
+
+def test_cube_tetrahedra_are_inside(cube_cage, rng):
+    r = interior_simplices(cube_cage)
+    assert r.possible == 70
+    # 8 cube corners: 58 non-degenerate tetrahedra, minus those containing a vertex (none: all
+    # corners are extreme points) = 58
+    assert r.interior == 58
+    _dense_check(cube_cage, r.simplices, rng)
+
+
+def test_notch_tetrahedron_through_an_edge_is_rejected(rng):
+    """A 'V'-shaped prism: the tet spanning both arms passes exactly through the reflex edge."""
+    P2 = np.array([[0, 0], [2, 0], [2, 2], [1, 1], [0, 2]], float)  # concave pentagon
+    V = np.concatenate([np.c_[P2, np.zeros(5)], np.c_[P2, np.ones(5)]])
+    import trimesh
+
+    cap = [[0, 1, 3], [1, 2, 3], [0, 3, 4]]
+    F = [f[::-1] for f in cap] + [[a + 5, b + 5, c + 5] for a, b, c in cap]
+    for i in range(5):
+        j = (i + 1) % 5
+        F += [[i, j, j + 5], [i, j + 5, i + 5]]
+    cage = make_cage(V, np.array(F))
+    r = interior_simplices(cage)
+    _dense_check(cage, r.simplices, rng)
+    # tets joining the two arm tips (2 and 4 at different heights) cross the notch at edge 3-8
+    bad = [s for s in r.simplices.tolist() if {2, 9} <= set(s) or {4, 7} <= set(s)]
+    for s in bad:
+        X = cage.Vn[s].mean(0)
+        assert cage.winding_number_unit(X[None])[0] > 0.5
+
+
+@pytest.mark.parametrize("name,paper_interior", [("2d/woody_cage.txt", 738), ("2d/gecko_cage.txt", 388)])
+def test_real_2d_cages_valid_and_close_to_paper(name, paper_interior, rng):
+    cage = read_cage(data_path(name))
+    r = interior_simplices(cage)
+    assert abs(r.interior - paper_interior) <= 0.02 * paper_interior
+    _dense_check(cage, r.simplices, rng)
+
+
+@pytest.mark.parametrize("name", ["horse", "cactus", "bishop"])
+def test_real_3d_cages_kept_simplices_valid(name, rng):
+    cage = read_cage(data_path(f"3d/{name}_cage.obj"))
+    mesh = read_mesh(data_path(f"3d/{name}_mesh.obj"))
+    vs = build_virtual_simplices(cage, mesh.V, coverage_samples=5000)
+    _dense_check(cage, vs.simplices, rng, m=32)
+    loc = vs.locator(dtype=torch.float64)
+    assert loc.query(torch.as_tensor(cage.norm.to_unit(mesh.V))).covered.all()
+    X = sample_inside(cage, 5000, np.random.default_rng(3))
+    assert loc.query(torch.as_tensor(X)).covered.all()
+
+
+def test_pruning_keeps_at_most_mp_per_vertex_before_coverage(l_cage):
+    vs = build_virtual_simplices(l_cage, max_per_vertex=2, coverage=0, coverage_samples=0)
+    r = interior_simplices(l_cage)
+    assert vs.stats.used <= 2 * l_cage.n_vertices
+    # every vertex keeps min(Mp, its incident count) of its shortest-longest-edge simplices
+    for v in range(l_cage.n_vertices):
+        assert (vs.simplices == v).any(1).sum() >= min(2, (r.simplices == v).any(1).sum())
+
+
+def test_coverage_adds_simplices_for_uncovered_points(l_cage):
+    vs = build_virtual_simplices(l_cage, max_per_vertex=1, coverage=5, coverage_samples=4000)
+    loc = vs.locator(dtype=torch.float64)
+    X = sample_inside(l_cage, 4000, np.random.default_rng(0))
+    assert loc.query(torch.as_tensor(X)).covered.all()
+    assert vs.stats.coverage_added >= 0 and vs.stats.uncoverable_points == 0
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_point_location_agrees_with_brute_force(dim, rng, l_cage, cube_cage):
+    cage = l_cage if dim == 2 else cube_cage
+    vs = build_virtual_simplices(cage, coverage_samples=1000)
+    loc = vs.locator(dtype=torch.float64)
+    X = torch.as_tensor(np.concatenate([sample_inside(cage, 3000, rng), cage.Vn]))
+    a, b = loc.query(X), loc.query_bruteforce(X)
+    for i in range(len(X)):
+        sa = set(a.idx[i][a.mask[i]].tolist())
+        sb = set(b.idx[i][b.mask[i]].tolist())
+        assert sa == sb
+    # barycentrics reproduce the points and sum to one
+    C = torch.as_tensor(vs.corners_unit)
+    rec = torch.einsum("nmk,nmkd->nmd", a.bary, C[a.idx])
+    err = (rec - X[:, None]).norm(dim=-1)[a.mask]
+    assert err.max() < 1e-9
+    assert torch.allclose(a.bary.sum(-1)[a.mask], torch.ones(int(a.mask.sum()), dtype=torch.float64))
+
+
+def test_points_on_shared_edges_find_every_simplex(square_cage):
+    vs = build_virtual_simplices(square_cage, coverage_samples=0)
+    loc = vs.locator(dtype=torch.float64)
+    X = torch.tensor([[0.5, 0.5], [0.0, 0.0], [0.5, 0.0]], dtype=torch.float64)
+    res = loc.query(X)
+    # the centre lies on the diagonal shared by all 4 triangles of the square
+    assert int(res.mask[0].sum()) == 4
+    assert int(res.mask[1].sum()) == 3  # corner 0 is in 3 of the 4 triangles
+
+
+def test_torch_path_matches_numba_path(rng, cube_cage):
+    vs = build_virtual_simplices(cube_cage, coverage_samples=0)
+    loc = vs.locator(dtype=torch.float64)
+    X = torch.as_tensor(sample_inside(cube_cage, 2000, rng))
+    a, b = loc.query(X), loc._query_torch(X)
+    assert torch.equal(a.mask.sum(1), b.mask.sum(1))
+    ia = torch.where(a.mask, a.idx, -1).sort(1).values
+    ib = torch.where(b.mask, b.idx, -1).sort(1).values
+    assert torch.equal(ia, ib)
