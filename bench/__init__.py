@@ -1,0 +1,1 @@
+"""Benchmarks (`make bench`): each module writes its table to bench/<name>.md and .json."""

@@ -1,0 +1,30 @@
+"""Run every benchmark module in turn (`make bench`); `--only NAME` runs one."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+MODULES = ["bench_simplices", "bench_model", "bench_baselines", "bench_deform"]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--only", nargs="*", default=None)
+    ap.add_argument("--quick", action="store_true", help="smaller runs (smoke test)")
+    a = ap.parse_args(argv)
+    for name in a.only or MODULES:
+        try:
+            mod = importlib.import_module(f"bench.{name}")
+        except ModuleNotFoundError as e:
+            if e.name == f"bench.{name}":
+                print(f"(skipping {name}: not present)")
+                continue
+            raise
+        print(f"\n=== {name} ===", flush=True)
+        mod.main(quick=a.quick)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
