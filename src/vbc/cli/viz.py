@@ -1,0 +1,225 @@
+"""``vbc plot coords|deformed|simplices`` (PNG figures) and ``vbc view`` (interactive web viewer)."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import Timer, add_output_flags, emit_json, parse_int_list, spinner
+
+METHODS_HELP = "classical coordinates, comma-separated: mvc, harmonic, lbc"
+
+
+def _add_coord_args(p, mesh_positional: bool = False) -> None:
+    if mesh_positional:
+        p.add_argument("inputs", nargs="+", metavar="[MODEL ...] MESH",
+                       help="trained VBC model files, then the interior mesh (or give --mesh)")
+        p.add_argument("--mesh", help="interior mesh (then every positional argument is a model)")
+    else:
+        p.add_argument("models", nargs="*", metavar="MODEL", help="trained VBC model files")
+    p.add_argument("--coords", action="append", metavar="M[,M...]", help=METHODS_HELP)
+    p.add_argument("--cage", help="the cage (needed without MODEL; 2D .txt/.obj, 3D .obj/.off/.ply/.stl)")
+
+
+def _size(s):
+    from ..errors import VBCError
+
+    if s is None:
+        return None
+    try:
+        w, h = (int(x) for x in s.lower().split("x"))
+    except ValueError:
+        raise VBCError(f"--size {s}: expected WIDTHxHEIGHT in pixels, e.g. 1200x600")
+    return w, h
+
+
+def _view(s):
+    from ..errors import VBCError
+
+    try:
+        a, e = (float(x) for x in s.split(","))
+    except ValueError:
+        raise VBCError(f"--view {s}: expected AZIMUTH,ELEVATION in degrees, e.g. -35,20")
+    return a, e
+
+
+def _png(path: str) -> str:
+    from ..errors import VBCError
+
+    if Path(path).suffix.lower() != ".png":
+        raise VBCError(f"-o {path}: the figure is a PNG; give a .png path")
+    return path
+
+
+def register(sub) -> None:
+    p = sub.add_parser("plot", help="figures (PNG): coordinate heat maps, deformations, simplices",
+                       description="Draw figures as PNG files, headless.")
+    ps = p.add_subparsers(dest="plot_command", metavar="FIGURE")
+
+    c = ps.add_parser("coords", help="coordinate functions of chosen cage vertices (paper Fig. 7, 11, 16)",
+                      description="Heat maps of the coordinate functions of chosen cage vertices: one row "
+                                  "per vertex, one column per method. 2D: over the cage interior with the "
+                                  "cage drawn; 3D: painted on the interior mesh (--mesh required).")
+    _add_coord_args(c)
+    c.add_argument("--mesh", help="interior mesh (2D: drawn over the maps; 3D: painted)")
+    c.add_argument("--vertices", required=True, metavar="I,J,...", help="cage vertex indices, e.g. 0,5,9")
+    c.add_argument("--resolution", type=int, default=200, help="2D heat-map pixels along the long side")
+    c.add_argument("--size", metavar="WxH", help="image size in pixels (default 300 px per panel + 80)")
+    c.add_argument("--view", default="-35,20", metavar="AZ,EL", help="3D camera azimuth,elevation (y up)")
+    c.add_argument("--max-faces", type=int, default=20000, help="3D: decimate bigger meshes for drawing")
+    c.add_argument("-o", "--output", required=True, metavar="OUT.png")
+    add_output_flags(c)
+    c.set_defaults(func=run_coords)
+
+    d = ps.add_parser("deformed", help="rest mesh beside the mesh deformed by each method",
+                      description="The rest mesh and cage beside the mesh deformed by each method for a "
+                                  "deformed cage (mesh' = W @ cage').")
+    _add_coord_args(d)
+    d.add_argument("--mesh", required=True, help="interior mesh at rest")
+    d.add_argument("--deformed", required=True, metavar="CAGE2",
+                   help="deformed cage (same vertex count and order as the rest cage)")
+    d.add_argument("--size", metavar="WxH", help="image size in pixels (default 300 px per panel)")
+    d.add_argument("--view", default="-35,20", metavar="AZ,EL", help="3D camera azimuth,elevation (y up)")
+    d.add_argument("--max-faces", type=int, default=20000, help="3D: decimate bigger meshes for drawing")
+    d.add_argument("-o", "--output", required=True, metavar="OUT.png")
+    add_output_flags(d)
+    d.set_defaults(func=run_deformed)
+
+    s = ps.add_parser("simplices", help="the cage and its virtual simplices",
+                      description="The cage with its kept virtual simplices (all, or those at --vertex).")
+    s.add_argument("cage")
+    s.add_argument("--mesh", help="interior mesh whose vertices must be covered")
+    s.add_argument("--vertex", type=int, help="only the simplices incident to this cage vertex")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("-o", "--output", required=True, metavar="OUT.png")
+    add_output_flags(s)
+    s.set_defaults(func=run_simplices)
+    p.set_defaults(func=lambda a: (p.print_help(sys.stderr), 2)[1])
+
+    v = sub.add_parser("view", help="interactive viewer: drag cage vertices, the mesh deforms live",
+                       description="Serve a local web page showing the cage and the bound mesh. Drag cage "
+                                   "vertices to deform the mesh live, switch the method, colour the mesh "
+                                   "by a vertex's coordinate (click a vertex). Ctrl-C stops the server.")
+    _add_coord_args(v, mesh_positional=True)
+    v.add_argument("--deformed", metavar="CAGE2", help="a deformed cage the page can jump to")
+    v.add_argument("--host", default="127.0.0.1",
+                   help="interface to listen on (default 127.0.0.1, this machine only)")
+    v.add_argument("--port", type=int, default=8765, help="port (default 8765; 0 = any free port)")
+    v.add_argument("--open", action="store_true", help="open the page in the default browser")
+    add_output_flags(v, json_flag=False)
+    v.set_defaults(func=run_view)
+
+
+def _methods(args, models):
+    from ..viz.methods import parse_method_names, resolve_methods
+
+    names = parse_method_names(args.coords)
+    if not models and not names:
+        names = ["mvc"] if args.cage else []
+    return resolve_methods(models, names, cage_path=args.cage)
+
+
+def _read_mesh(path, cage):
+    from ..errors import MeshError
+    from ..geometry.io import read_mesh
+
+    mesh = read_mesh(path)
+    if mesh.V.shape[1] != cage.dim:
+        raise MeshError(f"{path}: the mesh is {mesh.V.shape[1]}D but the cage is {cage.dim}D; "
+                        "pass the interior mesh of this cage")
+    return mesh
+
+
+def _report(args, out: dict, t) -> None:
+    out["seconds"] = t.seconds
+    if args.json:
+        emit_json(out)
+    elif not args.quiet:
+        print(f"wrote {out['output']}  ({out['size'][0]}x{out['size'][1]} px, {t.seconds:.1f} s)")
+
+
+def run_coords(args) -> int:
+    from ..viz.plot import plot_coords
+
+    out_path = _png(args.output)
+    cage, methods = _methods(args, args.models)
+    mesh = _read_mesh(args.mesh, cage) if args.mesh else None
+    with Timer() as t, spinner("plot coords", args.quiet or args.json):
+        out = plot_coords(methods, parse_int_list(args.vertices), out_path, mesh=mesh,
+                          size=_size(args.size), resolution=args.resolution, view=_view(args.view),
+                          max_faces=args.max_faces)
+    out["output"] = out_path
+    _report(args, out, t)
+    return 0
+
+
+def run_deformed(args) -> int:
+    from ..geometry.io import read_cage
+    from ..viz.plot import plot_deformed
+
+    out_path = _png(args.output)
+    cage, methods = _methods(args, args.models)
+    mesh = _read_mesh(args.mesh, cage)
+    target = read_cage(args.deformed, dim=cage.dim)
+    with Timer() as t, spinner("plot deformed", args.quiet or args.json):
+        out = plot_deformed(methods, mesh, target.V, out_path, size=_size(args.size),
+                            view=_view(args.view), max_faces=args.max_faces)
+    out["output"] = out_path
+    _report(args, out, t)
+    return 0
+
+
+def run_simplices(args) -> int:
+    from ..errors import VBCError
+    from ..geometry.io import read_cage, read_mesh
+    from ..simplices.virtual import build_virtual_simplices
+    from ..viz.simplices import plot_simplices
+
+    out_path = _png(args.output)
+    cage = read_cage(args.cage)
+    mesh_v = read_mesh(args.mesh).V if args.mesh else None
+    if args.vertex is not None and not 0 <= args.vertex < cage.n_vertices:
+        raise VBCError(f"--vertex {args.vertex}: out of range; the cage has {cage.n_vertices} vertices")
+    with Timer() as t, spinner("virtual simplices", args.quiet or args.json):
+        vs = build_virtual_simplices(cage, mesh_v, seed=args.seed)
+        plot_simplices(vs, out_path, vertex=args.vertex)
+    out = {"output": out_path, "simplices": int(len(vs.simplices)), "seconds": t.seconds}
+    if args.json:
+        emit_json(out)
+    elif not args.quiet:
+        print(f"wrote {out_path}  ({len(vs.simplices)} simplices, {t.seconds:.1f} s)")
+    return 0
+
+
+def run_view(args) -> int:
+    from ..errors import VBCError
+    from ..geometry.io import read_cage
+    from ..viz.viewer import LOOPBACK_NAMES, ViewerServer, build_scene
+
+    if args.mesh:
+        models, mesh_path = list(args.inputs), args.mesh
+    else:
+        *models, mesh_path = args.inputs
+    if not 0 <= args.port <= 65535:
+        raise VBCError(f"--port {args.port}: must be 0..65535")
+    cage, methods = _methods(args, models)
+    mesh = _read_mesh(mesh_path, cage)
+    target = read_cage(args.deformed, dim=cage.dim).V if args.deformed else None
+    with spinner("binding mesh", args.quiet):
+        scene = build_scene(methods, mesh, cage_target=target)
+    srv = ViewerServer(scene, host=args.host, port=args.port)
+    if args.host.lower() not in LOOPBACK_NAMES:
+        print(f"vbc view: warning: listening on {args.host}, reachable from other machines",
+              file=sys.stderr)
+    print(f"vbc view: serving {srv.url}  (methods: {', '.join(scene.weights)}; Ctrl-C to stop)",
+          flush=True)
+    if args.open:
+        import webbrowser
+
+        webbrowser.open(srv.url)
+    try:
+        srv.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    if not args.quiet:
+        print("vbc view: stopped", file=sys.stderr)
+    return 0

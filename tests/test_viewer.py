@@ -1,0 +1,269 @@
+"""The interactive viewer: scene, HTTP server, ``vbc view`` process, and an end-to-end drag in Chromium."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from .viz_doubles import PolygonMVC, TetBarycentric, tet_cage, tet_inner_mesh
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "src" / "vbc" / "data"
+SCREENSHOT_DIR = os.environ.get("VBC_SCREENSHOT_DIR")  # optional: also keep the e2e screenshot here
+
+
+def _gingerbread():
+    from vbc.geometry import read_cage, read_mesh
+
+    cage = read_cage(DATA / "2d" / "gingerbread_cage.txt")
+    return cage, read_mesh(DATA / "2d" / "gingerbread_mesh.obj")
+
+
+@pytest.fixture
+def scene2d():
+    from vbc.viz.viewer import build_scene
+
+    cage, mesh = _gingerbread()
+    return build_scene([PolygonMVC(cage)], mesh)
+
+
+@pytest.fixture
+def server2d(scene2d):
+    from vbc.viz.viewer import ViewerServer
+
+    srv = ViewerServer(scene2d, port=0).start()
+    yield srv
+    srv.stop()
+
+
+def _get(url, host=None, timeout=5.0):
+    req = urllib.request.Request(url, headers={"Host": host} if host else {})
+    with urllib.request.urlopen(req, timeout=timeout) as r:
+        return r.status, r.headers.get("Content-Type"), r.read()
+
+
+def _post(url, obj, timeout=5.0):
+    req = urllib.request.Request(url, data=json.dumps(obj).encode(), method="POST",
+                                 headers={"Content-Type": "application/json"})
+    with urllib.request.urlopen(req, timeout=timeout) as r:
+        return json.loads(r.read())
+
+
+def test_scene_weights_are_csr_exact_and_reproduce_the_mesh(scene2d):
+    """W sent to the page rebuilds the dense W exactly, and W @ cage = mesh (linear precision)."""
+    import scipy.sparse as sp
+
+    obj = json.loads(scene2d.to_json())
+    m = obj["methods"][0]
+    W = sp.csr_matrix((m["data"], m["indices"], m["indptr"]), shape=(m["n"], m["K"])).toarray()
+    np.testing.assert_array_equal(W, scene2d.weights[m["name"]])
+    np.testing.assert_allclose(W @ np.array(obj["cage"]["V"]), np.array(obj["mesh"]["V"]), atol=1e-9)
+    assert obj["dim"] == 2 and len(obj["cage"]["E"]) == 20
+
+
+def test_server_serves_page_static_and_api_on_localhost_and_stops(server2d, scene2d):
+    assert server2d.url.startswith("http://127.0.0.1:")
+    st, ct, body = _get(server2d.url)
+    assert st == 200 and ct.startswith("text/html") and b"viewer.js" in body
+    for name in ("viewer.js", "vbc-three.min.js", "LICENSE-three.js.txt"):
+        st, _, body = _get(server2d.url + "static/" + name)
+        assert st == 200 and len(body) > 100
+    _, ct, body = _get(server2d.url + "api/scene")
+    assert ct == "application/json" and json.loads(body)["mesh"]["F"]
+    # the deform endpoint is W @ cage'
+    rng = np.random.default_rng(0)
+    V2 = scene2d.cage.V + rng.normal(scale=5.0, size=scene2d.cage.V.shape)
+    name = next(iter(scene2d.weights))
+    got = np.array(_post(server2d.url + "api/deform", {"method": name, "cage": V2.tolist()})["V"])
+    np.testing.assert_allclose(got, scene2d.weights[name] @ V2, rtol=0, atol=1e-12)
+    with pytest.raises(urllib.error.HTTPError) as e:
+        _post(server2d.url + "api/deform", {"method": name, "cage": V2[:3].tolist()})
+    assert e.value.code == 400
+    with pytest.raises(urllib.error.HTTPError) as e:
+        _get(server2d.url + "static/../viewer.py")
+    assert e.value.code == 404
+    with pytest.raises(urllib.error.HTTPError) as e:  # DNS-rebinding guard
+        _get(server2d.url + "api/scene", host="evil.example:80")
+    assert e.value.code == 403
+    url = server2d.url
+    server2d.stop()
+    with pytest.raises(OSError):
+        _get(url, timeout=1.0)
+    server2d.stop = lambda: None  # fixture teardown: already stopped
+
+
+def test_scene_3d_deform_is_the_affine_map_of_a_tetrahedron_cage():
+    """Barycentric coordinates of a tetrahedron: W @ cage' equals the affine map cage -> cage'."""
+    from vbc.viz.viewer import build_scene
+
+    cage, mesh = tet_cage(), tet_inner_mesh()
+    sc = build_scene([TetBarycentric(cage)], mesh, cage_target=cage.V * 2.0 + 1.0)
+    np.testing.assert_allclose(sc.deform("tet-double", sc.cage_target), mesh.V * 2.0 + 1.0, atol=1e-12)
+
+
+def test_view_command_prints_address_serves_and_stops_on_ctrl_c(tmp_path):
+    """``vbc view`` in a subprocess: prints the 127.0.0.1 address, serves, exits 0 on SIGINT."""
+    code = ("import sys; sys.path.insert(0, %r)\n"
+            "from tests.viz_doubles import double_factory\n"
+            "import vbc.viz.methods as M; M.FACTORIES['mvc'] = double_factory\n"
+            "from vbc.cli import main; sys.exit(main(sys.argv[1:]))\n") % str(ROOT)
+    cmd = [sys.executable, "-c", code, "view", "--quiet", "--coords", "mvc", "--cage",
+           str(DATA / "2d" / "gingerbread_cage.txt"), str(DATA / "2d" / "gingerbread_mesh.obj"),
+           "--port", "0"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        line = p.stdout.readline()
+        assert "http://127.0.0.1:" in line, line + p.stderr.read() if p.poll() is not None else line
+        url = line.split("serving ")[1].split()[0]
+        st, _, body = _get(url + "api/health")
+        assert st == 200 and json.loads(body)["ok"]
+        p.send_signal(signal.SIGINT)
+        assert p.wait(timeout=10) == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+def test_view_command_rejects_a_mesh_outside_the_cage(tmp_path):
+    from vbc.cli import main
+
+    import vbc.viz.methods as M
+
+    from .viz_doubles import double_factory
+
+    bad = tmp_path / "far.obj"
+    bad.write_text("v 1000 1000 0\nv 1001 1000 0\nv 1000 1001 0\nf 1 2 3\n")
+    old = dict(M.FACTORIES)
+    M.FACTORIES["mvc"] = double_factory
+    try:
+        rc = main(["view", "--coords", "mvc", "--cage", str(DATA / "2d" / "gingerbread_cage.txt"),
+                   str(bad), "--port", "0"])
+    finally:
+        M.FACTORIES.clear()
+        M.FACTORIES.update(old)
+    assert rc == 2
+
+
+# ---------------------------------------------------------------- end to end in headless Chromium
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+CHROMEDRIVER = shutil.which("chromedriver")
+
+
+def _selenium():
+    try:
+        import selenium  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+needs_chromium = pytest.mark.skipif(
+    not (CHROMIUM and CHROMEDRIVER and _selenium()),
+    reason="end-to-end viewer test needs Debian's chromium + chromium-driver and selenium")
+
+
+@pytest.fixture
+def browser(tmp_path):
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                 "--disable-dev-shm-usage", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                 "--window-size=900,700", f"--user-data-dir={tmp_path / 'chromium-profile'}"):
+        opts.add_argument(flag)
+    drv = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    drv.set_page_load_timeout(20)
+    drv.set_script_timeout(20)
+    try:
+        yield drv
+    finally:
+        drv.quit()
+
+
+def _wait(drv, js, timeout=20.0):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        v = drv.execute_script(js)
+        if v:
+            return v
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {js!r}; page error: "
+                         f"{drv.execute_script('return window.vbcViewer && window.vbcViewer.error')}")
+
+
+@needs_chromium
+def test_e2e_drag_a_cage_vertex_in_chromium_deforms_the_mesh_as_W_predicts(server2d, scene2d, browser,
+                                                                         tmp_path):
+    """Load the page, drag cage vertex 5 with the mouse, check mesh' = W @ cage' and save a screenshot."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.actions.action_builder import ActionBuilder
+
+    drv = browser
+    drv.get(server2d.url)
+    _wait(drv, "return window.vbcViewer && (window.vbcViewer.ready || window.vbcViewer.error)")
+    assert drv.execute_script("return window.vbcViewer.error") is None
+    assert drv.execute_script("return window.vbcViewer.webgl") is True
+    rest_cage = np.array(drv.execute_script("return window.vbcViewer.cagePositions()"))
+    np.testing.assert_array_equal(rest_cage, scene2d.cage.V)
+    rest_mesh = np.array(drv.execute_script("return window.vbcViewer.meshPositions()"))
+    name = drv.execute_script("return window.vbcViewer.method()")
+    W = scene2d.weights[name]
+    np.testing.assert_allclose(rest_mesh, W @ scene2d.cage.V, rtol=0, atol=1e-9)
+
+    k = 5
+    x, y = drv.execute_script(f"return window.vbcViewer.handleScreen({k})")
+    n0 = drv.execute_script("return window.vbcViewer.deformCount")
+    ab = ActionBuilder(drv)
+    ab.pointer_action.move_to_location(int(round(x)), int(round(y)))
+    ab.pointer_action.pointer_down()
+    for t in (0.25, 0.5, 0.75, 1.0):
+        ab.pointer_action.move_to_location(int(round(x + 70 * t)), int(round(y - 50 * t)))
+    ab.pointer_action.pointer_up()
+    ab.perform()
+    ActionChains(drv).pause(0.2).perform()
+    assert drv.execute_script("return window.vbcViewer.deformCount") > n0
+
+    cage2 = np.array(drv.execute_script("return window.vbcViewer.cagePositions()"))
+    moved = np.flatnonzero(np.abs(cage2 - scene2d.cage.V).max(1) > 0)
+    assert moved.tolist() == [k], moved
+    d = cage2[k] - scene2d.cage.V[k]
+    assert d[0] > 5 and d[1] > 5  # right and up on screen = +x, +y in the 2D view
+    mesh2 = np.array(drv.execute_script("return window.vbcViewer.meshPositions()"))
+    expected = W @ cage2
+    np.testing.assert_allclose(mesh2, expected, rtol=0, atol=1e-9 * np.ptp(scene2d.cage.V))
+    assert np.abs(mesh2 - rest_mesh).max() > 1.0  # the mesh really moved
+    server_V = np.array(_post(server2d.url + "api/deform", {"method": name, "cage": cage2.tolist()})["V"])
+    np.testing.assert_allclose(mesh2, server_V, rtol=0, atol=1e-9 * np.ptp(scene2d.cage.V))
+
+    # a click on a vertex colours the mesh by its coordinate
+    x, y = drv.execute_script("return window.vbcViewer.handleScreen(0)")
+    ab = ActionBuilder(drv)
+    ab.pointer_action.move_to_location(int(round(x)), int(round(y)))
+    ab.pointer_action.click()
+    ab.perform()
+    _wait(drv, "return window.vbcViewer.colorVertex() === 0")
+    cols = np.array(drv.execute_script("return window.vbcViewer.meshColors()")).reshape(-1, 3)
+    hot = np.argmax(W[:, 0])
+    assert cols[hot, 0] > cols[hot, 2] + 0.3  # red where W_0 is largest
+
+    _wait(drv, "return window.vbcViewer.renderCount > 0")
+    shot = tmp_path / "viewer.png"
+    assert drv.save_screenshot(str(shot))
+    png = shot.read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+    if SCREENSHOT_DIR:
+        shutil.copy(shot, Path(SCREENSHOT_DIR) / "viewer_e2e.png")
