@@ -1,0 +1,101 @@
+"""Interpolation: carry per-cage-vertex values (colors or any attribute) into the cage.
+
+``f(x) = sum_i W_i(x) f_i`` for values ``f_i`` (K x c) at the cage vertices (paper Fig. 4, 7).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import VBCError
+
+
+def check_values(values, K: int, what: str = "values") -> np.ndarray:
+    """Validate per-cage-vertex values: (K,) or (K, c) finite -> (K, c) float64."""
+    F = np.asarray(values, dtype=np.float64)
+    if F.ndim == 1:
+        F = F[:, None]
+    if F.ndim != 2 or F.shape[0] != K:
+        raise VBCError(f"{what} have shape {F.shape} but the cage has {K} vertices; "
+                       f"give one row per cage vertex ({K} x c)")
+    if not np.isfinite(F).all():
+        raise VBCError(f"{what} contain NaN or infinite values; remove them")
+    return F
+
+
+def interpolate(W, values) -> np.ndarray:
+    """Interpolated values ``W @ values``.
+
+    Parameters
+    ----------
+    W : (n, K) numpy array or scipy sparse matrix
+        Coordinates of n points (e.g. ``Binding.W`` or ``coords(X)``).
+    values : (K,) or (K, c) array
+        One row of values per cage vertex.
+
+    Returns
+    -------
+    (n, c) float64 numpy array
+    """
+    F = check_values(values, W.shape[1])
+    return np.asarray(W @ F)
+
+
+def read_values(path, K: int) -> np.ndarray:
+    """Read per-cage-vertex values (K, c) from ``.npy`` or a whitespace/comma text file."""
+    from ..geometry.io import _need_file
+
+    p = _need_file(path)
+    try:
+        if p.suffix.lower() == ".npy":
+            F = np.load(p, allow_pickle=False)
+        else:
+            txt = p.read_text()
+            F = np.loadtxt(txt.replace(",", " ").splitlines(), ndmin=2, comments="#")
+    except (ValueError, OSError) as e:
+        raise VBCError(f"{p}: cannot read values ({e}); use a (K, c) .npy file or one text line per cage vertex")
+    return check_values(F, K, what=p.name)
+
+
+def random_colors(K: int, seed: int = 0) -> np.ndarray:
+    """K distinct, saturated RGB colors in [0, 1] (golden-ratio hues), shuffled with ``seed``."""
+    import colorsys
+
+    rng = np.random.default_rng(seed)
+    h = (np.arange(K) * 0.618033988749895 + rng.random()) % 1.0
+    rng.shuffle(h)
+    return np.array([colorsys.hsv_to_rgb(x, 0.85, 0.95) for x in h])
+
+
+def values_to_colors(F: np.ndarray, cmap: str = "viridis", vrange=None) -> np.ndarray:
+    """Map interpolated values (n, c) to RGB(A) colors in [0, 1].
+
+    c = 3 or 4: taken as colors (divided by 255 if they exceed 1); c = 1: a matplotlib colormap
+    over ``vrange`` (default: the data range). Other c: error.
+    """
+    F = np.asarray(F, dtype=np.float64)
+    if F.ndim == 1:
+        F = F[:, None]
+    c = F.shape[1]
+    if c in (3, 4):
+        return np.clip(F / 255.0 if F.max(initial=0) > 1.0 + 1e-9 else F, 0, 1)
+    if c == 1:
+        from matplotlib import colormaps
+
+        lo, hi = vrange if vrange is not None else (float(F.min()), float(F.max()))
+        t = (F[:, 0] - lo) / (hi - lo) if hi > lo else np.zeros(len(F))
+        return colormaps[cmap](np.clip(t, 0, 1))[:, :3]
+    raise VBCError(f"values have {c} channels; a mesh carries colors (3 or 4 channels) or one scalar "
+                   "mapped to a colormap; write other attributes to a .npy output instead")
+
+
+def write_values(path, V, F_mesh, values: np.ndarray, cmap: str = "viridis", vrange=None) -> None:
+    """Write interpolated values: a mesh file (vertex colors) or ``.npy`` (the raw (n, c) values)."""
+    from ..geometry.io import save_npy, write_mesh
+
+    path = Path(path)
+    if path.suffix.lower() == ".npy":
+        save_npy(path, np.asarray(values))
+        return
+    write_mesh(path, V, F_mesh, colors=values_to_colors(values, cmap, vrange))

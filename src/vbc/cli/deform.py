@@ -1,0 +1,353 @@
+"""``vbc bind | deform | interpolate | animate``: use any coordinate method on an interior mesh.
+
+The coordinates come from a VBC model file, a binding file (``vbc bind``), or a classical method
+(``--coords mvc|harmonic|lbc --cage CAGE``); :func:`resolve_coordinates` picks one.
+"""
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import VBCError
+from .common import Timer, add_output_flags, emit_json, progress
+
+# --coords name -> (module, class); each class is constructed as Class(cage)
+COORDINATE_METHODS = {
+    "mvc": ("vbc.baselines", "MeanValueCoordinates"),
+    "harmonic": ("vbc.baselines", "HarmonicCoordinates"),
+    "lbc": ("vbc.baselines", "LocalBarycentricCoordinates"),
+}
+
+
+# --------------------------------------------------------------------------- resolving inputs
+def resolve_coordinates(model_or_binding=None, coords_name=None, cage_path=None):
+    """Pick the coordinate method from the command line.
+
+    Parameters
+    ----------
+    model_or_binding : path, optional
+        A binding file (``.npz`` written by ``vbc bind``) or a VBC model file.
+    coords_name : str, optional
+        A classical method (a key of :data:`COORDINATE_METHODS`), used with ``cage_path``.
+    cage_path : path, optional
+        The rest cage for ``coords_name``.
+
+    Returns
+    -------
+    vbc.applications.Binding or vbc.coordinates.CoordinateFunction
+        A binding (coordinates already evaluated at a mesh's vertices) or a coordinate function.
+    """
+    from ..applications.binding import Binding, is_binding_file
+
+    if coords_name is not None:
+        if model_or_binding is not None:
+            raise VBCError("give either a MODEL/BINDING file or --coords with --cage, not both")
+        if cage_path is None:
+            raise VBCError(f"--coords {coords_name} needs the rest cage: add --cage CAGE")
+        if coords_name not in COORDINATE_METHODS:
+            raise VBCError(f"--coords {coords_name}: unknown method; use one of {', '.join(COORDINATE_METHODS)}")
+        mod_name, cls_name = COORDINATE_METHODS[coords_name]
+        try:
+            cls = getattr(importlib.import_module(mod_name), cls_name)
+        except (ImportError, AttributeError):
+            raise VBCError(f"--coords {coords_name} is not available in this build of vbc "
+                           f"({mod_name}.{cls_name} missing); use another method or a VBC model")
+        from ..geometry.io import read_cage
+
+        return cls(read_cage(cage_path))
+    if model_or_binding is None:
+        raise VBCError("no coordinates given: pass a MODEL or BINDING file, or --coords METHOD --cage CAGE")
+    if cage_path is not None:
+        raise VBCError("--cage goes with --coords; a model or binding file already carries its cage")
+    p = Path(model_or_binding)
+    if not p.exists():
+        raise VBCError(f"{p}: no such file; check the path")
+    if is_binding_file(p):
+        return Binding.load(p)
+    if p.suffix.lower() == ".npz":
+        return Binding.load(p)  # raises a clear ModelFileError for a foreign/corrupt .npz
+    try:
+        from ..field.model import load_model
+    except ImportError:
+        raise VBCError(f"{p}: VBC models are not available in this build; use --coords METHOD --cage CAGE")
+    return load_model(p)
+
+
+def _mesh_for(source, mesh_path):
+    """Read the interior mesh, in the cage's dimension; check it against a binding."""
+    from ..applications.binding import Binding
+    from ..errors import MeshError
+    from ..geometry.io import read_mesh
+
+    mesh = read_mesh(mesh_path)
+    V = mesh.V
+    dim = source.dim if isinstance(source, Binding) else source.cage.dim
+    if dim == 3 and V.shape[1] == 2:
+        V = np.concatenate([V, np.zeros((len(V), 1))], axis=1)
+    if V.shape[1] != dim:
+        raise MeshError(f"{mesh_path}: the mesh is {V.shape[1]}D but the cage is {dim}D")
+    if isinstance(source, Binding):
+        if len(V) != source.n_points:
+            raise MeshError(f"{mesh_path}: the mesh has {len(V)} vertices but the binding was made for "
+                            f"{source.n_points}; bind this mesh with 'vbc bind'")
+        ext = float(np.ptp(source.cage_V, axis=0).max())
+        if np.abs(V - source.X).max() > 1e-6 * ext:
+            raise MeshError(f"{mesh_path}: the mesh's vertices differ from the ones bound; bind this "
+                            "mesh with 'vbc bind'")
+    return V, mesh.F
+
+
+def _binding_for(source, V, args, desc="binding"):
+    """A Binding for the mesh vertices V (evaluating the coordinates unless already bound)."""
+    from ..applications.binding import Binding, bind
+
+    if isinstance(source, Binding):
+        return source
+    with progress(len(V), desc, args.quiet or getattr(args, "json", False)) as bar:
+        return bind(source, V, outside=args.outside, progress=bar.update)
+
+
+def _add_source(p, with_binding=True):
+    what = "MODEL or BINDING.npz" if with_binding else "MODEL"
+    p.add_argument("--coords", choices=sorted(COORDINATE_METHODS), default=None,
+                   help=f"a classical method instead of a {what} file (needs --cage)")
+    p.add_argument("--cage", help="rest cage for --coords (2D .txt/.obj, 3D .obj/.off/.ply/.stl)")
+    p.add_argument("--outside", choices=["error", "allow"], default="error",
+                   help="mesh vertices outside the cage: refuse (default) or bind them anyway")
+
+
+def _split_inputs(args, n_after: int, usage: str, at_least: bool = False):
+    """Positional inputs: [MODEL] then n_after more (or >= n_after with at_least)."""
+    ins = list(args.inputs)
+    lead = 0 if args.coords else 1
+    ok = len(ins) >= lead + n_after if at_least else len(ins) == lead + n_after
+    if not ok:
+        raise VBCError(f"expected {usage}; got {len(ins)} file argument(s)")
+    return (None if args.coords else ins[0]), ins[lead:]
+
+
+# --------------------------------------------------------------------------- register
+def register(sub) -> None:
+    p = sub.add_parser("bind", help="bind a mesh to a cage: its vertices' coordinates, stored sparse",
+                       description="Evaluate the coordinates of an interior mesh's vertices once and "
+                                   "save them (sparse) for fast deformation with 'vbc deform'.")
+    p.add_argument("inputs", nargs="+", metavar="FILE", help="[MODEL] MESH")
+    p.add_argument("-o", "--out", required=True, metavar="BINDING.npz")
+    _add_source(p, with_binding=False)
+    add_output_flags(p)
+    p.set_defaults(func=run_bind)
+
+    p = sub.add_parser("deform", help="deform a mesh with a deformed cage",
+                       description="Deform an interior mesh: x' = sum_i W_i(x) v'_i. The deformed cage "
+                                   "must have the rest cage's vertices in the same order.")
+    p.add_argument("inputs", nargs="+", metavar="FILE",
+                   help="[MODEL | BINDING.npz] MESH DEFORMED_CAGE")
+    p.add_argument("-o", "--out", required=True, metavar="OUT.obj", help="deformed mesh (.obj/.off/.ply/.stl)")
+    _add_source(p)
+    add_output_flags(p)
+    p.set_defaults(func=run_deform)
+
+    p = sub.add_parser("interpolate", help="carry per-cage-vertex values (e.g. colors) to a mesh",
+                       description="f(x) = sum_i W_i(x) f_i for values f_i at the cage vertices "
+                                   "(paper Fig. 4). Output: mesh with vertex colors, or .npy values.")
+    p.add_argument("inputs", nargs="+", metavar="FILE", help="[MODEL | BINDING.npz] MESH")
+    p.add_argument("--values", required=True, metavar="VALUES",
+                   help="K x c values (.npy or text, one row per cage vertex; colors in [0,1] or 0-255), "
+                        "or 'random' for distinct random colors")
+    p.add_argument("-o", "--out", required=True, metavar="OUT.ply",
+                   help=".ply/.obj (vertex colors) or .npy (raw n x c values)")
+    p.add_argument("--cmap", default="viridis", help="colormap for scalar values (default viridis)")
+    p.add_argument("--seed", type=int, default=0, help="seed for --values random")
+    _add_source(p)
+    add_output_flags(p)
+    p.set_defaults(func=run_interpolate)
+
+    p = sub.add_parser("animate", help="animate a mesh through keyframed cages (GIF/MP4, OBJ frames)",
+                       description="Inbetween keyframe cages (linear or Catmull-Rom), deform the bound "
+                                   "mesh for every frame and render a GIF/MP4 (headless, CPU).")
+    p.add_argument("inputs", nargs="+", metavar="FILE",
+                   help="[MODEL | BINDING.npz] MESH KEY1 KEY2 [KEY3 ...]")
+    p.add_argument("--frames", type=int, default=48, metavar="N", help="number of frames (default 48)")
+    p.add_argument("--interp", choices=["linear", "catmull-rom"], default="linear",
+                   help="inbetweening (default linear; catmull-rom is smooth through the keys)")
+    p.add_argument("--loop", action="store_true", help="return to the first key at the end")
+    p.add_argument("--from-rest", action="store_true", help="start from the rest cage (prepended as a key)")
+    p.add_argument("-o", "--out", metavar="OUT.gif", help="animation (.gif or .mp4)")
+    p.add_argument("--frames-dir", metavar="DIR", help="also write one OBJ per frame into DIR")
+    p.add_argument("--fps", type=float, default=24.0)
+    p.add_argument("--size", type=int, default=480, help="image size in pixels (default 480)")
+    p.add_argument("--max-faces", type=int, default=6000,
+                   help="3D: decimate bigger meshes to about this many faces for drawing (default 6000)")
+    p.add_argument("--view", type=float, nargs=2, default=(15.0, -60.0), metavar=("ELEV", "AZIM"),
+                   help="3D camera angles in degrees (default 15 -60)")
+    p.add_argument("--no-cage", action="store_true", help="do not draw the cage")
+    p.add_argument("--values", metavar="VALUES", help="color the mesh with interpolated values (see interpolate)")
+    _add_source(p)
+    add_output_flags(p)
+    p.set_defaults(func=run_animate)
+
+
+# --------------------------------------------------------------------------- commands
+def run_bind(args) -> int:
+    model, rest = _split_inputs(args, 1, "[MODEL] MESH (or --coords M --cage C MESH)")
+    from ..applications.binding import Binding
+
+    out = Path(args.out)
+    if out.suffix.lower() != ".npz":
+        raise VBCError(f"{out}: a binding file is .npz; give -o BINDING.npz")
+    source = resolve_coordinates(model, args.coords, args.cage)
+    if isinstance(source, Binding):
+        raise VBCError(f"{model}: is already a binding; 'vbc bind' needs a MODEL or --coords")
+    V, _ = _mesh_for(source, rest[0])
+    with Timer() as t:
+        b = _binding_for(source, V, args)
+    b.meta["mesh"] = Path(rest[0]).name
+    b.save(out)
+    res = {"binding": str(out), "method": b.method, "dim": b.dim, "n_points": b.n_points,
+           "n_cage": b.n_cage, "nnz": int(b.W.nnz), "density": b.density,
+           "reproduction_error": b.meta.get("reproduction_error"), "seconds": t.seconds}
+    if args.json:
+        emit_json(res)
+    elif not args.quiet:
+        print(f"bound {b.n_points} vertices to a {b.n_cage}-vertex cage ({b.method}) in {t.seconds:.2f} s")
+        print(f"  non-zeros {b.W.nnz} ({100 * b.density:.1f}%), reproduction error "
+              f"{res['reproduction_error']:.2e} (relative)")
+        print(f"  wrote {out}")
+    return 0
+
+
+def run_deform(args) -> int:
+    import time
+
+    from ..applications.binding import read_deformed_cage
+    from ..geometry.io import MESH_EXTS, write_mesh
+
+    model, rest = _split_inputs(args, 2, "[MODEL | BINDING.npz] MESH DEFORMED_CAGE "
+                                         "(or --coords M --cage C MESH DEFORMED_CAGE)")
+    out = Path(args.out)
+    if out.suffix.lower() not in MESH_EXTS:
+        raise VBCError(f"{out}: unknown output format {out.suffix!r}; use .obj, .off, .ply or .stl")
+    source = resolve_coordinates(model, args.coords, args.cage)
+    V, F = _mesh_for(source, rest[0])
+    cage = source.cage
+    Vc = read_deformed_cage(rest[1], cage)  # before the (slow) bind: fail fast
+    with Timer() as tb:
+        b = _binding_for(source, V, args)
+    b.deform(Vc)  # warm-up (dense copy for dense W)
+    t0 = time.perf_counter()
+    Vd = b.deform(Vc)
+    deform_ms = (time.perf_counter() - t0) * 1e3
+    write_mesh(out, Vd, F)
+    res = {"out": str(out), "method": b.method, "n_vertices": len(Vd), "n_cage": b.n_cage,
+           "bind_seconds": tb.seconds if b is not source else 0.0, "deform_ms": deform_ms}
+    if args.json:
+        emit_json(res)
+    elif not args.quiet:
+        print(f"deformed {len(Vd)} vertices ({b.method}, {b.n_cage}-vertex cage): "
+              f"bind {res['bind_seconds']:.2f} s, deform {deform_ms:.2f} ms")
+        print(f"  wrote {out}")
+    return 0
+
+
+def _load_values(spec, K, seed):
+    from ..applications.interpolate import random_colors, read_values
+
+    if spec == "random":
+        return random_colors(K, seed)
+    return read_values(spec, K)
+
+
+def run_interpolate(args) -> int:
+    from ..applications.interpolate import values_to_colors, write_values
+    from ..geometry.io import MESH_EXTS
+
+    model, rest = _split_inputs(args, 1, "[MODEL | BINDING.npz] MESH (or --coords M --cage C MESH)")
+    out = Path(args.out)
+    if out.suffix.lower() not in MESH_EXTS + (".npy",):
+        raise VBCError(f"{out}: unknown output format {out.suffix!r}; use .ply, .obj (vertex colors) or .npy")
+    source = resolve_coordinates(model, args.coords, args.cage)
+    V, F = _mesh_for(source, rest[0])
+    K = source.n_cage if hasattr(source, "n_cage") else source.cage.n_vertices
+    vals = _load_values(args.values, K, args.seed)
+    if out.suffix.lower() != ".npy":
+        values_to_colors(vals[:1], args.cmap)  # check the channel count before binding
+    with Timer() as t:
+        b = _binding_for(source, V, args)
+        Fv = b.interpolate(vals)
+    vr = (float(vals.min()), float(vals.max())) if vals.shape[1] == 1 else None
+    write_values(out, V, F, Fv, cmap=args.cmap, vrange=vr)
+    res = {"out": str(out), "method": b.method, "n_vertices": len(V), "channels": int(vals.shape[1]),
+           "min": Fv.min(0), "max": Fv.max(0), "seconds": t.seconds}
+    if args.json:
+        emit_json(res)
+    elif not args.quiet:
+        print(f"interpolated {vals.shape[1]} channel(s) to {len(V)} vertices ({b.method}) in {t.seconds:.2f} s")
+        print(f"  wrote {out}")
+    return 0
+
+
+def run_animate(args) -> int:
+    from ..applications.animate import (FrameRenderer, animate_mesh, check_video_path, inbetween,
+                                        write_frames_dir, write_video)
+    from ..applications.binding import read_deformed_cage
+    from ..applications.interpolate import values_to_colors
+
+    model, rest = _split_inputs(args, 2, "[MODEL | BINDING.npz] MESH KEY1 [KEY2 ...]", at_least=True)
+    if not args.out and not args.frames_dir:
+        raise VBCError("nothing to write: give -o OUT.gif/.mp4 and/or --frames-dir DIR")
+    if args.out:
+        check_video_path(args.out)
+    if args.frames_dir and not Path(args.frames_dir).resolve().parent.exists():
+        raise VBCError(f"{Path(args.frames_dir).parent}: output directory does not exist; create it first")
+    if args.size < 16:
+        raise VBCError(f"--size {args.size}: too small; use at least 16 pixels")
+    source = resolve_coordinates(model, args.coords, args.cage)
+    V, F = _mesh_for(source, rest[0])
+    cage = source.cage
+    keys = [read_deformed_cage(k, cage) for k in rest[1:]]
+    if args.from_rest:
+        keys.insert(0, cage.V.copy())
+    if len(keys) < 2 and not args.loop:
+        raise VBCError("animation needs at least two keyframe cages (or one with --from-rest / --loop)")
+    cages = inbetween(np.stack(keys), args.frames, args.interp, loop=args.loop)
+    quiet = args.quiet or args.json
+    with Timer() as tb:
+        b = _binding_for(source, V, args)
+    with Timer() as td:
+        frames = animate_mesh(b, cages)
+    res = {"method": b.method, "frames": len(frames), "n_vertices": len(V),
+           "bind_seconds": tb.seconds if b is not source else 0.0,
+           "deform_ms_per_frame": td.seconds * 1e3 / len(frames)}
+    if args.frames_dir:
+        with progress(len(frames), "mesh frames", quiet) as bar:
+            write_frames_dir(args.frames_dir, frames, F, progress=bar.update)
+        res["frames_dir"] = str(args.frames_dir)
+    if args.out:
+        colors = (0.78, 0.72, 0.62)
+        if args.values:
+            vals = _load_values(args.values, b.n_cage, 0)
+            vr = (float(vals.min()), float(vals.max())) if vals.shape[1] == 1 else None
+            colors = values_to_colors(b.interpolate(vals), vrange=vr)
+        with Timer() as tr:
+            r = FrameRenderer(F, frames, cage_F=None if args.no_cage else cage.F,
+                              cages=None if args.no_cage else cages, size=args.size,
+                              max_faces=args.max_faces, view=args.view, color=colors)
+            images = []
+            with progress(len(frames), "rendering", quiet) as bar:
+                for i, Vf in enumerate(frames):
+                    images.append(r.render(Vf, None if args.no_cage else cages[i]))
+                    bar.update(1)
+            write_video(args.out, images, fps=args.fps)
+        res["out"] = str(args.out)
+        res["render_seconds"] = tr.seconds
+    if args.json:
+        emit_json(res)
+    elif not args.quiet:
+        print(f"animated {len(frames)} frames of {len(V)} vertices ({b.method}): "
+              f"deform {res['deform_ms_per_frame']:.2f} ms/frame")
+        for k in ("out", "frames_dir"):
+            if k in res:
+                print(f"  wrote {res[k]}")
+    return 0

@@ -1,0 +1,156 @@
+"""Animation: inbetweening, decimation, headless rendering, GIF/MP4 and frame folders."""
+import numpy as np
+import pytest
+
+from vbc.applications import (FrameRenderer, animate_mesh, bind, inbetween, write_frames_dir,
+                              write_video)
+from vbc.applications.animate import cluster_decimation, cluster_means
+from vbc.demo import bundled
+from vbc.errors import VBCError
+from vbc.geometry import make_cage, read_cage, read_mesh
+
+from .conftest import cube_mesh
+from .deform_helpers import MeanValue2D, PiecewiseLinearCoords
+
+
+@pytest.fixture
+def keys(rng):
+    return rng.standard_normal((4, 6, 2))
+
+
+@pytest.mark.parametrize("method", ["linear", "catmull-rom"])
+def test_inbetween_passes_through_keys(keys, method):
+    C = inbetween(keys, 3 * 3 + 1, method)  # keys land on frames 0, 3, 6, 9
+    assert C.shape == (10, 6, 2)
+    assert np.allclose(C[::3], keys, atol=1e-12)
+
+
+def test_linear_inbetween_is_piecewise_linear(keys):
+    C = inbetween(keys, 7, "linear")
+    assert np.allclose(C[1], (keys[0] + keys[1]) / 2)
+
+
+def test_catmull_rom_of_two_keys_is_linear(keys):
+    assert np.allclose(inbetween(keys[:2], 9, "catmull-rom"), inbetween(keys[:2], 9, "linear"))
+
+
+def test_catmull_rom_is_c1_at_keys(keys):
+    def second_diff(C):
+        return np.abs(C[2:] - 2 * C[1:-1] + C[:-2]).max(axis=(1, 2))  # at frames 1..T-2
+
+    at_keys = np.array([60, 120]) - 1
+    d2 = second_diff(inbetween(keys, 60 * 3 + 1, "catmull-rom"))
+    others = np.delete(d2, at_keys)
+    assert d2[at_keys].max() <= 1.5 * others.max()  # no kink: like anywhere else, O(h^2)
+    d2 = second_diff(inbetween(keys, 60 * 3 + 1, "linear"))
+    assert np.delete(d2, at_keys).max() < 1e-12 < d2[at_keys].min()  # linear: kinks at keys
+
+
+def test_loop_returns_to_first_key(keys):
+    C = inbetween(keys, 12, "catmull-rom", loop=True)
+    assert np.allclose(C[0], keys[0]) and np.allclose(C[3], keys[1]) and np.allclose(C[9], keys[3])
+    C = inbetween(keys, 240, "catmull-rom", loop=True)  # 60 frames per segment, cyclic
+    d2 = np.abs(np.roll(C, -1, 0) - 2 * C + np.roll(C, 1, 0)).max(axis=(1, 2))
+    smooth = np.delete(d2, [0, 60, 120, 180])
+    assert d2[0] <= 1.5 * smooth.max()  # no kink where the loop closes
+
+
+def test_inbetween_errors(keys):
+    with pytest.raises(VBCError, match="two keyframe"):
+        inbetween(keys[:1], 10)
+    with pytest.raises(VBCError, match="at least 2 frames"):
+        inbetween(keys, 1)
+
+
+def test_animate_mesh_deforms_each_frame(rng):
+    cage = read_cage(bundled("2d/gingerbread_cage.txt"))
+    mesh = read_mesh(bundled("2d/gingerbread_mesh.obj"))
+    b = bind(MeanValue2D(cage), mesh.V)
+    k2 = cage.V * 1.3 + 4.0
+    frames = animate_mesh(b, inbetween(np.stack([cage.V, k2]), 5))
+    assert frames.shape == (5, len(mesh.V), 2)
+    assert np.allclose(frames[0], mesh.V, atol=1e-8)
+    assert np.allclose(frames[-1], mesh.V * 1.3 + 4.0, atol=1e-8)
+    assert np.allclose(frames[2], mesh.V * 1.15 + 2.0, atol=1e-8)  # affine all the way
+
+
+def test_cluster_decimation_bounds_faces_and_is_pose_independent():
+    mesh = read_mesh(bundled("3d/bishop_mesh.obj"))
+    labels, Fc = cluster_decimation(mesh.V, mesh.F, 2000)
+    assert 200 < len(Fc) <= 2000 and labels.shape == (len(mesh.V),)
+    assert Fc.max() < labels.max() + 1
+    # cluster means commute with affine maps (so decimated frames follow the deformation)
+    A, t = np.diag([1.0, 2.0, 0.5]), np.array([1.0, 0, 3])
+    assert np.allclose(cluster_means(mesh.V @ A.T + t, labels), cluster_means(mesh.V, labels) @ A.T + t)
+    labels, Fc = cluster_decimation(mesh.V, mesh.F, 10 ** 6)
+    assert Fc is mesh.F
+
+
+def test_render_2d_and_3d_frames_headless():
+    cage = read_cage(bundled("2d/gingerbread_cage.txt"))
+    mesh = read_mesh(bundled("2d/gingerbread_mesh.obj"))
+    frames = np.stack([mesh.V, mesh.V * 1.1])
+    r = FrameRenderer(mesh.F, frames, cage_F=cage.F, cages=np.stack([cage.V, cage.V * 1.1]), size=96)
+    img = r.render(frames[1], cage.V * 1.1)
+    assert img.shape == (96, 96, 3) and img.dtype == np.uint8 and img.std() > 5
+    V, F = cube_mesh()
+    c3 = make_cage(V, F)
+    inner = read_mesh(bundled("3d/sphere_mesh.obj"))
+    r = FrameRenderer(inner.F, inner.V[None], cage_F=c3.F, size=80, max_faces=300,
+                      color=np.tile([0.9, 0.1, 0.1], (len(inner.V), 1)))
+    img = r.render(inner.V, None)
+    assert img.shape == (80, 80, 3) and img.std() > 5
+    assert (img[..., 0].astype(int) - img[..., 1] > 60).any()  # the red mesh shows
+
+
+def test_write_gif_has_all_frames(tmp_path):
+    from PIL import Image
+
+    ims = [np.full((32, 40, 3), 40 * i, np.uint8) for i in range(5)]
+    write_video(tmp_path / "a.gif", ims, fps=10)
+    with Image.open(tmp_path / "a.gif") as g:
+        assert g.n_frames == 5 and g.size == (40, 32)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif"]
+
+
+def test_write_mp4(tmp_path):
+    from vbc.applications.animate import _ffmpeg_exe
+
+    try:
+        _ffmpeg_exe()
+    except VBCError:
+        pytest.skip("no ffmpeg (pip install imageio-ffmpeg)")
+    ims = [np.full((33, 41, 3), 40 * i, np.uint8) for i in range(6)]
+    write_video(tmp_path / "a.mp4", ims, fps=12)
+    data = (tmp_path / "a.mp4").read_bytes()
+    assert len(data) > 100 and b"ftyp" in data[:16]
+
+
+def test_unknown_video_format_is_refused(tmp_path):
+    with pytest.raises(VBCError, match="use .gif or .mp4"):
+        write_video(tmp_path / "a.avi", [np.zeros((4, 4, 3), np.uint8)])
+
+
+def test_frames_dir_is_written_atomically_and_replaced(tmp_path, rng):
+    V, F = cube_mesh()
+    frames = np.stack([V, V * 2, V * 3])
+    out = tmp_path / "frames"
+    names = write_frames_dir(out, frames, F)
+    assert [p.name for p in names] == ["frame_0000.obj", "frame_0001.obj", "frame_0002.obj"]
+    assert np.allclose(read_mesh(out / "frame_0002.obj").V, V * 3)
+    (out / "stale.txt").write_text("old")
+    write_frames_dir(out, frames[:2], F)
+    assert sorted(p.name for p in out.iterdir()) == ["frame_0000.obj", "frame_0001.obj"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frames"]  # no temp folders left
+
+
+def test_frames_dir_failure_leaves_nothing(tmp_path):
+    V, F = cube_mesh()
+    bad = np.stack([V, V])
+
+    def boom(_):
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError):
+        write_frames_dir(tmp_path / "frames", bad, F, progress=boom)
+    assert list(tmp_path.iterdir()) == []
