@@ -267,3 +267,25 @@ def test_e2e_drag_a_cage_vertex_in_chromium_deforms_the_mesh_as_W_predicts(serve
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
     if SCREENSHOT_DIR:
         shutil.copy(shot, Path(SCREENSHOT_DIR) / "viewer_e2e.png")
+
+
+@needs_chromium
+def test_e2e_3d_page_loads_and_a_scripted_cage_move_matches_W(browser):
+    """3D scene (tetrahedron cage, inner sphere): the page renders and its deformation is W @ cage'."""
+    from vbc.viz.viewer import ViewerServer, build_scene
+
+    cage, mesh = tet_cage(), tet_inner_mesh()
+    sc = build_scene([TetBarycentric(cage)], mesh, cage_target=cage.V * 1.5)
+    with ViewerServer(sc, port=0) as srv:
+        browser.get(srv.url)
+        _wait(browser, "return window.vbcViewer && (window.vbcViewer.ready || window.vbcViewer.error)")
+        assert browser.execute_script("return window.vbcViewer.error") is None
+        browser.execute_script("window.vbcViewer.setCageVertex(3, [0.1, 0.2, 1.4]);"
+                               "window.vbcViewer.setColorVertex(3);")
+        cage2 = np.array(browser.execute_script("return window.vbcViewer.cagePositions()"))
+        mesh2 = np.array(browser.execute_script("return window.vbcViewer.meshPositions()"))
+        np.testing.assert_allclose(cage2[3], [0.1, 0.2, 1.4])
+        np.testing.assert_allclose(mesh2, sc.weights["tet-double"] @ cage2, rtol=0, atol=1e-12)
+        _wait(browser, "return window.vbcViewer.renderCount > 0")
+        if SCREENSHOT_DIR:
+            browser.save_screenshot(str(Path(SCREENSHOT_DIR) / "viewer_e2e_3d.png"))

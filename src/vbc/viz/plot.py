@@ -161,8 +161,7 @@ def plot_coords(methods: Sequence[CoordinateFunction], vertices: Sequence[int], 
     import matplotlib
 
     fig, plt = _figure(size)
-    cmap = matplotlib.colormaps[CMAP].copy()
-    cmap.set_bad((1, 1, 1, 0))
+    cmap = matplotlib.colormaps[CMAP].with_extremes(bad=(1, 1, 1, 0))
     axes = _panel_axes(fig, len(methods), len(vertices), COLORBAR_PX, size)
     if dim == 3:
         from .render import draw_mesh, draw_wire, project, view_rotation

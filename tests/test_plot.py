@@ -1,0 +1,201 @@
+"""Figures: ``vbc plot coords|deformed|simplices`` write PNGs of the expected size; renderer pieces."""
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from .viz_doubles import PolygonMVC, TetBarycentric, double_factory, tet_cage, tet_inner_mesh
+
+DATA = Path(__file__).resolve().parents[1] / "src" / "vbc" / "data"
+GB_CAGE = str(DATA / "2d" / "gingerbread_cage.txt")
+GB_MESH = str(DATA / "2d" / "gingerbread_mesh.obj")
+
+
+def png_size(path) -> tuple[int, int]:
+    b = Path(path).read_bytes()
+    assert b[:8] == b"\x89PNG\r\n\x1a\n" and b[12:16] == b"IHDR", "not a PNG"
+    return struct.unpack(">II", b[16:24])
+
+
+def png_pixels(path) -> np.ndarray:
+    import matplotlib.image as mpimg
+
+    return mpimg.imread(str(path))
+
+
+@pytest.fixture
+def doubles(monkeypatch):
+    """``--coords mvc`` (and ``harmonic``) resolve to the exact test doubles."""
+    import vbc.viz.methods as M
+
+    monkeypatch.setitem(M.FACTORIES, "mvc", double_factory)
+    monkeypatch.setitem(M.FACTORIES, "harmonic", double_factory)
+
+
+def test_plot_coords_cli_2d_writes_png_of_default_size(tmp_path, doubles, capsys):
+    from vbc.cli import main
+    from vbc.viz.plot import default_size
+
+    out = tmp_path / "coords.png"
+    rc = main(["plot", "coords", "--coords", "mvc,harmonic", "--cage", GB_CAGE, "--mesh", GB_MESH,
+               "--vertices", "0,5,9", "-o", str(out), "--resolution", "80", "--quiet"])
+    assert rc == 0 and out.stat().st_size > 10_000
+    assert png_size(out) == default_size(2, 3, colorbar=True) == (680, 900)
+    assert capsys.readouterr().out == ""
+    img = png_pixels(out)
+    assert img[..., :3].std() > 0.05  # not a blank image
+    assert not list(tmp_path.glob(".*"))  # no temporary file left beside it
+
+
+def test_plot_coords_cli_json_and_explicit_size(tmp_path, doubles, capsys):
+    import json
+
+    from vbc.cli import main
+
+    out = tmp_path / "c.png"
+    rc = main(["plot", "coords", "--coords", "mvc", "--cage", GB_CAGE, "--vertices", "3",
+               "--size", "400x320", "--resolution", "60", "-o", str(out), "--json"])
+    assert rc == 0 and png_size(out) == (400, 320)
+    rep = json.loads(capsys.readouterr().out)
+    lo, hi = rep["range"]
+    assert rep["vertices"] == [3] and -0.5 < lo < 0.01 and 0.5 < hi <= 1.0 + 1e-9
+
+
+def test_plot_coords_2d_range_reaches_one_near_its_vertex(tmp_path):
+    """The plotted coordinate of vertex v is ~1 near v (Lagrange property), and the PNG has the size asked."""
+    from vbc.geometry import read_cage
+    from vbc.viz.plot import plot_coords
+
+    cage = read_cage(GB_CAGE)
+    out = tmp_path / "one.png"
+    rep = plot_coords([PolygonMVC(cage)], [0], out, size=(300, 300), resolution=100)
+    assert png_size(out) == (300, 300) and rep["range"][1] > 0.9
+
+
+def test_plot_coords_3d_paints_the_mesh(tmp_path):
+    from vbc.viz.plot import plot_coords
+
+    cage, mesh = tet_cage(), tet_inner_mesh()
+    out = tmp_path / "c3.png"
+    rep = plot_coords([TetBarycentric(cage)], [0, 3], out, mesh=mesh)
+    assert png_size(out) == (380, 600)
+    # barycentric coordinates of an inner sphere centred at (.25,.25,.25) range around 0.25
+    assert 0.0 < rep["range"][0] < 0.25 < rep["range"][1] < 0.5
+    img = png_pixels(out)[..., :3]
+    assert (np.abs(img[..., 0] - img[..., 2]) > 0.15).mean() > 0.01  # coloured (not grey) pixels
+
+
+def test_plot_coords_3d_without_mesh_is_a_clear_error(tmp_path):
+    from vbc.errors import VBCError
+    from vbc.viz.plot import plot_coords
+
+    with pytest.raises(VBCError, match="--mesh"):
+        plot_coords([TetBarycentric(tet_cage())], [0], tmp_path / "x.png")
+    assert not list(tmp_path.iterdir())
+
+
+def test_plot_deformed_cli_2d_and_the_deformation_is_W_times_cage(tmp_path, doubles):
+    from vbc.cli import main
+    from vbc.geometry import read_cage, read_mesh
+    from vbc.viz.plot import deform_mesh
+
+    cage = read_cage(GB_CAGE)
+    V2 = cage.V.copy()
+    V2[5] += [25.0, 10.0]
+    tgt = tmp_path / "deformed.txt"
+    np.savetxt(tgt, V2)
+    out = tmp_path / "d.png"
+    rc = main(["plot", "deformed", "--coords", "mvc", "--cage", GB_CAGE, "--mesh", GB_MESH,
+               "--deformed", str(tgt), "-o", str(out), "--quiet"])
+    assert rc == 0 and png_size(out) == (600, 300)
+    mesh = read_mesh(GB_MESH)
+    f = PolygonMVC(cage)
+    D = deform_mesh(f, mesh, V2)
+    np.testing.assert_allclose(D, f(mesh.V) @ V2, atol=1e-12)
+    np.testing.assert_allclose(deform_mesh(f, mesh, cage.V), mesh.V, atol=1e-9)  # rest cage: identity
+
+
+def test_plot_deformed_3d_tetrahedron(tmp_path):
+    from vbc.viz.plot import plot_deformed
+
+    cage, mesh = tet_cage(), tet_inner_mesh()
+    V2 = cage.V.copy()
+    V2[3] += [0.3, 0.2, 0.0]
+    out = tmp_path / "d3.png"
+    rep = plot_deformed([TetBarycentric(cage)], mesh, V2, out, size=(500, 260))
+    assert png_size(out) == (500, 260)
+    assert rep["max_displacement"]["tet-double"] > 0.05
+
+
+def test_plot_simplices_cli(tmp_path):
+    from vbc.cli import main
+
+    out = tmp_path / "s.png"
+    assert main(["plot", "simplices", GB_CAGE, "--vertex", "2", "-o", str(out), "--quiet"]) == 0
+    w, h = png_size(out)
+    assert out.stat().st_size > 2000 and w > 100 and h > 100
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--vertices", "0,99"], "out of range"),
+    (["--vertices", "0", "--size", "10x10"], "between 64"),
+    (["--vertices", "a,b"], "comma-separated"),
+])
+def test_plot_coords_bad_input_exits_2_with_one_line(tmp_path, doubles, capsys, argv, msg):
+    from vbc.cli import main
+
+    out = tmp_path / "x.png"
+    rc = main(["plot", "coords", "--coords", "mvc", "--cage", GB_CAGE, "-o", str(out),
+               "--resolution", "40"] + argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and msg in err[-1] and err[-1].startswith("vbc: error:")
+    assert not out.exists()
+
+
+def test_plot_unknown_method_and_wrong_suffix_exit_2(tmp_path, capsys):
+    from vbc.cli import main
+
+    assert main(["plot", "coords", "--coords", "nope", "--cage", GB_CAGE, "--vertices", "0",
+                 "-o", str(tmp_path / "x.png")]) == 2
+    assert "unknown coordinate method" in capsys.readouterr().err
+    assert main(["plot", "coords", "--coords", "mvc", "--cage", GB_CAGE, "--vertices", "0",
+                 "-o", str(tmp_path / "x.jpg")]) == 2
+    assert ".png" in capsys.readouterr().err
+
+
+def test_decimate_keeps_a_closed_surface_under_the_face_budget():
+    import trimesh
+
+    from vbc.viz.render import cluster_mean, decimate
+
+    s = trimesh.creation.icosphere(subdivisions=4)  # 5120 faces
+    V2, F2, cl = decimate(s.vertices, s.faces, 800)
+    assert 100 < len(F2) <= 800 and cl.shape == (len(s.vertices),)
+    assert np.abs(np.linalg.norm(V2, axis=1) - 1).max() < 0.1  # still on the sphere
+    np.testing.assert_allclose(cluster_mean(np.ones(len(cl)), cl), 1.0)
+    V3, F3, _ = decimate(s.vertices, s.faces, 10_000)  # under budget: unchanged
+    assert len(F3) == len(s.faces)
+
+
+def test_view_rotation_is_orthonormal_and_y_up_at_zero_elevation():
+    from vbc.viz.render import view_rotation
+
+    R = view_rotation(30.0, 0.0)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(R @ [0, 1, 0], [0, 1, 0], atol=1e-12)
+
+
+def test_real_baselines_plot_if_available(tmp_path):
+    """With the real ``vbc.baselines`` MVC (when present), the 2D figure is drawn."""
+    baselines = pytest.importorskip("vbc.baselines")
+    if not hasattr(baselines, "MeanValueCoordinates"):
+        pytest.skip("vbc.baselines.MeanValueCoordinates not available yet")
+    from vbc.cli import main
+
+    out = tmp_path / "mvc.png"
+    assert main(["plot", "coords", "--coords", "mvc", "--cage", GB_CAGE, "--vertices", "0,5",
+                 "--resolution", "60", "-o", str(out), "--quiet"]) == 0
+    assert png_size(out) == (380, 600)
