@@ -14,11 +14,12 @@ from ..coordinates import CoordinateFunction
 from ..errors import VBCError
 from ..geometry.cage import Cage
 
-# name -> (module, class); each class is constructed as ``cls(cage)``
+# name -> (module, class); each class is constructed as ``cls(cage)``; looked up in
+# ``vbc.baselines`` first, then in the module named here
 BASELINES: dict[str, tuple[str, str]] = {
-    "mvc": ("vbc.baselines", "MeanValueCoordinates"),
-    "harmonic": ("vbc.baselines", "HarmonicCoordinates"),
-    "lbc": ("vbc.baselines", "LocalBarycentricCoordinates"),
+    "mvc": ("vbc.baselines.mvc", "MeanValueCoordinates"),
+    "harmonic": ("vbc.baselines.harmonic", "HarmonicCoordinates"),
+    "lbc": ("vbc.baselines.lbc", "LocalBarycentricCoordinates"),
 }
 
 # name -> factory(cage) -> CoordinateFunction; overrides BASELINES (tests and plug-ins)
@@ -49,10 +50,16 @@ def make_method(name: str, cage: Cage) -> CoordinateFunction:
     if name in FACTORIES:
         return FACTORIES[name](cage)
     mod_name, cls_name = BASELINES[name]
-    try:
-        cls = getattr(importlib.import_module(mod_name), cls_name)
-    except (ImportError, AttributeError):
-        raise VBCError(f"--coords {name}: {mod_name}.{cls_name} is not available in this build of vbc; "
+    cls, why = None, ""
+    for mn in ("vbc.baselines", mod_name):
+        try:
+            cls = getattr(importlib.import_module(mn), cls_name, None)
+        except ImportError as e:
+            why = f" ({e})"
+        if cls is not None:
+            break
+    if cls is None:
+        raise VBCError(f"--coords {name}: {cls_name} is not available in this build of vbc{why}; "
                        "use another method or a trained model")
     return cls(cage)
 

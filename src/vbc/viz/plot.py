@@ -176,8 +176,8 @@ def plot_coords(methods: Sequence[CoordinateFunction], vertices: Sequence[int], 
                 img = Z[:, r].reshape(shape)
                 ax.imshow(img, origin="lower", extent=extent, cmap=cmap, norm=norm,
                           interpolation="nearest")
-                if np.nanmin(img) < -1e-9:
-                    ax.contour(img, levels=[0.0], colors="k", linewidths=0.6, linestyles="dashed",
+                if np.nanmin(img) < -1e-3 * span:  # real negative lobes, not round-off
+                    ax.contour(img, levels=[-1e-4 * span], colors="k", linewidths=0.6, linestyles="dashed",
                                origin="lower", extent=extent)
                 if mesh is not None:
                     ax.triplot(mesh.V[:, 0], mesh.V[:, 1], mesh.F, color=(0, 0, 0, 0.12), lw=0.3)
@@ -198,7 +198,7 @@ def plot_coords(methods: Sequence[CoordinateFunction], vertices: Sequence[int], 
                 ax.set_ylim(lo[1] - pad, hi[1] + pad)
             ax.set_title(f"{lab}  vertex {v}", fontsize=9)
     w, h = size
-    cax = fig.add_axes([1.0 - 0.65 * COLORBAR_PX / w, 0.1, 0.18 * COLORBAR_PX / w, 0.8])
+    cax = fig.add_axes([1.0 - 0.8 * COLORBAR_PX / w, 0.1, 0.15 * COLORBAR_PX / w, 0.8])
     from matplotlib.cm import ScalarMappable
 
     fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), cax=cax)
