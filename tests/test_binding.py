@@ -23,12 +23,26 @@ def _inside(cage, rng, n=300):
     return X[cage.contains(X, tol=-1e-6)][:n]
 
 
+_BASELINE_MODULES = {"MeanValueCoordinates": "mvc", "HarmonicCoordinates": "harmonic",
+                     "LocalBarycentricCoordinates": "lbc"}
+
+
+_BUILT = {}  # (method, cage file) -> coordinates, built once per session (LBC takes seconds)
+
+
 def _baseline(name):
-    base = pytest.importorskip("vbc.baselines")
+    base = pytest.importorskip(f"vbc.baselines.{_BASELINE_MODULES[name]}")
     cls = getattr(base, name, None)
     if cls is None:
         pytest.skip(f"vbc.baselines.{name} not available yet")
-    return cls
+
+    def build(cage):
+        key = (name, cage.V.tobytes())
+        if key not in _BUILT:
+            _BUILT[key] = cls(cage)
+        return _BUILT[key]
+
+    return build
 
 
 # (id, builder -> (coords, X))

@@ -15,9 +15,9 @@ from .common import Timer, add_output_flags, emit_json, progress
 
 # --coords name -> (module, class); each class is constructed as Class(cage)
 COORDINATE_METHODS = {
-    "mvc": ("vbc.baselines", "MeanValueCoordinates"),
-    "harmonic": ("vbc.baselines", "HarmonicCoordinates"),
-    "lbc": ("vbc.baselines", "LocalBarycentricCoordinates"),
+    "mvc": ("vbc.baselines.mvc", "MeanValueCoordinates"),
+    "harmonic": ("vbc.baselines.harmonic", "HarmonicCoordinates"),
+    "lbc": ("vbc.baselines.lbc", "LocalBarycentricCoordinates"),
 }
 
 
