@@ -69,6 +69,144 @@ def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, c
                 out_bary[i, w, r] = 0.0
 
 
+@nb.njit(parallel=True, cache=True)
+def _locate_near_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, out_idx, out_bary, out_d, counts):
+    """Like ``_locate_kernel`` but keeps simplices within distance ``dist`` of each point and
+    reports raw (unclamped) barycentrics plus the signed distance to the simplex boundary,
+    ``min_i b_i / |grad b_i|`` (positive inside). Used by the mollified training energies."""
+    n, d = X.shape
+    m_cap = out_idx.shape[1]
+    for i in nb.prange(n):
+        cid = 0
+        stride = 1
+        for k in range(d):
+            ck = int(np.floor((X[i, k] - lo[k]) / cell))
+            ck = min(max(ck, 0), res - 1)
+            cid += ck * stride
+            stride *= res
+        m = 0
+        for q in range(ptr[cid], ptr[cid + 1]):
+            s = items[q]
+            w = min(m, m_cap - 1)
+            tot = 0.0
+            dmin = 1e30
+            for r in range(d):
+                v = 0.0
+                for c in range(d):
+                    v += A[s, r, c] * (X[i, c] - o[s, c])
+                out_bary[i, w, r + 1] = v
+                tot += v
+                dmin = min(dmin, v * ginv[s, r + 1])
+            out_bary[i, w, 0] = 1.0 - tot
+            dmin = min(dmin, (1.0 - tot) * ginv[s, 0])
+            if dmin < -dist:
+                continue
+            out_d[i, w] = dmin
+            out_idx[i, w] = s
+            m += 1
+        counts[i] = m
+        for w in range(min(m, m_cap), m_cap):
+            out_idx[i, w] = 0
+            out_d[i, w] = 0.0
+            for r in range(d + 1):
+                out_bary[i, w, r] = 0.0
+
+
+@nb.njit(parallel=True, cache=True)
+def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, tol, count_only, out_ptr,
+                  out_sid, out_bary, out_d):
+    """Flat (CSR) point location. ``dist >= 0``: keep simplices within that distance, raw
+    barycentrics + signed distance (training). ``dist < 0``: keep simplices containing the point
+    within barycentric ``tol``, clamped and renormalized barycentrics (inference).
+    Pass 1 (count_only) writes counts into out_ptr[1:], pass 2 fills from out_ptr offsets."""
+    n, d = X.shape
+    for i in nb.prange(n):
+        cid = 0
+        stride = 1
+        for k in range(d):
+            ck = int(np.floor((X[i, k] - lo[k]) / cell))
+            ck = min(max(ck, 0), res - 1)
+            cid += ck * stride
+            stride *= res
+        m = 0
+        base = 0 if count_only else out_ptr[i]
+        b = np.empty(4)
+        for q in range(ptr[cid], ptr[cid + 1]):
+            s = items[q]
+            tot = 0.0
+            dmin = 1e30
+            ok = True
+            for r in range(d):
+                v = 0.0
+                for c in range(d):
+                    v += A[s, r, c] * (X[i, c] - o[s, c])
+                b[r + 1] = v
+                tot += v
+                if dist >= 0:
+                    dmin = min(dmin, v * ginv[s, r + 1])
+                elif v < -tol:
+                    ok = False
+                    break
+            if not ok:
+                continue
+            b[0] = 1.0 - tot
+            if dist >= 0:
+                dmin = min(dmin, b[0] * ginv[s, 0])
+                if dmin < -dist:
+                    continue
+            elif b[0] < -tol:
+                continue
+            if not count_only:
+                j = base + m
+                out_sid[j] = s
+                if dist >= 0:
+                    out_d[j] = dmin
+                    for r in range(d + 1):
+                        out_bary[j, r] = b[r]
+                else:
+                    ssum = 0.0
+                    for r in range(d + 1):
+                        b[r] = max(b[r], 0.0)
+                        ssum += b[r]
+                    for r in range(d + 1):
+                        out_bary[j, r] = b[r] / ssum
+            m += 1
+        if count_only:
+            out_ptr[i + 1] = m
+
+
+@dataclass
+class Pairs:
+    """Flat (CSR) point-simplex incidences: point i owns entries ptr[i]:ptr[i+1].
+
+    ptr (n+1,), pt (P,) point of each entry, sid (P,), bary (P, d+1), dist (P,) or None.
+    """
+
+    ptr: torch.Tensor
+    pt: torch.Tensor
+    sid: torch.Tensor
+    bary: torch.Tensor
+    dist: torch.Tensor | None
+
+    @property
+    def counts(self) -> torch.Tensor:
+        return self.ptr[1:] - self.ptr[:-1]
+
+    def to(self, device) -> "Pairs":
+        return Pairs(*(t.to(device) if t is not None else None for t in
+                       (self.ptr, self.pt, self.sid, self.bary, self.dist)))
+
+
+@dataclass
+class Near:
+    """Simplices within a distance of each point: idx, raw bary, signed distance dist, mask."""
+
+    idx: torch.Tensor
+    bary: torch.Tensor
+    dist: torch.Tensor
+    mask: torch.Tensor
+
+
 @dataclass
 class Located:
     """Simplices containing each point.
@@ -101,12 +239,15 @@ class SimplexLocator:
     """
 
     def __init__(self, corners: np.ndarray, resolution: int | None = None, device="cpu",
-                 dtype=torch.float32):
+                 dtype=torch.float32, dilate: float = 0.0):
         corners = np.asarray(corners, dtype=np.float64)
         self.n_simplices, dp1, self.dim = corners.shape
         d = self.dim
         A, o = affine_inverse(corners)
-        lo_s, hi_s = corners.min(1), corners.max(1)
+        G = np.concatenate([-A.sum(1, keepdims=True), A], axis=1)  # (s, d+1, d) grad b_i
+        gn = np.linalg.norm(G, axis=-1)
+        self.dilate = float(dilate)
+        lo_s, hi_s = corners.min(1) - dilate, corners.max(1) + dilate
         self.lo = lo_s.min(0) - 1e-6
         span = float((hi_s.max(0) + 1e-6 - self.lo).max())
         if resolution is None:
@@ -116,7 +257,6 @@ class SimplexLocator:
         cells, sid = self._bbox_cells(lo_s, hi_s, resolution)
         # drop (cell, simplex) pairs whose cell provably misses the simplex: barycentric b_i is
         # affine with gradient g_i, so over the cell b_i >= b_i(centre) - |g_i|_1 * cell / 2
-        G = np.concatenate([-A.sum(1, keepdims=True), A], axis=1)  # (s, d+1, d) gradients
         idx = np.stack(np.unravel_index(cells, (resolution,) * d, order="F"), axis=1)
         centre = self.lo + (idx + 0.5) * self.cell
         hit = np.ones(len(cells), bool)
@@ -125,7 +265,7 @@ class SimplexLocator:
             s_ = sid[sl]
             b = np.einsum("pij,pj->pi", A[s_], centre[sl] - o[s_])
             b = np.concatenate([1 - b.sum(1, keepdims=True), b], axis=1)
-            slack = np.abs(G[s_]).sum(-1) * (0.5 * self.cell) * (1 + 1e-6) + 1e-6
+            slack = np.abs(G[s_]).sum(-1) * (0.5 * self.cell) * (1 + 1e-6) + 1e-6 + dilate * gn[s_]
             hit[sl] = (b + slack >= 0).all(1)
         cells, sid = cells[hit], sid[hit]
         order = np.argsort(cells, kind="stable")
@@ -139,6 +279,7 @@ class SimplexLocator:
         self._A = torch.as_tensor(A, dtype=dtype, device=dev)
         self._o = torch.as_tensor(o, dtype=dtype, device=dev)
         self._lo = torch.as_tensor(self.lo, dtype=dtype, device=dev)
+        self._ginv = torch.as_tensor(1.0 / gn, dtype=dtype, device=dev)
         self._strides = torch.as_tensor([resolution ** k for k in range(d)], device=dev)
 
     def _bbox_cells(self, lo_s, hi_s, resolution):
@@ -176,7 +317,7 @@ class SimplexLocator:
 
     def to(self, device) -> "SimplexLocator":
         dev = torch.device(device)
-        for k in ("_ptr", "_items", "_A", "_o", "_lo", "_strides"):
+        for k in ("_ptr", "_items", "_A", "_o", "_lo", "_strides", "_ginv"):
             setattr(self, k, getattr(self, k).to(dev))
         self.device = dev
         return self
@@ -234,6 +375,107 @@ class SimplexLocator:
         mask = np.arange(m_used)[None] < counts[:, None]
         return Located(idx=torch.from_numpy(idx[:, :m_used]), bary=torch.from_numpy(bary[:, :m_used]),
                        mask=torch.from_numpy(mask))
+
+    def pairs(self, X: torch.Tensor, dist: float | None = None, tol: float = 1e-6) -> Pairs:
+        """Flat incidences: simplices within ``dist`` of each point (raw barycentrics and signed
+        distances; needs ``dilate >= dist``), or, with ``dist=None``, containing it within
+        barycentric ``tol`` (clamped barycentrics)."""
+        if dist is not None and dist > self.dilate + 1e-12:
+            raise ValueError(f"pairs(dist={dist}) needs a locator built with dilate >= dist")
+        X = X.to(self.device, self.dtype)
+        n = X.shape[0]
+        if self.device.type != "cpu":
+            if dist is None:
+                loc = self._query_torch(X, tol)
+                m = loc.mask
+                pt = torch.arange(n, device=self.device)[:, None].expand_as(m)[m]
+                cnt = m.sum(1)
+                ptr = torch.cat([cnt.new_zeros(1), torch.cumsum(cnt, 0)])
+                return Pairs(ptr, pt, loc.idx[m], loc.bary[m], None)
+            nr = self.query_near(X, dist)
+            m = nr.mask
+            pt = torch.arange(n, device=self.device)[:, None].expand_as(m)[m]
+            cnt = m.sum(1)
+            ptr = torch.cat([cnt.new_zeros(1), torch.cumsum(cnt, 0)])
+            return Pairs(ptr, pt, nr.idx[m], nr.bary[m], nr.dist[m])
+        if not hasattr(self, "_np"):
+            self._query_cpu(X[:1], 0.0)
+        lo, ptr_c, items, A, o = self._np
+        if not hasattr(self, "_ginv_np"):
+            self._ginv_np = self._ginv.numpy().astype(np.float64)
+        Xn = X.detach().numpy().astype(np.float64)
+        d = Xn.shape[1]
+        dt = np.float32 if self.dtype == torch.float32 else np.float64
+        dd = -1.0 if dist is None else float(dist)
+        ptr = np.zeros(n + 1, np.int64)
+        e1, e2, e3 = np.zeros(1, np.int64), np.zeros((1, d + 1), dt), np.zeros(1, dt)
+        _pairs_kernel(Xn, lo, self.cell, self.res, ptr_c, items, A, o, self._ginv_np, dd, tol, True,
+                      ptr, e1, e2, e3)
+        np.cumsum(ptr, out=ptr)
+        P = int(ptr[-1])
+        sid = np.empty(P, np.int64)
+        bary = np.empty((P, d + 1), dt)
+        dists = np.empty(P if dist is not None else 1, dt)
+        _pairs_kernel(Xn, lo, self.cell, self.res, ptr_c, items, A, o, self._ginv_np, dd, tol, False,
+                      ptr, sid, bary, dists)
+        ptr_t = torch.from_numpy(ptr)
+        pt = torch.repeat_interleave(torch.arange(n), ptr_t[1:] - ptr_t[:-1])
+        return Pairs(ptr_t, pt, torch.from_numpy(sid), torch.from_numpy(bary),
+                     torch.from_numpy(dists) if dist is not None else None)
+
+    def query_near(self, X: torch.Tensor, dist: float) -> Near:
+        """Simplices whose boundary is within ``dist`` (unit frame) of each point, or that contain
+        it; needs a locator built with ``dilate >= dist``."""
+        if dist > self.dilate + 1e-12:
+            raise ValueError(f"query_near(dist={dist}) needs a locator built with dilate >= dist")
+        X = X.to(self.device, self.dtype)
+        if self.device.type == "cpu":
+            if not hasattr(self, "_np"):
+                self._query_cpu(X[:1], 0.0)
+            lo, ptr, items, A, o = self._np
+            ginv = self._ginv.numpy().astype(np.float64)
+            Xn = X.detach().numpy().astype(np.float64)
+            n, d = Xn.shape
+            counts = np.zeros(n, np.int64)
+            dt = np.float32 if self.dtype == torch.float32 else np.float64
+            m = getattr(self, "_m_near", 8)
+            while True:
+                idx = np.empty((n, m), np.int64)
+                bary = np.empty((n, m, d + 1), dt)
+                dd = np.empty((n, m), dt)
+                _locate_near_kernel(Xn, lo, self.cell, self.res, ptr, items, A, o, ginv, dist, idx,
+                                    bary, dd, counts)
+                need = int(counts.max()) if n else 0
+                if need <= m:
+                    break
+                m = self._m_near = need
+            mu = max(need, 1)
+            mask = np.arange(mu)[None] < counts[:, None]
+            return Near(idx=torch.from_numpy(idx[:, :mu]), bary=torch.from_numpy(bary[:, :mu]),
+                        dist=torch.from_numpy(dd[:, :mu]), mask=torch.from_numpy(mask))
+        n = X.shape[0]
+        cell = self.cells_of(X)
+        start, stop = self._ptr[cell], self._ptr[cell + 1]
+        cnt = stop - start
+        pt = torch.repeat_interleave(torch.arange(n, device=self.device), cnt)
+        offs = torch.arange(pt.numel(), device=self.device) - torch.repeat_interleave(
+            torch.cumsum(cnt, 0) - cnt, cnt)
+        sid = self._items[start[pt] + offs]
+        b = torch.einsum("pij,pj->pi", self._A[sid], X[pt] - self._o[sid])
+        b = torch.cat([1.0 - b.sum(-1, keepdim=True), b], dim=-1)
+        dmin = (b * self._ginv[sid]).min(-1).values
+        keep = dmin >= -dist
+        pt, sid, b, dmin = pt[keep], sid[keep], b[keep], dmin[keep]
+        cnt = torch.bincount(pt, minlength=n)
+        m = max(int(cnt.max()) if pt.numel() else 0, 1)
+        rank = torch.arange(pt.numel(), device=self.device) - torch.repeat_interleave(
+            torch.cumsum(cnt, 0) - cnt, cnt)
+        idx = torch.zeros((n, m), dtype=torch.long, device=self.device)
+        bary = torch.zeros((n, m, self.dim + 1), dtype=b.dtype, device=self.device)
+        dd = torch.zeros((n, m), dtype=b.dtype, device=self.device)
+        mask = torch.zeros((n, m), dtype=torch.bool, device=self.device)
+        idx[pt, rank], bary[pt, rank], dd[pt, rank], mask[pt, rank] = sid, b, dmin, True
+        return Near(idx=idx, bary=bary, dist=dd, mask=mask)
 
     def query_bruteforce(self, X: torch.Tensor, tol: float = 1e-6) -> Located:
         """Reference implementation: every point against every simplex."""

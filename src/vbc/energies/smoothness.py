@@ -1,0 +1,122 @@
+"""Smoothness energies of coordinate functions from finite differences (paper §5, §6.2).
+
+All functions are pure: they take the finite-difference gradient estimate of W at a batch of
+samples and return a scalar Monte Carlo estimate (mean over samples; multiply by the domain's
+volume for the integral). Gradients come from :func:`fd_gradient`.
+
+Two estimators are offered:
+- ``axes``: central differences along every axis, ``G`` (n, K, d) is the gradient estimate.
+- ``random``: central difference along one random unit direction u per sample, ``G`` (n, K, 1)
+  holds ``grad W_i . u``. Since E|g.u| = |g| E|u_1| and E (g.u)^2 = |g|^2 / d for u uniform on the
+  sphere, |g| and |g|^2 are estimated without bias by rescaling (paper §8 suggests this).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+# E|u_1| for u uniform on the unit sphere S^{d-1}
+_ABS_MEAN = {2: 2 / math.pi, 3: 0.5}
+
+
+@dataclass
+class FDGradient:
+    """Finite-difference gradient estimate at n samples.
+
+    G : (n, K, q) - the full gradient (q = d, mode 'axes') or its component along one random
+        unit direction (q = 1, mode 'random').
+    ok : (n,) bool - samples whose stencil stayed inside the cage.
+    """
+
+    G: torch.Tensor
+    ok: torch.Tensor
+    mode: str
+    dim: int
+
+    def norm(self) -> torch.Tensor:
+        """(n, K) estimate of |grad W_i|."""
+        if self.mode == "axes":
+            return torch.sqrt((self.G * self.G).sum(-1) + 1e-20)
+        return self.G[..., 0].abs() / _ABS_MEAN[self.dim]
+
+    def sq(self) -> torch.Tensor:
+        """(n, K) estimate of |grad W_i|^2."""
+        if self.mode == "axes":
+            return (self.G * self.G).sum(-1)
+        return self.G[..., 0] ** 2 * self.dim
+
+
+def _mean(vals: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
+    return (vals * ok).sum() / ok.sum().clamp_min(1)
+
+
+def total_variation(g: FDGradient) -> torch.Tensor:
+    """TV (eq. 14 via mollification): mean over samples of sum_i |grad W_i|."""
+    return _mean(g.norm().sum(1), g.ok)
+
+
+def weighted_total_variation(g: FDGradient, x: torch.Tensor, V: torch.Tensor, c: float = 0.1) -> torch.Tensor:
+    """Weighted TV (eq. 15): sum_i Psi(|x - v_i|) |grad W_i|, Psi(t) = c + (1 - c) t^2.
+
+    x (n, d) samples and V (K, d) cage vertices, both in the unit frame.
+    """
+    psi = c + (1 - c) * torch.cdist(x.float(), V.float()) ** 2
+    return _mean((psi * g.norm()).sum(1), g.ok)
+
+
+def dirichlet(g: FDGradient) -> torch.Tensor:
+    """Dirichlet energy (eq. 16): mean over samples of sum_i |grad W_i|^2."""
+    return _mean(g.sq().sum(1), g.ok)
+
+
+ENERGIES = ("tv", "wtv", "dirichlet")
+
+
+def smoothness_energy(name: str, g: FDGradient, x: torch.Tensor, V: torch.Tensor) -> torch.Tensor:
+    """Dispatch by name: 'tv', 'wtv' (weighted TV) or 'dirichlet'."""
+    if name == "tv":
+        return total_variation(g)
+    if name == "wtv":
+        return weighted_total_variation(g, x, V)
+    if name == "dirichlet":
+        return dirichlet(g)
+    raise ValueError(f"unknown energy {name!r}; use one of {ENERGIES}")
+
+
+def fd_offsets(x: torch.Tensor, h: float, mode: str, generator: torch.Generator | None = None):
+    """Stencil directions (n, q, d): the d axes, or one random unit vector per sample."""
+    n, d = x.shape
+    if mode == "axes":
+        return torch.eye(d, dtype=x.dtype, device=x.device).expand(n, d, d)
+    u = torch.randn((n, 1, d), generator=generator, dtype=torch.float32).to(x.device, x.dtype)
+    return u / u.norm(dim=-1, keepdim=True)
+
+
+def fd_gradient(eval_fn, x: torch.Tensor, h: float, mode: str = "axes",
+                generator: torch.Generator | None = None):
+    """Finite-difference gradient of W at samples x (n, d).
+
+    ``eval_fn(points) -> (W (m, K), valid (m,))``. Central differences where both stencil points
+    are valid (inside the cage), one-sided with the centre value where only one is.
+
+    Returns an :class:`FDGradient`.
+    """
+    n, d = x.shape
+    U = fd_offsets(x, h, mode, generator)  # (n, q, d)
+    q = U.shape[1]
+    pts = torch.cat([x[:, None], x[:, None] + h * U, x[:, None] - h * U], 1).reshape(-1, d)
+    W, valid = eval_fn(pts)
+    K = W.shape[1]
+    W = W.reshape(n, 1 + 2 * q, K)
+    valid = valid.reshape(n, 1 + 2 * q)
+    W0, Wf, Wb = W[:, :1], W[:, 1:1 + q], W[:, 1 + q:]
+    v0, vf, vb = valid[:, :1], valid[:, 1:1 + q], valid[:, 1 + q:]
+    both = (vf & vb)[..., None]
+    central = (Wf - Wb) / (2 * h)
+    fwd = (Wf - W0) / h
+    bwd = (W0 - Wb) / h
+    G = torch.where(both, central, torch.where(vf[..., None], fwd, bwd))  # (n, q, K)
+    ok = v0[:, 0] & (vf | vb).all(1)
+    return FDGradient(G=G.transpose(1, 2), ok=ok, mode=mode, dim=d)

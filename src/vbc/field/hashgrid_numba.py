@@ -1,0 +1,114 @@
+"""CPU kernels for the hash-grid encoding (numba), wrapped as a torch autograd Function.
+
+Why by hand: in pure torch the backward pass of the table gather is a sort-based index_put that
+dominates a CPU training step (tens to hundreds of ms per step); here the forward pass runs in
+parallel over points and the backward pass in parallel over levels (each level owns its slice of
+the table, so there are no write races). Same indexing and weights as ``encoding.py``.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+import torch
+
+P1 = np.uint64(2654435761)
+P2 = np.uint64(805459861)
+
+
+@nb.njit(cache=True, inline="always")
+def _corner_index(c0, c1, c2, dim, r1, dense, mask):
+    if dense:
+        idx = np.uint64(c0) + np.uint64(c1) * np.uint64(r1)
+        if dim == 3:
+            idx += np.uint64(c2) * np.uint64(r1) * np.uint64(r1)
+    else:
+        idx = np.uint64(c0) ^ (np.uint64(c1) * P1)
+        if dim == 3:
+            idx ^= np.uint64(c2) * P2
+    return np.int64(idx & mask)
+
+
+@nb.njit(parallel=True, cache=True)
+def hashgrid_forward(x, table, res, dense, smooth):
+    n, dim = x.shape
+    L, T, F = table.shape
+    out = np.zeros((n, L * F), np.float32)
+    mask = np.uint64(T - 1)
+    for i in nb.prange(n):
+        for l in range(L):
+            R = np.float32(res[l])
+            r1 = res[l] + 1
+            b = np.zeros(3, np.int64)
+            f = np.zeros(3, np.float32)
+            for k in range(dim):
+                p = x[i, k] * R
+                fl = np.floor(p)
+                b[k] = np.int64(fl)
+                t = p - fl
+                if smooth:
+                    t = t * t * (np.float32(3.0) - np.float32(2.0) * t)
+                f[k] = t
+            for c in range(1 << dim):
+                w = np.float32(1.0)
+                c0 = b[0] + (c & 1)
+                c1 = b[1] + ((c >> 1) & 1)
+                c2 = b[2] + ((c >> 2) & 1) if dim == 3 else 0
+                for k in range(dim):
+                    w *= f[k] if (c >> k) & 1 else np.float32(1.0) - f[k]
+                row = _corner_index(c0, c1, c2, dim, r1, dense[l], mask)
+                for q in range(F):
+                    out[i, l * F + q] += w * table[l, row, q]
+    return out
+
+
+@nb.njit(parallel=True, cache=True)
+def hashgrid_backward(x, grad_out, L, T, F, res, dense, smooth):
+    n, dim = x.shape
+    g = np.zeros((L, T, F), np.float32)
+    mask = np.uint64(T - 1)
+    for l in nb.prange(L):
+        R = np.float32(res[l])
+        r1 = res[l] + 1
+        b = np.zeros(3, np.int64)
+        f = np.zeros(3, np.float32)
+        for i in range(n):
+            for k in range(dim):
+                p = x[i, k] * R
+                fl = np.floor(p)
+                b[k] = np.int64(fl)
+                t = p - fl
+                if smooth:
+                    t = t * t * (np.float32(3.0) - np.float32(2.0) * t)
+                f[k] = t
+            for c in range(1 << dim):
+                w = np.float32(1.0)
+                c0 = b[0] + (c & 1)
+                c1 = b[1] + ((c >> 1) & 1)
+                c2 = b[2] + ((c >> 2) & 1) if dim == 3 else 0
+                for k in range(dim):
+                    w *= f[k] if (c >> k) & 1 else np.float32(1.0) - f[k]
+                row = _corner_index(c0, c1, c2, dim, r1, dense[l], mask)
+                for q in range(F):
+                    g[l, row, q] += w * grad_out[i, l * F + q]
+    return g
+
+
+class HashGridFunction(torch.autograd.Function):
+    """features = encode(x; table); gradients flow to the table only (not to x)."""
+
+    @staticmethod
+    def forward(ctx, x, table, res, dense, smooth):
+        xn = x.detach().contiguous().numpy().astype(np.float32, copy=False)
+        tn = table.detach().contiguous().numpy()
+        ctx.save_for_backward(x)
+        ctx.meta = (res, dense, smooth, table.shape)
+        return torch.from_numpy(hashgrid_forward(xn, tn, res, dense, smooth))
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        (x,) = ctx.saved_tensors
+        res, dense, smooth, shape = ctx.meta
+        L, T, F = shape
+        g = hashgrid_backward(x.detach().contiguous().numpy().astype(np.float32, copy=False),
+                              grad_out.detach().contiguous().float().numpy(), L, T, F, res, dense, smooth)
+        return None, torch.from_numpy(g), None, None, None
