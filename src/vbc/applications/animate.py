@@ -238,10 +238,10 @@ class FrameRenderer:
             E = np.unique(np.sort(np.concatenate([self.cage_F[:, [0, 1]], self.cage_F[:, [1, 2]],
                                                   self.cage_F[:, [2, 0]]]), axis=1), axis=0)
             ax.add_collection3d(Line3DCollection(cage_V[E], colors="#1f5fa8", linewidths=0.6, alpha=0.7))
-        c, r = self._box(pad=0.0)
+        ext = np.maximum(self.hi - self.lo, 1e-3 * float((self.hi - self.lo).max()) or 1.0)
         for setl, k in ((ax.set_xlim, 0), (ax.set_ylim, 1), (ax.set_zlim, 2)):
-            setl(c[k] - r, c[k] + r)
-        ax.set_box_aspect((1, 1, 1), zoom=1.25)
+            setl(self.lo[k], self.lo[k] + ext[k])
+        ax.set_box_aspect(tuple(ext), zoom=1.35)  # true proportions, filling the frame
 
 
 def _single_cmap(rgb):
@@ -327,6 +327,9 @@ def write_frames_dir(path, frames, F, pattern: str = "frame_{:04d}.obj", progres
     if not parent.exists():
         raise VBCError(f"{parent}: output directory does not exist; create it first")
     tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{path.name}."))
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700; give the folder the usual permissions
     try:
         names = []
         for i, V in enumerate(frames):

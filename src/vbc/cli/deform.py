@@ -315,6 +315,7 @@ def run_animate(args) -> int:
     quiet = args.quiet or args.json
     with Timer() as tb:
         b = _binding_for(source, V, args)
+    b.deform(cages[0])  # warm-up (compiled kernel, dense copy) so the timing is per frame
     with Timer() as td:
         frames = animate_mesh(b, cages)
     res = {"method": b.method, "frames": len(frames), "n_vertices": len(V),
