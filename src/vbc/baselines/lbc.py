@@ -1,0 +1,188 @@
+"""Local barycentric coordinates (Zhang, Deng, Hormann & Zheng 2014), solved with ADMM.
+
+On an interior mesh with P1 coordinates W (n, K), minimize the (weighted) total variation
+
+    sum_i sum_t vol_t psi_ti |grad W_i|_t
+
+subject to, at every mesh vertex x_v: W_v >= 0, sum_i W_vi = 1, sum_i W_vi v_i = x_v, and the
+piecewise-linear boundary values on the cage (which give the Lagrange property). This is convex;
+as the authors did, we use ADMM with the splittings Z = G W (gradients) and Y = W (sign):
+
+- W-step: a quadratic in W over the affine constraint set, solved in closed form with one
+  factorization of ``H = rho L + mu M`` (L stiffness, M lumped mass) per solve: the (d+1) affine
+  constraints per vertex are eliminated with multipliers ``Lambda = (R A - H B)(A^T A)^-1``;
+- Z-step: group soft-thresholding of each simplex gradient (threshold ``psi / rho``);
+- Y-step: clipping at zero.
+
+The affine constraints hold exactly at every iterate; non-negativity holds to the ADMM residual
+``max(-W)``, which the stopping rule drives below ``tol``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import VBCError
+from ..geometry.cage import Cage
+from .meshing import InteriorMesh, MeshCoordinates, interior_mesh
+
+
+@dataclass
+class LBCInfo:
+    """Convergence report of :func:`lbc_weights`."""
+
+    iterations: int
+    converged: bool
+    primal_residual: float  # max |W - Y| (negativity) and relative |GW - Z|
+    min_weight: float
+    tv: float
+
+
+def lbc_weights(mesh: InteriorMesh, weighting: str = "tv", rho: float = 1.0, mu: float | None = None,
+                max_iter: int = 3000, tol: float = 1e-5, W0: np.ndarray | None = None,
+                c: float = 0.1, callback=None) -> tuple[np.ndarray, LBCInfo]:
+    """Local barycentric coordinates at the vertices of ``mesh``.
+
+    Parameters
+    ----------
+    mesh : InteriorMesh
+    weighting : {'tv', 'wtv'}
+        'tv': plain total variation (Zhang et al.); 'wtv': weighted by
+        ``psi_i(x) = c + (1 - c) |x - v_i|^2`` (VBC paper eq. 15).
+    rho, mu : float
+        ADMM penalties of the gradient and sign splittings (unit frame); ``mu`` defaults to
+        ``rho / h^2`` with h the mean edge length, which balances the two terms.
+    max_iter : int
+    tol : float
+        Stop when ``max(-W) <= tol`` and the relative gradient residual is below ``tol`` (after at
+        least 50 iterations) or the TV stalls below ``tol`` relative change.
+    W0 : (n, K) array, optional
+        Warm start (default: harmonic coordinates on the same mesh).
+
+    Returns
+    -------
+    W : (n, K) float64 numpy array
+    info : LBCInfo
+    """
+    from scipy.sparse.linalg import splu
+
+    from .harmonic import harmonic_weights
+
+    if weighting not in ("tv", "wtv"):
+        raise VBCError(f"unknown LBC weighting {weighting!r}; use 'tv' or 'wtv'")
+    cage = mesh.cage
+    n, d, K = mesh.n_vertices, mesh.dim, cage.n_vertices
+    G = mesh.gradient.tocsr()  # (m*d, n)
+    vol = mesh.volumes
+    m = len(vol)
+    Mv = mesh.lumped_mass
+    L = mesh.stiffness
+    b, bc = mesh.boundary_condition()
+    I = mesh.interior
+    if mu is None:
+        E = mesh.Vn[mesh.T[:, :2]]
+        hbar = float(np.linalg.norm(E[:, 0] - E[:, 1], axis=1).mean())
+        mu = rho / hbar ** 2
+    psi = np.ones((m, K))
+    if weighting == "wtv":
+        cent = mesh.Vn[mesh.T].mean(1)
+        dist2 = ((cent[:, None, :] - cage.Vn[None]) ** 2).sum(-1)
+        psi = c + (1.0 - c) * dist2
+    A = np.concatenate([np.ones((K, 1)), cage.Vn], axis=1)  # (K, d+1)
+    Bc = np.concatenate([np.ones((n, 1)), mesh.Vn], axis=1)  # (n, d+1)
+    AtA_inv = np.linalg.inv(A.T @ A)
+
+    H = (rho * L + mu * _diag(Mv)).tocsr()
+    HII = H[I][:, I].tocsc()
+    HIB_Wb = H[I][:, b] @ bc
+    lu = splu(HII, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+              options=dict(SymmetricMode=True))  # H is SPD: symmetric ordering, no pivoting
+    GtMt = (G.T.multiply(np.repeat(vol, d)[None, :])).tocsr()  # G^T diag(vol)
+    BI = Bc[I]
+    HBI = H[I][:, I] @ BI
+
+    W = harmonic_weights(mesh) if W0 is None else np.array(W0, dtype=np.float64)
+    W[b] = bc
+    Z = (G @ W).reshape(m, d, K)
+    U = np.zeros_like(Z)
+    Y = np.clip(W, 0, None)
+    P = np.zeros_like(W)
+    thr = psi / rho  # (m, K)
+    info = LBCInfo(0, False, np.inf, float(W.min()), np.inf)
+    tv_prev = np.inf
+    for it in range(1, max_iter + 1):
+        # W-step (affine constraints exact)
+        R = rho * (GtMt @ (Z - U).reshape(m * d, K)) + mu * Mv[:, None] * (Y - P)
+        Rp = R[I] - HIB_Wb
+        Lam = (Rp @ A - HBI) @ AtA_inv
+        W[I] = _solve_columns(lu, np.asarray(Rp - Lam @ A.T))
+        GW = (G @ W).reshape(m, d, K)
+        # Z-step: group shrinkage per simplex and coordinate
+        Q = GW + U
+        nq = np.linalg.norm(Q, axis=1)  # (m, K)
+        scale = np.clip(1.0 - thr / np.maximum(nq, 1e-300), 0.0, None)
+        Z = Q * scale[:, None, :]
+        # Y-step
+        Y = np.clip(W + P, 0.0, None)
+        U += GW - Z
+        P += W - Y
+        if it % 10 == 0 or it == max_iter:
+            gnorm = np.linalg.norm(GW, axis=1)
+            tv = float((vol[:, None] * psi * gnorm).sum())
+            r_grad = float(np.sqrt((vol[:, None, None] * (GW - Z) ** 2).sum())
+                           / max(np.sqrt((vol[:, None, None] * GW ** 2).sum()), 1e-300))
+            neg = float(max(0.0, -W.min()))
+            info = LBCInfo(it, False, max(neg, r_grad), float(W.min()), tv)
+            if callback is not None:
+                callback(info)
+            stalled = abs(tv_prev - tv) <= tol * tv
+            if it >= 50 and neg <= tol and (r_grad <= tol or stalled):
+                info.converged = True
+                break
+            tv_prev = tv
+    return W, info
+
+
+def _solve_columns(lu, Rhs: np.ndarray) -> np.ndarray:
+    """SuperLU solve one column at a time: ~4x faster than its multi-RHS path here."""
+    return np.stack([lu.solve(np.ascontiguousarray(Rhs[:, k])) for k in range(Rhs.shape[1])], axis=1)
+
+
+def _diag(x):
+    import scipy.sparse as sp
+
+    return sp.diags(x)
+
+
+class LocalBarycentricCoordinates(MeshCoordinates):
+    """Local barycentric coordinates (a :class:`vbc.coordinates.CoordinateFunction`).
+
+    Parameters
+    ----------
+    cage : Cage
+    h : float, optional
+        Target mesh edge length in the unit frame (default 0.02 in 2D, 0.05 in 3D).
+    mesh : InteriorMesh, optional
+        Use this interior mesh (e.g. the one of a :class:`HarmonicCoordinates`).
+    weighting : {'tv', 'wtv'}
+    **solver : keyword arguments of :func:`lbc_weights` (rho, mu, max_iter, tol).
+
+    Attributes
+    ----------
+    info : LBCInfo
+        ADMM iterations, residual, minimum weight and TV.
+    """
+
+    name = "lbc"
+
+    def __init__(self, cage: Cage, h: float | None = None, mesh: InteriorMesh | None = None,
+                 weighting: str = "tv", backend: str = "auto", **solver):
+        mesh = mesh if mesh is not None else interior_mesh(cage, h, backend)
+        W, self.info = lbc_weights(mesh, weighting=weighting, **solver)
+        super().__init__(mesh, W)
+
+
+def local_barycentric_coordinates(cage: Cage, X, h: float | None = None, **kw) -> np.ndarray:
+    """LBC W (n, K) of points X (n, d) (cage units); meshes and solves each call."""
+    return LocalBarycentricCoordinates(cage, h, **kw)(X)

@@ -1,0 +1,472 @@
+"""Interior meshes of a cage: quality triangulations (2D) and tetrahedralizations (3D).
+
+One :class:`InteriorMesh` serves the mesh-based coordinates (harmonic, local barycentric) and is
+the *fine reference mesh* on which :mod:`vbc.metrics` compares every method. It carries the
+piecewise-linear (P1) finite-element operators (gradient, stiffness, lumped mass), the boundary
+values that make coordinates piecewise linear on cage edges/faces, and point location.
+
+Backends
+--------
+- 2D: ``triangle`` (Shewchuk's Triangle, optional extra ``vbc[meshing]``): constrained, quality
+  ('q30') triangulation with an area bound. The mesh conforms to the cage edges.
+- 3D: ``tetgen`` (optional, AGPL-licensed TetGen inside): constrained quality tetrahedralization
+  ('pq1.5aM'), conforming to the cage faces. Without it, ``delaunay``: a Delaunay tetrahedralization
+  (scipy) of cage vertices, dense face samples and an interior lattice, carved by the winding
+  number. It conforms for convex cages; for concave ones ``conforming`` says whether it did.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import VBCError
+from ..geometry.cage import Cage
+
+
+@dataclass(eq=False)
+class InteriorMesh:
+    """A simplicial mesh of a cage's interior, in the cage's unit frame.
+
+    Attributes
+    ----------
+    cage : Cage
+    Vn : (n, d) float64 numpy array
+        Mesh vertices in the unit frame (``cage.norm``); the first are not necessarily cage vertices,
+        see ``cage_vertex``.
+    T : (m, d+1) int64 numpy array
+        Triangles / tetrahedra, positively oriented.
+    boundary : (b,) int64 numpy array
+        Indices of the mesh vertices on the cage boundary.
+    boundary_W : (b, K) float64 numpy array
+        Piecewise-linear boundary values there: the barycentric coordinates of each boundary vertex
+        on its cage edge (2D) / face (3D), scattered to the K cage vertices.
+    cage_vertex : (K,) int64 numpy array
+        Mesh vertex index of each cage vertex.
+    conforming : bool
+        The mesh boundary lies on the cage boundary and covers it.
+    backend : str
+    """
+
+    cage: Cage
+    Vn: np.ndarray
+    T: np.ndarray
+    boundary: np.ndarray
+    boundary_W: np.ndarray
+    cage_vertex: np.ndarray
+    conforming: bool
+    backend: str
+    _locator: object = field(default=None, repr=False)
+
+    # ------------------------------------------------------------------ basic properties
+    @property
+    def dim(self) -> int:
+        return self.Vn.shape[1]
+
+    @property
+    def n_vertices(self) -> int:
+        return self.Vn.shape[0]
+
+    @property
+    def V(self) -> np.ndarray:
+        """(n, d) vertices in user units."""
+        return self.cage.norm.from_unit(self.Vn)
+
+    @cached_property
+    def interior(self) -> np.ndarray:
+        """(n - b,) indices of the vertices not on the cage boundary."""
+        mask = np.ones(self.n_vertices, bool)
+        mask[self.boundary] = False
+        return np.flatnonzero(mask)
+
+    @cached_property
+    def _grad_data(self):
+        X = self.Vn[self.T]  # (m, d+1, d)
+        E = np.swapaxes(X[:, 1:] - X[:, :1], 1, 2)  # (m, d, d) columns = edges
+        det = np.linalg.det(E)
+        fact = 2.0 if self.dim == 2 else 6.0
+        vol = np.abs(det) / fact
+        Ainv = np.linalg.inv(E)  # rows = gradients of b_1..b_d
+        G = np.concatenate([-Ainv.sum(1, keepdims=True), Ainv], axis=1)  # (m, d+1, d)
+        return vol, G
+
+    @property
+    def volumes(self) -> np.ndarray:
+        """(m,) simplex areas / volumes (unit frame)."""
+        return self._grad_data[0]
+
+    @cached_property
+    def gradient(self) -> sp.csr_matrix:
+        """(m*d, n) sparse P1 gradient: row ``t*d + k`` gives d/dx_k of a P1 function on simplex t."""
+        _, G = self._grad_data
+        m, dp1, d = G.shape
+        rows = (np.arange(m)[:, None, None] * d + np.arange(d)[None, None, :]).repeat(dp1, 1)
+        cols = np.broadcast_to(self.T[:, :, None], G.shape)
+        return sp.csr_matrix((G.ravel(), (rows.ravel(), cols.ravel())), shape=(m * d, self.n_vertices))
+
+    @cached_property
+    def stiffness(self) -> sp.csr_matrix:
+        """(n, n) P1 stiffness (cotangent Laplacian, positive semi-definite): ``u^T L u = int |grad u|^2``."""
+        vol, G = self._grad_data
+        Ke = vol[:, None, None] * np.einsum("mik,mjk->mij", G, G)
+        I = np.broadcast_to(self.T[:, :, None], Ke.shape)
+        J = np.broadcast_to(self.T[:, None, :], Ke.shape)
+        return sp.csr_matrix((Ke.ravel(), (I.ravel(), J.ravel())), shape=(self.n_vertices,) * 2)
+
+    @cached_property
+    def lumped_mass(self) -> np.ndarray:
+        """(n,) lumped P1 mass: each simplex gives 1/(d+1) of its volume to each corner."""
+        w = np.repeat(self.volumes[:, None] / (self.dim + 1), self.dim + 1, axis=1)
+        return np.bincount(self.T.ravel(), w.ravel(), minlength=self.n_vertices)
+
+    def boundary_condition(self) -> tuple[np.ndarray, np.ndarray]:
+        """libigl-style ``(b, bc)``: boundary vertex indices and their (b, K) values."""
+        return self.boundary, self.boundary_W
+
+    # ------------------------------------------------------------------ point location
+    def locate(self, Xn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Simplex and barycentric coordinates of points given in the unit frame.
+
+        Points outside every simplex (outside the cage, or in a sliver between a non-conforming mesh
+        and the cage) get the nearest candidate simplex with barycentrics clamped to it.
+
+        Returns
+        -------
+        idx : (n,) int64 simplex indices
+        B : (n, d+1) float64 barycentric coordinates (non-negative, summing to 1)
+        """
+        from scipy.spatial import cKDTree
+
+        Xn = np.asarray(Xn, dtype=np.float64)
+        if self._locator is None:
+            vol, G = self._grad_data
+            cent = self.Vn[self.T].mean(1)
+            self._locator = (cKDTree(cent), G, self.Vn[self.T[:, 0]])
+        tree, G, o = self._locator
+        n, d = Xn.shape
+        idx = np.zeros(n, np.int64)
+        B = np.zeros((n, d + 1))
+        todo = np.arange(n)
+        best_min = np.full(n, -np.inf)
+        k = 8 if d == 2 else 16
+        m = len(self.T)
+        while todo.size:
+            kk = min(k, m)
+            _, cand = tree.query(Xn[todo], k=kk)
+            cand = cand.reshape(len(todo), kk)
+            b = np.einsum("pcij,pcj->pci", G[cand][:, :, 1:], (Xn[todo, None, :] - o[cand]))
+            b = np.concatenate([1.0 - b.sum(-1, keepdims=True), b], axis=-1)
+            mn = b.min(-1)
+            j = mn.argmax(1)
+            r = np.arange(len(todo))
+            better = mn[r, j] > best_min[todo]
+            sel = todo[better]
+            idx[sel] = cand[r, j][better]
+            B[sel] = b[r, j][better]
+            best_min[sel] = mn[r, j][better]
+            done = best_min[todo] >= -1e-10
+            if kk >= m or k >= 256:
+                break
+            todo = todo[~done]
+            k *= 4
+        B = np.clip(B, 0.0, None)
+        B /= B.sum(1, keepdims=True)
+        return idx, B
+
+    def interpolate(self, values: np.ndarray, Xn: np.ndarray) -> np.ndarray:
+        """P1 interpolation of per-vertex ``values`` (n_vertices, k) at unit-frame points -> (n, k)."""
+        idx, B = self.locate(Xn)
+        return np.einsum("pc,pck->pk", B, values[self.T[idx]])
+
+
+# ---------------------------------------------------------------------- construction
+def interior_mesh(cage: Cage, h: float | None = None, backend: str = "auto") -> InteriorMesh:
+    """Mesh the interior of a cage.
+
+    Parameters
+    ----------
+    cage : Cage
+    h : float, optional
+        Target edge length in the unit frame (the cage's bounding box has side 1). Default 0.02 (2D)
+        / 0.05 (3D). The area bound is that of an equilateral triangle / regular tetrahedron of side h.
+    backend : {'auto', 'triangle', 'tetgen', 'delaunay'}
+        'auto': ``triangle`` in 2D, ``tetgen`` in 3D if installed, else ``delaunay``.
+
+    Returns
+    -------
+    InteriorMesh
+
+    Examples
+    --------
+    >>> from vbc.geometry import make_cage
+    >>> M = interior_mesh(make_cage([[0, 0], [1, 0], [1, 1], [0, 1]]), h=0.1)
+    >>> bool(abs(M.volumes.sum() - 1) < 1e-12)
+    True
+    """
+    d = cage.dim
+    if h is None:
+        h = 0.02 if d == 2 else 0.05
+    h = float(h)
+    if not (np.isfinite(h) and 1e-4 <= h <= 1.0):
+        raise VBCError(f"mesh resolution h={h} is out of range; give an edge length in (1e-4, 1] "
+                       "(unit-box units)")
+    if d == 2:
+        if backend not in ("auto", "triangle"):
+            raise VBCError(f"unknown 2D meshing backend {backend!r}; use 'triangle'")
+        Vn, T = _triangulate_2d(cage, h)
+        name, conforming = "triangle", True
+    else:
+        if backend == "auto":
+            backend = "tetgen" if _has_module("tetgen") else "delaunay"
+        if backend == "tetgen":
+            Vn, T = _tetrahedralize_tetgen(cage, h)
+            conforming = None
+        elif backend == "delaunay":
+            Vn, T = _tetrahedralize_delaunay(cage, h)
+            conforming = None
+        else:
+            raise VBCError(f"unknown 3D meshing backend {backend!r}; use 'tetgen' or 'delaunay'")
+        name = backend
+    T = _orient(Vn, T)
+    boundary = _boundary_vertices(T, Vn.shape[0], d)
+    bW, dist = _boundary_values(cage, Vn[boundary])
+    on = dist <= 1e-8
+    if conforming is None:
+        conforming = bool(on.all()) and _covers_volume(cage, Vn, T)
+    else:
+        conforming = bool(on.all())
+    # boundary vertices off the cage surface (non-conforming Delaunay) keep interior status
+    boundary, bW = boundary[on], bW[on]
+    cage_vertex = _match_cage_vertices(cage, Vn)
+    return InteriorMesh(cage=cage, Vn=Vn, T=T, boundary=boundary, boundary_W=bW,
+                        cage_vertex=cage_vertex, conforming=bool(conforming), backend=name)
+
+
+def _has_module(name: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(name) is not None
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence C-level prints of a wrapped library (fd 1) for the duration."""
+    import sys
+
+    try:
+        sys.stdout.flush()
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        yield
+        return
+    saved = os.dup(fd)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _triangulate_2d(cage: Cage, h: float):
+    try:
+        import triangle
+    except ImportError:
+        raise VBCError("2D interior meshing needs the 'triangle' package; "
+                       "install it with: pip install vbc[meshing]") from None
+    area = np.sqrt(3.0) / 4.0 * h * h
+    out = triangle.triangulate({"vertices": cage.Vn, "segments": cage.F}, f"pq30a{area:.12f}Q")
+    Vn, T = np.asarray(out["vertices"], np.float64), np.asarray(out["triangles"], np.int64)
+    return Vn, T
+
+
+def _tetrahedralize_tetgen(cage: Cage, h: float):
+    try:
+        import tetgen
+    except ImportError:
+        raise VBCError("the 'tetgen' backend needs the tetgen package (AGPL TetGen inside); "
+                       "install it with: pip install vbc[tetgen], or use backend='delaunay'") from None
+    vol = h ** 3 / (6.0 * np.sqrt(2.0))
+    tg = tetgen.TetGen(np.ascontiguousarray(cage.Vn), np.ascontiguousarray(cage.F, dtype=np.int32))
+    try:
+        with _quiet_stdout():
+            # M: keep near-coplanar cage facets apart (merging them moves Steiner points off the cage)
+            out = tg.tetrahedralize(switches=f"pq1.5a{vol:.12g}MQ")
+    except RuntimeError as e:
+        raise VBCError(f"TetGen failed to tetrahedralize the cage ({e}); check that it is a closed, "
+                       "non-self-intersecting surface or use backend='delaunay'") from None
+    return np.asarray(out[0], np.float64), np.asarray(out[1], np.int64)
+
+
+def _tetrahedralize_delaunay(cage: Cage, h: float):
+    from scipy.spatial import Delaunay
+
+    Vn, F = cage.Vn, cage.F
+    pts = [Vn]
+    # face samples on a barycentric grid of spacing ~h (edges shared by faces are deduplicated)
+    for f in F:
+        a, b, c = Vn[f]
+        L = max(np.linalg.norm(b - a), np.linalg.norm(c - b), np.linalg.norm(a - c))
+        s = max(1, int(np.ceil(L / h)))
+        i, j = np.meshgrid(np.arange(s + 1), np.arange(s + 1), indexing="ij")
+        ok = (i + j) <= s
+        u, v = i[ok] / s, j[ok] / s
+        pts.append(a + np.outer(u, b - a) + np.outer(v, c - a))
+    # interior: a body-centred cubic lattice, kept clear of the boundary
+    lo, hi = Vn.min(0), Vn.max(0)
+    axes = [np.arange(lo[k] + h / 2, hi[k], h) for k in range(3)]
+    G = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    G = np.concatenate([G, G + h / 2])
+    if len(G):
+        inside = cage.winding_number_unit(G) > 0.5
+        G = G[inside]
+        G = G[cage.boundary_distance_unit(G) > 0.45 * h]
+        pts.append(G)
+    P = np.concatenate(pts)
+    # dedupe exactly repeated samples (shared edges), keeping the cage vertices first
+    _, first = np.unique(np.round(P, 12), axis=0, return_index=True)
+    P = P[np.sort(first)]
+    tri = Delaunay(P, qhull_options="Qbb Qc Qz Q12")
+    T = tri.simplices.astype(np.int64)
+    X = P[T]
+    vol = np.abs(np.linalg.det(np.swapaxes(X[:, 1:] - X[:, :1], 1, 2))) / 6.0
+    T = T[vol > 1e-14]
+    cent = P[T].mean(1)
+    T = T[cage.winding_number_unit(cent) > 0.5]
+    used = np.unique(T)
+    remap = -np.ones(len(P), np.int64)
+    remap[used] = np.arange(used.size)
+    return P[used], remap[T]
+
+
+def _orient(Vn: np.ndarray, T: np.ndarray) -> np.ndarray:
+    X = Vn[T]
+    det = np.linalg.det(np.swapaxes(X[:, 1:] - X[:, :1], 1, 2))
+    T = T.copy()
+    neg = det < 0
+    T[neg, 0], T[neg, 1] = T[neg, 1], T[neg, 0].copy()
+    return T
+
+
+def _boundary_vertices(T: np.ndarray, n: int, d: int) -> np.ndarray:
+    """Vertices of the facets that belong to one simplex only."""
+    facets = np.concatenate([np.delete(T, k, axis=1) for k in range(d + 1)])
+    facets = np.sort(facets, axis=1)
+    u, cnt = np.unique(facets, axis=0, return_counts=True)
+    return np.unique(u[cnt == 1].ravel())
+
+
+def _boundary_values(cage: Cage, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """PL boundary values (p, K) of points on the cage boundary and their distances to it."""
+    Vn, F, K = cage.Vn, cage.F, cage.n_vertices
+    W = np.zeros((len(P), K))
+    if len(P) == 0:
+        return W, np.zeros(0)
+    if cage.dim == 2:
+        a, b = Vn[F[:, 0]], Vn[F[:, 1]]  # (E, 2)
+        ab = b - a
+        t = np.einsum("pek,ek->pe", P[:, None, :] - a[None], ab) / np.einsum("ek,ek->e", ab, ab)
+        t = np.clip(t, 0.0, 1.0)
+        Q = a[None] + t[..., None] * ab[None]
+        dist = np.linalg.norm(P[:, None, :] - Q, axis=-1)
+        e = dist.argmin(1)
+        r = np.arange(len(P))
+        te = t[r, e]
+        np.add.at(W, (r, F[e, 0]), 1.0 - te)
+        np.add.at(W, (r, F[e, 1]), te)
+        return W, dist[r, e]
+    bary, dist = _closest_on_triangles(P, Vn[F[:, 0]], Vn[F[:, 1]], Vn[F[:, 2]])
+    f = dist.argmin(1)
+    r = np.arange(len(P))
+    for k in range(3):
+        np.add.at(W, (r, F[f, k]), bary[r, f, k])
+    return W, dist[r, f]
+
+
+def _closest_on_triangles(P, A, B, C, chunk: int = 4096):
+    """Barycentrics (p, m, 3) of the closest points on m triangles and distances (p, m)."""
+    out_b = np.empty((len(P), len(A), 3))
+    out_d = np.empty((len(P), len(A)))
+    for s in range(0, len(P), chunk):
+        X = P[s:s + chunk, None, :]
+        ab, ac = (B - A)[None], (C - A)[None]
+        n = np.cross(ab, ac)
+        nn = np.einsum("pmk,pmk->pm", n, n)
+        # barycentrics of the projection onto the plane
+        ap = X - A[None]
+        v = np.einsum("pmk,pmk->pm", np.cross(ap, ac), n) / nn
+        w = np.einsum("pmk,pmk->pm", np.cross(ab, ap), n) / nn
+        bary = np.stack([1 - v - w, v, w], -1)
+        inside = (bary >= 0).all(-1)
+        best_b = np.where(inside[..., None], bary, 0.0)
+        best_d = np.where(inside, np.abs(np.einsum("pmk,pmk->pm", ap, n)) / np.sqrt(nn), np.inf)
+        # otherwise the closest point is on an edge
+        corners = (A, B, C)
+        for i in range(3):
+            j = (i + 1) % 3
+            a, b = corners[i][None], corners[j][None]
+            e = b - a
+            t = np.clip(np.einsum("pmk,pmk->pm", X - a, e) / np.einsum("pmk,pmk->pm", e, e), 0, 1)
+            d = np.linalg.norm(X - (a + t[..., None] * e), axis=-1)
+            better = (~inside) & (d < best_d)
+            bb = np.zeros(best_b.shape)
+            bb[..., i] = 1 - t
+            bb[..., j] = t
+            best_b = np.where(better[..., None], bb, best_b)
+            best_d = np.where(better, d, best_d)
+        out_b[s:s + chunk] = best_b
+        out_d[s:s + chunk] = best_d
+    return out_b, out_d
+
+
+def _covers_volume(cage: Cage, Vn: np.ndarray, T: np.ndarray) -> bool:
+    X = Vn[T]
+    vol = np.abs(np.linalg.det(np.swapaxes(X[:, 1:] - X[:, :1], 1, 2))).sum() / 6.0
+    cv = abs(cage.volume()) * cage.norm.scale ** 3
+    return abs(vol - cv) <= 1e-9 * max(cv, 1e-12)
+
+
+def _match_cage_vertices(cage: Cage, Vn: np.ndarray) -> np.ndarray:
+    from scipy.spatial import cKDTree
+
+    d, i = cKDTree(Vn).query(cage.Vn)
+    if d.max() > 1e-9:
+        raise VBCError("internal meshing error: a cage vertex is missing from the interior mesh")
+    return i.astype(np.int64)
+
+
+class MeshCoordinates:
+    """Coordinates stored at the vertices of an interior mesh, evaluated by P1 interpolation.
+
+    Base of :class:`~vbc.baselines.harmonic.HarmonicCoordinates` and
+    :class:`~vbc.baselines.lbc.LocalBarycentricCoordinates` (a ``CoordinateFunction``).
+
+    Attributes
+    ----------
+    cage : Cage
+    mesh : InteriorMesh
+    W_mesh : (n, K) float64 numpy array
+        Coordinates at the mesh vertices, columns in cage-file vertex order.
+    """
+
+    name = "mesh"
+
+    def __init__(self, mesh: InteriorMesh, W_mesh: np.ndarray):
+        self.cage = mesh.cage
+        self.mesh = mesh
+        self.W_mesh = W_mesh
+
+    def __call__(self, X) -> np.ndarray:
+        """W (n, K) float64 at points X (n, d) in cage units (outside: nearest mesh simplex)."""
+        from ..geometry.cage import check_points
+
+        Xn = self.cage.norm.to_unit(check_points(X, self.cage.dim))
+        if len(Xn) == 0:
+            return np.zeros((0, self.cage.n_vertices))
+        return self.mesh.interpolate(self.W_mesh, Xn)

@@ -1,0 +1,221 @@
+"""Mean value coordinates: 2D polygons (Hormann & Floater 2006) and 3D triangle cages (Ju et al. 2005).
+
+Closed form, no set-up beyond normalization. They reproduce linear functions and interpolate at
+the cage vertices, but are negative in parts of concave cages (reported by :mod:`vbc.metrics`,
+never clipped here).
+
+Robustness. In 2D ``tan(alpha_i / 2)`` is computed from ``A_i = det(s_i, s_{i+1})`` and
+``D_i = s_i . s_{i+1}`` as ``A / (r r' + D)`` when ``D >= 0`` and ``(r r' - D) / A`` otherwise, which
+avoids cancellation for every angle; points within 1e-12 (unit frame, relative) of a vertex or
+edge get the exact vertex / linear-edge values. In 3D points within 1e-12 of a face use the
+planar barycentric coordinates of that face (this also covers edges); angles use ``atan2`` and the
+dihedral sines the triple product, which keeps reproduction at machine precision down to
+1e-12 from a face (Ju et al.'s ``sqrt(1 - c^2)`` loses half the digits there).
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from ..geometry.cage import Cage, check_points
+
+_EPS_VERTEX = 1e-12
+_EPS_EDGE = 1e-12
+
+
+@nb.njit(parallel=True, cache=True)
+def _mvc2d_kernel(X, V, E, out):
+    n = X.shape[0]
+    K = V.shape[0]
+    m = E.shape[0]
+    for p in nb.prange(n):
+        x0 = X[p, 0]
+        x1 = X[p, 1]
+        r = np.empty(K)
+        sx = np.empty(K)
+        sy = np.empty(K)
+        done = False
+        for k in range(K):
+            out[p, k] = 0.0
+        for k in range(K):
+            sx[k] = V[k, 0] - x0
+            sy[k] = V[k, 1] - x1
+            r[k] = np.sqrt(sx[k] * sx[k] + sy[k] * sy[k])
+            if r[k] <= _EPS_VERTEX and not done:
+                out[p, k] = 1.0
+                done = True
+        if done:
+            continue
+        for e in range(m):
+            a = E[e, 0]
+            b = E[e, 1]
+            A = sx[a] * sy[b] - sy[a] * sx[b]
+            D = sx[a] * sx[b] + sy[a] * sy[b]
+            rr = r[a] * r[b]
+            if abs(A) <= _EPS_EDGE * rr and D < 0.0:  # on edge (a, b): linear interpolation
+                for k in range(K):
+                    out[p, k] = 0.0
+                out[p, a] = r[b] / (r[a] + r[b])
+                out[p, b] = r[a] / (r[a] + r[b])
+                done = True
+                break
+            if D >= 0.0:
+                t = A / (rr + D)
+            else:
+                t = (rr - D) / A
+            out[p, a] += t / r[a]
+            out[p, b] += t / r[b]
+        if done:
+            continue
+        tot = 0.0
+        for k in range(K):
+            tot += out[p, k]
+        for k in range(K):
+            out[p, k] /= tot
+
+
+@nb.njit(cache=True)
+def _on_face(x, A, B, C, bary):
+    """Is x on triangle ABC (within _EPS_VERTEX)? Fill its planar barycentrics if so."""
+    e1 = B - A
+    e2 = C - A
+    n = np.cross(e1, e2)
+    nn = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    ap = x - A
+    if abs(ap[0] * n[0] + ap[1] * n[1] + ap[2] * n[2]) > _EPS_VERTEX * nn:
+        return False
+    v = np.dot(np.cross(ap, e2), n) / (nn * nn)
+    w = np.dot(np.cross(e1, ap), n) / (nn * nn)
+    u = 1.0 - v - w
+    if u < -_EPS_VERTEX or v < -_EPS_VERTEX or w < -_EPS_VERTEX:
+        return False
+    u, v, w = max(u, 0.0), max(v, 0.0), max(w, 0.0)
+    t = u + v + w
+    bary[0], bary[1], bary[2] = u / t, v / t, w / t
+    return True
+
+
+@nb.njit(parallel=True, cache=True)
+def _mvc3d_kernel(X, V, F, out):
+    n = X.shape[0]
+    K = V.shape[0]
+    m = F.shape[0]
+    for p in nb.prange(n):
+        d = np.empty(K)
+        u = np.empty((K, 3))
+        bary = np.empty(3)
+        done = False
+        for k in range(K):
+            out[p, k] = 0.0
+        for k in range(K):
+            s0 = V[k, 0] - X[p, 0]
+            s1 = V[k, 1] - X[p, 1]
+            s2 = V[k, 2] - X[p, 2]
+            d[k] = np.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+            if d[k] <= _EPS_VERTEX:
+                if not done:
+                    out[p, k] = 1.0
+                    done = True
+            else:
+                u[k, 0] = s0 / d[k]
+                u[k, 1] = s1 / d[k]
+                u[k, 2] = s2 / d[k]
+        if done:
+            continue
+        for f in range(m):  # on a face (or edge): planar barycentrics of that face
+            if _on_face(X[p], V[F[f, 0]], V[F[f, 1]], V[F[f, 2]], bary):
+                for k in range(3):
+                    out[p, F[f, k]] = bary[k]
+                done = True
+                break
+        if done:
+            continue
+        th = np.empty(3)
+        sn = np.empty(3)
+        c = np.empty(3)
+        s = np.empty(3)
+        for f in range(m):
+            i0 = F[f, 0]
+            i1 = F[f, 1]
+            i2 = F[f, 2]
+            idx = (i0, i1, i2)
+            hsum = 0.0
+            for k in range(3):
+                a = idx[(k + 1) % 3]
+                b = idx[(k + 2) % 3]
+                # angle between u_a and u_b; atan2 stays accurate near 0 and pi (asin does not)
+                q0 = u[a, 1] * u[b, 2] - u[a, 2] * u[b, 1]
+                q1 = u[a, 2] * u[b, 0] - u[a, 0] * u[b, 2]
+                q2 = u[a, 0] * u[b, 1] - u[a, 1] * u[b, 0]
+                dt = u[a, 0] * u[b, 0] + u[a, 1] * u[b, 1] + u[a, 2] * u[b, 2]
+                sn[k] = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+                th[k] = np.arctan2(sn[k], dt)
+                hsum += th[k]
+            h = 0.5 * hsum
+            det = (u[i0, 0] * (u[i1, 1] * u[i2, 2] - u[i1, 2] * u[i2, 1])
+                   - u[i0, 1] * (u[i1, 0] * u[i2, 2] - u[i1, 2] * u[i2, 0])
+                   + u[i0, 2] * (u[i1, 0] * u[i2, 1] - u[i1, 1] * u[i2, 0]))
+            if abs(det) <= 1e-14:
+                continue  # x in the face's plane, outside the face: no contribution (Ju et al.)
+            skip = False
+            for k in range(3):
+                kp = (k + 1) % 3
+                km = (k + 2) % 3
+                den = sn[kp] * sn[km]
+                if den <= 1e-300:
+                    skip = True
+                    break
+                c[k] = 2.0 * np.sin(h) * np.sin(h - th[k]) / den - 1.0
+                # sine of the dihedral angle from the triple product: accurate near the face,
+                # where sqrt(1 - c^2) loses half the digits
+                s[k] = det / den
+            if skip:
+                continue
+            for k in range(3):
+                kp = (k + 1) % 3
+                km = (k + 2) % 3
+                out[p, idx[k]] += (th[k] - c[kp] * th[km] - c[km] * th[kp]) / (
+                    d[idx[k]] * sn[kp] * s[km])
+        tot = 0.0
+        for k in range(K):
+            tot += out[p, k]
+        for k in range(K):
+            out[p, k] /= tot
+
+
+class MeanValueCoordinates:
+    """Mean value coordinates of a cage (a :class:`vbc.coordinates.CoordinateFunction`).
+
+    Parameters
+    ----------
+    cage : Cage
+        2D simple polygon (convex or not) or 3D closed triangle mesh.
+
+    Examples
+    --------
+    >>> from vbc.geometry import make_cage
+    >>> mvc = MeanValueCoordinates(make_cage([[0, 0], [1, 0], [1, 1], [0, 1]]))
+    >>> mvc([[0.5, 0.5]]).round(6).tolist()
+    [[0.25, 0.25, 0.25, 0.25]]
+    """
+
+    name = "mvc"
+
+    def __init__(self, cage: Cage):
+        self.cage = cage
+        self._Vn = np.ascontiguousarray(cage.Vn)
+        self._F = np.ascontiguousarray(cage.F, dtype=np.int64)
+
+    def __call__(self, X) -> np.ndarray:
+        """W (n, K) float64 at points X (n, d) in cage units (defined outside the cage too)."""
+        X = check_points(X, self.cage.dim)
+        Xn = np.ascontiguousarray(self.cage.norm.to_unit(X))
+        W = np.empty((len(Xn), self.cage.n_vertices))
+        if len(Xn):
+            (_mvc2d_kernel if self.cage.dim == 2 else _mvc3d_kernel)(Xn, self._Vn, self._F, W)
+        return W
+
+
+def mean_value_coordinates(cage: Cage, X) -> np.ndarray:
+    """Mean value coordinates W (n, K) of points X (n, d) (cage units) w.r.t. ``cage``."""
+    return MeanValueCoordinates(cage)(X)

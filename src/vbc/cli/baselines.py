@@ -1,0 +1,302 @@
+"""``vbc coords`` (classical coordinates of points) and ``vbc compare`` (metrics side by side)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .common import Timer, add_output_flags, emit_json, parse_int_list, progress, spinner
+
+METHOD_NAMES = ("mvc", "harmonic", "lbc")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("coords", help="mean value / harmonic / local barycentric coordinates of points",
+                       description="Compute classical generalized barycentric coordinates of points "
+                                   "and write them as an N x K .npy (columns in cage-file vertex order).")
+    p.add_argument("method", choices=METHOD_NAMES)
+    p.add_argument("cage", help="2D cage (.txt/.obj) or 3D cage (.obj/.off/.ply/.stl)")
+    p.add_argument("points", help="points (.npy N x d, or text 'x y [z]' lines) in cage units")
+    p.add_argument("-o", "--output", required=True, help="output weights .npy (N x K)")
+    p.add_argument("--outside", choices=("error", "nan"), default="error",
+                   help="points outside the cage: fail (default) or give NaN rows")
+    p.add_argument("--h", type=float, default=None, metavar="H",
+                   help="harmonic/lbc: interior mesh edge length in unit-box units "
+                        "(default 0.02 2D / 0.05 3D)")
+    p.add_argument("--float64", action="store_true", help="write float64 (default float32)")
+    add_output_flags(p)
+    p.set_defaults(func=run_coords)
+
+    q = sub.add_parser("compare", help="metrics of every coordinate method side by side, plus a figure",
+                       description="Sample every method at the vertices of one fine reference mesh of "
+                                   "the cage interior and report constraint violations, Dirichlet "
+                                   "energy, total variation, locality (and ARAP with --deformed); "
+                                   "draw the coordinate functions of the same cage vertices.")
+    q.add_argument("cage")
+    q.add_argument("--methods", default="mvc,harmonic,lbc",
+                   help="comma-separated subset of mvc,harmonic,lbc (default all)")
+    q.add_argument("--model", action="append", default=[], metavar="MODEL",
+                   help="a trained VBC model file to include (repeatable)")
+    q.add_argument("--deformed", metavar="CAGE", help="deformed cage (same vertices) for the ARAP energy")
+    q.add_argument("--mesh", help="interior mesh for the ARAP energy (default: the reference mesh)")
+    q.add_argument("--h", type=float, default=None, metavar="H",
+                   help="harmonic/lbc mesh edge length (unit-box units; default 0.02 2D / 0.05 3D)")
+    q.add_argument("--ref-h", type=float, default=None, metavar="H",
+                   help="reference mesh edge length (default 0.01 2D / 0.03 3D)")
+    q.add_argument("--vertices", type=parse_int_list, default=None, metavar="I,J,..",
+                   help="cage vertices whose coordinate functions are drawn (default 3 spread out)")
+    q.add_argument("--figure", metavar="PNG", default=None,
+                   help="figure path (default <cage>_compare.png in the current directory)")
+    q.add_argument("--no-figure", action="store_true", help="do not draw the figure")
+    add_output_flags(q)
+    q.set_defaults(func=run_compare)
+
+
+# ---------------------------------------------------------------------------- helpers
+def build_method(name: str, cage, h=None, mesh=None):
+    """Set up one classical method by name (shares ``mesh`` between harmonic and LBC)."""
+    from ..baselines import HarmonicCoordinates, LocalBarycentricCoordinates, MeanValueCoordinates
+
+    if name == "mvc":
+        return MeanValueCoordinates(cage)
+    if name == "harmonic":
+        return HarmonicCoordinates(cage, h=h, mesh=mesh)
+    return LocalBarycentricCoordinates(cage, h=h, mesh=mesh)
+
+
+def _check_png(path) -> None:
+    from ..errors import VBCError
+
+    if Path(path).suffix.lower() != ".png":
+        raise VBCError(f"{path}: the figure is a PNG; give a .png path")
+
+
+def _check_out_dir(path) -> None:
+    from ..errors import VBCError
+
+    parent = Path(path).resolve().parent
+    if not parent.exists():
+        raise VBCError(f"{parent}: output directory does not exist; create it first")
+
+
+# ---------------------------------------------------------------------------- vbc coords
+def run_coords(args) -> int:
+    import numpy as np
+
+    from ..coordinates import evaluate
+    from ..errors import VBCError
+    from ..geometry.io import read_cage, read_points, save_npy
+
+    if not args.output.lower().endswith(".npy"):
+        raise VBCError(f"-o {args.output}: weights are written as .npy; give a .npy path")
+    _check_out_dir(args.output)
+    cage = read_cage(args.cage)
+    X = read_points(args.points, cage.dim)
+    quiet = args.quiet or args.json
+    with Timer() as t_setup, spinner(f"{args.method} set-up", quiet):
+        coords = build_method(args.method, cage, h=args.h)
+    with Timer() as t_eval, spinner(f"{args.method} on {len(X)} points", quiet):
+        W = evaluate(coords, X, outside=args.outside)
+    n_out = int(np.isnan(W[:, 0]).sum()) if len(W) else 0
+    W = W if args.float64 else W.astype(np.float32)
+    save_npy(args.output, W)
+    out = {"method": args.method, "cage": str(args.cage), "output": args.output,
+           "shape": list(W.shape), "dtype": str(W.dtype), "outside": n_out,
+           "setup_seconds": t_setup.seconds, "eval_seconds": t_eval.seconds}
+    if args.json:
+        emit_json(out)
+    elif not args.quiet:
+        msg = f"wrote {args.output}: {W.shape[0]} x {W.shape[1]} {W.dtype} ({args.method}, " \
+              f"set-up {t_setup.seconds:.2f} s, evaluation {t_eval.seconds:.2f} s)"
+        if n_out:
+            msg += f"; {n_out} points outside the cage have NaN rows"
+        print(msg)
+    return 0
+
+
+# ---------------------------------------------------------------------------- vbc compare
+ROWS = [("min_W", "min W", "{:.3g}"), ("sum_err", "max |sum W - 1|", "{:.1e}"),
+        ("repro_err", "max |W V - x|", "{:.1e}"), ("lagrange_err", "Lagrange error", "{:.1e}"),
+        ("dirichlet", "Dirichlet energy", "{:.4g}"), ("tv", "total variation", "{:.4g}"),
+        ("locality", "locality (W > 1e-3)", "{:.3f}"), ("arap", "ARAP energy", "{:.4g}"),
+        ("setup_seconds", "set-up time (s)", "{:.2f}"), ("eval_seconds", "evaluation time (s)", "{:.3f}")]
+
+
+def run_compare(args) -> int:
+    import numpy as np
+
+    from ..errors import MeshError, VBCError
+    from ..geometry.io import read_cage, read_mesh
+    from ..metrics import evaluate_metrics, reference_mesh
+
+    cage = read_cage(args.cage)
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    bad = [m for m in methods if m not in METHOD_NAMES]
+    if bad:
+        raise VBCError(f"--methods: unknown method(s) {', '.join(bad)}; choose from {', '.join(METHOD_NAMES)}")
+    if not methods and not args.model:
+        raise VBCError("--methods is empty and no --model given; nothing to compare")
+    figure = None
+    if not args.no_figure:
+        figure = args.figure or f"{Path(args.cage).stem}_compare.png"
+        _check_png(figure)
+        _check_out_dir(figure)
+    deformed = surface = None
+    if args.deformed:
+        deformed = cage.with_vertices(read_cage(args.deformed, dim=cage.dim).V)
+    if args.mesh:
+        if deformed is None:
+            raise VBCError("--mesh is only used for the ARAP energy; also give --deformed")
+        m = read_mesh(args.mesh)
+        if m.V.shape[1] < cage.dim or (cage.dim == 2 and m.V.shape[1] == 3 and np.abs(m.V[:, 2]).max() > 0):
+            raise MeshError(f"{args.mesh}: mesh dimension does not match the {cage.dim}D cage")
+        Vm = m.V[:, : cage.dim]
+        inside = cage.contains(Vm, tol=1e-6)
+        if not inside.all():
+            raise MeshError(f"{args.mesh}: {int((~inside).sum())} mesh vertices lie outside the cage; "
+                            "the interior mesh must be inside its cage")
+        surface = (Vm, m.F)
+    quiet = args.quiet or args.json
+    with spinner("reference mesh", quiet):
+        ref = reference_mesh(cage, args.ref_h)
+    results, coords_list = {}, []
+    shared = None
+    bar = progress(len(methods) + len(args.model), "methods", quiet)
+    for name in methods:
+        bar.set_description(name)
+        with Timer() as t:
+            if name in ("harmonic", "lbc") and shared is not None:
+                co = build_method(name, cage, mesh=shared)
+            else:
+                co = build_method(name, cage, h=args.h)
+                if name in ("harmonic", "lbc"):
+                    shared = co.mesh
+        res = evaluate_metrics(co, ref, deformed, surface)
+        res["setup_seconds"] = t.seconds
+        if name == "lbc":
+            res["lbc_converged"] = co.info.converged
+            res["lbc_iterations"] = co.info.iterations
+        results[name] = res
+        coords_list.append(co)
+        bar.update(1)
+    for path in args.model:
+        from ..field.model import load_model
+
+        with Timer() as t:
+            co = load_model(path)
+        if co.cage.n_vertices != cage.n_vertices:
+            raise VBCError(f"{path}: the model is for a cage with {co.cage.n_vertices} vertices, "
+                           f"not {cage.n_vertices}; give the model trained on {args.cage}")
+        label = getattr(co, "name", None) or Path(path).stem
+        if label in results:
+            label = f"{label} ({Path(path).stem})"
+        res = evaluate_metrics(co, ref, deformed, surface)
+        res["setup_seconds"] = t.seconds
+        results[label] = res
+        coords_list.append(co)
+        bar.update(1)
+    bar.close()
+    verts = args.vertices
+    if verts is None:
+        K = cage.n_vertices
+        verts = sorted({0, K // 3, (2 * K) // 3})
+    if any(v < 0 or v >= cage.n_vertices for v in verts):
+        raise VBCError(f"--vertices: indices must be in 0..{cage.n_vertices - 1}")
+    if figure:
+        with spinner("figure", quiet):
+            plot_coordinate_functions(cage, coords_list, list(results), verts, figure)
+    out = {"cage": str(args.cage), "dim": cage.dim, "cage_vertices": cage.n_vertices,
+           "reference_mesh": {"vertices": ref.n_vertices, "simplices": int(len(ref.T)),
+                              "backend": ref.backend, "conforming": ref.conforming},
+           "methods": results}
+    if figure:
+        out["figure"] = figure
+    if args.json:
+        emit_json(out)
+    elif not args.quiet:
+        names = list(results)
+        w0 = max(len(r[1]) for r in ROWS) + 2
+        w = max(12, *(len(n) + 2 for n in names))
+        print(f"{Path(args.cage).name}: {cage.dim}D cage, {cage.n_vertices} vertices; reference mesh "
+              f"{ref.n_vertices} vertices / {len(ref.T)} simplices ({ref.backend})")
+        print(" " * w0 + "".join(n.rjust(w) for n in names))
+        for key, label, fmt in ROWS:
+            if not any(key in results[n] for n in names):
+                continue
+            cells = [fmt.format(results[n][key]) if key in results[n] else "-" for n in names]
+            print(label.ljust(w0) + "".join(c.rjust(w) for c in cells))
+        if figure:
+            print(f"figure: {figure}")
+    return 0
+
+
+# ---------------------------------------------------------------------------- figure
+def _slice_grid(cage, res: int):
+    """Grid points (user units) of the 2D box, or of the 3D mid-slice across the thinnest axis."""
+    import numpy as np
+
+    lo, hi = cage.V.min(0), cage.V.max(0)
+    pad = 0.02 * (hi - lo).max()
+    if cage.dim == 2:
+        axes = (0, 1)
+    else:
+        thin = int(np.argmin(hi - lo))
+        axes = tuple(k for k in range(3) if k != thin)
+    a, b = axes
+    ext = max(hi[a] - lo[a], hi[b] - lo[b]) + 2 * pad
+    na = max(2, int(res * (hi[a] - lo[a] + 2 * pad) / ext))
+    nb_ = max(2, int(res * (hi[b] - lo[b] + 2 * pad) / ext))
+    ga = np.linspace(lo[a] - pad, hi[a] + pad, na)
+    gb = np.linspace(lo[b] - pad, hi[b] + pad, nb_)
+    A, B = np.meshgrid(ga, gb)
+    P = np.zeros((A.size, cage.dim))
+    P[:, a], P[:, b] = A.ravel(), B.ravel()
+    if cage.dim == 3:
+        P[:, thin] = 0.5 * (lo[thin] + hi[thin])
+    return P, A.shape, (ga[0], ga[-1], gb[0], gb[-1]), axes
+
+
+def plot_coordinate_functions(cage, coords_list, labels, vertices, path, res: int = 160) -> None:
+    """PNG of W_v for the cage vertices ``vertices`` (columns) and every method (rows).
+
+    2D: the cage interior; 3D: the mid-slice across the cage's thinnest axis. Negative values
+    (MVC in concave cages) are shown in blue, the same colour scale [-0.1, 1] for all panels.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from matplotlib.colors import TwoSlopeNorm
+
+    from ..geometry.io import atomic_path
+
+    P, shape, extent, axes = _slice_grid(cage, res)
+    inside = cage.contains(P)
+    nr, nc = len(coords_list), len(vertices)
+    fig, axs = plt.subplots(nr, nc, figsize=(2.6 * nc + 0.8, 2.6 * nr), squeeze=False)
+    norm = TwoSlopeNorm(vmin=-0.1, vcenter=0.0, vmax=1.0)
+    im = None
+    for r, (co, label) in enumerate(zip(coords_list, labels)):
+        W = np.full((len(P), cage.n_vertices), np.nan)
+        if inside.any():
+            W[inside] = co(P[inside])
+        for c, v in enumerate(vertices):
+            ax = axs[r, c]
+            img = W[:, v].reshape(shape)
+            im = ax.imshow(img, origin="lower", extent=extent, cmap="RdBu_r", norm=norm,
+                           interpolation="nearest")
+            if cage.dim == 2:
+                loop = cage.V[np.append(cage.F[:, 0], cage.F[0, 0])]
+                ax.plot(loop[:, 0], loop[:, 1], "k-", lw=0.6)
+            a, b = axes
+            ax.plot(cage.V[v, a], cage.V[v, b], "o", ms=4, mfc="yellow", mec="k")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_aspect("equal")
+            if r == 0:
+                ax.set_title(f"vertex {v}", fontsize=9)
+            if c == 0:
+                ax.set_ylabel(label, fontsize=9)
+    fig.colorbar(im, ax=axs, shrink=0.8, label="W")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)

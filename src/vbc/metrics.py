@@ -1,0 +1,158 @@
+"""Metrics that treat every coordinate method alike.
+
+Every method is sampled at the vertices of one fine *reference mesh* of the cage interior
+(:func:`reference_mesh`); energies are those of the piecewise-linear interpolant of those samples on
+that mesh, so MVC, harmonic, LBC and VBC are measured with the same ruler. All lengths are in the
+cage's unit frame (bounding box side 1), so figures do not depend on the cage's units.
+
+- constraints (SPEC §1): ``min_W`` (most negative weight; < 0 means negativity), ``sum_err`` =
+  max |sum W - 1|, ``repro_err`` = max |W V - x|, ``lagrange_err`` = max |W(v_j) - delta_ij|;
+- ``dirichlet`` = sum_i int |grad W_i|^2, ``tv`` = sum_i int |grad W_i|;
+- ``locality`` = mean over i of the area/volume fraction where W_i > 1e-3 (lumped vertex masses);
+- ``arap``: given a deformed cage and an interior (surface) mesh, the uniform-weight ARAP energy of
+  the induced deformation phi(x) = W(x) V' (paper eq. 18-19), averaged over mesh vertices.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .baselines.meshing import InteriorMesh, interior_mesh
+from .geometry.cage import Cage
+
+LOCALITY_EPS = 1e-3
+
+
+def reference_mesh(cage: Cage, h: float | None = None, backend: str = "auto") -> InteriorMesh:
+    """The fine interior mesh on which metrics are computed (default h = 0.01 2D / 0.03 3D)."""
+    if h is None:
+        h = 0.01 if cage.dim == 2 else 0.03
+    return interior_mesh(cage, h, backend)
+
+
+def _grad_norms(mesh: InteriorMesh, W: np.ndarray) -> np.ndarray:
+    """(m, K) norms of the gradient of each coordinate on each simplex."""
+    m, d = len(mesh.volumes), mesh.dim
+    return np.linalg.norm((mesh.gradient @ W).reshape(m, d, -1), axis=1)
+
+
+def dirichlet_energy(mesh: InteriorMesh, W: np.ndarray) -> float:
+    """sum_i int |grad W_i|^2 of the P1 interpolant of W (n, K) on ``mesh``."""
+    return float((mesh.volumes[:, None] * _grad_norms(mesh, W) ** 2).sum())
+
+
+def total_variation(mesh: InteriorMesh, W: np.ndarray) -> float:
+    """sum_i int |grad W_i| of the P1 interpolant of W (n, K) on ``mesh``."""
+    return float((mesh.volumes[:, None] * _grad_norms(mesh, W)).sum())
+
+
+def locality(mesh: InteriorMesh, W: np.ndarray, eps: float = LOCALITY_EPS) -> float:
+    """Mean over cage vertices of the area/volume fraction where W_i > eps (lumped masses)."""
+    Mv = mesh.lumped_mass
+    return float(((W > eps) * Mv[:, None]).sum(0).mean() / Mv.sum())
+
+
+def constraint_violations(coords, mesh: InteriorMesh, W: np.ndarray | None = None) -> dict:
+    """SPEC §1 violations of ``coords`` sampled at the vertices of ``mesh`` (unit frame).
+
+    Returns
+    -------
+    dict with ``min_W``, ``sum_err``, ``repro_err``, ``lagrange_err`` (floats).
+    """
+    cage = coords.cage
+    if W is None:
+        W = coords(mesh.V)
+    Wv = coords(cage.V)
+    return {
+        "min_W": float(W.min()),
+        "sum_err": float(np.abs(W.sum(1) - 1.0).max()),
+        "repro_err": float(np.abs(W @ cage.Vn - mesh.Vn).max()),
+        "lagrange_err": float(np.abs(Wv - np.eye(cage.n_vertices)).max()),
+    }
+
+
+def arap_energy(coords, V_deformed: np.ndarray, V_mesh: np.ndarray, F_mesh: np.ndarray,
+                W: np.ndarray | None = None) -> float:
+    """Uniform-weight ARAP energy of the deformation induced on a mesh by a deformed cage.
+
+    Parameters
+    ----------
+    coords : CoordinateFunction
+    V_deformed : (K, d) array
+        Deformed cage vertices (user units, same order as ``coords.cage``).
+    V_mesh : (n, d) array
+        Rest mesh vertices (user units, inside the cage).
+    F_mesh : (m, 3|4) int array
+        Mesh triangles or tetrahedra (edges give the neighbourhoods).
+    W : (n, K) array, optional
+        Precomputed ``coords(V_mesh)``.
+
+    Returns
+    -------
+    float
+        mean over vertices i of (1/|n(i)|) sum_j |(x'_i - x'_j) - R_i (x_i - x_j)|^2 with the
+        best-fit rotations R_i, in the rest cage's unit frame.
+    """
+    cage = coords.cage
+    Vd = cage.with_vertices(V_deformed)
+    V_mesh = np.asarray(V_mesh, dtype=np.float64)[:, : cage.dim]
+    if W is None:
+        W = coords(V_mesh)
+    X = cage.norm.to_unit(V_mesh)
+    Xd = W @ cage.norm.to_unit(Vd)
+    F = np.asarray(F_mesh, dtype=np.int64)
+    k = F.shape[1]
+    E = np.concatenate([F[:, [a, b]] for a in range(k) for b in range(a + 1, k)])
+    E = np.unique(np.sort(E, axis=1), axis=0)
+    E = np.concatenate([E, E[:, ::-1]])  # directed both ways: (i, j)
+    i, j = E[:, 0], E[:, 1]
+    e, ed = X[i] - X[j], Xd[i] - Xd[j]
+    n = len(X)
+    S = np.zeros((n, cage.dim, cage.dim))
+    np.add.at(S, i, np.einsum("ea,eb->eab", e, ed))  # sum e e'^T
+    U, _, Vt = np.linalg.svd(S)
+    R = np.einsum("nba,ncb->nac", Vt, U)  # V U^T
+    neg = np.linalg.det(R) < 0
+    if neg.any():
+        Vt2 = Vt.copy()
+        Vt2[neg, -1] *= -1
+        R[neg] = np.einsum("nba,ncb->nac", Vt2[neg], U[neg])
+    res = ed - np.einsum("eab,eb->ea", R[i], e)
+    per = np.bincount(i, (res ** 2).sum(1), minlength=n)
+    deg = np.bincount(i, minlength=n)
+    ok = deg > 0
+    return float((per[ok] / deg[ok]).mean())
+
+
+def evaluate_metrics(coords, mesh: InteriorMesh, deformed: np.ndarray | None = None,
+                     surface: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
+    """All metrics of one method on the reference ``mesh``.
+
+    Parameters
+    ----------
+    coords : CoordinateFunction
+    mesh : InteriorMesh
+        Reference mesh (from :func:`reference_mesh`).
+    deformed : (K, d) array, optional
+        Deformed cage; with ``surface`` adds ``arap``.
+    surface : (V, F), optional
+        Interior mesh for the ARAP energy (default: the reference mesh).
+
+    Returns
+    -------
+    dict: constraint violations, ``dirichlet``, ``tv``, ``locality``, ``eval_seconds`` (time to
+    evaluate at the reference vertices) and optionally ``arap``.
+    """
+    t = time.perf_counter()
+    W = coords(mesh.V)
+    secs = time.perf_counter() - t
+    out = constraint_violations(coords, mesh, W)
+    out.update(dirichlet=dirichlet_energy(mesh, W), tv=total_variation(mesh, W),
+               locality=locality(mesh, W), eval_seconds=secs)
+    if deformed is not None:
+        if surface is None:
+            out["arap"] = arap_energy(coords, deformed, mesh.V, mesh.T, W)
+        else:
+            out["arap"] = arap_energy(coords, deformed, surface[0], surface[1])
+    return out
