@@ -8,4 +8,20 @@ from .geometry import Cage, Mesh, make_cage, read_cage, read_mesh, read_points
 
 __version__ = "0.1.0"
 
-__all__ = ["VBCError", "Cage", "Mesh", "make_cage", "read_cage", "read_mesh", "read_points", "__version__"]
+
+def fit(cage, mesh_vertices=None, energy="tv", preset="fast", **kw):
+    """Fit variational barycentric coordinates; see :func:`vbc.training.fit.fit`."""
+    from .training.fit import fit as _fit
+
+    return _fit(cage, mesh_vertices, energy=energy, preset=preset, **kw)
+
+
+def load_model(path, device="cpu"):
+    """Load a model written by ``vbc fit`` / ``model.save``."""
+    from .field.model import load_model as _load
+
+    return _load(path, device=device)
+
+
+__all__ = ["VBCError", "Cage", "Mesh", "make_cage", "read_cage", "read_mesh", "read_points", "fit",
+           "load_model", "__version__"]

@@ -1,0 +1,110 @@
+"""``vbc fit`` and ``vbc eval``: train a VBC model, evaluate coordinates at points."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .common import Timer, add_output_flags, emit_json, resolve_device, spinner
+
+
+def register(sub) -> None:
+    p = sub.add_parser("fit", help="train variational barycentric coordinates for a cage",
+                       description="Fit a VBC model (paper §4-6) to a cage and save it to one file.")
+    p.add_argument("cage")
+    p.add_argument("--mesh", help="interior mesh whose vertices the simplices must cover")
+    p.add_argument("--energy", choices=["tv", "wtv", "dirichlet"], default="tv",
+                   help="tv (total variation), wtv (weighted TV), dirichlet (default tv)")
+    p.add_argument("--preset", choices=["fast", "paper"], default="fast",
+                   help="fast (default) or paper (Table 1 and the 5x256 network)")
+    p.add_argument("--steps", type=int, help="override the preset's number of Adam steps")
+    p.add_argument("--batch", type=int, help="override the preset's batch size")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu)")
+    p.add_argument("-o", "--output", required=True, help="model file to write (.vbc)")
+    add_output_flags(p)
+    p.set_defaults(func=run_fit)
+
+    e = sub.add_parser("eval", help="coordinates of a trained model at points",
+                       description="Evaluate a VBC model at points given in the cage's units; "
+                                   "writes an N x K array in the order of the cage file's vertices.")
+    e.add_argument("model")
+    e.add_argument("points", help=".npy (N x d) or text file with one point per line")
+    e.add_argument("-o", "--output", required=True, help="output .npy")
+    e.add_argument("--outside", choices=["error", "nan"], default="error",
+                   help="points outside the cage: error (exit 2, default) or nan rows")
+    e.add_argument("--dtype", choices=["float32", "float64"], default="float32")
+    e.add_argument("--device", default="cpu")
+    add_output_flags(e)
+    e.set_defaults(func=run_eval)
+
+
+def _check_out(path: str, suffixes) -> None:
+    from ..errors import VBCError
+
+    p = Path(path)
+    if p.suffix.lower() not in suffixes:
+        raise VBCError(f"{path}: output must end in {' or '.join(suffixes)}")
+    if not p.parent.exists():
+        raise VBCError(f"{p.parent}: output directory does not exist; create it first")
+
+
+def run_fit(args) -> int:
+    from ..errors import MeshError
+    from ..geometry.io import read_cage, read_mesh
+    from ..training.fit import fit
+
+    _check_out(args.output, (".vbc", ".safetensors"))
+    dev = resolve_device(args.device)
+    cage = read_cage(args.cage)
+    mesh_v = None
+    if args.mesh:
+        mesh_v = read_mesh(args.mesh).V
+        from ..geometry.cage import check_points
+
+        mesh_v = check_points(mesh_v, cage.dim, what=f"{args.mesh} vertices")
+        inside = cage.contains(mesh_v, tol=1e-6)
+        if not inside.all():
+            raise MeshError(f"{args.mesh}: {int((~inside).sum())} mesh vertices lie outside the cage; "
+                            "the interior mesh must be inside its cage")
+    quiet = args.quiet or args.json
+    from ..simplices.virtual import build_virtual_simplices
+
+    with Timer() as t:
+        with spinner("virtual simplices", quiet):
+            vs = build_virtual_simplices(cage, mesh_v, seed=args.seed)
+        model = fit(cage, mesh_v, energy=args.energy, preset=args.preset, steps=args.steps,
+                    batch=args.batch, seed=args.seed, device=dev, quiet=quiet, simplices=vs)
+    model.save(args.output)
+    rep = model.report
+    out = {"cage": args.cage, "model": args.output, "dim": cage.dim, "cage_vertices": cage.n_vertices,
+           "simplices": int(len(vs.simplices)), "energy": args.energy, "preset": args.preset,
+           "steps": rep.steps_done, "interrupted": rep.interrupted, "final_loss": rep.final_loss,
+           "train_seconds": rep.seconds, "seconds": t.seconds, "device": str(dev)}
+    if args.json:
+        emit_json(out)
+    elif not args.quiet:
+        print(f"{Path(args.cage).name}: {cage.dim}D, {cage.n_vertices} vertices, {len(vs.simplices)} virtual simplices")
+        print(f"  {args.energy} fit, preset {args.preset}: {rep.steps_done} steps in {rep.seconds:.1f} s "
+              f"on {dev}{' (interrupted)' if rep.interrupted else ''}, final loss {rep.final_loss:.4g}")
+        print(f"  saved {args.output}")
+    return 0
+
+
+def run_eval(args) -> int:
+    import numpy as np
+
+    from ..coordinates import evaluate
+    from ..field.model import load_model
+    from ..geometry.io import read_points, save_npy
+
+    _check_out(args.output, (".npy",))
+    model = load_model(args.model, device=resolve_device(args.device))
+    X = read_points(args.points, model.cage.dim)
+    with Timer() as t, spinner("eval", args.quiet or args.json or len(X) < 200_000):
+        W = evaluate(model, X, outside=args.outside)
+    save_npy(args.output, W.astype(np.dtype(args.dtype)))
+    if args.json:
+        emit_json({"points": len(X), "cage_vertices": model.cage.n_vertices, "output": args.output,
+                   "outside": int(np.isnan(W[:, 0]).sum()), "seconds": t.seconds})
+    elif not args.quiet:
+        print(f"wrote {args.output}: {W.shape[0]} x {W.shape[1]} coordinates ({t.seconds:.2f} s)")
+    return 0

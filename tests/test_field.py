@@ -1,0 +1,147 @@
+"""The VBC field: constraints by construction, heads agree, encodings agree, persistence."""
+import numpy as np
+import pytest
+import torch
+
+from vbc.errors import ModelFileError, OutsideError
+from vbc.field.config import FieldConfig
+from vbc.field.encoding import HashGridEncoding
+from vbc.field.model import VBCModel, load_model
+from vbc.geometry import sample_inside
+from vbc.simplices import build_virtual_simplices
+
+SMALL = FieldConfig(levels=4, features=2, log2_table=10, hidden=16, layers=2)
+
+
+def _model(cage, head="sparse", seed=0):
+    vs = build_virtual_simplices(cage, coverage_samples=2000)
+    m = VBCModel(vs, FieldConfig(**{**SMALL.as_dict(), "head": head}), seed=seed)
+    with torch.no_grad():  # a non-trivial field: random hash table and weights
+        m.encoding.table.normal_(0, 1)
+    return m
+
+
+def _boundary_points(cage, n, rng):
+    if cage.dim == 2:
+        a, b = cage.V[cage.F[:, 0]], cage.V[cage.F[:, 1]]
+        e = rng.integers(0, len(a), n)
+        t = rng.random((n, 1))
+        return a[e] + t * (b[e] - a[e])
+    f = rng.integers(0, len(cage.F), n)
+    B = rng.dirichlet(np.ones(3), n)
+    return np.einsum("nk,nkd->nd", B, cage.V[cage.F[f]])
+
+
+def _check_constraints(model, X, tol=1e-5):
+    W = model(X)
+    V = model.cage.V
+    scale = np.ptp(V, axis=0).max()
+    assert W.min() >= -tol
+    assert np.abs(W.sum(1) - 1).max() < tol
+    assert np.abs(W @ V - X).max() / scale < tol
+    return W
+
+
+@pytest.mark.parametrize("which", ["l_cage", "cube_cage"])
+def test_constraints_hold_inside_on_boundary_and_at_vertices(which, request, rng):
+    cage = request.getfixturevalue(which)
+    m = _model(cage)
+    X = cage.norm.from_unit(sample_inside(cage, 3000, rng))
+    _check_constraints(m, X)
+    _check_constraints(m, _boundary_points(cage, 1000, rng))
+    W = _check_constraints(m, cage.V)
+    assert np.abs(W - np.eye(cage.n_vertices)).max() < 1e-5  # Lagrange property
+
+
+def test_constraints_on_real_cage_woody(rng):
+    from vbc.geometry import read_cage
+
+    from .conftest import data_path
+
+    cage = read_cage(data_path("2d/woody_cage.txt"))
+    m = _model(cage)
+    _check_constraints(m, cage.norm.from_unit(sample_inside(cage, 2000, rng)))
+    assert np.abs(m(cage.V) - np.eye(26)).max() < 1e-5
+
+
+@pytest.mark.parametrize("which", ["l_cage", "cube_cage"])
+def test_sparse_and_dense_heads_give_the_same_coordinates(which, request, rng):
+    cage = request.getfixturevalue(which)
+    a = _model(cage, "sparse")
+    b = _model(cage, "dense")
+    b.load_state_dict(a.state_dict())
+    X = cage.norm.from_unit(sample_inside(cage, 2000, rng))
+    assert np.abs(a(X) - b(X)).max() < 1e-5
+
+
+def test_sparse_head_gradients_match_dense(l_cage, rng):
+    a, b = _model(l_cage, "sparse"), _model(l_cage, "dense")
+    b.load_state_dict(a.state_dict())
+    x = torch.as_tensor(sample_inside(l_cage, 500, rng), dtype=torch.float32)
+    for m in (a, b):
+        m.zero_grad()
+        W, _ = m.coords_mollified(x, 5e-3, 3000.0)
+        (W * torch.arange(W.shape[1])).sum().backward()
+    ga = a.head.linear.weight.grad
+    gb = b.head.linear.weight.grad
+    assert torch.allclose(ga, gb, atol=1e-5 * ga.abs().max())
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_numba_hash_grid_matches_torch(dim):
+    enc = HashGridEncoding(dim, levels=6, features=2, log2_table=12, base_resolution=4, max_resolution=256)
+    with torch.no_grad():
+        enc.table.normal_()
+    x = torch.rand(4000, dim, generator=torch.Generator().manual_seed(0))
+    a = enc.forward_torch(x)
+    b = enc(x)
+    assert torch.allclose(a, b, atol=1e-5)
+    g = torch.randn_like(a)
+    ga = torch.autograd.grad((a * g).sum(), enc.table)[0]
+    gb = torch.autograd.grad((enc(x) * g).sum(), enc.table)[0]
+    assert torch.allclose(ga, gb, atol=1e-4)
+
+
+def test_mollified_coordinates_tend_to_exact_inside(l_cage, rng):
+    m = _model(l_cage)
+    x = torch.as_tensor(sample_inside(l_cage, 1000, rng, min_boundary_dist=0.01), dtype=torch.float32)
+    with torch.no_grad():
+        W_exact, _ = m.coords_unit(x)
+        W_moll, valid = m.coords_mollified(x, 5e-3, 1e6)
+    assert valid.all()
+    # away from simplex boundaries (farther than r) the two agree
+    assert (W_moll - W_exact).abs().max(1).values.median() < 1e-5
+
+
+def test_save_load_round_trip_and_bad_files(l_cage, tmp_path, rng):
+    m = _model(l_cage)
+    p = tmp_path / "m.vbc"
+    m.save(p)
+    m2 = load_model(p)
+    X = l_cage.norm.from_unit(sample_inside(l_cage, 500, rng))
+    assert np.array_equal(m(X), m2(X))
+    assert np.array_equal(m2.cage.V, l_cage.V)
+    bad = tmp_path / "bad.vbc"
+    bad.write_bytes(b"not a model")
+    with pytest.raises(ModelFileError):
+        load_model(bad)
+    from safetensors.torch import save_file
+
+    foreign = tmp_path / "foreign.vbc"
+    save_file({"x": torch.zeros(1)}, str(foreign), metadata={"format": "something-else"})
+    with pytest.raises(ModelFileError, match="not a vbc model"):
+        load_model(foreign)
+    newer = tmp_path / "newer.vbc"
+    save_file({"x": torch.zeros(1)}, str(newer), metadata={"format": "vbc-model", "format_version": "99"})
+    with pytest.raises(ModelFileError, match="newer"):
+        load_model(newer)
+
+
+def test_points_outside_raise(l_cage):
+    m = _model(l_cage)
+    from vbc.coordinates import evaluate
+
+    with pytest.raises(OutsideError):
+        evaluate(m, np.array([[1.5, 1.5]]))
+    W = evaluate(m, np.array([[1.5, 1.5], [0.5, 0.5]]), outside="nan")
+    assert np.isnan(W[0]).all() and np.isfinite(W[1]).all()
