@@ -5,7 +5,7 @@ import argparse
 import importlib
 import sys
 
-MODULES = ["bench_simplices", "bench_model", "bench_baselines", "bench_deform"]
+MODULES = ["bench_simplices", "bench_model", "bench_baselines", "bench_deform", "bench_arap"]
 
 
 def main(argv=None) -> int:
