@@ -323,6 +323,8 @@ def _tetrahedralize_delaunay(cage: Cage, h: float):
     axes = [np.arange(lo[k] + h / 2, hi[k], h) for k in range(3)]
     G = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     G = np.concatenate([G, G + h / 2])
+    # a seeded jitter breaks the lattice's co-spherical degeneracies (flat Delaunay slivers)
+    G = G + np.random.default_rng(0).uniform(-0.05 * h, 0.05 * h, G.shape)
     if len(G):
         inside = cage.winding_number_unit(G) > 0.5
         G = G[inside]

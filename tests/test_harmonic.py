@@ -1,0 +1,85 @@
+"""Harmonic coordinates: constraints, convergence to bilinear on a square, CGAL reference values."""
+import numpy as np
+import pytest
+
+from vbc.baselines import HarmonicCoordinates, harmonic_coordinates, interior_mesh
+from vbc.coordinates import CoordinateFunction
+from vbc.errors import VBCError
+
+from .conftest import SQUARE
+
+
+def _bilinear(X):
+    x, y = X[:, 0], X[:, 1]
+    return np.stack([(1 - x) * (1 - y), x * (1 - y), x * y, (1 - x) * y], 1)
+
+
+def _check(cage, W, X, tol=1e-10):
+    assert np.abs(W.sum(1) - 1).max() < tol
+    assert np.abs(W @ cage.V - X).max() < tol * np.abs(cage.V).max()
+    assert W.min() >= -tol
+
+
+def test_square_constraints_and_lagrange(square_cage, rng):
+    hc = HarmonicCoordinates(square_cage, h=0.1)
+    assert isinstance(hc, CoordinateFunction)
+    X = rng.random((300, 2))
+    _check(square_cage, hc(X), X)
+    np.testing.assert_allclose(hc(SQUARE), np.eye(4), atol=1e-12)
+
+
+def test_boundary_values_are_linear_on_edges(l_cage):
+    hc = HarmonicCoordinates(l_cage, h=0.2)
+    t = np.linspace(0, 1, 7)
+    X = np.stack([2 * t, np.zeros_like(t)], 1)  # edge 0 -> 1 of the L
+    W = hc(X)
+    np.testing.assert_allclose(W[:, 0], 1 - t, atol=1e-12)
+    np.testing.assert_allclose(W[:, 1], t, atol=1e-12)
+
+
+def test_square_converges_to_bilinear(square_cage, rng):
+    X = rng.random((400, 2))
+    errs = [np.abs(harmonic_coordinates(square_cage, X, h=h) - _bilinear(X)).max() for h in (0.2, 0.1, 0.05)]
+    assert errs[0] > errs[1] > errs[2]
+    assert errs[2] < 2e-3
+
+
+def test_cgal_unit_square_values(square_cage):
+    hc = HarmonicCoordinates(square_cage, h=0.03)
+    W = hc([[0.5, 0.5]])
+    np.testing.assert_allclose(W, 0.25, atol=2e-3)
+    X = np.array([[0.25, 0.25], [0.75, 0.25], [0.2, 0.8], [0.9, 0.9]])
+    np.testing.assert_allclose(hc(X)[:, 2], X[:, 0] * X[:, 1], atol=2e-3)  # W of corner (1,1) ~ x*y
+
+
+def test_concave_polygon_is_non_negative(l_cage, rng):
+    hc = HarmonicCoordinates(l_cage, h=0.1)
+    X = rng.random((2000, 2)) * 2
+    X = X[l_cage.contains(X)]
+    _check(l_cage, hc(X), X)
+
+
+@pytest.mark.parametrize("backend", ["auto", "delaunay"])
+def test_cube_constraints(cube_cage, rng, backend):
+    hc = HarmonicCoordinates(cube_cage, h=0.25, backend=backend)
+    assert hc.mesh.conforming
+    X = rng.random((300, 3))
+    _check(cube_cage, hc(X), X)
+    np.testing.assert_allclose(hc(cube_cage.V), np.eye(8), atol=1e-12)
+    # boundary values are linear on the cage triangles (not bilinear on the square faces)
+    W = hc([[0.25, 0.5, 0.0]])[0]
+    assert np.abs(W[4:]).max() < 1e-12 and np.isclose(W[:4] @ cube_cage.V[:4, 0], 0.25)
+
+
+def test_mesh_volume_matches_cage(l_cage, cube_cage):
+    for cage, h in ((l_cage, 0.2), (cube_cage, 0.3)):
+        M = interior_mesh(cage, h)
+        assert abs(M.volumes.sum() - abs(cage.volume()) * cage.norm.scale ** cage.dim) < 1e-12
+        assert (M.volumes > 0).all()
+
+
+def test_bad_resolution_is_rejected(square_cage):
+    with pytest.raises(VBCError, match="resolution"):
+        HarmonicCoordinates(square_cage, h=0.0)
+    with pytest.raises(VBCError, match="backend"):
+        interior_mesh(square_cage, 0.1, backend="nope")
