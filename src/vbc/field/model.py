@@ -96,8 +96,28 @@ class VBCModel(nn.Module):
         h = self.mlp(self.encoding(xn))
         return self.head.pair_logits(h, pairs.ptr, pairs.pt, pairs.sid).float()
 
+    def _mix_softplus(self, logits: torch.Tensor, chi: torch.Tensor | None, pairs: Pairs, n: int):
+        """W (n, K) and total weight (n,) from pair logits; chi = mollified indicators or None."""
+        if logits.device.type == "cpu" and self.config.head == "sparse":
+            from .pairs_numba import MixPairs
+
+            if chi is None:
+                chi = torch.ones_like(logits)
+            cols = self.simplices[pairs.sid]
+            return MixPairs.apply(logits, chi, pairs.bary, cols, pairs.ptr, self.K)
+        z = Fn.softplus(logits)
+        if chi is not None:
+            z = z * chi
+        tot = torch.zeros(n, dtype=z.dtype, device=z.device).index_add_(0, pairs.pt, z)
+        p = z / tot.clamp_min(1e-12)[pairs.pt]
+        return self._mix_pairs(p, pairs, n), tot
+
     def coords_pairs(self, xn: torch.Tensor, pairs: Pairs) -> torch.Tensor:
         """Exact coordinates (n, K) at points with precomputed containing pairs (inference)."""
+        n = xn.shape[0]
+        return self._mix_softplus(self._pair_logits(xn, pairs), None, pairs, n)[0]
+
+    def _coords_pairs_torch(self, xn: torch.Tensor, pairs: Pairs) -> torch.Tensor:
         n = xn.shape[0]
         z = Fn.softplus(self._pair_logits(xn, pairs))
         tot = torch.zeros(n, dtype=z.dtype, device=z.device).index_add_(0, pairs.pt, z)
@@ -118,11 +138,8 @@ class VBCModel(nn.Module):
         n = xn.shape[0]
         pairs = self.locator(dilate=r).pairs(xn, r).to(self.device)
         chi = mollifier(pairs.dist.float(), r, delta)
-        z = Fn.softplus(self._pair_logits(xn, pairs)) * chi
-        tot = torch.zeros(n, dtype=z.dtype, device=z.device).index_add_(0, pairs.pt, z)
-        valid = tot > 1e-12
-        p = z / tot.clamp_min(1e-12)[pairs.pt]
-        return self._mix_pairs(p, pairs, n), valid
+        W, tot = self._mix_softplus(self._pair_logits(xn, pairs), chi, pairs, n)
+        return W, tot > 1e-12
 
     # ------------------------------------------------------------------ public call
     @torch.no_grad()

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, fastmath=True)
 def pair_logits_forward(h, W, b, ptr, sid):
     n, H = h.shape
     out = np.empty(sid.shape[0], np.float32)
@@ -26,7 +26,7 @@ def pair_logits_forward(h, W, b, ptr, sid):
     return out
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, fastmath=True)
 def pair_logits_backward(h, W, ptr, sid, g, chunks):
     n, H = h.shape
     S = W.shape[0]
@@ -68,3 +68,72 @@ class PairLogits(torch.autograd.Function):
                                           W.detach().float().contiguous().numpy(), pn, sn,
                                           g.detach().float().contiguous().numpy(), chunks)
         return torch.from_numpy(gh), torch.from_numpy(gW), torch.from_numpy(gb), None, None
+
+
+@nb.njit(parallel=True, cache=True, fastmath=True)
+def mix_forward(logits, chi, bary, cols, ptr, K):
+    """W[i] = sum_j p_j B_j with p_j = softplus(l_j) chi_j / sum_k softplus(l_k) chi_k.
+
+    Returns W (n, K), the total weight per point (n,) and z_j = softplus(l_j) chi_j (P,)."""
+    n = ptr.shape[0] - 1
+    d1 = bary.shape[1]
+    W = np.zeros((n, K), np.float32)
+    tot = np.zeros(n, np.float32)
+    z = np.empty(logits.shape[0], np.float32)
+    for i in nb.prange(n):
+        t = np.float32(0.0)
+        for j in range(ptr[i], ptr[i + 1]):
+            l = logits[j]
+            sp = l + np.log1p(np.exp(-l)) if l > 0 else np.log1p(np.exp(l))
+            zj = np.float32(sp) * chi[j]
+            z[j] = zj
+            t += zj
+        tot[i] = t
+        if t > 1e-12:
+            inv = np.float32(1.0) / t
+            for j in range(ptr[i], ptr[i + 1]):
+                p = z[j] * inv
+                for r in range(d1):
+                    W[i, cols[j, r]] += p * bary[j, r]
+    return W, tot, z
+
+
+@nb.njit(parallel=True, cache=True, fastmath=True)
+def mix_backward(logits, chi, bary, cols, ptr, tot, z, G):
+    n = ptr.shape[0] - 1
+    d1 = bary.shape[1]
+    gl = np.zeros(logits.shape[0], np.float32)
+    for i in nb.prange(n):
+        t = tot[i]
+        if t <= 1e-12:
+            continue
+        inv = np.float32(1.0) / t
+        abar = np.float32(0.0)
+        for j in range(ptr[i], ptr[i + 1]):
+            a = np.float32(0.0)
+            for r in range(d1):
+                a += bary[j, r] * G[i, cols[j, r]]
+            gl[j] = a
+            abar += z[j] * inv * a
+        for j in range(ptr[i], ptr[i + 1]):
+            l = logits[j]
+            sig = np.float32(1.0) / (np.float32(1.0) + np.exp(-l))
+            gl[j] = chi[j] * sig * (gl[j] - abar) * inv
+    return gl
+
+
+class MixPairs(torch.autograd.Function):
+    """(logits (P,), chi (P,)) -> (W (n, K), total weight (n,)); gradient to the logits."""
+
+    @staticmethod
+    def forward(ctx, logits, chi, bary, cols, ptr, K):
+        args = (logits.detach().float().contiguous().numpy(), chi.detach().float().contiguous().numpy(),
+                bary.detach().float().contiguous().numpy(), cols.numpy(), ptr.numpy())
+        W, tot, z = mix_forward(*args, K)
+        ctx.args, ctx.tot, ctx.z = args, tot, z
+        return torch.from_numpy(W), torch.from_numpy(tot)
+
+    @staticmethod
+    def backward(ctx, gW, gtot):
+        gl = mix_backward(*ctx.args, ctx.tot, ctx.z, gW.detach().float().contiguous().numpy())
+        return torch.from_numpy(gl), None, None, None, None, None
