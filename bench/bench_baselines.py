@@ -1,0 +1,111 @@
+"""Classical coordinates (MVC, harmonic, LBC; VBC when ``vbc.fit`` exists) on woody, gecko, horse.
+
+For each cage and method: the metrics of :mod:`vbc.metrics` on one fine reference mesh of the cage
+interior, and the time to compute coordinates for the interior mesh's vertices (set-up + evaluation;
+gecko has no interior mesh, so its reference-mesh vertices are used).
+Run: ``.venv/bin/python -m bench.bench_baselines [--quick]``.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from .common import DATA, write_table
+
+CASES = [  # name, cage, interior mesh, deformed cage (ARAP)
+    ("woody", "2d/woody_cage.txt", "2d/woody_mesh.obj", None),
+    ("gecko", "2d/gecko_cage.txt", None, None),
+    ("horse", "3d/horse_cage.obj", "3d/horse_mesh.obj", "3d/horse_cage_deformed_1.obj"),
+]
+
+
+def _methods(cage, mesh_v, quick: bool, with_vbc: bool):
+    import vbc
+    from vbc.baselines import (HarmonicCoordinates, LocalBarycentricCoordinates,
+                               MeanValueCoordinates, interior_mesh)
+
+    h = (0.04 if quick else 0.02) if cage.dim == 2 else (0.08 if quick else 0.05)
+    it = 300 if quick else 3000
+    yield "mvc", lambda: MeanValueCoordinates(cage)
+    shared = {}
+
+    def harm():
+        shared["mesh"] = interior_mesh(cage, h)
+        return HarmonicCoordinates(cage, mesh=shared["mesh"])
+
+    yield "harmonic", harm
+    yield "lbc", lambda: LocalBarycentricCoordinates(cage, mesh=shared.get("mesh") or interior_mesh(cage, h),
+                                                      max_iter=it)
+    if with_vbc:
+        for energy in ("tv", "wtv", "dirichlet"):
+            yield f"vbc-{energy}", (lambda e=energy: vbc.fit(cage, mesh_vertices=mesh_v, energy=e,
+                                                             preset="fast", seed=0, device="cpu",
+                                                             quiet=True))
+
+
+def main(quick: bool = False, with_vbc: bool | None = None) -> None:
+    """Run the benchmark; VBC rows when ``vbc.fit`` exists (``with_vbc=None``: not in quick runs)."""
+    import vbc
+    from vbc.metrics import evaluate_metrics, reference_mesh
+
+    if with_vbc is None:
+        with_vbc = hasattr(vbc, "fit") and not quick
+    with_vbc = bool(with_vbc) and hasattr(vbc, "fit")
+
+    header = ["cage", "method", "min W", "max |sum W-1|", "max |WV-x|", "Lagrange err", "Dirichlet",
+              "TV", "locality", "ARAP", "ratio", "query pts", "setup s", "query s"]
+    rows, extra = [], {}
+    for name, cage_f, mesh_f, def_f in CASES:
+        if not (DATA / cage_f).exists():
+            print(f"(skipping {name}: {DATA / cage_f} missing)")
+            continue
+        cage = vbc.read_cage(DATA / cage_f)
+        ref = reference_mesh(cage, h=(0.02 if quick else 0.01) if cage.dim == 2 else (0.05 if quick else 0.03))
+        surf = None
+        if mesh_f and (DATA / mesh_f).exists():
+            m = vbc.read_mesh(DATA / mesh_f)
+            surf = (m.V[:, : cage.dim], m.F)
+        deformed = vbc.read_cage(DATA / def_f).V if def_f and surf is not None else None
+        Q = surf[0] if surf is not None else ref.V
+        res = {}
+        for meth, make in _methods(cage, surf[0] if surf is not None else None, quick, with_vbc):
+            t0 = time.perf_counter()
+            co = make()
+            t_setup = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            co(Q)
+            t_query = time.perf_counter() - t0
+            r = evaluate_metrics(co, ref, deformed, surf)
+            r.update(setup_seconds=t_setup, query_seconds=t_query, query_points=len(Q))
+            if meth == "lbc":
+                r.update(lbc_iterations=co.info.iterations, lbc_converged=co.info.converged)
+            res[meth] = r
+        for meth, r in res.items():  # the issue's ratios: VBC-Dirichlet / harmonic, VBC-TV / LBC
+            if meth == "vbc-dirichlet" and "harmonic" in res:
+                r["ratio"] = f"Dir/harm {r['dirichlet'] / res['harmonic']['dirichlet']:.3f}"
+            if meth == "vbc-tv" and "lbc" in res:
+                r["ratio"] = f"TV/LBC {r['tv'] / res['lbc']['tv']:.3f}"
+            rows.append([name, meth, r["min_W"], r["sum_err"], r["repro_err"], r["lagrange_err"],
+                         r["dirichlet"], r["tv"], r["locality"], r.get("arap", "-"), r.get("ratio", "-"),
+                         r["query_points"], r["setup_seconds"], r["query_seconds"]])
+        extra[name] = {"reference_mesh": {"vertices": ref.n_vertices, "simplices": int(len(ref.T)),
+                                          "backend": ref.backend, "conforming": ref.conforming},
+                       "methods": res}
+    notes = ("Metrics on one reference mesh per cage (unit frame: bounding box side 1; h = 0.01 2D / "
+             "0.03 3D), P1 interpolant of each method's values at its vertices. Query = coordinates "
+             "for the interior mesh's vertices (woody_mesh, horse_mesh; gecko: reference vertices); "
+             "setup = meshing + solve (harmonic), + ADMM (LBC, on harmonic's mesh, so its setup "
+             "excludes meshing). Harmonic/LBC mesh h = 0.02 2D / 0.05 3D. ARAP: uniform-weight "
+             "surface ARAP of horse_mesh under horse_cage_deformed_1. VBC rows appear only when "
+             "vbc.fit exists (preset fast, seed 0, CPU; fit time = setup)." + (" QUICK run (coarser meshes, LBC capped at 300 iterations)." if quick else ""))
+    write_table("bench_baselines", "Classical coordinates: metrics and timings", header, rows, notes, extra)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--no-vbc", action="store_true", help="classical methods only")
+    a = ap.parse_args()
+    main(quick=a.quick, with_vbc=False if a.no_vbc else None)
