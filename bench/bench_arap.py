@@ -25,10 +25,10 @@ SHAPES = {"armadillo": 10, "horse": 4}
 
 def _settings(quick: bool) -> dict:
     if quick:
-        return {"fit_steps": 300, "ft_steps": 150, "ft_batch": 512, "ft_decay_every": 19,
-                "inv_global": 200, "inv_cage": 600, "inv_joint": 160, "inv_batch": 1024, "inv_lap_batch": 32,
-                "inv_decay_every": 20}
-    return {"fit_steps": 3000, "ft_steps": 1200, "ft_batch": 1024, "ft_decay_every": 150,
+        return {"fit_steps": 300, "ft_steps": 120, "ft_batch": 512, "ft_decay_every": 15, "cages": 3,
+                "inv_global": 200, "inv_cage": 600, "inv_joint": 120, "inv_batch": 1024, "inv_lap_batch": 32,
+                "inv_decay_every": 15}
+    return {"fit_steps": 3000, "ft_steps": 1200, "ft_batch": 1024, "ft_decay_every": 150, "cages": None,
             "inv_global": 300, "inv_cage": 1000, "inv_joint": 600, "inv_batch": 2048, "inv_lap_batch": 64,
             "inv_decay_every": 75}
 
@@ -69,7 +69,7 @@ def main(quick: bool = False, shapes: dict | None = None) -> None:
     rows, extra, timing = [], {"settings": st, "quick": quick}, {}
     wtv_models = {}
     for name, n_def in shapes.items():
-        cage, mesh, defs = _load(name, n_def)
+        cage, mesh, defs = _load(name, min(n_def, st["cages"] or n_def))
         t = time.perf_counter()
         vs = build_virtual_simplices(cage, mesh.V, seed=0)
         model = fit(cage, mesh.V, energy="wtv", preset="fast", steps=st["fit_steps"], seed=0, simplices=vs)

@@ -47,6 +47,7 @@ def register(sub) -> None:
     p.add_argument("--global-steps", type=int, default=300, help="similarity stage steps (default 300)")
     p.add_argument("--cage-steps", type=int, default=1000, help="cage-only stage steps (default 1000)")
     p.add_argument("--batch", type=int, default=2048, help="surface samples per joint step (default 2048)")
+    p.add_argument("--samples", type=int, default=20000, help="surface samples drawn once (default 20000)")
     p.add_argument("--lambda", dest="lam", type=float, default=1e-4, help="Laplacian term weight (default 1e-4)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu)")
@@ -83,7 +84,7 @@ def _cage_writer(path, dim: int):
     raise VBCError(f"{path}: unknown cage format {p.suffix!r} for a {dim}D cage; use {ok}")
 
 
-def _read_mesh(path, cage, what="--mesh"):
+def _read_mesh(path, cage):
     from ..geometry.cage import check_points
     from ..geometry.io import read_mesh
 
@@ -137,7 +138,7 @@ def run_invert(args) -> int:
     model = load_model(args.model, device=resolve_device(args.device))
     write_cage = _cage_writer(args.cage_out, model.cage.dim)
     V, F = _read_mesh(args.mesh, model.cage)
-    T, FT = _read_mesh(args.target, model.cage, "--target")
+    T, _ = _read_mesh(args.target, model.cage)
     if len(T) != len(V):
         raise MeshError(f"{args.target}: the target has {len(T)} vertices but the mesh has {len(V)}; "
                         "the target must be the same mesh deformed (same vertices in the same order)")
@@ -145,7 +146,8 @@ def run_invert(args) -> int:
     with Timer() as t:
         model, Vd, rep = invert_deformation(model, V, F, T, cage_only=args.cage_only, steps=args.steps,
                                             global_steps=args.global_steps, cage_steps=args.cage_steps,
-                                            batch=args.batch, lam=args.lam, seed=args.seed, quiet=quiet)
+                                            batch=args.batch, lam=args.lam, n_samples=args.samples,
+                                            seed=args.seed, quiet=quiet)
     write_cage(Vd, model.cage.F)
     if args.output:
         if not args.cage_only:

@@ -484,7 +484,7 @@ def invert_deformation(model: VBCModel, mesh_V, mesh_F, target_V, cage_only: boo
                                     {"params": [D], "lr": lr_cage}])
             sched = torch.optim.lr_scheduler.StepLR(opt, step_size=max(1, decay_every or steps // 8),
                                                     gamma=lr_decay)
-            ev = max(1, eval_every or max(1, steps // 8))
+            ev = max(1, eval_every or max(10, steps // 8))
             best_state = copy.deepcopy(model.state_dict())
             model.train()
             try:

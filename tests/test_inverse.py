@@ -1,0 +1,135 @@
+"""Inverse deformation (paper §5.5, eq. 20): the Laplacian, the energy, and that inversion recovers
+a target made by deforming the cage itself (cage-only and jointly with the coordinates)."""
+import json
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from vbc.cli import main
+from vbc.demo import bundled
+from vbc.energies.inverse import (inverse_deformation_energy, sample_surface, surface_area,
+                                  vertex_laplacian)
+from vbc.errors import VBCError
+from vbc.field.config import FieldConfig
+from vbc.field.model import VBCModel, load_model
+from vbc.geometry import read_cage, read_mesh, write_mesh
+from vbc.simplices import build_virtual_simplices
+from vbc.training.finetune import invert_deformation
+
+SMALL = FieldConfig(levels=8, features=2, log2_table=12, hidden=32, layers=2)
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    cage = read_cage(bundled("3d/sphere_cage.obj"))
+    mesh = read_mesh(bundled("3d/sphere_mesh.obj"))
+    vs = build_virtual_simplices(cage, mesh.V, seed=0, coverage_samples=2000)
+    rng = np.random.default_rng(7)
+    c, ext = cage.V.mean(0), np.ptp(cage.V, axis=0).max()
+    R = Rotation.from_rotvec([0.3, -0.2, 0.5]).as_matrix()
+    V_true = 1.2 * (cage.V - c) @ R.T + c + 0.1 * ext + 0.05 * ext * rng.standard_normal(cage.V.shape)
+    return cage, mesh, vs, V_true
+
+
+def test_vertex_laplacian_norm_is_mean_curvature_on_a_sphere(sphere):
+    _, mesh, _, _ = sphere
+    X = mesh.V - mesh.V.mean(0)
+    r = np.linalg.norm(X, axis=1).mean()
+    lap = np.linalg.norm(vertex_laplacian(X, mesh.F) @ X, axis=1)
+    assert np.median(lap) == pytest.approx(2 / r, rel=0.1)  # |Delta x| = 2H = 2/r
+    assert np.abs(vertex_laplacian(X, mesh.F) @ np.ones(len(X))).max() < 1e-9  # constants -> 0
+
+
+def test_surface_samples_are_area_uniform(sphere, rng):
+    _, mesh, _, _ = sphere
+    face, bary = sample_surface(mesh.V, mesh.F, 20000, rng)
+    assert np.allclose(bary.sum(1), 1) and bary.min() >= 0
+    a = np.linalg.norm(np.cross(*(mesh.V[mesh.F[:, k]] - mesh.V[mesh.F[:, 0]] for k in (1, 2))), axis=1) / 2
+    assert surface_area(mesh.V, mesh.F) == pytest.approx(a.sum())
+    big = a > np.median(a)
+    assert np.isin(face, np.flatnonzero(big)).mean() == pytest.approx(a[big].sum() / a.sum(), abs=0.02)
+
+
+def test_inverse_energy_vanishes_at_the_target_and_grows_with_the_distance():
+    t = torch.randn(100, 3, dtype=torch.float64)
+    lap = torch.rand(100, dtype=torch.float64)
+    assert float(inverse_deformation_energy(t, t, lap, lap, area=2.0)) == 0.0
+    e = float(inverse_deformation_energy(t + torch.tensor([0.1, 0, 0]), t, lap, lap + 1, area=2.0, lam=1e-4))
+    assert e == pytest.approx(2.0 * 0.1 + 1e-4)
+
+
+def test_cage_only_inversion_recovers_the_cage_that_made_the_target(sphere):
+    cage, mesh, vs, V_true = sphere
+    model = VBCModel(vs, SMALL, seed=0)
+    T = model(mesh.V) @ V_true
+    _, Vd, rep = invert_deformation(model, mesh.V, mesh.F, T, cage_only=True, global_steps=50,
+                                    cage_steps=100, n_samples=4000)
+    ext = np.ptp(cage.V, axis=0).max()
+    assert np.abs(Vd - V_true).max() < 5e-3 * ext
+    st = rep.extra["stages"]
+    # not exactly 0: eq. 20 compares phi at surface samples with the *linearly interpolated* target
+    assert st["cage"]["vertex_error"] < 3e-3 * st["rest"]["vertex_error"]
+    assert st["global"]["vertex_error"] < 0.5 * st["rest"]["vertex_error"]
+    assert rep.energy_after < 0.01 * rep.energy_before
+
+
+def test_joint_inversion_fits_the_target_and_keeps_constraints(sphere):
+    cage, mesh, vs, V_true = sphere
+    model = VBCModel(vs, SMALL, seed=0)
+    T = model(mesh.V) @ V_true
+    model = VBCModel(vs, SMALL, seed=1)  # a different field: the target is not exactly reachable at once
+    model, Vd, rep = invert_deformation(model, mesh.V, mesh.F, T, steps=10, global_steps=30, cage_steps=60,
+                                        batch=256, lap_batch=16, n_samples=3000, eval_every=10)
+    err = np.linalg.norm(model(mesh.V) @ Vd - T, axis=1).mean()
+    assert err == pytest.approx(rep.extra["vertex_error"], rel=1e-4)
+    assert err < 0.05 * rep.extra["stages"]["rest"]["vertex_error"]
+    assert rep.extra["stages"]["joint"]["vertex_error"] <= 1.5 * rep.extra["stages"]["cage"]["vertex_error"]
+    assert rep.energy_after <= min(e for _, e in rep.history) + 1e-12
+    W = model(mesh.V)
+    assert W.min() >= -1e-7 and np.abs(W.sum(1) - 1).max() < 1e-5
+    assert np.abs(W @ cage.V - mesh.V).max() < 1e-5 * np.ptp(cage.V, axis=0).max()
+    assert model.meta["finetune"]["energy"] == "inverse"
+
+
+def test_inversion_rejects_a_target_with_another_vertex_count(sphere):
+    cage, mesh, vs, _ = sphere
+    with pytest.raises(VBCError, match="vertices"):
+        invert_deformation(VBCModel(vs, SMALL, seed=0), mesh.V, mesh.F, mesh.V[:-1], global_steps=1)
+
+
+def test_cli_invert(sphere, tmp_path, capsys):
+    cage, mesh, vs, V_true = sphere
+    model = VBCModel(vs, SMALL, seed=0)
+    src = tmp_path / "m.vbc"
+    model.save(src)
+    tgt = tmp_path / "target.obj"
+    write_mesh(tgt, model(mesh.V) @ V_true, mesh.F)
+    msh = str(bundled("3d/sphere_mesh.obj"))
+    cage_out = tmp_path / "cage2.obj"
+    rc = main(["invert", str(src), "--mesh", msh, "--target", str(tgt), "--cage-out", str(cage_out),
+               "--cage-only", "--global-steps", "30", "--cage-steps", "60", "--samples", "3000", "--json"])
+    res = json.loads(capsys.readouterr().out)
+    assert rc == 0 and res["mode"] == "cage-only"
+    assert res["vertex_error"] < 3e-3 * res["vertex_error_before"]
+    V2 = read_mesh(cage_out).V
+    assert V2.shape == cage.V.shape and np.abs(V2 - V_true).max() < 5e-3 * np.ptp(cage.V, axis=0).max()
+    out = tmp_path / "m2.vbc"
+    rc = main(["invert", str(src), "--mesh", msh, "--target", str(tgt), "--cage-out", str(cage_out),
+               "-o", str(out), "--steps", "3", "--global-steps", "10", "--cage-steps", "20",
+               "--batch", "128", "--samples", "2000", "-q"])
+    assert rc == 0 and load_model(out).meta["finetune"]["energy"] == "inverse"
+    # bad input: no -o in joint mode, wrong target size, missing file -> exit 2, nothing written
+    bad = tmp_path / "bad.obj"
+    write_mesh(bad, mesh.V[:100], mesh.F[(mesh.F < 100).all(1)])
+    c3 = tmp_path / "c3.obj"
+    base = ["invert", str(src), "--mesh", msh, "--cage-out", str(c3), "--samples", "500", "--global-steps", "2",
+            "--cage-steps", "2", "-q"]
+    assert main(base + ["--target", str(tgt)]) == 2
+    assert main(base + ["--target", str(bad), "--cage-only"]) == 2
+    assert main(base + ["--target", str(tmp_path / "nope.obj"), "--cage-only"]) == 2
+    assert main(base + ["--target", str(tgt), "--cage-only", "--cage-out", str(tmp_path / "c.txt")]) == 2
+    err = capsys.readouterr().err
+    assert "-o MODEL2" in err and "vertices" in err
+    assert not c3.exists()
