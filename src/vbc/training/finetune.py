@@ -415,7 +415,6 @@ def invert_deformation(model: VBCModel, mesh_V, mesh_F, target_V, cage_only: boo
     gen = torch.Generator(device="cpu").manual_seed(seed)
     t0 = time.perf_counter()
     cage = model.cage
-    d = cage.dim
     model.eval()
     ip = InverseProblem(model, mesh_V, mesh_F, target_V, n_samples=n_samples, lam=lam, seed=seed)
     dev = ip.Pn.device
