@@ -17,7 +17,7 @@ def register(sub) -> None:
     p.add_argument("--coverage", type=int, default=5, metavar="M",
                    help="M_c: simplices added per uncovered point (default 5; 0 disables)")
     p.add_argument("--samples", type=int, default=None,
-                   help="interior samples checked for coverage (default 20000 2D / 50000 3D)")
+                   help="interior samples checked for coverage (default 20000)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--plot", metavar="PNG", help="draw the cage and its kept simplices")
     add_output_flags(p)

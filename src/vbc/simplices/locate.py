@@ -175,6 +175,62 @@ def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, tol, count_onl
             out_ptr[i + 1] = m
 
 
+@nb.njit(parallel=True, cache=True)
+def _grid_cells_kernel(A, o, gn, lo_s, hi_s, lo, cell, res, dilate, count_only, offsets, out_cells):
+    """Cells of a uniform grid that each simplex can meet (bounding box, then the conservative
+    barycentric test b_i(centre) + |g_i|_1 cell/2 + dilate |g_i| >= 0 for all i)."""
+    S, d, _ = A.shape
+    counts = np.zeros(S, np.int64)
+    for s in nb.prange(S):
+        c0 = np.empty(d, np.int64)
+        ext = np.empty(d, np.int64)
+        total = 1
+        for k in range(d):
+            a = int(np.floor((lo_s[s, k] - lo[k]) / cell))
+            b = int(np.floor((hi_s[s, k] - lo[k]) / cell))
+            a = min(max(a, 0), res - 1)
+            b = min(max(b, 0), res - 1)
+            c0[k] = a
+            ext[k] = b - a + 1
+            total *= ext[k]
+        # slack per barycentric function
+        sl = np.empty(d + 1)
+        for i in range(d + 1):
+            acc = 0.0
+            for k in range(d):
+                g = -A[s, :, k].sum() if i == 0 else A[s, i - 1, k]
+                acc += abs(g)
+            sl[i] = acc * 0.5 * cell * (1 + 1e-6) + 1e-6 + dilate * gn[s, i]
+        m = 0
+        x = np.empty(d)
+        for t in range(total):
+            rem = t
+            cid = 0
+            stride = 1
+            for k in range(d):
+                ck = c0[k] + rem % ext[k]
+                rem //= ext[k]
+                x[k] = lo[k] + (ck + 0.5) * cell - o[s, k]
+                cid += ck * stride
+                stride *= res
+            tot = 0.0
+            ok = True
+            for r in range(d):
+                v = 0.0
+                for c in range(d):
+                    v += A[s, r, c] * x[c]
+                tot += v
+                if v + sl[r + 1] < 0:
+                    ok = False
+                    break
+            if ok and 1.0 - tot + sl[0] >= 0:
+                if not count_only:
+                    out_cells[offsets[s] + m] = cid
+                m += 1
+        counts[s] = m
+    return counts
+
+
 @dataclass
 class Pairs:
     """Flat (CSR) point-simplex incidences: point i owns entries ptr[i]:ptr[i+1].
@@ -239,7 +295,7 @@ class SimplexLocator:
     """
 
     def __init__(self, corners: np.ndarray, resolution: int | None = None, device="cpu",
-                 dtype=torch.float32, dilate: float = 0.0):
+                 dtype=torch.float32, dilate: float = 0.0, pair_budget: int = 8_000_000):
         corners = np.asarray(corners, dtype=np.float64)
         self.n_simplices, dp1, self.dim = corners.shape
         d = self.dim
@@ -251,23 +307,17 @@ class SimplexLocator:
         self.lo = lo_s.min(0) - 1e-6
         span = float((hi_s.max(0) + 1e-6 - self.lo).max())
         if resolution is None:
-            resolution = self._pick_resolution(lo_s, hi_s, span)
+            resolution = self._pick_resolution(lo_s, hi_s, span, pair_budget)
         self.res = resolution
         self.cell = span / resolution
-        cells, sid = self._bbox_cells(lo_s, hi_s, resolution)
-        # drop (cell, simplex) pairs whose cell provably misses the simplex: barycentric b_i is
-        # affine with gradient g_i, so over the cell b_i >= b_i(centre) - |g_i|_1 * cell / 2
-        idx = np.stack(np.unravel_index(cells, (resolution,) * d, order="F"), axis=1)
-        centre = self.lo + (idx + 0.5) * self.cell
-        hit = np.ones(len(cells), bool)
-        for c in range(0, len(cells), 1 << 20):
-            sl = slice(c, c + (1 << 20))
-            s_ = sid[sl]
-            b = np.einsum("pij,pj->pi", A[s_], centre[sl] - o[s_])
-            b = np.concatenate([1 - b.sum(1, keepdims=True), b], axis=1)
-            slack = np.abs(G[s_]).sum(-1) * (0.5 * self.cell) * (1 + 1e-6) + 1e-6 + dilate * gn[s_]
-            hit[sl] = (b + slack >= 0).all(1)
-        cells, sid = cells[hit], sid[hit]
+        args = (np.ascontiguousarray(A), np.ascontiguousarray(o), np.ascontiguousarray(gn),
+                np.ascontiguousarray(lo_s), np.ascontiguousarray(hi_s), np.asarray(self.lo, np.float64),
+                float(self.cell), int(resolution), float(dilate))
+        counts = _grid_cells_kernel(*args, True, np.zeros(1, np.int64), np.zeros(1, np.int64))
+        offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        cells = np.empty(int(counts.sum()), np.int64)
+        _grid_cells_kernel(*args, False, offsets, cells)
+        sid = np.repeat(np.arange(self.n_simplices), counts)
         order = np.argsort(cells, kind="stable")
         counts = np.bincount(cells, minlength=resolution ** d)
         ptr = np.concatenate([[0], np.cumsum(counts)])
@@ -282,26 +332,7 @@ class SimplexLocator:
         self._ginv = torch.as_tensor(1.0 / gn, dtype=dtype, device=dev)
         self._strides = torch.as_tensor([resolution ** k for k in range(d)], device=dev)
 
-    def _bbox_cells(self, lo_s, hi_s, resolution):
-        """(cell id, simplex id) for every grid cell that each simplex's bounding box meets."""
-        d = self.dim
-        cell = (float((hi_s.max(0) + 1e-6 - self.lo).max())) / resolution
-        c0 = np.clip(np.floor((lo_s - self.lo) / cell).astype(np.int64), 0, resolution - 1)
-        c1 = np.clip(np.floor((hi_s - self.lo) / cell).astype(np.int64), 0, resolution - 1)
-        sizes = np.prod(c1 - c0 + 1, axis=1)
-        sid = np.repeat(np.arange(len(lo_s)), sizes)
-        start = np.repeat(np.cumsum(sizes) - sizes, sizes)
-        local = np.arange(sid.size) - start
-        ext = (c1 - c0 + 1)[sid]
-        cells = np.zeros(sid.size, np.int64)
-        stride = 1
-        for k in range(d):
-            cells += (c0[sid, k] + local % ext[:, k]) * stride
-            local = local // ext[:, k]
-            stride *= resolution
-        return cells, sid
-
-    def _pick_resolution(self, lo_s, hi_s, span, budget: int = 8_000_000) -> int:
+    def _pick_resolution(self, lo_s, hi_s, span, budget: int) -> int:
         """Finest grid whose bounding-box (cell, simplex) table stays within ``budget``."""
         best = 8
         for R in (8, 16, 24, 32, 48, 64, 96, 128, 192, 256):

@@ -51,7 +51,8 @@ def ensure_coverage(simplices: np.ndarray, Vn: np.ndarray, kept: np.ndarray, poi
     unc = np.flatnonzero(~loc.query(X, tol).covered.numpy())
     if unc.size == 0:
         return kept, 0, 0
-    full = SimplexLocator(Vn[simplices], dtype=torch.float64)
+    # a coarse grid over all interior simplices (few queries: keep its memory small)
+    full = SimplexLocator(Vn[simplices], dtype=torch.float64, pair_budget=1_000_000)
     L = longest_edge(Vn[simplices])
     impossible = 0
     res = full.query(X[unc], tol)

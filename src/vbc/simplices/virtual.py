@@ -15,7 +15,7 @@ from .prune import ensure_coverage, min_longest_edge
 
 DEFAULT_MAX_PER_VERTEX = {2: 28, 3: 80}
 DEFAULT_COVERAGE = 5
-DEFAULT_COVERAGE_SAMPLES = {2: 20000, 3: 50000}
+DEFAULT_COVERAGE_SAMPLES = {2: 20000, 3: 20000}
 
 
 @dataclass

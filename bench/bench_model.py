@@ -1,0 +1,104 @@
+"""VBC model benchmark: training time, inference time and final energies, default vs paper preset.
+
+For each cage: fit the default ('fast') preset and the paper preset with the same steps and batch
+(Table 1), measure both final energies the same way (training.measure_energy: fixed samples,
+axis-aligned central differences, mollified) and the energy of the randomly initialized field,
+and time inference of 2,000 points. 3D paper-preset fits are long on a CPU: with --quick (or
+paper_steps3d) the paper preset runs fewer steps and its full training time is extrapolated from
+the measured time per step, which the table says.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+from bench.common import DATA, BENCH, median_time, write_table
+
+PAPER_TABLE2 = {"woody": (1.37, 4.66), "gecko": (1.36, 4.49), "horse": (11.88, 42.70),
+                "armadillo": (43.05, 169.66)}  # training minutes, inference ms (GPU, paper)
+CAGES = {"woody": ("2d/woody_cage.txt", "2d/woody_mesh.obj"), "gecko": ("2d/gecko_cage.txt", None),
+         "horse": ("3d/horse_cage.obj", "3d/horse_mesh.obj"),
+         "armadillo": ("3d/armadillo_cage.obj", "3d/armadillo_mesh.obj")}
+
+
+def run_one(name: str, energy: str, presets: list[str], steps: dict, seed: int = 0) -> dict:
+    import vbc
+    from vbc.field.model import VBCModel
+    from vbc.geometry import read_cage, read_mesh, sample_inside
+    from vbc.simplices import build_virtual_simplices
+    from vbc.training import measure_energy, preset, train
+
+    cf, mf = CAGES[name]
+    cage = read_cage(DATA / cf)
+    mesh_v = read_mesh(DATA / mf).V if mf else None
+    vs = build_virtual_simplices(cage, mesh_v, seed=seed)
+    X = cage.norm.from_unit(sample_inside(cage, 2000, np.random.default_rng(7)))
+    out = {"cage": name, "dim": cage.dim, "simplices": len(vs.simplices), "energy": energy}
+    for pn in presets:
+        ps = preset(pn, cage.dim)
+        tc = replace(ps.train, steps=steps.get(pn, ps.train.steps))
+        m = VBCModel(vs, ps.field, seed=seed)
+        e_init = measure_energy(m, energy, tc)
+        rep = train(m, energy, tc, seed=seed, quiet=True)
+        full_steps = ps.train.steps
+        t_full = rep.seconds / max(rep.steps_done, 1) * full_steps
+        m.eval()
+        t_inf = median_time(lambda: m(X), repeat=9)
+        out[pn] = {"steps": rep.steps_done, "train_s": rep.seconds, "train_s_full": t_full,
+                   "extrapolated": rep.steps_done != full_steps, "infer_ms": 1e3 * t_inf,
+                   "energy_init": e_init, "energy_final": measure_energy(m, energy, tc),
+                   "field": ps.field.as_dict(), "train": tc.as_dict()}
+        print(name, pn, json.dumps(out[pn], default=float)[:300], flush=True)
+    return out
+
+
+def main(quick: bool = False, cages=None, energy: str = "tv", presets=("fast", "paper")) -> None:
+    torch.manual_seed(0)
+    cages = cages or (["woody", "gecko"] if quick else ["woody", "gecko", "horse", "armadillo"])
+    results = []
+    for c in cages:
+        dim = 2 if c in ("woody", "gecko") else 3
+        steps = {}
+        if quick:
+            steps = {"fast": 300, "paper": 300} if dim == 2 else {"fast": 100, "paper": 20}
+        elif dim == 3:
+            steps = {"paper": 100}  # extrapolated: a full 3D paper-preset fit takes hours on 2 cores
+        results.append(run_one(c, energy, list(presets), steps))
+    rows = []
+    for r in results:
+        f, p = r.get("fast"), r.get("paper")
+        pt = PAPER_TABLE2[r["cage"]]
+        row = [r["cage"], r["simplices"]]
+        row += [f["train_s"] / 60, f["infer_ms"]] if f else ["-", "-"]
+        row += [p["train_s_full"] / 60 if p else "-", ("*" if p and p["extrapolated"] else "")]
+        row += [p["infer_ms"] if p else "-", pt[0], pt[1]]
+        if f and p:
+            row += [p["train_s_full"] / max(f["train_s"], 1e-9), f["energy_init"], f["energy_final"],
+                    p["energy_final"], f["energy_final"] / p["energy_final"]]
+        rows.append(row)
+    header = ["cage", "simplices", "default train (min)", "default infer 2k (ms)", "paper-preset train (min)",
+              "extrap.", "paper-preset infer (ms)", "paper Table 2 train (min, GPU)", "paper Table 2 infer (ms, GPU)",
+              "speed-up", f"{energy} random init", f"{energy} default", f"{energy} paper preset",
+              "default / paper energy"]
+    notes = ("Default = preset 'fast'; paper preset = Table 1 + 5x256 MLP, 16x4 hash grid (2^19), dense head. "
+             "Same steps/batch/lr for both (Table 1). Energies: vbc.training.measure_energy "
+             "(20k fixed samples, central differences on every axis, mollified), unit-frame integral. "
+             "'*' = paper-preset training time extrapolated from the measured time per step "
+             "(it ran fewer steps; its energy is then after those steps only).")
+    write_table("bench_model" if not quick else "bench_model_quick", f"VBC training and inference ({energy})",
+                header, rows, notes, extra={"results": results})
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--cages", nargs="*")
+    ap.add_argument("--energy", default="tv")
+    ap.add_argument("--presets", nargs="*", default=["fast", "paper"])
+    a = ap.parse_args()
+    main(a.quick, a.cages, a.energy, a.presets)
