@@ -145,3 +145,25 @@ def test_points_outside_raise(l_cage):
         evaluate(m, np.array([[1.5, 1.5]]))
     W = evaluate(m, np.array([[1.5, 1.5], [0.5, 0.5]]), outside="nan")
     assert np.isnan(W[0]).all() and np.isfinite(W[1]).all()
+
+
+@pytest.mark.parametrize("which", ["l_cage", "cube_cage"])
+def test_torch_backend_matches_numba_kernels(which, request, rng):
+    """The pure-torch path (the one CUDA runs) computes the same coordinates and gradients."""
+    cage = request.getfixturevalue(which)
+    a = _model(cage)
+    b = VBCModel(a.vs, FieldConfig(**{**SMALL.as_dict(), "encoding_impl": "torch"}), seed=0)
+    b.load_state_dict(a.state_dict())
+    assert a.backend == "numba" and b.backend == "torch"
+    X = cage.norm.from_unit(sample_inside(cage, 1000, rng))
+    assert np.abs(a(X) - b(X)).max() < 1e-5
+    x = torch.as_tensor(sample_inside(cage, 400, rng), dtype=torch.float32)
+    grads = []
+    target = torch.rand(len(x), cage.n_vertices, generator=torch.Generator().manual_seed(0))
+    for m in (a, b):
+        m.zero_grad()
+        W, valid = m.coords_mollified(x, 8e-3, 1000.0)
+        ((W - target) ** 2).sum().backward()
+        grads.append((m.head.linear.weight.grad.clone(), m.encoding.table.grad.clone()))
+    for ga, gb in zip(*grads):
+        assert torch.allclose(ga, gb, atol=1e-4 * ga.abs().max())

@@ -32,11 +32,12 @@ class SimplexHead(nn.Module):
                                                                                  device=h.device))
         return self.sparse_logits(h, idx, mask)
 
-    def pair_logits(self, h: torch.Tensor, ptr: torch.Tensor, pt: torch.Tensor, sid: torch.Tensor) -> torch.Tensor:
+    def pair_logits(self, h: torch.Tensor, ptr: torch.Tensor, pt: torch.Tensor, sid: torch.Tensor,
+                    backend: str = "auto") -> torch.Tensor:
         """Logits (P,) of flat (point, simplex) pairs in CSR order (ptr (n+1,), sid (P,))."""
         if not self.sparse:
             return self.linear(h).view(-1)[pt * self.linear.out_features + sid]
-        if h.device.type == "cpu":
+        if h.device.type == "cpu" and backend != "torch":
             from .pairs_numba import PairLogits
 
             return PairLogits.apply(h, self.linear.weight, self.linear.bias, ptr, sid)

@@ -60,6 +60,7 @@ class VBCModel(nn.Module):
                                          c.max_resolution, c.smoothstep, seed=seed)
         self.mlp = MLP(self.encoding.out_dim, c.hidden, c.layers)
         self.head = SimplexHead(self.mlp.out_dim, len(vs.simplices), sparse=(c.head == "sparse"))
+        self.encoding.implementation = c.encoding_impl
         self.register_buffer("simplices", torch.as_tensor(vs.simplices, dtype=torch.long))
         self._locators: dict = {}
 
@@ -71,6 +72,13 @@ class VBCModel(nn.Module):
     @property
     def device(self) -> torch.device:
         return self.simplices.device
+
+    @property
+    def backend(self) -> str:
+        """'numba' (fused CPU kernels) or 'torch' (any device; the CUDA path)."""
+        if self.device.type == "cpu" and self.config.encoding_impl in ("auto", "numba"):
+            return "numba"
+        return "torch"
 
     def locator(self, dilate: float = 0.0) -> SimplexLocator:
         key = (str(self.device), round(dilate, 12))
@@ -94,11 +102,11 @@ class VBCModel(nn.Module):
 
     def _pair_logits(self, xn: torch.Tensor, pairs: Pairs) -> torch.Tensor:
         h = self.mlp(self.encoding(xn))
-        return self.head.pair_logits(h, pairs.ptr, pairs.pt, pairs.sid).float()
+        return self.head.pair_logits(h, pairs.ptr, pairs.pt, pairs.sid, backend=self.backend).float()
 
     def _mix_softplus(self, logits: torch.Tensor, chi: torch.Tensor | None, pairs: Pairs, n: int):
         """W (n, K) and total weight (n,) from pair logits; chi = mollified indicators or None."""
-        if logits.device.type == "cpu" and self.config.head == "sparse":
+        if self.backend == "numba" and self.config.head == "sparse":
             from .pairs_numba import MixPairs
 
             if chi is None:
@@ -127,7 +135,7 @@ class VBCModel(nn.Module):
     def coords_unit(self, xn: torch.Tensor, tol: float = 1e-6):
         """(W (n, K), covered (n,)) at unit-frame points; uncovered rows are 0."""
         xn = xn.to(self.device)
-        pairs = self.locator().pairs(xn, None, tol).to(self.device)
+        pairs = self.locator().pairs(xn, None, tol, backend=self.backend).to(self.device)
         return self.coords_pairs(xn, pairs), pairs.counts > 0
 
     def coords_mollified(self, xn: torch.Tensor, r: float, delta: float):
@@ -136,7 +144,7 @@ class VBCModel(nn.Module):
         Returns (W (n, K), valid (n,)) where ``valid`` marks points with positive total weight.
         """
         n = xn.shape[0]
-        pairs = self.locator(dilate=r).pairs(xn, r).to(self.device)
+        pairs = self.locator(dilate=r).pairs(xn, r, backend=self.backend).to(self.device)
         chi = mollifier(pairs.dist.float(), r, delta)
         W, tot = self._mix_softplus(self._pair_logits(xn, pairs), chi, pairs, n)
         return W, tot > 1e-12

@@ -407,7 +407,8 @@ class SimplexLocator:
         return Located(idx=torch.from_numpy(idx[:, :m_used]), bary=torch.from_numpy(bary[:, :m_used]),
                        mask=torch.from_numpy(mask))
 
-    def pairs(self, X: torch.Tensor, dist: float | None = None, tol: float = 1e-6) -> Pairs:
+    def pairs(self, X: torch.Tensor, dist: float | None = None, tol: float = 1e-6,
+              backend: str = "auto") -> Pairs:
         """Flat incidences: simplices within ``dist`` of each point (raw barycentrics and signed
         distances; needs ``dilate >= dist``), or, with ``dist=None``, containing it within
         barycentric ``tol`` (clamped barycentrics)."""
@@ -415,7 +416,7 @@ class SimplexLocator:
             raise ValueError(f"pairs(dist={dist}) needs a locator built with dilate >= dist")
         X = X.to(self.device, self.dtype)
         n = X.shape[0]
-        if self.device.type != "cpu":
+        if self.device.type != "cpu" or backend == "torch":
             if dist is None:
                 loc = self._query_torch(X, tol)
                 m = loc.mask
@@ -423,7 +424,7 @@ class SimplexLocator:
                 cnt = m.sum(1)
                 ptr = torch.cat([cnt.new_zeros(1), torch.cumsum(cnt, 0)])
                 return Pairs(ptr, pt, loc.idx[m], loc.bary[m], None)
-            nr = self.query_near(X, dist)
+            nr = self.query_near(X, dist, backend="torch")
             m = nr.mask
             pt = torch.arange(n, device=self.device)[:, None].expand_as(m)[m]
             cnt = m.sum(1)
@@ -454,13 +455,13 @@ class SimplexLocator:
         return Pairs(ptr_t, pt, torch.from_numpy(sid), torch.from_numpy(bary),
                      torch.from_numpy(dists) if dist is not None else None)
 
-    def query_near(self, X: torch.Tensor, dist: float) -> Near:
+    def query_near(self, X: torch.Tensor, dist: float, backend: str = "auto") -> Near:
         """Simplices whose boundary is within ``dist`` (unit frame) of each point, or that contain
         it; needs a locator built with ``dilate >= dist``."""
         if dist > self.dilate + 1e-12:
             raise ValueError(f"query_near(dist={dist}) needs a locator built with dilate >= dist")
         X = X.to(self.device, self.dtype)
-        if self.device.type == "cpu":
+        if self.device.type == "cpu" and backend != "torch":
             if not hasattr(self, "_np"):
                 self._query_cpu(X[:1], 0.0)
             lo, ptr, items, A, o = self._np
