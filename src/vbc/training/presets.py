@@ -49,8 +49,10 @@ def preset(name: str, dim: int) -> Preset:
         return Preset(f, t)
     if name == "fast":
         f = FieldConfig(levels=16, features=2, log2_table=15, hidden=64, layers=2, head="sparse")
-        t = TrainConfig(steps=2000, batch=3000, lr=1e-3, delta=3000.0, r=5e-3, fd="axes") if dim == 2 else \
-            TrainConfig(steps=3000, batch=2000, lr=5e-4, delta=1000.0, r=8e-3, fd="axes")
+        # one random finite-difference direction per sample: 3 field evaluations instead of
+        # 2d + 1, and a lower final energy in bench/bench_model.md (woody, 2000 steps)
+        t = TrainConfig(steps=2000, batch=3000, lr=1e-3, delta=3000.0, r=5e-3, fd="random") if dim == 2 else \
+            TrainConfig(steps=3000, batch=2000, lr=5e-4, delta=1000.0, r=8e-3, fd="random")
         return Preset(f, t)
     raise ValueError(f"unknown preset {name!r}; use 'fast' or 'paper'")
 
