@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from dataclasses import replace
 
 import numpy as np
 import torch
 
-from bench.common import DATA, BENCH, median_time, write_table
+from bench.common import DATA, median_time, write_table
 
 PAPER_TABLE2 = {"woody": (1.37, 4.66), "gecko": (1.36, 4.49), "horse": (11.88, 42.70),
                 "armadillo": (43.05, 169.66)}  # training minutes, inference ms (GPU, paper)
@@ -27,7 +26,6 @@ CAGES = {"woody": ("2d/woody_cage.txt", "2d/woody_mesh.obj"), "gecko": ("2d/geck
 
 
 def run_one(name: str, energy: str, presets: list[str], steps: dict, seed: int = 0) -> dict:
-    import vbc
     from vbc.field.model import VBCModel
     from vbc.geometry import read_cage, read_mesh, sample_inside
     from vbc.simplices import build_virtual_simplices
@@ -57,7 +55,8 @@ def run_one(name: str, energy: str, presets: list[str], steps: dict, seed: int =
     return out
 
 
-def main(quick: bool = False, cages=None, energy: str = "tv", presets=("fast", "paper")) -> None:
+def main(quick: bool = False, cages=None, energy: str = "tv", presets=("fast", "paper"),
+         fast_steps3d: dict | None = None, paper_steps3d: int = 100, name: str | None = None) -> None:
     torch.manual_seed(0)
     cages = cages or (["woody", "gecko"] if quick else ["woody", "gecko", "horse", "armadillo"])
     results = []
@@ -67,30 +66,39 @@ def main(quick: bool = False, cages=None, energy: str = "tv", presets=("fast", "
         if quick:
             steps = {"fast": 300, "paper": 300} if dim == 2 else {"fast": 100, "paper": 20}
         elif dim == 3:
-            steps = {"paper": 100}  # extrapolated: a full 3D paper-preset fit takes hours on 2 cores
+            # extrapolated: a full 3D paper-preset fit takes hours on 2 cores
+            steps = {"paper": paper_steps3d}
+            if fast_steps3d and c in fast_steps3d:
+                steps["fast"] = fast_steps3d[c]
         results.append(run_one(c, energy, list(presets), steps))
+    write_results(results, energy, name or ("bench_model" if not quick else "bench_model_quick"))
+
+
+def write_results(results: list[dict], energy: str, name: str) -> None:
     rows = []
     for r in results:
         f, p = r.get("fast"), r.get("paper")
         pt = PAPER_TABLE2[r["cage"]]
-        row = [r["cage"], r["simplices"]]
-        row += [f["train_s"] / 60, f["infer_ms"]] if f else ["-", "-"]
-        row += [p["train_s_full"] / 60 if p else "-", ("*" if p and p["extrapolated"] else "")]
-        row += [p["infer_ms"] if p else "-", pt[0], pt[1]]
+
+        def minutes(x):
+            return "-" if x is None else f"{x['train_s_full'] / 60:.2f}{'*' if x['extrapolated'] else ''}"
+
+        row = [r["cage"], r["simplices"], minutes(f), f["infer_ms"] if f else "-", minutes(p),
+               p["infer_ms"] if p else "-", pt[0], pt[1]]
         if f and p:
-            row += [p["train_s_full"] / max(f["train_s"], 1e-9), f["energy_init"], f["energy_final"],
+            row += [p["train_s_full"] / max(f["train_s_full"], 1e-9), f["energy_init"], f["energy_final"],
                     p["energy_final"], f["energy_final"] / p["energy_final"]]
         rows.append(row)
     header = ["cage", "simplices", "default train (min)", "default infer 2k (ms)", "paper-preset train (min)",
-              "extrap.", "paper-preset infer (ms)", "paper Table 2 train (min, GPU)", "paper Table 2 infer (ms, GPU)",
+              "paper-preset infer (ms)", "paper Table 2 train (min, GPU)", "paper Table 2 infer (ms, GPU)",
               "speed-up", f"{energy} random init", f"{energy} default", f"{energy} paper preset",
               "default / paper energy"]
     notes = ("Default = preset 'fast'; paper preset = Table 1 + 5x256 MLP, 16x4 hash grid (2^19), dense head. "
              "Same steps/batch/lr for both (Table 1). Energies: vbc.training.measure_energy "
              "(20k fixed samples, central differences on every axis, mollified), unit-frame integral. "
-             "'*' = paper-preset training time extrapolated from the measured time per step "
-             "(it ran fewer steps; its energy is then after those steps only).")
-    write_table("bench_model" if not quick else "bench_model_quick", f"VBC training and inference ({energy})",
+             "'*' = training time extrapolated to the full Table 1 steps from the measured time per step "
+             "(that run did fewer steps; its energy is then the energy after those steps only).")
+    write_table(name, f"VBC training and inference ({energy})",
                 header, rows, notes, extra={"results": results})
 
 
@@ -100,5 +108,15 @@ if __name__ == "__main__":
     ap.add_argument("--cages", nargs="*")
     ap.add_argument("--energy", default="tv")
     ap.add_argument("--presets", nargs="*", default=["fast", "paper"])
+    ap.add_argument("--fast-steps3d", nargs="*", default=[], metavar="CAGE=STEPS",
+                    help="run the default preset for fewer steps on these 3D cages (time extrapolated)")
+    ap.add_argument("--paper-steps3d", type=int, default=100)
+    ap.add_argument("--name", help="table name (default bench_model)")
+    ap.add_argument("--merge", nargs="*", help="only rewrite the table from these result JSON files")
     a = ap.parse_args()
-    main(a.quick, a.cages, a.energy, a.presets)
+    if a.merge:
+        res = [r for f in a.merge for r in json.load(open(f))["results"]]
+        write_results(res, a.energy, a.name or "bench_model")
+        raise SystemExit(0)
+    fs = {k: int(v) for k, v in (x.split("=") for x in a.fast_steps3d)}
+    main(a.quick, a.cages, a.energy, a.presets, fs, a.paper_steps3d, a.name)

@@ -1,7 +1,4 @@
 """Finite-difference energies against analytic values; the mollifier's limits."""
-import math
-
-import numpy as np
 import pytest
 import torch
 

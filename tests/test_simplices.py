@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from vbc.geometry import make_cage, read_cage, read_mesh, sample_inside
-from vbc.simplices import SimplexLocator, build_virtual_simplices, interior_simplices
+from vbc.simplices import build_virtual_simplices, interior_simplices
 
 from .conftest import data_path
 
@@ -69,8 +69,6 @@ def test_notch_tetrahedron_through_an_edge_is_rejected(rng):
     """A 'V'-shaped prism: the tet spanning both arms passes exactly through the reflex edge."""
     P2 = np.array([[0, 0], [2, 0], [2, 2], [1, 1], [0, 2]], float)  # concave pentagon
     V = np.concatenate([np.c_[P2, np.zeros(5)], np.c_[P2, np.ones(5)]])
-    import trimesh
-
     cap = [[0, 1, 3], [1, 2, 3], [0, 3, 4]]
     F = [f[::-1] for f in cap] + [[a + 5, b + 5, c + 5] for a, b, c in cap]
     for i in range(5):
@@ -161,3 +159,19 @@ def test_torch_path_matches_numba_path(rng, cube_cage):
     ia = torch.where(a.mask, a.idx, -1).sort(1).values
     ib = torch.where(b.mask, b.idx, -1).sort(1).values
     assert torch.equal(ia, ib)
+
+
+def test_near_query_numba_and_torch_agree(l_cage, rng):
+    vs = build_virtual_simplices(l_cage, coverage_samples=0)
+    loc = vs.locator(dtype=torch.float64, dilate=0.01)
+    X = torch.as_tensor(sample_inside(l_cage, 1000, rng))
+    a, b = loc.query_near(X, 0.01), loc.query_near(X, 0.01, backend="torch")
+    assert torch.equal(a.mask.sum(1), b.mask.sum(1))
+    key = lambda r: torch.where(r.mask, r.idx, -1).sort(1).values
+    assert torch.equal(key(a), key(b))
+    # every simplex that contains a point is among its near simplices, with dist >= 0
+    c = loc.query(X)
+    for i in range(0, len(X), 97):
+        inside = set(c.idx[i][c.mask[i]].tolist())
+        near = dict(zip(a.idx[i][a.mask[i]].tolist(), a.dist[i][a.mask[i]].tolist()))
+        assert inside <= set(near) and all(near[s] >= -1e-9 for s in inside)

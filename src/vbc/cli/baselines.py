@@ -121,10 +121,8 @@ ROWS = [("min_W", "min W", "{:.3g}"), ("sum_err", "max |sum W - 1|", "{:.1e}"),
 
 
 def run_compare(args) -> int:
-    import numpy as np
-
-    from ..errors import MeshError, VBCError
-    from ..geometry.io import read_cage, read_mesh
+    from ..errors import VBCError
+    from ..geometry.io import read_cage
     from ..metrics import evaluate_metrics, reference_mesh
 
     cage = read_cage(args.cage)
@@ -145,15 +143,9 @@ def run_compare(args) -> int:
     if args.mesh:
         if deformed is None:
             raise VBCError("--mesh is only used for the ARAP energy; also give --deformed")
-        m = read_mesh(args.mesh)
-        if m.V.shape[1] < cage.dim or (cage.dim == 2 and m.V.shape[1] == 3 and np.abs(m.V[:, 2]).max() > 0):
-            raise MeshError(f"{args.mesh}: mesh dimension does not match the {cage.dim}D cage")
-        Vm = m.V[:, : cage.dim]
-        inside = cage.contains(Vm, tol=1e-6)
-        if not inside.all():
-            raise MeshError(f"{args.mesh}: {int((~inside).sum())} mesh vertices lie outside the cage; "
-                            "the interior mesh must be inside its cage")
-        surface = (Vm, m.F)
+        from .common import read_interior_mesh
+
+        surface = read_interior_mesh(args.mesh, cage)
     quiet = args.quiet or args.json
     with spinner("reference mesh", quiet):
         ref = reference_mesh(cage, args.ref_h)

@@ -99,3 +99,23 @@ def resolve_device(name: str):
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise VBCError("--device cuda was asked for but no CUDA GPU is available; use --device cpu")
     return dev
+
+
+def read_interior_mesh(path, cage):
+    """Read an interior mesh for ``cage``: (V (n, d), F); its vertices must lie inside the cage."""
+    from ..errors import MeshError
+    from ..geometry.cage import check_points
+    from ..geometry.io import read_mesh
+
+    m = read_mesh(path)
+    try:
+        V = check_points(m.V, cage.dim, what=f"{path} vertices")
+    except MeshError:
+        raise
+    except ValueError as e:
+        raise MeshError(f"{path}: mesh does not match the {cage.dim}D cage ({e})")
+    inside = cage.contains(V, tol=1e-6)
+    if not inside.all():
+        raise MeshError(f"{path}: {int((~inside).sum())} mesh vertices lie outside the cage; "
+                        "the interior mesh must be inside its cage")
+    return V, m.F

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import Timer, add_output_flags, emit_json, resolve_device, spinner
+from .common import Timer, add_output_flags, emit_json, read_interior_mesh, resolve_device, spinner
 
 
 def register(sub) -> None:
@@ -48,23 +48,13 @@ def _check_out(path: str, suffixes) -> None:
 
 
 def run_fit(args) -> int:
-    from ..errors import MeshError
-    from ..geometry.io import read_cage, read_mesh
+    from ..geometry.io import read_cage
     from ..training.fit import fit
 
     _check_out(args.output, (".vbc", ".safetensors"))
     dev = resolve_device(args.device)
     cage = read_cage(args.cage)
-    mesh_v = None
-    if args.mesh:
-        mesh_v = read_mesh(args.mesh).V
-        from ..geometry.cage import check_points
-
-        mesh_v = check_points(mesh_v, cage.dim, what=f"{args.mesh} vertices")
-        inside = cage.contains(mesh_v, tol=1e-6)
-        if not inside.all():
-            raise MeshError(f"{args.mesh}: {int((~inside).sum())} mesh vertices lie outside the cage; "
-                            "the interior mesh must be inside its cage")
+    mesh_v = read_interior_mesh(args.mesh, cage)[0] if args.mesh else None
     quiet = args.quiet or args.json
     from ..simplices.virtual import build_virtual_simplices
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import Timer, add_output_flags, emit_json, spinner
+from .common import Timer, add_output_flags, emit_json, read_interior_mesh, spinner
 
 
 def register(sub) -> None:
@@ -25,19 +25,11 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..geometry.io import read_cage, read_mesh
+    from ..geometry.io import read_cage
     from ..simplices.virtual import build_virtual_simplices
 
     cage = read_cage(args.cage)
-    mesh_v = None
-    if args.mesh:
-        mesh_v = read_mesh(args.mesh).V
-        inside = cage.contains(mesh_v, tol=1e-6)
-        if not inside.all():
-            from ..errors import MeshError
-
-            raise MeshError(f"{args.mesh}: {int((~inside).sum())} mesh vertices lie outside the cage; "
-                            "the interior mesh must be inside its cage")
+    mesh_v = read_interior_mesh(args.mesh, cage)[0] if args.mesh else None
     if args.plot and Path(args.plot).suffix.lower() != ".png":
         from ..errors import VBCError
 

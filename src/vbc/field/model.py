@@ -94,7 +94,6 @@ class VBCModel(nn.Module):
 
     def _mix_pairs(self, p: torch.Tensor, pairs: Pairs, n: int) -> torch.Tensor:
         """sum_j p_j B_j scattered to cage vertices, flat pairs -> (n, K)."""
-        d1 = pairs.bary.shape[1]
         cols = self.simplices[pairs.sid]  # (P, d+1)
         flat = (pairs.pt[:, None] * self.K + cols).reshape(-1)
         vals = (p[:, None] * pairs.bary.to(p.dtype)).reshape(-1)

@@ -17,6 +17,19 @@ import numba as nb
 from ..geometry.barycentric import affine_inverse
 
 
+@nb.njit(cache=True, inline="always")
+def _cell_of(X, i, lo, cell, res):
+    """Linear index of the grid cell holding point X[i] (clamped to the grid)."""
+    cid = 0
+    stride = 1
+    for k in range(X.shape[1]):
+        ck = int(np.floor((X[i, k] - lo[k]) / cell))
+        ck = min(max(ck, 0), res - 1)
+        cid += ck * stride
+        stride *= res
+    return cid
+
+
 @nb.njit(parallel=True, cache=True)
 def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, counts):
     """CPU point location (numba): candidates of each point's cell -> padded (n, m) arrays.
@@ -28,13 +41,7 @@ def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, c
     n, d = X.shape
     m_cap = out_idx.shape[1]
     for i in nb.prange(n):
-        cid = 0
-        stride = 1
-        for k in range(d):
-            ck = int(np.floor((X[i, k] - lo[k]) / cell))
-            ck = min(max(ck, 0), res - 1)
-            cid += ck * stride
-            stride *= res
+        cid = _cell_of(X, i, lo, cell, res)
         m = 0
         for q in range(ptr[cid], ptr[cid + 1]):
             s = items[q]
@@ -70,49 +77,6 @@ def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, c
 
 
 @nb.njit(parallel=True, cache=True)
-def _locate_near_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, out_idx, out_bary, out_d, counts):
-    """Like ``_locate_kernel`` but keeps simplices within distance ``dist`` of each point and
-    reports raw (unclamped) barycentrics plus the signed distance to the simplex boundary,
-    ``min_i b_i / |grad b_i|`` (positive inside). Used by the mollified training energies."""
-    n, d = X.shape
-    m_cap = out_idx.shape[1]
-    for i in nb.prange(n):
-        cid = 0
-        stride = 1
-        for k in range(d):
-            ck = int(np.floor((X[i, k] - lo[k]) / cell))
-            ck = min(max(ck, 0), res - 1)
-            cid += ck * stride
-            stride *= res
-        m = 0
-        for q in range(ptr[cid], ptr[cid + 1]):
-            s = items[q]
-            w = min(m, m_cap - 1)
-            tot = 0.0
-            dmin = 1e30
-            for r in range(d):
-                v = 0.0
-                for c in range(d):
-                    v += A[s, r, c] * (X[i, c] - o[s, c])
-                out_bary[i, w, r + 1] = v
-                tot += v
-                dmin = min(dmin, v * ginv[s, r + 1])
-            out_bary[i, w, 0] = 1.0 - tot
-            dmin = min(dmin, (1.0 - tot) * ginv[s, 0])
-            if dmin < -dist:
-                continue
-            out_d[i, w] = dmin
-            out_idx[i, w] = s
-            m += 1
-        counts[i] = m
-        for w in range(min(m, m_cap), m_cap):
-            out_idx[i, w] = 0
-            out_d[i, w] = 0.0
-            for r in range(d + 1):
-                out_bary[i, w, r] = 0.0
-
-
-@nb.njit(parallel=True, cache=True)
 def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, tol, count_only, out_ptr,
                   out_sid, out_bary, out_d):
     """Flat (CSR) point location. ``dist >= 0``: keep simplices within that distance, raw
@@ -121,13 +85,7 @@ def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, tol, count_onl
     Pass 1 (count_only) writes counts into out_ptr[1:], pass 2 fills from out_ptr offsets."""
     n, d = X.shape
     for i in nb.prange(n):
-        cid = 0
-        stride = 1
-        for k in range(d):
-            ck = int(np.floor((X[i, k] - lo[k]) / cell))
-            ck = min(max(ck, 0), res - 1)
-            cid += ck * stride
-            stride *= res
+        cid = _cell_of(X, i, lo, cell, res)
         m = 0
         base = 0 if count_only else out_ptr[i]
         b = np.empty(4)
@@ -462,29 +420,17 @@ class SimplexLocator:
             raise ValueError(f"query_near(dist={dist}) needs a locator built with dilate >= dist")
         X = X.to(self.device, self.dtype)
         if self.device.type == "cpu" and backend != "torch":
-            if not hasattr(self, "_np"):
-                self._query_cpu(X[:1], 0.0)
-            lo, ptr, items, A, o = self._np
-            ginv = self._ginv.numpy().astype(np.float64)
-            Xn = X.detach().numpy().astype(np.float64)
-            n, d = Xn.shape
-            counts = np.zeros(n, np.int64)
-            dt = np.float32 if self.dtype == torch.float32 else np.float64
-            m = getattr(self, "_m_near", 8)
-            while True:
-                idx = np.empty((n, m), np.int64)
-                bary = np.empty((n, m, d + 1), dt)
-                dd = np.empty((n, m), dt)
-                _locate_near_kernel(Xn, lo, self.cell, self.res, ptr, items, A, o, ginv, dist, idx,
-                                    bary, dd, counts)
-                need = int(counts.max()) if n else 0
-                if need <= m:
-                    break
-                m = self._m_near = need
-            mu = max(need, 1)
-            mask = np.arange(mu)[None] < counts[:, None]
-            return Near(idx=torch.from_numpy(idx[:, :mu]), bary=torch.from_numpy(bary[:, :mu]),
-                        dist=torch.from_numpy(dd[:, :mu]), mask=torch.from_numpy(mask))
+            pr = self.pairs(X, dist)
+            n = X.shape[0]
+            cnt = pr.counts
+            m = max(int(cnt.max()) if n else 0, 1)
+            rank = torch.arange(pr.sid.numel()) - pr.ptr[:-1][pr.pt]
+            idx = torch.zeros((n, m), dtype=torch.long)
+            bary = torch.zeros((n, m, self.dim + 1), dtype=pr.bary.dtype)
+            dd = torch.zeros((n, m), dtype=pr.bary.dtype)
+            mask = torch.zeros((n, m), dtype=torch.bool)
+            idx[pr.pt, rank], bary[pr.pt, rank], dd[pr.pt, rank], mask[pr.pt, rank] = pr.sid, pr.bary, pr.dist, True
+            return Near(idx=idx, bary=bary, dist=dd, mask=mask)
         n = X.shape[0]
         cell = self.cells_of(X)
         start, stop = self._ptr[cell], self._ptr[cell + 1]

@@ -1,7 +1,7 @@
 """Training presets: the paper's Table 1 configuration and the faster default."""
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass
 
 from ..field.config import FieldConfig
 
