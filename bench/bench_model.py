@@ -88,6 +88,8 @@ def write_results(results: list[dict], energy: str, name: str) -> None:
         if f and p:
             row += [p["train_s_full"] / max(f["train_s_full"], 1e-9), f["energy_init"], f["energy_final"],
                     p["energy_final"], f["energy_final"] / p["energy_final"]]
+        elif f:
+            row += ["-", f["energy_init"], f["energy_final"], "-", "-"]
         rows.append(row)
     header = ["cage", "simplices", "default train (min)", "default infer 2k (ms)", "paper-preset train (min)",
               "paper-preset infer (ms)", "paper Table 2 train (min, GPU)", "paper Table 2 infer (ms, GPU)",

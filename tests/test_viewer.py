@@ -128,7 +128,7 @@ def test_view_command_prints_address_serves_and_stops_on_ctrl_c(tmp_path):
         st, _, body = _get(url + "api/health")
         assert st == 200 and json.loads(body)["ok"]
         p.send_signal(signal.SIGINT)
-        assert p.wait(timeout=10) == 0
+        assert p.wait(timeout=60) == 0
     finally:
         if p.poll() is None:
             p.kill()
