@@ -113,7 +113,9 @@ def test_scene_3d_deform_is_the_affine_map_of_a_tetrahedron_cage():
 
 def test_view_command_prints_address_serves_and_stops_on_ctrl_c(tmp_path):
     """``vbc view`` in a subprocess: prints the 127.0.0.1 address, serves, exits 0 on SIGINT."""
-    code = ("import sys; sys.path.insert(0, %r)\n"
+    # a shell's background job inherits SIGINT ignored; give the child Python's default handler
+    code = ("import signal, sys; sys.path.insert(0, %r)\n"
+            "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
             "from tests.viz_doubles import double_factory\n"
             "import vbc.viz.methods as M; M.FACTORIES['mvc'] = double_factory\n"
             "from vbc.cli import main; sys.exit(main(sys.argv[1:]))\n") % str(ROOT)
