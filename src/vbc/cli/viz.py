@@ -93,6 +93,16 @@ def register(sub) -> None:
     s.add_argument("-o", "--output", required=True, metavar="OUT.png")
     add_output_flags(s)
     s.set_defaults(func=run_simplices)
+    tv = ps.add_parser("tv", help="TV energy density of a 2D model before/after training (paper Fig. 7)",
+                       description="Heat map of sum_i |grad W_i| for a trained 2D VBC model beside the "
+                                   "same network at its random initialization (same seed).")
+    tv.add_argument("model")
+    tv.add_argument("-o", "--output", required=True, metavar="OUT.png")
+    tv.add_argument("--no-before", action="store_true", help="only the trained model")
+    tv.add_argument("--resolution", type=int, default=200)
+    tv.add_argument("--size", default=None, metavar="WxH")
+    add_output_flags(tv)
+    tv.set_defaults(func=run_tv)
     p.set_defaults(func=lambda a: (p.print_help(sys.stderr), 2)[1])
 
     v = sub.add_parser("view", help="interactive viewer: drag cage vertices, the mesh deforms live",
@@ -163,6 +173,20 @@ def run_deformed(args) -> int:
     with Timer() as t, spinner("plot deformed", args.quiet or args.json):
         out = plot_deformed(methods, mesh, target.V, out_path, size=_size(args.size),
                             view=_view(args.view), max_faces=args.max_faces)
+    out["output"] = out_path
+    _report(args, out, t)
+    return 0
+
+
+def run_tv(args) -> int:
+    from ..field.model import VBCModel, load_model
+    from ..viz.plot import plot_tv_density
+
+    out_path = _png(args.output)
+    model = load_model(args.model)
+    before = None if args.no_before else VBCModel(model.vs, model.config, seed=int(model.meta.get("seed", 0)))
+    with Timer() as t, spinner("plot tv", args.quiet or args.json):
+        out = plot_tv_density(model, out_path, before=before, size=_size(args.size), resolution=args.resolution)
     out["output"] = out_path
     _report(args, out, t)
     return 0

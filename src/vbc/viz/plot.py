@@ -276,3 +276,55 @@ def plot_deformed(methods: Sequence[CoordinateFunction], mesh: Mesh, cage_deform
     _save(fig, plt, path)
     disp = [float(np.linalg.norm(D - mesh.V, axis=1).max()) for D in deformed]
     return {"size": list(size), "methods": labels, "max_displacement": dict(zip(labels, disp))}
+
+
+def tv_density(model, X: np.ndarray, h: float = 2.5e-3) -> np.ndarray:
+    """sum_i |grad W_i| at 2D points X (n, 2) (user units), central differences of spacing h
+    (unit frame) on the exact (unmollified) field; stencil points outside the cage use one side."""
+    import torch
+
+    from ..energies.smoothness import fd_gradient
+
+    cage = model.cage
+    xn = torch.as_tensor(cage.norm.to_unit(X), dtype=torch.float32)
+
+    def ev(p):
+        with torch.no_grad():
+            W, cov = model.coords_unit(p)
+        return W, cov
+
+    out = []
+    for s in range(0, len(xn), 20000):
+        g = fd_gradient(ev, xn[s:s + 20000], h, "axes")
+        out.append((g.norm().sum(1) * g.ok).numpy())
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def plot_tv_density(model, path, before=None, size=None, resolution: int = 200) -> dict:
+    """Heat maps of the TV energy density sum_i |grad W_i| of a 2D model (paper Fig. 7): the
+    randomly initialized field ``before`` (if given) beside the trained ``model``."""
+    cage = model.cage
+    if cage.dim != 2:
+        raise VBCError("plot tv draws 2D cages only; for 3D use plot coords with --mesh")
+    models = ([("random initialization", before)] if before is not None else []) + [("trained", model)]
+    size = size or default_size(len(models), 1, True)
+    X, mask, shape, extent = _grid_inside(cage, resolution)
+    dens = [np.full(len(X), np.nan) for _ in models]
+    for d, (_, m) in zip(dens, models):
+        d[mask] = tv_density(m, X[mask])
+    vmax = float(np.nanpercentile(np.concatenate([d[mask] for d in dens]), 99)) or 1.0
+    fig, plt = _figure(size)
+    axes = _panel_axes(fig, len(models), 1, COLORBAR_PX, size)
+    loop = _loop(cage)
+    im = None
+    for c, ((title, _), d) in enumerate(zip(models, dens)):
+        ax = axes[0, c]
+        im = ax.imshow(d.reshape(shape), origin="lower", extent=extent, cmap="magma", vmin=0, vmax=vmax,
+                       interpolation="nearest")
+        ax.plot(cage.V[loop, 0], cage.V[loop, 1], "w-", lw=1)
+        ax.set_title(f"{title}: TV {np.nansum(d) * ((extent[1] - extent[0]) / shape[1] * cage.norm.scale) ** 2:.3g}",
+                     fontsize=9)
+    cax = fig.add_axes([1 - (COLORBAR_PX - 20) / size[0], 0.1, 15 / size[0], 0.8])
+    fig.colorbar(im, cax=cax, label="sum_i |grad W_i| (unit frame)")
+    _save(fig, plt, path)
+    return {"size": list(size), "panels": len(models)}
