@@ -145,6 +145,7 @@ class VBCModel(nn.Module):
         n = xn.shape[0]
         pairs = self.locator(dilate=r).pairs(xn, r, backend=self.backend).to(self.device)
         chi = mollifier(pairs.dist.float(), r, delta)
+        chi = torch.where(chi < 1e-30, torch.zeros((), dtype=chi.dtype), chi)  # no subnormals
         W, tot = self._mix_softplus(self._pair_logits(xn, pairs), chi, pairs, n)
         return W, tot > 1e-12
 

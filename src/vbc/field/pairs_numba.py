@@ -46,6 +46,25 @@ def pair_logits_backward(h, W, ptr, sid, g, chunks):
     return gh, gW.sum(0), gb.sum(0)
 
 
+@nb.njit(cache=True, inline="always", fastmath=True)
+def _softplus(l):
+    # cut-offs keep exp() out of the subnormal range, where every later step runs far slower
+    if l > 20.0:
+        return l
+    if l < -80.0:
+        return np.float32(0.0)
+    return l + np.log1p(np.exp(-l)) if l > 0 else np.log1p(np.exp(l))
+
+
+@nb.njit(cache=True, inline="always", fastmath=True)
+def _sigmoid(l):
+    if l > 20.0:
+        return np.float32(1.0)
+    if l < -80.0:
+        return np.float32(0.0)
+    return np.float32(1.0) / (np.float32(1.0) + np.exp(-l))
+
+
 class PairLogits(torch.autograd.Function):
     """out[j] = h[pt[j]] . W[sid[j]] + b[sid[j]] for CSR pairs (ptr, sid)."""
 
@@ -83,9 +102,7 @@ def mix_forward(logits, chi, bary, cols, ptr, K):
     for i in nb.prange(n):
         t = np.float32(0.0)
         for j in range(ptr[i], ptr[i + 1]):
-            l = logits[j]
-            sp = l + np.log1p(np.exp(-l)) if l > 0 else np.log1p(np.exp(l))
-            zj = np.float32(sp) * chi[j]
+            zj = np.float32(_softplus(logits[j])) * chi[j]
             z[j] = zj
             t += zj
         tot[i] = t
@@ -116,9 +133,7 @@ def mix_backward(logits, chi, bary, cols, ptr, tot, z, G):
             gl[j] = a
             abar += z[j] * inv * a
         for j in range(ptr[i], ptr[i + 1]):
-            l = logits[j]
-            sig = np.float32(1.0) / (np.float32(1.0) + np.exp(-l))
-            gl[j] = chi[j] * sig * (gl[j] - abar) * inv
+            gl[j] = chi[j] * _sigmoid(logits[j]) * (gl[j] - abar) * inv
     return gl
 
 
