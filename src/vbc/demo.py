@@ -79,6 +79,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     s2 = run("simplices", c2, "--mesh", m2, "--plot", out / "gingerbread_simplices.png", "--json", capture_json=True)
     run("fit", c2, "--mesh", m2, "--energy", "tv", "--steps", a.steps2d, "-o", out / "gingerbread_tv.vbc")
+    run("plot", "tv", out / "gingerbread_tv.vbc", "-o", out / "gingerbread_tv.png", "--resolution", 150)
     run("plot", "coords", out / "gingerbread_tv.vbc", "--coords", "mvc,harmonic,lbc", "--cage", c2,
         "--vertices", "0,6,12", "-o", out / "gingerbread_coords.png")
     cmp2 = run("compare", c2, "--model", out / "gingerbread_tv.vbc", "--no-figure", "--json", capture_json=True)
@@ -119,6 +120,8 @@ def _metric_rows(cmp: dict) -> tuple[list[str], list[list[str]]]:
 def _report(out: Path, s2: dict, cmp2: dict, cmp3: dict, log, total: float) -> None:
     figs = [("gingerbread_simplices.png", f"The {s2['used']} virtual triangles kept for the 2D cage "
                                           f"({s2['interior']} interior of {s2['possible']} possible)."),
+            ("gingerbread_tv.png", "TV energy density of the random initialization and of the trained "
+                                   "field (paper Fig. 7)."),
             ("gingerbread_coords.png", "Coordinate functions of three cage vertices: VBC (TV) beside "
                                        "mean value, harmonic and local barycentric coordinates."),
             ("gingerbread_deformed.png", "The interior mesh deformed by a deformed cage (VBC and MVC)."),
