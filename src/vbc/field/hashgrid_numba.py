@@ -28,6 +28,29 @@ def _corner_index(c0, c1, c2, dim, r1, dense, mask):
     return np.int64(idx & mask)
 
 
+@nb.njit(cache=True, inline="always")
+def _cell(x, i, dim, R, smooth, b, f):
+    """Lower corner b (int) and interpolation fractions f of point x[i] in a grid of resolution R."""
+    for k in range(dim):
+        p = x[i, k] * R
+        fl = np.floor(p)
+        b[k] = np.int64(fl)
+        t = p - fl
+        if smooth:
+            t = t * t * (np.float32(3.0) - np.float32(2.0) * t)
+        f[k] = t
+
+
+@nb.njit(cache=True, inline="always")
+def _corner(c, b, f, dim, r1, dense, mask):
+    """Table row and interpolation weight of corner c (bit k = upper side along axis k)."""
+    w = np.float32(1.0)
+    for k in range(dim):
+        w *= f[k] if (c >> k) & 1 else np.float32(1.0) - f[k]
+    c2 = b[2] + ((c >> 2) & 1) if dim == 3 else 0
+    return _corner_index(b[0] + (c & 1), b[1] + ((c >> 1) & 1), c2, dim, r1, dense, mask), w
+
+
 @nb.njit(parallel=True, cache=True)
 def hashgrid_forward(x, table, res, dense, smooth):
     n, dim = x.shape
@@ -35,27 +58,12 @@ def hashgrid_forward(x, table, res, dense, smooth):
     out = np.zeros((n, L * F), np.float32)
     mask = np.uint64(T - 1)
     for i in nb.prange(n):
+        b = np.zeros(3, np.int64)
+        f = np.zeros(3, np.float32)
         for l in range(L):
-            R = np.float32(res[l])
-            r1 = res[l] + 1
-            b = np.zeros(3, np.int64)
-            f = np.zeros(3, np.float32)
-            for k in range(dim):
-                p = x[i, k] * R
-                fl = np.floor(p)
-                b[k] = np.int64(fl)
-                t = p - fl
-                if smooth:
-                    t = t * t * (np.float32(3.0) - np.float32(2.0) * t)
-                f[k] = t
+            _cell(x, i, dim, np.float32(res[l]), smooth, b, f)
             for c in range(1 << dim):
-                w = np.float32(1.0)
-                c0 = b[0] + (c & 1)
-                c1 = b[1] + ((c >> 1) & 1)
-                c2 = b[2] + ((c >> 2) & 1) if dim == 3 else 0
-                for k in range(dim):
-                    w *= f[k] if (c >> k) & 1 else np.float32(1.0) - f[k]
-                row = _corner_index(c0, c1, c2, dim, r1, dense[l], mask)
+                row, w = _corner(c, b, f, dim, res[l] + 1, dense[l], mask)
                 for q in range(F):
                     out[i, l * F + q] += w * table[l, row, q]
     return out
@@ -67,27 +75,12 @@ def hashgrid_backward(x, grad_out, L, T, F, res, dense, smooth):
     g = np.zeros((L, T, F), np.float32)
     mask = np.uint64(T - 1)
     for l in nb.prange(L):
-        R = np.float32(res[l])
-        r1 = res[l] + 1
         b = np.zeros(3, np.int64)
         f = np.zeros(3, np.float32)
         for i in range(n):
-            for k in range(dim):
-                p = x[i, k] * R
-                fl = np.floor(p)
-                b[k] = np.int64(fl)
-                t = p - fl
-                if smooth:
-                    t = t * t * (np.float32(3.0) - np.float32(2.0) * t)
-                f[k] = t
+            _cell(x, i, dim, np.float32(res[l]), smooth, b, f)
             for c in range(1 << dim):
-                w = np.float32(1.0)
-                c0 = b[0] + (c & 1)
-                c1 = b[1] + ((c >> 1) & 1)
-                c2 = b[2] + ((c >> 2) & 1) if dim == 3 else 0
-                for k in range(dim):
-                    w *= f[k] if (c >> k) & 1 else np.float32(1.0) - f[k]
-                row = _corner_index(c0, c1, c2, dim, r1, dense[l], mask)
+                row, w = _corner(c, b, f, dim, res[l] + 1, dense[l], mask)
                 for q in range(F):
                     g[l, row, q] += w * grad_out[i, l * F + q]
     return g
