@@ -76,7 +76,7 @@ def main(quick: bool = False) -> None:
                  "coverage added", "build (s, median of 3)", "peak RSS (MB)"], rows,
                 "interior = candidates passing the exact interior test (computed exactly; in 3D only "
                 "candidates whose edges and faces pass necessary conditions are tested). used = after "
-                "min-longest-edge pruning (M_p 28 / 80) and coverage (M_c 5) of 20k/50k interior samples "
+                "min-longest-edge pruning (M_p 28 / 80) and coverage (M_c 5) of 20k interior samples "
                 "and the mesh vertices. Build time includes coverage sampling; numba compile excluded.",
                 extra={"results": res})
     loc = locate_bench(quick)
