@@ -2,7 +2,8 @@
 
 Both heads define the same function: a linear layer (s, hidden) over all simplices, read only at
 the (point, simplex) pairs where the simplex contains the point. The dense head computes every
-logit and gathers; the sparse head computes only the needed ones with a CSR sampled matmul.
+logit and gathers; the sparse head computes only the needed ones (numba kernel on the CPU, CSR
+sampled matmul elsewhere).
 """
 from __future__ import annotations
 
@@ -17,20 +18,13 @@ warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta 
 class SimplexHead(nn.Module):
     """Linear layer with one output per virtual simplex.
 
-    forward(h (n, H), idx (n, m), mask (n, m)) -> logits (n, m) (0 where masked out)
+    forward(h (n, H), ptr (n+1,), pt (P,), sid (P,)) -> logits (P,) of the (point, simplex) pairs
     """
 
     def __init__(self, hidden: int, n_simplices: int, sparse: bool = True):
         super().__init__()
         self.linear = nn.Linear(hidden, n_simplices)
         self.sparse = sparse
-
-    def forward(self, h: torch.Tensor, idx: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        if not self.sparse or h.device.type not in ("cpu", "cuda"):
-            logits = self.linear(h)
-            return torch.where(mask, torch.gather(logits, 1, idx), torch.zeros((), dtype=logits.dtype,
-                                                                                 device=h.device))
-        return self.sparse_logits(h, idx, mask)
 
     def pair_logits(self, h: torch.Tensor, ptr: torch.Tensor, pt: torch.Tensor, sid: torch.Tensor,
                     backend: str = "auto") -> torch.Tensor:
@@ -46,16 +40,4 @@ class SimplexHead(nn.Module):
         W = self.linear.weight.to(h.dtype)
         return torch.sparse.sampled_addmm(pattern, h, W.t()).values() + self.linear.bias.to(h.dtype)[sid]
 
-    def sparse_logits(self, h, idx, mask):
-        n, m = idx.shape
-        counts = mask.sum(1)
-        crow = torch.zeros(n + 1, dtype=torch.long, device=h.device)
-        crow[1:] = torch.cumsum(counts, 0)
-        col = idx[mask]  # row-major: ascending simplex ids within a row (locator order)
-        pattern = torch.sparse_csr_tensor(crow, col, torch.zeros(col.numel(), dtype=h.dtype, device=h.device),
-                                          size=(n, self.linear.out_features), check_invariants=False)
-        W = self.linear.weight.to(h.dtype)
-        vals = torch.sparse.sampled_addmm(pattern, h, W.t()).values()
-        vals = vals + self.linear.bias.to(h.dtype)[col]
-        out = torch.zeros((n, m), dtype=h.dtype, device=h.device)
-        return out.masked_scatter(mask, vals)
+    forward = pair_logits

@@ -87,11 +87,6 @@ class VBCModel(nn.Module):
         return self._locators[key]
 
     # ------------------------------------------------------------------ the field
-    def logits(self, xn: torch.Tensor, idx: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """Logits (n, m) of simplices ``idx`` at unit-frame points xn (n, d)."""
-        h = self.mlp(self.encoding(xn))
-        return self.head(h, idx, mask)
-
     def _mix_pairs(self, p: torch.Tensor, pairs: Pairs, n: int) -> torch.Tensor:
         """sum_j p_j B_j scattered to cage vertices, flat pairs -> (n, K)."""
         cols = self.simplices[pairs.sid]  # (P, d+1)
@@ -123,13 +118,6 @@ class VBCModel(nn.Module):
         """Exact coordinates (n, K) at points with precomputed containing pairs (inference)."""
         n = xn.shape[0]
         return self._mix_softplus(self._pair_logits(xn, pairs), None, pairs, n)[0]
-
-    def _coords_pairs_torch(self, xn: torch.Tensor, pairs: Pairs) -> torch.Tensor:
-        n = xn.shape[0]
-        z = Fn.softplus(self._pair_logits(xn, pairs))
-        tot = torch.zeros(n, dtype=z.dtype, device=z.device).index_add_(0, pairs.pt, z)
-        p = z / tot.clamp_min(1e-30)[pairs.pt]
-        return self._mix_pairs(p, pairs, n)
 
     def coords_unit(self, xn: torch.Tensor, tol: float = 1e-6):
         """(W (n, K), covered (n,)) at unit-frame points; uncovered rows are 0."""
@@ -224,10 +212,6 @@ class VBCModel(nn.Module):
         except RuntimeError:
             raise ModelFileError(f"{p}: weights do not match the stored configuration (corrupt file?)")
         return model.to(device)
-
-    def to(self, *args, **kw):  # keep locators per device
-        out = super().to(*args, **kw)
-        return out
 
 
 def load_model(path, device="cpu") -> VBCModel:
