@@ -332,12 +332,7 @@ class SimplexLocator:
         if total > max_pairs and n > 1:  # bound memory: split the batch
             parts = max(2, -(-total // max_pairs))
             return _concat([self._query_torch(Xc, tol, max_pairs) for Xc in X.chunk(parts)])
-        pt = torch.repeat_interleave(torch.arange(n, device=self.device), cnt)
-        offs = torch.arange(pt.numel(), device=self.device) - torch.repeat_interleave(
-            torch.cumsum(cnt, 0) - cnt, cnt)
-        sid = self._items[start[pt] + offs]
-        b = torch.einsum("pij,pj->pi", self._A[sid], X[pt] - self._o[sid])
-        b = torch.cat([1.0 - b.sum(-1, keepdim=True), b], dim=-1)
+        pt, sid, b = self._candidates(X, start, cnt)
         keep = (b >= -tol).all(-1)
         return self._pack(n, pt[keep], sid[keep], b[keep])
 
@@ -421,37 +416,36 @@ class SimplexLocator:
         X = X.to(self.device, self.dtype)
         if self.device.type == "cpu" and backend != "torch":
             pr = self.pairs(X, dist)
-            n = X.shape[0]
-            cnt = pr.counts
-            m = max(int(cnt.max()) if n else 0, 1)
-            rank = torch.arange(pr.sid.numel()) - pr.ptr[:-1][pr.pt]
-            idx = torch.zeros((n, m), dtype=torch.long)
-            bary = torch.zeros((n, m, self.dim + 1), dtype=pr.bary.dtype)
-            dd = torch.zeros((n, m), dtype=pr.bary.dtype)
-            mask = torch.zeros((n, m), dtype=torch.bool)
-            idx[pr.pt, rank], bary[pr.pt, rank], dd[pr.pt, rank], mask[pr.pt, rank] = pr.sid, pr.bary, pr.dist, True
-            return Near(idx=idx, bary=bary, dist=dd, mask=mask)
+            return self._pack_near(X.shape[0], pr.pt, pr.sid, pr.bary, pr.dist)
         n = X.shape[0]
         cell = self.cells_of(X)
-        start, stop = self._ptr[cell], self._ptr[cell + 1]
-        cnt = stop - start
+        start = self._ptr[cell]
+        pt, sid, b = self._candidates(X, start, self._ptr[cell + 1] - start)
+        dmin = (b * self._ginv[sid]).min(-1).values
+        keep = dmin >= -dist
+        return self._pack_near(n, pt[keep], sid[keep], b[keep], dmin[keep])
+
+    def _candidates(self, X, start, cnt):
+        """Every (point, cell candidate) pair with its barycentrics: pt, sid (P,), b (P, d+1)."""
+        n = X.shape[0]
         pt = torch.repeat_interleave(torch.arange(n, device=self.device), cnt)
         offs = torch.arange(pt.numel(), device=self.device) - torch.repeat_interleave(
             torch.cumsum(cnt, 0) - cnt, cnt)
         sid = self._items[start[pt] + offs]
         b = torch.einsum("pij,pj->pi", self._A[sid], X[pt] - self._o[sid])
         b = torch.cat([1.0 - b.sum(-1, keepdim=True), b], dim=-1)
-        dmin = (b * self._ginv[sid]).min(-1).values
-        keep = dmin >= -dist
-        pt, sid, b, dmin = pt[keep], sid[keep], b[keep], dmin[keep]
+        return pt, sid, b
+
+    def _pack_near(self, n, pt, sid, b, dmin) -> Near:
+        """Pad flat near-pairs (sorted by point) into (n, m) tensors."""
         cnt = torch.bincount(pt, minlength=n)
         m = max(int(cnt.max()) if pt.numel() else 0, 1)
-        rank = torch.arange(pt.numel(), device=self.device) - torch.repeat_interleave(
+        rank = torch.arange(pt.numel(), device=pt.device) - torch.repeat_interleave(
             torch.cumsum(cnt, 0) - cnt, cnt)
-        idx = torch.zeros((n, m), dtype=torch.long, device=self.device)
-        bary = torch.zeros((n, m, self.dim + 1), dtype=b.dtype, device=self.device)
-        dd = torch.zeros((n, m), dtype=b.dtype, device=self.device)
-        mask = torch.zeros((n, m), dtype=torch.bool, device=self.device)
+        idx = torch.zeros((n, m), dtype=torch.long, device=pt.device)
+        bary = torch.zeros((n, m, self.dim + 1), dtype=b.dtype, device=pt.device)
+        dd = torch.zeros((n, m), dtype=b.dtype, device=pt.device)
+        mask = torch.zeros((n, m), dtype=torch.bool, device=pt.device)
         idx[pt, rank], bary[pt, rank], dd[pt, rank], mask[pt, rank] = sid, b, dmin, True
         return Near(idx=idx, bary=bary, dist=dd, mask=mask)
 
