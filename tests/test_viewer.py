@@ -59,16 +59,62 @@ def _post(url, obj, timeout=5.0):
         return json.loads(r.read())
 
 
-def test_scene_weights_are_csr_exact_and_reproduce_the_mesh(scene2d):
-    """W sent to the page rebuilds the dense W exactly, and W @ cage = mesh (linear precision)."""
+def _read_payload(meta: bytes, blob: bytes):
+    """Parse the scene as viewer.js does: JSON whose array references are views into the blob."""
+    obj = json.loads(meta)
+    assert obj["bytes"] == len(blob)
+
+    def arr(ref):
+        assert ref["offset"] % 8 == 0  # a Float64Array view needs it
+        return np.frombuffer(blob, dtype=np.dtype(ref["dtype"]).newbyteorder("<"), offset=ref["offset"],
+                             count=int(np.prod(ref["shape"]))).reshape(ref["shape"])
+
+    obj["mesh"] = {k: arr(v) for k, v in obj["mesh"].items()}
+    for m in obj["methods"]:
+        for k in ("indptr", "indices", "data"):
+            m[k] = arr(m[k])
+    return obj
+
+
+def test_scene_payload_round_trips_W_exactly_and_the_mesh_to_float32(scene2d):
+    """The binary W the page reads rebuilds the dense W exactly, and W @ cage = mesh (linear precision)."""
     import scipy.sparse as sp
 
-    obj = json.loads(scene2d.to_json())
+    obj = _read_payload(*scene2d.payload())
     m = obj["methods"][0]
-    W = sp.csr_matrix((m["data"], m["indices"], m["indptr"]), shape=(m["n"], m["K"])).toarray()
-    np.testing.assert_array_equal(W, scene2d.weights[m["name"]])
-    np.testing.assert_allclose(W @ np.array(obj["cage"]["V"]), np.array(obj["mesh"]["V"]), atol=1e-9)
+    assert m["data"].dtype == np.float64 and m["indices"].dtype == m["indptr"].dtype == np.int32
+    W = sp.csr_matrix((m["data"], m["indices"], m["indptr"]), shape=(m["n"], m["K"]))
+    assert m["nnz"] == W.nnz and W.has_sorted_indices
+    np.testing.assert_array_equal(W.toarray(), scene2d.weights[m["name"]])
+    V = obj["mesh"]["V"]
+    assert V.dtype == np.float32 and V.shape == scene2d.mesh.V.shape
+    np.testing.assert_allclose(V, scene2d.mesh.V, rtol=2.0**-24, atol=0)  # float32 rounding
+    np.testing.assert_array_equal(obj["mesh"]["F"], scene2d.mesh.F)
+    np.testing.assert_allclose(W @ np.array(obj["cage"]["V"]), scene2d.mesh.V, atol=1e-9)
     assert obj["dim"] == 2 and len(obj["cage"]["E"]) == 20
+    assert scene2d.payload() is scene2d.payload()  # built once
+
+
+def test_scene_payload_is_12_bytes_per_nonzero_plus_the_mesh_and_under_half_the_json():
+    """20k points in a tetrahedron: the blob is what its format says (8 + 4 bytes per nonzero, 4 per
+    row, float32 V, uint32 F, < 8 bytes padding per array), the JSON part stays small, and the whole
+    is under half of the same CSR arrays, V and F written as JSON text (the old format)."""
+    import scipy.sparse as sp
+
+    from vbc.geometry.io import Mesh
+    from vbc.viz.viewer import Scene
+
+    rng = np.random.default_rng(0)
+    cage, n, m = tet_cage(), 20_000, 40_000
+    B = rng.dirichlet(np.ones(4), size=n)  # (n, 4) barycentric coordinates, dense
+    mesh = Mesh(V=B @ cage.V, F=rng.integers(0, n, size=(m, 3)))
+    meta, blob = Scene(cage=cage, mesh=mesh, weights={"tet": B}).payload()
+    assert len(blob) <= 12 * B.size + 4 * (n + 1) + 4 * 3 * n + 4 * 3 * m + 5 * 7
+    assert len(meta) < 1000
+    A = sp.csr_matrix(B)
+    as_json = len(json.dumps({"indptr": A.indptr.tolist(), "indices": A.indices.tolist(),
+                              "data": A.data.tolist(), "V": mesh.V.tolist(), "F": mesh.F.tolist()}))
+    assert len(meta) + len(blob) < 0.5 * as_json
 
 
 def test_server_serves_page_static_and_api_on_localhost_and_stops(server2d, scene2d):
@@ -78,8 +124,10 @@ def test_server_serves_page_static_and_api_on_localhost_and_stops(server2d, scen
     for name in ("viewer.js", "vbc-three.min.js", "LICENSE-three.js.txt"):
         st, _, body = _get(server2d.url + "static/" + name)
         assert st == 200 and len(body) > 100
-    _, ct, body = _get(server2d.url + "api/scene")
-    assert ct == "application/json" and json.loads(body)["mesh"]["F"]
+    _, ct, meta = _get(server2d.url + "api/scene")
+    assert ct == "application/json" and meta == scene2d.payload()[0]
+    _, ct, blob = _get(server2d.url + "api/scene.bin")
+    assert ct == "application/octet-stream" and blob == scene2d.payload()[1]
     # the deform endpoint is W @ cage'
     rng = np.random.default_rng(0)
     V2 = scene2d.cage.V + rng.normal(scale=5.0, size=scene2d.cage.V.shape)
@@ -92,9 +140,10 @@ def test_server_serves_page_static_and_api_on_localhost_and_stops(server2d, scen
     with pytest.raises(urllib.error.HTTPError) as e:
         _get(server2d.url + "static/../viewer.py")
     assert e.value.code == 404
-    with pytest.raises(urllib.error.HTTPError) as e:  # DNS-rebinding guard
-        _get(server2d.url + "api/scene", host="evil.example:80")
-    assert e.value.code == 403
+    for page in ("api/scene", "api/scene.bin"):
+        with pytest.raises(urllib.error.HTTPError) as e:  # DNS-rebinding guard
+            _get(server2d.url + page, host="evil.example:80")
+        assert e.value.code == 403
     url = server2d.url
     server2d.stop()
     with pytest.raises(OSError):
@@ -291,3 +340,53 @@ def test_e2e_3d_page_loads_and_a_scripted_cage_move_matches_W(browser):
         _wait(browser, "return window.vbcViewer.renderCount > 0")
         if SCREENSHOT_DIR:
             browser.save_screenshot(str(Path(SCREENSHOT_DIR) / "viewer_e2e_3d.png"))
+
+
+@needs_chromium
+def test_e2e_3d_mouse_drag_keeps_the_vertex_under_the_cursor_in_the_view_plane_and_moves_the_mesh(browser):
+    """Drag a tetrahedron-cage vertex with the mouse: it ends under the cursor, moved parallel to the
+    screen (perpendicular to the view direction), and the mesh is W @ cage'."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.actions.action_builder import ActionBuilder
+
+    from vbc.viz.viewer import ViewerServer, build_scene
+
+    cage, mesh = tet_cage(), tet_inner_mesh()
+    sc = build_scene([TetBarycentric(cage)], mesh)
+    W = sc.weights["tet-double"]
+    dx, dy = 60, 40
+    with ViewerServer(sc, port=0) as srv:
+        drv = browser
+        drv.get(srv.url)
+        _wait(drv, "return window.vbcViewer && (window.vbcViewer.ready || window.vbcViewer.error)")
+        assert drv.execute_script("return window.vbcViewer.error") is None
+        P = np.array([drv.execute_script(f"return window.vbcViewer.handleScreen({i})") for i in range(4)])
+        on_canvas = "const e = document.elementFromPoint(arguments[0], arguments[1]); return !!e && e.tagName"
+        # a handle on the canvas (not under the panel), away from the others, with room to move
+        ok = [i for i in range(4)
+              if np.sort(np.linalg.norm(P - P[i], axis=1))[1] > 30
+              and drv.execute_script(on_canvas, *P[i]) == "CANVAS"
+              and drv.execute_script(on_canvas, P[i, 0] + dx, P[i, 1] + dy) == "CANVAS"]
+        assert ok, P
+        k = ok[0]
+        x, y = (int(round(c)) for c in P[k])
+        ab = ActionBuilder(drv)
+        ab.pointer_action.move_to_location(x, y)
+        ab.pointer_action.pointer_down()
+        for t in (0.25, 0.5, 0.75, 1.0):
+            ab.pointer_action.move_to_location(int(round(x + dx * t)), int(round(y + dy * t)))
+        ab.pointer_action.pointer_up()
+        ab.perform()
+        ActionChains(drv).pause(0.2).perform()
+
+        cage2 = np.array(drv.execute_script("return window.vbcViewer.cagePositions()"))
+        moved = np.flatnonzero(np.abs(cage2 - cage.V).max(1) > 0)
+        assert moved.tolist() == [k], moved
+        np.testing.assert_allclose(drv.execute_script(f"return window.vbcViewer.handleScreen({k})"),
+                                   [x + dx, y + dy], atol=0.5)
+        d = cage2[k] - cage.V[k]
+        view_dir = np.array(drv.execute_script("return window.vbcViewer.viewDirection()"))
+        assert np.linalg.norm(d) > 0.05 and abs(d @ view_dir) < 1e-6 * np.linalg.norm(d)
+        mesh2 = np.array(drv.execute_script("return window.vbcViewer.meshPositions()"))
+        np.testing.assert_allclose(mesh2, W @ cage2, rtol=0, atol=1e-12)
+        assert np.abs(mesh2 - mesh.V).max() > 0.01  # the mesh really moved

@@ -1,7 +1,10 @@
 """The interactive viewer of ``vbc view``: a local web page (three.js) served from this process.
 
-The server sends the cage, the mesh and, for every method, the weights ``W = coords(mesh.V)``
-(sparse CSR, exact float64 in JSON) once; the page deforms the mesh itself (``mesh' = W @ cage'``)
+The server sends the scene once, in two parts: ``GET /api/scene`` is small JSON (the cage, shapes,
+ranges, and where each heavy array lies in the binary part), ``GET /api/scene.bin`` the heavy arrays
+as little-endian typed arrays: the mesh (vertices float32, faces uint32) and, for every method, the
+weights ``W = coords(mesh.V)`` as CSR (indptr, indices int32; data float64, so the page's
+deformation matches Python's to rounding). The page deforms the mesh itself (``mesh' = W @ cage'``)
 so dragging cage vertices is live. ``POST /api/deform`` returns Python's ``W @ cage'`` for checks.
 
 The server binds 127.0.0.1 by default, serves only its own static files and answers only requests
@@ -54,7 +57,7 @@ class Scene:
     mesh: Mesh
     weights: dict[str, np.ndarray]
     cage_target: np.ndarray | None = None
-    _json: bytes | None = field(default=None, repr=False)
+    _payload: tuple[bytes, bytes] | None = field(default=None, repr=False)
 
     def deform(self, method: str, cage_V) -> np.ndarray:
         """``W[method] @ cage_V`` (n, d)."""
@@ -63,28 +66,49 @@ class Scene:
         Vc = self.cage.with_vertices(np.asarray(cage_V, dtype=np.float64))
         return self.weights[method] @ Vc
 
-    def to_json(self) -> bytes:
-        if self._json is None:
+    def payload(self) -> tuple[bytes, bytes]:
+        """The scene as the page reads it: ``(meta, blob)``, built once.
+
+        ``meta`` is JSON; every heavy array in it is a reference ``{"offset", "dtype", "shape"}``
+        into ``blob`` (offsets multiples of 8, so the page can view the bytes in place as a typed
+        array): ``mesh.V`` (n, d) float32, ``mesh.F`` (m, 3) uint32 and, per method, ``indptr``
+        (n+1,) int32, ``indices`` (nnz,) int32 and ``data`` (nnz,) float64 of W in CSR form with
+        sorted column indices. ``meta["bytes"]`` is ``len(blob)``.
+        """
+        if self._payload is None:
+            import scipy.sparse as sp
+
+            parts: list[bytes] = []
+            size = 0
+
+            def put(a, dtype: str) -> dict:
+                nonlocal size
+                b = np.ascontiguousarray(a, dtype=np.dtype(dtype).newbyteorder("<")).tobytes()
+                ref = {"offset": size, "dtype": dtype, "shape": list(np.shape(a))}
+                b += bytes(-len(b) % 8)
+                parts.append(b)
+                size += len(b)
+                return ref
+
             methods = []
             for name, W in self.weights.items():
-                import scipy.sparse as sp
-
                 A = sp.csr_matrix(W)
                 A.sort_indices()
                 methods.append({"name": name, "n": int(W.shape[0]), "K": int(W.shape[1]),
-                                "indptr": A.indptr.tolist(), "indices": A.indices.tolist(),
-                                "data": A.data.tolist(),
-                                "min": float(W.min()), "max": float(W.max())})
-            obj = {
+                                "nnz": int(A.nnz), "min": float(W.min()), "max": float(W.max()),
+                                "indptr": put(A.indptr, "int32"), "indices": put(A.indices, "int32"),
+                                "data": put(A.data, "float64")})
+            meta = {
                 "dim": self.cage.dim,
                 "cage": {"V": self.cage.V.tolist(), "F": self.cage.F.tolist(),
                          "E": self.cage.edges().tolist()},
-                "mesh": {"V": self.mesh.V.tolist(), "F": self.mesh.F.tolist()},
+                "mesh": {"V": put(self.mesh.V, "float32"), "F": put(self.mesh.F, "uint32")},
                 "methods": methods,
                 "cage_target": None if self.cage_target is None else self.cage_target.tolist(),
+                "bytes": size,
             }
-            self._json = json.dumps(obj, separators=(",", ":")).encode()
-        return self._json
+            self._payload = json.dumps(meta, separators=(",", ":")).encode(), b"".join(parts)
+        return self._payload
 
 
 def build_scene(methods: Sequence[CoordinateFunction], mesh: Mesh, cage_target=None,
@@ -150,7 +174,9 @@ class _Handler(BaseHTTPRequestHandler):
             name = path[8:]
             return self._send(200, _static_bytes(name), STATIC_FILES[name])
         if path == "/api/scene":
-            return self._send(200, self.server.scene.to_json(), "application/json")  # type: ignore
+            return self._send(200, self.server.scene.payload()[0], "application/json")  # type: ignore
+        if path == "/api/scene.bin":
+            return self._send(200, self.server.scene.payload()[1], "application/octet-stream")  # type: ignore
         if path == "/api/health":
             return self._json(200, {"ok": True})
         return self._json(HTTPStatus.NOT_FOUND, {"error": f"no such page {path}"})
@@ -207,7 +233,7 @@ class ViewerServer:
         self.host = host
         self.port = int(self.httpd.server_address[1])
         self._thread: threading.Thread | None = None
-        scene.to_json()  # build once before the first request
+        scene.payload()  # build once before the first request
 
     @property
     def url(self) -> str:

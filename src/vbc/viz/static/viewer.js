@@ -19,11 +19,29 @@ function diverging(t, out, o) {
   for (let c = 0; c < 3; c++) out[o + c] = C_MID[c] + (a[c] - C_MID[c]) * s;
 }
 
+async function get(url) {
+  const res = await fetch(url);
+  if (!res.ok) throw new Error(`${url} request failed: ${res.status}`);
+  return res;
+}
+
+// The scene: small JSON whose heavy arrays are {offset, dtype, shape} references into scene.bin
+// (little-endian, offsets multiples of 8), viewed in place as typed arrays.
+const TYPED = { float32: Float32Array, float64: Float64Array, int32: Int32Array, uint32: Uint32Array };
+async function loadScene() {
+  const [S, buf] = await Promise.all([get('api/scene').then((r) => r.json()),
+    get('api/scene.bin').then((r) => r.arrayBuffer())]);
+  if (buf.byteLength !== S.bytes) throw new Error(`scene.bin: ${buf.byteLength} bytes, expected ${S.bytes}`);
+  const arr = (ref) => new TYPED[ref.dtype](buf, ref.offset, ref.shape.reduce((a, b) => a * b, 1));
+  S.mesh.V = arr(S.mesh.V);
+  S.mesh.F = arr(S.mesh.F);
+  for (const m of S.methods) for (const k of ['indptr', 'indices', 'data']) m[k] = arr(m[k]);
+  return S;
+}
+
 async function main() {
-  const res = await fetch('api/scene');
-  if (!res.ok) throw new Error(`scene request failed: ${res.status}`);
-  const S = await res.json();
-  const dim = S.dim, K = S.cage.V.length, n = S.mesh.V.length;
+  const S = await loadScene();
+  const dim = S.dim, K = S.cage.V.length, n = S.mesh.V.length / dim;
   const to3 = (p) => [p[0], p[1], dim === 3 ? p[2] : 0];
   const rest = S.cage.V.map(to3);
   let cage = rest.map((p) => p.slice());
@@ -46,7 +64,10 @@ async function main() {
   const scene = new THREE.Scene();
   const box = new THREE.Box3();
   for (const p of rest) box.expandByPoint(new THREE.Vector3(...p));
-  for (const p of S.mesh.V) box.expandByPoint(new THREE.Vector3(...to3(p)));
+  const q = new THREE.Vector3();
+  for (let r = 0; r < n; r++) {
+    box.expandByPoint(q.set(S.mesh.V[dim * r], S.mesh.V[dim * r + 1], dim === 3 ? S.mesh.V[dim * r + 2] : 0));
+  }
   const center = box.getCenter(new THREE.Vector3());
   const size = box.getSize(new THREE.Vector3()).length();
   const aspect = () => Math.max(view.clientWidth, 1) / Math.max(view.clientHeight, 1);
@@ -71,7 +92,7 @@ async function main() {
   const colAttr = new THREE.BufferAttribute(new Float32Array(n * 3).fill(0.75), 3);
   geom.setAttribute('position', posAttr);
   geom.setAttribute('color', colAttr);
-  geom.setIndex(S.mesh.F.flat());
+  geom.setIndex(new THREE.BufferAttribute(S.mesh.F, 1));
   const mat = dim === 3
     ? new THREE.MeshLambertMaterial({ vertexColors: true, side: THREE.DoubleSide })
     : new THREE.MeshBasicMaterial({ vertexColors: true, side: THREE.DoubleSide });
@@ -263,6 +284,7 @@ async function main() {
     },
     meshColors: () => Array.from(colAttr.array),
     handleScreen: (i) => screenOf(cage[i]),
+    viewDirection: () => camera.getWorldDirection(new THREE.Vector3()).toArray(),
     webgl: !!renderer,
   });
   deform();
