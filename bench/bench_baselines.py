@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from .common import DATA, write_table
+from .common import BENCH, DATA, write_table
 
 CASES = [  # name, cage, interior mesh, deformed cage (ARAP)
     ("woody", "2d/woody_cage.txt", "2d/woody_mesh.obj", None),
@@ -21,7 +21,7 @@ CASES = [  # name, cage, interior mesh, deformed cage (ARAP)
 ]
 
 
-def _methods(cage, mesh_v, quick: bool, with_vbc: bool):
+def _methods(cage, mesh_v, quick: bool, with_vbc: bool, vbc_steps: int | None = None):
     import vbc
     from vbc.baselines import (HarmonicCoordinates, LocalBarycentricCoordinates,
                                MeanValueCoordinates, interior_mesh)
@@ -39,25 +39,38 @@ def _methods(cage, mesh_v, quick: bool, with_vbc: bool):
     yield "lbc", lambda: LocalBarycentricCoordinates(cage, mesh=shared.get("mesh") or interior_mesh(cage, h),
                                                       max_iter=it)
     if with_vbc:
+        from vbc.field.model import VBCModel
+        from vbc.simplices import build_virtual_simplices
+        from vbc.training import preset
+
+        # the field before training (same simplices, architecture and seed as the fits): the
+        # energies that training must lower well below (issue: the paper's Fig. 7)
+        yield "vbc-random", lambda: VBCModel(build_virtual_simplices(cage, mesh_v, seed=0),
+                                             preset("fast", cage.dim).field, seed=0)
         for energy in ("tv", "wtv", "dirichlet"):
             yield f"vbc-{energy}", (lambda e=energy: vbc.fit(cage, mesh_vertices=mesh_v, energy=e,
                                                              preset="fast", seed=0, device="cpu",
-                                                             quiet=True))
+                                                             steps=vbc_steps, quiet=True))
 
 
-def main(quick: bool = False, with_vbc: bool | None = None) -> None:
+def main(quick: bool = False, with_vbc: bool | None = None, vbc_steps: int | None = None,
+         cases: list[str] | None = None) -> None:
     """Run the benchmark; VBC rows when ``vbc.fit`` exists (``with_vbc=None``: not in quick runs)."""
     import vbc
-    from vbc.metrics import evaluate_metrics, reference_mesh
+    from vbc.metrics import evaluate_metrics, reference_mesh, sampled_energies
+    from vbc.viz.plot import plot_coords
 
     if with_vbc is None:
         with_vbc = hasattr(vbc, "fit") and not quick
     with_vbc = bool(with_vbc) and hasattr(vbc, "fit")
 
     header = ["cage", "method", "min W", "max |sum W-1|", "max |WV-x|", "Lagrange err", "Dirichlet",
-              "TV", "locality", "ARAP", "ratio", "query pts", "setup s", "query s"]
+              "TV", "wTV", "sampled Dirichlet", "sampled TV", "locality", "ARAP", "ratio", "query pts",
+              "setup s", "query s"]
     rows, extra = [], {}
     for name, cage_f, mesh_f, def_f in CASES:
+        if cases and name not in cases:
+            continue
         if not (DATA / cage_f).exists():
             print(f"(skipping {name}: {DATA / cage_f} missing)")
             continue
@@ -69,8 +82,9 @@ def main(quick: bool = False, with_vbc: bool | None = None) -> None:
             surf = (m.V[:, : cage.dim], m.F)
         deformed = vbc.read_cage(DATA / def_f).V if def_f and surf is not None else None
         Q = surf[0] if surf is not None else ref.V
-        res = {}
-        for meth, make in _methods(cage, surf[0] if surf is not None else None, quick, with_vbc):
+        res, made = {}, {}
+        for meth, make in _methods(cage, surf[0] if surf is not None else None, quick, with_vbc,
+                                   vbc_steps):
             t0 = time.perf_counter()
             co = make()
             t_setup = time.perf_counter() - t0
@@ -78,34 +92,59 @@ def main(quick: bool = False, with_vbc: bool | None = None) -> None:
             co(Q)
             t_query = time.perf_counter() - t0
             r = evaluate_metrics(co, ref, deformed, surf)
+            r.update(sampled_energies(co))
             r.update(setup_seconds=t_setup, query_seconds=t_query, query_points=len(Q))
             if meth == "lbc":
                 r.update(lbc_iterations=co.info.iterations, lbc_converged=co.info.converged)
             res[meth] = r
+            if meth.startswith("vbc"):
+                co.name = meth  # the figure's column label
+            made[meth] = co
         for meth, r in res.items():  # the issue's ratios: VBC-Dirichlet / harmonic, VBC-TV / LBC
             if meth == "vbc-dirichlet" and "harmonic" in res:
-                r["ratio"] = f"Dir/harm {r['dirichlet'] / res['harmonic']['dirichlet']:.3f}"
+                r["ratio"] = (f"Dir/harm {r['dirichlet'] / res['harmonic']['dirichlet']:.3f} "
+                              f"(sampled {r['sampled_dirichlet'] / res['harmonic']['sampled_dirichlet']:.3f})")
             if meth == "vbc-tv" and "lbc" in res:
-                r["ratio"] = f"TV/LBC {r['tv'] / res['lbc']['tv']:.3f}"
+                r["ratio"] = (f"TV/LBC {r['tv'] / res['lbc']['tv']:.3f} "
+                              f"(sampled {r['sampled_tv'] / res['lbc']['sampled_tv']:.3f})")
+            if meth == "vbc-wtv" and "lbc" in res:
+                r["ratio"] = f"wTV/LBC {r['wtv'] / res['lbc']['wtv']:.3f}"
             rows.append([name, meth, r["min_W"], r["sum_err"], r["repro_err"], r["lagrange_err"],
-                         r["dirichlet"], r["tv"], r["locality"], r.get("arap", "-"), r.get("ratio", "-"),
-                         r["query_points"], r["setup_seconds"], r["query_seconds"]])
+                         r["dirichlet"], r["tv"], r["wtv"], r["sampled_dirichlet"], r["sampled_tv"], r["locality"],
+                         r.get("arap", "-"), r.get("ratio", "-"), r["query_points"], r["setup_seconds"],
+                         r["query_seconds"]])
+        if made:  # the coordinate functions of a few cage vertices, every method (Fig. 7, 16)
+            fig_mesh = vbc.read_mesh(DATA / mesh_f) if mesh_f and cage.dim == 3 else None
+            verts = list(np.linspace(0, cage.n_vertices - 1, 3, dtype=int)[[0, 1]]) + [cage.n_vertices // 3]
+            plot_coords(list(made.values()), sorted(set(int(v) for v in verts)),
+                        BENCH / f"coords_{name}{'_quick' if quick else ''}.png", mesh=fig_mesh)
         extra[name] = {"reference_mesh": {"vertices": ref.n_vertices, "simplices": int(len(ref.T)),
                                           "backend": ref.backend, "conforming": ref.conforming},
                        "methods": res}
     notes = ("Metrics on one reference mesh per cage (unit frame: bounding box side 1; h = 0.01 2D / "
-             "0.03 3D), P1 interpolant of each method's values at its vertices. Query = coordinates "
-             "for the interior mesh's vertices (woody_mesh, horse_mesh; gecko: reference vertices); "
-             "setup = meshing + solve (harmonic), + ADMM (LBC, on harmonic's mesh, so its setup "
-             "excludes meshing). Harmonic/LBC mesh h = 0.02 2D / 0.05 3D. ARAP: uniform-weight "
-             "surface ARAP of horse_mesh under horse_cage_deformed_1. VBC rows appear only when "
-             "vbc.fit exists (preset fast, seed 0, CPU; fit time = setup)." + (" QUICK run (coarser meshes, LBC capped at 300 iterations)." if quick else ""))
-    write_table("bench_baselines", "Classical coordinates: metrics and timings", header, rows, notes, extra)
+             "0.03 3D), P1 interpolant of each method's values at its vertices; wTV = weighted TV (eq. 15). "
+             "'sampled' = the mesh-free ruler vbc.metrics.sampled_energies (200k interior points, central "
+             "difference along one random direction, h = 2.5e-3): unbiased for TV of jumps, which the P1 "
+             "interpolant over-counts (VBC is discontinuous across simplex boundaries); a jump's Dirichlet "
+             "energy depends on h in any ruler. vbc-random = the default VBC field before training (same "
+             "simplices, architecture, seed): what training must lower. Ratio column: the issue's "
+             "VBC-Dirichlet / harmonic and VBC-TV / LBC (goal <= 1.15), on the P1 ruler and (sampled). "
+             "Query = coordinates for the interior mesh's vertices (woody_mesh, horse_mesh; gecko: "
+             "reference vertices); setup = meshing + solve (harmonic), + ADMM (LBC, on harmonic's mesh, so "
+             "its setup excludes meshing), the fit (VBC: default preset 'fast', seed 0, CPU). Harmonic/LBC "
+             "mesh h = 0.02 2D / 0.05 3D. ARAP: uniform-weight surface ARAP of horse_mesh under "
+             "horse_cage_deformed_1. Figures: bench/coords_<cage>.png." +
+             (" QUICK run (coarser meshes, LBC capped at 300 iterations)." if quick else ""))
+    write_table("bench_baselines_quick" if quick else "bench_baselines", "Classical coordinates: metrics and timings", header, rows, notes, extra)
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-vbc", action="store_true", help="classical methods only")
+    ap.add_argument("--vbc", action="store_true", help="VBC rows even with --quick")
+    ap.add_argument("--vbc-steps", type=int, help="override the preset's steps (a quick check)")
+    ap.add_argument("--cases", nargs="*", help="only these cages (woody gecko horse)")
     a = ap.parse_args()
-    main(quick=a.quick, with_vbc=False if a.no_vbc else None)
+    main(quick=a.quick, with_vbc=False if a.no_vbc else (True if a.vbc else None), vbc_steps=a.vbc_steps,
+         cases=a.cases)

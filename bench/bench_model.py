@@ -1,9 +1,12 @@
 """VBC model benchmark: training time, inference time and final energies, default vs paper preset.
 
 For each cage: fit the default ('fast') preset and the paper preset with the same steps and batch
-(Table 1), measure both final energies the same way (training.measure_energy: fixed samples,
-axis-aligned central differences, mollified) and the energy of the randomly initialized field,
-and time inference of 2,000 points. 3D paper-preset fits are long on a CPU: with --quick (or
+(Table 1), measure both final energies the same way and the energy of the randomly initialized
+field, and time inference of 2,000 points. The ruler is the one bench_baselines applies to every
+method (vbc.metrics: the P1 interpolant of W sampled at the vertices of one fine reference mesh),
+with the mesh-free Monte Carlo estimate (vbc.metrics.sampled_energies) beside it. Neither is a
+training objective: a finite-difference estimate at the training spacing h is blind to detail
+finer than h, and the axis-aligned one rewards fields trained with it (see the README). 3D paper-preset fits are long on a CPU: with --quick (or
 paper_steps3d) the paper preset runs fewer steps and its full training time is extrapolated from
 the measured time per step, which the table says.
 """
@@ -29,19 +32,22 @@ def run_one(name: str, energy: str, presets: list[str], steps: dict, seed: int =
     from vbc.field.model import VBCModel
     from vbc.geometry import read_cage, read_mesh, sample_inside
     from vbc.simplices import build_virtual_simplices
-    from vbc.training import measure_energy, preset, train
+    from vbc.metrics import reference_mesh
+    from vbc.training import preset, train
 
     cf, mf = CAGES[name]
     cage = read_cage(DATA / cf)
     mesh_v = read_mesh(DATA / mf).V if mf else None
     vs = build_virtual_simplices(cage, mesh_v, seed=seed)
     X = cage.norm.from_unit(sample_inside(cage, 2000, np.random.default_rng(7)))
-    out = {"cage": name, "dim": cage.dim, "simplices": len(vs.simplices), "energy": energy}
+    ref = reference_mesh(cage)
+    out = {"cage": name, "dim": cage.dim, "simplices": len(vs.simplices), "energy": energy,
+           "reference_vertices": ref.n_vertices}
     for pn in presets:
         ps = preset(pn, cage.dim)
         tc = replace(ps.train, steps=steps.get(pn, ps.train.steps))
         m = VBCModel(vs, ps.field, seed=seed)
-        e_init = measure_energy(m, energy, tc)
+        e_init = _energies(m, ref, energy)
         rep = train(m, energy, tc, seed=seed, quiet=True)
         full_steps = ps.train.steps
         t_full = rep.seconds / max(rep.steps_done, 1) * full_steps
@@ -49,10 +55,23 @@ def run_one(name: str, energy: str, presets: list[str], steps: dict, seed: int =
         t_inf = median_time(lambda: m(X), repeat=9)
         out[pn] = {"steps": rep.steps_done, "train_s": rep.seconds, "train_s_full": t_full,
                    "extrapolated": rep.steps_done != full_steps, "infer_ms": 1e3 * t_inf,
-                   "energy_init": e_init, "energy_final": measure_energy(m, energy, tc),
+                   "energy_init": e_init["p1"], "energy_final": (e_fin := _energies(m, ref, energy))["p1"],
+                   "sampled_init": e_init["sampled"], "sampled_final": e_fin["sampled"],
                    "field": ps.field.as_dict(), "train": tc.as_dict()}
         print(name, pn, json.dumps(out[pn], default=float)[:300], flush=True)
     return out
+
+
+def _energies(model, ref, energy: str) -> dict:
+    """``energy`` ('tv' or 'dirichlet') of ``model`` on the reference mesh (P1) and sampled."""
+    from vbc.metrics import dirichlet_energy, sampled_energies, total_variation
+
+    model.eval()
+    W = model(ref.V)
+    p1 = total_variation(ref, W) if energy == "tv" else dirichlet_energy(ref, W)
+    sm = sampled_energies(model)
+    model.train()
+    return {"p1": p1, "sampled": sm["sampled_tv" if energy == "tv" else "sampled_dirichlet"]}
 
 
 def main(quick: bool = False, cages=None, energy: str = "tv", presets=("fast", "paper"),
@@ -87,17 +106,20 @@ def write_results(results: list[dict], energy: str, name: str) -> None:
                p["infer_ms"] if p else "-", pt[0], pt[1]]
         if f and p:
             row += [p["train_s_full"] / max(f["train_s_full"], 1e-9), f["energy_init"], f["energy_final"],
-                    p["energy_final"], f["energy_final"] / p["energy_final"]]
+                    p["energy_final"], f["energy_final"] / p["energy_final"],
+                    f"{f['sampled_final']:.3f} / {p['sampled_final']:.3f}"]
         elif f:
-            row += ["-", f["energy_init"], f["energy_final"], "-", "-"]
+            row += ["-", f["energy_init"], f["energy_final"], "-", "-", f"{f['sampled_final']:.3f} / -"]
         rows.append(row)
     header = ["cage", "simplices", "default train (min)", "default infer 2k (ms)", "paper-preset train (min)",
               "paper-preset infer (ms)", "paper Table 2 train (min, GPU)", "paper Table 2 infer (ms, GPU)",
               "speed-up", f"{energy} random init", f"{energy} default", f"{energy} paper preset",
-              "default / paper energy"]
+              "default / paper energy", f"sampled {energy} default / paper"]
     notes = ("Default = preset 'fast'; paper preset = Table 1 + 5x256 MLP, 16x4 hash grid (2^19), dense head. "
-             "Same steps/batch/lr for both (Table 1). Energies: vbc.training.measure_energy "
-             "(20k fixed samples, central differences on every axis, mollified), unit-frame integral. "
+             "Same steps/batch/lr for both (Table 1). Energies (unit frame) on bench_baselines' ruler: "
+             "P1 interpolant of W at the vertices of one reference mesh (h = 0.01 2D, 0.03 3D); "
+             "'sampled' = vbc.metrics.sampled_energies (200k points, random-direction central "
+             "differences, h = 2.5e-3). "
              "'*' = training time extrapolated to the full Table 1 steps from the measured time per step "
              "(that run did fewer steps; its energy is then the energy after those steps only).")
     write_table(name, f"VBC training and inference ({energy})",

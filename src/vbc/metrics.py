@@ -7,8 +7,14 @@ cage's unit frame (bounding box side 1), so figures do not depend on the cage's 
 
 - constraints (SPEC §1): ``min_W`` (most negative weight; < 0 means negativity), ``sum_err`` =
   max |sum W - 1|, ``repro_err`` = max |W V - x|, ``lagrange_err`` = max |W(v_j) - delta_ij|;
-- ``dirichlet`` = sum_i int |grad W_i|^2, ``tv`` = sum_i int |grad W_i|;
+- ``dirichlet`` = sum_i int |grad W_i|^2, ``tv`` = sum_i int |grad W_i|, ``wtv`` = the weighted
+  TV of eq. 15 (the energy LBC and VBC-wTV minimize);
 - ``locality`` = mean over i of the area/volume fraction where W_i > 1e-3 (lumped vertex masses);
+- ``sampled_tv``, ``sampled_dirichlet`` (:func:`sampled_energies`): a second ruler that does not
+  go through a mesh, Monte Carlo over interior points with a central difference along one random
+  direction each; unbiased for TV of smooth parts and of jumps alike (Crofton), where the P1
+  interpolant of a discontinuous function (VBC's, across simplex boundaries) over-counts each jump
+  by the zigzag of its level sets across the mesh;
 - ``arap``: given a deformed cage and an interior (surface) mesh, the uniform-weight ARAP energy of
   the induced deformation phi(x) = W(x) V' (paper eq. 18-19), averaged over mesh vertices.
 """
@@ -45,6 +51,14 @@ def dirichlet_energy(mesh: InteriorMesh, W: np.ndarray) -> float:
 def total_variation(mesh: InteriorMesh, W: np.ndarray) -> float:
     """sum_i int |grad W_i| of the P1 interpolant of W (n, K) on ``mesh``."""
     return float((mesh.volumes[:, None] * _grad_norms(mesh, W)).sum())
+
+
+def weighted_total_variation(mesh: InteriorMesh, W: np.ndarray, Vn: np.ndarray, c: float = 0.1) -> float:
+    """sum_i int Psi(|x - v_i|) |grad W_i| (paper eq. 15, Psi(t) = c + (1 - c) t^2) of the P1
+    interpolant; Vn (K, d) cage vertices in the unit frame, Psi taken at element centroids."""
+    cent = mesh.Vn[mesh.T].mean(1)
+    psi = c + (1 - c) * ((cent[:, None, :] - Vn[None]) ** 2).sum(-1)
+    return float((mesh.volumes[:, None] * psi * _grad_norms(mesh, W)).sum())
 
 
 def locality(mesh: InteriorMesh, W: np.ndarray, eps: float = LOCALITY_EPS) -> float:
@@ -125,6 +139,43 @@ def arap_energy(coords, V_deformed: np.ndarray, V_mesh: np.ndarray, F_mesh: np.n
     return float((per[ok] / deg[ok]).mean())
 
 
+def sampled_energies(coords, n: int = 200000, h: float = 2.5e-3, seed: int = 0,
+                     batch: int = 20000) -> dict:
+    """TV and Dirichlet energy of ``coords`` by Monte Carlo, without a mesh (unit frame).
+
+    Samples x uniform in the cage at least ``h`` from its boundary, one random unit direction u
+    each, g = (W(x + h u) - W(x - h u)) / 2h. Then E|g_i| = |grad W_i| E|u_1| and
+    E g_i^2 = |grad W_i|^2 / d, so TV = vol E[sum_i |g_i|] / E|u_1| and Dirichlet =
+    vol d E[sum_i g_i^2]. A jump J across a surface S counts J |S| in TV at any h; in the Dirichlet
+    energy it counts about J^2 |S| / 2h (a discontinuous function has none), so that figure is
+    only comparable at one h.
+
+    Returns
+    -------
+    dict with ``sampled_tv``, ``sampled_dirichlet``, ``sampled_n``, ``sampled_h``.
+    """
+    from .geometry.sampling import sample_inside
+
+    cage = coords.cage
+    d = cage.dim
+    rng = np.random.default_rng(seed)
+    X = sample_inside(cage, n, rng, min_boundary_dist=h)
+    U = rng.normal(size=(n, d))
+    U /= np.linalg.norm(U, axis=1, keepdims=True)
+    abs_mean = {2: 2 / np.pi, 3: 0.5}[d]
+    tv = dr = 0.0
+    for s in range(0, n, batch):
+        x, u = X[s:s + batch], U[s:s + batch]
+        Wf = coords(cage.norm.from_unit(x + h * u))
+        Wb = coords(cage.norm.from_unit(x - h * u))
+        g = (Wf - Wb) / (2 * h)
+        tv += float(np.abs(g).sum())
+        dr += float((g * g).sum())
+    vol = abs(cage.volume()) * cage.norm.scale ** d
+    return {"sampled_tv": vol * tv / n / abs_mean, "sampled_dirichlet": vol * d * dr / n,
+            "sampled_n": n, "sampled_h": h}
+
+
 def evaluate_metrics(coords, mesh: InteriorMesh, deformed: np.ndarray | None = None,
                      surface: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
     """All metrics of one method on the reference ``mesh``.
@@ -149,6 +200,7 @@ def evaluate_metrics(coords, mesh: InteriorMesh, deformed: np.ndarray | None = N
     secs = time.perf_counter() - t
     out = constraint_violations(coords, mesh, W)
     out.update(dirichlet=dirichlet_energy(mesh, W), tv=total_variation(mesh, W),
+               wtv=weighted_total_variation(mesh, W, coords.cage.Vn),
                locality=locality(mesh, W), eval_seconds=secs)
     if deformed is not None:
         if surface is None:

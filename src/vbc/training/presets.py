@@ -21,14 +21,12 @@ class TrainConfig:
     r: float = 5e-3
     """Smoothing radius; samples closer than r to the cage boundary are dropped."""
     h: float = 2.5e-2
-    """Finite-difference spacing."""
+    """Finite-difference spacing (the paper's; the default preset uses a finer one)."""
     fd: str = "axes"
     """'axes' (central differences along every axis) or 'random' (one random direction)."""
     lr_decay: float = 1.0
     """Multiply the learning rate by this every ``lr_decay_every`` steps."""
     lr_decay_every: int = 1000
-    bf16: bool = False
-    """bfloat16 autocast for the MLP on CPU (softplus, masking, normalization stay float32)."""
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -48,11 +46,20 @@ def preset(name: str, dim: int) -> Preset:
             TrainConfig(steps=3000, batch=2000, lr=5e-4, delta=1000.0, r=8e-3)
         return Preset(f, t)
     if name == "fast":
-        f = FieldConfig(levels=16, features=2, log2_table=15, hidden=64, layers=2, head="sparse")
-        # one random finite-difference direction per sample: 3 field evaluations instead of
-        # 2d + 1, and a lower final energy in bench/bench_model.md (woody, 2000 steps)
-        t = TrainConfig(steps=2000, batch=3000, lr=1e-3, delta=3000.0, r=5e-3, fd="random") if dim == 2 else \
-            TrainConfig(steps=3000, batch=2000, lr=5e-4, delta=1000.0, r=8e-3, fd="random")
+        # chosen by measuring on the ruler used for every method (vbc.metrics: P1 on a fine
+        # reference mesh; woody, 2000 steps; bench/fit_sweep.md, previous default: TV 8.39):
+        # - one random finite-difference direction per sample: 3 field evaluations instead of
+        #   2d + 1, and lower TV than all-axes differences (7.90 vs 8.88 at h = 0.025);
+        # - a finer spacing h: a central difference at spacing h cannot see detail finer than h,
+        #   which the optimizer then leaves rough (TV 7.90 / 7.20 / 7.06 / 7.07 at h = 0.025 /
+        #   0.01 / 0.005 / 0.0025; Dirichlet 56.5 / - / 34.8 / 33.0);
+        # - a hash grid that stops at resolution 64 (8 levels): finer levels only add detail
+        #   below h (TV 7.51 with 16 levels up to 2048 at h = 0.01, 7.20 with 8 up to 64).
+        f = FieldConfig(levels=8, features=2, log2_table=15, max_resolution=64, hidden=64, layers=2,
+                        head="sparse")
+        t = TrainConfig(steps=2000, batch=3000, lr=1e-3, delta=3000.0, r=5e-3, h=2.5e-3, fd="random") \
+            if dim == 2 else \
+            TrainConfig(steps=3000, batch=2000, lr=5e-4, delta=1000.0, r=8e-3, h=5e-3, fd="random")
         return Preset(f, t)
     raise ValueError(f"unknown preset {name!r}; use 'fast' or 'paper'")
 

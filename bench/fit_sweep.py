@@ -1,0 +1,41 @@
+"""One VBC fit with a chosen field and finite-difference set-up, measured on the metrics' ruler.
+
+How the default preset's hash grid and finite-difference spacing were chosen (bench/fit_sweep.md
+lists each run's command and output). Run:
+``.venv/bin/python -m bench.fit_sweep CAGE ENERGY LEVELS MAX_RES H STEPS [fd=axes] [preset=paper]``
+e.g. ``2d/woody_cage.txt tv 8 64 0.005 2000``. Prints one JSON line: fit seconds, the energy the
+training measured (vbc.training.measure_energy, all-axes differences at h = 0.025), and the P1
+metrics of vbc.metrics on the cage's reference mesh.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import replace
+
+from .common import DATA
+
+
+def main(argv: list[str]) -> None:
+    import vbc
+    from vbc.metrics import evaluate_metrics, reference_mesh
+    from vbc.training import measure_energy, preset
+
+    cage_f, energy, levels, max_res, h, steps = argv[:6]
+    extra = dict(a.split("=", 1) for a in argv[6:])
+    cage = vbc.read_cage(DATA / cage_f)
+    ps = preset(extra.get("preset", "fast"), cage.dim)
+    fc = replace(ps.field, levels=int(levels), max_resolution=int(max_res))
+    tc = replace(ps.train, h=float(h), steps=int(steps), fd=extra.get("fd", ps.train.fd))
+    t = time.perf_counter()
+    m = vbc.fit(cage, energy=energy, seed=0, device="cpu", quiet=True, field_config=fc, train_config=tc)
+    secs = time.perf_counter() - t
+    r = evaluate_metrics(m, reference_mesh(cage), None, None)
+    print(json.dumps({"args": argv, "fit_s": round(secs, 1),
+                      "measured": round(measure_energy(m, energy, preset("paper", cage.dim).train), 3),
+                      **{k: round(r[k], 3) for k in ("dirichlet", "tv", "locality", "min_W")}}))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
