@@ -8,7 +8,8 @@
    exactly: the armadillo mesh itself twisted about its long (y) axis and bent. Cage-only vs joint
    (cage and coordinates) optimization, starting from the weighted-TV model; mean vertex error.
 
-Run: ``.venv/bin/python -m bench.bench_arap`` (full) or ``python -m bench.run_all --only bench_arap
+Run: ``.venv/bin/python -m bench.bench_arap`` (full; ``--medium``: full fits, 300 fine-tuning steps,
+3 cages per shape) or ``python -m bench.run_all --only bench_arap
 --quick``. The settings used are written into the table notes.
 """
 from __future__ import annotations
@@ -23,7 +24,11 @@ from .common import DATA, write_table
 SHAPES = {"armadillo": 10, "horse": 4}
 
 
-def _settings(quick: bool) -> dict:
+def _settings(quick: bool, medium: bool = False) -> dict:
+    if medium:  # the default preset's full fit, a shorter fine-tuning, the first 3 deformed cages
+        return {"fit_steps": 3000, "ft_steps": 300, "ft_batch": 1024, "ft_decay_every": 40, "cages": 3,
+                "inv_global": 300, "inv_cage": 1000, "inv_joint": 300, "inv_batch": 2048, "inv_lap_batch": 64,
+                "inv_decay_every": 40}
     if quick:
         return {"fit_steps": 300, "ft_steps": 120, "ft_batch": 512, "ft_decay_every": 15, "cages": 3,
                 "inv_global": 200, "inv_cage": 600, "inv_joint": 120, "inv_batch": 1024, "inv_lap_batch": 32,
@@ -56,7 +61,7 @@ def twist_bend(V: np.ndarray, twist: float = 0.9, bend: float = 0.25) -> np.ndar
     return np.stack([x, X[:, 1], z], 1) + c
 
 
-def main(quick: bool = False, shapes: dict | None = None) -> None:
+def main(quick: bool = False, shapes: dict | None = None, medium: bool = False) -> None:
     from vbc.baselines.harmonic import HarmonicCoordinates
     from vbc.baselines.mvc import MeanValueCoordinates
     from vbc.metrics import arap_energy
@@ -64,7 +69,7 @@ def main(quick: bool = False, shapes: dict | None = None) -> None:
     from vbc.training import fit
     from vbc.training.finetune import finetune_arap, invert_deformation
 
-    st = _settings(quick)
+    st = _settings(quick, medium)
     shapes = shapes or SHAPES
     rows, extra, timing = [], {"settings": st, "quick": quick}, {}
     wtv_models = {}
@@ -117,7 +122,7 @@ def main(quick: bool = False, shapes: dict | None = None) -> None:
     extra.update(timing=timing, inverse={"rows": inv_rows, "rest_error": rest_err, "global_error": glob_err,
                                          "bbox_diag": diag, "joint_error_cut_percent": cut_err,
                                          "joint_energy_cut_percent": cut_en})
-    mode = "quick" if quick else "full"
+    mode = "medium" if medium else ("quick" if quick else "full")
     notes = [
         f"Mode: {mode}. Settings: {st}.",
         "ARAP: `vbc.metrics.arap_energy` (uniform weights, best-fit rotations, mean over the surface "
@@ -151,4 +156,4 @@ def main(quick: bool = False, shapes: dict | None = None) -> None:
 if __name__ == "__main__":
     import sys
 
-    main(quick="--quick" in sys.argv)
+    main(quick="--quick" in sys.argv, medium="--medium" in sys.argv)

@@ -25,6 +25,7 @@ import time
 import numpy as np
 
 from .baselines.meshing import InteriorMesh, interior_mesh
+from .errors import OutsideError
 from .geometry.cage import Cage
 
 LOCALITY_EPS = 1e-3
@@ -164,16 +165,28 @@ def sampled_energies(coords, n: int = 200000, h: float = 2.5e-3, seed: int = 0,
     U /= np.linalg.norm(U, axis=1, keepdims=True)
     abs_mean = {2: 2 / np.pi, 3: 0.5}[d]
     tv = dr = 0.0
+    used = 0
     for s in range(0, n, batch):
         x, u = X[s:s + batch], U[s:s + batch]
-        Wf = coords(cage.norm.from_unit(x + h * u))
-        Wb = coords(cage.norm.from_unit(x - h * u))
-        g = (Wf - Wb) / (2 * h)
+        P = np.concatenate([x + h * u, x - h * u])
+        while True:  # a VBC field can leave rare interior points uncovered: drop those samples
+            try:
+                W = coords(cage.norm.from_unit(P))
+                break
+            except OutsideError as e:
+                if e.indices is None or len(P) <= 2:
+                    raise
+                bad = np.unique(np.asarray(e.indices) % (len(P) // 2))
+                keep = np.setdiff1d(np.arange(len(P) // 2), bad)
+                P = np.concatenate([P[: len(P) // 2][keep], P[len(P) // 2:][keep]])
+        m = len(P) // 2
+        g = (W[:m] - W[m:]) / (2 * h)
         tv += float(np.abs(g).sum())
         dr += float((g * g).sum())
+        used += m
     vol = abs(cage.volume()) * cage.norm.scale ** d
-    return {"sampled_tv": vol * tv / n / abs_mean, "sampled_dirichlet": vol * d * dr / n,
-            "sampled_n": n, "sampled_h": h}
+    return {"sampled_tv": vol * tv / used / abs_mean, "sampled_dirichlet": vol * d * dr / used,
+            "sampled_n": used, "sampled_dropped": n - used, "sampled_h": h}
 
 
 def evaluate_metrics(coords, mesh: InteriorMesh, deformed: np.ndarray | None = None,
