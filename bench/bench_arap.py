@@ -156,4 +156,6 @@ def main(quick: bool = False, shapes: dict | None = None, medium: bool = False) 
 if __name__ == "__main__":
     import sys
 
-    main(quick="--quick" in sys.argv, medium="--medium" in sys.argv)
+    only = [a.split("=", 1)[1] for a in sys.argv if a.startswith("--shapes=")]
+    main(quick="--quick" in sys.argv, medium="--medium" in sys.argv,
+         shapes={k: SHAPES[k] for k in only[0].split(",")} if only else None)
