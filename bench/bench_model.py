@@ -66,11 +66,9 @@ def _energies(model, ref, energy: str) -> dict:
     """``energy`` ('tv' or 'dirichlet') of ``model`` on the reference mesh (P1) and sampled."""
     from vbc.metrics import dirichlet_energy, sampled_energies, total_variation
 
-    model.eval()
     W = model(ref.V)
     p1 = total_variation(ref, W) if energy == "tv" else dirichlet_energy(ref, W)
     sm = sampled_energies(model)
-    model.train()
     return {"p1": p1, "sampled": sm["sampled_tv" if energy == "tv" else "sampled_dirichlet"]}
 
 

@@ -24,7 +24,9 @@ import time
 
 import numpy as np
 
+from .baselines.lbc import element_wtv_weights
 from .baselines.meshing import InteriorMesh, interior_mesh
+from .energies.smoothness import ABS_MEAN
 from .errors import OutsideError
 from .geometry.cage import Cage
 
@@ -57,8 +59,7 @@ def total_variation(mesh: InteriorMesh, W: np.ndarray) -> float:
 def weighted_total_variation(mesh: InteriorMesh, W: np.ndarray, Vn: np.ndarray, c: float = 0.1) -> float:
     """sum_i int Psi(|x - v_i|) |grad W_i| (paper eq. 15, Psi(t) = c + (1 - c) t^2) of the P1
     interpolant; Vn (K, d) cage vertices in the unit frame, Psi taken at element centroids."""
-    cent = mesh.Vn[mesh.T].mean(1)
-    psi = c + (1 - c) * ((cent[:, None, :] - Vn[None]) ** 2).sum(-1)
+    psi = element_wtv_weights(mesh, Vn, c)
     return float((mesh.volumes[:, None] * psi * _grad_norms(mesh, W)).sum())
 
 
@@ -163,7 +164,7 @@ def sampled_energies(coords, n: int = 200000, h: float = 2.5e-3, seed: int = 0,
     X = sample_inside(cage, n, rng, min_boundary_dist=h)
     U = rng.normal(size=(n, d))
     U /= np.linalg.norm(U, axis=1, keepdims=True)
-    abs_mean = {2: 2 / np.pi, 3: 0.5}[d]
+    abs_mean = ABS_MEAN[d]
     tv = dr = 0.0
     used = 0
     for s in range(0, n, batch):

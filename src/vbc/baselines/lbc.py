@@ -39,6 +39,15 @@ class LBCInfo:
     tv: float
 
 
+
+def element_wtv_weights(mesh: InteriorMesh, Vn: np.ndarray, c: float = 0.1) -> np.ndarray:
+    """(m, K) weights Psi(|x - v_i|) of eq. 15 at the centroids of ``mesh``'s simplices;
+    Vn (K, d) cage vertices in the unit frame."""
+    from ..energies.smoothness import wtv_weight
+
+    cent = mesh.Vn[mesh.T].mean(1)
+    return wtv_weight(((cent[:, None, :] - Vn[None]) ** 2).sum(-1), c)
+
 def lbc_weights(mesh: InteriorMesh, weighting: str = "tv", rho: float = 1.0, mu: float | None = None,
                 max_iter: int = 3000, tol: float = 1e-5, W0: np.ndarray | None = None,
                 c: float = 0.1, callback=None) -> tuple[np.ndarray, LBCInfo]:
@@ -84,11 +93,7 @@ def lbc_weights(mesh: InteriorMesh, weighting: str = "tv", rho: float = 1.0, mu:
         E = mesh.Vn[mesh.T[:, :2]]
         hbar = float(np.linalg.norm(E[:, 0] - E[:, 1], axis=1).mean())
         mu = rho / hbar ** 2
-    psi = np.ones((m, K))
-    if weighting == "wtv":
-        cent = mesh.Vn[mesh.T].mean(1)
-        dist2 = ((cent[:, None, :] - cage.Vn[None]) ** 2).sum(-1)
-        psi = c + (1.0 - c) * dist2
+    psi = element_wtv_weights(mesh, cage.Vn, c) if weighting == "wtv" else np.ones((m, K))
     A = np.concatenate([np.ones((K, 1)), cage.Vn], axis=1)  # (K, d+1)
     Bc = np.concatenate([np.ones((n, 1)), mesh.Vn], axis=1)  # (n, d+1)
     AtA_inv = np.linalg.inv(A.T @ A)

@@ -18,7 +18,13 @@ from dataclasses import dataclass
 import torch
 
 # E|u_1| for u uniform on the unit sphere S^{d-1}
-_ABS_MEAN = {2: 2 / math.pi, 3: 0.5}
+ABS_MEAN = {2: 2 / math.pi, 3: 0.5}
+
+
+def wtv_weight(dist2, c: float = 0.1):
+    """Psi of the weighted TV (eq. 15) from squared distances to a cage vertex: c + (1 - c) t^2.
+    Works on numpy arrays and torch tensors alike."""
+    return c + (1 - c) * dist2
 
 
 @dataclass
@@ -39,7 +45,7 @@ class FDGradient:
         """(n, K) estimate of |grad W_i|."""
         if self.mode == "axes":
             return torch.sqrt((self.G * self.G).sum(-1) + 1e-20)
-        return self.G[..., 0].abs() / _ABS_MEAN[self.dim]
+        return self.G[..., 0].abs() / ABS_MEAN[self.dim]
 
     def sq(self) -> torch.Tensor:
         """(n, K) estimate of |grad W_i|^2."""
@@ -62,7 +68,7 @@ def weighted_total_variation(g: FDGradient, x: torch.Tensor, V: torch.Tensor, c:
 
     x (n, d) samples and V (K, d) cage vertices, both in the unit frame.
     """
-    psi = c + (1 - c) * torch.cdist(x.float(), V.float()) ** 2
+    psi = wtv_weight(torch.cdist(x.float(), V.float()) ** 2, c)
     return _mean((psi * g.norm()).sum(1), g.ok)
 
 
