@@ -2,10 +2,12 @@
 
 How the default preset's hash grid and finite-difference spacing were chosen (bench/fit_sweep.md
 lists each run's command and output). Run:
-``.venv/bin/python -m bench.fit_sweep CAGE ENERGY LEVELS MAX_RES H STEPS [fd=axes] [preset=paper]``
+``.venv/bin/python -m bench.fit_sweep CAGE ENERGY LEVELS MAX_RES H STEPS [fd=axes] [preset=paper] [r=R]``
 e.g. ``2d/woody_cage.txt tv 8 64 0.005 2000``. Prints one JSON line: fit seconds, the energy the
 training measured (vbc.training.measure_energy, all-axes differences at h = 0.025), and the P1
-metrics of vbc.metrics on the cage's reference mesh.
+metrics of vbc.metrics on the cage's reference mesh, with the part of the Dirichlet energy that
+lies within 0.005 of the cage boundary (``dirichlet_band``; the samples within r of the boundary
+are dropped in training, so a wide r leaves that band untrained).
 """
 from __future__ import annotations
 
@@ -19,7 +21,9 @@ from .common import DATA
 
 def main(argv: list[str]) -> None:
     import vbc
-    from vbc.metrics import evaluate_metrics, reference_mesh
+    import numpy as np
+
+    from vbc.metrics import _grad_norms, evaluate_metrics, reference_mesh
     from vbc.training import measure_energy, preset
 
     cage_f, energy, levels, max_res, h, steps = argv[:6]
@@ -27,14 +31,19 @@ def main(argv: list[str]) -> None:
     cage = vbc.read_cage(DATA / cage_f)
     ps = preset(extra.get("preset", "fast"), cage.dim)
     fc = replace(ps.field, levels=int(levels), max_resolution=int(max_res))
-    tc = replace(ps.train, h=float(h), steps=int(steps), fd=extra.get("fd", ps.train.fd))
+    tc = replace(ps.train, h=float(h), steps=int(steps), fd=extra.get("fd", ps.train.fd),
+                 r=float(extra.get("r", ps.train.r)))
     t = time.perf_counter()
     m = vbc.fit(cage, energy=energy, seed=0, device="cpu", quiet=True, field_config=fc, train_config=tc)
     secs = time.perf_counter() - t
-    r = evaluate_metrics(m, reference_mesh(cage), None, None)
+    ref = reference_mesh(cage)
+    r = evaluate_metrics(m, ref, None, None)
+    per = (ref.volumes[:, None] * _grad_norms(ref, m(ref.V)) ** 2).sum(1)
+    band = cage.boundary_distance_unit(ref.Vn[ref.T].mean(1)) < 0.005
+    r["dirichlet_band"] = float(per[band].sum())
     print(json.dumps({"args": argv, "fit_s": round(secs, 1),
                       "measured": round(measure_energy(m, energy, preset("paper", cage.dim).train), 3),
-                      **{k: round(r[k], 3) for k in ("dirichlet", "tv", "locality", "min_W")}}))
+                      **{k: round(r[k], 3) for k in ("dirichlet", "dirichlet_band", "tv", "locality", "min_W")}}))
 
 
 if __name__ == "__main__":

@@ -54,12 +54,17 @@ def preset(name: str, dim: int) -> Preset:
         #   which the optimizer then leaves rough (TV 7.90 / 7.20 / 7.06 / 7.07 at h = 0.025 /
         #   0.01 / 0.005 / 0.0025; Dirichlet 56.5 / - / 34.8 / 33.0);
         # - a hash grid that stops at resolution 64 (8 levels): finer levels only add detail
-        #   below h (TV 7.51 with 16 levels up to 2048 at h = 0.01, 7.20 with 8 up to 64).
+        #   below h (TV 7.51 with 16 levels up to 2048 at h = 0.01, 7.20 with 8 up to 64);
+        # - a smoothing radius r ten times below the paper's: samples within r of the cage boundary
+        #   are dropped, so that band is never trained and the random field there holds most of
+        #   the excess energy (woody Dirichlet 33.0, 12.5 of it within 0.005 of the boundary, where
+        #   harmonic coordinates have 3.7; with r = 5e-4: 26.0, of it 3.65; bench/fit_sweep.md).
+        #   Our indicator's logistic is r / delta wide, so the smaller r costs nothing elsewhere.
         f = FieldConfig(levels=8, features=2, log2_table=15, max_resolution=64, hidden=64, layers=2,
                         head="sparse")
-        t = TrainConfig(steps=2000, batch=3000, lr=1e-3, delta=3000.0, r=5e-3, h=2.5e-3, fd="random") \
+        t = TrainConfig(steps=2000, batch=3000, lr=1e-3, delta=3000.0, r=5e-4, h=2.5e-3, fd="random") \
             if dim == 2 else \
-            TrainConfig(steps=3000, batch=2000, lr=5e-4, delta=1000.0, r=8e-3, h=5e-3, fd="random")
+            TrainConfig(steps=3000, batch=2000, lr=5e-4, delta=1000.0, r=8e-4, h=5e-3, fd="random")
         return Preset(f, t)
     raise ValueError(f"unknown preset {name!r}; use 'fast' or 'paper'")
 
