@@ -45,6 +45,21 @@ def construct(name: str) -> dict:
     return last
 
 
+def coverage_check(name: str, n: int) -> int:
+    """How many of n fresh uniform interior points (seed 99) lie in no kept simplex."""
+    import numpy as np
+    import torch
+
+    from vbc.geometry import read_cage, read_mesh, sample_inside
+    from vbc.simplices import build_virtual_simplices
+
+    cf, mf = CAGES[name]
+    cage = read_cage(DATA / cf)
+    vs = build_virtual_simplices(cage, read_mesh(DATA / mf).V[:, :cage.dim] if mf else None)
+    X = torch.as_tensor(sample_inside(cage, n, np.random.default_rng(99)), dtype=torch.float32)
+    return int((vs.locator().pairs(X, None, 1e-6).counts == 0).sum())
+
+
 def locate_bench(quick: bool) -> dict:
     import numpy as np
     import torch
@@ -67,17 +82,21 @@ def main(quick: bool = False) -> None:
     res = {}
     for name in (["woody", "gecko", "horse"] if quick else list(CAGES)):
         s = construct(name)
+        s["uncovered"] = coverage_check(name, n_check := (20000 if quick else 200000))
         res[name] = s
         K, poss, inter, used = PAPER[name]
         rows.append([name, s["dim"], s["cage_vertices"], s["possible"], poss, s["interior"], inter,
-                     s["used"], used, s["coverage_added"], s["build_seconds"], s["peak_mb"]])
+                     s["used"], used, s["coverage_added"], s["uncovered"], s["build_seconds"], s["peak_mb"]])
     write_table("bench_simplices", "Virtual simplices: counts (ours vs paper Table 2) and construction",
                 ["cage", "dim", "K", "possible", "paper", "interior", "paper", "used", "paper",
-                 "coverage added", "build (s, median of 3)", "peak RSS (MB)"], rows,
+                 "coverage added", f"uncovered of {n_check:,}", "build (s, median of 3)", "peak RSS (MB)"], rows,
                 "interior = candidates passing the exact interior test (computed exactly; in 3D only "
                 "candidates whose edges and faces pass necessary conditions are tested). used = after "
                 "min-longest-edge pruning (M_p 28 / 80) and coverage (M_c 5) of 20k interior samples "
-                "and the mesh vertices. Build time includes coverage sampling; numba compile excluded.",
+                "and the mesh vertices, then rounds of hole probes (points just outside every kept face and "
+                "uniform in the union of all interior simplices) until a round finds none uncovered. "
+                "uncovered = fresh uniform interior points (seed 99) in no kept simplex (inference "
+                "tolerance 1e-6). Build time includes coverage; numba compile excluded.",
                 extra={"results": res})
     loc = locate_bench(quick)
     write_table("bench_locate", "Point location: 15,000 points vs the armadillo's kept simplices",

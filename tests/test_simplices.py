@@ -6,6 +6,8 @@ import torch
 
 from vbc.geometry import make_cage, read_cage, read_mesh, sample_inside
 from vbc.simplices import build_virtual_simplices, interior_simplices
+from vbc.simplices.locate import SimplexLocator
+from vbc.simplices.prune import hole_probes
 
 from .conftest import data_path
 
@@ -175,3 +177,25 @@ def test_near_query_numba_and_torch_agree(l_cage, rng):
         inside = set(c.idx[i][c.mask[i]].tolist())
         near = dict(zip(a.idx[i][a.mask[i]].tolist(), a.dist[i][a.mask[i]].tolist()))
         assert inside <= set(near) and all(near[s] >= -1e-9 for s in inside)
+
+
+def test_hole_probes_lie_just_outside_faces_and_inside_simplices(l_cage, rng):
+    r = interior_simplices(l_cage)
+    kept = np.arange(0, len(r.simplices), 3)
+    C = l_cage.Vn[r.simplices]
+    P = hole_probes(r.simplices, l_cage.Vn, kept, rng, n_volume=500, per_face=2, eta=1e-3)
+    m = len(kept) * 2
+    assert len(P) == 3 * m + 500
+    for i in range(3):  # the face opposite corner i: that barycentric is -eta, the others sum to 1 + eta
+        Q = P[i * m:(i + 1) * m].reshape(len(kept), 2, 2)
+        A = np.concatenate([C[kept].transpose(0, 2, 1), np.ones((len(kept), 1, 3))], 1)  # (s, 3, 3)
+        b = np.linalg.solve(A[:, None], np.concatenate([Q, np.ones((len(kept), 2, 1))], -1)[..., None])[..., 0]
+        assert np.allclose(b[..., i], -1e-3) and (np.delete(b, i, -1) > -1e-9).all()
+    loc = SimplexLocator(C, dtype=torch.float64)
+    assert loc.query(torch.as_tensor(P[3 * m:])).covered.all()
+
+
+def test_hole_rounds_cover_the_interior_without_samples(l_cage):
+    vs = build_virtual_simplices(l_cage, max_per_vertex=1, coverage=5, coverage_samples=0)
+    X = sample_inside(l_cage, 20000, np.random.default_rng(5))
+    assert vs.locator(dtype=torch.float64).query(torch.as_tensor(X)).covered.all()

@@ -80,3 +80,34 @@ def ensure_coverage(simplices: np.ndarray, Vn: np.ndarray, kept: np.ndarray, poi
         covered_now[r:] |= newly.any(1)
     added = int(keep.sum()) - len(kept)
     return np.flatnonzero(keep), added, impossible
+
+
+def hole_probes(simplices: np.ndarray, Vn: np.ndarray, kept: np.ndarray, rng: np.random.Generator,
+                n_volume: int, per_face: int, eta: float = 1e-3) -> np.ndarray:
+    """Points (m, d), unit frame, that look for holes in the union of the kept simplices.
+
+    A hole (an interior region no kept simplex covers) is bounded by faces of kept simplices, so
+    it is probed from both sides: ``per_face`` random points just outside every face of every kept
+    simplex (barycentric -eta on the opposite corner), and ``n_volume`` points uniform in the union
+    of all interior simplices (each simplex picked in proportion to its volume). Probes may lie
+    outside the cage (beyond faces on its boundary); :func:`ensure_coverage` skips those, as no
+    interior simplex contains them.
+    """
+    d1 = simplices.shape[1]
+    C = Vn[simplices]  # (s, d+1, d)
+    out = []
+    if per_face > 0 and len(kept):
+        Ck = C[kept]
+        s = len(kept)
+        for i in range(d1):
+            b = rng.dirichlet(np.ones(d1 - 1), size=(s, per_face)) * (1 + eta)  # (s, m, d)
+            others = np.delete(Ck, i, axis=1)  # (s, d, d)
+            P = np.einsum("smk,skx->smx", b, others) - eta * Ck[:, None, i]
+            out.append(P.reshape(-1, Vn.shape[1]))
+    if n_volume > 0:
+        E = C[:, 1:] - C[:, :1]
+        vol = np.abs(np.linalg.det(E))
+        pick = rng.choice(len(simplices), size=n_volume, p=vol / vol.sum())
+        b = rng.dirichlet(np.ones(d1), size=n_volume)
+        out.append(np.einsum("nk,nkx->nx", b, C[pick]))
+    return np.concatenate(out) if out else np.zeros((0, Vn.shape[1]))

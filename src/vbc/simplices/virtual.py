@@ -11,11 +11,14 @@ from ..geometry.cage import Cage
 from ..geometry.sampling import sample_inside
 from .enumerate import interior_simplices
 from .locate import SimplexLocator
-from .prune import ensure_coverage, min_longest_edge
+from .prune import ensure_coverage, hole_probes, min_longest_edge
 
 DEFAULT_MAX_PER_VERTEX = {2: 28, 3: 80}
 DEFAULT_COVERAGE = 5
 DEFAULT_COVERAGE_SAMPLES = {2: 20000, 3: 20000}
+HOLE_VOLUME_SAMPLES = {2: 20000, 3: 100000}
+HOLE_PROBES_PER_FACE = 4
+HOLE_ROUNDS = 4
 
 
 @dataclass
@@ -77,7 +80,12 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
     coverage : int
         M_c: simplices added per uncovered point (0 disables the coverage step).
     coverage_samples : int
-        Interior samples checked for coverage (default 20k in 2D, 50k in 3D).
+        Interior samples checked for coverage (default 20k).
+
+    After the samples of Algorithm 1, rounds of :func:`~vbc.simplices.prune.hole_probes` (points
+    just outside every kept simplex face and uniform in the union of all interior simplices) add
+    simplices until a round finds no uncovered interior probe: sampling alone left the armadillo
+    with holes deep inside (12 of 400k interior points in no kept simplex).
     """
     t0 = time.perf_counter()
     d = cage.dim
@@ -97,6 +105,12 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
         pts.append(cage.norm.to_unit(mesh_vertices))
     pts = np.concatenate(pts) if pts else np.zeros((0, d))
     kept, added, impossible = ensure_coverage(en.simplices, cage.Vn, kept, pts, coverage)
+    for _ in range(HOLE_ROUNDS if coverage > 0 else 0):
+        probes = hole_probes(en.simplices, cage.Vn, kept, rng, HOLE_VOLUME_SAMPLES[d], HOLE_PROBES_PER_FACE)
+        kept, more, _ = ensure_coverage(en.simplices, cage.Vn, kept, probes, coverage)  # outside: skipped
+        added += more
+        if more == 0:
+            break
     stats = SimplexStats(
         dim=d, cage_vertices=cage.n_vertices, possible=en.possible, interior=en.interior,
         used=len(kept), pruned=n_pruned, coverage_added=added, uncoverable_points=impossible,
