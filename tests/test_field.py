@@ -64,6 +64,23 @@ def test_constraints_on_real_cage_woody(rng):
     assert np.abs(m(cage.V) - np.eye(26)).max() < 1e-5
 
 
+def test_vertex_barycentrics_exact_on_thin_simplices_horse():
+    """W(v_j) is a mixture of the barycentrics of v_j in its simplices, so the Lagrange property
+    holds for every mixture only if each of those is one-hot: float32 points and affine maps gave
+    errors of 2.5e-5 on the horse's thin tetrahedra."""
+    from vbc.geometry import read_cage, read_mesh
+
+    from .conftest import data_path
+
+    cage = read_cage(data_path("3d/horse_cage.obj"))
+    vs = build_virtual_simplices(cage, read_mesh(data_path("3d/horse_mesh.obj")).V, coverage_samples=5000)
+    m = VBCModel(vs, SMALL, seed=0)
+    pr = m.locator().pairs(torch.as_tensor(cage.Vn, dtype=torch.float64), None, 1e-6)
+    onehot = (m.simplices[pr.sid] == pr.pt[:, None]).to(pr.bary.dtype)
+    assert (pr.bary - onehot).abs().max() < 1e-6
+    assert np.abs(m(cage.V) - np.eye(cage.n_vertices)).max() < 1e-5
+
+
 @pytest.mark.parametrize("which", ["l_cage", "cube_cage"])
 def test_sparse_and_dense_heads_give_the_same_coordinates(which, request, rng):
     cage = request.getfixturevalue(which)

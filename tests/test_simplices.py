@@ -199,3 +199,15 @@ def test_hole_rounds_cover_the_interior_without_samples(l_cage):
     vs = build_virtual_simplices(l_cage, max_per_vertex=1, coverage=5, coverage_samples=0)
     X = sample_inside(l_cage, 20000, np.random.default_rng(5))
     assert vs.locator(dtype=torch.float64).query(torch.as_tensor(X)).covered.all()
+
+
+def test_full_rows_are_not_overwritten_by_rejected_candidates(cube_cage):
+    """A point with exactly as many containing simplices as the row capacity used to have its last
+    barycentrics overwritten by the candidates tested after it (rows no longer summing to 1)."""
+    vs = build_virtual_simplices(cube_cage, coverage_samples=2000)
+    loc = vs.locator()
+    X = torch.as_tensor(sample_inside(cube_cage, 3000, np.random.default_rng(0)), dtype=torch.float64)
+    for pr in (loc.pairs(X, None, 1e-6), loc.pairs(X, None, 1e-6)):  # first call grows the rows
+        assert (pr.bary.sum(1) - 1).abs().max() < 1e-6
+        rec = torch.einsum("pk,pkd->pd", pr.bary.double(), torch.as_tensor(vs.corners_unit)[pr.sid])
+        assert (rec - X[pr.pt]).abs().max() < 1e-6

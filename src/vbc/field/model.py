@@ -95,7 +95,7 @@ class VBCModel(nn.Module):
         return torch.zeros(n * self.K, dtype=vals.dtype, device=vals.device).index_add_(0, flat, vals).view(n, self.K)
 
     def _pair_logits(self, xn: torch.Tensor, pairs: Pairs) -> torch.Tensor:
-        h = self.mlp(self.encoding(xn))
+        h = self.mlp(self.encoding(xn.float()))
         return self.head.pair_logits(h, pairs.ptr, pairs.pt, pairs.sid, backend=self.backend).float()
 
     def _mix_softplus(self, logits: torch.Tensor, chi: torch.Tensor | None, pairs: Pairs, n: int):
@@ -142,7 +142,9 @@ class VBCModel(nn.Module):
     def __call__(self, X, batch: int = 65536) -> np.ndarray:  # type: ignore[override]
         """Coordinates (n, K) float64 at points X (n, d) in cage units (must be inside)."""
         X = check_points(X, self.cage.dim)
-        Xn = torch.as_tensor(self.cage.norm.to_unit(X), dtype=torch.float32)
+        # float64 points: the CPU locator computes barycentrics in float64 (the constraints hold to
+        # round-off at cage vertices); the network reads them in float32
+        Xn = torch.as_tensor(self.cage.norm.to_unit(X), dtype=torch.float64)
         out = np.empty((len(X), self.K))
         for s in range(0, len(X), batch):
             W, cov = self.coords_unit(Xn[s:s + batch].to(self.device))

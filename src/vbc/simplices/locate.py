@@ -43,9 +43,9 @@ def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, c
     for i in nb.prange(n):
         cid = _cell_of(X, i, lo, cell, res)
         m = 0
+        b = np.empty(4)  # candidates are tested here; only accepted ones are written out
         for q in range(ptr[cid], ptr[cid + 1]):
             s = items[q]
-            w = min(m, m_cap - 1)
             tot = 0.0
             ok = True
             for r in range(d):
@@ -55,25 +55,38 @@ def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, c
                 if v < -tol:
                     ok = False
                     break
-                out_bary[i, w, r + 1] = v
+                b[r + 1] = v
                 tot += v
             if not ok or 1.0 - tot < -tol:
                 continue
-            out_bary[i, w, 0] = 1.0 - tot
+            m += 1
+            if m > m_cap:  # counted only; the caller retries with more room
+                continue
+            w = m - 1
+            b[0] = 1.0 - tot
             ssum = 0.0
             for r in range(d + 1):
-                v = max(out_bary[i, w, r], 0.0)
-                out_bary[i, w, r] = v
-                ssum += v
+                b[r] = max(b[r], 0.0)
+                ssum += b[r]
             for r in range(d + 1):
-                out_bary[i, w, r] /= ssum
+                out_bary[i, w, r] = b[r] / ssum
             out_idx[i, w] = s
-            m += 1
         counts[i] = m
         for w in range(min(m, m_cap), m_cap):
             out_idx[i, w] = 0
             for r in range(d + 1):
                 out_bary[i, w, r] = 0.0
+
+
+@nb.njit(parallel=True, cache=True)
+def _compact_kernel(idx, bary, ptr, out_sid, out_bary):
+    """Padded rows (n, m) of :func:`_locate_kernel` -> flat CSR pairs at offsets ``ptr``."""
+    for i in nb.prange(idx.shape[0]):
+        for w in range(ptr[i + 1] - ptr[i]):
+            j = ptr[i] + w
+            out_sid[j] = idx[i, w]
+            for r in range(bary.shape[2]):
+                out_bary[j, r] = bary[i, w, r]
 
 
 @nb.njit(parallel=True, cache=True)
@@ -288,6 +301,9 @@ class SimplexLocator:
         self._o = torch.as_tensor(o, dtype=dtype, device=dev)
         self._lo = torch.as_tensor(self.lo, dtype=dtype, device=dev)
         self._ginv = torch.as_tensor(1.0 / gn, dtype=dtype, device=dev)
+        # the CPU kernels compute barycentrics in float64 from these, whatever ``dtype``: rounding
+        # the affine maps of thin simplices to float32 costs up to 1e-5 in W at cage vertices
+        self._A64, self._o64 = np.ascontiguousarray(A), np.ascontiguousarray(o)
         self._strides = torch.as_tensor([resolution ** k for k in range(d)], device=dev)
 
     def _pick_resolution(self, lo_s, hi_s, span, budget: int) -> int:
@@ -339,7 +355,7 @@ class SimplexLocator:
     def _query_cpu(self, X: torch.Tensor, tol: float) -> Located:
         if not hasattr(self, "_np"):
             self._np = (self.lo.astype(np.float64), self._ptr.numpy(), self._items.numpy(),
-                        self._A.numpy().astype(np.float64), self._o.numpy().astype(np.float64))
+                        self._A64, self._o64)
             self._m_guess = 8
         lo, ptr, items, A, o = self._np
         Xn = X.detach().numpy().astype(np.float64)
@@ -367,6 +383,7 @@ class SimplexLocator:
         barycentric ``tol`` (clamped barycentrics)."""
         if dist is not None and dist > self.dilate + 1e-12:
             raise ValueError(f"pairs(dist={dist}) needs a locator built with dilate >= dist")
+        X64 = X if X.dtype == torch.float64 and X.device.type == "cpu" else None  # kept exact
         X = X.to(self.device, self.dtype)
         n = X.shape[0]
         if self.device.type != "cpu" or backend == "torch":
@@ -383,12 +400,22 @@ class SimplexLocator:
             cnt = m.sum(1)
             ptr = torch.cat([cnt.new_zeros(1), torch.cumsum(cnt, 0)])
             return Pairs(ptr, pt, nr.idx[m], nr.bary[m], nr.dist[m])
+        if dist is None:  # one pass into padded rows, then compacted (the two-pass kernel tests twice)
+            loc = self._query_cpu(X64 if X64 is not None else X, tol)
+            cnt = loc.mask.sum(1)
+            ptr_t = torch.cat([cnt.new_zeros(1), torch.cumsum(cnt, 0)])
+            P = int(ptr_t[-1])
+            sid = np.empty(P, np.int64)
+            bary = np.empty((P, loc.bary.shape[2]), loc.bary.numpy().dtype)
+            _compact_kernel(loc.idx.numpy(), loc.bary.numpy(), ptr_t.numpy(), sid, bary)
+            pt = torch.repeat_interleave(torch.arange(n), cnt, output_size=P)
+            return Pairs(ptr_t, pt, torch.from_numpy(sid), torch.from_numpy(bary), None)
         if not hasattr(self, "_np"):
             self._query_cpu(X[:1], 0.0)
         lo, ptr_c, items, A, o = self._np
         if not hasattr(self, "_ginv_np"):
             self._ginv_np = self._ginv.numpy().astype(np.float64)
-        Xn = X.detach().numpy().astype(np.float64)
+        Xn = (X64 if X64 is not None else X).detach().numpy().astype(np.float64)
         d = Xn.shape[1]
         dt = np.float32 if self.dtype == torch.float32 else np.float64
         dd = -1.0 if dist is None else float(dist)

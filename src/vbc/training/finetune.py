@@ -72,8 +72,9 @@ class MeshField:
     def __init__(self, model: VBCModel, X: np.ndarray, what: str = "mesh vertices",
                  drop_outside: bool = False):
         self.model = model
-        Xn = torch.as_tensor(model.cage.norm.to_unit(X), dtype=torch.float32, device=model.device)
-        pairs = model.locator().pairs(Xn, None, 1e-6).to(model.device)
+        X64 = torch.as_tensor(model.cage.norm.to_unit(X), dtype=torch.float64)  # exact barycentrics
+        pairs = model.locator().pairs(X64.to(model.device), None, 1e-6).to(model.device)
+        Xn = X64.to(model.device, torch.float32)
         cov = (pairs.counts > 0).cpu().numpy()
         self.keep = np.flatnonzero(cov)
         if not cov.all():
