@@ -54,7 +54,7 @@ def _methods(cage, mesh_v, quick: bool, with_vbc: bool, vbc_steps: int | None = 
 
 
 def main(quick: bool = False, with_vbc: bool | None = None, vbc_steps: int | None = None,
-         cases: list[str] | None = None) -> None:
+         cases: list[str] | None = None, update: bool = False) -> None:
     """Run the benchmark; VBC rows when ``vbc.fit`` exists (``with_vbc=None``: not in quick runs)."""
     import vbc
     from vbc.metrics import evaluate_metrics, reference_mesh, sampled_energies
@@ -135,7 +135,18 @@ def main(quick: bool = False, with_vbc: bool | None = None, vbc_steps: int | Non
              "mesh h = 0.02 2D / 0.05 3D. ARAP: uniform-weight surface ARAP of horse_mesh under "
              "horse_cage_deformed_1. Figures: bench/coords_<cage>.png." +
              (" QUICK run (coarser meshes, LBC capped at 300 iterations)." if quick else ""))
-    write_table("bench_baselines_quick" if quick else "bench_baselines", "Classical coordinates: metrics and timings", header, rows, notes, extra)
+    table = "bench_baselines_quick" if quick else "bench_baselines"
+    if update and (BENCH / f"{table}.json").exists():  # keep the other cages' rows of the last run
+        import json
+
+        old = json.loads((BENCH / f"{table}.json").read_text())
+        done = {r[0] for r in rows}
+        kept = [r for r in old["rows"] if r[0] not in done]
+        order = [c[0] for c in CASES]
+        rows = sorted(kept + rows, key=lambda r: order.index(r[0]) if r[0] in order else len(order))
+        extra = {**{k: v for k, v in old.items() if k not in ("title", "machine", "header", "rows")}, **extra}
+        notes += f" Rows of {', '.join(sorted(done))} from a later run (--update) than the others."
+    write_table(table, "Classical coordinates: metrics and timings", header, rows, notes, extra)
 
 
 if __name__ == "__main__":
@@ -145,6 +156,8 @@ if __name__ == "__main__":
     ap.add_argument("--vbc", action="store_true", help="VBC rows even with --quick")
     ap.add_argument("--vbc-steps", type=int, help="override the preset's steps (a quick check)")
     ap.add_argument("--cases", nargs="*", help="only these cages (woody gecko horse)")
+    ap.add_argument("--update", action="store_true",
+                    help="with --cases: replace only those cages' rows in the existing table")
     a = ap.parse_args()
     main(quick=a.quick, with_vbc=False if a.no_vbc else (True if a.vbc else None), vbc_steps=a.vbc_steps,
-         cases=a.cases)
+         cases=a.cases, update=a.update)

@@ -32,8 +32,14 @@ def min_longest_edge(simplices: np.ndarray, Vn: np.ndarray, max_per_vertex: int)
     return np.flatnonzero(keep)
 
 
+def all_simplices_locator(simplices: np.ndarray, Vn: np.ndarray) -> SimplexLocator:
+    """A coarse float64 grid over every interior simplex, for the few uncovered points (small
+    memory); build it once and pass it to every :func:`ensure_coverage` call."""
+    return SimplexLocator(Vn[simplices], dtype=torch.float64, pair_budget=1_000_000)
+
+
 def ensure_coverage(simplices: np.ndarray, Vn: np.ndarray, kept: np.ndarray, points: np.ndarray,
-                    per_point: int, tol: float = 1e-6):
+                    per_point: int, tol: float = 1e-6, full: SimplexLocator | None = None):
     """Add simplices so that every point (unit frame) lies in a kept one (Algorithm 1, part 2).
 
     For an uncovered point, take the interior simplices that contain it and have its closest
@@ -51,8 +57,7 @@ def ensure_coverage(simplices: np.ndarray, Vn: np.ndarray, kept: np.ndarray, poi
     unc = np.flatnonzero(~loc.query(X, tol).covered.numpy())
     if unc.size == 0:
         return kept, 0, 0
-    # a coarse grid over all interior simplices (few queries: keep its memory small)
-    full = SimplexLocator(Vn[simplices], dtype=torch.float64, pair_budget=1_000_000)
+    full = full or all_simplices_locator(simplices, Vn)
     L = longest_edge(Vn[simplices])
     impossible = 0
     res = full.query(X[unc], tol)
@@ -83,15 +88,16 @@ def ensure_coverage(simplices: np.ndarray, Vn: np.ndarray, kept: np.ndarray, poi
 
 
 def hole_probes(simplices: np.ndarray, Vn: np.ndarray, kept: np.ndarray, rng: np.random.Generator,
-                n_volume: int, per_face: int, eta: float = 1e-3) -> np.ndarray:
+                n_volume: int, per_face: int, eta: float = 1e-3,
+                cage_faces: np.ndarray | None = None) -> np.ndarray:
     """Points (m, d), unit frame, that look for holes in the union of the kept simplices.
 
     A hole (an interior region no kept simplex covers) is bounded by faces of kept simplices, so
     it is probed from both sides: ``per_face`` random points just outside every face of every kept
     simplex (barycentric -eta on the opposite corner), and ``n_volume`` points uniform in the union
     of all interior simplices (each simplex picked in proportion to its volume). Probes may lie
-    outside the cage (beyond faces on its boundary); :func:`ensure_coverage` skips those, as no
-    interior simplex contains them.
+    outside the cage; :func:`ensure_coverage` skips those, as no interior simplex contains them.
+    Faces that are ``cage_faces`` (f, d) (cage boundary edges / triangles) are not probed.
     """
     d1 = simplices.shape[1]
     C = Vn[simplices]  # (s, d+1, d)
@@ -99,10 +105,13 @@ def hole_probes(simplices: np.ndarray, Vn: np.ndarray, kept: np.ndarray, rng: np
     if per_face > 0 and len(kept):
         Ck = C[kept]
         s = len(kept)
+        on_cage = set(map(tuple, np.sort(cage_faces, axis=1))) if cage_faces is not None else set()
         for i in range(d1):
-            b = rng.dirichlet(np.ones(d1 - 1), size=(s, per_face)) * (1 + eta)  # (s, m, d)
-            others = np.delete(Ck, i, axis=1)  # (s, d, d)
-            P = np.einsum("smk,skx->smx", b, others) - eta * Ck[:, None, i]
+            face = np.sort(np.delete(simplices[kept], i, axis=1), axis=1)
+            inner = np.array([tuple(f) not in on_cage for f in face], bool)
+            b = rng.dirichlet(np.ones(d1 - 1), size=(int(inner.sum()), per_face)) * (1 + eta)  # (s, m, d)
+            others = np.delete(Ck[inner], i, axis=1)  # (s, d, d)
+            P = np.einsum("smk,skx->smx", b, others) - eta * Ck[inner][:, None, i]
             out.append(P.reshape(-1, Vn.shape[1]))
     if n_volume > 0:
         E = C[:, 1:] - C[:, :1]

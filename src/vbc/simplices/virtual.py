@@ -11,7 +11,7 @@ from ..geometry.cage import Cage
 from ..geometry.sampling import sample_inside
 from .enumerate import interior_simplices
 from .locate import SimplexLocator
-from .prune import ensure_coverage, hole_probes, min_longest_edge
+from .prune import all_simplices_locator, ensure_coverage, hole_probes, min_longest_edge
 
 DEFAULT_MAX_PER_VERTEX = {2: 28, 3: 80}
 DEFAULT_COVERAGE = 5
@@ -104,10 +104,12 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
     if mesh_vertices is not None and len(mesh_vertices):
         pts.append(cage.norm.to_unit(mesh_vertices))
     pts = np.concatenate(pts) if pts else np.zeros((0, d))
-    kept, added, impossible = ensure_coverage(en.simplices, cage.Vn, kept, pts, coverage)
+    full = all_simplices_locator(en.simplices, cage.Vn) if coverage > 0 else None
+    kept, added, impossible = ensure_coverage(en.simplices, cage.Vn, kept, pts, coverage, full=full)
     for _ in range(HOLE_ROUNDS if coverage > 0 else 0):
-        probes = hole_probes(en.simplices, cage.Vn, kept, rng, HOLE_VOLUME_SAMPLES[d], HOLE_PROBES_PER_FACE)
-        kept, more, _ = ensure_coverage(en.simplices, cage.Vn, kept, probes, coverage)  # outside: skipped
+        probes = hole_probes(en.simplices, cage.Vn, kept, rng, HOLE_VOLUME_SAMPLES[d], HOLE_PROBES_PER_FACE,
+                             cage_faces=cage.F)
+        kept, more, _ = ensure_coverage(en.simplices, cage.Vn, kept, probes, coverage, full=full)  # outside: skipped
         added += more
         if more == 0:
             break
