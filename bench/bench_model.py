@@ -73,7 +73,8 @@ def _energies(model, ref, energy: str) -> dict:
 
 
 def main(quick: bool = False, cages=None, energy: str = "tv", presets=("fast", "paper"),
-         fast_steps3d: dict | None = None, paper_steps3d: int = 100, name: str | None = None) -> None:
+         fast_steps3d: dict | None = None, paper_steps3d: int = 100, name: str | None = None,
+         paper_steps2d: int | None = None) -> None:
     torch.manual_seed(0)
     cages = cages or (["woody", "gecko"] if quick else ["woody", "gecko", "horse", "armadillo"])
     results = []
@@ -82,6 +83,8 @@ def main(quick: bool = False, cages=None, energy: str = "tv", presets=("fast", "
         steps = {}
         if quick:
             steps = {"fast": 300, "paper": 300} if dim == 2 else {"fast": 100, "paper": 20}
+        elif dim == 2 and paper_steps2d:
+            steps = {"paper": paper_steps2d}
         elif dim == 3:
             # extrapolated: a full 3D paper-preset fit takes hours on 2 cores
             steps = {"paper": paper_steps3d}
@@ -133,6 +136,7 @@ if __name__ == "__main__":
     ap.add_argument("--fast-steps3d", nargs="*", default=[], metavar="CAGE=STEPS",
                     help="run the default preset for fewer steps on these 3D cages (time extrapolated)")
     ap.add_argument("--paper-steps3d", type=int, default=100)
+    ap.add_argument("--paper-steps2d", type=int, help="paper preset steps in 2D (default: all; time extrapolated)")
     ap.add_argument("--name", help="table name (default bench_model)")
     ap.add_argument("--merge", nargs="*", help="only rewrite the table from these result JSON files")
     a = ap.parse_args()
@@ -141,4 +145,4 @@ if __name__ == "__main__":
         write_results(res, a.energy, a.name or "bench_model")
         raise SystemExit(0)
     fs = {k: int(v) for k, v in (x.split("=") for x in a.fast_steps3d)}
-    main(a.quick, a.cages, a.energy, a.presets, fs, a.paper_steps3d, a.name)
+    main(a.quick, a.cages, a.energy, a.presets, fs, a.paper_steps3d, a.name, a.paper_steps2d)
