@@ -85,7 +85,7 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
     After the samples of Algorithm 1, rounds of :func:`~vbc.simplices.prune.hole_probes` (points
     just outside every kept simplex face and uniform in the union of all interior simplices) add
     simplices until a round finds no uncovered interior probe: sampling alone left the armadillo
-    with holes deep inside (12 of 400k interior points in no kept simplex).
+    with small holes deep inside.
     """
     t0 = time.perf_counter()
     d = cage.dim
