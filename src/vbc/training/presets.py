@@ -57,8 +57,8 @@ def preset(name: str, dim: int) -> Preset:
         #   below h (TV 7.51 with 16 levels up to 2048 at h = 0.01, 7.20 with 8 up to 64);
         # - a smoothing radius r ten times below the paper's: samples within r of the cage boundary
         #   are dropped, so that band is never trained and the random field there holds most of
-        #   the excess energy (woody Dirichlet 33.0, 12.5 of it within 0.005 of the boundary, where
-        #   harmonic coordinates have 3.7; with r = 5e-4: 26.0, of it 3.65; bench/fit_sweep.md).
+        #   the excess energy (woody Dirichlet 33.0, 12.5 of it within 0.005 of the boundary; with
+        #   r = 5e-4: 26.0, of it 3.65; harmonic coordinates: 24.19; bench/fit_sweep.md).
         #   Our indicator's logistic is r / delta wide, so the smaller r costs nothing elsewhere.
         f = FieldConfig(levels=8, features=2, log2_table=15, max_resolution=64, hidden=64, layers=2,
                         head="sparse")
