@@ -79,17 +79,6 @@ def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, c
 
 
 @nb.njit(parallel=True, cache=True)
-def _compact_kernel(idx, bary, ptr, out_sid, out_bary):
-    """Padded rows (n, m) of :func:`_locate_kernel` -> flat CSR pairs at offsets ``ptr``."""
-    for i in nb.prange(idx.shape[0]):
-        for w in range(ptr[i + 1] - ptr[i]):
-            j = ptr[i] + w
-            out_sid[j] = idx[i, w]
-            for r in range(bary.shape[2]):
-                out_bary[j, r] = bary[i, w, r]
-
-
-@nb.njit(parallel=True, cache=True)
 def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, tol, count_only, out_ptr,
                   out_sid, out_bary, out_d):
     """Flat (CSR) point location. ``dist >= 0``: keep simplices within that distance, raw
@@ -400,16 +389,6 @@ class SimplexLocator:
             cnt = m.sum(1)
             ptr = torch.cat([cnt.new_zeros(1), torch.cumsum(cnt, 0)])
             return Pairs(ptr, pt, nr.idx[m], nr.bary[m], nr.dist[m])
-        if dist is None:  # one pass into padded rows, then compacted (the two-pass kernel tests twice)
-            loc = self._query_cpu(X64 if X64 is not None else X, tol)
-            cnt = loc.mask.sum(1)
-            ptr_t = torch.cat([cnt.new_zeros(1), torch.cumsum(cnt, 0)])
-            P = int(ptr_t[-1])
-            sid = np.empty(P, np.int64)
-            bary = np.empty((P, loc.bary.shape[2]), loc.bary.numpy().dtype)
-            _compact_kernel(loc.idx.numpy(), loc.bary.numpy(), ptr_t.numpy(), sid, bary)
-            pt = torch.repeat_interleave(torch.arange(n), cnt, output_size=P)
-            return Pairs(ptr_t, pt, torch.from_numpy(sid), torch.from_numpy(bary), None)
         if not hasattr(self, "_np"):
             self._query_cpu(X[:1], 0.0)
         lo, ptr_c, items, A, o = self._np
