@@ -21,9 +21,7 @@ from .common import DATA
 
 def main(argv: list[str]) -> None:
     import vbc
-    import numpy as np
-
-    from vbc.metrics import _grad_norms, evaluate_metrics, reference_mesh
+    from vbc.metrics import element_dirichlet, evaluate_metrics, reference_mesh
     from vbc.training import measure_energy, preset
 
     cage_f, energy, levels, max_res, h, steps = argv[:6]
@@ -38,9 +36,8 @@ def main(argv: list[str]) -> None:
     secs = time.perf_counter() - t
     ref = reference_mesh(cage)
     r = evaluate_metrics(m, ref, None, None)
-    per = (ref.volumes[:, None] * _grad_norms(ref, m(ref.V)) ** 2).sum(1)
     band = cage.boundary_distance_unit(ref.Vn[ref.T].mean(1)) < 0.005
-    r["dirichlet_band"] = float(per[band].sum())
+    r["dirichlet_band"] = float(element_dirichlet(ref, m(ref.V))[band].sum())
     print(json.dumps({"args": argv, "fit_s": round(secs, 1),
                       "measured": round(measure_energy(m, energy, preset("paper", cage.dim).train), 3),
                       **{k: round(r[k], 3) for k in ("dirichlet", "dirichlet_band", "tv", "locality", "min_W")}}))

@@ -46,9 +46,14 @@ def _grad_norms(mesh: InteriorMesh, W: np.ndarray) -> np.ndarray:
     return np.linalg.norm((mesh.gradient @ W).reshape(m, d, -1), axis=1)
 
 
+def element_dirichlet(mesh: InteriorMesh, W: np.ndarray) -> np.ndarray:
+    """(m,) each simplex's share of the Dirichlet energy of the P1 interpolant of W (n, K)."""
+    return (mesh.volumes[:, None] * _grad_norms(mesh, W) ** 2).sum(1)
+
+
 def dirichlet_energy(mesh: InteriorMesh, W: np.ndarray) -> float:
     """sum_i int |grad W_i|^2 of the P1 interpolant of W (n, K) on ``mesh``."""
-    return float((mesh.volumes[:, None] * _grad_norms(mesh, W) ** 2).sum())
+    return float(element_dirichlet(mesh, W).sum())
 
 
 def total_variation(mesh: InteriorMesh, W: np.ndarray) -> float:

@@ -39,7 +39,6 @@ class LBCInfo:
     tv: float
 
 
-
 def element_wtv_weights(mesh: InteriorMesh, Vn: np.ndarray, c: float = 0.1) -> np.ndarray:
     """(m, K) weights Psi(|x - v_i|) of eq. 15 at the centroids of ``mesh``'s simplices;
     Vn (K, d) cage vertices in the unit frame."""
@@ -47,6 +46,7 @@ def element_wtv_weights(mesh: InteriorMesh, Vn: np.ndarray, c: float = 0.1) -> n
 
     cent = mesh.Vn[mesh.T].mean(1)
     return wtv_weight(((cent[:, None, :] - Vn[None]) ** 2).sum(-1), c)
+
 
 def lbc_weights(mesh: InteriorMesh, weighting: str = "tv", rho: float = 1.0, mu: float | None = None,
                 max_iter: int = 3000, tol: float = 1e-5, W0: np.ndarray | None = None,
