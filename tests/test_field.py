@@ -184,3 +184,51 @@ def test_torch_backend_matches_numba_kernels(which, request, rng):
         grads.append((m.head.linear.weight.grad.clone(), m.encoding.table.grad.clone()))
     for ga, gb in zip(*grads):
         assert torch.allclose(ga, gb, atol=1e-4 * ga.abs().max())
+
+
+def test_vectorizable_softplus_and_sigmoid_match_torch():
+    import numba as nb
+
+    from vbc.field import vecmath
+
+    @nb.njit
+    def apply(x):
+        sp, sg = np.empty_like(x), np.empty_like(x)
+        for i in range(x.shape[0]):
+            sp[i] = vecmath.softplus(x[i])
+            sg[i] = vecmath.sigmoid(x[i])
+        return sp, sg
+
+    x = np.concatenate([np.linspace(-700, 50, 20001), np.random.default_rng(0).normal(0, 5, 5000)])
+    sp, sg = apply(x)
+    t = torch.as_tensor(x)
+    ref_sp, ref_sg = torch.nn.functional.softplus(t).numpy(), torch.sigmoid(t).numpy()
+    assert (np.abs(sp - ref_sp) / ref_sp).max() < 1e-8
+    assert (np.abs(sg - ref_sg) / ref_sg).max() < 1e-8
+
+
+@pytest.mark.parametrize("which", ["l_cage", "cube_cage"])
+def test_fused_inference_matches_the_pair_path(which, request, rng):
+    """model(X) on the CPU runs one fused kernel; it is the same function as the pair pipeline."""
+    cage = request.getfixturevalue(which)
+    m = _model(cage)
+    X = cage.norm.from_unit(sample_inside(cage, 1500, rng))
+    W_pairs, cov = m.coords_unit(torch.as_tensor(cage.norm.to_unit(X), dtype=torch.float64))
+    assert bool(cov.all())
+    assert np.abs(m(X) - W_pairs.detach().double().numpy()).max() < 1e-6
+
+
+@pytest.mark.parametrize("impl", ["auto", "torch"])
+def test_underflowing_logits_still_give_valid_coordinates(l_cage, rng, impl):
+    """Logits so negative that every softplus underflows: the uniform mixture, never a zero row."""
+    m = _model(l_cage)
+    m.encoding.implementation = impl
+    m.config.encoding_impl = impl
+    with torch.no_grad():
+        m.head.linear.weight.zero_()
+        m.head.linear.bias.fill_(-1e4)
+    X = l_cage.norm.from_unit(sample_inside(l_cage, 500, rng))
+    _check_constraints(m, X)
+    _check_constraints(m, l_cage.V)
+    W, cov = m.coords_unit(torch.as_tensor(l_cage.norm.to_unit(X)))
+    assert bool(cov.all()) and torch.allclose(W.sum(1).double(), torch.ones(len(X), dtype=torch.float64), atol=1e-5)

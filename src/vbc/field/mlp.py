@@ -1,19 +1,20 @@
 """A plain MLP with LeakyReLU (paper: 5 hidden layers x 256)."""
 from __future__ import annotations
 
-import torch
+import torch.nn.functional as Fn
 from torch import nn
 
 
 class LeakyReLU(nn.Module):
-    """LeakyReLU written as max(x, a x) (fuses well under torch.compile)."""
+    """LeakyReLU (slope 0.01). torch's own kernel: written as max(x, a x), its backward pass
+    (where / eq / masked_fill) cost about 15x more on the CPU."""
 
     def __init__(self, slope: float = 0.01):
         super().__init__()
         self.slope = slope
 
     def forward(self, x):
-        return torch.maximum(x, self.slope * x)
+        return Fn.leaky_relu(x, self.slope)
 
 
 class MLP(nn.Module):

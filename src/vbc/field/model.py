@@ -98,26 +98,33 @@ class VBCModel(nn.Module):
         h = self.mlp(self.encoding(xn.float()))
         return self.head.pair_logits(h, pairs.ptr, pairs.pt, pairs.sid, backend=self.backend).float()
 
-    def _mix_softplus(self, logits: torch.Tensor, chi: torch.Tensor | None, pairs: Pairs, n: int):
-        """W (n, K) and total weight (n,) from pair logits; chi = mollified indicators or None."""
+    def _mix_softplus(self, logits: torch.Tensor, pairs: Pairs, n: int, r: float | None = None,
+                      delta: float = 0.0):
+        """W (n, K) and total weight (n,) from pair logits. With ``r``, each pair's indicator is
+        mollified from its signed distance (eq. 21-22); without, it is exact and a point whose
+        weights all underflow gets the uniform mixture (still a valid coordinate)."""
         if self.backend == "numba" and self.config.head == "sparse":
             from .pairs_numba import MixPairs
 
-            if chi is None:
-                chi = torch.ones_like(logits)
-            cols = self.simplices[pairs.sid]
-            return MixPairs.apply(logits, chi, pairs.bary, cols, pairs.ptr, self.K)
+            return MixPairs.apply(logits, pairs.dist if r is not None else None, r or 1.0, delta,
+                                  pairs.bary, pairs.sid, self.simplices, pairs.ptr, self.K)
         z = Fn.softplus(logits)
-        if chi is not None:
-            z = z * chi
+        if r is not None:
+            chi = mollifier(pairs.dist.float(), r, delta)
+            z = z * torch.where(chi < 1e-30, torch.zeros((), dtype=chi.dtype, device=chi.device), chi)
         tot = torch.zeros(n, dtype=z.dtype, device=z.device).index_add_(0, pairs.pt, z)
+        if r is None:
+            dead = (tot <= 1e-30)[pairs.pt]
+            if bool(dead.any()):
+                z = torch.where(dead, torch.ones_like(z), z)
+                tot = torch.zeros(n, dtype=z.dtype, device=z.device).index_add_(0, pairs.pt, z)
         p = z / tot.clamp_min(1e-12)[pairs.pt]
         return self._mix_pairs(p, pairs, n), tot
 
     def coords_pairs(self, xn: torch.Tensor, pairs: Pairs) -> torch.Tensor:
         """Exact coordinates (n, K) at points with precomputed containing pairs (inference)."""
         n = xn.shape[0]
-        return self._mix_softplus(self._pair_logits(xn, pairs), None, pairs, n)[0]
+        return self._mix_softplus(self._pair_logits(xn, pairs), pairs, n)[0]
 
     def coords_unit(self, xn: torch.Tensor, tol: float = 1e-6):
         """(W (n, K), covered (n,)) at unit-frame points; uncovered rows are 0."""
@@ -132,10 +139,26 @@ class VBCModel(nn.Module):
         """
         n = xn.shape[0]
         pairs = self.locator(dilate=r).pairs(xn, r, backend=self.backend).to(self.device)
-        chi = mollifier(pairs.dist.float(), r, delta)
-        chi = torch.where(chi < 1e-30, torch.zeros((), dtype=chi.dtype), chi)  # no subnormals
-        W, tot = self._mix_softplus(self._pair_logits(xn, pairs), chi, pairs, n)
+        W, tot = self._mix_softplus(self._pair_logits(xn, pairs), pairs, n, r, delta)
         return W, tot > 1e-12
+
+    def _coords_fused(self, xn64: torch.Tensor, tol: float = 1e-6):
+        """CPU inference in one fused kernel (field/infer_numba.py): (W (n, K) float64 numpy,
+        counts (n,) of containing simplices). Same function as ``coords_unit``."""
+        from .infer_numba import infer_coords
+
+        loc = self.locator()
+        lo, ptr, items, A, o = loc.cpu_tables()
+        with torch.no_grad():
+            h = self.mlp(self.encoding(xn64.float())).float().contiguous().numpy()
+        lin = self.head.linear
+        Wt = lin.weight.detach().float().contiguous().numpy()
+        b = lin.bias.detach().float().contiguous().numpy()
+        if not hasattr(self, "_simplices_np"):
+            self._simplices_np = self.simplices.cpu().numpy()
+        chunks = max(1, min(4 * torch.get_num_threads(), len(xn64)))
+        return infer_coords(xn64.numpy(), lo, loc.cell, loc.res, ptr, items, A, o, tol,
+                            self._simplices_np, h, Wt, b, self.K, chunks, max(loc.max_per_cell, 1))
 
     # ------------------------------------------------------------------ public call
     @torch.no_grad()
@@ -146,15 +169,21 @@ class VBCModel(nn.Module):
         # round-off at cage vertices); the network reads them in float32
         Xn = torch.as_tensor(self.cage.norm.to_unit(X), dtype=torch.float64)
         out = np.empty((len(X), self.K))
+        fused = self.backend == "numba"
         for s in range(0, len(X), batch):
-            W, cov = self.coords_unit(Xn[s:s + batch].to(self.device))
+            if fused:
+                W, cnt = self._coords_fused(Xn[s:s + batch])
+                cov = torch.from_numpy(cnt > 0)
+            else:
+                W, cov = self.coords_unit(Xn[s:s + batch].to(self.device))
+                W = W.double().cpu().numpy()
             if not bool(cov.all()):
                 from ..errors import OutsideError
 
                 bad = s + np.flatnonzero(~cov.cpu().numpy())
                 raise OutsideError(f"{bad.size} points lie in no virtual simplex (outside the cage?); "
                                    f"first indices {bad[:10].tolist()}", bad)
-            out[s:s + batch] = W.double().cpu().numpy()
+            out[s:s + batch] = W
         return out
 
     def forward(self, xn: torch.Tensor) -> torch.Tensor:

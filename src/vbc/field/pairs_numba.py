@@ -11,6 +11,8 @@ import numba as nb
 import numpy as np
 import torch
 
+from .vecmath import sigmoid, softplus
+
 
 @nb.njit(parallel=True, cache=True, fastmath=True)
 def pair_logits_forward(h, W, b, ptr, sid):
@@ -46,25 +48,6 @@ def pair_logits_backward(h, W, ptr, sid, g, chunks):
     return gh, gW.sum(0), gb.sum(0)
 
 
-@nb.njit(cache=True, inline="always", fastmath=True)
-def _softplus(l):
-    # cut-offs keep exp() out of the subnormal range, where every later step runs far slower
-    if l > 20.0:
-        return l
-    if l < -80.0:
-        return np.float32(0.0)
-    return l + np.log1p(np.exp(-l)) if l > 0 else np.log1p(np.exp(l))
-
-
-@nb.njit(cache=True, inline="always", fastmath=True)
-def _sigmoid(l):
-    if l > 20.0:
-        return np.float32(1.0)
-    if l < -80.0:
-        return np.float32(0.0)
-    return np.float32(1.0) / (np.float32(1.0) + np.exp(-l))
-
-
 class PairLogits(torch.autograd.Function):
     """out[j] = h[pt[j]] . W[sid[j]] + b[sid[j]] for CSR pairs (ptr, sid)."""
 
@@ -89,66 +72,107 @@ class PairLogits(torch.autograd.Function):
         return torch.from_numpy(gh), torch.from_numpy(gW), torch.from_numpy(gb), None, None
 
 
-@nb.njit(parallel=True, cache=True, fastmath=True)
-def mix_forward(logits, chi, bary, cols, ptr, K):
+@nb.njit(inline="always", fastmath=True, error_model="numpy", cache=True)
+def mollifier(dist, r, delta, lo, span):
+    """Smoothed simplex indicator of eq. 21-22 (as ``model.mollifier``); below 1e-30 -> 0, so
+    that no subnormal enters the later products."""
+    c = (sigmoid(delta * min(max(dist / r, -1.0), 1.0)) - lo) / span
+    return c if c >= 1e-30 else 0.0
+
+
+@nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
+def mix_forward(logits, dist, r, delta, bary, sid, simplices, ptr, K):
     """W[i] = sum_j p_j B_j with p_j = softplus(l_j) chi_j / sum_k softplus(l_k) chi_k.
 
-    Returns W (n, K), the total weight per point (n,) and z_j = softplus(l_j) chi_j (P,)."""
+    chi_j is the mollified indicator of the pair's signed distance ``dist`` (P,), or 1 when
+    ``dist`` is empty (exact indicator, inference). Returns W (n, K), the total weight per point
+    (n,), z_j = softplus(l_j) chi_j (P,) and chi (P,). The transcendental loops run over each
+    point's contiguous pairs on their own, so that they vectorize (vecmath)."""
     n = ptr.shape[0] - 1
     d1 = bary.shape[1]
+    P = logits.shape[0]
+    exact = dist.shape[0] == 0
+    lo = sigmoid(-delta)
+    span = sigmoid(delta) - lo
     W = np.zeros((n, K), np.float32)
     tot = np.zeros(n, np.float32)
-    z = np.empty(logits.shape[0], np.float32)
+    live = np.zeros(n, np.float32)  # tot where the gradient flows; 0 on uniform-fallback rows
+    z = np.empty(P, np.float32)
+    chi = np.ones(P if not exact else 0, np.float32)
     for i in nb.prange(n):
+        a, e = ptr[i], ptr[i + 1]
+        if exact:
+            for j in range(a, e):
+                z[j] = softplus(float(logits[j]))
+        else:
+            for j in range(a, e):
+                c = mollifier(float(dist[j]), r, delta, lo, span)
+                chi[j] = c
+                z[j] = softplus(float(logits[j])) * c
         t = np.float32(0.0)
-        for j in range(ptr[i], ptr[i + 1]):
-            zj = np.float32(_softplus(logits[j])) * chi[j]
-            z[j] = zj
-            t += zj
+        for j in range(a, e):
+            t += z[j]
         tot[i] = t
+        live[i] = t
+        if exact and t <= 1e-30 and e > a:  # every weight underflowed: uniform, still valid
+            t = np.float32(e - a)
+            tot[i] = t
+            for j in range(a, e):
+                z[j] = 1.0
         if t > 1e-12:
             inv = np.float32(1.0) / t
-            for j in range(ptr[i], ptr[i + 1]):
+            for j in range(a, e):
                 p = z[j] * inv
-                for r in range(d1):
-                    W[i, cols[j, r]] += p * bary[j, r]
-    return W, tot, z
+                s = sid[j]
+                for q in range(d1):
+                    W[i, simplices[s, q]] += p * bary[j, q]
+    return W, tot, live, z, chi
 
 
-@nb.njit(parallel=True, cache=True, fastmath=True)
-def mix_backward(logits, chi, bary, cols, ptr, tot, z, G):
+@nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
+def mix_backward(logits, chi, bary, sid, simplices, ptr, tot, z, G):
     n = ptr.shape[0] - 1
     d1 = bary.shape[1]
+    exact = chi.shape[0] == 0
     gl = np.zeros(logits.shape[0], np.float32)
     for i in nb.prange(n):
         t = tot[i]
         if t <= 1e-12:
             continue
+        a, e = ptr[i], ptr[i + 1]
         inv = np.float32(1.0) / t
         abar = np.float32(0.0)
-        for j in range(ptr[i], ptr[i + 1]):
-            a = np.float32(0.0)
-            for r in range(d1):
-                a += bary[j, r] * G[i, cols[j, r]]
-            gl[j] = a
-            abar += z[j] * inv * a
-        for j in range(ptr[i], ptr[i + 1]):
-            gl[j] = chi[j] * _sigmoid(logits[j]) * (gl[j] - abar) * inv
+        for j in range(a, e):
+            s = sid[j]
+            acc = np.float32(0.0)
+            for q in range(d1):
+                acc += bary[j, q] * G[i, simplices[s, q]]
+            gl[j] = acc
+            abar += z[j] * inv * acc
+        if exact:
+            for j in range(a, e):
+                gl[j] = sigmoid(float(logits[j])) * (gl[j] - abar) * inv
+        else:
+            for j in range(a, e):
+                gl[j] = chi[j] * sigmoid(float(logits[j])) * (gl[j] - abar) * inv
     return gl
 
 
 class MixPairs(torch.autograd.Function):
-    """(logits (P,), chi (P,)) -> (W (n, K), total weight (n,)); gradient to the logits."""
+    """logits (P,) -> (W (n, K), total weight (n,)), gradient to the logits.
+
+    ``dist`` (P,) signed distances mollify each pair's indicator with (r, delta); None = exact."""
 
     @staticmethod
-    def forward(ctx, logits, chi, bary, cols, ptr, K):
-        args = (logits.detach().float().contiguous().numpy(), chi.detach().float().contiguous().numpy(),
-                bary.detach().float().contiguous().numpy(), cols.numpy(), ptr.numpy())
-        W, tot, z = mix_forward(*args, K)
-        ctx.args, ctx.tot, ctx.z = args, tot, z
+    def forward(ctx, logits, dist, r, delta, bary, sid, simplices, ptr, K):
+        ln = logits.detach().float().contiguous().numpy()
+        dn = np.zeros(0, np.float32) if dist is None else dist.detach().contiguous().numpy()
+        bn, sn, Sn, pn = (bary.detach().contiguous().numpy(), sid.numpy(), simplices.numpy(), ptr.numpy())
+        W, tot, live, z, chi = mix_forward(ln, dn, float(r), float(delta), bn, sn, Sn, pn, K)
+        ctx.args = (ln, chi, bn, sn, Sn, pn, live, z)
         return torch.from_numpy(W), torch.from_numpy(tot)
 
     @staticmethod
     def backward(ctx, gW, gtot):
-        gl = mix_backward(*ctx.args, ctx.tot, ctx.z, gW.detach().float().contiguous().numpy())
-        return torch.from_numpy(gl), None, None, None, None, None
+        gl = mix_backward(*ctx.args, gW.detach().float().contiguous().numpy())
+        return (torch.from_numpy(gl),) + (None,) * 8

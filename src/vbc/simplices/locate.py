@@ -78,9 +78,34 @@ def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, c
                 out_bary[i, w, r] = 0.0
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(cache=True, inline="always", fastmath=True)
+def bary_of(A, o, s, X, i, d):
+    """Barycentrics (b0, b1, b2, b3) of point X[i] in simplex s, b_{1..d} = A_s (x - o_s); b3 = 0
+    in 2D. Unrolled per dimension: with loops over a run-time d the kernels ran 2.6x slower."""
+    if d == 2:
+        y0 = X[i, 0] - o[s, 0]
+        y1 = X[i, 1] - o[s, 1]
+        b1 = A[s, 0, 0] * y0 + A[s, 0, 1] * y1
+        b2 = A[s, 1, 0] * y0 + A[s, 1, 1] * y1
+        return 1.0 - b1 - b2, b1, b2, 0.0
+    y0 = X[i, 0] - o[s, 0]
+    y1 = X[i, 1] - o[s, 1]
+    y2 = X[i, 2] - o[s, 2]
+    b1 = A[s, 0, 0] * y0 + A[s, 0, 1] * y1 + A[s, 0, 2] * y2
+    b2 = A[s, 1, 0] * y0 + A[s, 1, 1] * y1 + A[s, 1, 2] * y2
+    b3 = A[s, 2, 0] * y0 + A[s, 2, 1] * y1 + A[s, 2, 2] * y2
+    return 1.0 - b1 - b2 - b3, b1, b2, b3
+
+
+@nb.njit(cache=True, inline="always", fastmath=True)
+def inside_tol(b0, b1, b2, b3, tol):
+    """All barycentrics >= -tol (b3 is 0 in 2D)."""
+    return b0 >= -tol and b1 >= -tol and b2 >= -tol and b3 >= -tol
+
+
+@nb.njit(parallel=True, cache=True, fastmath=True)
 def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, tol, count_only, out_ptr,
-                  out_sid, out_bary, out_d):
+                  out_pt, out_sid, out_bary, out_d):
     """Flat (CSR) point location. ``dist >= 0``: keep simplices within that distance, raw
     barycentrics + signed distance (training). ``dist < 0``: keep simplices containing the point
     within barycentric ``tol``, clamped and renormalized barycentrics (inference).
@@ -90,46 +115,33 @@ def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, tol, count_onl
         cid = _cell_of(X, i, lo, cell, res)
         m = 0
         base = 0 if count_only else out_ptr[i]
-        b = np.empty(4)
         for q in range(ptr[cid], ptr[cid + 1]):
             s = items[q]
-            tot = 0.0
-            dmin = 1e30
-            ok = True
-            for r in range(d):
-                v = 0.0
-                for c in range(d):
-                    v += A[s, r, c] * (X[i, c] - o[s, c])
-                b[r + 1] = v
-                tot += v
-                if dist >= 0:
-                    dmin = min(dmin, v * ginv[s, r + 1])
-                elif v < -tol:
-                    ok = False
-                    break
-            if not ok:
-                continue
-            b[0] = 1.0 - tot
+            b0, b1, b2, b3 = bary_of(A, o, s, X, i, d)
+            dm = 0.0
             if dist >= 0:
-                dmin = min(dmin, b[0] * ginv[s, 0])
-                if dmin < -dist:
+                dm = min(b0 * ginv[s, 0], min(b1 * ginv[s, 1], b2 * ginv[s, 2]))
+                if d == 3:
+                    dm = min(dm, b3 * ginv[s, 3])
+                if dm < -dist:
                     continue
-            elif b[0] < -tol:
+            elif not inside_tol(b0, b1, b2, b3, tol):
                 continue
             if not count_only:
                 j = base + m
+                out_pt[j] = i
                 out_sid[j] = s
                 if dist >= 0:
-                    out_d[j] = dmin
-                    for r in range(d + 1):
-                        out_bary[j, r] = b[r]
+                    out_d[j] = dm
                 else:
-                    ssum = 0.0
-                    for r in range(d + 1):
-                        b[r] = max(b[r], 0.0)
-                        ssum += b[r]
-                    for r in range(d + 1):
-                        out_bary[j, r] = b[r] / ssum
+                    b0, b1, b2, b3 = max(b0, 0.0), max(b1, 0.0), max(b2, 0.0), max(b3, 0.0)
+                    inv = 1.0 / (b0 + b1 + b2 + b3)
+                    b0, b1, b2, b3 = b0 * inv, b1 * inv, b2 * inv, b3 * inv
+                out_bary[j, 0] = b0
+                out_bary[j, 1] = b1
+                out_bary[j, 2] = b2
+                if d == 3:
+                    out_bary[j, 3] = b3
             m += 1
         if count_only:
             out_ptr[i + 1] = m
@@ -341,12 +353,18 @@ class SimplexLocator:
         keep = (b >= -tol).all(-1)
         return self._pack(n, pt[keep], sid[keep], b[keep])
 
-    def _query_cpu(self, X: torch.Tensor, tol: float) -> Located:
+    def cpu_tables(self) -> tuple:
+        """(lo (d,), cell ptr (R^d+1,), items, A (s, d, d), o (s, d)) as numpy, for CPU kernels:
+        grid origin, per-cell CSR candidate lists and float64 affine maps b = A (x - o)."""
         if not hasattr(self, "_np"):
-            self._np = (self.lo.astype(np.float64), self._ptr.numpy(), self._items.numpy(),
+            self._np = (self.lo.astype(np.float64), self._ptr.cpu().numpy(), self._items.cpu().numpy(),
                         self._A64, self._o64)
+        return self._np
+
+    def _query_cpu(self, X: torch.Tensor, tol: float) -> Located:
+        if not hasattr(self, "_m_guess"):
             self._m_guess = 8
-        lo, ptr, items, A, o = self._np
+        lo, ptr, items, A, o = self.cpu_tables()
         Xn = X.detach().numpy().astype(np.float64)
         n, d = Xn.shape
         counts = np.zeros(n, np.int64)
@@ -389,9 +407,7 @@ class SimplexLocator:
             cnt = m.sum(1)
             ptr = torch.cat([cnt.new_zeros(1), torch.cumsum(cnt, 0)])
             return Pairs(ptr, pt, nr.idx[m], nr.bary[m], nr.dist[m])
-        if not hasattr(self, "_np"):
-            self._query_cpu(X[:1], 0.0)
-        lo, ptr_c, items, A, o = self._np
+        lo, ptr_c, items, A, o = self.cpu_tables()
         if not hasattr(self, "_ginv_np"):
             self._ginv_np = self._ginv.numpy().astype(np.float64)
         Xn = (X64 if X64 is not None else X).detach().numpy().astype(np.float64)
@@ -401,17 +417,15 @@ class SimplexLocator:
         ptr = np.zeros(n + 1, np.int64)
         e1, e2, e3 = np.zeros(1, np.int64), np.zeros((1, d + 1), dt), np.zeros(1, dt)
         _pairs_kernel(Xn, lo, self.cell, self.res, ptr_c, items, A, o, self._ginv_np, dd, tol, True,
-                      ptr, e1, e2, e3)
+                      ptr, e1, e1, e2, e3)
         np.cumsum(ptr, out=ptr)
         P = int(ptr[-1])
-        sid = np.empty(P, np.int64)
+        pt, sid = np.empty(P, np.int64), np.empty(P, np.int64)
         bary = np.empty((P, d + 1), dt)
         dists = np.empty(P if dist is not None else 1, dt)
         _pairs_kernel(Xn, lo, self.cell, self.res, ptr_c, items, A, o, self._ginv_np, dd, tol, False,
-                      ptr, sid, bary, dists)
-        ptr_t = torch.from_numpy(ptr)
-        pt = torch.repeat_interleave(torch.arange(n), ptr_t[1:] - ptr_t[:-1])
-        return Pairs(ptr_t, pt, torch.from_numpy(sid), torch.from_numpy(bary),
+                      ptr, pt, sid, bary, dists)
+        return Pairs(torch.from_numpy(ptr), torch.from_numpy(pt), torch.from_numpy(sid), torch.from_numpy(bary),
                      torch.from_numpy(dists) if dist is not None else None)
 
     def query_near(self, X: torch.Tensor, dist: float, backend: str = "auto") -> Near:

@@ -29,6 +29,7 @@ from ..energies.inverse import (LAMBDA, inverse_deformation_energy, sample_surfa
 from ..errors import MeshError, OutsideError, VBCError
 from ..field.model import VBCModel
 from ..simplices.locate import Pairs
+from .optim import adam
 
 
 @dataclass
@@ -228,7 +229,7 @@ def finetune_arap(model: VBCModel, mesh_V, mesh_F, deformed_cage, steps: int = 1
     t0 = time.perf_counter()
     ft = ARAPFinetuner(model, mesh_V, mesh_F, deformed_cage)
     e0 = ft.energy()
-    opt = torch.optim.Adam([{"params": list(model.parameters()), "lr": lr_net}, {"params": [ft.rot], "lr": lr_rot}])
+    opt = adam([{"params": list(model.parameters()), "lr": lr_net}, {"params": [ft.rot], "lr": lr_rot}], lr_net)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=max(1, decay_every), gamma=lr_decay)
     eval_every = max(1, eval_every or decay_every)
     best, best_state, best_step = e0, copy.deepcopy(model.state_dict()), 0
@@ -432,7 +433,7 @@ def invert_deformation(model: VBCModel, mesh_V, mesh_F, target_V, cage_only: boo
     bar = _bar(global_steps + cage_steps + (0 if cage_only else steps), "invert", quiet)
 
     def adam_fixed(params, lr, n, make_P):
-        opt = torch.optim.Adam(params, lr=lr)
+        opt = adam(params, lr)
         sched = torch.optim.lr_scheduler.StepLR(opt, step_size=max(1, decay_every or n // 8), gamma=lr_decay)
         with torch.no_grad():
             bestP, beste = make_P().detach().clone(), float(ip.energy_fixed(make_P()))
@@ -480,8 +481,8 @@ def invert_deformation(model: VBCModel, mesh_V, mesh_F, target_V, cage_only: boo
         # stage 3: joint
         if not cage_only and steps > 0:
             D = torch.nn.Parameter((P_cage - P_sim).clone())
-            opt = torch.optim.Adam([{"params": list(model.parameters()), "lr": lr_net},
-                                    {"params": [D], "lr": lr_cage}])
+            opt = adam([{"params": list(model.parameters()), "lr": lr_net},
+                        {"params": [D], "lr": lr_cage}], lr_net)
             sched = torch.optim.lr_scheduler.StepLR(opt, step_size=max(1, decay_every or steps // 8),
                                                     gamma=lr_decay)
             ev = max(1, eval_every or max(10, steps // 8))

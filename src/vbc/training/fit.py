@@ -17,6 +17,7 @@ from ..field.model import VBCModel
 from ..geometry.cage import Cage
 from ..geometry.sampling import sample_inside
 from ..simplices.virtual import VirtualSimplices, build_virtual_simplices
+from .optim import adam
 from .presets import PRESETS, TrainConfig, preset
 
 
@@ -78,13 +79,7 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
     torch.set_flush_denormal(True)  # Adam on rarely hit hash entries slows ~10x otherwise
     torch.manual_seed(seed)
     pool = SamplePool(model.cage, tc.r, pool_size or max(20 * tc.batch, 100_000), seed, dev)
-    opt_kw = {}
-    if dev.type == "cuda" or hasattr(torch.optim.Adam, "_step_supports_amp_scaling"):
-        opt_kw["fused"] = True
-    try:
-        opt = torch.optim.Adam(model.parameters(), lr=tc.lr, **opt_kw)
-    except (RuntimeError, TypeError):
-        opt = torch.optim.Adam(model.parameters(), lr=tc.lr)
+    opt = adam(model.parameters(), tc.lr)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=tc.lr_decay_every, gamma=tc.lr_decay)
     gen = torch.Generator(device="cpu").manual_seed(seed + 1)
     from tqdm.auto import tqdm
