@@ -105,24 +105,32 @@ def fd_gradient(eval_fn, x: torch.Tensor, h: float, mode: str = "axes",
     """Finite-difference gradient of W at samples x (n, d).
 
     ``eval_fn(points) -> (W (m, K), valid (m,))``. Central differences where both stencil points
-    are valid (inside the cage), one-sided with the centre value where only one is.
+    are valid (inside the cage), one-sided with the centre value where only one is. The centre is
+    evaluated only at the samples that need it (those near the boundary): 2 evaluations per
+    sample instead of 3 with the random direction.
 
     Returns an :class:`FDGradient`.
     """
     n, d = x.shape
     U = fd_offsets(x, h, mode, generator)  # (n, q, d)
     q = U.shape[1]
-    pts = torch.cat([x[:, None], x[:, None] + h * U, x[:, None] - h * U], 1).reshape(-1, d)
+    pts = torch.cat([x[:, None] + h * U, x[:, None] - h * U], 1).reshape(-1, d)
     W, valid = eval_fn(pts)
     K = W.shape[1]
-    W = W.reshape(n, 1 + 2 * q, K)
-    valid = valid.reshape(n, 1 + 2 * q)
-    W0, Wf, Wb = W[:, :1], W[:, 1:1 + q], W[:, 1 + q:]
-    v0, vf, vb = valid[:, :1], valid[:, 1:1 + q], valid[:, 1 + q:]
-    both = (vf & vb)[..., None]
-    central = (Wf - Wb) / (2 * h)
-    fwd = (Wf - W0) / h
-    bwd = (W0 - Wb) / h
-    G = torch.where(both, central, torch.where(vf[..., None], fwd, bwd))  # (n, q, K)
-    ok = v0[:, 0] & (vf | vb).all(1)
+    W = W.reshape(n, 2 * q, K)
+    valid = valid.reshape(n, 2 * q)
+    Wf, Wb = W[:, :q], W[:, q:]
+    vf, vb = valid[:, :q], valid[:, q:]
+    G = (Wf - Wb) / (2 * h)  # (n, q, K)
+    v0 = torch.ones(n, dtype=torch.bool, device=x.device)
+    one_sided = (vf ^ vb).any(1).nonzero()[:, 0]
+    if one_sided.numel():
+        W0, ok0 = eval_fn(x[one_sided])
+        W0 = W0[:, None]
+        sf, sb = vf[one_sided, :, None], vb[one_sided, :, None]
+        Gs = torch.where(sf & sb, G[one_sided],
+                         torch.where(sf, (Wf[one_sided] - W0) / h, (W0 - Wb[one_sided]) / h))
+        G = G.index_put((one_sided,), Gs)
+        v0 = v0.index_put((one_sided,), ok0)
+    ok = v0 & (vf | vb).all(1)
     return FDGradient(G=G.transpose(1, 2), ok=ok, mode=mode, dim=d)

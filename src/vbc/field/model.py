@@ -168,7 +168,7 @@ class VBCModel(nn.Module):
         # float64 points: the CPU locator computes barycentrics in float64 (the constraints hold to
         # round-off at cage vertices); the network reads them in float32
         Xn = torch.as_tensor(self.cage.norm.to_unit(X), dtype=torch.float64)
-        out = np.empty((len(X), self.K))
+        out = None if len(X) <= batch else np.empty((len(X), self.K))  # one batch: no copy
         fused = self.backend == "numba"
         for s in range(0, len(X), batch):
             if fused:
@@ -183,8 +183,10 @@ class VBCModel(nn.Module):
                 bad = s + np.flatnonzero(~cov.cpu().numpy())
                 raise OutsideError(f"{bad.size} points lie in no virtual simplex (outside the cage?); "
                                    f"first indices {bad[:10].tolist()}", bad)
+            if out is None:
+                return W
             out[s:s + batch] = W
-        return out
+        return out if out is not None else np.empty((0, self.K))
 
     def forward(self, xn: torch.Tensor) -> torch.Tensor:
         return self.coords_unit(xn)[0]
