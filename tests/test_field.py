@@ -75,10 +75,14 @@ def test_vertex_barycentrics_exact_on_thin_simplices_horse():
     cage = read_cage(data_path("3d/horse_cage.obj"))
     vs = build_virtual_simplices(cage, read_mesh(data_path("3d/horse_mesh.obj")).V, coverage_samples=5000)
     m = VBCModel(vs, SMALL, seed=0)
-    pr = m.locator().pairs(torch.as_tensor(cage.Vn, dtype=torch.float64), None, 1e-6)
-    onehot = (m.simplices[pr.sid] == pr.pt[:, None]).to(pr.bary.dtype)
-    assert (pr.bary - onehot).abs().max() < 1e-6
+    for backend in ("numba", "torch"):  # the torch path is the one CUDA runs
+        pr = m.locator().pairs(torch.as_tensor(cage.Vn, dtype=torch.float64), None, 1e-6, backend=backend)
+        onehot = (m.simplices[pr.sid] == pr.pt[:, None]).to(pr.bary.dtype)
+        assert (pr.bary - onehot).abs().max() < 1e-6, backend
     assert np.abs(m(cage.V) - np.eye(cage.n_vertices)).max() < 1e-5
+    t = VBCModel(vs, FieldConfig(**{**SMALL.as_dict(), "encoding_impl": "torch"}), seed=0)
+    assert t.backend == "torch"
+    assert np.abs(t(cage.V) - np.eye(cage.n_vertices)).max() < 1e-5
 
 
 @pytest.mark.parametrize("which", ["l_cage", "cube_cage"])

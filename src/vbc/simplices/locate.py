@@ -305,6 +305,9 @@ class SimplexLocator:
         # the CPU kernels compute barycentrics in float64 from these, whatever ``dtype``: rounding
         # the affine maps of thin simplices to float32 costs up to 1e-5 in W at cage vertices
         self._A64, self._o64 = np.ascontiguousarray(A), np.ascontiguousarray(o)
+        # ... and so does the torch path (CUDA): float64 maps on the device
+        self._A64t = torch.as_tensor(A, dtype=torch.float64, device=dev)
+        self._o64t = torch.as_tensor(o, dtype=torch.float64, device=dev)
         self._strides = torch.as_tensor([resolution ** k for k in range(d)], device=dev)
 
     def _pick_resolution(self, lo_s, hi_s, span, budget: int) -> int:
@@ -323,7 +326,7 @@ class SimplexLocator:
 
     def to(self, device) -> "SimplexLocator":
         dev = torch.device(device)
-        for k in ("_ptr", "_items", "_A", "_o", "_lo", "_strides", "_ginv"):
+        for k in ("_ptr", "_items", "_A", "_o", "_A64t", "_o64t", "_lo", "_strides", "_ginv"):
             setattr(self, k, getattr(self, k).to(dev))
         self.device = dev
         return self
@@ -334,10 +337,9 @@ class SimplexLocator:
 
     def query(self, X: torch.Tensor, tol: float = 1e-6, max_pairs: int = 4_000_000) -> Located:
         """Locate points ``X`` (n, d) given in the unit frame (any float dtype)."""
-        X = X.to(self.device, self.dtype)
         if self.device.type == "cpu":
-            return self._query_cpu(X, tol)
-        return self._query_torch(X, tol, max_pairs)
+            return self._query_cpu(X.to(self.device), tol)
+        return self._query_torch(X.to(self.device, torch.float64), tol, max_pairs)
 
     def _query_torch(self, X: torch.Tensor, tol: float = 1e-6, max_pairs: int = 4_000_000) -> Located:
         """Pure-torch location (any device): gather the cell candidates, test, pack."""
@@ -391,9 +393,9 @@ class SimplexLocator:
         if dist is not None and dist > self.dilate + 1e-12:
             raise ValueError(f"pairs(dist={dist}) needs a locator built with dilate >= dist")
         X64 = X if X.dtype == torch.float64 and X.device.type == "cpu" else None  # kept exact
-        X = X.to(self.device, self.dtype)
         n = X.shape[0]
         if self.device.type != "cpu" or backend == "torch":
+            X = X.to(self.device, torch.float64)  # barycentrics in float64 (see __init__)
             if dist is None:
                 loc = self._query_torch(X, tol)
                 m = loc.mask
@@ -406,7 +408,8 @@ class SimplexLocator:
             pt = torch.arange(n, device=self.device)[:, None].expand_as(m)[m]
             cnt = m.sum(1)
             ptr = torch.cat([cnt.new_zeros(1), torch.cumsum(cnt, 0)])
-            return Pairs(ptr, pt, nr.idx[m], nr.bary[m], nr.dist[m])
+            return Pairs(ptr, pt, nr.idx[m], nr.bary[m].to(self.dtype), nr.dist[m].to(self.dtype))
+        X = X.to(self.device, self.dtype)
         lo, ptr_c, items, A, o = self.cpu_tables()
         if not hasattr(self, "_ginv_np"):
             self._ginv_np = self._ginv.numpy().astype(np.float64)
@@ -433,10 +436,10 @@ class SimplexLocator:
         it; needs a locator built with ``dilate >= dist``."""
         if dist > self.dilate + 1e-12:
             raise ValueError(f"query_near(dist={dist}) needs a locator built with dilate >= dist")
-        X = X.to(self.device, self.dtype)
         if self.device.type == "cpu" and backend != "torch":
-            pr = self.pairs(X, dist)
+            pr = self.pairs(X.to(self.device, self.dtype), dist)
             return self._pack_near(X.shape[0], pr.pt, pr.sid, pr.bary, pr.dist)
+        X = X.to(self.device, torch.float64)
         n = X.shape[0]
         cell = self.cells_of(X)
         start = self._ptr[cell]
@@ -446,13 +449,14 @@ class SimplexLocator:
         return self._pack_near(n, pt[keep], sid[keep], b[keep], dmin[keep])
 
     def _candidates(self, X, start, cnt):
-        """Every (point, cell candidate) pair with its barycentrics: pt, sid (P,), b (P, d+1)."""
+        """Every (point, cell candidate) pair with its float64 barycentrics: pt, sid (P,), b (P, d+1)."""
+        X = X.to(torch.float64)
         n = X.shape[0]
         pt = torch.repeat_interleave(torch.arange(n, device=self.device), cnt)
         offs = torch.arange(pt.numel(), device=self.device) - torch.repeat_interleave(
             torch.cumsum(cnt, 0) - cnt, cnt)
         sid = self._items[start[pt] + offs]
-        b = torch.einsum("pij,pj->pi", self._A[sid], X[pt] - self._o[sid])
+        b = torch.einsum("pij,pj->pi", self._A64t[sid], X[pt] - self._o64t[sid])
         b = torch.cat([1.0 - b.sum(-1, keepdim=True), b], dim=-1)
         return pt, sid, b
 
@@ -470,13 +474,13 @@ class SimplexLocator:
         return Near(idx=idx, bary=bary, dist=dd, mask=mask)
 
     def query_bruteforce(self, X: torch.Tensor, tol: float = 1e-6) -> Located:
-        """Reference implementation: every point against every simplex."""
-        X = X.to(self.device, self.dtype)
+        """Reference implementation: every point against every simplex (float64 barycentrics)."""
+        X = X.to(self.device, torch.float64)
         n = X.shape[0]
         per = max(1, 2_000_000 // max(self.n_simplices, 1))
         if n > per:
             return _concat([self.query_bruteforce(Xc, tol) for Xc in X.split(per)])
-        b = torch.einsum("sij,nsj->nsi", self._A, X[:, None] - self._o[None])
+        b = torch.einsum("sij,nsj->nsi", self._A64t, X[:, None] - self._o64t[None])
         b = torch.cat([1.0 - b.sum(-1, keepdim=True), b], dim=-1)
         keep = (b >= -tol).all(-1)
         pt, sid = keep.nonzero(as_tuple=True)
