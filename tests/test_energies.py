@@ -50,6 +50,42 @@ def test_one_sided_differences_where_the_stencil_leaves_the_domain():
     assert G.ok.all()
 
 
+@pytest.mark.parametrize("mode", ["axes", "random"])
+def test_centre_evaluated_with_the_stencil_or_later_gives_the_same_gradient(mode):
+    """The centre value is needed only for one-sided stencils; flagging samples in advance (one
+    call) or not (a second call for those that turn out one-sided) is the same estimator as
+    evaluating every centre: W (x) = (x0^2 + x1, x0 x1) inside the unit disk, centres on the rim
+    and inside."""
+    def ev(p):
+        W = torch.stack([p[:, 0] ** 2 + p[:, 1], p[:, 0] * p[:, 1]], 1)
+        return W, (p ** 2).sum(1) <= 1.0
+
+    g = torch.Generator().manual_seed(3)
+    th = torch.rand(400, generator=g) * 6.283
+    rad = torch.cat([torch.full((200,), 0.995), torch.rand(200, generator=g) * 0.9])
+    x = torch.stack([rad * torch.cos(th), rad * torch.sin(th)], 1)
+    h = 0.02
+    runs = []
+    for centre in (None, torch.ones(400, dtype=torch.bool), rad > 0.98, rad < 0.5):
+        runs.append(fd_gradient(ev, x, h, mode, torch.Generator().manual_seed(7), centre=centre))
+    # reference: every centre evaluated
+    U = runs[0].G  # same directions in every run (same generator seed)
+    for r in runs[1:]:
+        assert torch.equal(r.ok, runs[0].ok)
+        assert torch.allclose(r.G, U, atol=1e-6)
+    assert (~runs[0].ok).sum() < 400 and runs[0].ok[200:].all()
+    if mode == "axes":  # the textbook stencil with every centre
+        W0, v0 = ev(x)
+        for k in range(2):
+            e = torch.zeros(2)
+            e[k] = h
+            (Wf, vf), (Wb, vb) = ev(x + e), ev(x - e)
+            ref = torch.where((vf & vb)[:, None], (Wf - Wb) / (2 * h),
+                              torch.where(vf[:, None], (Wf - W0) / h, (W0 - Wb) / h))
+            keep = runs[0].ok
+            assert torch.allclose(runs[0].G[keep, :, k], ref[keep], atol=1e-5)
+
+
 def test_mollifier_limits_and_jump_total_variation():
     r = 5e-3
     d = torch.linspace(-2 * r, 2 * r, 2001, dtype=torch.float64)

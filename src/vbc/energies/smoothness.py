@@ -101,31 +101,47 @@ def fd_offsets(x: torch.Tensor, h: float, mode: str, generator: torch.Generator 
 
 
 def fd_gradient(eval_fn, x: torch.Tensor, h: float, mode: str = "axes",
-                generator: torch.Generator | None = None):
+                generator: torch.Generator | None = None, centre: torch.Tensor | None = None):
     """Finite-difference gradient of W at samples x (n, d).
 
     ``eval_fn(points) -> (W (m, K), valid (m,))``. Central differences where both stencil points
     are valid (inside the cage), one-sided with the centre value where only one is. The centre is
-    evaluated only at the samples that need it (those near the boundary): 2 evaluations per
-    sample instead of 3 with the random direction.
+    evaluated only at the samples that need it: those flagged in ``centre`` (n,) bool, in the same
+    call as the stencil, and any other sample with a one-sided stencil in a second call. With the
+    random direction that is about 2 evaluations per sample instead of 3.
 
     Returns an :class:`FDGradient`.
     """
     n, d = x.shape
     U = fd_offsets(x, h, mode, generator)  # (n, q, d)
     q = U.shape[1]
-    pts = torch.cat([x[:, None] + h * U, x[:, None] - h * U], 1).reshape(-1, d)
-    W, valid = eval_fn(pts)
-    K = W.shape[1]
-    W = W.reshape(n, 2 * q, K)
-    valid = valid.reshape(n, 2 * q)
+    pre = centre.nonzero()[:, 0] if centre is not None else x.new_zeros(0, dtype=torch.long)
+    pts = torch.cat([(x[:, None] + h * U).reshape(-1, d), (x[:, None] - h * U).reshape(-1, d), x[pre]])
+    W_all, valid_all = eval_fn(pts)
+    K = W_all.shape[1]
+    W = torch.cat([W_all[:n * q].reshape(n, q, K), W_all[n * q:2 * n * q].reshape(n, q, K)], 1)
+    valid = torch.cat([valid_all[:n * q].reshape(n, q), valid_all[n * q:2 * n * q].reshape(n, q)], 1)
     Wf, Wb = W[:, :q], W[:, q:]
     vf, vb = valid[:, :q], valid[:, q:]
     G = (Wf - Wb) / (2 * h)  # (n, q, K)
     v0 = torch.ones(n, dtype=torch.bool, device=x.device)
-    one_sided = (vf ^ vb).any(1).nonzero()[:, 0]
+    need = (vf ^ vb).any(1)
+    one_sided = need.nonzero()[:, 0]
     if one_sided.numel():
-        W0, ok0 = eval_fn(x[one_sided])
+        # centre values: from the first call where evaluated there, else in a second call
+        slot = torch.full((n,), -1, dtype=torch.long, device=x.device)
+        slot[pre] = torch.arange(pre.numel(), device=x.device)
+        have = slot[one_sided] >= 0
+        W0 = W_all.new_zeros(one_sided.numel(), K)
+        ok0 = torch.zeros(one_sided.numel(), dtype=torch.bool, device=x.device)
+        if bool(have.any()):
+            W0 = W0.index_put((have.nonzero()[:, 0],), W_all[2 * n * q + slot[one_sided[have]]])
+            ok0[have] = valid_all[2 * n * q + slot[one_sided[have]]]
+        if not bool(have.all()):
+            rest = (~have).nonzero()[:, 0]
+            Wr, okr = eval_fn(x[one_sided[rest]])
+            W0 = W0.index_put((rest,), Wr)
+            ok0[rest] = okr
         W0 = W0[:, None]
         sf, sb = vf[one_sided, :, None], vb[one_sided, :, None]
         Gs = torch.where(sf & sb, G[one_sided],

@@ -33,28 +33,35 @@ class FitReport:
 
 
 class SamplePool:
-    """Interior samples at least r from the boundary, drawn once, batched each step."""
+    """Interior samples at least r from the boundary, drawn once, batched each step.
 
-    def __init__(self, cage: Cage, r: float, n: int, seed: int, device):
+    ``near`` marks the samples closer than that to the boundary (unit frame): only their finite-
+    difference stencils can leave the cage, so only they may need the centre value."""
+
+    def __init__(self, cage: Cage, r: float, n: int, seed: int, device, near: float = 0.0):
         rng = np.random.default_rng(seed)
         X = sample_inside(cage, n, rng, min_boundary_dist=r)
         self.X = torch.as_tensor(X, dtype=torch.float32, device=device)
+        near_mask = cage.boundary_distance_unit(X) < near if near > 0 else np.zeros(len(X), bool)
+        self.near = torch.as_tensor(near_mask, device=device)
         self.g = torch.Generator(device="cpu").manual_seed(seed)
 
-    def batch(self, b: int) -> torch.Tensor:
-        i = torch.randint(0, len(self.X), (b,), generator=self.g)
-        return self.X[i.to(self.X.device)]
+    def batch(self, b: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(x (b, d), near (b,) bool)."""
+        i = torch.randint(0, len(self.X), (b,), generator=self.g).to(self.X.device)
+        return self.X[i], self.near[i]
 
 
 def energy_of(model: VBCModel, energy: str, x: torch.Tensor, tc: TrainConfig, fd: str | None = None,
-              generator=None) -> torch.Tensor:
-    """Mollified finite-difference estimate of ``energy`` at samples x (unit frame)."""
+              generator=None, near: torch.Tensor | None = None) -> torch.Tensor:
+    """Mollified finite-difference estimate of ``energy`` at samples x (unit frame); ``near``
+    (n,) bool marks samples whose centre is evaluated with the stencil (see fd_gradient)."""
     V = torch.as_tensor(model.cage.Vn, dtype=torch.float32, device=x.device)
 
     def ev(p):
         return model.coords_mollified(p, tc.r, tc.delta)
 
-    g = fd_gradient(ev, x, tc.h, fd or tc.fd, generator)
+    g = fd_gradient(ev, x, tc.h, fd or tc.fd, generator, centre=near)
     return smoothness_energy(energy, g, x, V)
 
 
@@ -78,7 +85,9 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
     dev = model.device
     torch.set_flush_denormal(True)  # Adam on rarely hit hash entries slows ~10x otherwise
     torch.manual_seed(seed)
-    pool = SamplePool(model.cage, tc.r, pool_size or max(20 * tc.batch, 100_000), seed, dev)
+    # a stencil point can leave the cage only if its sample lies within h of the boundary
+    pool = SamplePool(model.cage, tc.r, pool_size or max(20 * tc.batch, 100_000), seed, dev,
+                      near=tc.h * (1 + 1e-6))
     opt = adam(model.parameters(), tc.lr)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=tc.lr_decay_every, gamma=tc.lr_decay)
     gen = torch.Generator(device="cpu").manual_seed(seed + 1)
@@ -92,8 +101,8 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
     step = 0
     try:
         for step in range(1, tc.steps + 1):
-            x = pool.batch(tc.batch)
-            loss = energy_of(model, energy, x, tc, generator=gen)
+            x, near = pool.batch(tc.batch)
+            loss = energy_of(model, energy, x, tc, generator=gen, near=near)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
