@@ -30,54 +30,6 @@ def _cell_of(X, i, lo, cell, res):
     return cid
 
 
-@nb.njit(parallel=True, cache=True)
-def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, counts):
-    """CPU point location (numba): candidates of each point's cell -> padded (n, m) arrays.
-
-    Why by hand: on the CPU the gather-heavy torch formulation spends ~60 ns per candidate pair
-    in tensor traffic; a fused loop is an order of magnitude faster. Points with more than m
-    containing simplices report their true count in ``counts`` (caller retries with larger m).
-    """
-    n, d = X.shape
-    m_cap = out_idx.shape[1]
-    for i in nb.prange(n):
-        cid = _cell_of(X, i, lo, cell, res)
-        m = 0
-        b = np.empty(4)  # candidates are tested here; only accepted ones are written out
-        for q in range(ptr[cid], ptr[cid + 1]):
-            s = items[q]
-            tot = 0.0
-            ok = True
-            for r in range(d):
-                v = 0.0
-                for c in range(d):
-                    v += A[s, r, c] * (X[i, c] - o[s, c])
-                if v < -tol:
-                    ok = False
-                    break
-                b[r + 1] = v
-                tot += v
-            if not ok or 1.0 - tot < -tol:
-                continue
-            m += 1
-            if m > m_cap:  # counted only; the caller retries with more room
-                continue
-            w = m - 1
-            b[0] = 1.0 - tot
-            ssum = 0.0
-            for r in range(d + 1):
-                b[r] = max(b[r], 0.0)
-                ssum += b[r]
-            for r in range(d + 1):
-                out_bary[i, w, r] = b[r] / ssum
-            out_idx[i, w] = s
-        counts[i] = m
-        for w in range(min(m, m_cap), m_cap):
-            out_idx[i, w] = 0
-            for r in range(d + 1):
-                out_bary[i, w, r] = 0.0
-
-
 @nb.njit(cache=True, inline="always", fastmath=True)
 def bary_of(A, o, s, X, i, d):
     """Barycentrics (b0, b1, b2, b3) of point X[i] in simplex s, b_{1..d} = A_s (x - o_s); b3 = 0
@@ -101,6 +53,43 @@ def bary_of(A, o, s, X, i, d):
 def inside_tol(b0, b1, b2, b3, tol):
     """All barycentrics >= -tol (b3 is 0 in 2D)."""
     return b0 >= -tol and b1 >= -tol and b2 >= -tol and b3 >= -tol
+
+
+@nb.njit(parallel=True, cache=True, fastmath=True)
+def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, counts):
+    """CPU point location (numba): candidates of each point's cell -> padded (n, m) arrays.
+
+    Why by hand: on the CPU the gather-heavy torch formulation spends ~60 ns per candidate pair
+    in tensor traffic; a fused loop is an order of magnitude faster. Points with more than m
+    containing simplices report their true count in ``counts`` (caller retries with larger m).
+    """
+    n, d = X.shape
+    m_cap = out_idx.shape[1]
+    for i in nb.prange(n):
+        cid = _cell_of(X, i, lo, cell, res)
+        m = 0
+        for q in range(ptr[cid], ptr[cid + 1]):
+            s = items[q]
+            b0, b1, b2, b3 = bary_of(A, o, s, X, i, d)
+            if not inside_tol(b0, b1, b2, b3, tol):
+                continue
+            m += 1
+            if m > m_cap:  # counted only; the caller retries with more room
+                continue
+            w = m - 1
+            b0, b1, b2, b3 = max(b0, 0.0), max(b1, 0.0), max(b2, 0.0), max(b3, 0.0)
+            inv = 1.0 / (b0 + b1 + b2 + b3)
+            out_bary[i, w, 0] = b0 * inv
+            out_bary[i, w, 1] = b1 * inv
+            out_bary[i, w, 2] = b2 * inv
+            if d == 3:
+                out_bary[i, w, 3] = b3 * inv
+            out_idx[i, w] = s
+        counts[i] = m
+        for w in range(min(m, m_cap), m_cap):
+            out_idx[i, w] = 0
+            for r in range(d + 1):
+                out_bary[i, w, r] = 0.0
 
 
 @nb.njit(parallel=True, cache=True, fastmath=True)
