@@ -33,9 +33,10 @@ def _settings(quick: bool, medium: bool = False) -> dict:
         return {"fit_steps": 300, "ft_steps": 120, "ft_batch": 512, "ft_decay_every": 15, "cages": 3,
                 "inv_global": 200, "inv_cage": 600, "inv_joint": 120, "inv_batch": 1024, "inv_lap_batch": 32,
                 "inv_decay_every": 15}
-    return {"fit_steps": 3000, "ft_steps": 1200, "ft_batch": 1024, "ft_decay_every": 150, "cages": None,
-            "inv_global": 300, "inv_cage": 1000, "inv_joint": 600, "inv_batch": 2048, "inv_lap_batch": 64,
-            "inv_decay_every": 75}
+    # full: the fine-tuning defaults of the model's preset (vbc.training.presets.finetune_preset)
+    return {"fit_steps": 3000, "ft_steps": None, "ft_batch": None, "ft_decay_every": None, "cages": None,
+            "inv_global": 300, "inv_cage": 1000, "inv_joint": 2400, "inv_batch": 2048, "inv_lap_batch": 64,
+            "inv_decay_every": 300}
 
 
 def _load(name, n_def):
@@ -94,6 +95,8 @@ def main(quick: bool = False, shapes: dict | None = None, medium: bool = False) 
                                     batch=st["ft_batch"], decay_every=st["ft_decay_every"], seed=0)
             e["ARAP-tuned VBC"] = arap_energy(m2, Vd, mesh.V, mesh.F)
             ft_s = time.perf_counter() - t
+            ft_used = {k: rep.extra[k] for k in ("steps", "batch", "lr_rot", "lr_net", "lr_decay", "decay_every",
+                                                 "refit_every")}
             best = min(e, key=e.get)
             rows.append([name, k, e["MVC"], e["harmonic"], e["wtv VBC"], e["ARAP-tuned VBC"],
                          100 * (1 - e["ARAP-tuned VBC"] / e["wtv VBC"]), best, ft_s])
@@ -119,7 +122,7 @@ def main(quick: bool = False, shapes: dict | None = None, medium: bool = False) 
                          rep.energy_after, secs])
     cut_err = 100 * (1 - res["joint"][0].extra["vertex_error"] / res["cage-only"][0].extra["vertex_error"])
     cut_en = 100 * (1 - res["joint"][0].energy_after / res["cage-only"][0].energy_after)
-    extra.update(timing=timing, inverse={"rows": inv_rows, "rest_error": rest_err, "global_error": glob_err,
+    extra.update(finetune=ft_used, timing=timing, inverse={"rows": inv_rows, "rest_error": rest_err, "global_error": glob_err,
                                          "bbox_diag": diag, "joint_error_cut_percent": cut_err,
                                          "joint_energy_cut_percent": cut_en})
     mode = "medium" if medium else ("quick" if quick else "full")
@@ -128,8 +131,10 @@ def main(quick: bool = False, shapes: dict | None = None, medium: bool = False) 
         "ARAP: `vbc.metrics.arap_energy` (uniform weights, best-fit rotations, mean over the surface "
         "mesh's vertices, unit frame of the rest cage). VBC: `vbc.fit(..., energy='wtv', preset='fast', "
         f"steps={st['fit_steps']})`; ARAP-tuned: `finetune_arap` from that model, once per deformed cage, "
-        f"{st['ft_steps']} steps, batch {st['ft_batch']} vertices, lr 0.1 (rotations) / 1e-3 (network), "
-        f"x0.8 every {st['ft_decay_every']} steps. MVC: Ju et al. 2005; harmonic: `HarmonicCoordinates(cage)` "
+        f"{ft_used['steps']} steps, batch {ft_used['batch']} vertices, lr {ft_used['lr_rot']} (rotations) / "
+        f"{ft_used['lr_net']} (network), x{ft_used['lr_decay']} every {ft_used['decay_every']} steps, rotations "
+        f"reset to their best fit every {ft_used['refit_every']} steps (0 = never; "
+        "bench/finetune_sweep.md shows how these were chosen). MVC: Ju et al. 2005; harmonic: `HarmonicCoordinates(cage)` "
         "(default tet mesh h = 0.05). 'cut' = ARAP reduction of tuned vs wtv VBC. 'best' = lowest of the four.",
         "",
         f"## Inverse deformation ({name}, target = the mesh twisted 0.9 rad about y and bent; "
@@ -144,7 +149,7 @@ def main(quick: bool = False, shapes: dict | None = None, medium: bool = False) 
               f"(bbox diagonal {diag:.4g}). Joint optimization cut the vertex error by {cut_err:.0f}% and "
               f"eq. 20 by {cut_en:.0f}% relative to cage-only (paper: by two thirds (Fig. 12) and 37% (Fig. 15)).",
               "Cage-only = similarity, then per-vertex cage offsets with the field fixed (least-squares start, "
-              "Adam on eq. 20); joint = cage-only result, then cage offsets and network jointly "
+              "Adam on eq. 20); joint = cage-only result, then cage offsets and network (lr 1e-2) jointly "
               f"({st['inv_joint']} steps). lambda = 1e-4."]
     notes.append("")
     notes.append("Timings (s): " + ", ".join(f"{k} {v:.0f}" for k, v in timing.items()))

@@ -124,6 +124,27 @@ def test_finetune_arap_2d_triangle_mesh(rng):
     assert mn >= -1e-7 and sum_err < 1e-5 and repro < 1e-5 and lag < 1e-5
 
 
+def test_finetune_settings_follow_the_models_preset_and_refit_keeps_constraints(sphere):
+    """'paper' models get the paper's settings, others the measured ones; resetting the rotations
+    to their best fit mid-run still lowers the energy and keeps the coordinates valid."""
+    from vbc.training.presets import finetune_preset
+
+    cage, mesh, Vd, vs = sphere
+    assert finetune_preset("paper").lr_net == 1e-3 and finetune_preset("paper").steps == 1200
+    assert finetune_preset("paper").refit_every == 0
+    paper = VBCModel(vs, SMALL, seed=0, meta={"preset": "paper"})
+    _, rep = finetune_arap(paper, mesh.V, mesh.F, Vd, steps=4, batch=64, seed=0)
+    assert rep.extra["lr_net"] == 1e-3 and rep.extra["decay_every"] == 150
+    model = VBCModel(vs, SMALL, seed=0, meta={"preset": "fast"})
+    e0 = arap_energy(model, Vd, mesh.V, mesh.F)
+    model, rep = finetune_arap(model, mesh.V, mesh.F, Vd, steps=20, batch=128, decay_every=5, refit_every=5,
+                               seed=0)
+    assert rep.extra["lr_net"] == finetune_preset("fast").lr_net and rep.extra["refit_every"] == 5
+    assert rep.energy_after < 0.9 * e0
+    mn, sum_err, repro, lag = _constraints(model, mesh.V)
+    assert mn >= -1e-7 and sum_err < 1e-5 and repro < 1e-5 and lag < 1e-5
+
+
 def test_finetune_arap_rejects_a_cage_of_the_wrong_size(sphere):
     cage, mesh, Vd, vs = sphere
     with pytest.raises(VBCError, match="vertices"):

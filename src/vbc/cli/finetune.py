@@ -21,11 +21,18 @@ def register(sub) -> None:
     p.add_argument("--deformed-cage", required=True, metavar="CAGE2",
                    help="deformed cage, same vertices in the same order (.obj/.off/.ply/.stl/.txt/.npy)")
     p.add_argument("-o", "--output", required=True, metavar="MODEL2", help="fine-tuned model (.vbc)")
-    p.add_argument("--steps", type=int, default=1200, help="Adam steps (default 1200, paper)")
-    p.add_argument("--batch", type=int, default=1024, help="vertices sampled per step, one edge each (default 1024)")
-    p.add_argument("--lr-rot", type=float, default=0.1, help="learning rate of the rotations (default 0.1)")
-    p.add_argument("--lr", type=float, default=1e-3, help="learning rate of the network (default 1e-3)")
-    p.add_argument("--decay-every", type=int, default=150, help="multiply the rates by 0.8 every N steps (150)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="Adam steps (default from the model's preset: 1200 for 'paper' models, as the paper; "
+                        "2400 for the default 'fast' ones)")
+    p.add_argument("--batch", type=int, default=None, help="vertices sampled per step, one edge each (default 1024)")
+    p.add_argument("--lr-rot", type=float, default=None, help="learning rate of the rotations (default 0.1)")
+    p.add_argument("--lr", type=float, default=None,
+                   help="learning rate of the network (default: 1e-3 for 'paper' models, as the paper; 3e-2 for "
+                        "'fast' ones, measured in bench/finetune_sweep.md)")
+    p.add_argument("--decay-every", type=int, default=None,
+                   help="multiply the rates by 0.8 every N steps (default 150 'paper', 300 'fast')")
+    p.add_argument("--refit-every", type=int, default=None,
+                   help="reset the rotations to their best fit every N steps (default 0 'paper', 25 'fast')")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu)")
     add_output_flags(p)
@@ -43,7 +50,8 @@ def register(sub) -> None:
     p.add_argument("--cage-out", required=True, metavar="CAGE2",
                    help="deformed cage to write (3D .obj/.off/.ply/.stl or .npy; 2D .txt or .npy)")
     p.add_argument("--cage-only", action="store_true", help="optimize the cage only, coordinates fixed")
-    p.add_argument("--steps", type=int, default=600, help="joint (cage + network) Adam steps (default 600)")
+    p.add_argument("--steps", type=int, default=2400,
+                   help="joint (cage + network) Adam steps (default 2400; bench/bench_arap.md)")
     p.add_argument("--global-steps", type=int, default=300, help="similarity stage steps (default 300)")
     p.add_argument("--cage-steps", type=int, default=1000, help="cage-only stage steps (default 1000)")
     p.add_argument("--batch", type=int, default=2048, help="surface samples per joint step (default 2048)")
@@ -108,7 +116,8 @@ def run_finetune(args) -> int:
     quiet = args.quiet or args.json
     with Timer() as t:
         model, rep = finetune_arap(model, V, F, Vd, steps=args.steps, batch=args.batch, lr_rot=args.lr_rot,
-                                   lr_net=args.lr, decay_every=args.decay_every, seed=args.seed, quiet=quiet)
+                                   lr_net=args.lr, decay_every=args.decay_every, refit_every=args.refit_every,
+                                   seed=args.seed, quiet=quiet)
     model.meta["finetune"].update(mesh=Path(args.mesh).name, deformed_cage_file=Path(args.deformed_cage).name,
                                   source_model=Path(args.model).name)
     model.save(args.output)

@@ -17,7 +17,7 @@ import copy
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -30,6 +30,7 @@ from ..errors import MeshError, OutsideError, VBCError
 from ..field.model import VBCModel
 from ..simplices.locate import Pairs
 from .optim import adam
+from .presets import PRESETS, finetune_preset
 
 
 @dataclass
@@ -158,10 +159,21 @@ class ARAPFinetuner:
         self.t_nbr = torch.as_tensor(self.nbr, device=dev)
         self.Pd = torch.as_tensor(cage.norm.to_unit(self.Vd), dtype=torch.float32, device=dev)
         self.Xn = self.field.Xn
+        self.rot = torch.nn.Parameter(torch.as_tensor(self.best_fit_params(), dtype=torch.float32, device=dev))
+
+    @torch.no_grad()
+    def best_fit_params(self) -> np.ndarray:
+        """Parameters of every vertex's best-fit rotation under the current field (n, 1 or 3)."""
         W = self.field.W_all()
         R = best_fit_rotations(self.Xn.double().cpu().numpy(), (W @ self.Pd).double().cpu().numpy(),
                                self.ptr, self.nbr)
-        self.rot = torch.nn.Parameter(torch.as_tensor(rotation_params(R), dtype=torch.float32, device=dev))
+        return rotation_params(R)
+
+    @torch.no_grad()
+    def refit_rotations(self) -> None:
+        """Reset the rotation variables to the best-fit rotations (the local step of local-global
+        ARAP); the network then descends on a loss whose rotations are not stale."""
+        self.rot.copy_(torch.as_tensor(self.best_fit_params(), dtype=self.rot.dtype, device=self.rot.device))
 
     def sample(self, batch: int, gen: torch.Generator):
         """Uniform vertices with one uniform incident edge each: (i, j) index tensors."""
@@ -186,11 +198,16 @@ class ARAPFinetuner:
         return arap_energy(self.model, self.Vd, self.V, self.F, W=W)
 
 
-def finetune_arap(model: VBCModel, mesh_V, mesh_F, deformed_cage, steps: int = 1200, batch: int = 1024,
-                  lr_rot: float = 0.1, lr_net: float = 1e-3, lr_decay: float = 0.8,
-                  decay_every: int = 150, eval_every: int | None = None, seed: int = 0,
-                  quiet: bool = True, callback=None) -> tuple[VBCModel, FinetuneReport]:
+def finetune_arap(model: VBCModel, mesh_V, mesh_F, deformed_cage, steps: int | None = None,
+                  batch: int | None = None, lr_rot: float | None = None, lr_net: float | None = None,
+                  lr_decay: float | None = None, decay_every: int | None = None,
+                  eval_every: int | None = None, seed: int = 0, quiet: bool = True, callback=None,
+                  refit_every: int | None = None) -> tuple[VBCModel, FinetuneReport]:
     """Fine-tune ``model`` in place to minimize the ARAP energy of the deformation by one cage.
+
+    Settings left at None come from :func:`vbc.training.presets.finetune_preset` of the preset the
+    model was trained with (``model.meta['preset']``): the paper's for 'paper' models, measured
+    ones for the default 'fast' field (bench/finetune_sweep.md).
 
     Parameters
     ----------
@@ -203,15 +220,19 @@ def finetune_arap(model: VBCModel, mesh_V, mesh_F, deformed_cage, steps: int = 1
     deformed_cage : (K, d) array
         The deformed cage P' (same vertex count and order as the rest cage).
     steps : int
-        Adam steps (paper 1200).
+        Adam steps (paper 1200; fast preset 2400).
     batch : int
-        Vertices sampled per step, one random incident edge each (eq. 19).
+        Vertices sampled per step, one random incident edge each (eq. 19; 1024).
     lr_rot, lr_net : float
-        Learning rates of the rotations (so(3) / angle) and of the network (paper 0.1 and 1e-3).
+        Learning rates of the rotations (so(3) / angle) and of the network (paper 0.1 and 1e-3;
+        fast preset 0.1 and 3e-2).
     lr_decay, decay_every : float, int
-        Multiply both learning rates by ``lr_decay`` every ``decay_every`` steps (paper 0.8, 150).
+        Multiply both learning rates by ``lr_decay`` every ``decay_every`` steps (paper 0.8, 150;
+        fast preset 0.8, 300).
     eval_every : int, optional
         Exact energy evaluation (and best-model bookkeeping) period; default ``decay_every``.
+    refit_every : int
+        Reset the rotations to their best fit every N steps (0: never, as the paper; fast 25).
     seed : int
     quiet : bool
         No progress bar.
@@ -221,8 +242,14 @@ def finetune_arap(model: VBCModel, mesh_V, mesh_F, deformed_cage, steps: int = 1
     (model, FinetuneReport) : the model holds the best state seen (never worse than the input on
     the exact energy); ``model.meta['finetune']`` records what it was tuned for.
     """
-    if steps < 0 or batch < 1:
-        raise VBCError("steps must be >= 0 and batch >= 1")
+    given = {"steps": steps, "batch": batch, "lr_rot": lr_rot, "lr_net": lr_net, "lr_decay": lr_decay,
+             "decay_every": decay_every, "refit_every": refit_every}
+    base = finetune_preset(model.meta.get("preset", "fast") if model.meta.get("preset") in PRESETS else "fast")
+    cfg = replace(base, **{k: v for k, v in given.items() if v is not None})
+    steps, batch, lr_rot, lr_net = cfg.steps, cfg.batch, cfg.lr_rot, cfg.lr_net
+    lr_decay, decay_every, refit_every = cfg.lr_decay, cfg.decay_every, cfg.refit_every
+    if steps < 0 or batch < 1 or decay_every < 1 or refit_every < 0:
+        raise VBCError("steps must be >= 0, batch and decay-every >= 1, refit-every >= 0")
     torch.set_flush_denormal(True)
     torch.manual_seed(seed)
     gen = torch.Generator(device="cpu").manual_seed(seed)
@@ -245,6 +272,8 @@ def finetune_arap(model: VBCModel, mesh_V, mesh_F, deformed_cage, steps: int = 1
             loss.backward()
             opt.step()
             sched.step()
+            if refit_every and step % refit_every == 0:
+                ft.refit_rotations()
             lv = float(loss.detach())
             ema = lv if ema is None else 0.95 * ema + 0.05 * lv
             if step % eval_every == 0 or step == steps:
@@ -264,8 +293,7 @@ def finetune_arap(model: VBCModel, mesh_V, mesh_F, deformed_cage, steps: int = 1
     model.load_state_dict(best_state)
     model.eval()
     rep = FinetuneReport("arap", e0, best, step, time.perf_counter() - t0, interrupted, hist,
-                         extra={"best_step": best_step, "batch": batch, "lr_rot": lr_rot, "lr_net": lr_net,
-                                "lr_decay": lr_decay, "decay_every": decay_every, "seed": seed})
+                         extra={"best_step": best_step, **cfg.as_dict(), "seed": seed})
     model.meta.setdefault("finetune_history", []).append("arap")
     model.meta["finetune"] = {"energy": "arap", "mesh_vertices": int(len(ft.V)), "mesh_faces": int(len(ft.F)),
                               "deformed_cage": np.round(ft.Vd, 9).tolist(), **rep.as_dict()}
@@ -371,9 +399,9 @@ class InverseProblem:
 
 
 def invert_deformation(model: VBCModel, mesh_V, mesh_F, target_V, cage_only: bool = False,
-                       steps: int = 600, global_steps: int = 300, cage_steps: int = 1000,
+                       steps: int = 2400, global_steps: int = 300, cage_steps: int = 1000,
                        batch: int = 2048, lap_batch: int = 64, lr_global: float = 1e-2,
-                       lr_cage: float = 1e-3, lr_net: float = 1e-3, lr_decay: float = 0.8,
+                       lr_cage: float = 1e-3, lr_net: float = 1e-2, lr_decay: float = 0.8,
                        decay_every: int | None = None, lam: float = LAMBDA, n_samples: int = 20000,
                        eval_every: int | None = None, seed: int = 0, quiet: bool = True
                        ) -> tuple[VBCModel, np.ndarray, FinetuneReport]:
@@ -399,7 +427,9 @@ def invert_deformation(model: VBCModel, mesh_V, mesh_F, target_V, cage_only: boo
     batch, lap_batch : data-term samples per step; of those, how many also carry the Laplacian
         term (each needs phi at its triangle's corners and their 1-rings).
     lr_global, lr_cage, lr_net : Adam learning rates of the similarity parameters, of the cage
-        offsets (unit frame) and of the network.
+        offsets (unit frame) and of the network. The joint stage's defaults (2,400 steps, network
+        lr 1e-2) replace 600 steps at 1e-3, which stopped far from convergence on the armadillo
+        (bench/bench_arap.md).
     lr_decay, decay_every : step decay of every learning rate (default every steps / 8).
     lam : weight of the Laplacian term (paper 1e-4).
     n_samples : surface samples drawn once (area-uniform).

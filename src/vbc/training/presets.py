@@ -70,3 +70,37 @@ def preset(name: str, dim: int) -> Preset:
 
 
 PRESETS = ("fast", "paper")
+
+
+@dataclass
+class FinetuneConfig:
+    """ARAP fine-tuning settings (paper §5.4 and §6.1)."""
+
+    steps: int = 1200
+    batch: int = 1024
+    """Mesh vertices sampled per step, one incident edge each (eq. 19)."""
+    lr_rot: float = 0.1
+    lr_net: float = 1e-3
+    lr_decay: float = 0.8
+    decay_every: int = 150
+    refit_every: int = 0
+    """Reset the rotations to their best fit every N steps (0: never, as the paper)."""
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def finetune_preset(name: str) -> FinetuneConfig:
+    """The fine-tuning settings for a model trained with preset ``name``.
+
+    'paper': the paper's (network lr 1e-3, rotations 0.1, x0.8 every 150 of 1,200 steps).
+    'fast': those rates are for the paper's 5 x 256 MLP and 2^19 table; on the default field they
+    left the armadillo's ARAP energy above MVC's on every deformed cage (bench/bench_arap.md of
+    the previous sessions). A 30x network rate, rotations reset to their best fit every 25 steps
+    and twice the steps reach below MVC (bench/finetune_sweep.md).
+    """
+    if name == "paper":
+        return FinetuneConfig()
+    if name == "fast":
+        return FinetuneConfig(steps=2400, lr_net=3e-2, decay_every=300, refit_every=25)
+    raise ValueError(f"unknown preset {name!r}; use 'fast' or 'paper'")
