@@ -7,7 +7,7 @@ energy of the armadillo well above MVC's. This sweep fine-tunes one weighted-TV 
 network learning rates, with and without resetting the rotations to their best fit every 25 steps,
 and lists MVC and harmonic coordinates beside them (``vbc.metrics.arap_energy``).
 
-Run: ``.venv/bin/python -m bench.finetune_sweep`` (about 15 minutes on 2 CPU cores).
+Run: ``.venv/bin/python -m bench.finetune_sweep`` (about 20 minutes on 2 CPU cores).
 """
 from __future__ import annotations
 
@@ -24,8 +24,9 @@ VARIANTS = [  # name, settings (the paper's unless given)
     ("lr 1e-2", {"lr_net": 1e-2}),
     ("lr 3e-2", {"lr_net": 3e-2}),
     ("lr 3e-2, refit 25", {"lr_net": 3e-2, "refit_every": 25}),
-    ("default: lr 3e-2, refit 25, 2400 steps", {"lr_net": 3e-2, "refit_every": 25, "steps": 2400,
-                                                "decay_every": 300}),
+    ("lr 3e-2, refit 25, 2400 steps", {"lr_net": 3e-2, "refit_every": 25, "steps": 2400, "decay_every": 300}),
+    ("default: lr 3e-2, refit 25, 3600 steps", {"lr_net": 3e-2, "refit_every": 25, "steps": 3600,
+                                                "decay_every": 450}),
 ]
 
 
@@ -55,8 +56,8 @@ def main() -> None:
              f"`armadillo_cage_deformed_K.obj`. One weighted-TV model (fast preset, 3,000 steps, fit in "
              f"{fit_s:.0f} s), fine-tuned once per cage and variant: the paper's settings (1,200 steps, batch "
              f"1,024 vertices, rotations lr 0.1, network lr 1e-3, both x0.8 every 150 steps) except as named; "
-             f"'refit 25' resets the rotations to their best fit every 25 steps. The last column (x0.8 every "
-             f"300 steps) is the default of `finetune_arap` / `vbc finetune` for fast-preset models; "
+             f"'refit 25' resets the rotations to their best fit every 25 steps; the 2400 / 3600-step runs decay "
+             f"x0.8 every 300 / 450 steps. The last column is the default of `finetune_arap` / `vbc finetune` for fast-preset models; "
              f"paper-preset models keep the paper's settings.")
     write_table("finetune_sweep", "ARAP fine-tuning: network learning rate on the default field",
                 ["deformed cage", "MVC", "harmonic", "wtv VBC"] + [f"tuned: {v[0]}" for v in VARIANTS], rows,

@@ -23,14 +23,14 @@ def register(sub) -> None:
     p.add_argument("-o", "--output", required=True, metavar="MODEL2", help="fine-tuned model (.vbc)")
     p.add_argument("--steps", type=int, default=None,
                    help="Adam steps (default from the model's preset: 1200 for 'paper' models, as the paper; "
-                        "2400 for the default 'fast' ones)")
+                        "3600 for the default 'fast' ones)")
     p.add_argument("--batch", type=int, default=None, help="vertices sampled per step, one edge each (default 1024)")
     p.add_argument("--lr-rot", type=float, default=None, help="learning rate of the rotations (default 0.1)")
     p.add_argument("--lr", type=float, default=None,
                    help="learning rate of the network (default: 1e-3 for 'paper' models, as the paper; 3e-2 for "
                         "'fast' ones, measured in bench/finetune_sweep.md)")
     p.add_argument("--decay-every", type=int, default=None,
-                   help="multiply the rates by 0.8 every N steps (default 150 'paper', 300 'fast')")
+                   help="multiply the rates by 0.8 every N steps (default 150 'paper', 450 'fast')")
     p.add_argument("--refit-every", type=int, default=None,
                    help="reset the rotations to their best fit every N steps (default 0 'paper', 25 'fast')")
     p.add_argument("--seed", type=int, default=0)

@@ -62,7 +62,7 @@ def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, c
     Why by hand: on the CPU the gather-heavy torch formulation spends ~60 ns per candidate pair
     in tensor traffic; a fused loop is an order of magnitude faster. Points with more than m
     containing simplices report their true count in ``counts`` (caller retries with larger m).
-    """
+    Unused slots are left as given (the caller passes zeroed arrays)."""
     n, d = X.shape
     m_cap = out_idx.shape[1]
     for i in nb.prange(n):
@@ -86,10 +86,6 @@ def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, c
                 out_bary[i, w, 3] = b3 * inv
             out_idx[i, w] = s
         counts[i] = m
-        for w in range(min(m, m_cap), m_cap):
-            out_idx[i, w] = 0
-            for r in range(d + 1):
-                out_bary[i, w, r] = 0.0
 
 
 @nb.njit(parallel=True, cache=True, fastmath=True)
@@ -362,8 +358,8 @@ class SimplexLocator:
         dt = np.float32 if self.dtype == torch.float32 else np.float64
         while True:
             m = self._m_guess
-            idx = np.empty((n, m), np.int64)
-            bary = np.empty((n, m, d + 1), dt)
+            idx = np.zeros((n, m), np.int64)  # calloc: cheaper than zero-filling unused slots
+            bary = np.zeros((n, m, d + 1), dt)
             _locate_kernel(Xn, lo, self.cell, self.res, ptr, items, A, o, tol, idx, bary, counts)
             need = int(counts.max()) if n else 0
             if need <= m:

@@ -220,7 +220,7 @@ def finetune_arap(model: VBCModel, mesh_V, mesh_F, deformed_cage, steps: int | N
     deformed_cage : (K, d) array
         The deformed cage P' (same vertex count and order as the rest cage).
     steps : int
-        Adam steps (paper 1200; fast preset 2400).
+        Adam steps (paper 1200; fast preset 3600).
     batch : int
         Vertices sampled per step, one random incident edge each (eq. 19; 1024).
     lr_rot, lr_net : float
@@ -228,7 +228,7 @@ def finetune_arap(model: VBCModel, mesh_V, mesh_F, deformed_cage, steps: int | N
         fast preset 0.1 and 3e-2).
     lr_decay, decay_every : float, int
         Multiply both learning rates by ``lr_decay`` every ``decay_every`` steps (paper 0.8, 150;
-        fast preset 0.8, 300).
+        fast preset 0.8, 450).
     eval_every : int, optional
         Exact energy evaluation (and best-model bookkeeping) period; default ``decay_every``.
     refit_every : int

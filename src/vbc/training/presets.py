@@ -48,8 +48,9 @@ def preset(name: str, dim: int) -> Preset:
     if name == "fast":
         # chosen by measuring on the ruler used for every method (vbc.metrics: P1 on a fine
         # reference mesh; woody, 2000 steps; bench/fit_sweep.md, previous default: TV 8.39):
-        # - one random finite-difference direction per sample: 3 field evaluations instead of
-        #   2d + 1, and lower TV than all-axes differences (7.90 vs 8.88 at h = 0.025);
+        # - one random finite-difference direction per sample: 2 field evaluations (and the centre
+        #   for samples within h of the boundary) instead of 2d (+ centre), and lower TV than
+        #   all-axes differences (7.90 vs 8.88 at h = 0.025);
         # - a finer spacing h: a central difference at spacing h cannot see detail finer than h,
         #   which the optimizer then leaves rough (TV 7.90 / 7.20 / 7.06 / 7.07 at h = 0.025 /
         #   0.01 / 0.005 / 0.0025; Dirichlet 56.5 / - / 34.8 / 33.0);
@@ -97,10 +98,10 @@ def finetune_preset(name: str) -> FinetuneConfig:
     'fast': those rates are for the paper's 5 x 256 MLP and 2^19 table; on the default field they
     left the armadillo's ARAP energy above MVC's on every deformed cage (bench/bench_arap.md of
     the previous sessions). A 30x network rate, rotations reset to their best fit every 25 steps
-    and twice the steps reach below MVC (bench/finetune_sweep.md).
+    and three times the steps reach below MVC (bench/finetune_sweep.md, bench/bench_arap.md).
     """
     if name == "paper":
         return FinetuneConfig()
     if name == "fast":
-        return FinetuneConfig(steps=2400, lr_net=3e-2, decay_every=300, refit_every=25)
+        return FinetuneConfig(steps=3600, lr_net=3e-2, decay_every=450, refit_every=25)
     raise ValueError(f"unknown preset {name!r}; use 'fast' or 'paper'")

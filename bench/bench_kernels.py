@@ -1,0 +1,129 @@
+"""Microbenchmarks behind the CPU kernel choices (bench/bench_kernels.md).
+
+Each row times two ways of doing one thing, side by side in one process (medians):
+- softplus over 1M float64 values: ``vbc.field.vecmath.softplus`` (polynomial, vectorized by
+  LLVM) vs numba calling libm's ``log1p(exp(.))`` per element, with torch's softplus beside them;
+- point location on woody (9,000 training points, pairs within r): the unrolled barycentric
+  kernel vs the same loop over a run-time dimension;
+- LeakyReLU forward + backward on (9000, 64): ``F.leaky_relu`` vs ``max(x, 0.01 x)``;
+- one Adam step on the default hash table (8 x 2^15 x 2): ``fused=True`` vs the plain loop.
+
+Run: ``.venv/bin/python -m bench.bench_kernels`` (under a minute).
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+import torch
+
+from vbc.simplices.locate import _cell_of
+
+from .common import DATA, median_time, write_table
+
+
+def _softplus_rows() -> list:
+    from vbc.field import vecmath
+
+    @nb.njit(fastmath=True, error_model="numpy")
+    def vec(x, out):
+        for i in range(x.shape[0]):
+            out[i] = vecmath.softplus(x[i])
+
+    @nb.njit(fastmath=True)
+    def libm(x, out):
+        for i in range(x.shape[0]):
+            v = x[i]
+            out[i] = max(v, 0.0) + np.log1p(np.exp(-abs(v)))
+
+    x = np.random.default_rng(0).normal(0, 5, 1_000_000)
+    out = np.empty_like(x)
+    t_vec = median_time(lambda: vec(x, out), repeat=15, warmup=2)
+    t_lib = median_time(lambda: libm(x, out), repeat=15, warmup=2)
+    xt = torch.as_tensor(x)
+    t_torch = median_time(lambda: torch.nn.functional.softplus(xt), repeat=15, warmup=2)
+    per = lambda t: f"{1e9 * t / len(x):.1f} ns"  # noqa: E731
+    return [["softplus, 1M float64 (per element)", per(t_vec), per(t_lib), t_lib / t_vec,
+             f"torch {per(t_torch)}"]]
+
+
+@nb.njit(parallel=True, fastmath=True)
+def _count_loop(X, lo, cell, res, ptr, items, A, o, ginv, dist, out):
+    """The location count pass with loops over a run-time dimension (the previous kernel)."""
+    n, d = X.shape
+    for i in nb.prange(n):
+        cid = _cell_of(X, i, lo, cell, res)
+        m = 0
+        b = np.empty(4)
+        for q in range(ptr[cid], ptr[cid + 1]):
+            s = items[q]
+            tot = 0.0
+            dmin = 1e30
+            for r in range(d):
+                v = 0.0
+                for c in range(d):
+                    v += A[s, r, c] * (X[i, c] - o[s, c])
+                b[r + 1] = v
+                tot += v
+                dmin = min(dmin, v * ginv[s, r + 1])
+            dmin = min(dmin, (1.0 - tot) * ginv[s, 0])
+            if dmin >= -dist:
+                m += 1
+        out[i + 1] = m
+
+
+def _location_rows() -> list:
+    from vbc.geometry import read_cage, read_mesh, sample_inside
+    from vbc.simplices import build_virtual_simplices
+    from vbc.simplices.locate import SimplexLocator, _pairs_kernel
+
+    cage = read_cage(DATA / "2d/woody_cage.txt")
+    vs = build_virtual_simplices(cage, read_mesh(DATA / "2d/woody_mesh.obj").V, seed=0)
+    r = 5e-4
+    loc = SimplexLocator(vs.corners_unit, dilate=r)
+    X = sample_inside(cage, 9000, np.random.default_rng(1)).astype(np.float64)
+    lo, ptr_c, items, A, o = loc.cpu_tables()
+    gi = loc._ginv.numpy().astype(np.float64)
+    n, d = X.shape
+    ptr = np.zeros(n + 1, np.int64)
+    e1, e2, e3 = np.zeros(1, np.int64), np.zeros((1, d + 1), np.float32), np.zeros(1, np.float32)
+    t_new = median_time(lambda: _pairs_kernel(X, lo, loc.cell, loc.res, ptr_c, items, A, o, gi, r, 1e-6, True,
+                                              ptr, e1, e1, e2, e3), repeat=15, warmup=2)
+    out = np.zeros(n + 1, np.int64)
+    t_old = median_time(lambda: _count_loop(X, lo, loc.cell, loc.res, ptr_c, items, A, o, gi, r, out),
+                        repeat=15, warmup=2)
+    assert np.array_equal(out[1:], ptr[1:])
+    return [["location count pass, woody, 9,000 points", f"{1e3 * t_new:.2f} ms", f"{1e3 * t_old:.2f} ms",
+             t_old / t_new, "unrolled vs loops over d"]]
+
+
+def _torch_rows() -> list:
+    x = torch.randn(9000, 64, requires_grad=True)
+
+    def step(f):
+        f(x).sum().backward()
+
+    t_leaky = median_time(lambda: step(lambda v: torch.nn.functional.leaky_relu(v, 0.01)), repeat=21, warmup=3)
+    t_max = median_time(lambda: step(lambda v: torch.maximum(v, 0.01 * v)), repeat=21, warmup=3)
+    rows = [["LeakyReLU fwd + bwd, (9000, 64)", f"{1e3 * t_leaky:.2f} ms", f"{1e3 * t_max:.2f} ms",
+             t_max / t_leaky, "F.leaky_relu vs max(x, 0.01 x)"]]
+    times = {}
+    for fused in (True, False):
+        p = torch.nn.Parameter(torch.randn(8, 2 ** 15, 2))
+        opt = torch.optim.Adam([p], lr=1e-3, fused=fused)
+        p.grad = torch.randn_like(p)
+        times[fused] = median_time(opt.step, repeat=21, warmup=3)
+    rows.append(["Adam step, hash table 8 x 2^15 x 2", f"{1e3 * times[True]:.2f} ms", f"{1e3 * times[False]:.2f} ms",
+                 times[False] / times[True], "fused=True vs plain"])
+    return rows
+
+
+def main(quick: bool = False) -> None:
+    torch.set_flush_denormal(True)
+    rows = _softplus_rows() + _location_rows() + _torch_rows()
+    write_table("bench_kernels", "CPU kernel choices (microbenchmarks)",
+                ["what", "chosen", "alternative", "alternative / chosen", "note"], rows,
+                notes="Medians of repeated runs in one process; see bench/bench_kernels.py for each case.")
+
+
+if __name__ == "__main__":
+    main()
