@@ -33,7 +33,8 @@ def _cell_of(X, i, lo, cell, res):
 @nb.njit(cache=True, inline="always", fastmath=True)
 def bary_of(A, o, s, X, i, d):
     """Barycentrics (b0, b1, b2, b3) of point X[i] in simplex s, b_{1..d} = A_s (x - o_s); b3 = 0
-    in 2D. Unrolled per dimension: with loops over a run-time d the kernels ran 2.6x slower."""
+    in 2D. Unrolled per dimension: with loops over a run-time d the kernels ran about 2x slower
+    (bench/bench_kernels.md)."""
     if d == 2:
         y0 = X[i, 0] - o[s, 0]
         y1 = X[i, 1] - o[s, 1]
