@@ -7,27 +7,34 @@ from .cage import Cage
 
 
 def sample_inside(cage: Cage, n: int, rng: np.random.Generator, min_boundary_dist: float = 0.0,
-                  unit: bool = True) -> np.ndarray:
+                  unit: bool = True, return_boundary_dist: bool = False):
     """(n, d) points uniformly distributed inside the cage by rejection from its bounding box.
 
     ``min_boundary_dist`` (unit frame) drops points closer than that to the boundary. Returns
-    unit-frame coordinates unless ``unit=False``.
+    unit-frame coordinates unless ``unit=False``; with ``return_boundary_dist``, also each point's
+    distance to the boundary (n,) in the unit frame (computed once, for the filter and the caller).
     """
     d = cage.dim
     lo, hi = cage.Vn.min(0), cage.Vn.max(0)
     frac = abs(cage.volume()) * cage.norm.scale ** d / np.prod(hi - lo)
-    out, have = [], 0
+    out, dists, have = [], [], 0
     while have < n:
         m = int(max(1024, 1.3 * (n - have) / max(frac, 1e-3)))
         X = lo + (hi - lo) * rng.random((m, d))
         keep = cage.winding_number_unit(X) > 0.5
         X = X[keep]
-        if min_boundary_dist > 0 and len(X):
-            X = X[cage.boundary_distance_unit(X) >= min_boundary_dist]
+        if (min_boundary_dist > 0 or return_boundary_dist) and len(X):
+            bd = cage.boundary_distance_unit(X)
+            far = bd >= min_boundary_dist
+            X = X[far]
+            dists.append(bd[far])
         out.append(X)
         have += len(X)
     X = np.concatenate(out)[:n]
-    return X if unit else cage.norm.from_unit(X)
+    X = X if unit else cage.norm.from_unit(X)
+    if return_boundary_dist:
+        return X, np.concatenate(dists)[:n]
+    return X
 
 
 def sample_near_outside(cage: Cage, n: int, rng: np.random.Generator, shell: float = 0.05) -> np.ndarray:

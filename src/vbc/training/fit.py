@@ -40,10 +40,9 @@ class SamplePool:
 
     def __init__(self, cage: Cage, r: float, n: int, seed: int, device, near: float = 0.0):
         rng = np.random.default_rng(seed)
-        X = sample_inside(cage, n, rng, min_boundary_dist=r)
+        X, bdist = sample_inside(cage, n, rng, min_boundary_dist=r, return_boundary_dist=True)
         self.X = torch.as_tensor(X, dtype=torch.float32, device=device)
-        near_mask = cage.boundary_distance_unit(X) < near if near > 0 else np.zeros(len(X), bool)
-        self.near = torch.as_tensor(near_mask, device=device)
+        self.near = torch.as_tensor(bdist < near, device=device)
         self.g = torch.Generator(device="cpu").manual_seed(seed)
 
     def batch(self, b: int) -> tuple[torch.Tensor, torch.Tensor]:
