@@ -12,7 +12,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..simplices.locate import _cell_of, bary_of, inside_tol
+from ..simplices.locate import _cell_of, bary_of, clamp_normalize, inside_tol
 from .vecmath import softplus
 
 
@@ -42,12 +42,7 @@ def infer_coords(X, lo, cell, res, ptr, items, A, o, tol, simplices, h, Wt, bias
                 b0, b1, b2, b3 = bary_of(A, o, s, X, i, d)
                 if not inside_tol(b0, b1, b2, b3, tol):
                     continue
-                b0, b1, b2, b3 = max(b0, 0.0), max(b1, 0.0), max(b2, 0.0), max(b3, 0.0)
-                inv = 1.0 / (b0 + b1 + b2 + b3)
-                bs[m, 0] = b0 * inv
-                bs[m, 1] = b1 * inv
-                bs[m, 2] = b2 * inv
-                bs[m, 3] = b3 * inv
+                bs[m, 0], bs[m, 1], bs[m, 2], bs[m, 3] = clamp_normalize(b0, b1, b2, b3)
                 acc = bias[s]
                 for k in range(H):
                     acc += h[i, k] * Wt[s, k]

@@ -98,7 +98,7 @@ def mix_forward(logits, dist, r, delta, bary, sid, simplices, ptr, K):
     tot = np.zeros(n, np.float32)
     live = np.zeros(n, np.float32)  # tot where the gradient flows; 0 on uniform-fallback rows
     z = np.empty(P, np.float32)
-    chi = np.ones(P if not exact else 0, np.float32)
+    chi = np.empty(P if not exact else 0, np.float32)  # every entry written below
     for i in nb.prange(n):
         a, e = ptr[i], ptr[i + 1]
         if exact:

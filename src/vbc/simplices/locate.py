@@ -56,6 +56,14 @@ def inside_tol(b0, b1, b2, b3, tol):
     return b0 >= -tol and b1 >= -tol and b2 >= -tol and b3 >= -tol
 
 
+@nb.njit(cache=True, inline="always", fastmath=True)
+def clamp_normalize(b0, b1, b2, b3):
+    """Barycentrics accepted within a tolerance, clamped to >= 0 and renormalized to sum 1."""
+    b0, b1, b2, b3 = max(b0, 0.0), max(b1, 0.0), max(b2, 0.0), max(b3, 0.0)
+    inv = 1.0 / (b0 + b1 + b2 + b3)
+    return b0 * inv, b1 * inv, b2 * inv, b3 * inv
+
+
 @nb.njit(parallel=True, cache=True, fastmath=True)
 def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, counts):
     """CPU point location (numba): candidates of each point's cell -> padded (n, m) arrays.
@@ -78,13 +86,12 @@ def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, c
             if m > m_cap:  # counted only; the caller retries with more room
                 continue
             w = m - 1
-            b0, b1, b2, b3 = max(b0, 0.0), max(b1, 0.0), max(b2, 0.0), max(b3, 0.0)
-            inv = 1.0 / (b0 + b1 + b2 + b3)
-            out_bary[i, w, 0] = b0 * inv
-            out_bary[i, w, 1] = b1 * inv
-            out_bary[i, w, 2] = b2 * inv
+            b0, b1, b2, b3 = clamp_normalize(b0, b1, b2, b3)
+            out_bary[i, w, 0] = b0
+            out_bary[i, w, 1] = b1
+            out_bary[i, w, 2] = b2
             if d == 3:
-                out_bary[i, w, 3] = b3 * inv
+                out_bary[i, w, 3] = b3
             out_idx[i, w] = s
         counts[i] = m
 
@@ -120,9 +127,7 @@ def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, tol, count_onl
                 if dist >= 0:
                     out_d[j] = dm
                 else:
-                    b0, b1, b2, b3 = max(b0, 0.0), max(b1, 0.0), max(b2, 0.0), max(b3, 0.0)
-                    inv = 1.0 / (b0 + b1 + b2 + b3)
-                    b0, b1, b2, b3 = b0 * inv, b1 * inv, b2 * inv, b3 * inv
+                    b0, b1, b2, b3 = clamp_normalize(b0, b1, b2, b3)
                 out_bary[j, 0] = b0
                 out_bary[j, 1] = b1
                 out_bary[j, 2] = b2
