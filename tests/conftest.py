@@ -52,3 +52,51 @@ def cube_cage():
     from vbc.geometry import make_cage
 
     return make_cage(*cube_mesh())
+
+
+# --------------------------------------------------------------------------- shared helpers
+# A small field: the tests check properties that hold for any field, not the trained quality.
+def small_config():
+    from vbc.field.config import FieldConfig
+
+    return FieldConfig(levels=8, features=2, log2_table=12, hidden=32, layers=2)
+
+
+def check_coordinates(W, V, X, tol=1e-10, nonneg_tol=None, rel=True):
+    """Assert the coordinate constraints of W (n, K) at X (n, d) for cage vertices V (K, d):
+    finite, W >= -nonneg_tol (default ``tol``), rows sum to 1 and W V = X, the last within ``tol``
+    of the cage's size (``rel``) or absolutely. Returns the worst errors as a dict."""
+    W, V, X = np.asarray(W), np.asarray(V), np.asarray(X)
+    assert W.shape == (len(X), len(V)), (W.shape, len(X), len(V))
+    assert np.isfinite(W).all(), "non-finite coordinates"
+    scale = float(np.ptp(V, axis=0).max()) if rel else 1.0
+    err = {"min": float(W.min()) if W.size else 0.0,
+           "sum": float(np.abs(W.sum(1) - 1).max()) if W.size else 0.0,
+           "repro": float(np.abs(W @ V - X).max() / scale) if W.size else 0.0}
+    assert err["min"] >= -(tol if nonneg_tol is None else nonneg_tol), err
+    assert err["sum"] <= tol, err
+    assert err["repro"] <= tol, err
+    return err
+
+
+def check_lagrange(W_at_vertices, tol=1e-10):
+    """Assert W(v_j) = e_j for W (K, K) evaluated at the cage vertices."""
+    W = np.asarray(W_at_vertices)
+    assert np.abs(W - np.eye(len(W))).max() <= tol, np.abs(W - np.eye(len(W))).max()
+
+
+def run_cli(args, capsys):
+    """Run ``vbc ARGS`` in-process: (exit code, stdout, stderr)."""
+    from vbc.cli import main
+
+    rc = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def error_line(err: str) -> str:
+    """The single ``vbc: error: ...`` line of stderr (asserts there is exactly one and no traceback)."""
+    assert "Traceback" not in err, err
+    lines = [ln for ln in err.strip().splitlines() if ln.startswith("vbc: error")]
+    assert len(lines) == 1, err
+    return lines[0]
