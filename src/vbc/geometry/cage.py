@@ -326,8 +326,8 @@ def _self_intersection_kernel(Vn, F, tol):
             normals[0] = nA
             normals[1] = nB
             for k in range(3):
-                normals[2 + k] = pr._cross3(nA, eA[k])
-                normals[5 + k] = pr._cross3(nB, eB[k])
+                normals[2 + k] = pr.cross3(nA, eA[k])
+                normals[5 + k] = pr.cross3(nB, eB[k])
             if shared == 2:
                 # folded onto each other: g's opposite vertex in f's plane, on the side of f's
                 p = A[0]
@@ -350,10 +350,10 @@ def _self_intersection_kernel(Vn, F, tol):
                 for b in range(3):
                     if F[g, b] != F[f, 0] and F[g, b] != F[f, 1] and F[g, b] != F[f, 2]:
                         q = B[b]
-                ln = np.sqrt(pr._dot3(nA, nA))
-                if abs(pr._dot3(q - A[0], nA)) / ln < tol:
+                ln = np.sqrt(pr.dot3(nA, nA))
+                if abs(pr.dot3(q - A[0], nA)) / ln < tol:
                     e = s1 - s0
-                    if pr._dot3(pr._cross3(e, p - s0), pr._cross3(e, q - s0)) > 0:
+                    if pr.dot3(pr.cross3(e, p - s0), pr.cross3(e, q - s0)) > 0:
                         return f, g
                 continue
             if pr.convex_overlap_strict(A, eA, B, eB, normals, tol):

@@ -20,12 +20,12 @@ _JIT = dict(cache=True)
 
 
 @nb.njit(**_JIT)
-def _dot3(a, b):
+def dot3(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 @nb.njit(**_JIT)
-def _cross3(a, b):
+def cross3(a, b):
     return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
 
 
@@ -63,15 +63,15 @@ def convex_overlap_strict(A, edgesA, B, edgesB, normals, tol):
     """
     for k in range(normals.shape[0]):
         ax = normals[k]
-        n = math.sqrt(_dot3(ax, ax))
+        n = math.sqrt(dot3(ax, ax))
         if n < 1e-14:
             continue
         if _overlap_on_axis(A, B, ax / n) <= tol:
             return False
     for i in range(edgesA.shape[0]):
         for j in range(edgesB.shape[0]):
-            ax = _cross3(edgesA[i], edgesB[j])
-            n = math.sqrt(_dot3(ax, ax))
+            ax = cross3(edgesA[i], edgesB[j])
+            n = math.sqrt(dot3(ax, ax))
             if n < 1e-12:
                 continue
             if _overlap_on_axis(A, B, ax / n) <= tol:
@@ -81,7 +81,7 @@ def convex_overlap_strict(A, edgesA, B, edgesB, normals, tol):
 
 @nb.njit(**_JIT)
 def tri_normal(a, b, c):
-    return _cross3(b - a, c - a)
+    return cross3(b - a, c - a)
 
 
 @nb.njit(**_JIT)
@@ -119,14 +119,14 @@ def point_triangle_dist(p, a, b, c):
     ab = b - a
     ac = c - a
     ap = p - a
-    d1 = _dot3(ab, ap)
-    d2 = _dot3(ac, ap)
+    d1 = dot3(ab, ap)
+    d2 = dot3(ac, ap)
     if d1 <= 0 and d2 <= 0:
         q = a
     else:
         bp = p - b
-        d3 = _dot3(ab, bp)
-        d4 = _dot3(ac, bp)
+        d3 = dot3(ab, bp)
+        d4 = dot3(ac, bp)
         if d3 >= 0 and d4 <= d3:
             q = b
         else:
@@ -135,8 +135,8 @@ def point_triangle_dist(p, a, b, c):
                 q = a + (d1 / (d1 - d3)) * ab
             else:
                 cp = p - c
-                d5 = _dot3(ab, cp)
-                d6 = _dot3(ac, cp)
+                d5 = dot3(ab, cp)
+                d6 = dot3(ac, cp)
                 if d6 >= 0 and d5 <= d6:
                     q = c
                 else:
@@ -151,49 +151,58 @@ def point_triangle_dist(p, a, b, c):
                             den = 1.0 / (va + vb + vc)
                             q = a + ab * (vb * den) + ac * (vc * den)
     r = p - q
-    return math.sqrt(_dot3(r, r))
+    return math.sqrt(dot3(r, r))
+
+
+@nb.njit(cache=True, inline="always")
+def winding_number_point_2d(px, py, V, E):
+    """Winding number of the point (px, py) w.r.t. the closed polylines with edges E (m,2):
+    the signed angles the edges subtend, summed, over 2 pi."""
+    s = 0.0
+    for e in range(E.shape[0]):
+        a = V[E[e, 0]]
+        b = V[E[e, 1]]
+        ax = a[0] - px
+        ay = a[1] - py
+        bx = b[0] - px
+        by = b[1] - py
+        s += math.atan2(ax * by - ay * bx, ax * bx + ay * by)
+    return s / (2 * math.pi)
+
+
+@nb.njit(cache=True, inline="always")
+def winding_number_point_3d(p, V, F):
+    """Generalized winding number of the point p (3,) w.r.t. triangles F (m,3): Van Oosterom &
+    Strackee solid angles, summed over faces, over 4 pi."""
+    s = 0.0
+    for f in range(F.shape[0]):
+        a = V[F[f, 0]] - p
+        b = V[F[f, 1]] - p
+        c = V[F[f, 2]] - p
+        la = math.sqrt(dot3(a, a))
+        lb = math.sqrt(dot3(b, b))
+        lc = math.sqrt(dot3(c, c))
+        num = dot3(a, cross3(b, c))
+        den = la * lb * lc + dot3(a, b) * lc + dot3(a, c) * lb + dot3(b, c) * la
+        s += 2.0 * math.atan2(num, den)
+    return s / (4 * math.pi)
 
 
 @nb.njit(parallel=True, cache=True)
 def winding_number_2d(P, V, E):
-    """Winding numbers (n,) of points P (n,2) w.r.t. the closed polyline with edges E (m,2)."""
-    n = P.shape[0]
-    out = np.zeros(n)
-    for i in nb.prange(n):
-        s = 0.0
-        for e in range(E.shape[0]):
-            a = V[E[e, 0]]
-            b = V[E[e, 1]]
-            ax = a[0] - P[i, 0]
-            ay = a[1] - P[i, 1]
-            bx = b[0] - P[i, 0]
-            by = b[1] - P[i, 1]
-            s += math.atan2(ax * by - ay * bx, ax * bx + ay * by)
-        out[i] = s / (2 * math.pi)
+    """Winding numbers (n,) of points P (n,2) w.r.t. the closed polylines with edges E (m,2)."""
+    out = np.zeros(P.shape[0])
+    for i in nb.prange(P.shape[0]):
+        out[i] = winding_number_point_2d(P[i, 0], P[i, 1], V, E)
     return out
 
 
 @nb.njit(parallel=True, cache=True)
 def winding_number_3d(P, V, F):
-    """Generalized winding numbers (n,) of points P (n,3) w.r.t. triangles F (m,3).
-
-    Van Oosterom & Strackee solid angle, summed over faces, divided by 4 pi.
-    """
-    n = P.shape[0]
-    out = np.zeros(n)
-    for i in nb.prange(n):
-        s = 0.0
-        for f in range(F.shape[0]):
-            a = V[F[f, 0]] - P[i]
-            b = V[F[f, 1]] - P[i]
-            c = V[F[f, 2]] - P[i]
-            la = math.sqrt(_dot3(a, a))
-            lb = math.sqrt(_dot3(b, b))
-            lc = math.sqrt(_dot3(c, c))
-            num = _dot3(a, _cross3(b, c))
-            den = la * lb * lc + _dot3(a, b) * lc + _dot3(a, c) * lb + _dot3(b, c) * la
-            s += 2.0 * math.atan2(num, den)
-        out[i] = s / (4 * math.pi)
+    """Generalized winding numbers (n,) of points P (n,3) w.r.t. triangles F (m,3)."""
+    out = np.zeros(P.shape[0])
+    for i in nb.prange(P.shape[0]):
+        out[i] = winding_number_point_3d(P[i], V, F)
     return out
 
 

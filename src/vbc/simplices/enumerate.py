@@ -87,14 +87,7 @@ def _classify_triangles_2d(V, E, cand, tol, min_height):
             status[c] = 3
             continue
         # centroid winding number
-        cx = (a[0] + b[0] + d[0]) / 3.0
-        cy = (a[1] + b[1] + d[1]) / 3.0
-        s = 0.0
-        for e in range(E.shape[0]):
-            p, q = V[E[e, 0]], V[E[e, 1]]
-            ax, ay, bx, by = p[0] - cx, p[1] - cy, q[0] - cx, q[1] - cy
-            s += math.atan2(ax * by - ay * bx, ax * bx + ay * by)
-        if s / (2 * math.pi) < 0.5:
+        if pr.winding_number_point_2d((a[0] + b[0] + d[0]) / 3.0, (a[1] + b[1] + d[1]) / 3.0, V, E) < 0.5:
             status[c] = 4
     return status
 
@@ -109,18 +102,7 @@ def _combinations(K: int, r: int) -> np.ndarray:
 @nb.njit(**_J)
 def _outside_clearly(p, V, F, tol):
     """True if p is outside the cage and farther than tol from its surface."""
-    s = 0.0
-    for f in range(F.shape[0]):
-        a = V[F[f, 0]] - p
-        b = V[F[f, 1]] - p
-        c = V[F[f, 2]] - p
-        la = math.sqrt(pr._dot3(a, a))
-        lb = math.sqrt(pr._dot3(b, b))
-        lc = math.sqrt(pr._dot3(c, c))
-        num = pr._dot3(a, pr._cross3(b, c))
-        den = la * lb * lc + pr._dot3(a, b) * lc + pr._dot3(a, c) * lb + pr._dot3(b, c) * la
-        s += 2.0 * math.atan2(num, den)
-    if s / (4 * math.pi) >= 0.5:
+    if pr.winding_number_point_3d(p, V, F) >= 0.5:
         return False
     for f in range(F.shape[0]):
         if pr.point_triangle_dist(p, V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]) <= tol:
@@ -144,7 +126,7 @@ def _face_data(V, F):
         n = pr.tri_normal(P[f, 0], P[f, 1], P[f, 2])
         N[f, 0] = n
         for k in range(3):
-            N[f, 1 + k] = pr._cross3(n, Ed[f, k])
+            N[f, 1 + k] = pr.cross3(n, Ed[f, k])
         for k in range(3):
             lo[f, k] = P[f, :, k].min()
             hi[f, k] = P[f, :, k].max()
@@ -184,14 +166,14 @@ def _valid_edges(V, F, cand, tol):
         i, j = cand[c, 0], cand[c, 1]
         a, b = V[i], V[j]
         ab = b - a
-        L2 = pr._dot3(ab, ab)
+        L2 = pr.dot3(ab, ab)
         for v in range(K):
             if v == i or v == j:
                 continue
-            t = pr._dot3(V[v] - a, ab) / L2
+            t = pr.dot3(V[v] - a, ab) / L2
             if t > 0 and t < 1:
                 r = a + t * ab - V[v]
-                if math.sqrt(pr._dot3(r, r)) <= tol:
+                if math.sqrt(pr.dot3(r, r)) <= tol:
                     ok[c] = False
                     break
         if not ok[c]:
@@ -227,11 +209,11 @@ def _valid_triangles(V, F, cand, tol, min_height):
         EQ = np.empty((3, 3))
         for e in range(3):
             EQ[e] = Q[(e + 1) % 3] - Q[e]
-        nq = pr._cross3(EQ[0], -EQ[2])
-        area2 = math.sqrt(pr._dot3(nq, nq))
+        nq = pr.cross3(EQ[0], -EQ[2])
+        area2 = math.sqrt(pr.dot3(nq, nq))
         lmax = 0.0
         for e in range(3):
-            lmax = max(lmax, math.sqrt(pr._dot3(EQ[e], EQ[e])))
+            lmax = max(lmax, math.sqrt(pr.dot3(EQ[e], EQ[e])))
         if area2 / lmax <= min_height:
             ok[c] = False
             continue
@@ -246,7 +228,7 @@ def _valid_triangles(V, F, cand, tol, min_height):
         NQ = np.empty((4, 3))
         NQ[0] = nq
         for e in range(3):
-            NQ[1 + e] = pr._cross3(nq, EQ[e])
+            NQ[1 + e] = pr.cross3(nq, EQ[e])
         if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
             ok[c] = False
             continue
@@ -298,7 +280,7 @@ def _classify_tets(V, F, cand, tol, min_height):
         Q = np.empty((4, 3))
         for k in range(4):
             Q[k] = V[cand[c, k]]
-        vol6 = pr._dot3(Q[1] - Q[0], pr._cross3(Q[2] - Q[0], Q[3] - Q[0]))
+        vol6 = pr.dot3(Q[1] - Q[0], pr.cross3(Q[2] - Q[0], Q[3] - Q[0]))
         if vol6 < 0:
             tmp = Q[1].copy()
             Q[1] = Q[2]
@@ -310,10 +292,10 @@ def _classify_tets(V, F, cand, tol, min_height):
         hmin = 1e300
         for f in range(4):
             a, b, d = Q[faces[f, 0]], Q[faces[f, 1]], Q[faces[f, 2]]
-            nn = pr._cross3(b - a, d - a)
-            ln = math.sqrt(pr._dot3(nn, nn))
+            nn = pr.cross3(b - a, d - a)
+            ln = math.sqrt(pr.dot3(nn, nn))
             NQ[f] = nn / max(ln, 1e-300)
-            off[f] = pr._dot3(NQ[f], a)
+            off[f] = pr.dot3(NQ[f], a)
             hmin = min(hmin, vol6 / max(ln, 1e-300))
         if hmin <= min_height:
             status[c] = 1
@@ -324,7 +306,7 @@ def _classify_tets(V, F, cand, tol, min_height):
                 continue
             inside = True
             for f in range(4):
-                if pr._dot3(NQ[f], V[v]) - off[f] > tol:
+                if pr.dot3(NQ[f], V[v]) - off[f] > tol:
                     inside = False
                     break
             if inside:
@@ -339,19 +321,7 @@ def _classify_tets(V, F, cand, tol, min_height):
         if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
             status[c] = 3
             continue
-        cen = (Q[0] + Q[1] + Q[2] + Q[3]) / 4.0
-        s = 0.0
-        for f in range(F.shape[0]):
-            a = V[F[f, 0]] - cen
-            b = V[F[f, 1]] - cen
-            d = V[F[f, 2]] - cen
-            la = math.sqrt(pr._dot3(a, a))
-            lb = math.sqrt(pr._dot3(b, b))
-            lc = math.sqrt(pr._dot3(d, d))
-            num = pr._dot3(a, pr._cross3(b, d))
-            den = la * lb * lc + pr._dot3(a, b) * lc + pr._dot3(a, d) * lb + pr._dot3(b, d) * la
-            s += 2.0 * math.atan2(num, den)
-        if s / (4 * math.pi) < 0.5:
+        if pr.winding_number_point_3d((Q[0] + Q[1] + Q[2] + Q[3]) / 4.0, V, F) < 0.5:
             status[c] = 4
     return status
 
