@@ -1,6 +1,8 @@
 """The interactive viewer: scene, HTTP server, ``vbc view`` process, and an end-to-end drag in Chromium."""
 from __future__ import annotations
 
+import contextlib
+import http.client
 import json
 import os
 import shutil
@@ -57,6 +59,17 @@ def _post(url, obj, timeout=5.0):
                                  headers={"Content-Type": "application/json"})
     with urllib.request.urlopen(req, timeout=timeout) as r:
         return json.loads(r.read())
+
+
+def _request(srv, method, path, body=None, headers=None):
+    """One raw request to ``srv`` (any headers, any body bytes): ``(status, headers, body)``."""
+    conn = http.client.HTTPConnection("127.0.0.1", srv.port, timeout=5.0)
+    try:
+        conn.request(method, path, body=body, headers=headers or {})
+        r = conn.getresponse()
+        return r.status, r.headers, r.read()
+    finally:
+        conn.close()
 
 
 def _read_payload(meta: bytes, blob: bytes):
@@ -151,6 +164,153 @@ def test_server_serves_page_static_and_api_on_localhost_and_stops(server2d, scen
     server2d.stop = lambda: None  # fixture teardown: already stopped
 
 
+def test_host_is_loopback_only_for_this_machine():
+    from vbc.viz.viewer import is_loopback
+
+    for h in ("127.0.0.1", "127.0.0.2", "localhost", "LocalHost", "::1", "[::1]"):
+        assert is_loopback(h), h
+    for h in ("0.0.0.0", "", "192.168.1.5", "10.0.0.1", "example.org", "::", "127.0.0.1.example.org"):
+        assert not is_loopback(h), h
+
+
+@pytest.fixture
+def network_server(scene2d):
+    """A server in network mode (token required), bound to 127.0.0.1 so nothing else can reach it."""
+    from vbc.viz.viewer import ViewerServer
+
+    with ViewerServer(scene2d, port=0, require_token=True) as srv:
+        yield srv
+
+
+def test_network_server_refuses_requests_without_or_with_a_wrong_token_even_with_a_loopback_host(
+        network_server, scene2d):
+    srv = network_server
+    tok = srv.token
+    assert tok is not None and len(tok) >= 40 and srv.url.endswith(f"/?token={tok}")
+    cage = scene2d.cage.V.tolist()
+    body = json.dumps({"method": next(iter(scene2d.weights)), "cage": cage}).encode()
+    wrong = [{}, {"Host": "127.0.0.1"}, {"Host": f"localhost:{srv.port}"},  # forged Host: no pass
+             {"Authorization": "token " + tok[:-1]}, {"Authorization": "token " + tok + "x"},
+             {"Authorization": "token"}, {"Authorization": tok},  # no scheme
+             {"Authorization": "token " + tok[:-1] + "\xe9"},  # not ASCII
+             {"Cookie": f"vbc-viewer-token-{srv.port}={tok[::-1]}"},
+             {"Cookie": f"vbc-viewer-token-{srv.port + 1}={tok}"},  # another viewer's cookie
+             {"Cookie": "\x00;;=="}]
+    for path in ("/", "/static/viewer.js", "/api/scene", "/api/scene.bin", "/api/health",
+                 f"/?token={tok[:-1]}", f"/api/scene?token={tok.upper()}", "/api/scene?token="):
+        for h in wrong:
+            st, _, b = _request(srv, "GET", path, headers=h)
+            assert st == 403, (path, h)
+            assert "token" in json.loads(b)["error"]
+    for h in wrong:
+        st, _, _ = _request(srv, "POST", "/api/deform", body=body, headers=h)
+        assert st == 403, h
+
+
+def test_network_server_accepts_the_token_as_query_header_or_the_cookie_the_page_sets(network_server,
+                                                                                      scene2d):
+    srv = network_server
+    tok = srv.token
+    st, hd, page = _request(srv, "GET", f"/?token={tok}", headers={"Host": "viewer.example:80"})
+    assert st == 200 and b"viewer.js" in page  # off loopback the Host header is not the check
+    assert hd["Referrer-Policy"] == "no-referrer"
+    cookie = hd["Set-Cookie"]
+    assert "HttpOnly" in cookie and "SameSite=Strict" in cookie and "Path=/" in cookie
+    jar = {"Cookie": cookie.split(";")[0]}
+    assert jar["Cookie"] == f"vbc-viewer-token-{srv.port}={tok}"
+    meta, blob = scene2d.payload()
+    assert _request(srv, "GET", "/api/scene", headers=jar)[2] == meta
+    assert _request(srv, "GET", "/static/viewer.js", headers=jar)[0] == 200
+    assert _request(srv, "GET", "/api/scene.bin", headers={"Authorization": f"token {tok}"})[2] == blob
+    assert _request(srv, "GET", f"/api/health?token={tok}")[0] == 200
+    V2 = scene2d.cage.V * 2.0
+    name = next(iter(scene2d.weights))
+    st, _, b = _request(srv, "POST", "/api/deform", body=json.dumps({"method": name, "cage": V2.tolist()}),
+                        headers={"Authorization": f"Bearer {tok}"})
+    assert st == 200
+    np.testing.assert_allclose(json.loads(b)["V"], scene2d.weights[name] @ V2, rtol=0, atol=1e-12)
+
+
+def test_each_network_server_has_its_own_token_and_a_loopback_one_none_and_keeps_the_host_check(scene2d):
+    from vbc.viz.viewer import ViewerServer
+
+    with ViewerServer(scene2d, port=0, require_token=True) as a, \
+            ViewerServer(scene2d, port=0, require_token=True) as b:
+        assert a.token != b.token
+        assert _request(a, "GET", f"/api/health?token={b.token}")[0] == 403
+    with ViewerServer(scene2d, port=0) as srv:
+        assert srv.token is None and "token" not in srv.url
+        assert _request(srv, "GET", "/api/health")[0] == 200
+        assert "Set-Cookie" not in _request(srv, "GET", "/")[1]
+        for h in ({"Host": "evil.example"}, {"Host": "evil.example", "Authorization": "token x"},
+                  {"Host": f"127.0.0.1.evil.example:{srv.port}"}):
+            st, _, b = _request(srv, "GET", "/api/scene?token=x", headers=h)
+            assert st == 403 and "localhost only" in json.loads(b)["error"]
+
+
+# body -> a word of the 400 message; nesting of 5000 fits the gingerbread's body limit (6656 bytes)
+BAD_BODIES = {
+    "nested arrays": (b"[" * 5000, "nested too deeply"),
+    "nested in a field": (b'{"method": "m", "cage": ' + b"[" * 5000, "nested too deeply"),
+    "nested objects": (b'{"a":' * 1300, "nested too deeply"),
+    "nested too long": (b"[" * 100_000, "Content-Length 100000"),
+    "not JSON": (b"method=mvc", "not JSON"),
+    "not UTF-8": (b"\xff\xfe\xfd{}", "not JSON"),
+    "truncated": (b'{"method": "mvc-double", "cage": [[1, 2]', "not JSON"),
+    "an array": (b"[[0, 0], [1, 1]]", "not an object"),
+    "a string": (b'"mvc-double"', "not an object"),
+    "null": (b"null", "not an object"),
+    "no method": (b'{"cage": [[0, 0]]}', "'method'"),
+    "method a number": (b'{"method": 3, "cage": [[0, 0]]}', "'method'"),
+    "cage a string": (b'{"method": "mvc-double", "cage": "[[0, 0]]"}', "'cage'"),
+    "cage of strings": (b'{"method": "mvc-double", "cage": [["0", "0"]]}', "'cage'"),
+    "cage of booleans": (b'{"method": "mvc-double", "cage": [[true, false]]}', "'cage'"),
+    "cage ragged": (b'{"method": "mvc-double", "cage": [[0, 0], [1]]}', "'cage'"),
+    "cage too deep": (b'{"method": "mvc-double", "cage": [[[0, 0]]]}', "'cage'"),
+    "cage empty": (b'{"method": "mvc-double", "cage": []}', "shape"),
+    "cage too few": (b'{"method": "mvc-double", "cage": [[0, 0], [1, 1]]}', "2 vertices"),
+    "cage NaN": (b'{"method": "mvc-double", "cage": [[NaN, 0]' + b", [0, 0]" * 19 + b"]}", "NaN"),
+    "cage inf": (b'{"method": "mvc-double", "cage": [[1e999, 0]' + b", [0, 0]" * 19 + b"]}", "infinite"),
+    "huge integer": (b'{"method": "mvc-double", "cage": [[' + b"9" * 5000 + b", 0]]}", "not JSON"),
+    "unknown method": (b'{"method": "' + b"x" * 2000 + b'", "cage": [[0, 0]]}', "unknown method"),
+}
+
+
+@pytest.mark.parametrize("what", list(BAD_BODIES))
+def test_a_malformed_deform_body_gets_400_with_one_line_and_the_server_goes_on(server2d, scene2d, capfd,
+                                                                              what):
+    body, word = BAD_BODIES[what]
+    st, hd, b = _request(server2d, "POST", "/api/deform", body=body,
+                         headers={"Content-Type": "application/json"})
+    msg = json.loads(b)["error"]
+    assert st == 400 and hd["Content-Type"] == "application/json" and word in msg, msg
+    assert msg and "\n" not in msg and len(msg) < 300, msg
+    _, err = capfd.readouterr()
+    assert "Traceback" not in err and "Error" not in err, err
+    # still serving, on a new connection and with a valid request
+    assert _request(server2d, "GET", "/api/health")[0] == 200
+    name = next(iter(scene2d.weights))
+    V = np.array(_post(server2d.url + "api/deform", {"method": name, "cage": scene2d.cage.V.tolist()})["V"])
+    np.testing.assert_allclose(V, scene2d.mesh.V, atol=1e-9)
+
+
+@pytest.mark.parametrize("length", ["0", "-1", "12abc", "1e3", str(10**9), str(4096 + 64 * 40 + 1)])
+def test_a_bad_or_oversized_content_length_gets_400_and_the_body_is_not_read(server2d, capfd, length):
+    """The gingerbread cage has 20 vertices x 2 coordinates: 4096 + 64 * 40 bytes at most."""
+    conn = http.client.HTTPConnection("127.0.0.1", server2d.port, timeout=5.0)
+    try:
+        conn.putrequest("POST", "/api/deform")
+        conn.putheader("Content-Length", length)
+        conn.endheaders()  # no body: a server that waited for it would time out here
+        r = conn.getresponse()
+        assert r.status == 400 and "Content-Length" in json.loads(r.read())["error"]
+        assert r.headers["Connection"] == "close"
+    finally:
+        conn.close()
+    assert "Traceback" not in capfd.readouterr().err
+    assert _request(server2d, "GET", "/api/health")[0] == 200
+
+
 def test_scene_3d_deform_is_the_affine_map_of_a_tetrahedron_cage():
     """Barycentric coordinates of a tetrahedron: W @ cage' equals the affine map cage -> cage'."""
     from vbc.viz.viewer import build_scene
@@ -160,8 +320,9 @@ def test_scene_3d_deform_is_the_affine_map_of_a_tetrahedron_cage():
     np.testing.assert_allclose(sc.deform("tet-double", sc.cage_target), mesh.V * 2.0 + 1.0, atol=1e-12)
 
 
-def test_view_command_prints_address_serves_and_stops_on_ctrl_c(tmp_path):
-    """``vbc view`` in a subprocess: prints the 127.0.0.1 address, serves, exits 0 on SIGINT."""
+@contextlib.contextmanager
+def _view_process(tmp_path, *flags):
+    """``vbc view ... --port 0 FLAGS`` in a subprocess; yields ``(process, URL it printed, stderr line)``."""
     # a shell's background job inherits SIGINT ignored; give the child Python's default handler
     code = ("import signal, sys; sys.path.insert(0, %r)\n"
             "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
@@ -170,20 +331,45 @@ def test_view_command_prints_address_serves_and_stops_on_ctrl_c(tmp_path):
             "from vbc.cli import main; sys.exit(main(sys.argv[1:]))\n") % str(ROOT)
     cmd = [sys.executable, "-c", code, "view", "--quiet", "--coords", "mvc", "--cage",
            str(DATA / "2d" / "gingerbread_cage.txt"), str(DATA / "2d" / "gingerbread_mesh.obj"),
-           "--port", "0"]
+           "--port", "0", *flags]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     try:
         line = p.stdout.readline()
-        assert "http://127.0.0.1:" in line, line + p.stderr.read() if p.poll() is not None else line
-        url = line.split("serving ")[1].split()[0]
-        st, _, body = _get(url + "api/health")
-        assert st == 200 and json.loads(body)["ok"]
-        p.send_signal(signal.SIGINT)
-        assert p.wait(timeout=60) == 0
+        assert "serving http://" in line, line + p.stderr.read() if p.poll() is not None else line
+        note = p.stderr.readline() if flags else ""
+        yield p, line.split("serving ")[1].split()[0], note
     finally:
         if p.poll() is None:
             p.kill()
             p.wait()
+
+
+def test_view_command_prints_address_serves_and_stops_on_ctrl_c(tmp_path):
+    """``vbc view`` in a subprocess: prints the 127.0.0.1 address, serves, exits 0 on SIGINT."""
+    with _view_process(tmp_path) as (p, url, _):
+        assert url.startswith("http://127.0.0.1:") and "token" not in url
+        st, _, body = _get(url + "api/health")
+        assert st == 200 and json.loads(body)["ok"]
+        p.send_signal(signal.SIGINT)
+        assert p.wait(timeout=60) == 0
+
+
+def test_view_command_on_all_interfaces_prints_a_token_url_and_answers_only_with_it(tmp_path):
+    """``--host 0.0.0.0``: the printed URL carries the token; without it even localhost gets 403."""
+    with _view_process(tmp_path, "--host", "0.0.0.0") as (p, url, note):
+        assert "reachable from other machines" in note and "token" in note
+        base, _, query = url.partition("?")
+        assert query.startswith("token=") and len(query) > 40
+        port = int(base.rstrip("/").rsplit(":", 1)[1])
+        local = f"http://127.0.0.1:{port}/"
+        st, _, body = _get(f"{local}api/health?{query}")
+        assert st == 200 and json.loads(body)["ok"]
+        for bad in ("", "?token=", f"?{query[:-1]}"):
+            with pytest.raises(urllib.error.HTTPError) as e:
+                _get(f"{local}api/health{bad}")
+            assert e.value.code == 403
+        p.send_signal(signal.SIGINT)
+        assert p.wait(timeout=60) == 0
 
 
 def test_view_command_rejects_a_mesh_outside_the_cage(tmp_path):
@@ -318,6 +504,26 @@ def test_e2e_drag_a_cage_vertex_in_chromium_deforms_the_mesh_as_W_predicts(serve
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
     if SCREENSHOT_DIR:
         shutil.copy(shot, Path(SCREENSHOT_DIR) / "viewer_e2e.png")
+
+
+@needs_chromium
+def test_e2e_network_mode_page_loads_from_the_token_url_and_is_refused_without_it(scene2d, browser):
+    """Off loopback the page is refused without the token; loaded from the printed URL its module
+    imports and scene fetches carry the token (the cookie) and it shows W @ cage."""
+    from vbc.viz.viewer import ViewerServer
+
+    with ViewerServer(scene2d, port=0, require_token=True) as srv:
+        base = f"http://127.0.0.1:{srv.port}/"
+        browser.get(base)
+        assert "needs its token" in browser.page_source
+        assert browser.execute_script("return window.vbcViewer === undefined")
+        browser.get(srv.url)
+        _wait(browser, "return window.vbcViewer && (window.vbcViewer.ready || window.vbcViewer.error)")
+        assert browser.execute_script("return window.vbcViewer.error") is None
+        mesh = np.array(browser.execute_script("return window.vbcViewer.meshPositions()"))
+        W = scene2d.weights[browser.execute_script("return window.vbcViewer.method()")]
+        np.testing.assert_allclose(mesh, W @ scene2d.cage.V, rtol=0, atol=1e-9)
+        assert browser.execute_script("return document.cookie") == ""  # HttpOnly: no script reads it
 
 
 @needs_chromium

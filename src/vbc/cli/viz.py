@@ -112,7 +112,8 @@ def register(sub) -> None:
     _add_coord_args(v, mesh_positional=True)
     v.add_argument("--deformed", metavar="CAGE2", help="a deformed cage the page can jump to")
     v.add_argument("--host", default="127.0.0.1",
-                   help="interface to listen on (default 127.0.0.1, this machine only)")
+                   help="interface to listen on (default 127.0.0.1, this machine only); off loopback "
+                        "(e.g. 0.0.0.0) the page needs the random token in the printed URL")
     v.add_argument("--port", type=int, default=8765, help="port (default 8765; 0 = any free port)")
     v.add_argument("--open", action="store_true", help="open the page in the default browser")
     add_output_flags(v, json_flag=False)
@@ -217,7 +218,7 @@ def run_simplices(args) -> int:
 def run_view(args) -> int:
     from ..errors import VBCError
     from ..geometry.io import read_cage
-    from ..viz.viewer import LOOPBACK_NAMES, ViewerServer, build_scene
+    from ..viz.viewer import ViewerServer, build_scene
 
     if args.mesh:
         models, mesh_path = list(args.inputs), args.mesh
@@ -231,9 +232,9 @@ def run_view(args) -> int:
     with spinner("binding mesh", args.quiet):
         scene = build_scene(methods, mesh, cage_target=target)
     srv = ViewerServer(scene, host=args.host, port=args.port)
-    if args.host.lower() not in LOOPBACK_NAMES:
-        print(f"vbc view: warning: listening on {args.host}, reachable from other machines",
-              file=sys.stderr)
+    if srv.token is not None:
+        print(f"vbc view: listening on {args.host}, reachable from other machines; only requests "
+              "that carry the token of the printed URL are answered", file=sys.stderr)
     print(f"vbc view: serving {srv.url}  (methods: {', '.join(scene.weights)}; Ctrl-C to stop)",
           flush=True)
     if args.open:

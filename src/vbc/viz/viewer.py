@@ -7,18 +7,29 @@ weights ``W = coords(mesh.V)`` as CSR (indptr, indices int32; data float64, so t
 deformation matches Python's to rounding). The page deforms the mesh itself (``mesh' = W @ cage'``)
 so dragging cage vertices is live. ``POST /api/deform`` returns Python's ``W @ cage'`` for checks.
 
-The server binds 127.0.0.1 by default, serves only its own static files and answers only requests
-whose ``Host`` header names a loopback address or the bound host (no DNS rebinding).
+The server binds 127.0.0.1 by default and serves only its own static files. On loopback it answers
+only requests whose ``Host`` header names a loopback address or the bound host (no DNS rebinding).
+Off loopback (``--host 0.0.0.0``) it makes a random token, as Jupyter does, and answers only requests
+that carry it: ``?token=`` in the printed URL, ``Authorization: token ...``, or the cookie the page
+gets when it is loaded with the token (so its own imports and fetches carry it). A malformed request
+gets 400 and a one-line JSON ``{"error": ...}``; the server goes on serving.
 """
 from __future__ import annotations
 
+import hmac
+import ipaddress
 import json
+import secrets
+import socket
+import sys
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from http import HTTPStatus
+from http.cookies import CookieError, SimpleCookie
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
+from urllib.parse import parse_qs, urlsplit
 
 import numpy as np
 
@@ -35,7 +46,9 @@ STATIC_FILES = {
     "LICENSE-three.js.txt": "text/plain; charset=utf-8",
 }
 LOOPBACK_NAMES = {"127.0.0.1", "localhost", "::1", "[::1]"}
-MAX_BODY = 16 << 20
+TOKEN_BYTES = 32  # secrets.token_urlsafe: 43 characters
+MAX_BODY_BASE, MAX_BODY_PER_NUMBER = 4096, 64  # a deform body: bytes + bytes per cage coordinate
+DEFORM_BODY = '{"method": NAME, "cage": [[x, y(, z)], ...]}'
 
 
 @dataclass
@@ -62,7 +75,7 @@ class Scene:
     def deform(self, method: str, cage_V) -> np.ndarray:
         """``W[method] @ cage_V`` (n, d)."""
         if method not in self.weights:
-            raise VBCError(f"unknown method {method!r}; the viewer has {', '.join(self.weights)}")
+            raise VBCError(f"unknown method {method[:80]!r}; the viewer has {', '.join(self.weights)}")
         Vc = self.cage.with_vertices(np.asarray(cage_V, dtype=np.float64))
         return self.weights[method] @ Vc
 
@@ -135,12 +148,51 @@ def _static_bytes(name: str) -> bytes:
     return resources.files("vbc.viz").joinpath("static", name).read_bytes()
 
 
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (a name or an address, IPv6 with or without brackets) is this machine only."""
+    h = host.strip().lower()
+    if h in LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(h.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def parse_deform_request(body: bytes) -> tuple[str, list]:
+    """``(method, cage)`` from the JSON body of ``POST /api/deform``; VBCError (one line) if malformed.
+
+    The body must be an object ``{"method": str, "cage": [[x, y(, z)], ...]}`` (numbers only); the
+    cage's shape and values are checked by :meth:`Scene.deform`.
+    """
+    try:
+        req = json.loads(body)
+    except RecursionError:
+        raise VBCError(f"the JSON body is nested too deeply; send {DEFORM_BODY}") from None
+    except ValueError as e:  # JSONDecodeError, UnicodeDecodeError, too many digits
+        raise VBCError(f"the body is not JSON ({str(e).splitlines()[0]}); send {DEFORM_BODY}") from None
+    if not isinstance(req, dict):
+        raise VBCError(f"the JSON body is a {type(req).__name__}, not an object; send {DEFORM_BODY}")
+    method, cage = req.get("method"), req.get("cage")
+    if not isinstance(method, str):
+        raise VBCError(f"'method' must be a method name (a string); send {DEFORM_BODY}")
+    number = (int, float)
+    if not (isinstance(cage, list) and all(
+            isinstance(p, list) and all(isinstance(c, number) and not isinstance(c, bool) for c in p)
+            for p in cage) and len({len(p) for p in cage}) <= 1):
+        raise VBCError("'cage' must be a list of vertices, each a list of the same count of numbers; "
+                       f"send {DEFORM_BODY}")
+    return method, cage
+
+
 class _Handler(BaseHTTPRequestHandler):
     server_version = "vbc-viewer"
     protocol_version = "HTTP/1.1"
+    timeout = 60  # seconds a client may stall mid-request before its connection is closed
+    server: "_Server"
 
     def log_message(self, fmt, *args):  # quiet; errors go through send_error
-        if self.server.verbose:  # type: ignore[attr-defined]
+        if self.server.verbose:
             super().log_message(fmt, *args)
 
     def _host_ok(self) -> bool:
@@ -149,14 +201,48 @@ class _Handler(BaseHTTPRequestHandler):
             name = host.split("]")[0] + "]"
         else:
             name = host.rsplit(":", 1)[0] if ":" in host else host
-        return name in LOOPBACK_NAMES or name == self.server.bound_host  # type: ignore[attr-defined]
+        return name in LOOPBACK_NAMES or name == self.server.bound_host
 
-    def _send(self, status: int, body: bytes, ctype: str) -> None:
+    def _offered_tokens(self) -> list[str]:
+        """Tokens this request carries: ``?token=``, ``Authorization: token ...``, the page's cookie."""
+        got = parse_qs(urlsplit(self.path).query).get("token", [])
+        scheme, _, value = (self.headers.get("Authorization") or "").strip().partition(" ")
+        if scheme.lower() in ("token", "bearer"):
+            got.append(value.strip())
+        try:
+            morsel = SimpleCookie(self.headers.get("Cookie") or "").get(self.server.cookie_name)
+        except CookieError:
+            morsel = None
+        if morsel is not None:
+            got.append(morsel.value)
+        return got
+
+    def _refusal(self) -> str | None:
+        """Why this request is refused (the 403 message), or None if it may pass.
+
+        With a token (off loopback) the token is the access control and the Host header is not looked
+        at; without one only Host headers naming a loopback address or the bound host pass (no DNS
+        rebinding).
+        """
+        token = self.server.token
+        if token is None:
+            return None if self._host_ok() else "this viewer answers localhost only"
+        want = token.encode()
+        if any(hmac.compare_digest(t.encode("utf-8", "replace"), want) for t in self._offered_tokens()):
+            return None
+        return "this viewer needs its token: open the URL that vbc view printed (.../?token=...)"
+
+    def _send(self, status: int, body: bytes, ctype: str, headers: Sequence[tuple[str, str]] = ()) -> None:
         self.send_response(status)
         self.send_header("Content-Type", ctype)
         self.send_header("Content-Length", str(len(body)))
         self.send_header("Cache-Control", "no-store")
         self.send_header("X-Content-Type-Options", "nosniff")
+        self.send_header("Referrer-Policy", "no-referrer")  # the token stays out of Referer headers
+        for k, v in headers:
+            self.send_header(k, v)
+        if self.close_connection:
+            self.send_header("Connection", "close")
         self.end_headers()
         if self.command != "HEAD":
             self.wfile.write(body)
@@ -165,42 +251,76 @@ class _Handler(BaseHTTPRequestHandler):
         self._send(status, json.dumps(obj, separators=(",", ":")).encode(), "application/json")
 
     def do_GET(self):
-        if not self._host_ok():
-            return self._json(HTTPStatus.FORBIDDEN, {"error": "this viewer answers localhost only"})
-        path = self.path.split("?", 1)[0]
+        why = self._refusal()
+        if why:
+            return self._json(HTTPStatus.FORBIDDEN, {"error": why})
+        path = urlsplit(self.path).path
         if path in ("/", "/index.html"):
-            return self._send(200, _static_bytes("index.html"), STATIC_FILES["index.html"])
+            # the page's own requests (module imports, fetches) then carry the token as a cookie
+            cookie = () if self.server.token is None else (
+                ("Set-Cookie", f"{self.server.cookie_name}={self.server.token}; Path=/; HttpOnly; "
+                               "SameSite=Strict"),)
+            return self._send(200, _static_bytes("index.html"), STATIC_FILES["index.html"], cookie)
         if path.startswith("/static/") and path[8:] in STATIC_FILES:
             name = path[8:]
             return self._send(200, _static_bytes(name), STATIC_FILES[name])
         if path == "/api/scene":
-            return self._send(200, self.server.scene.payload()[0], "application/json")  # type: ignore
+            return self._send(200, self.server.scene.payload()[0], "application/json")
         if path == "/api/scene.bin":
-            return self._send(200, self.server.scene.payload()[1], "application/octet-stream")  # type: ignore
+            return self._send(200, self.server.scene.payload()[1], "application/octet-stream")
         if path == "/api/health":
             return self._json(200, {"ok": True})
         return self._json(HTTPStatus.NOT_FOUND, {"error": f"no such page {path}"})
 
     do_HEAD = do_GET
 
+    def _bad_request(self, message: str) -> None:
+        self._json(HTTPStatus.BAD_REQUEST, {"error": message})
+
     def do_POST(self):
-        if not self._host_ok():
-            return self._json(HTTPStatus.FORBIDDEN, {"error": "this viewer answers localhost only"})
-        if self.path.split("?", 1)[0] != "/api/deform":
+        why = self._refusal()
+        if why:
+            self.close_connection = True  # the body is not read
+            return self._json(HTTPStatus.FORBIDDEN, {"error": why})
+        if urlsplit(self.path).path != "/api/deform":
+            self.close_connection = True
             return self._json(HTTPStatus.NOT_FOUND, {"error": f"no such endpoint {self.path}"})
+        scene = self.server.scene
+        limit = MAX_BODY_BASE + MAX_BODY_PER_NUMBER * scene.cage.V.size
+        length = (self.headers.get("Content-Length") or "").strip()
+        if not (length.isdigit() and 0 < int(length) <= limit):
+            self.close_connection = True
+            return self._bad_request(f"Content-Length {length or 'missing'}: send a JSON body of 1 to "
+                                     f"{limit} bytes, {DEFORM_BODY}")
         try:
-            n = int(self.headers.get("Content-Length") or 0)
-        except ValueError:
-            n = -1
-        if not 0 < n <= MAX_BODY:
-            return self._json(HTTPStatus.BAD_REQUEST, {"error": "send a JSON body {method, cage}"})
+            body = self.rfile.read(int(length))
+        except TimeoutError:
+            self.close_connection = True
+            return self._bad_request(f"the body did not arrive within {self.timeout} s")
         try:
-            req = json.loads(self.rfile.read(n))
-            V = self.server.scene.deform(str(req["method"]), req["cage"])  # type: ignore
-        except (ValueError, KeyError, TypeError) as e:
-            return self._json(HTTPStatus.BAD_REQUEST, {"error": str(e).splitlines()[0] if str(e) else
-                                                       type(e).__name__})
+            V = scene.deform(*parse_deform_request(body))
+        except VBCError as e:
+            return self._bad_request(str(e).splitlines()[0])
         return self._json(200, {"V": V.tolist()})
+
+
+class _Server(ThreadingHTTPServer):
+    """The HTTP server: its scene, its token (None on loopback) and one-line error reports."""
+
+    daemon_threads = True
+
+    def __init__(self, address, scene: Scene, token: str | None, verbose: bool):
+        super().__init__(address, _Handler)
+        self.scene, self.token, self.verbose = scene, token, verbose
+        self.bound_host = address[0].lower()
+        self.cookie_name = f"vbc-viewer-token-{self.server_address[1]}"  # cookies ignore the port
+
+    def handle_error(self, request, client_address):
+        """A request that failed past its handler (the client hung up, ...): one line, no traceback."""
+        e = sys.exc_info()[1]
+        if self.verbose or not isinstance(e, (ConnectionError, TimeoutError)):
+            print(f"vbc view: request from {client_address[0]} failed: {type(e).__name__}: {e}",
+                  file=sys.stderr)
 
 
 class ViewerServer:
@@ -213,6 +333,16 @@ class ViewerServer:
         Interface to bind; 127.0.0.1 by default (loopback only).
     port : int
         0 picks a free port; see :attr:`url`.
+    require_token : bool, optional
+        Accept only requests that carry :attr:`token` (``?token=``, ``Authorization: token ...`` or
+        the cookie the page gets on its first load). Default: exactly when ``host`` is not loopback.
+        With a token the ``Host`` header is not checked; without one it must name a loopback address
+        or ``host``.
+
+    Attributes
+    ----------
+    token : str or None
+        A fresh random token (``secrets.token_urlsafe``), None when not required.
 
     Examples
     --------
@@ -220,16 +350,16 @@ class ViewerServer:
     >>> srv.start(); print(srv.url); srv.stop()   # doctest: +SKIP
     """
 
-    def __init__(self, scene: Scene, host: str = "127.0.0.1", port: int = 8765, verbose: bool = False):
+    def __init__(self, scene: Scene, host: str = "127.0.0.1", port: int = 8765, verbose: bool = False,
+                 require_token: bool | None = None):
+        if require_token is None:
+            require_token = not is_loopback(host)
+        self.token = secrets.token_urlsafe(TOKEN_BYTES) if require_token else None
         try:
-            self.httpd = ThreadingHTTPServer((host, port), _Handler)
+            self.httpd = _Server((host, port), scene, self.token, verbose)
         except OSError as e:
             raise VBCError(f"cannot listen on {host}:{port} ({e.strerror or e}); pick another --port "
                            "(0 = any free port)")
-        self.httpd.daemon_threads = True
-        self.httpd.scene = scene  # type: ignore[attr-defined]
-        self.httpd.verbose = verbose  # type: ignore[attr-defined]
-        self.httpd.bound_host = host.lower()  # type: ignore[attr-defined]
         self.host = host
         self.port = int(self.httpd.server_address[1])
         self._thread: threading.Thread | None = None
@@ -237,8 +367,11 @@ class ViewerServer:
 
     @property
     def url(self) -> str:
-        h = f"[{self.host}]" if ":" in self.host else self.host
-        return f"http://{h}:{self.port}/"
+        """The page's address, with ``?token=`` when one is required; a wildcard host (0.0.0.0, ::)
+        is written as this machine's name."""
+        h = socket.gethostname() if self.host in ("", "0.0.0.0") else self.host
+        h = f"[{h}]" if ":" in h else h
+        return f"http://{h}:{self.port}/" + ("" if self.token is None else f"?token={self.token}")
 
     def serve_forever(self) -> None:
         """Serve until :meth:`stop` (from another thread) or KeyboardInterrupt; then close."""

@@ -19,9 +19,14 @@ function diverging(t, out, o) {
   for (let c = 0; c < 3; c++) out[o + c] = C_MID[c] + (a[c] - C_MID[c]) * s;
 }
 
+// Off loopback the server wants its token; the page got it as a cookie when it was loaded from the
+// printed URL, and same-origin fetches and module imports send that cookie.
 async function get(url) {
-  const res = await fetch(url);
-  if (!res.ok) throw new Error(`${url} request failed: ${res.status}`);
+  const res = await fetch(url, { credentials: 'same-origin' });
+  if (!res.ok) {
+    const why = await res.json().then((j) => j.error, () => '');
+    throw new Error(`${url} request failed: ${res.status}${why ? ' (' + why + ')' : ''}`);
+  }
   return res;
 }
 
