@@ -221,74 +221,9 @@ def run_compare(args) -> int:
 
 
 # ---------------------------------------------------------------------------- figure
-def _slice_grid(cage, res: int):
-    """Grid points (user units) of the 2D box, or of the 3D mid-slice across the thinnest axis."""
-    import numpy as np
-
-    lo, hi = cage.V.min(0), cage.V.max(0)
-    pad = 0.02 * (hi - lo).max()
-    if cage.dim == 2:
-        axes = (0, 1)
-    else:
-        thin = int(np.argmin(hi - lo))
-        axes = tuple(k for k in range(3) if k != thin)
-    a, b = axes
-    ext = max(hi[a] - lo[a], hi[b] - lo[b]) + 2 * pad
-    na = max(2, int(res * (hi[a] - lo[a] + 2 * pad) / ext))
-    nb_ = max(2, int(res * (hi[b] - lo[b] + 2 * pad) / ext))
-    ga = np.linspace(lo[a] - pad, hi[a] + pad, na)
-    gb = np.linspace(lo[b] - pad, hi[b] + pad, nb_)
-    A, B = np.meshgrid(ga, gb)
-    P = np.zeros((A.size, cage.dim))
-    P[:, a], P[:, b] = A.ravel(), B.ravel()
-    if cage.dim == 3:
-        P[:, thin] = 0.5 * (lo[thin] + hi[thin])
-    return P, A.shape, (ga[0], ga[-1], gb[0], gb[-1]), axes
-
-
 def plot_coordinate_functions(cage, coords_list, labels, vertices, path, res: int = 160) -> None:
-    """PNG of W_v for the cage vertices ``vertices`` (columns) and every method (rows).
+    """PNG of W_v for the cage ``vertices`` and every method of ``coords_list`` (all on ``cage``),
+    drawn by :func:`vbc.viz.plot.plot_coords` (2D: the cage interior; 3D: the mid-slice)."""
+    from ..viz.plot import plot_coords
 
-    2D: the cage interior; 3D: the mid-slice across the cage's thinnest axis. Negative values
-    (MVC in concave cages) are shown in blue, the same colour scale [-0.1, 1] for all panels.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-    from matplotlib.colors import TwoSlopeNorm
-
-    from ..geometry.io import atomic_path
-
-    P, shape, extent, axes = _slice_grid(cage, res)
-    inside = cage.contains(P)
-    nr, nc = len(coords_list), len(vertices)
-    fig, axs = plt.subplots(nr, nc, figsize=(2.6 * nc + 0.8, 2.6 * nr), squeeze=False)
-    norm = TwoSlopeNorm(vmin=-0.1, vcenter=0.0, vmax=1.0)
-    im = None
-    for r, (co, label) in enumerate(zip(coords_list, labels)):
-        W = np.full((len(P), cage.n_vertices), np.nan)
-        if inside.any():
-            W[inside] = co(P[inside])
-        for c, v in enumerate(vertices):
-            ax = axs[r, c]
-            img = W[:, v].reshape(shape)
-            im = ax.imshow(img, origin="lower", extent=extent, cmap="RdBu_r", norm=norm,
-                           interpolation="nearest")
-            if cage.dim == 2:
-                loop = cage.V[np.append(cage.F[:, 0], cage.F[0, 0])]
-                ax.plot(loop[:, 0], loop[:, 1], "k-", lw=0.6)
-            a, b = axes
-            ax.plot(cage.V[v, a], cage.V[v, b], "o", ms=4, mfc="yellow", mec="k")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            ax.set_aspect("equal")
-            if r == 0:
-                ax.set_title(f"vertex {v}", fontsize=9)
-            if c == 0:
-                ax.set_ylabel(label, fontsize=9)
-    fig.colorbar(im, ax=axs, shrink=0.8, label="W")
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    plot_coords(coords_list, vertices, path, resolution=res, labels=labels)

@@ -180,8 +180,9 @@ def register(sub) -> None:
     p.add_argument("--size", type=int, default=480, help="image size in pixels (default 480)")
     p.add_argument("--max-faces", type=int, default=6000,
                    help="3D: decimate bigger meshes to about this many faces for drawing (default 6000)")
-    p.add_argument("--view", type=float, nargs=2, default=(15.0, -60.0), metavar=("ELEV", "AZIM"),
-                   help="3D camera angles in degrees (default 15 -60)")
+    p.add_argument("--view", default="-35,20", metavar="AZIM,ELEV",
+                   help="3D camera in degrees: azimuth about the up (y) axis, then elevation "
+                        "(default %(default)s)")
     p.add_argument("--no-cage", action="store_true", help="do not draw the cage")
     p.add_argument("--values", metavar="VALUES", help="color the mesh with interpolated values (see interpolate)")
     _add_source(p)
@@ -289,10 +290,11 @@ def run_interpolate(args) -> int:
 
 
 def run_animate(args) -> int:
-    from ..applications.animate import (FrameRenderer, animate_mesh, check_video_path, inbetween,
-                                        write_frames_dir, write_video)
+    from ..applications.animate import (animate_mesh, check_video_path, inbetween, write_frames_dir,
+                                        write_video)
     from ..applications.binding import read_deformed_cage
     from ..applications.interpolate import values_to_colors
+    from ..viz.render import FrameRenderer, parse_view
 
     model, rest = _split_inputs(args, 2, "[MODEL | BINDING.npz] MESH KEY1 [KEY2 ...]", at_least=True)
     if not args.out and not args.frames_dir:
@@ -303,6 +305,7 @@ def run_animate(args) -> int:
         raise VBCError(f"{Path(args.frames_dir).parent}: output directory does not exist; create it first")
     if args.size < 16:
         raise VBCError(f"--size {args.size}: too small; use at least 16 pixels")
+    view = parse_view(args.view)
     source = resolve_coordinates(model, args.coords, args.cage)
     V, F = _mesh_for(source, rest[0])
     cage = source.cage
@@ -332,9 +335,9 @@ def run_animate(args) -> int:
             vr = (float(vals.min()), float(vals.max())) if vals.shape[1] == 1 else None
             colors = values_to_colors(b.interpolate(vals), vrange=vr)
         with Timer() as tr:
-            r = FrameRenderer(F, frames, cage_F=None if args.no_cage else cage.F,
+            r = FrameRenderer(F, frames, cage_E=None if args.no_cage else cage.edges(),
                               cages=None if args.no_cage else cages, size=args.size,
-                              max_faces=args.max_faces, view=args.view, color=colors)
+                              max_faces=args.max_faces, view=view, color=colors)
             images = []
             with progress(len(frames), "rendering", quiet) as bar:
                 for i, Vf in enumerate(frames):

@@ -32,16 +32,6 @@ def _size(s):
     return w, h
 
 
-def _view(s):
-    from ..errors import VBCError
-
-    try:
-        a, e = (float(x) for x in s.split(","))
-    except ValueError:
-        raise VBCError(f"--view {s}: expected AZIMUTH,ELEVATION in degrees, e.g. -35,20")
-    return a, e
-
-
 def _png(path: str) -> str:
     from ..errors import VBCError
 
@@ -58,13 +48,16 @@ def register(sub) -> None:
     c = ps.add_parser("coords", help="coordinate functions of chosen cage vertices (paper Fig. 7, 11, 16)",
                       description="Heat maps of the coordinate functions of chosen cage vertices: one row "
                                   "per vertex, one column per method. 2D: over the cage interior with the "
-                                  "cage drawn; 3D: painted on the interior mesh (--mesh required).")
+                                  "cage drawn; 3D: painted on the interior mesh (--mesh), or "
+                                  "without one on the cage's mid-slice across its thinnest axis.")
     _add_coord_args(c)
-    c.add_argument("--mesh", help="interior mesh (2D: drawn over the maps; 3D: painted)")
+    c.add_argument("--mesh", help="interior mesh (2D: drawn over the maps; 3D: painted, else a mid-slice)")
     c.add_argument("--vertices", required=True, metavar="I,J,...", help="cage vertex indices, e.g. 0,5,9")
     c.add_argument("--resolution", type=int, default=200, help="2D heat-map pixels along the long side")
     c.add_argument("--size", metavar="WxH", help="image size in pixels (default 300 px per panel + 80)")
-    c.add_argument("--view", default="-35,20", metavar="AZ,EL", help="3D camera azimuth,elevation (y up)")
+    c.add_argument("--view", default="-35,20", metavar="AZIM,ELEV",
+                   help="3D camera in degrees: azimuth about the up (y) axis, then elevation "
+                        "(default %(default)s)")
     c.add_argument("--max-faces", type=int, default=20000, help="3D: decimate bigger meshes for drawing")
     c.add_argument("-o", "--output", required=True, metavar="OUT.png")
     add_output_flags(c)
@@ -78,7 +71,9 @@ def register(sub) -> None:
     d.add_argument("--deformed", required=True, metavar="CAGE2",
                    help="deformed cage (same vertex count and order as the rest cage)")
     d.add_argument("--size", metavar="WxH", help="image size in pixels (default 300 px per panel)")
-    d.add_argument("--view", default="-35,20", metavar="AZ,EL", help="3D camera azimuth,elevation (y up)")
+    d.add_argument("--view", default="-35,20", metavar="AZIM,ELEV",
+                   help="3D camera in degrees: azimuth about the up (y) axis, then elevation "
+                        "(default %(default)s)")
     d.add_argument("--max-faces", type=int, default=20000, help="3D: decimate bigger meshes for drawing")
     d.add_argument("-o", "--output", required=True, metavar="OUT.png")
     add_output_flags(d)
@@ -150,13 +145,14 @@ def _report(args, out: dict, t) -> None:
 
 def run_coords(args) -> int:
     from ..viz.plot import plot_coords
+    from ..viz.render import parse_view
 
     out_path = _png(args.output)
     cage, methods = _methods(args, args.models)
     mesh = _read_mesh(args.mesh, cage) if args.mesh else None
     with Timer() as t, spinner("plot coords", args.quiet or args.json):
         out = plot_coords(methods, parse_int_list(args.vertices), out_path, mesh=mesh,
-                          size=_size(args.size), resolution=args.resolution, view=_view(args.view),
+                          size=_size(args.size), resolution=args.resolution, view=parse_view(args.view),
                           max_faces=args.max_faces)
     out["output"] = out_path
     _report(args, out, t)
@@ -166,6 +162,7 @@ def run_coords(args) -> int:
 def run_deformed(args) -> int:
     from ..geometry.io import read_cage
     from ..viz.plot import plot_deformed
+    from ..viz.render import parse_view
 
     out_path = _png(args.output)
     cage, methods = _methods(args, args.models)
@@ -173,7 +170,7 @@ def run_deformed(args) -> int:
     target = read_cage(args.deformed, dim=cage.dim)
     with Timer() as t, spinner("plot deformed", args.quiet or args.json):
         out = plot_deformed(methods, mesh, target.V, out_path, size=_size(args.size),
-                            view=_view(args.view), max_faces=args.max_faces)
+                            view=parse_view(args.view), max_faces=args.max_faces)
     out["output"] = out_path
     _report(args, out, t)
     return 0
