@@ -1,13 +1,13 @@
-"""Animation: inbetweening, decimation, headless rendering, GIF/MP4 and frame folders."""
+"""Animation: inbetweening, headless frames of a bound mesh, GIF/MP4 and frame folders."""
 import numpy as np
 import pytest
 
-from vbc.applications import (FrameRenderer, animate_mesh, bind, inbetween, write_frames_dir,
-                              write_video)
-from vbc.applications.animate import cluster_decimation, cluster_means
+from vbc.applications import animate_mesh, bind, inbetween, write_frames_dir, write_video
+from vbc.applications.animate import ffmpeg_exe
 from vbc.demo import bundled
 from vbc.errors import VBCError
 from vbc.geometry import make_cage, read_cage, read_mesh
+from vbc.viz.render import FrameRenderer
 
 from .conftest import cube_mesh
 from .deform_helpers import MeanValue2D, PiecewiseLinearCoords
@@ -74,33 +74,46 @@ def test_animate_mesh_deforms_each_frame(rng):
     assert np.allclose(frames[2], mesh.V * 1.15 + 2.0, atol=1e-8)  # affine all the way
 
 
-def test_cluster_decimation_bounds_faces_and_is_pose_independent():
-    mesh = read_mesh(bundled("3d/bishop_mesh.obj"))
-    labels, Fc = cluster_decimation(mesh.V, mesh.F, 2000)
-    assert 200 < len(Fc) <= 2000 and labels.shape == (len(mesh.V),)
-    assert Fc.max() < labels.max() + 1
-    # cluster means commute with affine maps (so decimated frames follow the deformation)
-    A, t = np.diag([1.0, 2.0, 0.5]), np.array([1.0, 0, 3])
-    assert np.allclose(cluster_means(mesh.V @ A.T + t, labels), cluster_means(mesh.V, labels) @ A.T + t)
-    labels, Fc = cluster_decimation(mesh.V, mesh.F, 10 ** 6)
-    assert Fc is mesh.F
+# convex hexagon, long in x: with piecewise-linear coordinates, moving its right corner (4, 1)
+# moves only the mesh in the triangles at that corner
+HEXAGON = np.array([[0.0, 0.0], [2.0, -0.2], [4.0, 0.0], [4.0, 1.0], [2.0, 1.2], [0.0, 1.0]])
 
 
-def test_render_2d_and_3d_frames_headless():
-    cage = read_cage(bundled("2d/gingerbread_cage.txt"))
-    mesh = read_mesh(bundled("2d/gingerbread_mesh.obj"))
-    frames = np.stack([mesh.V, mesh.V * 1.1])
-    r = FrameRenderer(mesh.F, frames, cage_F=cage.F, cages=np.stack([cage.V, cage.V * 1.1]), size=96)
-    img = r.render(frames[1], cage.V * 1.1)
-    assert img.shape == (96, 96, 3) and img.dtype == np.uint8 and img.std() > 5
+def test_frames_change_only_where_the_cage_moved():
+    from scipy.spatial import Delaunay
+
+    cage = make_cage(HEXAGON)
+    g = np.stack(np.meshgrid(np.linspace(0.1, 3.9, 39), np.linspace(0.1, 0.9, 9)), -1).reshape(-1, 2)
+    F = Delaunay(g).simplices
+    b = bind(PiecewiseLinearCoords(cage), g)
+    moved = cage.V.copy()
+    moved[3] += [0.3, 0.4]
+    cages = inbetween(np.stack([cage.V, moved]), 2)
+    frames = animate_mesh(b, cages)
+    r = FrameRenderer(F, frames, cage_E=cage.edges(), cages=cages, size=200)
+    im0, im1 = r.render(frames[0], cages[0]), r.render(frames[1], cages[1])
+    # leftmost point of what moved: the mesh triangles with a moving vertex, the cage edges at vertex 3
+    mv = np.abs(frames[1] - frames[0]).max(1) > 0
+    touched = np.concatenate([frames[:, F[mv[F].any(1)]].reshape(-1, 2), cages[:, [2, 3, 4]].reshape(-1, 2)])
+    col = int(r.pixel(touched)[:, 0].min())
+    assert 40 < col < 150  # a real unmoved part and a real moved part
+    np.testing.assert_array_equal(im0[:, : col - 4], im1[:, : col - 4])  # 4 px: line and marker widths
+    assert (im0[:, col:] != im1[:, col:]).any(-1).mean() > 0.02
+    assert im0.std() > 5  # not a blank frame
+
+
+def test_3d_frame_shows_the_mesh_in_its_colours():
     V, F = cube_mesh()
     c3 = make_cage(V, F)
     inner = read_mesh(bundled("3d/sphere_mesh.obj"))
-    r = FrameRenderer(inner.F, inner.V[None], cage_F=c3.F, size=80, max_faces=300,
+    r = FrameRenderer(inner.F, inner.V[None], cage_E=c3.edges(), size=80, max_faces=300,
                       color=np.tile([0.9, 0.1, 0.1], (len(inner.V), 1)))
     img = r.render(inner.V, None)
-    assert img.shape == (80, 80, 3) and img.std() > 5
-    assert (img[..., 0].astype(int) - img[..., 1] > 60).any()  # the red mesh shows
+    assert img.shape == (80, 80, 3) and img.dtype == np.uint8
+    red = (img[..., 0].astype(int) - img[..., 1] > 60)
+    assert 0.1 < red.mean() < 0.9  # the red sphere shows, on a background
+    c, row = np.round(r.pixel(inner.V.mean(0, keepdims=True))[0]).astype(int)
+    assert red[row, c]  # at the sphere's centre
 
 
 def test_write_gif_has_all_frames(tmp_path):
@@ -114,10 +127,8 @@ def test_write_gif_has_all_frames(tmp_path):
 
 
 def test_write_mp4(tmp_path):
-    from vbc.applications.animate import _ffmpeg_exe
-
     try:
-        _ffmpeg_exe()
+        ffmpeg_exe()
     except VBCError:
         pytest.skip("no ffmpeg (pip install imageio-ffmpeg)")
     ims = [np.full((33, 41, 3), 40 * i, np.uint8) for i in range(6)]

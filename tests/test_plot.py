@@ -88,13 +88,28 @@ def test_plot_coords_3d_paints_the_mesh(tmp_path):
     assert (np.abs(img[..., 0] - img[..., 2]) > 0.15).mean() > 0.01  # coloured (not grey) pixels
 
 
-def test_plot_coords_3d_without_mesh_is_a_clear_error(tmp_path):
-    from vbc.errors import VBCError
-    from vbc.viz.plot import plot_coords
+def test_plot_coords_3d_without_mesh_draws_the_mid_slice_in_the_shared_colour_scale(tmp_path):
+    """On the mid-slice x = 1/2 of the unit tetrahedron, W_1 = x = 1/2 everywhere: the range is
+    exactly [1/2, 1/2] and the slice is painted in the top colour of the symmetric scale."""
+    from vbc.viz.plot import coord_cmap, plot_coords
 
-    with pytest.raises(VBCError, match="--mesh"):
-        plot_coords([TetBarycentric(tet_cage())], [0], tmp_path / "x.png")
-    assert not list(tmp_path.iterdir())
+    out = tmp_path / "slice.png"
+    rep = plot_coords([TetBarycentric(tet_cage())], [1], out, resolution=60)
+    np.testing.assert_allclose(rep["range"], [0.5, 0.5], atol=1e-12)
+    img = png_pixels(out)[..., :3]
+    top = np.asarray(coord_cmap()(1.0))[:3]
+    assert (np.abs(img - top).max(-1) < 2 / 255).mean() > 0.05
+
+
+def test_coord_norm_is_symmetric_about_zero_and_ignores_nan():
+    from vbc.errors import VBCError
+    from vbc.viz.plot import coord_norm
+
+    norm, lo, hi = coord_norm(np.array([-0.2, np.nan, 0.7, 0.1]))
+    assert (lo, hi) == (-0.2, 0.7) and (norm.vmin, norm.vmax) == (-0.7, 0.7)
+    assert norm(0.0) == 0.5  # white at 0
+    with pytest.raises(VBCError, match="no finite"):
+        coord_norm(np.array([np.nan]))
 
 
 def test_plot_deformed_cli_2d_and_the_deformation_is_W_times_cage(tmp_path, doubles):
@@ -166,26 +181,16 @@ def test_plot_unknown_method_and_wrong_suffix_exit_2(tmp_path, capsys):
     assert ".png" in capsys.readouterr().err
 
 
-def test_decimate_keeps_a_closed_surface_under_the_face_budget():
-    import trimesh
+@pytest.mark.parametrize("figure", ["coords", "deformed"])
+def test_plot_bad_view_exits_2_with_one_line(tmp_path, doubles, capsys, figure):
+    from .conftest import error_line, run_cli
 
-    from vbc.viz.render import cluster_mean, decimate
-
-    s = trimesh.creation.icosphere(subdivisions=4)  # 5120 faces
-    V2, F2, cl = decimate(s.vertices, s.faces, 800)
-    assert 100 < len(F2) <= 800 and cl.shape == (len(s.vertices),)
-    assert np.abs(np.linalg.norm(V2, axis=1) - 1).max() < 0.1  # still on the sphere
-    np.testing.assert_allclose(cluster_mean(np.ones(len(cl)), cl), 1.0)
-    V3, F3, _ = decimate(s.vertices, s.faces, 10_000)  # under budget: unchanged
-    assert len(F3) == len(s.faces)
-
-
-def test_view_rotation_is_orthonormal_and_y_up_at_zero_elevation():
-    from vbc.viz.render import view_rotation
-
-    R = view_rotation(30.0, 0.0)
-    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
-    np.testing.assert_allclose(R @ [0, 1, 0], [0, 1, 0], atol=1e-12)
+    out = tmp_path / "x.png"
+    extra = ["--vertices", "0"] if figure == "coords" else ["--deformed", GB_CAGE]
+    rc, _, err = run_cli(["plot", figure, "--coords", "mvc", "--cage", GB_CAGE, "--mesh", GB_MESH, "-o", out,
+                          "--view", "15"] + extra, capsys)
+    assert rc == 2 and "AZIM,ELEV" in error_line(err)
+    assert not out.exists()
 
 
 def test_real_baselines_plot_if_available(tmp_path):

@@ -1,13 +1,16 @@
-"""Figures (PNG, matplotlib Agg, headless): coordinate heat maps and rest-vs-deformed meshes.
+"""Figures (PNG, headless): coordinate heat maps, rest-vs-deformed meshes, TV density.
 
 - :func:`plot_coords` draws the coordinate functions of chosen cage vertices, one row per vertex
   and one column per method (paper Fig. 7 and 16 in 2D: heat maps over the cage interior with the
-  cage drawn; Fig. 11 in 3D: the function painted on the interior mesh).
+  cage drawn; Fig. 11 in 3D: the function painted on the interior mesh, or without a mesh heat
+  maps on the cage's mid-slice across its thinnest axis; ``vbc compare`` draws its figure so).
 - :func:`plot_deformed` draws the rest mesh and cage beside the mesh deformed by each method,
   ``mesh' = W @ cage'``.
+- :func:`plot_tv_density` draws the TV energy density of a 2D model (paper Fig. 7).
 
-Colours: a diverging map centred on 0 (white), symmetric range, shared by all panels, so that
-negative coordinates (mean value coordinates in concave cages) show in blue.
+Colours of coordinates (:func:`coord_norm`, :func:`coord_cmap`): a diverging map centred on 0
+(white), symmetric range, shared by all panels, so that negative coordinates (mean value
+coordinates in concave cages) show in blue. Drawing goes through :mod:`vbc.viz.render`.
 """
 from __future__ import annotations
 
@@ -17,13 +20,16 @@ import numpy as np
 
 from ..coordinates import CoordinateFunction
 from ..errors import VBCError
-from ..geometry.io import Mesh, atomic_path
+from ..geometry.io import Mesh
 from .methods import evaluate_checked, method_labels
+from .render import (DEFAULT_VIEW, decimate, draw_mesh, draw_wire, new_figure, project, save_png,
+                     view_rotation)
 
 PANEL_PX = 300  # default panel size (pixels)
 COLORBAR_PX = 80  # colour-bar strip on the right of plot_coords
-DPI = 100
-CMAP = "RdBu_r"
+CMAP = "RdBu_r"  # coordinates: diverging, white at 0
+TV_CMAP = "magma"  # TV density: sequential, from 0
+HIGHLIGHT = "lime"  # ring around the plotted cage vertex
 
 
 def default_size(n_cols: int, n_rows: int, colorbar: bool) -> tuple[int, int]:
@@ -31,24 +37,35 @@ def default_size(n_cols: int, n_rows: int, colorbar: bool) -> tuple[int, int]:
     return n_cols * PANEL_PX + (COLORBAR_PX if colorbar else 0), n_rows * PANEL_PX
 
 
-def _figure(size: tuple[int, int]):
+def coord_norm(values: np.ndarray):
+    """The colour norm of coordinate values: symmetric about 0 over the finite ``values``.
+
+    Returns ``(norm, vmin, vmax)``: a ``matplotlib.colors.Normalize`` of [-s, s], s = max |value|,
+    and the range of the finite values.
+    """
+    from matplotlib.colors import Normalize
+
+    finite = np.asarray(values, dtype=np.float64)
+    finite = finite[np.isfinite(finite)]
+    if finite.size == 0:
+        raise VBCError("no finite coordinate values to plot; check the cage and the method")
+    vmin, vmax = float(finite.min()), float(finite.max())
+    span = max(abs(vmin), abs(vmax), 1e-12)
+    return Normalize(-span, span), vmin, vmax
+
+
+def coord_cmap():
+    """The colormap of coordinate values (``CMAP``); NaN (outside the cage) transparent."""
     import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    return matplotlib.colormaps[CMAP].with_extremes(bad=(1, 1, 1, 0))
 
+
+def _figure(size: tuple[int, int]):
     w, h = (int(s) for s in size)
     if w < 64 or h < 64 or w > 16384 or h > 16384:
         raise VBCError(f"--size {w}x{h}: each side must be between 64 and 16384 pixels")
-    return plt.figure(figsize=(w / DPI, h / DPI), dpi=DPI), plt
-
-
-def _save(fig, plt, path) -> None:
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=DPI, format="png")
-    finally:
-        plt.close(fig)
+    return new_figure((w, h))
 
 
 def _panel_axes(fig, n_cols, n_rows, right_px, size):
@@ -66,6 +83,13 @@ def _panel_axes(fig, n_cols, n_rows, right_px, size):
     return axes
 
 
+def _colorbar(fig, mappable, size, **kw):
+    w = size[0]
+    cax = fig.add_axes([1.0 - 0.8 * COLORBAR_PX / w, 0.1, 0.15 * COLORBAR_PX / w, 0.8])
+    fig.colorbar(mappable, cax=cax, **kw)
+    cax.tick_params(labelsize=7)
+
+
 def _check_vertices(vertices: Sequence[int], K: int) -> list[int]:
     vertices = [int(v) for v in vertices]
     if not vertices:
@@ -77,31 +101,54 @@ def _check_vertices(vertices: Sequence[int], K: int) -> list[int]:
     return vertices
 
 
-def _loop(cage) -> np.ndarray:
-    return np.append(cage.F[:, 0], cage.F[0, 0])
+def heat_grid(cage, resolution: int, margin: float = 2e-4):
+    """Pixel-centre grid of a heat map: the cage's bounding box (2D) or its mid-slice across the
+    thinnest axis (3D), 2% padding, ``resolution`` pixels along the longer side.
 
-
-def _grid_inside(cage, resolution: int, margin: float = 2e-4):
-    """Pixel-centre grid over the cage's bounding box and the mask of points well inside."""
+    Returns
+    -------
+    X : (ny * nx, d) float64 pixel centres, user units (row-major, y then x)
+    mask : (ny * nx,) bool, pixels inside the cage farther than ``margin`` (unit frame) from its boundary
+    shape : (ny, nx)
+    extent : (x0, x1, y0, y1) of the image, for ``imshow``
+    axes : (a, b) the world axes along the image's x and y
+    """
     lo, hi = cage.V.min(0), cage.V.max(0)
-    ext = hi - lo
-    pad = 0.02 * ext.max()
-    lo, hi = lo - pad, hi + pad
-    step = (hi - lo).max() / resolution
-    nx, ny = (int(np.ceil((hi[i] - lo[i]) / step)) for i in range(2))
-    xs = lo[0] + (np.arange(nx) + 0.5) * step
-    ys = lo[1] + (np.arange(ny) + 0.5) * step
-    X = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
+    thin = int(np.argmin(hi - lo)) if cage.dim == 3 else None
+    a, b = (k for k in range(cage.dim) if k != thin)
+    pad = 0.02 * (hi - lo).max()
+    lo2, hi2 = lo[[a, b]] - pad, hi[[a, b]] + pad
+    step = (hi2 - lo2).max() / resolution
+    nx, ny = (max(1, int(np.ceil((hi2[i] - lo2[i]) / step))) for i in range(2))
+    xs = lo2[0] + (np.arange(nx) + 0.5) * step
+    ys = lo2[1] + (np.arange(ny) + 0.5) * step
+    A, B = np.meshgrid(xs, ys)
+    X = np.zeros((A.size, cage.dim))
+    X[:, a], X[:, b] = A.ravel(), B.ravel()
+    if thin is not None:
+        X[:, thin] = 0.5 * (lo[thin] + hi[thin])
     Xn = cage.norm.to_unit(X)
-    mask = cage.contains_unit(Xn) & (cage.boundary_distance_unit(Xn) > margin)
-    extent = (lo[0], lo[0] + nx * step, lo[1], lo[1] + ny * step)
-    return X, mask, (ny, nx), extent
+    mask = cage.contains_unit(Xn)
+    if mask.any():
+        mask[mask] = cage.boundary_distance_unit(Xn[mask]) > margin
+    extent = (lo2[0], lo2[0] + nx * step, lo2[1], lo2[1] + ny * step)
+    return X, mask, (ny, nx), extent, (a, b)
+
+
+def _draw_cage(ax, V, E, R=None, lw=1.2, alpha=1.0):
+    draw_wire(ax, V, E, R, colors=[(0, 0, 0, alpha)], linewidths=lw)
+    P = project(V, R)
+    ax.plot(P[:, 0], P[:, 1], "o", color=(0, 0, 0, alpha), ms=2.5 if V.shape[1] == 2 else 1.5)
+
+
+def _ring(ax, p) -> None:
+    ax.plot(p[0], p[1], "o", ms=8, mfc="none", mec=HIGHLIGHT, mew=2)
 
 
 def plot_coords(methods: Sequence[CoordinateFunction], vertices: Sequence[int], path,
                 mesh: Mesh | None = None, size: tuple[int, int] | None = None,
-                resolution: int = 200, view: tuple[float, float] = (-35.0, 20.0),
-                max_faces: int = 20000) -> dict:
+                resolution: int = 200, view: tuple[float, float] = DEFAULT_VIEW,
+                max_faces: int = 20000, labels: Sequence[str] | None = None) -> dict:
     """PNG of the coordinate functions of cage ``vertices`` for each of ``methods``.
 
     Parameters
@@ -113,97 +160,84 @@ def plot_coords(methods: Sequence[CoordinateFunction], vertices: Sequence[int], 
     path : path
         Output PNG, written atomically.
     mesh : Mesh, optional
-        Interior mesh. 2D: drawn over the heat maps. 3D: required, the functions are painted on it.
+        Interior mesh. 2D: drawn over the heat maps. 3D: the functions are painted on it; without
+        it, heat maps on the mid-slice across the cage's thinnest axis.
     size : (width, height) pixels, optional
         Default ``default_size(len(methods), len(vertices), colorbar=True)``.
     resolution : int
-        2D: heat-map pixels along the cage's longer side.
+        Heat maps: pixels along the longer side.
     view : (azimuth, elevation) degrees
-        3D camera (y up).
+        3D camera (y up), see :func:`vbc.viz.render.parse_view`.
     max_faces : int
         3D: bigger meshes are decimated for drawing (the values are evaluated on the full mesh).
+    labels : sequence of str, optional
+        Column titles; default the methods' names (made unique).
 
     Returns
     -------
-    dict with ``size``, ``range`` (min, max of the plotted values) and ``methods`` (labels).
+    dict with ``size``, ``range`` (min, max of the plotted values), ``methods`` (labels) and
+    ``vertices``.
     """
-    from matplotlib.colors import Normalize
-
     if not methods:
         raise VBCError("no coordinate method to plot")
     cage = methods[0].cage
     K, dim = cage.n_vertices, cage.dim
     vertices = _check_vertices(vertices, K)
-    labels = method_labels(methods)
-    if dim == 3 and mesh is None:
-        raise VBCError("3D coordinates are painted on an interior mesh; pass --mesh MESH")
+    labels = list(labels) if labels is not None else method_labels(methods)
     if mesh is not None and mesh.V.shape[1] != dim:
         raise VBCError(f"the mesh is {mesh.V.shape[1]}D but the cage is {dim}D; pass a mesh of the cage")
     size = tuple(size) if size else default_size(len(methods), len(vertices), colorbar=True)
+    painted = dim == 3 and mesh is not None
 
-    if dim == 2:
-        X, mask, shape, extent = _grid_inside(cage, resolution)
+    if painted:
+        vals = [evaluate_checked(m, mesh.V, "mesh vertices")[:, vertices] for m in methods]
+    else:
+        X, mask, shape, extent, (a, b) = heat_grid(cage, resolution)
         vals = []
         for m in methods:
-            W = np.asarray(m(X[mask]), dtype=np.float64)[:, vertices]
             Z = np.full((len(X), len(vertices)), np.nan)
-            Z[mask] = W
+            if mask.any():
+                Z[mask] = np.asarray(m(X[mask]), dtype=np.float64)[:, vertices]
             vals.append(Z)
-    else:
-        vals = [evaluate_checked(m, mesh.V, "mesh vertices")[:, vertices] for m in methods]
-    finite = np.concatenate([v[np.isfinite(v)] for v in vals])
-    if finite.size == 0:
-        raise VBCError("no finite coordinate values to plot; check the cage and the method")
-    vmin, vmax = float(finite.min()), float(finite.max())
-    span = max(abs(vmin), abs(vmax), 1e-12)
-    norm = Normalize(-span, span)
+    norm, vmin, vmax = coord_norm(np.concatenate([v.ravel() for v in vals]))
+    span = norm.vmax
+    cmap = coord_cmap()
 
-    import matplotlib
-
-    fig, plt = _figure(size)
-    cmap = matplotlib.colormaps[CMAP].with_extremes(bad=(1, 1, 1, 0))
+    fig = _figure(size)
     axes = _panel_axes(fig, len(methods), len(vertices), COLORBAR_PX, size)
-    if dim == 3:
-        from .render import draw_mesh, draw_wire, project, view_rotation
-
+    if painted:
         R = view_rotation(*view)
+        dec = decimate(mesh.V, mesh.F, max_faces)
         P = project(np.concatenate([mesh.V, cage.V]), R)
         lo, hi = P.min(0), P.max(0)
+        pad = 0.03 * (hi - lo).max()
     for c, (lab, Z) in enumerate(zip(labels, vals)):
         for r, v in enumerate(vertices):
             ax = axes[r, c]
-            if dim == 2:
+            if painted:
+                draw_mesh(ax, dec.apply(mesh.V), dec.F, R, color=cmap(norm(dec.apply(Z[:, r]))))
+                _draw_cage(ax, cage.V, cage.edges(), R, lw=0.6, alpha=0.35)
+                _ring(ax, project(cage.V[[v]], R)[0])
+                ax.set_xlim(lo[0] - pad, hi[0] + pad)
+                ax.set_ylim(lo[1] - pad, hi[1] + pad)
+            else:
                 img = Z[:, r].reshape(shape)
-                ax.imshow(img, origin="lower", extent=extent, cmap=cmap, norm=norm,
-                          interpolation="nearest")
+                ax.imshow(img, origin="lower", extent=extent, cmap=cmap, norm=norm, interpolation="nearest")
                 if np.nanmin(img) < -1e-3 * span:  # real negative lobes, not round-off
                     ax.contour(img, levels=[-1e-4 * span], colors="k", linewidths=0.6, linestyles="dashed",
                                origin="lower", extent=extent)
-                if mesh is not None:
-                    ax.triplot(mesh.V[:, 0], mesh.V[:, 1], mesh.F, color=(0, 0, 0, 0.12), lw=0.3)
-                loop = _loop(cage)
-                ax.plot(cage.V[loop, 0], cage.V[loop, 1], "k-", lw=1.2)
-                ax.plot(cage.V[:, 0], cage.V[:, 1], "ko", ms=2.5)
-                ax.plot(cage.V[v, 0], cage.V[v, 1], "o", ms=8, mfc="none", mec="lime", mew=2)
+                if dim == 2:
+                    if mesh is not None:
+                        ax.triplot(mesh.V[:, 0], mesh.V[:, 1], mesh.F, color=(0, 0, 0, 0.12), lw=0.3)
+                    _draw_cage(ax, cage.V, cage.edges())
+                _ring(ax, cage.V[v, [a, b]])
                 ax.set_xlim(extent[0], extent[1])
                 ax.set_ylim(extent[2], extent[3])
-            else:
-                draw_mesh(ax, mesh.V, mesh.F, R, vertex_values=Z[:, r], cmap=cmap, norm=norm,
-                          max_faces=max_faces)
-                draw_wire(ax, cage.V, cage.edges(), R, colors=[(0, 0, 0, 0.35)], linewidths=0.6)
-                p = project(cage.V[[v]], R)[0]
-                ax.plot(p[0], p[1], "o", ms=8, mfc="none", mec="lime", mew=2)
-                pad = 0.03 * (hi - lo).max()
-                ax.set_xlim(lo[0] - pad, hi[0] + pad)
-                ax.set_ylim(lo[1] - pad, hi[1] + pad)
             ax.set_title(f"{lab}  vertex {v}", fontsize=9)
-    w, h = size
-    cax = fig.add_axes([1.0 - 0.8 * COLORBAR_PX / w, 0.1, 0.15 * COLORBAR_PX / w, 0.8])
     from matplotlib.cm import ScalarMappable
 
-    fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), cax=cax)
-    cax.tick_params(labelsize=7)
-    _save(fig, plt, path)
+    _colorbar(fig, ScalarMappable(norm=norm, cmap=cmap), size)
+    save_png(fig, path)
     return {"size": list(size), "range": [vmin, vmax], "methods": labels, "vertices": vertices}
 
 
@@ -214,7 +248,7 @@ def deform_mesh(coords: CoordinateFunction, mesh: Mesh, cage_deformed: np.ndarra
 
 
 def plot_deformed(methods: Sequence[CoordinateFunction], mesh: Mesh, cage_deformed: np.ndarray, path,
-                  size: tuple[int, int] | None = None, view: tuple[float, float] = (-35.0, 20.0),
+                  size: tuple[int, int] | None = None, view: tuple[float, float] = DEFAULT_VIEW,
                   max_faces: int = 20000) -> dict:
     """PNG of the rest mesh and cage beside the mesh deformed by each method.
 
@@ -228,6 +262,8 @@ def plot_deformed(methods: Sequence[CoordinateFunction], mesh: Mesh, cage_deform
         The deformed cage vertices, same count and order as the rest cage.
     size : (width, height) pixels, optional
         Default ``default_size(1 + len(methods), 1, colorbar=False)``.
+    view : (azimuth, elevation) degrees
+        3D camera (y up), see :func:`vbc.viz.render.parse_view`.
 
     Returns
     -------
@@ -243,37 +279,28 @@ def plot_deformed(methods: Sequence[CoordinateFunction], mesh: Mesh, cage_deform
     labels = method_labels(methods)
     deformed = [deform_mesh(m, mesh, Vc2) for m in methods]
     size = tuple(size) if size else default_size(1 + len(methods), 1, colorbar=False)
-    fig, plt = _figure(size)
+    fig = _figure(size)
     axes = _panel_axes(fig, 1 + len(methods), 1, 0, size)[0]
     panels = [("rest", mesh.V, cage.V)] + [(f"{lab} deformed", D, Vc2) for lab, D in zip(labels, deformed)]
-    if dim == 3:
-        from .render import draw_mesh, draw_wire, project, view_rotation
-
-        R = view_rotation(*view)
-        allP = project(np.concatenate([mesh.V, cage.V, Vc2] + deformed), R)
-    else:
-        allP = np.concatenate([mesh.V, cage.V, Vc2] + deformed)
+    R = view_rotation(*view) if dim == 3 else None
+    dec = decimate(mesh.V, mesh.F, max_faces) if dim == 3 else None
+    allP = project(np.concatenate([mesh.V, cage.V, Vc2] + deformed), R)
     lo, hi = allP.min(0), allP.max(0)
     pad = 0.03 * (hi - lo).max()
+    E = cage.edges()
     for ax, (title, MV, CV) in zip(axes, panels):
         if dim == 2:
-            from matplotlib.collections import PolyCollection
-
-            ax.add_collection(PolyCollection(MV[mesh.F], facecolors=(0.55, 0.65, 0.85, 0.6),
-                                             edgecolors=(0.1, 0.15, 0.3, 0.5), linewidths=0.3))
+            draw_mesh(ax, MV, mesh.F, color=(0.55, 0.65, 0.85), alpha=0.6)
             if CV is not cage.V:
-                loop = _loop(cage)
-                ax.plot(cage.V[loop, 0], cage.V[loop, 1], "--", color="0.6", lw=0.8)
-            loop = _loop(cage)
-            ax.plot(CV[loop, 0], CV[loop, 1], "k-", lw=1.2)
-            ax.plot(CV[:, 0], CV[:, 1], "ko", ms=2.5)
+                draw_wire(ax, cage.V, E, colors=["0.6"], linewidths=0.8, linestyles="dashed")
+            _draw_cage(ax, CV, E)
         else:
-            draw_mesh(ax, MV, mesh.F, R, max_faces=max_faces)
-            draw_wire(ax, CV, cage.edges(), R, colors=[(0, 0, 0, 0.4)], linewidths=0.6)
+            draw_mesh(ax, dec.apply(MV), dec.F, R)
+            _draw_cage(ax, CV, E, R, lw=0.6, alpha=0.4)
         ax.set_xlim(lo[0] - pad, hi[0] + pad)
         ax.set_ylim(lo[1] - pad, hi[1] + pad)
         ax.set_title(title, fontsize=9)
-    _save(fig, plt, path)
+    save_png(fig, path)
     disp = [float(np.linalg.norm(D - mesh.V, axis=1).max()) for D in deformed]
     return {"size": list(size), "methods": labels, "max_displacement": dict(zip(labels, disp))}
 
@@ -302,29 +329,37 @@ def tv_density(model, X: np.ndarray, h: float = 2.5e-3) -> np.ndarray:
 
 def plot_tv_density(model, path, before=None, size=None, resolution: int = 200) -> dict:
     """Heat maps of the TV energy density sum_i |grad W_i| of a 2D model (paper Fig. 7): the
-    randomly initialized field ``before`` (if given) beside the trained ``model``."""
+    randomly initialized field ``before`` (if given) beside the trained ``model``.
+
+    Returns
+    -------
+    dict with ``size``, ``panels``, ``vmax`` (top of the shared colour scale: the 99th percentile
+    of the density, unit frame) and ``tv`` (per panel, the density summed over the pixels inside
+    times the pixel area, unit frame).
+    """
     cage = model.cage
     if cage.dim != 2:
         raise VBCError("plot tv draws 2D cages only; for 3D use plot coords with --mesh")
     models = ([("random initialization", before)] if before is not None else []) + [("trained", model)]
     size = size or default_size(len(models), 1, True)
-    X, mask, shape, extent = _grid_inside(cage, resolution)
+    X, mask, shape, extent, _ = heat_grid(cage, resolution)
+    pixel_area = ((extent[1] - extent[0]) / shape[1] * cage.norm.scale) ** 2
     dens = [np.full(len(X), np.nan) for _ in models]
     for d, (_, m) in zip(dens, models):
         d[mask] = tv_density(m, X[mask])
     vmax = float(np.nanpercentile(np.concatenate([d[mask] for d in dens]), 99)) or 1.0
-    fig, plt = _figure(size)
+    tv = [float(np.nansum(d) * pixel_area) for d in dens]
+    fig = _figure(size)
     axes = _panel_axes(fig, len(models), 1, COLORBAR_PX, size)
-    loop = _loop(cage)
     im = None
-    for c, ((title, _), d) in enumerate(zip(models, dens)):
+    for c, ((title, _), d, e) in enumerate(zip(models, dens, tv)):
         ax = axes[0, c]
-        im = ax.imshow(d.reshape(shape), origin="lower", extent=extent, cmap="magma", vmin=0, vmax=vmax,
+        im = ax.imshow(d.reshape(shape), origin="lower", extent=extent, cmap=TV_CMAP, vmin=0, vmax=vmax,
                        interpolation="nearest")
-        ax.plot(cage.V[loop, 0], cage.V[loop, 1], "w-", lw=1)
-        ax.set_title(f"{title}: TV {np.nansum(d) * ((extent[1] - extent[0]) / shape[1] * cage.norm.scale) ** 2:.3g}",
-                     fontsize=9)
-    cax = fig.add_axes([1 - (COLORBAR_PX - 20) / size[0], 0.1, 15 / size[0], 0.8])
-    fig.colorbar(im, cax=cax, label="sum_i |grad W_i| (unit frame)")
-    _save(fig, plt, path)
-    return {"size": list(size), "panels": len(models)}
+        draw_wire(ax, cage.V, cage.edges(), colors=["w"], linewidths=1.0)
+        ax.set_xlim(extent[0], extent[1])
+        ax.set_ylim(extent[2], extent[3])
+        ax.set_title(f"{title}: TV {e:.3g}", fontsize=9)
+    _colorbar(fig, im, size, label="sum_i |grad W_i| (unit frame)")
+    save_png(fig, path)
+    return {"size": list(size), "panels": len(models), "vmax": vmax, "tv": tv}

@@ -1,49 +1,48 @@
-"""Drawing a cage and its virtual simplices (matplotlib, Agg backend, headless)."""
+"""Drawing a cage and its virtual simplices (PNG, headless, through :mod:`vbc.viz.render`)."""
 from __future__ import annotations
 
 import numpy as np
 
-from ..geometry.io import atomic_path
 from ..simplices.virtual import VirtualSimplices
+from .render import DEFAULT_VIEW, draw_wire, new_figure, project, save_png, view_rotation
+
+MAX_EDGES_3D = 3000  # 3D: draw about this many simplex edges (evenly thinned)
 
 
-def plot_simplices(vs: VirtualSimplices, path, vertex: int | None = None, dpi: int = 120) -> None:
-    """PNG of the cage with its kept virtual simplices (all, or those incident to ``vertex``)."""
-    import matplotlib
+def plot_simplices(vs: VirtualSimplices, path, vertex: int | None = None, size: int = 720,
+                   view: tuple[float, float] = DEFAULT_VIEW) -> None:
+    """PNG of the cage with its kept virtual simplices (all, or those incident to ``vertex``).
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    2D: the triangles, filled faintly, over the cage polygon. 3D: the tetrahedra's edges (thinned
+    to about ``MAX_EDGES_3D``) and the cage's edges, seen from ``view`` = (azimuth, elevation)
+    degrees, y up. ``size``: width and height in pixels.
+    """
+    from matplotlib.collections import PolyCollection
 
     cage = vs.cage
     S = vs.simplices if vertex is None else vs.simplices[(vs.simplices == vertex).any(1)]
     V = cage.V
-    fig = plt.figure(figsize=(6, 6))
+    R = view_rotation(*view) if cage.dim == 3 else None
+    fig = new_figure((size, size))
+    ax = fig.add_axes([0.02, 0.02, 0.96, 0.9])
     if cage.dim == 2:
-        ax = fig.add_subplot(111)
-        from matplotlib.collections import PolyCollection
-
         ax.add_collection(PolyCollection(V[S], facecolors=(0.2, 0.4, 0.8, 0.04),
                                          edgecolors=(0.2, 0.4, 0.8, 0.35), linewidths=0.5))
-        loop = np.append(cage.F[:, 0], cage.F[0, 0])
-        ax.plot(V[loop, 0], V[loop, 1], "k-", lw=1.5)
-        ax.plot(V[:, 0], V[:, 1], "ko", ms=3)
-        if vertex is not None:
-            ax.plot(V[vertex, 0], V[vertex, 1], "ro", ms=6)
-        ax.set_aspect("equal")
     else:
-        ax = fig.add_subplot(111, projection="3d")
-        E = cage.edges()
-        for a, b in E:
-            ax.plot(*V[[a, b]].T, "k-", lw=0.8)
         pairs = np.concatenate([S[:, [i, j]] for i in range(4) for j in range(i + 1, 4)])
         pairs = np.unique(np.sort(pairs, 1), axis=0)
-        for a, b in pairs[:: max(1, len(pairs) // 3000)]:
-            ax.plot(*V[[a, b]].T, color=(0.2, 0.4, 0.8, 0.15), lw=0.4)
-        if vertex is not None:
-            ax.scatter(*V[vertex], color="r", s=30)
-        ax.set_box_aspect(np.ptp(V, axis=0))
+        draw_wire(ax, V, pairs[:: max(1, len(pairs) // MAX_EDGES_3D)], R, colors=[(0.2, 0.4, 0.8, 0.15)],
+                  linewidths=0.4)
+    draw_wire(ax, V, cage.edges(), R, colors=["k"], linewidths=1.5 if cage.dim == 2 else 0.8)
+    P = project(V, R)
+    ax.plot(P[:, 0], P[:, 1], "ko", ms=3 if cage.dim == 2 else 1.5)
+    if vertex is not None:
+        ax.plot(P[vertex, 0], P[vertex, 1], "ro", ms=6)
+    lo, hi = P.min(0), P.max(0)
+    pad = 0.03 * (hi - lo).max()
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
     ax.set_axis_off()
     ax.set_title(f"{len(S)} virtual simplices" + ("" if vertex is None else f" at vertex {vertex}"))
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format="png")
-    plt.close(fig)
+    save_png(fig, path)
