@@ -257,9 +257,9 @@ BAD_BODIES = {
     "not JSON": (b"method=mvc", "not JSON"),
     "not UTF-8": (b"\xff\xfe\xfd{}", "not JSON"),
     "truncated": (b'{"method": "mvc-double", "cage": [[1, 2]', "not JSON"),
-    "an array": (b"[[0, 0], [1, 1]]", "not an object"),
-    "a string": (b'"mvc-double"', "not an object"),
-    "null": (b"null", "not an object"),
+    "an array": (b"[[0, 0], [1, 1]]", "an object"),
+    "a string": (b'"mvc-double"', "an object"),
+    "null": (b"null", "an object"),
     "no method": (b'{"cage": [[0, 0]]}', "'method'"),
     "method a number": (b'{"method": 3, "cage": [[0, 0]]}', "'method'"),
     "cage a string": (b'{"method": "mvc-double", "cage": "[[0, 0]]"}', "'cage'"),
@@ -327,7 +327,8 @@ def _view_process(tmp_path, *flags):
     code = ("import signal, sys; sys.path.insert(0, %r)\n"
             "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
             "from tests.viz_doubles import double_factory\n"
-            "import vbc.viz.methods as M; M.FACTORIES['mvc'] = double_factory\n"
+            "from vbc.registry import Method, register\n"
+            "register(Method('mvc', build=lambda cage, **kw: double_factory(cage)))\n"
             "from vbc.cli import main; sys.exit(main(sys.argv[1:]))\n") % str(ROOT)
     cmd = [sys.executable, "-c", code, "view", "--quiet", "--coords", "mvc", "--cage",
            str(DATA / "2d" / "gingerbread_cage.txt"), str(DATA / "2d" / "gingerbread_mesh.obj"),
@@ -372,23 +373,17 @@ def test_view_command_on_all_interfaces_prints_a_token_url_and_answers_only_with
         assert p.wait(timeout=60) == 0
 
 
-def test_view_command_rejects_a_mesh_outside_the_cage(tmp_path):
+def test_view_command_rejects_a_mesh_outside_the_cage(tmp_path, monkeypatch):
     from vbc.cli import main
-
-    import vbc.viz.methods as M
+    from vbc.registry import METHODS, Method
 
     from .viz_doubles import double_factory
 
     bad = tmp_path / "far.obj"
     bad.write_text("v 1000 1000 0\nv 1001 1000 0\nv 1000 1001 0\nf 1 2 3\n")
-    old = dict(M.FACTORIES)
-    M.FACTORIES["mvc"] = double_factory
-    try:
-        rc = main(["view", "--coords", "mvc", "--cage", str(DATA / "2d" / "gingerbread_cage.txt"),
-                   str(bad), "--port", "0"])
-    finally:
-        M.FACTORIES.clear()
-        M.FACTORIES.update(old)
+    monkeypatch.setitem(METHODS, "mvc", Method("mvc", build=lambda cage, **kw: double_factory(cage)))
+    rc = main(["view", "--coords", "mvc", "--cage", str(DATA / "2d" / "gingerbread_cage.txt"),
+               str(bad), "--port", "0"])
     assert rc == 2
 
 

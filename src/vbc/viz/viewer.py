@@ -172,7 +172,7 @@ def parse_deform_request(body: bytes) -> tuple[str, list]:
     except ValueError as e:  # JSONDecodeError, UnicodeDecodeError, too many digits
         raise VBCError(f"the body is not JSON ({str(e).splitlines()[0]}); send {DEFORM_BODY}") from None
     if not isinstance(req, dict):
-        raise VBCError(f"the JSON body is a {type(req).__name__}, not an object; send {DEFORM_BODY}")
+        raise VBCError(f"the JSON body must be an object; send {DEFORM_BODY}")
     method, cage = req.get("method"), req.get("cage")
     if not isinstance(method, str):
         raise VBCError(f"'method' must be a method name (a string); send {DEFORM_BODY}")
