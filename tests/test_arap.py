@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from vbc.applications.binding import read_deformed_cage
+from vbc.geometry.io import read_deformed_cage
 from vbc.cli import main
 from vbc.demo import bundled
 from vbc.energies.arap import (arap_edge_energy, best_fit_rotations, mesh_edges, rotation_matrices,

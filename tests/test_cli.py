@@ -5,20 +5,13 @@ import sys
 
 import pytest
 
-from vbc.cli import main
 from vbc.demo import bundled
 
-from .conftest import data_path
-
-
-def run(args, capsys):
-    rc = main(args)
-    out, err = capsys.readouterr()
-    return rc, out, err
+from .conftest import data_path, error_line, run_cli
 
 
 def test_simplices_json_has_table2_fields(capsys):
-    rc, out, _ = run(["simplices", str(data_path("2d/woody_cage.txt")), "--json"], capsys)
+    rc, out, _ = run_cli(["simplices", str(data_path("2d/woody_cage.txt")), "--json"], capsys)
     assert rc == 0
     d = json.loads(out)
     for k in ("dim", "cage_vertices", "possible", "interior", "used", "seconds"):
@@ -28,7 +21,7 @@ def test_simplices_json_has_table2_fields(capsys):
 
 def test_simplices_plot_writes_png(tmp_path, capsys):
     png = tmp_path / "s.png"
-    rc, _, _ = run(["simplices", str(bundled("2d/gingerbread_cage.txt")), "--plot", str(png), "-q"], capsys)
+    rc, _, _ = run_cli(["simplices", str(bundled("2d/gingerbread_cage.txt")), "--plot", str(png), "-q"], capsys)
     assert rc == 0 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -39,21 +32,19 @@ def test_simplices_plot_writes_png(tmp_path, capsys):
 def test_bad_cage_exits_2_with_one_line(tmp_path, capsys, content, msg):
     p = tmp_path / "bad.txt"
     p.write_text(content)
-    rc, out, err = run(["simplices", str(p)], capsys)
-    assert rc == 2
-    lines = [l for l in err.strip().splitlines() if l.startswith("vbc: error")]
-    assert len(lines) == 1 and msg in lines[0]
+    rc, out, err = run_cli(["simplices", str(p)], capsys)
+    assert rc == 2 and msg in error_line(err)
 
 
 def test_missing_file_exits_2(capsys):
-    rc, _, err = run(["simplices", "/nonexistent/cage.obj"], capsys)
+    rc, _, err = run_cli(["simplices", "/nonexistent/cage.obj"], capsys)
     assert rc == 2 and "no such file" in err
 
 
 def test_mesh_outside_cage_exits_2(tmp_path, capsys):
     p = tmp_path / "m.obj"
     p.write_text("v 1000 1000 0\nv 1001 1000 0\nv 1000 1001 0\nf 1 2 3\n")
-    rc, _, err = run(["simplices", str(data_path("2d/woody_cage.txt")), "--mesh", str(p)], capsys)
+    rc, _, err = run_cli(["simplices", str(data_path("2d/woody_cage.txt")), "--mesh", str(p)], capsys)
     assert rc == 2 and "outside" in err
 
 

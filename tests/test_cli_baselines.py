@@ -4,15 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from vbc.cli import main
-
-from .conftest import L_SHAPE, SQUARE
-
-
-def run(args, capsys):
-    rc = main(args)
-    out, err = capsys.readouterr()
-    return rc, out, err
+from .conftest import L_SHAPE, SQUARE, error_line, run_cli
 
 
 @pytest.fixture
@@ -27,7 +19,7 @@ def test_coords_writes_n_by_k_float32(tmp_path, capsys, square_file, method):
     pts = tmp_path / "p.npy"
     np.save(pts, np.array([[5.0, 5.0], [2.0, 3.0], [0.0, 0.0]]))
     out = tmp_path / "W.npy"
-    rc, _, _ = run(["coords", method, str(square_file), str(pts), "-o", str(out), "--h", "0.2", "-q"], capsys)
+    rc, _, _ = run_cli(["coords", method, str(square_file), str(pts), "-o", str(out), "--h", "0.2", "-q"], capsys)
     assert rc == 0
     W = np.load(out)
     assert W.shape == (3, 4) and W.dtype == np.float32
@@ -40,10 +32,11 @@ def test_coords_outside_points_exit_2_or_nan(tmp_path, capsys, square_file):
     pts = tmp_path / "p.txt"
     np.savetxt(pts, [[5, 5], [11, 5], [5, -3]])
     out = tmp_path / "W.npy"
-    rc, _, err = run(["coords", "mvc", str(square_file), str(pts), "-o", str(out)], capsys)
-    assert rc == 2 and "2 of 3 points" in err and "1, 2" in err and "--outside nan" in err
+    rc, _, err = run_cli(["coords", "mvc", str(square_file), str(pts), "-o", str(out)], capsys)
+    msg = error_line(err)
+    assert rc == 2 and "2 of 3 points" in msg and "1, 2" in msg and "--outside nan" in msg
     assert not out.exists()
-    rc, o, _ = run(["coords", "mvc", str(square_file), str(pts), "-o", str(out), "--outside", "nan",
+    rc, o, _ = run_cli(["coords", "mvc", str(square_file), str(pts), "-o", str(out), "--outside", "nan",
                     "--json", "--float64"], capsys)
     assert rc == 0 and json.loads(o)["outside"] == 2
     W = np.load(out)
@@ -53,15 +46,15 @@ def test_coords_outside_points_exit_2_or_nan(tmp_path, capsys, square_file):
 def test_coords_bad_output_path(tmp_path, capsys, square_file):
     pts = tmp_path / "p.npy"
     np.save(pts, np.array([[5.0, 5.0]]))
-    rc, _, err = run(["coords", "mvc", str(square_file), str(pts), "-o", str(tmp_path / "W.txt")], capsys)
-    assert rc == 2 and ".npy" in err
+    rc, _, err = run_cli(["coords", "mvc", str(square_file), str(pts), "-o", str(tmp_path / "W.txt")], capsys)
+    assert rc == 2 and "use .npy" in error_line(err)
 
 
 def test_compare_json_and_figure(tmp_path, capsys):
     cage = tmp_path / "L.txt"
     np.savetxt(cage, L_SHAPE)
     png = tmp_path / "fig.png"
-    rc, out, _ = run(["compare", str(cage), "--h", "0.2", "--ref-h", "0.1", "--figure", str(png),
+    rc, out, _ = run_cli(["compare", str(cage), "--h", "0.2", "--ref-h", "0.1", "--figure", str(png),
                       "--deformed", str(cage), "--json"], capsys)
     assert rc == 0
     d = json.loads(out)
@@ -73,8 +66,8 @@ def test_compare_json_and_figure(tmp_path, capsys):
 
 
 def test_compare_table_and_bad_method(tmp_path, capsys, square_file):
-    rc, out, _ = run(["compare", str(square_file), "--methods", "mvc,harmonic", "--h", "0.25",
+    rc, out, _ = run_cli(["compare", str(square_file), "--methods", "mvc,harmonic", "--h", "0.25",
                       "--ref-h", "0.1", "--no-figure"], capsys)
     assert rc == 0 and "total variation" in out and "harmonic" in out and "lbc" not in out
-    rc, _, err = run(["compare", str(square_file), "--methods", "mvc,foo", "--no-figure"], capsys)
-    assert rc == 2 and "foo" in err
+    rc, _, err = run_cli(["compare", str(square_file), "--methods", "mvc,foo", "--no-figure"], capsys)
+    assert rc == 2 and "foo" in error_line(err)

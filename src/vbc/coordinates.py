@@ -5,14 +5,13 @@ barycentric coordinates, one column per cage vertex in file order.
 """
 from __future__ import annotations
 
-from typing import Literal, Protocol, runtime_checkable
+from typing import Literal, Protocol
 
 import numpy as np
 
 from .geometry.cage import Cage, check_points
 
 
-@runtime_checkable
 class CoordinateFunction(Protocol):
     """``W = f(X)``: X (n, d) in cage units -> W (n, K) float64."""
 
@@ -22,17 +21,24 @@ class CoordinateFunction(Protocol):
     def __call__(self, X: np.ndarray) -> np.ndarray: ...
 
 
-def evaluate(coords: CoordinateFunction, X, outside: Literal["error", "nan"] = "error",
-             tol: float = 1e-7) -> np.ndarray:
-    """Evaluate ``coords`` at X after checking that the points are inside the cage.
+OUTSIDE_HINT = "move them inside the cage, or evaluate with outside='nan' (--outside nan) for NaN rows"
 
-    ``outside="error"`` raises :class:`vbc.errors.OutsideError` naming the outside points;
-    ``outside="nan"`` returns NaN rows for them.
+
+def evaluate(coords: CoordinateFunction, X, outside: Literal["error", "nan"] = "error",
+             tol: float = 1e-7, hint: str = OUTSIDE_HINT) -> np.ndarray:
+    """Evaluate ``coords`` at X (n, d) after checking that the points are inside the cage.
+
+    ``outside="error"`` raises :class:`vbc.errors.OutsideError` naming the outside points (the
+    message ends with ``hint``); ``outside="nan"`` returns NaN rows for them. Returns (n, K).
     """
     X = check_points(X, coords.cage.dim)
     if outside == "error":
-        coords.cage.require_inside(X, tol)
+        coords.cage.require_inside(X, tol, hint=hint)
         return coords(X)
+    if outside != "nan":
+        from .errors import VBCError
+
+        raise VBCError(f"outside={outside!r}: use 'error' or 'nan'")
     inside = coords.cage.contains(X, tol)
     W = np.full((len(X), coords.cage.n_vertices), np.nan)
     if inside.any():

@@ -6,6 +6,11 @@ saying what is wrong and how to fix it. The CLI prints that line and exits with 
 from __future__ import annotations
 
 
+class VBCWarning(UserWarning):
+    """Input that was accepted after a change the user should know about (one line, e.g. a
+    repeated closing vertex dropped). The CLI prints it as ``vbc: warning: ...``."""
+
+
 class VBCError(ValueError):
     """Bad input: an unreadable file, an invalid cage, points outside the cage, ..."""
 

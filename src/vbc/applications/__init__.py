@@ -4,7 +4,8 @@ Every function works for any :class:`vbc.coordinates.CoordinateFunction` (VBC mo
 classical methods), in 2D and 3D.
 """
 from .animate import animate_mesh, inbetween, write_frames_dir, write_video
-from .binding import Binding, bind, is_binding_file, read_deformed_cage
+from ..geometry.io import read_deformed_cage
+from .binding import Binding, bind, is_binding_file
 from .interpolate import interpolate, random_colors, read_values, values_to_colors
 
 __all__ = [

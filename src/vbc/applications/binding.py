@@ -19,7 +19,7 @@ import numba as nb
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import CageError, ModelFileError, VBCError
+from ..errors import ModelFileError, VBCError
 from ..geometry.cage import Cage, Normalization, check_points
 
 FORMAT = "vbc-binding"
@@ -28,6 +28,7 @@ PRUNE_TOL = 1e-12
 # above this fraction of non-zeros, W @ V' runs faster on a dense copy than in CSR (8 bytes read
 # per entry instead of 12 plus an indirection); measured in bench/bench_deform.py
 DENSE_FRACTION = 0.6
+OUTSIDE_HINT = "move them inside the cage, or bind with outside='allow' (--outside allow) to bind them anyway"
 _ARRAYS = ("W_data", "W_indices", "W_indptr", "X", "cage_V", "cage_F", "meta")
 
 
@@ -100,10 +101,7 @@ class Binding:
     # ----------------------------------------------------------------- deformation
     def check_cage(self, V_cage) -> np.ndarray:
         """Validate a deformed cage (K, d): same vertex count and order, finite; return float64."""
-        V = np.asarray(V_cage, dtype=np.float64)
-        if V.ndim == 2 and self.dim == 3 and V.shape[1] == 2:
-            V = np.concatenate([V, np.zeros((len(V), 1))], axis=1)
-        return self.cage.with_vertices(V)
+        return self.cage.with_vertices(V_cage)
 
     def deform(self, V_cage, check: bool = True) -> np.ndarray:
         """Deformed positions of the bound points, ``W @ V_cage``.
@@ -286,7 +284,7 @@ def bind(coords, X, outside: str = "error", tol: float = 1e-6, prune_tol: float 
     cage = coords.cage
     X = check_points(X, cage.dim, what="mesh vertices")
     if outside == "error":
-        cage.require_inside(X, tol)
+        cage.require_inside(X, tol, hint=OUTSIDE_HINT)
     elif outside != "allow":
         raise VBCError(f"outside={outside!r}: use 'error' or 'allow'")
     t0 = time.perf_counter()
@@ -314,85 +312,3 @@ def bind(coords, X, outside: str = "error", tol: float = 1e-6, prune_tol: float 
             "partition_error": float(np.abs(np.asarray(W.sum(1)).ravel() - 1).max()) if len(X) else 0.0}
     return Binding(W=W, X=X, cage_V=cage.V, cage_F=cage.F, method=str(getattr(coords, "name", "custom")),
                    meta=meta)
-
-
-def read_deformed_cage(path, rest_cage: Cage) -> np.ndarray:
-    """Read a deformed cage (K, d) whose vertices correspond one-to-one to ``rest_cage``'s.
-
-    Accepts the cage formats (2D: ``.txt`` ``x y`` lines, ``.obj`` with ``v`` lines and one loop;
-    3D: ``.obj/.off/.ply/.stl``) and ``.npy`` (K, d). Faces need not be present in an OBJ (only its
-    ``v`` lines are read). The deformed cage may self-intersect, so only the vertex count,
-    dimension and finiteness are checked.
-    """
-    from ..geometry.io import MESH_EXTS, _need_file, read_mesh
-
-    p = _need_file(path)
-    ext = p.suffix.lower()
-    K, d = rest_cage.n_vertices, rest_cage.dim
-    try:
-        if ext == ".npy":
-            V = np.load(p, allow_pickle=False)
-        elif ext == ".txt":
-            V = np.loadtxt(p, ndmin=2, comments="#")
-        elif ext == ".obj":
-            V = _obj_vertices(p)
-            if d == 2:
-                V = _obj_loop_vertices(p, V)
-        elif ext in MESH_EXTS:
-            V = read_mesh(p).V
-        else:
-            raise CageError(f"{p}: unknown deformed-cage format {ext!r}; use .txt, .obj, .off, .ply, .stl or .npy")
-    except (ValueError, OSError) as e:
-        if isinstance(e, VBCError):
-            raise
-        raise CageError(f"{p}: cannot read the deformed cage ({e})")
-    V = np.asarray(V, dtype=np.float64)
-    if V.ndim != 2 or V.shape[1] not in (2, 3):
-        raise CageError(f"{p}: deformed cage must be (K, 2) or (K, 3) vertices, got shape {V.shape}")
-    if d == 2 and V.shape[1] == 3:
-        if np.abs(V[:, 2]).max(initial=0) > 0:
-            raise CageError(f"{p}: deformed cage has non-zero z but the rest cage is 2D")
-        V = V[:, :2]
-    if d == 3 and V.shape[1] == 2:
-        V = np.concatenate([V, np.zeros((len(V), 1))], axis=1)
-    if d == 2 and ext == ".txt" and len(V) == K + 1 and np.allclose(V[0], V[-1]):
-        V = V[:-1]  # closed loop written with the first vertex repeated
-    if len(V) != K:
-        raise CageError(f"{p}: deformed cage has {len(V)} vertices but the rest cage has {K}; "
-                        "use a deformation of the same cage (same vertex count and order)")
-    if not np.isfinite(V).all():
-        raise CageError(f"{p}: deformed cage has NaN or infinite coordinates")
-    return np.ascontiguousarray(V)
-
-
-def _obj_vertices(p: Path) -> np.ndarray:
-    V = []
-    for ln in p.read_text(errors="replace").splitlines():
-        t = ln.split()
-        if t and t[0] == "v":
-            try:
-                V.append([float(x) for x in t[1:4]] + [0.0] * (4 - len(t)))
-            except ValueError:
-                raise CageError(f"{p}: cannot parse line {ln.strip()!r}")
-    if not V:
-        raise CageError(f"{p}: no vertices found")
-    return np.asarray(V, dtype=np.float64)
-
-
-def _obj_loop_vertices(p: Path, V: np.ndarray) -> np.ndarray:
-    """Vertices of a 2D cage OBJ as :func:`vbc.geometry.io.read_cage` keeps them (unused dropped)."""
-    used = []
-    for ln in p.read_text(errors="replace").splitlines():
-        t = ln.split()
-        if t and t[0] in ("l", "f"):
-            try:
-                used.extend(int(x.split("/")[0]) for x in t[1:])
-            except ValueError:
-                raise CageError(f"{p}: cannot parse line {ln.strip()!r}")
-    if not used:
-        return V
-    idx = np.asarray(used, dtype=np.int64)
-    idx = np.where(idx < 0, len(V) + idx + 1, idx) - 1
-    if idx.min() < 0 or idx.max() >= len(V):
-        raise CageError(f"{p}: polyline refers to missing vertices")
-    return V[np.unique(idx)]

@@ -4,6 +4,7 @@
 """
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,10 @@ from ..errors import VBCError
 
 def check_values(values, K: int, what: str = "values") -> np.ndarray:
     """Validate per-cage-vertex values: (K,) or (K, c) finite -> (K, c) float64."""
-    F = np.asarray(values, dtype=np.float64)
+    F = np.asarray(values)
+    if F.dtype.kind not in "iuf":
+        raise VBCError(f"{what} have dtype {F.dtype}; give real numbers")
+    F = F.astype(np.float64, copy=False)
     if F.ndim == 1:
         F = F[:, None]
     if F.ndim != 2 or F.shape[0] != K:
@@ -44,17 +48,20 @@ def interpolate(W, values) -> np.ndarray:
 
 def read_values(path, K: int) -> np.ndarray:
     """Read per-cage-vertex values (K, c) from ``.npy`` or a whitespace/comma text file."""
-    from ..geometry.io import _need_file
+    from ..geometry.io import load_npy, need_file
 
-    p = _need_file(path)
-    try:
-        if p.suffix.lower() == ".npy":
-            F = np.load(p, allow_pickle=False)
-        else:
+    p = need_file(path)
+    if p.suffix.lower() == ".npy":
+        F = load_npy(p, "values")
+    else:
+        try:
             txt = p.read_text()
-            F = np.loadtxt(txt.replace(",", " ").splitlines(), ndmin=2, comments="#")
-    except (ValueError, OSError) as e:
-        raise VBCError(f"{p}: cannot read values ({e}); use a (K, c) .npy file or one text line per cage vertex")
+            with warnings.catch_warnings():  # numpy warns on an empty file; check_values refuses it
+                warnings.simplefilter("ignore", UserWarning)
+                F = np.loadtxt(txt.replace(",", " ").splitlines(), ndmin=2, comments="#")
+        except (ValueError, OSError) as e:  # UnicodeDecodeError is a ValueError
+            raise VBCError(f"{p}: cannot read values ({type(e).__name__}); use a (K, c) .npy file "
+                           "or one text line per cage vertex")
     return check_values(F, K, what=p.name)
 
 

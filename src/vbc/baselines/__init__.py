@@ -7,11 +7,8 @@ from .lbc import LBCInfo, LocalBarycentricCoordinates, lbc_weights, local_baryce
 from .meshing import InteriorMesh, MeshCoordinates, interior_mesh
 from .mvc import MeanValueCoordinates, mean_value_coordinates
 
-METHODS = {"mvc": MeanValueCoordinates, "harmonic": HarmonicCoordinates,
-           "lbc": LocalBarycentricCoordinates}
-
 __all__ = [
     "MeanValueCoordinates", "mean_value_coordinates", "HarmonicCoordinates", "harmonic_coordinates",
     "harmonic_weights", "LocalBarycentricCoordinates", "local_barycentric_coordinates", "lbc_weights",
-    "LBCInfo", "InteriorMesh", "MeshCoordinates", "interior_mesh", "METHODS",
+    "LBCInfo", "InteriorMesh", "MeshCoordinates", "interior_mesh",
 ]

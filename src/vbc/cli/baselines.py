@@ -3,16 +3,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import Timer, add_output_flags, emit_json, parse_int_list, progress, spinner
-
-METHOD_NAMES = ("mvc", "harmonic", "lbc")
+from .. import registry
+from .common import (Timer, add_output_flags, check_output_path, emit_json, parse_int_list, progress,
+                     spinner)
 
 
 def register(sub) -> None:
     p = sub.add_parser("coords", help="mean value / harmonic / local barycentric coordinates of points",
                        description="Compute classical generalized barycentric coordinates of points "
                                    "and write them as an N x K .npy (columns in cage-file vertex order).")
-    p.add_argument("method", choices=METHOD_NAMES)
+    p.add_argument("method", choices=registry.method_names())
     p.add_argument("cage", help="2D cage (.txt/.obj) or 3D cage (.obj/.off/.ply/.stl)")
     p.add_argument("points", help="points (.npy N x d, or text 'x y [z]' lines) in cage units")
     p.add_argument("-o", "--output", required=True, help="output weights .npy (N x K)")
@@ -32,7 +32,7 @@ def register(sub) -> None:
                                    "draw the coordinate functions of the same cage vertices.")
     q.add_argument("cage")
     q.add_argument("--methods", default="mvc,harmonic,lbc",
-                   help="comma-separated subset of mvc,harmonic,lbc (default all)")
+                   help="comma-separated coordinate methods, e.g. mvc,harmonic,lbc (the default)")
     q.add_argument("--model", action="append", default=[], metavar="MODEL",
                    help="a trained VBC model file to include (repeatable)")
     q.add_argument("--deformed", metavar="CAGE", help="deformed cage (same vertices) for the ARAP energy")
@@ -50,49 +50,19 @@ def register(sub) -> None:
     q.set_defaults(func=run_compare)
 
 
-# ---------------------------------------------------------------------------- helpers
-def build_method(name: str, cage, h=None, mesh=None):
-    """Set up one classical method by name (shares ``mesh`` between harmonic and LBC)."""
-    from ..baselines import HarmonicCoordinates, LocalBarycentricCoordinates, MeanValueCoordinates
-
-    if name == "mvc":
-        return MeanValueCoordinates(cage)
-    if name == "harmonic":
-        return HarmonicCoordinates(cage, h=h, mesh=mesh)
-    return LocalBarycentricCoordinates(cage, h=h, mesh=mesh)
-
-
-def _check_png(path) -> None:
-    from ..errors import VBCError
-
-    if Path(path).suffix.lower() != ".png":
-        raise VBCError(f"{path}: the figure is a PNG; give a .png path")
-
-
-def _check_out_dir(path) -> None:
-    from ..errors import VBCError
-
-    parent = Path(path).resolve().parent
-    if not parent.exists():
-        raise VBCError(f"{parent}: output directory does not exist; create it first")
-
-
 # ---------------------------------------------------------------------------- vbc coords
 def run_coords(args) -> int:
     import numpy as np
 
     from ..coordinates import evaluate
-    from ..errors import VBCError
     from ..geometry.io import read_cage, read_points, save_npy
 
-    if not args.output.lower().endswith(".npy"):
-        raise VBCError(f"-o {args.output}: weights are written as .npy; give a .npy path")
-    _check_out_dir(args.output)
+    check_output_path(args.output, (".npy",))
     cage = read_cage(args.cage)
     X = read_points(args.points, cage.dim)
     quiet = args.quiet or args.json
     with Timer() as t_setup, spinner(f"{args.method} set-up", quiet):
-        coords = build_method(args.method, cage, h=args.h)
+        coords = registry.build_method(args.method, cage, h=args.h)
     with Timer() as t_eval, spinner(f"{args.method} on {len(X)} points", quiet):
         W = evaluate(coords, X, outside=args.outside)
     n_out = int(np.isnan(W[:, 0]).sum()) if len(W) else 0
@@ -122,30 +92,24 @@ ROWS = [("min_W", "min W", "{:.3g}"), ("sum_err", "max |sum W - 1|", "{:.1e}"),
 
 def run_compare(args) -> int:
     from ..errors import VBCError
-    from ..geometry.io import read_cage
+    from ..geometry.io import read_cage, read_deformed_cage, read_interior_mesh
     from ..metrics import evaluate_metrics, reference_mesh
 
-    cage = read_cage(args.cage)
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    bad = [m for m in methods if m not in METHOD_NAMES]
-    if bad:
-        raise VBCError(f"--methods: unknown method(s) {', '.join(bad)}; choose from {', '.join(METHOD_NAMES)}")
+    methods = registry.parse_method_names(args.methods)
     if not methods and not args.model:
         raise VBCError("--methods is empty and no --model given; nothing to compare")
     figure = None
     if not args.no_figure:
-        figure = args.figure or f"{Path(args.cage).stem}_compare.png"
-        _check_png(figure)
-        _check_out_dir(figure)
+        figure = str(check_output_path(args.figure or f"{Path(args.cage).stem}_compare.png", (".png",)))
+    cage = read_cage(args.cage)
     deformed = surface = None
     if args.deformed:
-        deformed = cage.with_vertices(read_cage(args.deformed, dim=cage.dim).V)
+        deformed = read_deformed_cage(args.deformed, cage)
     if args.mesh:
         if deformed is None:
             raise VBCError("--mesh is only used for the ARAP energy; also give --deformed")
-        from .common import read_interior_mesh
-
-        surface = read_interior_mesh(args.mesh, cage)
+        m = read_interior_mesh(args.mesh, cage)
+        surface = (m.V, m.F)
     quiet = args.quiet or args.json
     with spinner("reference mesh", quiet):
         ref = reference_mesh(cage, args.ref_h)
@@ -154,13 +118,10 @@ def run_compare(args) -> int:
     bar = progress(len(methods) + len(args.model), "methods", quiet)
     for name in methods:
         bar.set_description(name)
-        with Timer() as t:
-            if name in ("harmonic", "lbc") and shared is not None:
-                co = build_method(name, cage, mesh=shared)
-            else:
-                co = build_method(name, cage, h=args.h)
-                if name in ("harmonic", "lbc"):
-                    shared = co.mesh
+        with Timer() as t:  # methods on an interior mesh share the first one's
+            co = registry.build_method(name, cage, h=args.h, mesh=shared)
+            if shared is None and "mesh" in registry.get_method(name).options:
+                shared = co.mesh
         res = evaluate_metrics(co, ref, deformed, surface)
         res["setup_seconds"] = t.seconds
         if name == "lbc":
@@ -170,13 +131,9 @@ def run_compare(args) -> int:
         coords_list.append(co)
         bar.update(1)
     for path in args.model:
-        from ..field.model import load_model
-
         with Timer() as t:
-            co = load_model(path)
-        if co.cage.n_vertices != cage.n_vertices:
-            raise VBCError(f"{path}: the model is for a cage with {co.cage.n_vertices} vertices, "
-                           f"not {cage.n_vertices}; give the model trained on {args.cage}")
+            co = registry.load_method(path)
+        registry.check_same_cage(co, cage, path)
         label = getattr(co, "name", None) or Path(path).stem
         if label in results:
             label = f"{label} ({Path(path).stem})"

@@ -5,6 +5,7 @@ import json
 import sys
 import time
 from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 
@@ -101,21 +102,41 @@ def resolve_device(name: str):
     return dev
 
 
-def read_interior_mesh(path, cage):
-    """Read an interior mesh for ``cage``: (V (n, d), F); its vertices must lie inside the cage."""
-    from ..errors import MeshError
-    from ..geometry.cage import check_points
-    from ..geometry.io import read_mesh
+def check_output_path(path, suffixes=None) -> Path:
+    """Check an output path before any work is done (so a command never fails after minutes of
+    training): ``path`` ends in one of ``suffixes`` (case-insensitive; None: any), is not a
+    directory, and its folder exists. Returns it as a Path; raises :class:`VBCError` otherwise."""
+    from ..errors import VBCError
 
-    m = read_mesh(path)
-    try:
-        V = check_points(m.V, cage.dim, what=f"{path} vertices")
-    except MeshError:
-        raise
-    except ValueError as e:
-        raise MeshError(f"{path}: mesh does not match the {cage.dim}D cage ({e})")
-    inside = cage.contains(V, tol=1e-6)
-    if not inside.all():
-        raise MeshError(f"{path}: {int((~inside).sum())} mesh vertices lie outside the cage; "
-                        "the interior mesh must be inside its cage")
-    return V, m.F
+    p = Path(path)
+    if suffixes is not None and p.suffix.lower() not in suffixes:
+        s = list(suffixes)
+        use = s[0] if len(s) == 1 else ", ".join(s[:-1]) + " or " + s[-1]
+        raise VBCError(f"{p}: unknown output format {p.suffix or '(none)'!r}; use {use}")
+    if p.is_dir():
+        raise VBCError(f"{p}: is a directory; give a file path for the output")
+    if not p.parent.is_dir():
+        raise VBCError(f"{p.parent}: output directory does not exist; create it first")
+    return p
+
+
+@contextmanager
+def warnings_as_lines():
+    """Show :class:`vbc.errors.VBCWarning` as one ``vbc: warning: ...`` line on stderr while the
+    block runs (the warning machinery is restored afterwards)."""
+    import warnings
+
+    from ..errors import VBCWarning
+
+    with warnings.catch_warnings():
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if issubclass(category, VBCWarning):
+                print(f"vbc: warning: {message}", file=sys.stderr)
+            else:
+                shown(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        warnings.simplefilter("always", VBCWarning)
+        yield

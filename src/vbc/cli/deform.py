@@ -5,20 +5,15 @@ The coordinates come from a VBC model file, a binding file (``vbc bind``), or a 
 """
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 
 import numpy as np
 
+from .. import registry
 from ..errors import VBCError
-from .common import Timer, add_output_flags, emit_json, progress
+from .common import Timer, add_output_flags, check_output_path, emit_json, progress
 
-# --coords name -> (module, class); each class is constructed as Class(cage)
-COORDINATE_METHODS = {
-    "mvc": ("vbc.baselines.mvc", "MeanValueCoordinates"),
-    "harmonic": ("vbc.baselines.harmonic", "HarmonicCoordinates"),
-    "lbc": ("vbc.baselines.lbc", "LocalBarycentricCoordinates"),
-}
+OUTSIDE_HINT = "move them inside the cage, or pass --outside allow to bind them anyway"
 
 
 # --------------------------------------------------------------------------- resolving inputs
@@ -30,7 +25,7 @@ def resolve_coordinates(model_or_binding=None, coords_name=None, cage_path=None)
     model_or_binding : path, optional
         A binding file (``.npz`` written by ``vbc bind``) or a VBC model file.
     coords_name : str, optional
-        A classical method (a key of :data:`COORDINATE_METHODS`), used with ``cage_path``.
+        A method built from the cage (see :mod:`vbc.registry`), used with ``cage_path``.
     cage_path : path, optional
         The rest cage for ``coords_name``.
 
@@ -46,17 +41,10 @@ def resolve_coordinates(model_or_binding=None, coords_name=None, cage_path=None)
             raise VBCError("give either a MODEL/BINDING file or --coords with --cage, not both")
         if cage_path is None:
             raise VBCError(f"--coords {coords_name} needs the rest cage: add --cage CAGE")
-        if coords_name not in COORDINATE_METHODS:
-            raise VBCError(f"--coords {coords_name}: unknown method; use one of {', '.join(COORDINATE_METHODS)}")
-        mod_name, cls_name = COORDINATE_METHODS[coords_name]
-        try:
-            cls = getattr(importlib.import_module(mod_name), cls_name)
-        except (ImportError, AttributeError):
-            raise VBCError(f"--coords {coords_name} is not available in this build of vbc "
-                           f"({mod_name}.{cls_name} missing); use another method or a VBC model")
+        registry.get_method(coords_name)  # an unknown name fails before the cage is read
         from ..geometry.io import read_cage
 
-        return cls(read_cage(cage_path))
+        return registry.build_method(coords_name, read_cage(cage_path))
     if model_or_binding is None:
         raise VBCError("no coordinates given: pass a MODEL or BINDING file, or --coords METHOD --cage CAGE")
     if cage_path is not None:
@@ -68,50 +56,45 @@ def resolve_coordinates(model_or_binding=None, coords_name=None, cage_path=None)
         return Binding.load(p)
     if p.suffix.lower() == ".npz":
         return Binding.load(p)  # raises a clear ModelFileError for a foreign/corrupt .npz
-    try:
-        from ..field.model import load_model
-    except ImportError:
-        raise VBCError(f"{p}: VBC models are not available in this build; use --coords METHOD --cage CAGE")
-    return load_model(p)
+    return registry.load_method(p)
 
 
-def _mesh_for(source, mesh_path):
-    """Read the interior mesh, in the cage's dimension; check it against a binding."""
+def _mesh_for(source, mesh_path, outside: str = "error"):
+    """Read the interior mesh: (V (n, d), F). Checked against a binding (same vertices), else as an
+    interior mesh of the cage (vertices inside unless ``outside="allow"``)."""
     from ..applications.binding import Binding
     from ..errors import MeshError
-    from ..geometry.io import read_mesh
+    from ..geometry.io import read_interior_mesh, read_mesh
 
-    mesh = read_mesh(mesh_path)
+    if not isinstance(source, Binding):
+        m = read_interior_mesh(mesh_path, source.cage, outside=outside, hint=OUTSIDE_HINT)
+        return m.V, m.F
+    mesh = read_mesh(mesh_path, dim=source.dim)
     V = mesh.V
-    dim = source.dim if isinstance(source, Binding) else source.cage.dim
-    if dim == 3 and V.shape[1] == 2:
-        V = np.concatenate([V, np.zeros((len(V), 1))], axis=1)
-    if V.shape[1] != dim:
-        raise MeshError(f"{mesh_path}: the mesh is {V.shape[1]}D but the cage is {dim}D")
-    if isinstance(source, Binding):
-        if len(V) != source.n_points:
-            raise MeshError(f"{mesh_path}: the mesh has {len(V)} vertices but the binding was made for "
-                            f"{source.n_points}; bind this mesh with 'vbc bind'")
-        ext = float(np.ptp(source.cage_V, axis=0).max())
-        if np.abs(V - source.X).max() > 1e-6 * ext:
-            raise MeshError(f"{mesh_path}: the mesh's vertices differ from the ones bound; bind this "
-                            "mesh with 'vbc bind'")
+    if len(V) != source.n_points:
+        raise MeshError(f"{mesh_path}: the mesh has {len(V)} vertices but the binding was made for "
+                        f"{source.n_points}; bind this mesh with 'vbc bind'")
+    ext = float(np.ptp(source.cage_V, axis=0).max())
+    if np.abs(V - source.X).max() > 1e-6 * ext:
+        raise MeshError(f"{mesh_path}: the mesh's vertices differ from the ones bound; bind this "
+                        "mesh with 'vbc bind'")
     return V, mesh.F
 
 
 def _binding_for(source, V, args, desc="binding"):
-    """A Binding for the mesh vertices V (evaluating the coordinates unless already bound)."""
+    """A Binding for the mesh vertices V, already checked by :func:`_mesh_for` (evaluating the
+    coordinates unless already bound)."""
     from ..applications.binding import Binding, bind
 
     if isinstance(source, Binding):
         return source
     with progress(len(V), desc, args.quiet or getattr(args, "json", False)) as bar:
-        return bind(source, V, outside=args.outside, progress=bar.update)
+        return bind(source, V, outside="allow", progress=bar.update)
 
 
 def _add_source(p, with_binding=True):
     what = "MODEL or BINDING.npz" if with_binding else "MODEL"
-    p.add_argument("--coords", choices=sorted(COORDINATE_METHODS), default=None,
+    p.add_argument("--coords", choices=registry.method_names(), default=None,
                    help=f"a classical method instead of a {what} file (needs --cage)")
     p.add_argument("--cage", help="rest cage for --coords (2D .txt/.obj, 3D .obj/.off/.ply/.stl)")
     p.add_argument("--outside", choices=["error", "allow"], default="error",
@@ -195,13 +178,11 @@ def run_bind(args) -> int:
     model, rest = _split_inputs(args, 1, "[MODEL] MESH (or --coords M --cage C MESH)")
     from ..applications.binding import Binding
 
-    out = Path(args.out)
-    if out.suffix.lower() != ".npz":
-        raise VBCError(f"{out}: a binding file is .npz; give -o BINDING.npz")
+    out = check_output_path(args.out, (".npz",))
     source = resolve_coordinates(model, args.coords, args.cage)
     if isinstance(source, Binding):
         raise VBCError(f"{model}: is already a binding; 'vbc bind' needs a MODEL or --coords")
-    V, _ = _mesh_for(source, rest[0])
+    V, _ = _mesh_for(source, rest[0], args.outside)
     with Timer() as t:
         b = _binding_for(source, V, args)
     b.meta["mesh"] = Path(rest[0]).name
@@ -222,16 +203,13 @@ def run_bind(args) -> int:
 def run_deform(args) -> int:
     import time
 
-    from ..applications.binding import read_deformed_cage
-    from ..geometry.io import MESH_EXTS, write_mesh
+    from ..geometry.io import MESH_EXTS, read_deformed_cage, write_mesh
 
     model, rest = _split_inputs(args, 2, "[MODEL | BINDING.npz] MESH DEFORMED_CAGE "
                                          "(or --coords M --cage C MESH DEFORMED_CAGE)")
-    out = Path(args.out)
-    if out.suffix.lower() not in MESH_EXTS:
-        raise VBCError(f"{out}: unknown output format {out.suffix!r}; use .obj, .off, .ply or .stl")
+    out = check_output_path(args.out, MESH_EXTS)
     source = resolve_coordinates(model, args.coords, args.cage)
-    V, F = _mesh_for(source, rest[0])
+    V, F = _mesh_for(source, rest[0], args.outside)
     cage = source.cage
     Vc = read_deformed_cage(rest[1], cage)  # before the (slow) bind: fail fast
     with Timer() as tb:
@@ -265,11 +243,9 @@ def run_interpolate(args) -> int:
     from ..geometry.io import MESH_EXTS
 
     model, rest = _split_inputs(args, 1, "[MODEL | BINDING.npz] MESH (or --coords M --cage C MESH)")
-    out = Path(args.out)
-    if out.suffix.lower() not in MESH_EXTS + (".npy",):
-        raise VBCError(f"{out}: unknown output format {out.suffix!r}; use .ply, .obj (vertex colors) or .npy")
+    out = check_output_path(args.out, (".ply", ".obj", ".off", ".stl", ".npy"))
     source = resolve_coordinates(model, args.coords, args.cage)
-    V, F = _mesh_for(source, rest[0])
+    V, F = _mesh_for(source, rest[0], args.outside)
     K = source.n_cage if hasattr(source, "n_cage") else source.cage.n_vertices
     vals = _load_values(args.values, K, args.seed)
     if out.suffix.lower() != ".npy":
@@ -290,24 +266,29 @@ def run_interpolate(args) -> int:
 
 
 def run_animate(args) -> int:
-    from ..applications.animate import (animate_mesh, check_video_path, inbetween, write_frames_dir,
-                                        write_video)
-    from ..applications.binding import read_deformed_cage
+    from ..applications.animate import (VIDEO_EXTS, animate_mesh, check_video_path, inbetween,
+                                        write_frames_dir, write_video)
     from ..applications.interpolate import values_to_colors
+    from ..geometry.io import read_deformed_cage
     from ..viz.render import FrameRenderer, parse_view
 
     model, rest = _split_inputs(args, 2, "[MODEL | BINDING.npz] MESH KEY1 [KEY2 ...]", at_least=True)
     if not args.out and not args.frames_dir:
         raise VBCError("nothing to write: give -o OUT.gif/.mp4 and/or --frames-dir DIR")
     if args.out:
-        check_video_path(args.out)
-    if args.frames_dir and not Path(args.frames_dir).resolve().parent.exists():
-        raise VBCError(f"{Path(args.frames_dir).parent}: output directory does not exist; create it first")
+        check_output_path(args.out, VIDEO_EXTS)
+        check_video_path(args.out)  # and ffmpeg for .mp4
+    if args.frames_dir:
+        fdir = Path(args.frames_dir)
+        if fdir.exists() and not fdir.is_dir():
+            raise VBCError(f"{fdir}: exists and is not a folder; give a folder path for --frames-dir")
+        if not fdir.resolve().parent.is_dir():
+            raise VBCError(f"{fdir.parent}: output directory does not exist; create it first")
     if args.size < 16:
         raise VBCError(f"--size {args.size}: too small; use at least 16 pixels")
     view = parse_view(args.view)
     source = resolve_coordinates(model, args.coords, args.cage)
-    V, F = _mesh_for(source, rest[0])
+    V, F = _mesh_for(source, rest[0], args.outside)
     cage = source.cage
     keys = [read_deformed_cage(k, cage) for k in rest[1:]]
     if args.from_rest:

@@ -105,7 +105,7 @@ def _read_mesh(path, cage):
 
 
 def run_finetune(args) -> int:
-    from ..applications.binding import read_deformed_cage
+    from ..geometry.io import read_deformed_cage
     from ..field.model import load_model
     from ..training.finetune import finetune_arap
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import Timer, add_output_flags, emit_json, read_interior_mesh, resolve_device, spinner
+from .common import Timer, add_output_flags, emit_json, resolve_device, spinner
 
 
 def register(sub) -> None:
@@ -48,13 +48,13 @@ def _check_out(path: str, suffixes) -> None:
 
 
 def run_fit(args) -> int:
-    from ..geometry.io import read_cage
+    from ..geometry.io import read_cage, read_interior_mesh
     from ..training.fit import fit
 
     _check_out(args.output, (".vbc", ".safetensors"))
     dev = resolve_device(args.device)
     cage = read_cage(args.cage)
-    mesh_v = read_interior_mesh(args.mesh, cage)[0] if args.mesh else None
+    mesh_v = read_interior_mesh(args.mesh, cage).V if args.mesh else None
     quiet = args.quiet or args.json
     from ..simplices.virtual import build_virtual_simplices
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import Timer, add_output_flags, emit_json, read_interior_mesh, spinner
+from .common import Timer, add_output_flags, check_output_path, emit_json, spinner
 
 
 def register(sub) -> None:
@@ -25,15 +25,13 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..geometry.io import read_cage
+    from ..geometry.io import read_cage, read_interior_mesh
     from ..simplices.virtual import build_virtual_simplices
 
+    if args.plot:
+        check_output_path(args.plot, (".png",))
     cage = read_cage(args.cage)
-    mesh_v = read_interior_mesh(args.mesh, cage)[0] if args.mesh else None
-    if args.plot and Path(args.plot).suffix.lower() != ".png":
-        from ..errors import VBCError
-
-        raise VBCError(f"--plot {args.plot}: the plot is a PNG; give a .png path")
+    mesh_v = read_interior_mesh(args.mesh, cage).V if args.mesh else None
     with Timer() as t, spinner("virtual simplices", args.quiet or args.json):
         vs = build_virtual_simplices(cage, mesh_v, max_per_vertex=args.max_per_vertex,
                                      coverage=args.coverage, coverage_samples=args.samples,

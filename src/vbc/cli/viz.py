@@ -2,9 +2,8 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
-from .common import Timer, add_output_flags, emit_json, parse_int_list, spinner
+from .common import Timer, add_output_flags, check_output_path, emit_json, parse_int_list, spinner
 
 METHODS_HELP = "classical coordinates, comma-separated: mvc, harmonic, lbc"
 
@@ -33,11 +32,7 @@ def _size(s):
 
 
 def _png(path: str) -> str:
-    from ..errors import VBCError
-
-    if Path(path).suffix.lower() != ".png":
-        raise VBCError(f"-o {path}: the figure is a PNG; give a .png path")
-    return path
+    return str(check_output_path(path, (".png",)))
 
 
 def register(sub) -> None:
@@ -116,23 +111,12 @@ def register(sub) -> None:
 
 
 def _methods(args, models):
-    from ..viz.methods import parse_method_names, resolve_methods
+    from ..registry import parse_method_names, resolve_methods
 
     names = parse_method_names(args.coords)
     if not models and not names:
         names = ["mvc"] if args.cage else []
     return resolve_methods(models, names, cage_path=args.cage)
-
-
-def _read_mesh(path, cage):
-    from ..errors import MeshError
-    from ..geometry.io import read_mesh
-
-    mesh = read_mesh(path)
-    if mesh.V.shape[1] != cage.dim:
-        raise MeshError(f"{path}: the mesh is {mesh.V.shape[1]}D but the cage is {cage.dim}D; "
-                        "pass the interior mesh of this cage")
-    return mesh
 
 
 def _report(args, out: dict, t) -> None:
@@ -144,12 +128,13 @@ def _report(args, out: dict, t) -> None:
 
 
 def run_coords(args) -> int:
+    from ..geometry.io import read_interior_mesh
     from ..viz.plot import plot_coords
     from ..viz.render import parse_view
 
     out_path = _png(args.output)
     cage, methods = _methods(args, args.models)
-    mesh = _read_mesh(args.mesh, cage) if args.mesh else None
+    mesh = read_interior_mesh(args.mesh, cage) if args.mesh else None
     with Timer() as t, spinner("plot coords", args.quiet or args.json):
         out = plot_coords(methods, parse_int_list(args.vertices), out_path, mesh=mesh,
                           size=_size(args.size), resolution=args.resolution, view=parse_view(args.view),
@@ -160,16 +145,16 @@ def run_coords(args) -> int:
 
 
 def run_deformed(args) -> int:
-    from ..geometry.io import read_cage
+    from ..geometry.io import read_deformed_cage, read_interior_mesh
     from ..viz.plot import plot_deformed
     from ..viz.render import parse_view
 
     out_path = _png(args.output)
     cage, methods = _methods(args, args.models)
-    mesh = _read_mesh(args.mesh, cage)
-    target = read_cage(args.deformed, dim=cage.dim)
+    mesh = read_interior_mesh(args.mesh, cage)
+    target = read_deformed_cage(args.deformed, cage)
     with Timer() as t, spinner("plot deformed", args.quiet or args.json):
-        out = plot_deformed(methods, mesh, target.V, out_path, size=_size(args.size),
+        out = plot_deformed(methods, mesh, target, out_path, size=_size(args.size),
                             view=parse_view(args.view), max_faces=args.max_faces)
     out["output"] = out_path
     _report(args, out, t)
@@ -192,13 +177,13 @@ def run_tv(args) -> int:
 
 def run_simplices(args) -> int:
     from ..errors import VBCError
-    from ..geometry.io import read_cage, read_mesh
+    from ..geometry.io import read_cage, read_interior_mesh
     from ..simplices.virtual import build_virtual_simplices
     from ..viz.simplices import plot_simplices
 
     out_path = _png(args.output)
     cage = read_cage(args.cage)
-    mesh_v = read_mesh(args.mesh).V if args.mesh else None
+    mesh_v = read_interior_mesh(args.mesh, cage).V if args.mesh else None
     if args.vertex is not None and not 0 <= args.vertex < cage.n_vertices:
         raise VBCError(f"--vertex {args.vertex}: out of range; the cage has {cage.n_vertices} vertices")
     with Timer() as t, spinner("virtual simplices", args.quiet or args.json):
@@ -214,7 +199,7 @@ def run_simplices(args) -> int:
 
 def run_view(args) -> int:
     from ..errors import VBCError
-    from ..geometry.io import read_cage
+    from ..geometry.io import read_deformed_cage, read_interior_mesh
     from ..viz.viewer import ViewerServer, build_scene
 
     if args.mesh:
@@ -224,8 +209,8 @@ def run_view(args) -> int:
     if not 0 <= args.port <= 65535:
         raise VBCError(f"--port {args.port}: must be 0..65535")
     cage, methods = _methods(args, models)
-    mesh = _read_mesh(mesh_path, cage)
-    target = read_cage(args.deformed, dim=cage.dim).V if args.deformed else None
+    mesh = read_interior_mesh(mesh_path, cage)
+    target = read_deformed_cage(args.deformed, cage) if args.deformed else None
     with spinner("binding mesh", args.quiet):
         scene = build_scene(methods, mesh, cage_target=target)
     srv = ViewerServer(scene, host=args.host, port=args.port)

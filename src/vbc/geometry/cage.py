@@ -91,15 +91,16 @@ class Cage:
         """(n,) bool: points X (n, d) in user units inside or on the cage (tol in unit frame)."""
         return self.contains_unit(self.norm.to_unit(check_points(X, self.dim)), tol)
 
-    def require_inside(self, X: np.ndarray, tol: float = 1e-7) -> np.ndarray:
-        """Raise :class:`OutsideError` naming the points outside; return the inside mask."""
+    def require_inside(self, X: np.ndarray, tol: float = 1e-7,
+                       hint: str = "move them inside the cage") -> np.ndarray:
+        """Raise :class:`OutsideError` naming the points outside (message ending in ``hint``, how
+        to fix it); return the inside mask."""
         inside = self.contains(X, tol)
         if not inside.all():
             bad = np.flatnonzero(~inside)
             shown = ", ".join(map(str, bad[:10])) + (", ..." if bad.size > 10 else "")
             raise OutsideError(
-                f"{bad.size} of {len(inside)} points lie outside the cage (indices {shown}); "
-                "move them inside or pass --outside nan to get NaN rows for them", bad)
+                f"{bad.size} of {len(inside)} points lie outside the cage (indices {shown}); {hint}", bad)
         return inside
 
     def volume(self) -> float:
@@ -118,11 +119,20 @@ class Cage:
         return np.unique(np.sort(E, axis=1), axis=0)
 
     def with_vertices(self, V_new: np.ndarray) -> np.ndarray:
-        """Check that ``V_new`` is a deformation of this cage (same count); return it as float64."""
-        V_new = np.asarray(V_new, dtype=np.float64)
-        if V_new.ndim != 2 or V_new.shape[1] < self.dim:
-            raise CageError(f"deformed cage has shape {V_new.shape}; expected ({self.n_vertices}, {self.dim})")
-        V_new = V_new[:, : self.dim]
+        """Check that ``V_new`` (K, d) is a pose of this cage: same vertex count, the cage's
+        dimension (2D also takes (K, 3) with z = 0), finite. A pose may self-intersect.
+        Returns (K, d) float64."""
+        V_new = np.asarray(V_new)
+        if V_new.dtype.kind not in "iuf":
+            raise CageError(f"deformed cage has dtype {V_new.dtype}; give real numbers")
+        V_new = V_new.astype(np.float64, copy=False)
+        if self.dim == 2 and V_new.ndim == 2 and V_new.shape[1] == 3:
+            if np.abs(V_new[:, 2]).max(initial=0) > 0:
+                raise CageError("deformed cage has non-zero z but the rest cage is 2D")
+            V_new = V_new[:, :2]
+        if V_new.ndim != 2 or V_new.shape[1] != self.dim:
+            raise CageError(f"deformed cage has shape {V_new.shape}; expected ({self.n_vertices}, {self.dim}) "
+                            f"for this {self.dim}D cage")
         if V_new.shape[0] != self.n_vertices:
             raise CageError(
                 f"deformed cage has {V_new.shape[0]} vertices but the rest cage has {self.n_vertices}; "
@@ -133,8 +143,13 @@ class Cage:
 
 
 def check_points(X, dim: int, what: str = "points") -> np.ndarray:
-    """Validate an (n, dim) finite float array; accept (n, 3) with z = 0 for 2D."""
-    X = np.asarray(X, dtype=np.float64)
+    """Validate an (n, dim) finite real array -> float64; accept (n, 3) with z = 0 for 2D.
+
+    Refuses complex, object, structured and boolean arrays (instead of truncating or guessing)."""
+    X = np.asarray(X)
+    if X.dtype.kind not in "iuf":
+        raise VBCError(f"{what} have dtype {X.dtype}; give an (n, {dim}) array of real numbers")
+    X = X.astype(np.float64, copy=False)
     if X.ndim == 1 and X.shape[0] == dim:
         X = X[None]
     if X.ndim != 2:

@@ -1,20 +1,31 @@
-"""Reading cages, meshes and points; writing results atomically.
+"""Reading cages, meshes, points and deformed cages; writing results atomically.
 
-3D meshes are read with trimesh (``process=False`` so vertex order and count are kept). 2D cages
-(``.txt`` loops, ``.obj`` with one ``l`` polyline or one ``f`` face) are parsed here because
-trimesh turns OBJ polylines into Path objects that need optional extras.
+One reader per kind of input, each validating what it returns:
+
+* :func:`read_cage` -- a cage (validated by :func:`vbc.geometry.make_cage`);
+* :func:`read_mesh` -- a triangle mesh ``.obj/.off/.ply/.stl`` (trimesh, ``process=False``: vertex
+  count and order exactly as in the file);
+* :func:`read_interior_mesh` / :func:`check_interior_mesh` -- a mesh that must lie inside a cage;
+* :func:`read_points` -- query points (``.npy`` or text);
+* :func:`read_deformed_cage` -- a pose of a cage: only vertex count, dimension and finiteness are
+  checked (a pose may self-intersect).
+
+2D cages (``.txt`` loops, ``.obj`` with one ``l`` polyline or one ``f`` face) are parsed here because
+trimesh turns OBJ polylines into Path objects that need optional extras. Every failure is a
+:class:`vbc.errors.VBCError` whose one-line message names the file.
 """
 from __future__ import annotations
 
 import contextlib
 import os
 import tempfile
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import CageError, MeshError, VBCError
+from ..errors import CageError, MeshError, VBCError, VBCWarning
 from .cage import Cage, check_points, make_cage
 
 MESH_EXTS = (".obj", ".off", ".ply", ".stl")
@@ -28,7 +39,9 @@ class Mesh:
     F: np.ndarray
 
 
-def _need_file(path) -> Path:
+# --------------------------------------------------------------------------- files and arrays
+def need_file(path) -> Path:
+    """``path`` as a Path, or a :class:`VBCError` if it is missing or a directory."""
     p = Path(path)
     if not p.exists():
         raise VBCError(f"{p}: no such file; check the path")
@@ -37,12 +50,61 @@ def _need_file(path) -> Path:
     return p
 
 
-def _parse_obj_2d(p: Path):
+def load_npy(path, what: str = "array") -> np.ndarray:
+    """Read one numeric array from an ``.npy`` file (never unpickles; refuses ``.npz`` archives,
+    object, structured and complex arrays)."""
+    p = need_file(path)
+    try:
+        with open(p, "rb") as fh:
+            A = np.load(fh, allow_pickle=False)
+            if not isinstance(A, np.ndarray):  # an .npz archive with an .npy name
+                A.close()
+                raise VBCError(f"{p}: is an .npz archive, not an .npy array; save the {what} with numpy.save")
+    except VBCError:
+        raise
+    except (ValueError, OSError, EOFError) as e:
+        raise VBCError(f"{p}: not a readable .npy {what} ({e}); save it with numpy.save")
+    if A.dtype.kind not in "iuf":
+        raise VBCError(f"{p}: has dtype {A.dtype}; the {what} must be real numbers (a float or integer array)")
+    return A
+
+
+def _load_txt(p: Path, what: str, hint: str) -> np.ndarray:
+    """Whitespace-separated numbers, one row per line (``#`` comments) -> (n, c) float64."""
+    try:
+        with warnings.catch_warnings():  # numpy warns on an empty file; we raise instead
+            warnings.simplefilter("ignore", UserWarning)
+            A = np.loadtxt(p, ndmin=2, comments="#")
+    except UnicodeDecodeError:
+        raise VBCError(f"{p}: not a text file; {hint}")
+    except ValueError as e:
+        raise VBCError(f"{p}: cannot read the {what} ({e}); {hint}")
+    if A.size == 0:
+        raise VBCError(f"{p}: no {what} found (the file is empty); {hint}")
+    return A
+
+
+def _drop_closing_vertex(V: np.ndarray, p: Path, expected: int | None = None) -> np.ndarray:
+    """Drop a last row that repeats the first exactly (a loop written closed), with a warning.
+
+    Exact equality: a tolerance would drop real vertices of cages at tiny scales or far from the
+    origin. With ``expected``, drop only if that leaves ``expected`` rows.
+    """
+    if len(V) > 3 and np.array_equal(V[0], V[-1]) and (expected is None or len(V) == expected + 1):
+        warnings.warn(f"{p}: the last vertex repeats the first (a closed loop); dropped it, "
+                      f"{len(V) - 1} vertices kept", VBCWarning, stacklevel=3)
+        return V[:-1]
+    return V
+
+
+# --------------------------------------------------------------------------- 2D OBJ polygons
+def _parse_obj(p: Path):
+    """The ``v``, ``l`` and ``f`` lines of a text OBJ: V (n, 3) float64, lines, faces (1-based)."""
     V, lines, faces = [], [], []
     try:
         text = p.read_text()
     except UnicodeDecodeError:
-        raise CageError(f"{p}: not a text OBJ file")
+        raise CageError(f"{p}: not a valid OBJ file (not text)")
     for ln in text.splitlines():
         t = ln.split()
         if not t:
@@ -50,143 +112,242 @@ def _parse_obj_2d(p: Path):
         try:
             if t[0] == "v":
                 v = [float(x) for x in t[1:4]]
+                if len(v) < 2:
+                    raise ValueError
                 V.append(v + [0.0] * (3 - len(v)))
             elif t[0] == "l":
                 lines.append([int(x.split("/")[0]) for x in t[1:]])
             elif t[0] == "f":
                 faces.append([int(x.split("/")[0]) for x in t[1:]])
         except ValueError:
-            raise CageError(f"{p}: cannot parse line {ln.strip()!r}")
-    return V, lines, faces
+            raise CageError(f"{p}: not a valid OBJ file (cannot parse line {ln.strip()[:60]!r})")
+    if not V:
+        raise CageError(f"{p}: no vertices found ('v x y z' lines)")
+    return np.asarray(V, dtype=np.float64), lines, faces
+
+
+def _obj_polygon(p: Path, V: np.ndarray, lines, faces):
+    """The 2D cage of an OBJ: (V2 (k, 2) the vertices the loop uses, in file order; loop (k,))."""
+    loop = lines[0] if lines else (faces[0] if faces else None)
+    if loop is None:
+        raise CageError(f"{p}: a 2D cage OBJ needs one 'l' polyline or one 'f' face")
+    if len(lines) + (0 if lines else len(faces)) != 1:
+        raise CageError(f"{p}: a 2D cage OBJ must contain exactly one loop; found several")
+    loop = np.asarray(loop, dtype=np.int64)
+    loop = np.where(loop < 0, len(V) + loop + 1, loop) - 1
+    if len(loop) > 3 and loop[0] == loop[-1]:
+        loop = loop[:-1]
+    if loop.min() < 0 or loop.max() >= len(V):
+        raise CageError(f"{p}: the polyline refers to missing vertices")
+    if np.abs(V[:, 2]).max() != 0:
+        raise CageError(f"{p}: 2D cage vertices must have z = 0")
+    used = np.unique(loop)
+    remap = -np.ones(len(V), np.int64)
+    remap[used] = np.arange(used.size)
+    return V[used, :2], remap[loop]
+
+
+def _polygon_from_loop(V2: np.ndarray, loop: np.ndarray, name: str) -> Cage:
+    """Polygon whose vertex i is V2[i] (file order) and whose boundary visits ``loop``."""
+    from .cage import Normalization
+
+    ordered = make_cage(V2[loop], name=name)  # validates in loop order
+    F = loop[ordered.F]  # edges back to file-order indices
+    return Cage(V=V2.copy(), F=np.ascontiguousarray(F), norm=Normalization.fit(V2))
+
+
+# --------------------------------------------------------------------------- readers
+_CAGE_TXT_HINT = "a .txt cage has one 'x y' line per vertex, in loop order"
 
 
 def read_cage(path, dim: int | None = None) -> Cage:
     """Read and validate a cage file.
 
-    2D: ``.txt`` (one ``x y`` per line in loop order) or ``.obj`` with a closed ``l`` polyline
-    or one polygon ``f`` face, z = 0. 3D: closed triangle mesh ``.obj/.off/.ply/.stl``.
-    An ``.obj`` whose faces are all triangles with non-zero z is 3D; ``dim`` forces a choice.
+    2D: ``.txt`` (one ``x y`` per line in loop order; a last line repeating the first is dropped
+    with a :class:`vbc.errors.VBCWarning`) or ``.obj`` with a closed ``l`` polyline or one polygon
+    ``f`` face, z = 0. 3D: closed triangle mesh ``.obj/.off/.ply/.stl``. An ``.obj`` with one loop
+    is 2D unless ``dim`` = 3; ``dim`` forces a choice.
     """
-    p = _need_file(path)
+    p = need_file(path)
     ext = p.suffix.lower()
     name = p.name
     if ext == ".txt":
-        try:
-            V = np.loadtxt(p, ndmin=2, comments="#")
-        except ValueError as e:
-            raise CageError(f"{p}: cannot read as 'x y' lines ({e})")
+        V = _load_txt(p, "cage vertices", _CAGE_TXT_HINT)
         if V.shape[1] == 3 and np.abs(V[:, 2]).max() == 0:
             V = V[:, :2]
         if V.shape[1] != 2:
             raise CageError(f"{p}: a .txt cage needs two numbers per line (x y), found {V.shape[1]}")
-        if len(V) > 3 and np.allclose(V[0], V[-1]):
-            V = V[:-1]
-        return make_cage(V, name=name)
+        return make_cage(_drop_closing_vertex(V, p), name=name)
     if ext not in MESH_EXTS:
         raise CageError(f"{p}: unknown cage format {ext!r}; use .txt or .obj (2D) or .obj/.off/.ply/.stl (3D)")
-    if ext == ".obj":
-        V, lines, faces = _parse_obj_2d(p)
-        if not V:
-            raise CageError(f"{p}: no vertices found")
-        Va = np.asarray(V, dtype=np.float64)
-        flat = Va.shape[1] < 3 or np.abs(Va[:, 2]).max() == 0
-        is2d = dim == 2 or (dim is None and (lines or (flat and len(faces) == 1)))
-        if is2d:
-            loop = lines[0] if lines else (faces[0] if faces else None)
-            if loop is None:
-                raise CageError(f"{p}: a 2D cage OBJ needs one 'l' polyline or one 'f' face")
-            if len(lines) + (0 if lines else len(faces)) != 1:
-                raise CageError(f"{p}: a 2D cage OBJ must contain exactly one loop; found several")
-            loop = np.asarray(loop, dtype=np.int64)
-            loop = np.where(loop < 0, len(Va) + loop + 1, loop) - 1
-            if len(loop) > 3 and loop[0] == loop[-1]:
-                loop = loop[:-1]
-            if loop.min() < 0 or loop.max() >= len(Va):
-                raise CageError(f"{p}: polyline refers to missing vertices")
-            if not flat:
-                raise CageError(f"{p}: 2D cage vertices must have z = 0")
-            if np.unique(loop).size != len(Va):
-                used = np.unique(loop)
-                Va = Va[used]
-                remap = -np.ones(int(used.max()) + 1, np.int64)
-                remap[used] = np.arange(used.size)
-                loop = remap[loop]
-            # vertices keep file order; the loop gives the connectivity
-            return _polygon_from_loop(Va[:, :2], loop, name)
-    mesh = read_mesh(p)
+    if ext == ".obj" and dim != 3:
+        V, lines, faces = _parse_obj(p)
+        flat = np.abs(V[:, 2]).max() == 0
+        if dim == 2 or lines or (flat and len(faces) == 1):
+            return _polygon_from_loop(*_obj_polygon(p, V, lines, faces), name)
+    mesh = read_mesh(p, dim=3 if dim == 3 else None)
     if mesh.V.shape[1] == 2:
         raise CageError(f"{p}: this is a 2D triangle mesh, not a cage; give the polygon as an 'l' loop")
     return make_cage(mesh.V, mesh.F, name=name)
 
 
-def _polygon_from_loop(V2: np.ndarray, loop: np.ndarray, name: str) -> Cage:
-    """Polygon whose vertex i is V2[i] (file order) and whose boundary visits ``loop``."""
-    from .cage import Cage, Normalization, _make_polygon
-
-    ordered = _make_polygon(V2[loop], np.arange(len(loop)), name)  # validates in loop order
-    # map edges back to file-order indices
-    F = loop[ordered.F]
-    return Cage(V=V2.copy(), F=np.ascontiguousarray(F), norm=Normalization.fit(V2))
+def _reason(e: Exception) -> str:
+    if isinstance(e, (ImportError, UnicodeError)):  # trimesh guessing the encoding of binary junk
+        return "unrecognized content"
+    return f"{type(e).__name__}: {e}"[:200]
 
 
-def read_mesh(path) -> Mesh:
-    """Read a triangle mesh (.obj/.off/.ply/.stl); 2D meshes (z = 0) come back with d = 2."""
-    p = _need_file(path)
-    if p.suffix.lower() not in MESH_EXTS:
+def _weld_exact(V: np.ndarray, F: np.ndarray):
+    """Merge exactly equal vertices (STL stores three per face); first occurrences keep file order."""
+    U, first, inv = np.unique(V, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty(len(order), np.int64)
+    rank[order] = np.arange(len(order))
+    return U[order], rank[inv.ravel()][F]
+
+
+def read_mesh(path, dim: int | None = None) -> Mesh:
+    """Read a triangle mesh (``.obj/.off/.ply/.stl``) with its vertices in file order.
+
+    Parameters
+    ----------
+    path : path
+    dim : {None, 2, 3}
+        2: a 2D mesh (z = 0 or x y only) -> V (n, 2). 3: V (n, 3) (x y only gets z = 0).
+        None: 2 if every z is 0, else 3.
+
+    Returns
+    -------
+    Mesh
+        V (n, d) float64, finite; F (m, 3) int64, indices in range; n, m > 0. Polygon faces are
+        split into triangles; an STL's repeated corners are welded (exact matches only).
+    """
+    import trimesh
+
+    p = need_file(path)
+    ext = p.suffix.lower()
+    if ext not in MESH_EXTS:
         raise MeshError(f"{p}: unknown mesh format {p.suffix!r}; use .obj, .off, .ply or .stl")
-    if p.suffix.lower() == ".obj":
-        # parsed here: trimesh splits vertices that carry several texture coordinates, which
-        # would change the vertex count and order of a cage
-        Vl, _, faces = _parse_obj_2d(p)
-        V = np.asarray(Vl, dtype=np.float64).reshape(-1, 3) if Vl else np.zeros((0, 3))
-        tris = []
-        for f in faces:
-            f = [i - 1 if i > 0 else len(V) + i for i in f]
-            tris.extend([f[0], f[k], f[k + 1]] for k in range(1, len(f) - 1))
-        F = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
-        if len(F) and (F.min() < 0 or F.max() >= len(V)):
-            raise MeshError(f"{p}: faces refer to missing vertices")
-    else:
-        import trimesh
-
-        try:
-            with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
-                m = trimesh.load(str(p), process=False, force="mesh")
-        except Exception as e:  # trimesh raises many kinds
-            raise MeshError(f"{p}: cannot read mesh ({type(e).__name__}: {e})")
-        if p.suffix.lower() == ".stl" and hasattr(m, "merge_vertices"):
-            m.merge_vertices()  # STL stores three vertices per face; weld them
+    if dim not in (None, 2, 3):
+        raise VBCError(f"dim={dim!r}: use 2, 3 or None")
+    fmt = ext[1:].upper()
+    kw = {"maintain_order": True, "skip_materials": True} if ext == ".obj" else {}
+    try:
+        with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
+            m = trimesh.load(str(p), file_type=ext[1:], process=False, force="mesh", **kw)
         V = np.asarray(getattr(m, "vertices", np.zeros((0, 3))), dtype=np.float64)
         F = np.asarray(getattr(m, "faces", np.zeros((0, 3))), dtype=np.int64)
-    if len(V) == 0 or len(F) == 0:
-        raise MeshError(f"{p}: no triangles found; a mesh needs vertices and triangle faces")
+    except Exception as e:  # trimesh raises many kinds on junk
+        raise MeshError(f"{p}: not a valid {fmt} mesh ({_reason(e)})")
+    if len(V) == 0 or len(F) == 0 or V.ndim != 2 or F.ndim != 2 or F.shape[1] != 3:
+        raise MeshError(f"{p}: not a valid {fmt} mesh (no triangles found); a mesh needs vertices and triangle faces")
+    if F.min() < 0 or F.max() >= len(V):
+        raise MeshError(f"{p}: not a valid {fmt} mesh (faces refer to missing vertices)")
     if not np.isfinite(V).all():
         raise MeshError(f"{p}: vertex coordinates contain NaN or infinity")
-    if np.abs(V[:, 2]).max() == 0:
+    if ext == ".stl":
+        V, F = _weld_exact(V, F)
+    if V.shape[1] == 2:
+        V = np.concatenate([V, np.zeros((len(V), 1))], axis=1)
+    flat = np.abs(V[:, 2]).max() == 0
+    if dim == 2 and not flat:
+        raise MeshError(f"{p}: the mesh has non-zero z but the cage is 2D; give a 2D mesh (z = 0)")
+    if dim == 2 or (dim is None and flat):
         V = V[:, :2]
     return Mesh(V=np.ascontiguousarray(V), F=np.ascontiguousarray(F))
 
 
+def check_interior_mesh(mesh: Mesh, cage: Cage, what: str = "mesh", outside: str = "error",
+                        tol: float = 1e-6, hint: str = "the interior mesh must lie inside its cage") -> Mesh:
+    """Check that ``mesh`` is an interior mesh of ``cage``: the cage's dimension, finite, not empty,
+    and (``outside="error"``) every vertex inside the cage, within ``tol`` in the unit frame.
+
+    ``outside="allow"`` skips the inside test. ``hint`` ends the error message (how to fix it).
+    Returns the mesh with V (n, cage.dim) float64.
+    """
+    V = check_points(mesh.V, cage.dim, what=f"{what} vertices")
+    if len(V) == 0 or len(mesh.F) == 0:
+        raise MeshError(f"{what}: the mesh is empty; give a triangle mesh inside the cage")
+    if outside == "error":
+        inside = cage.contains(V, tol)
+        if not inside.all():
+            bad = np.flatnonzero(~inside)
+            shown = ", ".join(map(str, bad[:10])) + (", ..." if bad.size > 10 else "")
+            raise MeshError(f"{what}: {bad.size} of {len(V)} mesh vertices lie outside the cage "
+                            f"(indices {shown}); {hint}")
+    elif outside != "allow":
+        raise VBCError(f"outside={outside!r}: use 'error' or 'allow'")
+    return Mesh(V=V, F=mesh.F)
+
+
+def read_interior_mesh(path, cage: Cage, outside: str = "error",
+                       hint: str = "the interior mesh must lie inside its cage") -> Mesh:
+    """:func:`read_mesh` in the cage's dimension, then :func:`check_interior_mesh`."""
+    return check_interior_mesh(read_mesh(path, dim=cage.dim), cage, what=str(path), outside=outside,
+                               hint=hint)
+
+
+_POINTS_HINT = "use an (n, d) .npy file or one 'x y [z]' line per point"
+
+
 def read_points(path, dim: int) -> np.ndarray:
-    """Read points (n, dim) from ``.npy`` or a whitespace text file."""
-    p = _need_file(path)
+    """Read points (n, dim) float64 from ``.npy``, a mesh file (its vertices) or a text file.
+
+    Refuses empty files, ``.npz``/object/structured/complex arrays, wrong shapes and NaN/inf.
+    """
+    p = need_file(path)
+    ext = p.suffix.lower()
+    if ext == ".npy":
+        X = load_npy(p, "points")
+    elif ext in MESH_EXTS:
+        X = read_mesh(p, dim=dim).V
+    else:
+        X = _load_txt(p, "points", _POINTS_HINT)
+    X = check_points(X, dim, what=str(p))
+    if len(X) == 0:
+        raise MeshError(f"{p}: no points found; {_POINTS_HINT}")
+    return X
+
+
+def read_deformed_cage(path, rest_cage: Cage) -> np.ndarray:
+    """Read a pose of ``rest_cage``: (K, d) float64 vertices in the rest cage's order.
+
+    Accepts ``.npy`` (K, d), ``.txt`` (``x y [z]`` lines; a 2D loop written closed loses its repeated
+    last line), ``.obj`` (only ``v`` lines are needed; a 2D OBJ gives the vertices its loop uses,
+    as :func:`read_cage` does) and ``.off/.ply/.stl``. A pose may self-intersect or flip, so only the
+    vertex count, dimension and finiteness are checked (:meth:`Cage.with_vertices`).
+    """
+    p = need_file(path)
+    ext = p.suffix.lower()
+    K, d = rest_cage.n_vertices, rest_cage.dim
+    if ext == ".npy":
+        V = load_npy(p, "deformed cage")
+    elif ext == ".txt":
+        V = _load_txt(p, "deformed cage vertices", "give one 'x y [z]' line per cage vertex")
+        if d == 2:
+            V = _drop_closing_vertex(V, p, expected=K)
+    elif ext == ".obj":
+        V, lines, faces = _parse_obj(p)
+        if d == 2 and (lines or faces):
+            V = _obj_polygon(p, V, lines, faces)[0]
+    elif ext in MESH_EXTS:
+        V = read_mesh(p, dim=d).V
+    else:
+        raise CageError(f"{p}: unknown deformed-cage format {ext!r}; use .txt, .obj, .off, .ply, .stl or .npy")
     try:
-        if p.suffix.lower() == ".npy":
-            X = np.load(p, allow_pickle=False)
-        elif p.suffix.lower() in MESH_EXTS:
-            X = read_mesh(p).V
-        else:
-            X = np.loadtxt(p, ndmin=2, comments="#", delimiter=None)
-    except (ValueError, OSError) as e:
-        raise VBCError(f"{p}: cannot read points ({e}); use an (n, d) .npy file or 'x y [z]' lines")
-    return check_points(X, dim, what=f"{p.name}")
+        return np.ascontiguousarray(rest_cage.with_vertices(V))
+    except CageError as e:
+        raise CageError(f"{p}: {e}")
 
 
+# --------------------------------------------------------------------------- writers
 @contextlib.contextmanager
 def atomic_path(path):
     """Yield a temporary path beside ``path``; rename it into place only on success."""
     path = Path(path)
-    if path.parent and not path.parent.exists():
+    if path.is_dir():
+        raise VBCError(f"{path}: is a directory; give a file path for the output")
+    if path.parent and not path.parent.is_dir():
         raise VBCError(f"{path.parent}: output directory does not exist; create it first")
     fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=f".{path.name}.", suffix=path.suffix)
     os.close(fd)
