@@ -57,7 +57,7 @@ def coverage_check(name: str, n: int) -> int:
     cage = read_cage(DATA / cf)
     vs = build_virtual_simplices(cage, read_mesh(DATA / mf).V[:, :cage.dim] if mf else None)
     X = torch.as_tensor(sample_inside(cage, n, np.random.default_rng(99)), dtype=torch.float32)
-    return int((vs.locator().pairs(X, None, 1e-6).counts == 0).sum())
+    return int((~vs.locator().covered(X)).sum())
 
 
 def locate_bench(quick: bool) -> dict:
@@ -71,8 +71,8 @@ def locate_bench(quick: bool) -> dict:
     vs = build_virtual_simplices(cage, read_mesh(DATA / CAGES["armadillo"][1]).V)
     loc = vs.locator()
     X = torch.as_tensor(sample_inside(cage, 15000, np.random.default_rng(0)), dtype=torch.float32)
-    t_grid = median_time(lambda: loc.query(X), repeat=15, warmup=2)
-    t_brute = median_time(lambda: loc.query_bruteforce(X), repeat=3 if quick else 5)
+    t_grid = median_time(lambda: loc.pairs(X), repeat=15, warmup=2)
+    t_brute = median_time(lambda: loc.pairs_bruteforce(X), repeat=3 if quick else 5)
     return {"simplices": len(vs.simplices), "grid_ms": 1e3 * t_grid, "brute_ms": 1e3 * t_brute,
             "resolution": loc.res, "threads": torch.get_num_threads()}
 

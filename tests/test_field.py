@@ -10,6 +10,8 @@ from vbc.field.model import VBCModel, load_model
 from vbc.geometry import sample_inside
 from vbc.simplices import build_virtual_simplices
 
+from .conftest import check_coordinates, check_lagrange
+
 SMALL = FieldConfig(levels=4, features=2, log2_table=10, hidden=16, layers=2)
 
 
@@ -32,13 +34,10 @@ def _boundary_points(cage, n, rng):
     return np.einsum("nk,nkd->nd", B, cage.V[cage.F[f]])
 
 
-def _check_constraints(model, X, tol=1e-5):
+def _check_constraints(model, X, tol=1e-12):
+    """The constraints of W = model(X) to float64 round-off (of the cage's size)."""
     W = model(X)
-    V = model.cage.V
-    scale = np.ptp(V, axis=0).max()
-    assert W.min() >= -tol
-    assert np.abs(W.sum(1) - 1).max() < tol
-    assert np.abs(W @ V - X).max() / scale < tol
+    check_coordinates(W, model.cage.V, X, tol=tol)
     return W
 
 
@@ -50,7 +49,7 @@ def test_constraints_hold_inside_on_boundary_and_at_vertices(which, request, rng
     _check_constraints(m, X)
     _check_constraints(m, _boundary_points(cage, 1000, rng))
     W = _check_constraints(m, cage.V)
-    assert np.abs(W - np.eye(cage.n_vertices)).max() < 1e-5  # Lagrange property
+    check_lagrange(W, tol=1e-12)
 
 
 def test_constraints_on_real_cage_woody(rng):
@@ -61,7 +60,7 @@ def test_constraints_on_real_cage_woody(rng):
     cage = read_cage(data_path("2d/woody_cage.txt"))
     m = _model(cage)
     _check_constraints(m, cage.norm.from_unit(sample_inside(cage, 2000, rng)))
-    assert np.abs(m(cage.V) - np.eye(26)).max() < 1e-5
+    check_lagrange(m(cage.V), tol=1e-12)
 
 
 def test_vertex_barycentrics_exact_on_thin_simplices_horse():
@@ -222,17 +221,64 @@ def test_fused_inference_matches_the_pair_path(which, request, rng):
     assert np.abs(m(X) - W_pairs.detach().double().numpy()).max() < 1e-6
 
 
-@pytest.mark.parametrize("impl", ["auto", "torch"])
-def test_underflowing_logits_still_give_valid_coordinates(l_cage, rng, impl):
-    """Logits so negative that every softplus underflows: the uniform mixture, never a zero row."""
-    m = _model(l_cage)
-    m.encoding.implementation = impl
-    m.config.encoding_impl = impl
-    with torch.no_grad():
-        m.head.linear.weight.zero_()
-        m.head.linear.bias.fill_(-1e4)
-    X = l_cage.norm.from_unit(sample_inside(l_cage, 500, rng))
-    _check_constraints(m, X)
-    _check_constraints(m, l_cage.V)
-    W, cov = m.coords_unit(torch.as_tensor(l_cage.norm.to_unit(X)))
-    assert bool(cov.all()) and torch.allclose(W.sum(1).double(), torch.ones(len(X), dtype=torch.float64), atol=1e-5)
+def _every_path(cage):
+    """One field on every code path: (fused numba inference + numba pair kernels, torch path).
+    The backend is chosen once, at construction, from the configuration and the device."""
+    a = _model(cage)
+    b = VBCModel(a.vs, FieldConfig(**{**SMALL.as_dict(), "encoding_impl": "torch"}), seed=0)
+    b.load_state_dict(a.state_dict())
+    assert a.backend == "numba" and b.backend == "torch"
+    return a, b
+
+
+def _set_logits(models, case, rng):
+    S = len(models[0].simplices)
+    if case == "mixed":  # magnitudes from overflow-free to far below any underflow, per simplex
+        bias = torch.as_tensor(rng.choice([-1e4, -700.0, -80.0, -32.0, 0.0, 30.0], S), dtype=torch.float32)
+    elif case == "nonfinite":  # a diverged field: the one fallback (uniform), still valid
+        bias = torch.as_tensor(rng.choice([np.nan, np.inf, -np.inf, 0.0], S), dtype=torch.float32)
+    else:
+        bias = torch.full((S,), float(case))
+    for m in models:
+        with torch.no_grad():
+            m.head.linear.weight.mul_(0.0 if case != "mixed" else 1.0)
+            m.head.linear.bias.copy_(bias)
+
+
+@pytest.mark.parametrize("case", ["-32", "-80", "-1e4", "mixed", "nonfinite"])
+def test_underflowing_and_nonfinite_logits_give_valid_coordinates_on_every_path(l_cage, rng, case):
+    """Every logit at -32, -80, -1e4, mixed magnitudes, or non-finite: every constraint holds on
+    the fused inference, the numba pair kernels (fine-tuning), the torch path and the mollified
+    training fields of both backends."""
+    models = _every_path(l_cage)
+    _set_logits(models, case, rng)
+    X = np.concatenate([l_cage.norm.from_unit(sample_inside(l_cage, 500, rng)), _boundary_points(l_cage, 100, rng)])
+    xn = torch.as_tensor(l_cage.norm.to_unit(X))
+    Vn = torch.as_tensor(l_cage.Vn)
+    for m in models:
+        check_coordinates(m(X), l_cage.V, X, tol=1e-12)
+        check_lagrange(m(l_cage.V), tol=1e-12)
+        W, cov = m.coords_unit(xn)
+        assert bool(cov.all())
+        check_coordinates(W.double().detach().numpy(), l_cage.Vn, xn.numpy(), tol=1e-5)
+        x_in = torch.as_tensor(sample_inside(l_cage, 300, rng), dtype=torch.float32)
+        Wm, valid = m.coords_mollified(x_in, 5e-3, 3000.0)
+        assert bool(valid.all())
+        Wm = Wm.detach().double()
+        assert (Wm.sum(1) - 1).abs().max() < 1e-5 and Wm.min() > -1e-2
+        assert (Wm @ Vn - x_in.double()).abs().max() < 1e-5
+
+
+def test_reproduction_to_round_off_at_a_million_points():
+    """W V = x to float64 round-off: only simplices that contain the point are mixed (a
+    tolerance only for points on shared faces), at 1e6 random points of a concave 2D cage."""
+    from vbc.demo import bundled
+    from vbc.geometry import read_cage
+
+    cage = read_cage(bundled("2d/gingerbread_cage.txt"))
+    m = _model(cage)
+    X = cage.norm.from_unit(sample_inside(cage, 10 ** 6, np.random.default_rng(0)))
+    check_coordinates(m(X), cage.V, X, tol=1e-12)
+    torch_path = VBCModel(m.vs, FieldConfig(**{**SMALL.as_dict(), "encoding_impl": "torch"}), seed=0)
+    torch_path.load_state_dict(m.state_dict())
+    check_coordinates(torch_path(X[:20000]), cage.V, X[:20000], tol=1e-12)

@@ -101,9 +101,9 @@ def test_real_3d_cages_kept_simplices_valid(name, rng):
     vs = build_virtual_simplices(cage, mesh.V, coverage_samples=5000)
     _dense_check(cage, vs.simplices, rng, m=32)
     loc = vs.locator(dtype=torch.float64)
-    assert loc.query(torch.as_tensor(cage.norm.to_unit(mesh.V))).covered.all()
+    assert loc.covered(torch.as_tensor(cage.norm.to_unit(mesh.V))).all()
     X = sample_inside(cage, 5000, np.random.default_rng(3))
-    assert loc.query(torch.as_tensor(X)).covered.all()
+    assert loc.covered(torch.as_tensor(X)).all()
 
 
 def test_pruning_keeps_at_most_mp_per_vertex_before_coverage(l_cage):
@@ -119,8 +119,14 @@ def test_coverage_adds_simplices_for_uncovered_points(l_cage):
     vs = build_virtual_simplices(l_cage, max_per_vertex=1, coverage=5, coverage_samples=4000)
     loc = vs.locator(dtype=torch.float64)
     X = sample_inside(l_cage, 4000, np.random.default_rng(0))
-    assert loc.query(torch.as_tensor(X)).covered.all()
+    assert loc.covered(torch.as_tensor(X)).all()
     assert vs.stats.coverage_added >= 0 and vs.stats.uncoverable_points == 0
+
+
+def _taken(pr):
+    """Per point, the set of simplices it takes."""
+    ptr, sid = pr.ptr.tolist(), pr.sid.tolist()
+    return [set(sid[ptr[i]:ptr[i + 1]]) for i in range(len(ptr) - 1)]
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -129,54 +135,63 @@ def test_point_location_agrees_with_brute_force(dim, rng, l_cage, cube_cage):
     vs = build_virtual_simplices(cage, coverage_samples=1000)
     loc = vs.locator(dtype=torch.float64)
     X = torch.as_tensor(np.concatenate([sample_inside(cage, 3000, rng), cage.Vn]))
-    a, b = loc.query(X), loc.query_bruteforce(X)
-    for i in range(len(X)):
-        sa = set(a.idx[i][a.mask[i]].tolist())
-        sb = set(b.idx[i][b.mask[i]].tolist())
-        assert sa == sb
-    # barycentrics reproduce the points and sum to one
+    a, b = loc.pairs(X), loc.pairs_bruteforce(X)
+    assert _taken(a) == _taken(b)
+    # barycentrics reproduce the points to round-off and sum to one
     C = torch.as_tensor(vs.corners_unit)
-    rec = torch.einsum("nmk,nmkd->nmd", a.bary, C[a.idx])
-    err = (rec - X[:, None]).norm(dim=-1)[a.mask]
-    assert err.max() < 1e-9
-    assert torch.allclose(a.bary.sum(-1)[a.mask], torch.ones(int(a.mask.sum()), dtype=torch.float64))
+    rec = torch.einsum("pk,pkd->pd", a.bary, C[a.sid])
+    assert (rec - X[a.pt]).norm(dim=-1).max() < 1e-13
+    assert (a.bary.sum(-1) - 1).abs().max() < 1e-14 and a.bary.min() >= 0
+
+
+def test_location_takes_only_containing_simplices_and_snaps_boundary_points(l_cage):
+    """Inside a simplex only the simplices containing the point (to round-off) are taken, never one
+    it lies 1e-8 outside of; a point 1e-9 outside the cage takes its nearest simplices."""
+    vs = build_virtual_simplices(l_cage, coverage_samples=0)
+    loc = vs.locator(dtype=torch.float64)
+    C = vs.corners_unit
+    rng = np.random.default_rng(0)
+    X = []
+    for s in range(len(C)):  # points 1e-8 inside the face opposite corner 0 of each simplex
+        b = np.r_[1e-8, rng.dirichlet(np.ones(2)) * (1 - 1e-8)]
+        X.append(b @ C[s])
+    pr = loc.pairs(torch.as_tensor(np.array(X)))
+    for i, taken in enumerate(_taken(pr)):
+        assert i in taken
+    rec = torch.einsum("pk,pkd->pd", pr.bary, torch.as_tensor(C)[pr.sid])
+    assert (rec - pr.bary.new_tensor(np.array(X))[pr.pt]).abs().max() < 1e-14
+    edge_mid = (l_cage.Vn[0] + l_cage.Vn[1]) / 2 - np.array([0.0, 1e-9])  # just below the bottom edge
+    near = loc.pairs(torch.as_tensor(edge_mid[None]))
+    assert near.counts.item() >= 1 and loc.covered(torch.as_tensor(edge_mid[None])).all()
+    far = np.array([[0.5, -1e-3]])
+    assert loc.pairs(torch.as_tensor(far)).counts.item() == 0 and not loc.covered(torch.as_tensor(far)).any()
 
 
 def test_points_on_shared_edges_find_every_simplex(square_cage):
     vs = build_virtual_simplices(square_cage, coverage_samples=0)
     loc = vs.locator(dtype=torch.float64)
     X = torch.tensor([[0.5, 0.5], [0.0, 0.0], [0.5, 0.0]], dtype=torch.float64)
-    res = loc.query(X)
+    cnt = loc.pairs(X).counts
     # the centre lies on the diagonal shared by all 4 triangles of the square
-    assert int(res.mask[0].sum()) == 4
-    assert int(res.mask[1].sum()) == 3  # corner 0 is in 3 of the 4 triangles
+    assert int(cnt[0]) == 4
+    assert int(cnt[1]) == 3  # corner 0 is in 3 of the 4 triangles
 
 
-def test_torch_path_matches_numba_path(rng, cube_cage):
+@pytest.mark.parametrize("dist", [None, 0.01])
+def test_torch_path_matches_numba_path(rng, cube_cage, dist):
     vs = build_virtual_simplices(cube_cage, coverage_samples=0)
-    loc = vs.locator(dtype=torch.float64)
-    X = torch.as_tensor(sample_inside(cube_cage, 2000, rng))
-    a, b = loc.query(X), loc._query_torch(X)
-    assert torch.equal(a.mask.sum(1), b.mask.sum(1))
-    ia = torch.where(a.mask, a.idx, -1).sort(1).values
-    ib = torch.where(b.mask, b.idx, -1).sort(1).values
-    assert torch.equal(ia, ib)
-
-
-def test_near_query_numba_and_torch_agree(l_cage, rng):
-    vs = build_virtual_simplices(l_cage, coverage_samples=0)
     loc = vs.locator(dtype=torch.float64, dilate=0.01)
-    X = torch.as_tensor(sample_inside(l_cage, 1000, rng))
-    a, b = loc.query_near(X, 0.01), loc.query_near(X, 0.01, backend="torch")
-    assert torch.equal(a.mask.sum(1), b.mask.sum(1))
-    key = lambda r: torch.where(r.mask, r.idx, -1).sort(1).values
-    assert torch.equal(key(a), key(b))
-    # every simplex that contains a point is among its near simplices, with dist >= 0
-    c = loc.query(X)
-    for i in range(0, len(X), 97):
-        inside = set(c.idx[i][c.mask[i]].tolist())
-        near = dict(zip(a.idx[i][a.mask[i]].tolist(), a.dist[i][a.mask[i]].tolist()))
-        assert inside <= set(near) and all(near[s] >= -1e-9 for s in inside)
+    X = torch.as_tensor(np.concatenate([sample_inside(cube_cage, 2000, rng), cube_cage.Vn]))
+    a, b = loc.pairs(X, dist), loc.pairs(X, dist, backend="torch")
+    assert _taken(a) == _taken(b)
+    key = lambda pr: torch.stack([pr.pt, pr.sid], 1)
+    oa, ob = torch.argsort(key(a)[:, 0] * 10**6 + key(a)[:, 1]), torch.argsort(key(b)[:, 0] * 10**6 + key(b)[:, 1])
+    assert (a.bary[oa] - b.bary[ob]).abs().max() < 1e-14
+    if dist is not None:
+        assert (a.dist[oa] - b.dist[ob]).abs().max() < 1e-12
+        # every simplex that contains a point is among its near simplices, with dist >= 0
+        inside, near = _taken(loc.pairs(X)), _taken(a)
+        assert all(i <= n for i, n in zip(inside, near))
 
 
 def test_hole_probes_lie_just_outside_faces_and_inside_simplices(l_cage, rng):
@@ -192,13 +207,13 @@ def test_hole_probes_lie_just_outside_faces_and_inside_simplices(l_cage, rng):
         b = np.linalg.solve(A[:, None], np.concatenate([Q, np.ones((len(kept), 2, 1))], -1)[..., None])[..., 0]
         assert np.allclose(b[..., i], -1e-3) and (np.delete(b, i, -1) > -1e-9).all()
     loc = SimplexLocator(C, dtype=torch.float64)
-    assert loc.query(torch.as_tensor(P[3 * m:])).covered.all()
+    assert loc.covered(torch.as_tensor(P[3 * m:])).all()
 
 
 def test_hole_rounds_cover_the_interior_without_samples(l_cage):
     vs = build_virtual_simplices(l_cage, max_per_vertex=1, coverage=5, coverage_samples=0)
     X = sample_inside(l_cage, 20000, np.random.default_rng(5))
-    assert vs.locator(dtype=torch.float64).query(torch.as_tensor(X)).covered.all()
+    assert vs.locator(dtype=torch.float64).covered(torch.as_tensor(X)).all()
 
 
 def test_full_rows_are_not_overwritten_by_rejected_candidates(cube_cage):

@@ -1,7 +1,7 @@
 """Typed configuration of the VBC neural field."""
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 
 @dataclass
@@ -31,3 +31,40 @@ class FieldConfig:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+    def n_parameters(self, n_simplices: int) -> int:
+        """Number of trainable values of a field with this configuration: hash tables, MLP and
+        the head over ``n_simplices`` (checked against a model file before anything is built)."""
+        enc = self.levels * (1 << self.log2_table) * self.features
+        d_in = self.levels * self.features
+        mlp = (d_in * self.hidden + self.hidden) + (self.layers - 1) * (self.hidden * self.hidden + self.hidden)
+        return enc + mlp + self.hidden * n_simplices + n_simplices
+
+    def problems(self) -> list[str]:
+        """What makes this configuration unusable (types, ranges, a field too big to allocate);
+        empty when it is fine."""
+        out = []
+        for f in fields(self):
+            v = getattr(self, f.name)
+            want = {"int": int, "bool": bool, "str": str}[f.type] if isinstance(f.type, str) else f.type
+            if type(v) is not want:
+                out.append(f"{f.name} must be {want.__name__}, got {v!r}")
+        if out:
+            return out
+        for name, lo, hi in LIMITS:
+            v = getattr(self, name)
+            if not lo <= v <= hi:
+                out.append(f"{name} = {v} outside [{lo}, {hi}]")
+        if self.max_resolution < self.base_resolution:
+            out.append(f"max_resolution {self.max_resolution} < base_resolution {self.base_resolution}")
+        if self.head not in ("sparse", "dense"):
+            out.append(f"head = {self.head!r} (sparse | dense)")
+        if self.encoding_impl not in ("auto", "torch", "numba"):
+            out.append(f"encoding_impl = {self.encoding_impl!r} (auto | torch | numba)")
+        return out
+
+
+LIMITS = (("levels", 1, 32), ("features", 1, 16), ("log2_table", 4, 24), ("base_resolution", 1, 1 << 16),
+          ("max_resolution", 1, 1 << 20), ("hidden", 1, 4096), ("layers", 1, 32))
+"""Accepted ranges of the integer fields: the largest field they allow (2^24 x 16 x 32 hash
+entries, 32 x 4096^2 weights) still fits in memory; a model file outside them is refused."""

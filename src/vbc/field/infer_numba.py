@@ -4,66 +4,72 @@ Why by hand: at inference the three stages (find the simplices containing each p
 their logits, mix their barycentrics) are each a short loop over the same (point, simplex) pairs;
 run separately they write and re-read the pairs through memory and convert them between numpy and
 torch three times. Fused, a point's candidates are tested, scored and mixed while they are hot in
-cache, and nothing but W is written. Same function as ``VBCModel.coords_pairs`` (up to round-off);
-barycentrics and the mixture are accumulated in float64, the logits in float32 like the network.
+cache, and nothing but W is written. Same function as ``VBCModel.coords_pairs``: the location rule
+of ``simplices/locate.py`` and the mixture rule of ``field/mixture.py`` (``row_weights``);
+barycentrics and the mixture in float64, the logits in float32 like the network.
 """
 from __future__ import annotations
 
 import numba as nb
 import numpy as np
 
-from ..simplices.locate import _cell_of, bary_of, clamp_normalize, inside_tol
-from .vecmath import softplus
+from ..simplices.locate import NO_SIMPLEX, SNAP_TOL, accept_level, bary_of, cell_of, clamp_normalize, min_bary
+from .pairs_numba import FINITE_FAST, row_weights
 
 
-@nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
-def infer_coords(X, lo, cell, res, ptr, items, A, o, tol, simplices, h, Wt, bias, K, chunks, cap):
-    """W (n, K) float64 and counts (n,) of containing simplices at unit-frame points X (n, d).
+@nb.njit(parallel=True, cache=True, fastmath=FINITE_FAST, error_model="numpy")
+def infer_coords(X, lo, cell, res, ptr, items, A, o, simplices, h, Wt, bias, K, chunks, cap):
+    """W (n, K) float64 and counts (n,) of the simplices each point takes, at unit-frame points
+    X (n, d).
 
     h (n, H) float32 are the MLP features, Wt (S, H) / bias (S,) the head; ``cap`` bounds the
-    simplices that contain one point (the largest candidate list of a grid cell). Rows of points
-    in no simplex are zero with count 0.
+    candidates of one point (the largest candidate list of a grid cell). Rows of points that
+    take no simplex are zero with count 0.
     """
     n, d = X.shape
     H = h.shape[1]
     out = np.zeros((n, K))
     counts = np.zeros(n, np.int64)
     per = (n + chunks - 1) // chunks
+    no_chi = np.zeros(0)
     for c in nb.prange(chunks):
-        zs = np.empty(cap)  # per chunk scratch: accepted simplices, their weights and barycentrics
+        zs = np.empty(cap)  # per chunk scratch: candidates, their logits / weights and barycentrics
+        mb = np.empty(cap)
         ss = np.empty(cap, np.int64)
         bs = np.empty((cap, 4))
         for i in range(c * per, min(n, (c + 1) * per)):
-            cid = _cell_of(X, i, lo, cell, res)
+            cid = cell_of(X, i, lo, cell, res)
             m = 0
-            t = 0.0
+            best = NO_SIMPLEX * 10.0
             for q in range(ptr[cid], ptr[cid + 1]):
                 s = items[q]
                 b0, b1, b2, b3 = bary_of(A, o, s, X, i, d)
-                if not inside_tol(b0, b1, b2, b3, tol):
+                v = min_bary(b0, b1, b2, b3, d)
+                if v < -SNAP_TOL:
                     continue
-                bs[m, 0], bs[m, 1], bs[m, 2], bs[m, 3] = clamp_normalize(b0, b1, b2, b3)
-                acc = bias[s]
-                for k in range(H):
-                    acc += h[i, k] * Wt[s, k]
-                zs[m] = acc
+                bs[m, 0], bs[m, 1], bs[m, 2], bs[m, 3] = b0, b1, b2, b3
+                mb[m] = v
                 ss[m] = s
+                best = max(best, v)
                 m += 1
-            counts[i] = m
-            if m == 0:
+            level = accept_level(best)
+            k = 0
+            for j in range(m):  # the simplices this point takes (locate.py's rule)
+                if mb[j] < level:
+                    continue
+                bs[k, 0], bs[k, 1], bs[k, 2], bs[k, 3] = clamp_normalize(bs[j, 0], bs[j, 1], bs[j, 2], bs[j, 3])
+                s = ss[j]
+                ss[k] = s
+                acc = bias[s]
+                for t in range(H):
+                    acc += h[i, t] * Wt[s, t]
+                zs[k] = acc
+                k += 1
+            counts[i] = k
+            if k == 0:
                 continue
-            for j in range(m):  # a separate loop, so that it vectorizes
-                zs[j] = softplus(zs[j])
-            for j in range(m):
-                t += zs[j]
-            if t > 1e-300:
-                inv = 1.0 / t
-                for j in range(m):
-                    zs[j] *= inv
-            else:  # every logit underflowed: the uniform mixture is still a valid coordinate
-                for j in range(m):
-                    zs[j] = 1.0 / m
-            for j in range(m):
+            row_weights(zs, no_chi, zs, 0, k)
+            for j in range(k):
                 s = ss[j]
                 for r in range(d + 1):
                     out[i, simplices[s, r]] += zs[j] * bs[j, r]

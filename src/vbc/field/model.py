@@ -12,29 +12,21 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as Fn
 from torch import nn
 
 from .. import __version__
 from ..errors import ModelFileError
 from ..geometry.cage import Cage, Normalization, check_points
-from ..simplices.locate import Pairs, SimplexLocator
+from ..simplices.locate import SNAP_TOL, Pairs, SimplexLocator
 from ..simplices.virtual import SimplexStats, VirtualSimplices
 from .config import FieldConfig
 from .encoding import HashGridEncoding
 from .head import SimplexHead
+from .mixture import mixture_weights, mollifier
 from .mlp import MLP
 
 FORMAT = "vbc-model"
 FORMAT_VERSION = 1
-
-
-def mollifier(dist: torch.Tensor, r: float, delta: float) -> torch.Tensor:
-    """Smoothed simplex indicator of eq. 21-22 from the signed distance to its boundary."""
-    ramp = (dist / r).clamp(-1.0, 1.0)
-    lo = torch.sigmoid(torch.tensor(-delta, dtype=dist.dtype))
-    hi = torch.sigmoid(torch.tensor(delta, dtype=dist.dtype))
-    return (torch.sigmoid(delta * ramp) - lo) / (hi - lo)
 
 
 class VBCModel(nn.Module):
@@ -55,14 +47,30 @@ class VBCModel(nn.Module):
         self.meta = dict(meta or {})
         c = self.config
         d = self.cage.dim
-        torch.manual_seed(seed)
+        # seeded from its own generator: constructing a model leaves torch's global RNG alone
         self.encoding = HashGridEncoding(d, c.levels, c.features, c.log2_table, c.base_resolution,
                                          c.max_resolution, c.smoothstep, seed=seed)
-        self.mlp = MLP(self.encoding.out_dim, c.hidden, c.layers)
-        self.head = SimplexHead(self.mlp.out_dim, len(vs.simplices), sparse=(c.head == "sparse"))
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.mlp = MLP(self.encoding.out_dim, c.hidden, c.layers)
+            self.head = SimplexHead(self.mlp.out_dim, len(vs.simplices), sparse=(c.head == "sparse"))
         self.encoding.implementation = c.encoding_impl
         self.register_buffer("simplices", torch.as_tensor(vs.simplices, dtype=torch.long))
         self._locators: dict = {}
+        self.backend = self._pick_backend()
+
+    def _pick_backend(self) -> str:
+        """'numba' (fused CPU kernels) or 'torch' (any device; the CUDA path), chosen from the
+        configuration and the device, once here and again when the model moves (``_apply``)."""
+        if self.device.type == "cpu" and self.config.encoding_impl in ("auto", "numba"):
+            return "numba"
+        return "torch"
+
+    def _apply(self, fn, *args, **kwargs):  # .to(), .cuda(), .cpu(), .double() ...
+        out = super()._apply(fn, *args, **kwargs)
+        self.backend = self._pick_backend()
+        self._locators = {}
+        return out
 
     # ------------------------------------------------------------------ geometry helpers
     @property
@@ -72,13 +80,6 @@ class VBCModel(nn.Module):
     @property
     def device(self) -> torch.device:
         return self.simplices.device
-
-    @property
-    def backend(self) -> str:
-        """'numba' (fused CPU kernels) or 'torch' (any device; the CUDA path)."""
-        if self.device.type == "cpu" and self.config.encoding_impl in ("auto", "numba"):
-            return "numba"
-        return "torch"
 
     def locator(self, dilate: float = 0.0) -> SimplexLocator:
         key = (str(self.device), round(dilate, 12))
@@ -98,38 +99,32 @@ class VBCModel(nn.Module):
         h = self.mlp(self.encoding(xn.float()))
         return self.head.pair_logits(h, pairs.ptr, pairs.pt, pairs.sid, backend=self.backend).float()
 
-    def _mix_softplus(self, logits: torch.Tensor, pairs: Pairs, n: int, r: float | None = None,
-                      delta: float = 0.0):
-        """W (n, K) and total weight (n,) from pair logits. With ``r``, each pair's indicator is
-        mollified from its signed distance (eq. 21-22); without, it is exact and a point whose
-        weights all underflow gets the uniform mixture (still a valid coordinate)."""
+    def _mix(self, logits: torch.Tensor, pairs: Pairs, n: int, r: float | None = None,
+             delta: float = 0.0):
+        """W (n, K) and valid (n,) from pair logits by the mixture of ``field/mixture.py``. With
+        ``r``, each pair's indicator is mollified from its signed distance (eq. 21-22; float32,
+        training); without, it is exact (inference: float64 on the torch path, float32 in the
+        numba training kernel)."""
         if self.backend == "numba" and self.config.head == "sparse":
             from .pairs_numba import MixPairs
 
-            return MixPairs.apply(logits, pairs.dist if r is not None else None, r or 1.0, delta,
-                                  pairs.bary, pairs.sid, self.simplices, pairs.ptr, self.K)
-        z = Fn.softplus(logits)
-        if r is not None:
-            chi = mollifier(pairs.dist.float(), r, delta)
-            z = z * torch.where(chi < 1e-30, torch.zeros((), dtype=chi.dtype, device=chi.device), chi)
-        tot = torch.zeros(n, dtype=z.dtype, device=z.device).index_add_(0, pairs.pt, z)
-        if r is None:
-            dead = (tot <= 1e-30)[pairs.pt]
-            if bool(dead.any()):
-                z = torch.where(dead, torch.ones_like(z), z)
-                tot = torch.zeros(n, dtype=z.dtype, device=z.device).index_add_(0, pairs.pt, z)
-        p = z / tot.clamp_min(1e-12)[pairs.pt]
-        return self._mix_pairs(p, pairs, n), tot
+            W, tot = MixPairs.apply(logits, pairs.dist if r is not None else None, r or 1.0, delta,
+                                    pairs.bary, pairs.sid, self.simplices, pairs.ptr, self.K)
+            return W, tot != 0
+        chi = None if r is None else mollifier(pairs.dist.float(), r, delta)
+        lg = logits.float() if r is not None else logits.double()
+        p, valid = mixture_weights(lg, pairs.pt, n, chi)
+        return self._mix_pairs(p, pairs, n), valid
 
     def coords_pairs(self, xn: torch.Tensor, pairs: Pairs) -> torch.Tensor:
         """Exact coordinates (n, K) at points with precomputed containing pairs (inference)."""
         n = xn.shape[0]
-        return self._mix_softplus(self._pair_logits(xn, pairs), pairs, n)[0]
+        return self._mix(self._pair_logits(xn, pairs), pairs, n)[0]
 
-    def coords_unit(self, xn: torch.Tensor, tol: float = 1e-6):
+    def coords_unit(self, xn: torch.Tensor, snap: float = SNAP_TOL):
         """(W (n, K), covered (n,)) at unit-frame points; uncovered rows are 0."""
         xn = xn.to(self.device)
-        pairs = self.locator().pairs(xn, None, tol, backend=self.backend).to(self.device)
+        pairs = self.locator().pairs(xn, None, snap, backend=self.backend).to(self.device)
         return self.coords_pairs(xn, pairs), pairs.counts > 0
 
     def coords_mollified(self, xn: torch.Tensor, r: float, delta: float):
@@ -139,10 +134,9 @@ class VBCModel(nn.Module):
         """
         n = xn.shape[0]
         pairs = self.locator(dilate=r).pairs(xn, r, backend=self.backend).to(self.device)
-        W, tot = self._mix_softplus(self._pair_logits(xn, pairs), pairs, n, r, delta)
-        return W, tot > 1e-12
+        return self._mix(self._pair_logits(xn, pairs), pairs, n, r, delta)
 
-    def _coords_fused(self, xn64: torch.Tensor, tol: float = 1e-6):
+    def _coords_fused(self, xn64: torch.Tensor):
         """CPU inference in one fused kernel (field/infer_numba.py): (W (n, K) float64 numpy,
         counts (n,) of containing simplices). Same function as ``coords_unit``."""
         from .infer_numba import infer_coords
@@ -157,7 +151,7 @@ class VBCModel(nn.Module):
         if not hasattr(self, "_simplices_np"):
             self._simplices_np = self.simplices.cpu().numpy()
         chunks = max(1, min(4 * torch.get_num_threads(), len(xn64)))
-        return infer_coords(xn64.numpy(), lo, loc.cell, loc.res, ptr, items, A, o, tol,
+        return infer_coords(xn64.numpy(), lo, loc.cell, loc.res, ptr, items, A, o,
                             self._simplices_np, h, Wt, b, self.K, chunks, max(loc.max_per_cell, 1))
 
     # ------------------------------------------------------------------ public call
@@ -212,11 +206,19 @@ class VBCModel(nn.Module):
 
     @classmethod
     def load(cls, path, device="cpu") -> "VBCModel":
+        """A model file, checked before anything is built: format and version, every record
+        present, a configuration within bounds and matching the stored weights, finite weights,
+        a valid normalization, and simplices that index the cage and are not degenerate.
+        Anything else is a :class:`ModelFileError` naming the problem."""
         from safetensors import SafetensorError, safe_open
 
         p = Path(path)
         if not p.is_file():
             raise ModelFileError(f"{p}: no such model file")
+
+        def bad(what: str) -> ModelFileError:
+            return ModelFileError(f"{p}: corrupt model file: {what}; train it again with `vbc fit`")
+
         try:
             with safe_open(str(p), framework="pt") as f:
                 meta = f.metadata() or {}
@@ -226,24 +228,73 @@ class VBCModel(nn.Module):
                 if ver > FORMAT_VERSION:
                     raise ModelFileError(f"{p}: written by a newer vbc (format {ver}); upgrade vbc")
                 T = {k: f.get_tensor(k) for k in f.keys()}
-            config = FieldConfig(**json.loads(meta["config"]))
-            norm = json.loads(meta["norm"])
-            stats = SimplexStats(**json.loads(meta["stats"]))
+            records = {}
+            for k in ("config", "norm", "stats"):
+                if k not in meta:
+                    raise bad(f"no '{k}' record")
+                records[k] = json.loads(meta[k])
             user_meta = json.loads(meta.get("meta", "{}"))
         except ModelFileError:
             raise
-        except (SafetensorError, OSError, KeyError, ValueError, TypeError) as e:
+        except (SafetensorError, OSError, ValueError, TypeError, RecursionError) as e:
             raise ModelFileError(f"{p}: corrupt or unreadable model file ({type(e).__name__})")
-        cage = Cage(V=T["cage.V"].numpy().astype(np.float64), F=T["cage.F"].numpy().astype(np.int64),
-                    norm=Normalization(offset=np.asarray(norm["offset"]), scale=float(norm["scale"])))
-        vs = VirtualSimplices(cage=cage, simplices=T["simplices"].numpy(), stats=stats)
-        model = cls(vs, config, meta=user_meta)
-        state = {k[len("param."):]: v for k, v in T.items() if k.startswith("param.")}
-        state["simplices"] = T["simplices"]
+        for k in ("cage.V", "cage.F", "simplices"):
+            if k not in T:
+                raise bad(f"no '{k}' tensor")
+        if not all(isinstance(records[k], dict) for k in ("config", "norm", "stats")) or \
+                not isinstance(user_meta, dict):
+            raise bad("a metadata record is not a JSON object")
         try:
-            model.load_state_dict(state)
+            config = FieldConfig(**records["config"])
+            stats = SimplexStats(**records["stats"])
+        except TypeError as e:
+            raise bad(f"unknown or missing settings ({e})")
+        if problems := config.problems():
+            raise bad("configuration " + "; ".join(problems))
+        V, F, S = T["cage.V"], T["cage.F"], T["simplices"]
+        if V.ndim != 2 or V.shape[1] not in (2, 3) or V.shape[0] < V.shape[1] + 1 or V.dtype.is_complex \
+                or not V.dtype.is_floating_point or not bool(torch.isfinite(V).all()):
+            raise bad(f"cage vertices of shape {tuple(V.shape)} / dtype {V.dtype} (want finite (K, 2|3) floats)")
+        K, d = V.shape
+        for name, t, width in (("cage faces", F, d), ("simplices", S, d + 1)):
+            if t.dtype not in (torch.int32, torch.int64) or t.ndim != 2 or t.shape[1] != width or t.shape[0] == 0:
+                raise bad(f"{name} of shape {tuple(t.shape)} / dtype {t.dtype} (want (n, {width}) integers)")
+            if int(t.min()) < 0 or int(t.max()) >= K:
+                raise bad(f"{name} index vertices outside 0..{K - 1}")
+        norm_rec = records["norm"]
+        try:
+            offset = np.asarray(norm_rec["offset"], dtype=np.float64)
+            scale = float(norm_rec["scale"])
+        except (KeyError, TypeError, ValueError):
+            raise bad("normalization record")
+        if offset.shape != (d,) or not np.isfinite(offset).all() or not (np.isfinite(scale) and scale > 0):
+            raise bad(f"normalization (offset {offset.tolist()}, scale {scale}); want a finite offset and scale > 0")
+        Vd = V.numpy().astype(np.float64)
+        norm = Normalization(offset=offset, scale=scale)
+        Vn = norm.to_unit(Vd)
+        if np.abs(Vn.min(0)).max() > 1e-6 or abs(float((Vn.max(0) - Vn.min(0)).max()) - 1.0) > 1e-6:
+            raise bad("the normalization does not map the cage onto the unit box")
+        Sn = S.numpy().astype(np.int64)
+        E = Vn[Sn[:, 1:]] - Vn[Sn[:, :1]]  # (s, d, d)
+        if not (np.abs(np.linalg.det(E)) > 1e-14).all():
+            raise bad("degenerate (flat or repeated-corner) simplices")
+        if stats.dim != d or stats.cage_vertices != K:
+            raise bad(f"statistics of a {stats.dim}D cage with {stats.cage_vertices} vertices for a "
+                      f"{d}D cage with {K}")
+        params = {k[len("param."):]: v for k, v in T.items() if k.startswith("param.")}
+        stored = sum(v.numel() for v in params.values())
+        if stored != config.n_parameters(len(Sn)):
+            raise bad(f"{stored} stored weights for a configuration of {config.n_parameters(len(Sn))}")
+        if not all(bool(torch.isfinite(v).all()) for v in params.values() if v.dtype.is_floating_point):
+            raise bad("non-finite weights (NaN or inf)")
+        cage = Cage(V=Vd, F=F.numpy().astype(np.int64), norm=norm)
+        vs = VirtualSimplices(cage=cage, simplices=Sn, stats=stats)
+        model = cls(vs, config, meta=user_meta)
+        params["simplices"] = torch.as_tensor(Sn)
+        try:
+            model.load_state_dict(params)
         except RuntimeError:
-            raise ModelFileError(f"{p}: weights do not match the stored configuration (corrupt file?)")
+            raise bad("weights do not match the stored configuration")
         return model.to(device)
 
 

@@ -7,10 +7,13 @@ contiguous, no races), dL/dW and dL/db into one buffer per thread chunk, then su
 """
 from __future__ import annotations
 
+import math
+
 import numba as nb
 import numpy as np
 import torch
 
+from .mixture import CHI_FLOOR, LOG_LINEAR, TINY
 from .vecmath import sigmoid, softplus
 
 
@@ -72,22 +75,91 @@ class PairLogits(torch.autograd.Function):
         return torch.from_numpy(gh), torch.from_numpy(gW), torch.from_numpy(gb), None, None
 
 
-@nb.njit(inline="always", fastmath=True, error_model="numpy", cache=True)
+# fast-math without the no-NaN / no-inf assumptions: these kernels must see a non-finite total
+FINITE_FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
+
+
+@nb.njit(inline="always", fastmath=FINITE_FAST, error_model="numpy", cache=True)
 def mollifier(dist, r, delta, lo, span):
-    """Smoothed simplex indicator of eq. 21-22 (as ``model.mollifier``); below 1e-30 -> 0, so
-    that no subnormal enters the later products."""
+    """Smoothed simplex indicator of eq. 21-22 (as ``mixture.mollifier``), 0 below CHI_FLOOR."""
     c = (sigmoid(delta * min(max(dist / r, -1.0), 1.0)) - lo) / span
-    return c if c >= 1e-30 else 0.0
+    return c if c >= CHI_FLOOR else 0.0
 
 
-@nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
+@nb.njit(inline="always", fastmath=FINITE_FAST, error_model="numpy", cache=True)
+def row_weights(l, chi, p, a, e):
+    """Mixture weights p[a:e] of one point's pairs from logits l[a:e] and indicators chi[a:e]
+    (chi empty: every indicator is 1): the rule of ``field/mixture.py``, where the constants live.
+    Returns the normalizer: > 0, or < 0 on a fallback row (which does not depend on the logits),
+    or 0 when the row has no mixture (every chi is 0; p = 0).
+    ``p`` may be ``l`` (in place). The direct loops run over contiguous pairs on their own, so
+    that they vectorize (vecmath)."""
+    exact = chi.shape[0] == 0
+    if exact:
+        for j in range(a, e):
+            p[j] = softplus(float(l[j]))
+    else:
+        for j in range(a, e):
+            p[j] = softplus(float(l[j])) * chi[j] if chi[j] > 0 else 0.0
+    t = 0.0
+    for j in range(a, e):
+        t += p[j]
+    bad = not all_finite(l, chi, a, e)
+    if not bad and t < TINY:  # the log domain: same ratios, no underflow
+        m = -np.inf
+        for j in range(a, e):
+            if exact or chi[j] > 0:
+                x = float(l[j])
+                ls = x if x < LOG_LINEAR else math.log(softplus(x))
+                if not exact:
+                    ls += math.log(chi[j])
+                p[j] = ls
+                m = max(m, ls)
+            else:
+                p[j] = -np.inf
+        t = 0.0
+        if np.isfinite(m):
+            for j in range(a, e):
+                p[j] = math.exp(p[j] - m)
+                t += p[j]
+        else:
+            for j in range(a, e):
+                p[j] = 0.0
+    if bad:  # the one fallback: uniform over the live pairs
+        t = 0.0
+        for j in range(a, e):
+            p[j] = 1.0 if exact or chi[j] > 0 else 0.0
+            t += p[j]
+    if t > 0:
+        inv = 1.0 / t
+        for j in range(a, e):
+            p[j] *= inv
+    return -t if bad else t
+
+
+@nb.njit(cache=True)  # not inlined, no fast-math: the caller's flags would let LLVM assume finiteness
+def all_finite(l, chi, a, e):
+    """Every live logit of l[a:e] is finite (chi empty: every pair is live)."""
+    exact = chi.shape[0] == 0
+    for j in range(a, e):
+        if (exact or chi[j] > 0) and not np.isfinite(l[j]):
+            return False
+    return True
+
+
+@nb.njit(inline="always", fastmath=FINITE_FAST, error_model="numpy", cache=True)
+def dlogsoftplus(x):
+    """d/dl log(softplus(l)) = sigmoid(l) / softplus(l) (1 below LOG_LINEAR, as logsoftplus)."""
+    return 1.0 if x < LOG_LINEAR else sigmoid(x) / softplus(x)
+
+
+@nb.njit(parallel=True, cache=True, fastmath=FINITE_FAST, error_model="numpy")
 def mix_forward(logits, dist, r, delta, bary, sid, simplices, ptr, K):
-    """W[i] = sum_j p_j B_j with p_j = softplus(l_j) chi_j / sum_k softplus(l_k) chi_k.
+    """W[i] = sum_j p_j B_j with p from ``row_weights``.
 
     chi_j is the mollified indicator of the pair's signed distance ``dist`` (P,), or 1 when
-    ``dist`` is empty (exact indicator, inference). Returns W (n, K), the total weight per point
-    (n,), z_j = softplus(l_j) chi_j (P,) and chi (P,). The transcendental loops run over each
-    point's contiguous pairs on their own, so that they vectorize (vecmath)."""
+    ``dist`` is empty (exact indicator, inference). Returns W (n, K) float32, the normalizer per
+    point (n,; as ``row_weights``), p (P,) and chi (P,)."""
     n = ptr.shape[0] - 1
     d1 = bary.shape[1]
     P = logits.shape[0]
@@ -96,80 +168,61 @@ def mix_forward(logits, dist, r, delta, bary, sid, simplices, ptr, K):
     span = sigmoid(delta) - lo
     W = np.zeros((n, K), np.float32)
     tot = np.zeros(n, np.float32)
-    live = np.zeros(n, np.float32)  # tot where the gradient flows; 0 on uniform-fallback rows
-    z = np.empty(P, np.float32)
+    p = np.empty(P, np.float32)
     chi = np.empty(P if not exact else 0, np.float32)  # every entry written below
     for i in nb.prange(n):
         a, e = ptr[i], ptr[i + 1]
-        if exact:
+        if not exact:
             for j in range(a, e):
-                z[j] = softplus(float(logits[j]))
-        else:
-            for j in range(a, e):
-                c = mollifier(float(dist[j]), r, delta, lo, span)
-                chi[j] = c
-                z[j] = softplus(float(logits[j])) * c
-        t = np.float32(0.0)
-        for j in range(a, e):
-            t += z[j]
+                chi[j] = mollifier(float(dist[j]), r, delta, lo, span)
+        t = row_weights(logits, chi, p, a, e)
         tot[i] = t
-        live[i] = t
-        if exact and t <= 1e-30 and e > a:  # every weight underflowed: uniform, still valid
-            t = np.float32(e - a)
-            tot[i] = t
+        if t != 0:
             for j in range(a, e):
-                z[j] = 1.0
-        if t > 1e-12:
-            inv = np.float32(1.0) / t
-            for j in range(a, e):
-                p = z[j] * inv
                 s = sid[j]
                 for q in range(d1):
-                    W[i, simplices[s, q]] += p * bary[j, q]
-    return W, tot, live, z, chi
+                    W[i, simplices[s, q]] += p[j] * bary[j, q]
+    return W, tot, p, chi
 
 
-@nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
-def mix_backward(logits, chi, bary, sid, simplices, ptr, tot, z, G):
+@nb.njit(parallel=True, cache=True, fastmath=FINITE_FAST, error_model="numpy")
+def mix_backward(logits, chi, bary, sid, simplices, ptr, tot, p, G):
+    """dL/dl_j = p_j dlogsoftplus(l_j) (g_j - sum_k p_k g_k), g_j = B_j . dL/dW[i] (0 on
+    fallback rows, which do not depend on the logits)."""
     n = ptr.shape[0] - 1
     d1 = bary.shape[1]
     exact = chi.shape[0] == 0
     gl = np.zeros(logits.shape[0], np.float32)
     for i in nb.prange(n):
-        t = tot[i]
-        if t <= 1e-12:
+        if tot[i] <= 0:
             continue
         a, e = ptr[i], ptr[i + 1]
-        inv = np.float32(1.0) / t
-        abar = np.float32(0.0)
+        abar = 0.0
         for j in range(a, e):
             s = sid[j]
-            acc = np.float32(0.0)
+            acc = 0.0
             for q in range(d1):
                 acc += bary[j, q] * G[i, simplices[s, q]]
             gl[j] = acc
-            abar += z[j] * inv * acc
-        if exact:
-            for j in range(a, e):
-                gl[j] = sigmoid(float(logits[j])) * (gl[j] - abar) * inv
-        else:
-            for j in range(a, e):
-                gl[j] = chi[j] * sigmoid(float(logits[j])) * (gl[j] - abar) * inv
+            abar += p[j] * acc
+        for j in range(a, e):
+            live = exact or chi[j] > 0
+            gl[j] = p[j] * dlogsoftplus(float(logits[j])) * (gl[j] - abar) if live else 0.0
     return gl
 
 
 class MixPairs(torch.autograd.Function):
-    """logits (P,) -> (W (n, K), total weight (n,)), gradient to the logits.
-
-    ``dist`` (P,) signed distances mollify each pair's indicator with (r, delta); None = exact."""
+    """logits (P,) -> (W (n, K), normalizer (n,); 0 where the row has no mixture, < 0 on fallback
+    rows), gradient to the logits. ``dist`` (P,) signed distances mollify each pair's indicator with (r, delta);
+    None = exact."""
 
     @staticmethod
     def forward(ctx, logits, dist, r, delta, bary, sid, simplices, ptr, K):
         ln = logits.detach().float().contiguous().numpy()
         dn = np.zeros(0, np.float32) if dist is None else dist.detach().contiguous().numpy()
         bn, sn, Sn, pn = (bary.detach().contiguous().numpy(), sid.numpy(), simplices.numpy(), ptr.numpy())
-        W, tot, live, z, chi = mix_forward(ln, dn, float(r), float(delta), bn, sn, Sn, pn, K)
-        ctx.args = (ln, chi, bn, sn, Sn, pn, live, z)
+        W, tot, p, chi = mix_forward(ln, dn, float(r), float(delta), bn, sn, Sn, pn, K)
+        ctx.args = (ln, chi, bn, sn, Sn, pn, tot, p)
         return torch.from_numpy(W), torch.from_numpy(tot)
 
     @staticmethod

@@ -1,9 +1,16 @@
 """Point location: which virtual simplices contain each query point, and where.
 
 A uniform grid over the unit box stores, per cell, the simplices whose bounding box meets it
-(CSR arrays). A query gathers the candidates of each point's cell, computes barycentrics with
-precomputed per-simplex affine inverses, keeps those inside (within ``tol``) and packs them into
-padded tensors. Everything after construction is torch, on the locator's device.
+(CSR arrays). A query gathers the candidates of each point's cell, computes float64 barycentrics
+with precomputed per-simplex affine inverses and returns the containing simplices as flat (CSR)
+:class:`Pairs`, the one result layout, on the CPU (numba kernels) or on any torch device.
+
+Which simplices a point takes (the one rule, every backend): with ``best`` the largest smallest
+barycentric over its candidates, a simplex is taken when its smallest barycentric is at least
+``min(best, 0) - CONTAIN_TOL``, and the point is covered when ``best >= -SNAP_TOL``. A point
+inside a simplex takes only the simplices that contain it up to round-off (so W V = x holds to
+round-off); a point outside every kept simplex by at most SNAP_TOL (on the cage boundary, up to
+rounding) takes the nearest ones. Taken barycentrics are clamped to >= 0 and renormalized.
 """
 from __future__ import annotations
 
@@ -16,9 +23,22 @@ import numba as nb
 
 from ..geometry.barycentric import affine_inverse
 
+CONTAIN_TOL = 1e-12
+"""Round-off allowed in a containing simplex's barycentrics (a point on a shared face)."""
+SNAP_TOL = 1e-6
+"""A point outside every simplex by at most this (barycentric) takes the nearest ones."""
+NO_SIMPLEX = -1e299
+"""``best`` below this: the point takes no simplex (kernels compile with fast-math: no infinities)."""
+
 
 @nb.njit(cache=True, inline="always")
-def _cell_of(X, i, lo, cell, res):
+def accept_level(best):
+    """Smallest barycentric a simplex needs to be taken by a point whose best is ``best``."""
+    return min(best, 0.0) - CONTAIN_TOL
+
+
+@nb.njit(cache=True, inline="always")
+def cell_of(X, i, lo, cell, res):
     """Linear index of the grid cell holding point X[i] (clamped to the grid)."""
     cid = 0
     stride = 1
@@ -51,63 +71,50 @@ def bary_of(A, o, s, X, i, d):
 
 
 @nb.njit(cache=True, inline="always", fastmath=True)
-def inside_tol(b0, b1, b2, b3, tol):
-    """All barycentrics >= -tol (b3 is 0 in 2D)."""
-    return b0 >= -tol and b1 >= -tol and b2 >= -tol and b3 >= -tol
+def min_bary(b0, b1, b2, b3, d):
+    """Smallest barycentric (b3 only in 3D)."""
+    m = min(b0, min(b1, b2))
+    return min(m, b3) if d == 3 else m
 
 
 @nb.njit(cache=True, inline="always", fastmath=True)
 def clamp_normalize(b0, b1, b2, b3):
-    """Barycentrics accepted within a tolerance, clamped to >= 0 and renormalized to sum 1."""
+    """Barycentrics of a taken simplex clamped to >= 0 and renormalized to sum 1 (b3 = 0 in 2D)."""
     b0, b1, b2, b3 = max(b0, 0.0), max(b1, 0.0), max(b2, 0.0), max(b3, 0.0)
     inv = 1.0 / (b0 + b1 + b2 + b3)
     return b0 * inv, b1 * inv, b2 * inv, b3 * inv
 
 
 @nb.njit(parallel=True, cache=True, fastmath=True)
-def _locate_kernel(X, lo, cell, res, ptr, items, A, o, tol, out_idx, out_bary, counts):
-    """CPU point location (numba): candidates of each point's cell -> padded (n, m) arrays.
-
-    Why by hand: on the CPU the gather-heavy torch formulation spends ~60 ns per candidate pair
-    in tensor traffic; a fused loop is an order of magnitude faster. Points with more than m
-    containing simplices report their true count in ``counts`` (caller retries with larger m).
-    Unused slots are left as given (the caller passes zeroed arrays)."""
+def _best_kernel(X, lo, cell, res, ptr, items, A, o, out):
+    """Largest smallest barycentric (n,) of each point over its cell's candidates (-1e300: none)."""
     n, d = X.shape
-    m_cap = out_idx.shape[1]
     for i in nb.prange(n):
-        cid = _cell_of(X, i, lo, cell, res)
-        m = 0
+        cid = cell_of(X, i, lo, cell, res)
+        best = -1e300
         for q in range(ptr[cid], ptr[cid + 1]):
-            s = items[q]
-            b0, b1, b2, b3 = bary_of(A, o, s, X, i, d)
-            if not inside_tol(b0, b1, b2, b3, tol):
-                continue
-            m += 1
-            if m > m_cap:  # counted only; the caller retries with more room
-                continue
-            w = m - 1
-            b0, b1, b2, b3 = clamp_normalize(b0, b1, b2, b3)
-            out_bary[i, w, 0] = b0
-            out_bary[i, w, 1] = b1
-            out_bary[i, w, 2] = b2
-            if d == 3:
-                out_bary[i, w, 3] = b3
-            out_idx[i, w] = s
-        counts[i] = m
+            b0, b1, b2, b3 = bary_of(A, o, items[q], X, i, d)
+            best = max(best, min_bary(b0, b1, b2, b3, d))
+        out[i] = best
 
 
 @nb.njit(parallel=True, cache=True, fastmath=True)
-def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, tol, count_only, out_ptr,
+def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, best, count_only, out_ptr,
                   out_pt, out_sid, out_bary, out_d):
     """Flat (CSR) point location. ``dist >= 0``: keep simplices within that distance, raw
-    barycentrics + signed distance (training). ``dist < 0``: keep simplices containing the point
-    within barycentric ``tol``, clamped and renormalized barycentrics (inference).
+    barycentrics + signed distance (training). ``dist < 0``: the simplices a point takes by the
+    module's rule, given its ``best`` (n,), with clamped barycentrics (inference).
     Pass 1 (count_only) writes counts into out_ptr[1:], pass 2 fills from out_ptr offsets."""
     n, d = X.shape
     for i in nb.prange(n):
-        cid = _cell_of(X, i, lo, cell, res)
+        cid = cell_of(X, i, lo, cell, res)
         m = 0
         base = 0 if count_only else out_ptr[i]
+        level = accept_level(best[i]) if dist < 0 else 0.0
+        if dist < 0 and best[i] < NO_SIMPLEX:
+            if count_only:
+                out_ptr[i + 1] = 0
+            continue
         for q in range(ptr[cid], ptr[cid + 1]):
             s = items[q]
             b0, b1, b2, b3 = bary_of(A, o, s, X, i, d)
@@ -118,7 +125,7 @@ def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, tol, count_onl
                     dm = min(dm, b3 * ginv[s, 3])
                 if dm < -dist:
                     continue
-            elif not inside_tol(b0, b1, b2, b3, tol):
+            elif min_bary(b0, b1, b2, b3, d) < level:
                 continue
             if not count_only:
                 j = base + m
@@ -216,35 +223,6 @@ class Pairs:
                        (self.ptr, self.pt, self.sid, self.bary, self.dist)))
 
 
-@dataclass
-class Near:
-    """Simplices within a distance of each point: idx, raw bary, signed distance dist, mask."""
-
-    idx: torch.Tensor
-    bary: torch.Tensor
-    dist: torch.Tensor
-    mask: torch.Tensor
-
-
-@dataclass
-class Located:
-    """Simplices containing each point.
-
-    idx : (n, m) int64, simplex indices (0 where ``mask`` is False)
-    bary : (n, m, d+1) float, barycentric coordinates of the point in each (0 where masked)
-    mask : (n, m) bool
-    """
-
-    idx: torch.Tensor
-    bary: torch.Tensor
-    mask: torch.Tensor
-
-    @property
-    def covered(self) -> torch.Tensor:
-        """(n,) bool: the point lies in at least one simplex."""
-        return self.mask.any(1)
-
-
 class SimplexLocator:
     """Grid-accelerated point-in-simplex queries.
 
@@ -326,26 +304,6 @@ class SimplexLocator:
         c = torch.floor((X - self._lo) / self.cell).long().clamp_(0, self.res - 1)
         return (c * self._strides).sum(-1)
 
-    def query(self, X: torch.Tensor, tol: float = 1e-6, max_pairs: int = 4_000_000) -> Located:
-        """Locate points ``X`` (n, d) given in the unit frame (any float dtype)."""
-        if self.device.type == "cpu":
-            return self._query_cpu(X.to(self.device), tol)
-        return self._query_torch(X.to(self.device, torch.float64), tol, max_pairs)
-
-    def _query_torch(self, X: torch.Tensor, tol: float = 1e-6, max_pairs: int = 4_000_000) -> Located:
-        """Pure-torch location (any device): gather the cell candidates, test, pack."""
-        n = X.shape[0]
-        cell = self.cells_of(X)
-        start, stop = self._ptr[cell], self._ptr[cell + 1]
-        cnt = stop - start
-        total = int(cnt.sum())
-        if total > max_pairs and n > 1:  # bound memory: split the batch
-            parts = max(2, -(-total // max_pairs))
-            return _concat([self._query_torch(Xc, tol, max_pairs) for Xc in X.chunk(parts)])
-        pt, sid, b = self._candidates(X, start, cnt)
-        keep = (b >= -tol).all(-1)
-        return self._pack(n, pt[keep], sid[keep], b[keep])
-
     def cpu_tables(self) -> tuple:
         """(lo (d,), cell ptr (R^d+1,), items, A (s, d, d), o (s, d)) as numpy, for CPU kernels:
         grid origin, per-cell CSR candidate lists and float64 affine maps b = A (x - o)."""
@@ -354,91 +312,55 @@ class SimplexLocator:
                         self._A64, self._o64)
         return self._np
 
-    def _query_cpu(self, X: torch.Tensor, tol: float) -> Located:
-        if not hasattr(self, "_m_guess"):
-            self._m_guess = 8
+    def _best_cpu(self, Xn: np.ndarray) -> np.ndarray:
         lo, ptr, items, A, o = self.cpu_tables()
-        Xn = X.detach().numpy().astype(np.float64)
-        n, d = Xn.shape
-        counts = np.zeros(n, np.int64)
-        dt = np.float32 if self.dtype == torch.float32 else np.float64
-        while True:
-            m = self._m_guess
-            idx = np.zeros((n, m), np.int64)  # calloc: cheaper than zero-filling unused slots
-            bary = np.zeros((n, m, d + 1), dt)
-            _locate_kernel(Xn, lo, self.cell, self.res, ptr, items, A, o, tol, idx, bary, counts)
-            need = int(counts.max()) if n else 0
-            if need <= m:
-                break
-            self._m_guess = need
-        m_used = max(need, 1)
-        mask = np.arange(m_used)[None] < counts[:, None]
-        return Located(idx=torch.from_numpy(idx[:, :m_used]), bary=torch.from_numpy(bary[:, :m_used]),
-                       mask=torch.from_numpy(mask))
+        best = np.empty(len(Xn))
+        _best_kernel(Xn, lo, self.cell, self.res, ptr, items, A, o, best)
+        return best
 
-    def pairs(self, X: torch.Tensor, dist: float | None = None, tol: float = 1e-6,
+    def covered(self, X: torch.Tensor, snap: float = SNAP_TOL) -> torch.Tensor:
+        """(n,) bool: the point lies in a simplex, or within ``snap`` (barycentric) of one."""
+        if self.device.type == "cpu":
+            Xn = X.detach().cpu().numpy().astype(np.float64)
+            return torch.from_numpy(self._best_cpu(np.ascontiguousarray(Xn)) >= -snap)
+        return self._best_torch(X.to(self.device, torch.float64)) >= -snap
+
+    def pairs(self, X: torch.Tensor, dist: float | None = None, snap: float = SNAP_TOL,
               backend: str = "auto") -> Pairs:
         """Flat incidences: simplices within ``dist`` of each point (raw barycentrics and signed
-        distances; needs ``dilate >= dist``), or, with ``dist=None``, containing it within
-        barycentric ``tol`` (clamped barycentrics)."""
+        distances; needs ``dilate >= dist``), or, with ``dist=None``, the simplices the point
+        takes by the module's rule (clamped barycentrics; none when it is farther than ``snap``
+        outside every simplex)."""
         if dist is not None and dist > self.dilate + 1e-12:
             raise ValueError(f"pairs(dist={dist}) needs a locator built with dilate >= dist")
-        X64 = X if X.dtype == torch.float64 and X.device.type == "cpu" else None  # kept exact
-        n = X.shape[0]
         if self.device.type != "cpu" or backend == "torch":
-            X = X.to(self.device, torch.float64)  # barycentrics in float64 (see __init__)
-            if dist is None:
-                loc = self._query_torch(X, tol)
-                m = loc.mask
-                pt = torch.arange(n, device=self.device)[:, None].expand_as(m)[m]
-                cnt = m.sum(1)
-                ptr = torch.cat([cnt.new_zeros(1), torch.cumsum(cnt, 0)])
-                return Pairs(ptr, pt, loc.idx[m], loc.bary[m], None)
-            nr = self.query_near(X, dist, backend="torch")
-            m = nr.mask
-            pt = torch.arange(n, device=self.device)[:, None].expand_as(m)[m]
-            cnt = m.sum(1)
-            ptr = torch.cat([cnt.new_zeros(1), torch.cumsum(cnt, 0)])
-            return Pairs(ptr, pt, nr.idx[m], nr.bary[m].to(self.dtype), nr.dist[m].to(self.dtype))
-        X = X.to(self.device, self.dtype)
+            return self._pairs_torch(X.to(self.device, torch.float64), dist, snap)
         lo, ptr_c, items, A, o = self.cpu_tables()
         if not hasattr(self, "_ginv_np"):
             self._ginv_np = self._ginv.numpy().astype(np.float64)
-        Xn = (X64 if X64 is not None else X).detach().numpy().astype(np.float64)
-        d = Xn.shape[1]
+        Xn = np.ascontiguousarray(X.detach().numpy().astype(np.float64))  # no copy if float64
+        n, d = Xn.shape
         dt = np.float32 if self.dtype == torch.float32 else np.float64
         dd = -1.0 if dist is None else float(dist)
+        best = np.zeros(n)
+        if dist is None:
+            best = self._best_cpu(Xn)
+            best[best < -snap] = -1e300  # not covered: takes nothing
         ptr = np.zeros(n + 1, np.int64)
         e1, e2, e3 = np.zeros(1, np.int64), np.zeros((1, d + 1), dt), np.zeros(1, dt)
-        _pairs_kernel(Xn, lo, self.cell, self.res, ptr_c, items, A, o, self._ginv_np, dd, tol, True,
+        _pairs_kernel(Xn, lo, self.cell, self.res, ptr_c, items, A, o, self._ginv_np, dd, best, True,
                       ptr, e1, e1, e2, e3)
         np.cumsum(ptr, out=ptr)
         P = int(ptr[-1])
         pt, sid = np.empty(P, np.int64), np.empty(P, np.int64)
         bary = np.empty((P, d + 1), dt)
         dists = np.empty(P if dist is not None else 1, dt)
-        _pairs_kernel(Xn, lo, self.cell, self.res, ptr_c, items, A, o, self._ginv_np, dd, tol, False,
+        _pairs_kernel(Xn, lo, self.cell, self.res, ptr_c, items, A, o, self._ginv_np, dd, best, False,
                       ptr, pt, sid, bary, dists)
         return Pairs(torch.from_numpy(ptr), torch.from_numpy(pt), torch.from_numpy(sid), torch.from_numpy(bary),
                      torch.from_numpy(dists) if dist is not None else None)
 
-    def query_near(self, X: torch.Tensor, dist: float, backend: str = "auto") -> Near:
-        """Simplices whose boundary is within ``dist`` (unit frame) of each point, or that contain
-        it; needs a locator built with ``dilate >= dist``."""
-        if dist > self.dilate + 1e-12:
-            raise ValueError(f"query_near(dist={dist}) needs a locator built with dilate >= dist")
-        if self.device.type == "cpu" and backend != "torch":
-            pr = self.pairs(X.to(self.device, self.dtype), dist)
-            return self._pack_near(X.shape[0], pr.pt, pr.sid, pr.bary, pr.dist)
-        X = X.to(self.device, torch.float64)
-        n = X.shape[0]
-        cell = self.cells_of(X)
-        start = self._ptr[cell]
-        pt, sid, b = self._candidates(X, start, self._ptr[cell + 1] - start)
-        dmin = (b * self._ginv[sid]).min(-1).values
-        keep = dmin >= -dist
-        return self._pack_near(n, pt[keep], sid[keep], b[keep], dmin[keep])
-
+    # ------------------------------------------------------------------ torch (any device)
     def _candidates(self, X, start, cnt):
         """Every (point, cell candidate) pair with its float64 barycentrics: pt, sid (P,), b (P, d+1)."""
         X = X.to(torch.float64)
@@ -451,60 +373,72 @@ class SimplexLocator:
         b = torch.cat([1.0 - b.sum(-1, keepdim=True), b], dim=-1)
         return pt, sid, b
 
-    def _pack_near(self, n, pt, sid, b, dmin) -> Near:
-        """Pad flat near-pairs (sorted by point) into (n, m) tensors."""
-        cnt = torch.bincount(pt, minlength=n)
-        m = max(int(cnt.max()) if pt.numel() else 0, 1)
-        rank = torch.arange(pt.numel(), device=pt.device) - torch.repeat_interleave(
-            torch.cumsum(cnt, 0) - cnt, cnt)
-        idx = torch.zeros((n, m), dtype=torch.long, device=pt.device)
-        bary = torch.zeros((n, m, self.dim + 1), dtype=b.dtype, device=pt.device)
-        dd = torch.zeros((n, m), dtype=b.dtype, device=pt.device)
-        mask = torch.zeros((n, m), dtype=torch.bool, device=pt.device)
-        idx[pt, rank], bary[pt, rank], dd[pt, rank], mask[pt, rank] = sid, b, dmin, True
-        return Near(idx=idx, bary=bary, dist=dd, mask=mask)
+    def _cell_candidates(self, X):
+        cell = self.cells_of(X)
+        start = self._ptr[cell]
+        return self._candidates(X, start, self._ptr[cell + 1] - start)
 
-    def query_bruteforce(self, X: torch.Tensor, tol: float = 1e-6) -> Located:
-        """Reference implementation: every point against every simplex (float64 barycentrics)."""
+    def _best_torch(self, X: torch.Tensor) -> torch.Tensor:
+        pt, _, b = self._cell_candidates(X)
+        return _segment_max(b.min(-1).values, pt, X.shape[0])
+
+    def _pairs_torch(self, X: torch.Tensor, dist: float | None, snap: float,
+                     max_pairs: int = 4_000_000) -> Pairs:
+        """Pure-torch :meth:`pairs` (any device); splits the batch to bound memory."""
+        n = X.shape[0]
+        cell = self.cells_of(X)
+        if n > 1 and int((self._ptr[cell + 1] - self._ptr[cell]).sum()) > max_pairs:
+            return concat_pairs([self._pairs_torch(Xc, dist, snap, max_pairs) for Xc in X.chunk(2)])
+        pt, sid, b = self._cell_candidates(X)
+        if dist is not None:
+            dmin = (b * self._ginv.to(b.dtype)[sid]).min(-1).values
+            keep = dmin >= -dist
+            return _make_pairs(n, pt[keep], sid[keep], b[keep].to(self.dtype), dmin[keep].to(self.dtype))
+        return self._take(n, pt, sid, b, snap)
+
+    def _take(self, n, pt, sid, b, snap) -> Pairs:
+        """The module's rule on candidate pairs sorted by point: (pt, sid (P,), b (P, d+1))."""
+        mb = b.min(-1).values
+        best = _segment_max(mb, pt, n)
+        keep = (mb >= torch.clamp(best, max=0.0)[pt] - CONTAIN_TOL) & (best[pt] >= -snap)
+        bc = b[keep].clamp_min(0)
+        return _make_pairs(n, pt[keep], sid[keep], bc / bc.sum(-1, keepdim=True), None)
+
+    def pairs_bruteforce(self, X: torch.Tensor, snap: float = SNAP_TOL) -> Pairs:
+        """Reference for :meth:`pairs` (``dist=None``): every point against every simplex."""
         X = X.to(self.device, torch.float64)
         n = X.shape[0]
         per = max(1, 2_000_000 // max(self.n_simplices, 1))
         if n > per:
-            return _concat([self.query_bruteforce(Xc, tol) for Xc in X.split(per)])
+            return concat_pairs([self.pairs_bruteforce(Xc, snap) for Xc in X.split(per)])
         b = torch.einsum("sij,nsj->nsi", self._A64t, X[:, None] - self._o64t[None])
-        b = torch.cat([1.0 - b.sum(-1, keepdim=True), b], dim=-1)
-        keep = (b >= -tol).all(-1)
-        pt, sid = keep.nonzero(as_tuple=True)
-        return self._pack(n, pt, sid, b[pt, sid])
-
-    def _pack(self, n, pt, sid, b) -> Located:
-        d1 = self.dim + 1
-        cnt = torch.bincount(pt, minlength=n)
-        m = int(cnt.max()) if n and pt.numel() else 0
-        m = max(m, 1)
-        rank = torch.arange(pt.numel(), device=self.device) - torch.repeat_interleave(
-            torch.cumsum(cnt, 0) - cnt, cnt)
-        idx = torch.zeros((n, m), dtype=torch.long, device=self.device)
-        bary = torch.zeros((n, m, d1), dtype=b.dtype, device=self.device)
-        mask = torch.zeros((n, m), dtype=torch.bool, device=self.device)
-        idx[pt, rank] = sid
-        # clamp the tolerance band so that barycentrics are non-negative and sum to one
-        bc = b.clamp_min(0)
-        bary[pt, rank] = bc / bc.sum(-1, keepdim=True)
-        mask[pt, rank] = True
-        return Located(idx=idx, bary=bary, mask=mask)
+        b = torch.cat([1.0 - b.sum(-1, keepdim=True), b], dim=-1).reshape(n * self.n_simplices, -1)
+        pt = torch.arange(n, device=self.device).repeat_interleave(self.n_simplices)
+        sid = torch.arange(self.n_simplices, device=self.device).repeat(n)
+        return self._take(n, pt, sid, b, snap)
 
 
-def _concat(parts: list[Located]) -> Located:
-    m = max(p.idx.shape[1] for p in parts)
+def _segment_max(v: torch.Tensor, pt: torch.Tensor, n: int) -> torch.Tensor:
+    return torch.full((n,), -torch.inf, dtype=v.dtype, device=v.device).scatter_reduce(
+        0, pt, v, reduce="amax", include_self=True)
 
-    def pad(t, fill=0):
-        extra = m - t.shape[1]
-        if extra == 0:
-            return t
-        shape = (t.shape[0], extra) + tuple(t.shape[2:])
-        return torch.cat([t, torch.full(shape, fill, dtype=t.dtype, device=t.device)], 1)
 
-    return Located(idx=torch.cat([pad(p.idx) for p in parts]),
-                   bary=torch.cat([pad(p.bary) for p in parts]),
-                   mask=torch.cat([pad(p.mask, False) for p in parts]))
+def _make_pairs(n, pt, sid, bary, dist) -> Pairs:
+    cnt = torch.bincount(pt, minlength=n)
+    ptr = torch.cat([cnt.new_zeros(1), torch.cumsum(cnt, 0)])
+    return Pairs(ptr, pt, sid, bary, dist)
+
+
+def concat_pairs(parts: list[Pairs]) -> Pairs:
+    """Pairs of consecutive point batches as one."""
+    ptr, offp, offn = [parts[0].ptr[:1]], 0, 0
+    for p in parts:
+        ptr.append(p.ptr[1:] + offp)
+        offp += int(p.ptr[-1])
+    pts = []
+    for p in parts:
+        pts.append(p.pt + offn)
+        offn += p.ptr.numel() - 1
+    dist = None if parts[0].dist is None else torch.cat([p.dist for p in parts])
+    return Pairs(torch.cat(ptr), torch.cat(pts), torch.cat([p.sid for p in parts]),
+                 torch.cat([p.bary for p in parts]), dist)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .locate import SimplexLocator
+from .locate import SNAP_TOL, SimplexLocator
 
 
 def longest_edge(corners: np.ndarray) -> np.ndarray:
@@ -39,12 +39,12 @@ def all_simplices_locator(simplices: np.ndarray, Vn: np.ndarray) -> SimplexLocat
 
 
 def ensure_coverage(simplices: np.ndarray, Vn: np.ndarray, kept: np.ndarray, points: np.ndarray,
-                    per_point: int, tol: float = 1e-6, full: SimplexLocator | None = None):
+                    per_point: int, snap: float = SNAP_TOL, full: SimplexLocator | None = None):
     """Add simplices so that every point (unit frame) lies in a kept one (Algorithm 1, part 2).
 
     For an uncovered point, take the interior simplices that contain it and have its closest
     cage vertex as a corner (the next closest if none do), and add the ``per_point`` with the
-    shortest longest edge.
+    shortest longest edge. Memory is that of the flat (point, containing simplex) pairs.
 
     Returns (kept indices, number added, number of points that no interior simplex covers).
     """
@@ -54,19 +54,19 @@ def ensure_coverage(simplices: np.ndarray, Vn: np.ndarray, kept: np.ndarray, poi
     keep[kept] = True
     X = torch.as_tensor(points, dtype=torch.float64)
     loc = SimplexLocator(Vn[simplices[kept]], dtype=torch.float64)
-    unc = np.flatnonzero(~loc.query(X, tol).covered.numpy())
+    unc = np.flatnonzero(~loc.covered(X, snap).numpy())
     if unc.size == 0:
         return kept, 0, 0
     full = full or all_simplices_locator(simplices, Vn)
     L = longest_edge(Vn[simplices])
     impossible = 0
-    res = full.query(X[unc], tol)
-    idx, mask = res.idx.numpy(), res.mask.numpy()
+    res = full.pairs(X[unc], None, snap)
+    ptr, sid = res.ptr.numpy(), res.sid.numpy()
     covered_now = np.zeros(unc.size, bool)
     for r, p in enumerate(unc):
         if covered_now[r]:
             continue
-        cont = idx[r][mask[r]]
+        cont = sid[ptr[r]:ptr[r + 1]]
         if cont.size == 0:
             impossible += 1
             continue
@@ -80,9 +80,11 @@ def ensure_coverage(simplices: np.ndarray, Vn: np.ndarray, kept: np.ndarray, poi
                 pick = inc[np.lexsort((inc, L[inc]))][:per_point]
                 keep[pick] = True
                 break
-        # points covered by the new simplices need no further work
-        newly = keep[idx[r:]] & mask[r:]
-        covered_now[r:] |= newly.any(1)
+        # later points covered by the new simplices need no further work
+        hit = keep[sid[ptr[r]:]]
+        if hit.any():
+            rows = np.searchsorted(ptr, ptr[r] + np.flatnonzero(hit), side="right") - 1
+            covered_now[rows] = True
     added = int(keep.sum()) - len(kept)
     return np.flatnonzero(keep), added, impossible
 
