@@ -282,3 +282,68 @@ def test_reproduction_to_round_off_at_a_million_points():
     torch_path = VBCModel(m.vs, FieldConfig(**{**SMALL.as_dict(), "encoding_impl": "torch"}), seed=0)
     torch_path.load_state_dict(m.state_dict())
     check_coordinates(torch_path(X[:20000]), cage.V, X[:20000], tol=1e-12)
+
+
+def _rewrite_model(src, dst, tensors=None, drop=(), meta=None, config=None):
+    """Copy a model file with some tensors replaced or dropped and metadata / config changed."""
+    import json
+
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    with safe_open(str(src), framework="pt") as f:
+        md = dict(f.metadata())
+        T = {k: f.get_tensor(k) for k in f.keys()}
+    T.update(tensors or {})
+    for k in drop:
+        T.pop(k)
+    if config:
+        md["config"] = json.dumps({**json.loads(md["config"]), **config})
+    md.update(meta or {})
+    save_file(T, str(dst), metadata=md)
+
+
+def _corruptions(S, table_shape=(1,)):
+    bad_s = S.clone()
+    bad_s[0, 0] = -1
+    flat = S.clone()
+    flat[0, 1] = flat[0, 0]
+    big = S.clone()
+    big[0, 0] = 10 ** 6
+    return {
+        "no simplices": dict(drop=["simplices"]),
+        "no cage.V": dict(drop=["cage.V"]),
+        "no cage.F": dict(drop=["cage.F"]),
+        "negative simplex index": dict(tensors={"simplices": bad_s}),
+        "simplex index out of range": dict(tensors={"simplices": big}),
+        "degenerate simplex": dict(tensors={"simplices": flat}),
+        "inf head bias": dict(tensors={"param.head.linear.bias": torch.full((len(S),), float("inf"))}),
+        "nan hash table": dict(tensors={"param.encoding.table": torch.full(table_shape, float("nan"))}),
+        "400 TB hash table": dict(config={"log2_table": 40}),
+        "huge hidden": dict(config={"hidden": 10 ** 7}),
+        "config / weights mismatch": dict(config={"hidden": 64}),
+        "float config": dict(config={"levels": 4.5}),
+        "zero scale": dict(meta={"norm": '{"offset": [0, 0], "scale": 0.0}'}),
+        "nan offset": dict(meta={"norm": '{"offset": [NaN, 0], "scale": 1.0}'}),
+        "no config": dict(meta={"config": "[1]"}),
+        "deep JSON": dict(meta={"stats": "[" * 100000}),
+    }
+
+
+@pytest.mark.parametrize("case", list(_corruptions(torch.zeros((3, 3), dtype=torch.long))))
+def test_corrupt_model_files_are_refused_with_one_line_exit_2(l_cage, tmp_path, capsys, case):
+    from .conftest import error_line, run_cli
+
+    m = _model(l_cage)
+    good = tmp_path / "m.vbc"
+    m.save(good)
+    bad = tmp_path / "bad.vbc"
+    _rewrite_model(good, bad, **_corruptions(m.simplices.clone(), tuple(m.encoding.table.shape))[case])
+    with pytest.raises(ModelFileError):
+        load_model(bad)
+    pts = tmp_path / "p.npy"
+    np.save(pts, l_cage.norm.from_unit(sample_inside(l_cage, 10, np.random.default_rng(0))))
+    out = tmp_path / "W.npy"
+    rc, _, err = run_cli(["eval", bad, pts, "-o", out], capsys)
+    assert rc == 2 and "corrupt" in error_line(err)
+    assert not out.exists()

@@ -12,8 +12,6 @@ import warnings
 import torch
 from torch import nn
 
-warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta state")
-
 
 class SimplexHead(nn.Module):
     """Linear layer with one output per virtual simplex.
@@ -35,8 +33,10 @@ class SimplexHead(nn.Module):
             from .pairs_numba import PairLogits
 
             return PairLogits.apply(h, self.linear.weight, self.linear.bias, ptr, sid)
-        pattern = torch.sparse_csr_tensor(ptr, sid, torch.zeros(sid.numel(), dtype=h.dtype, device=h.device),
-                                          size=(h.shape[0], self.linear.out_features), check_invariants=False)
+        with warnings.catch_warnings():  # torch's "sparse CSR is in beta" notice, for this call only
+            warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta state")
+            pattern = torch.sparse_csr_tensor(ptr, sid, torch.zeros(sid.numel(), dtype=h.dtype, device=h.device),
+                                              size=(h.shape[0], self.linear.out_features), check_invariants=False)
         W = self.linear.weight.to(h.dtype)
         return torch.sparse.sampled_addmm(pattern, h, W.t()).values() + self.linear.bias.to(h.dtype)[sid]
 
