@@ -370,24 +370,64 @@ def save_npy(path, A: np.ndarray) -> None:
 
 
 def write_mesh(path, V: np.ndarray, F: np.ndarray, colors: np.ndarray | None = None) -> None:
-    """Write a mesh (.obj/.off/.ply/.stl) atomically; 2D vertices get z = 0.
+    """Write a triangle mesh (.obj/.off/.ply/.stl) atomically; 2D vertices get z = 0.
 
+    OBJ and OFF are written with 17 significant digits and PLY with doubles, so
+    :func:`read_mesh` gets the vertices back bit for bit (STL is float32 by format).
     ``colors`` (n, 3|4) in [0, 1] become vertex colors (PLY, and OBJ as ``v x y z r g b``).
     """
-    import trimesh
-
     path = Path(path)
-    if path.suffix.lower() not in MESH_EXTS:
+    ext = path.suffix.lower()
+    if ext not in MESH_EXTS:
         raise VBCError(f"{path}: unknown output format {path.suffix!r}; use .obj, .off, .ply or .stl")
     V = np.asarray(V, dtype=np.float64)
     if V.shape[1] == 2:
         V = np.concatenate([V, np.zeros((len(V), 1))], axis=1)
-    kw = {}
+    F = np.asarray(F, dtype=np.int64)
+    c = None
     if colors is not None:
         c = np.clip(np.asarray(colors, dtype=np.float64), 0, 1)
         if c.shape[1] == 3:
             c = np.concatenate([c, np.ones((len(c), 1))], axis=1)
-        kw["vertex_colors"] = (c * 255).round().astype(np.uint8)
-    m = trimesh.Trimesh(vertices=V, faces=np.asarray(F), process=False, **kw)
     with atomic_path(path) as tmp:
-        m.export(str(tmp), file_type=path.suffix.lower()[1:])
+        if ext == ".obj":
+            with open(tmp, "w") as fh:
+                if c is None:
+                    np.savetxt(fh, V, fmt="v %.17g %.17g %.17g")
+                else:
+                    np.savetxt(fh, np.concatenate([V, c[:, :3]], axis=1), fmt="v %.17g %.17g %.17g %.6g %.6g %.6g")
+                np.savetxt(fh, F + 1, fmt="f %d %d %d")
+        elif ext == ".off":
+            with open(tmp, "w") as fh:
+                fh.write(f"OFF\n{len(V)} {len(F)} 0\n")
+                np.savetxt(fh, V, fmt="%.17g %.17g %.17g")
+                np.savetxt(fh, F, fmt="3 %d %d %d")
+        elif ext == ".ply":
+            _write_ply(tmp, V, F, c)
+        else:
+            import trimesh
+
+            trimesh.Trimesh(vertices=V, faces=F, process=False).export(str(tmp), file_type="stl")
+
+
+def _write_ply(path, V: np.ndarray, F: np.ndarray, c: np.ndarray | None) -> None:
+    """Binary little-endian PLY: double x y z (+ uchar RGBA), faces as int32 triangles."""
+    vdt = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
+    props = "property double x\nproperty double y\nproperty double z\n"
+    if c is not None:
+        vdt += [("red", "u1"), ("green", "u1"), ("blue", "u1"), ("alpha", "u1")]
+        props += "property uchar red\nproperty uchar green\nproperty uchar blue\nproperty uchar alpha\n"
+    vert = np.empty(len(V), dtype=vdt)
+    vert["x"], vert["y"], vert["z"] = V.T
+    if c is not None:
+        rgba = (c * 255).round().astype(np.uint8)
+        for k, name in enumerate(("red", "green", "blue", "alpha")):
+            vert[name] = rgba[:, k]
+    face = np.empty(len(F), dtype=[("n", "u1"), ("v", "<i4", (3,))])
+    face["n"], face["v"] = 3, F
+    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(V)}\n{props}"
+              f"element face {len(F)}\nproperty list uchar int vertex_indices\nend_header\n")
+    with open(path, "wb") as fh:
+        fh.write(header.encode("ascii"))
+        fh.write(vert.tobytes())
+        fh.write(face.tobytes())
