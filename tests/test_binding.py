@@ -4,10 +4,11 @@ import json
 import numpy as np
 import pytest
 
-from vbc.applications import Binding, bind, read_deformed_cage
+from vbc.applications import Binding, bind
 from vbc.demo import bundled
 from vbc.errors import CageError, ModelFileError, OutsideError
-from vbc.geometry import make_cage, read_cage, read_mesh
+from vbc.geometry import make_cage, read_cage, read_deformed_cage, read_mesh
+from vbc.registry import build_method
 
 from .conftest import L_SHAPE, cube_mesh, data_path
 from .deform_helpers import MeanValue2D, PiecewiseLinearCoords, SimplexCoords
@@ -23,26 +24,14 @@ def _inside(cage, rng, n=300):
     return X[cage.contains(X, tol=-1e-6)][:n]
 
 
-_BASELINE_MODULES = {"MeanValueCoordinates": "mvc", "HarmonicCoordinates": "harmonic",
-                     "LocalBarycentricCoordinates": "lbc"}
+_BUILT = {}  # (method, cage) -> coordinates, built once per session (LBC takes seconds)
 
 
-_BUILT = {}  # (method, cage file) -> coordinates, built once per session (LBC takes seconds)
-
-
-def _baseline(name):
-    base = pytest.importorskip(f"vbc.baselines.{_BASELINE_MODULES[name]}")
-    cls = getattr(base, name, None)
-    if cls is None:
-        pytest.skip(f"vbc.baselines.{name} not available yet")
-
-    def build(cage):
-        key = (name, cage.V.tobytes())
-        if key not in _BUILT:
-            _BUILT[key] = cls(cage)
-        return _BUILT[key]
-
-    return build
+def _baseline(name, cage):
+    key = (name, cage.V.tobytes())
+    if key not in _BUILT:
+        _BUILT[key] = build_method(name, cage)
+    return _BUILT[key]
 
 
 # (id, builder -> (coords, X))
@@ -70,16 +59,16 @@ def _case(kind, rng):
         return MeanValue2D(c), read_mesh(data_path("2d/woody_mesh.obj")).V
     if kind == "mvc-2d":
         c = read_cage(bundled("2d/gingerbread_cage.txt"))
-        return _baseline("MeanValueCoordinates")(c), read_mesh(bundled("2d/gingerbread_mesh.obj")).V
+        return _baseline("mvc", c), read_mesh(bundled("2d/gingerbread_mesh.obj")).V
     if kind == "mvc-3d":
         c = read_cage(bundled("3d/sphere_cage.obj"))
-        return _baseline("MeanValueCoordinates")(c), read_mesh(bundled("3d/sphere_mesh.obj")).V
+        return _baseline("mvc", c), read_mesh(bundled("3d/sphere_mesh.obj")).V
     if kind == "harmonic-2d":
         c = read_cage(bundled("2d/gingerbread_cage.txt"))
-        return _baseline("HarmonicCoordinates")(c), read_mesh(bundled("2d/gingerbread_mesh.obj")).V
+        return _baseline("harmonic", c), read_mesh(bundled("2d/gingerbread_mesh.obj")).V
     if kind == "lbc-2d":
         c = read_cage(bundled("2d/gingerbread_cage.txt"))
-        return _baseline("LocalBarycentricCoordinates")(c), read_mesh(bundled("2d/gingerbread_mesh.obj")).V
+        return _baseline("lbc", c), read_mesh(bundled("2d/gingerbread_mesh.obj")).V
     raise AssertionError(kind)
 
 

@@ -3,10 +3,9 @@ import numpy as np
 import pytest
 
 from vbc.baselines import HarmonicCoordinates, harmonic_coordinates, interior_mesh
-from vbc.coordinates import CoordinateFunction
 from vbc.errors import VBCError
 
-from .conftest import SQUARE
+from .conftest import SQUARE, check_coordinates, check_lagrange
 
 
 def _bilinear(X):
@@ -14,18 +13,11 @@ def _bilinear(X):
     return np.stack([(1 - x) * (1 - y), x * (1 - y), x * y, (1 - x) * y], 1)
 
 
-def _check(cage, W, X, tol=1e-10):
-    assert np.abs(W.sum(1) - 1).max() < tol
-    assert np.abs(W @ cage.V - X).max() < tol * np.abs(cage.V).max()
-    assert W.min() >= -tol
-
-
 def test_square_constraints_and_lagrange(square_cage, rng):
     hc = HarmonicCoordinates(square_cage, h=0.1)
-    assert isinstance(hc, CoordinateFunction)
     X = rng.random((300, 2))
-    _check(square_cage, hc(X), X)
-    np.testing.assert_allclose(hc(SQUARE), np.eye(4), atol=1e-12)
+    check_coordinates(hc(X), square_cage.V, X)
+    check_lagrange(hc(SQUARE), tol=1e-12)
 
 
 def test_boundary_values_are_linear_on_edges(l_cage):
@@ -56,7 +48,7 @@ def test_concave_polygon_is_non_negative(l_cage, rng):
     hc = HarmonicCoordinates(l_cage, h=0.1)
     X = rng.random((2000, 2)) * 2
     X = X[l_cage.contains(X)]
-    _check(l_cage, hc(X), X)
+    check_coordinates(hc(X), l_cage.V, X)
 
 
 @pytest.mark.parametrize("backend", ["auto", "delaunay"])
@@ -64,8 +56,8 @@ def test_cube_constraints(cube_cage, rng, backend):
     hc = HarmonicCoordinates(cube_cage, h=0.25, backend=backend)
     assert hc.mesh.conforming
     X = rng.random((300, 3))
-    _check(cube_cage, hc(X), X)
-    np.testing.assert_allclose(hc(cube_cage.V), np.eye(8), atol=1e-12)
+    check_coordinates(hc(X), cube_cage.V, X)
+    check_lagrange(hc(cube_cage.V), tol=1e-12)
     # boundary values are linear on the cage triangles (not bilinear on the square faces)
     W = hc([[0.25, 0.5, 0.0]])[0]
     assert np.abs(W[4:]).max() < 1e-12 and np.isclose(W[:4] @ cube_cage.V[:4, 0], 0.25)

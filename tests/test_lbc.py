@@ -6,11 +6,7 @@ from vbc.baselines import HarmonicCoordinates, LocalBarycentricCoordinates, inte
 from vbc.errors import VBCError
 from vbc.metrics import total_variation
 
-
-def _check(cage, W, X, neg_tol):
-    assert np.abs(W.sum(1) - 1).max() < 1e-10
-    assert np.abs(W @ cage.Vn - cage.norm.to_unit(X)).max() < 1e-10
-    assert W.min() >= -neg_tol
+from .conftest import check_coordinates, check_lagrange
 
 
 @pytest.mark.parametrize("name", ["square_cage", "l_cage"])
@@ -20,21 +16,21 @@ def test_2d_constraints_and_lower_tv_than_harmonic(name, request):
     lbc = LocalBarycentricCoordinates(cage, mesh=M, tol=1e-5)
     hc = HarmonicCoordinates(cage, mesh=M)
     assert lbc.info.converged
-    _check(cage, lbc.W_mesh, M.V, 1e-5)
-    np.testing.assert_allclose(lbc(cage.V), np.eye(cage.n_vertices), atol=1e-10)
+    check_coordinates(lbc.W_mesh, cage.V, M.V, tol=1e-10, nonneg_tol=1e-5)
+    check_lagrange(lbc(cage.V), tol=1e-10)
     assert total_variation(M, lbc.W_mesh) < total_variation(M, hc.W_mesh) - 1e-3
 
 
 def test_3d_cube(cube_cage):
     M = interior_mesh(cube_cage, 0.3)
     lbc = LocalBarycentricCoordinates(cube_cage, mesh=M, tol=1e-4, max_iter=1000)
-    _check(cube_cage, lbc.W_mesh, M.V, 1e-4)
+    check_coordinates(lbc.W_mesh, cube_cage.V, M.V, tol=1e-10, nonneg_tol=1e-4)
     hc = HarmonicCoordinates(cube_cage, mesh=M)
     assert total_variation(M, lbc.W_mesh) <= total_variation(M, hc.W_mesh) + 1e-9
 
 
 def test_weighted_tv_and_bad_weighting(square_cage):
     lbc = LocalBarycentricCoordinates(square_cage, h=0.2, weighting="wtv", tol=1e-4)
-    _check(square_cage, lbc.W_mesh, lbc.mesh.V, 1e-4)
+    check_coordinates(lbc.W_mesh, square_cage.V, lbc.mesh.V, tol=1e-10, nonneg_tol=1e-4)
     with pytest.raises(VBCError, match="weighting"):
         LocalBarycentricCoordinates(square_cage, h=0.2, weighting="l2")

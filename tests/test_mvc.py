@@ -3,10 +3,11 @@ import numpy as np
 import pytest
 
 from vbc.baselines import MeanValueCoordinates, mean_value_coordinates
-from vbc.coordinates import CoordinateFunction
+from vbc.coordinates import evaluate
+from vbc.errors import OutsideError
 from vbc.geometry import make_cage
 
-from .conftest import L_SHAPE, SQUARE, cube_mesh, data_path
+from .conftest import L_SHAPE, SQUARE, check_coordinates, check_lagrange, cube_mesh, data_path
 
 
 def _rejection(cage, n, rng):
@@ -15,14 +16,13 @@ def _rejection(cage, n, rng):
     return X[cage.contains(X)][:n]
 
 
-def _check_affine(cage, W, X, tol=1e-12):
-    assert np.isfinite(W).all()
-    assert np.abs(W.sum(1) - 1).max() < tol
-    assert np.abs(W @ cage.V - X).max() < tol * np.abs(cage.V).max() * 10
-
-
-def test_is_a_coordinate_function(square_cage):
-    assert isinstance(MeanValueCoordinates(square_cage), CoordinateFunction)
+def test_set_up_once_equals_one_shot_and_evaluate_refuses_outside(l_cage, rng):
+    X = _rejection(l_cage, 100, rng)
+    mvc = MeanValueCoordinates(l_cage)
+    assert mvc.cage is l_cage and mvc.name == "mvc"
+    np.testing.assert_array_equal(evaluate(mvc, X), mean_value_coordinates(l_cage, X))
+    with pytest.raises(OutsideError, match="1 of 2 points"):
+        evaluate(mvc, [[0.5, 0.5], [1.5, 1.5]])  # (1.5, 1.5) is in the L's notch
 
 
 def test_cgal_unit_square_centre_is_quarter(square_cage):
@@ -33,7 +33,7 @@ def test_cgal_unit_square_centre_is_quarter(square_cage):
 def test_square_constraints_and_positivity(square_cage, rng):
     X = rng.random((500, 2))
     W = mean_value_coordinates(square_cage, X)
-    _check_affine(square_cage, W, X)
+    check_coordinates(W, square_cage.V, X, tol=1e-11, nonneg_tol=np.inf)  # MVC may be negative
     assert W.min() >= 0
 
 
@@ -48,14 +48,14 @@ def test_lagrange_and_linear_on_edges_no_nan_near_them(square_cage):
     for eps in (1e-6, 1e-9, 1e-12, 1e-15, 1e-300):
         X = np.array([[0.3, eps], [eps, eps], [1 - eps, 0.5], [0.5, 1 - eps]])
         W = mean_value_coordinates(square_cage, X)
-        _check_affine(square_cage, W, X)
+        check_coordinates(W, square_cage.V, X, tol=1e-11, nonneg_tol=np.inf)  # MVC may be negative
 
 
 def test_concave_polygon_reproduces_but_goes_negative(l_cage, rng):
     X = _rejection(l_cage, 2000, rng)
     X = np.concatenate([X, [[1.47, 0.85], [1.5, 1.0], [1.0, 1.5], [1.0, 1.0]]])
     W = mean_value_coordinates(l_cage, X)
-    _check_affine(l_cage, W, X)
+    check_coordinates(W, l_cage.V, X, tol=1e-11, nonneg_tol=np.inf)  # MVC may be negative
     assert W.min() < -1e-3  # MVC negativity in concave cages is real, not hidden
 
 
@@ -88,7 +88,7 @@ def test_cube_constraints_faces_edges_vertices(cube_cage, rng):
                         [0.3, 0.4, 1e-10], [0.5, 1e-9, 1e-9], [0.2, 0.7, 1 - 1e-13]])
     X = np.concatenate([X, special])
     W = mean_value_coordinates(cube_cage, X)
-    _check_affine(cube_cage, W, X)
+    check_coordinates(W, cube_cage.V, X, tol=1e-11, nonneg_tol=np.inf)  # MVC may be negative
     assert W.min() >= 0
     np.testing.assert_allclose(mean_value_coordinates(cube_cage, cube_cage.V), np.eye(8), atol=1e-15)
     # on the face z = 0 (triangles (0,2,1), (1,2,3)): planar barycentrics of that face
@@ -105,7 +105,7 @@ def test_real_3d_cage_reproduces(rng):
     assert np.isfinite(W).all()
     assert np.abs(W.sum(1) - 1).max() < 1e-10
     assert np.abs(W @ cage.Vn - cage.norm.to_unit(X)).max() < 1e-10
-    np.testing.assert_allclose(mean_value_coordinates(cage, cage.V), np.eye(cage.n_vertices), atol=1e-12)
+    check_lagrange(mean_value_coordinates(cage, cage.V), tol=1e-12)
 
 
 def test_rejects_bad_points(square_cage):
