@@ -29,10 +29,10 @@ def png_pixels(path) -> np.ndarray:
 @pytest.fixture
 def doubles(monkeypatch):
     """``--coords mvc`` (and ``harmonic``) resolve to the exact test doubles."""
-    import vbc.viz.methods as M
+    from vbc.registry import METHODS, Method
 
-    monkeypatch.setitem(M.FACTORIES, "mvc", double_factory)
-    monkeypatch.setitem(M.FACTORIES, "harmonic", double_factory)
+    for name in ("mvc", "harmonic"):
+        monkeypatch.setitem(METHODS, name, Method(name, build=lambda cage, **kw: double_factory(cage)))
 
 
 def test_plot_coords_cli_2d_writes_png_of_default_size(tmp_path, doubles, capsys):
