@@ -33,7 +33,7 @@ def _settings(quick: bool, medium: bool = False) -> dict:
         return {"fit_steps": 300, "ft_steps": 120, "ft_batch": 512, "ft_decay_every": 15, "cages": 3,
                 "inv_global": 200, "inv_cage": 600, "inv_joint": 120, "inv_batch": 1024, "inv_lap_batch": 32,
                 "inv_decay_every": 15}
-    # full: the fine-tuning defaults of the model's preset (vbc.training.presets.finetune_preset)
+    # full: the fine-tuning defaults of the model's preset (vbc.training.presets.PRESETS[...].arap)
     return {"fit_steps": 3000, "ft_steps": None, "ft_batch": None, "ft_decay_every": None, "cages": None,
             "inv_global": 300, "inv_cage": 1000, "inv_joint": 2400, "inv_batch": 2048, "inv_lap_batch": 64,
             "inv_decay_every": 300}
@@ -68,7 +68,8 @@ def main(quick: bool = False, shapes: dict | None = None, medium: bool = False) 
     from vbc.metrics import arap_energy
     from vbc.simplices import build_virtual_simplices
     from vbc.training import fit
-    from vbc.training.finetune import finetune_arap, invert_deformation
+    from vbc.training.arap import finetune_arap
+    from vbc.training.inverse import invert_deformation
 
     st = _settings(quick, medium)
     shapes = shapes or SHAPES
@@ -95,7 +96,7 @@ def main(quick: bool = False, shapes: dict | None = None, medium: bool = False) 
                                     batch=st["ft_batch"], decay_every=st["ft_decay_every"], seed=0)
             e["ARAP-tuned VBC"] = arap_energy(m2, Vd, mesh.V, mesh.F)
             ft_s = time.perf_counter() - t
-            ft_used = {k: rep.extra[k] for k in ("steps", "batch", "lr_rot", "lr_net", "lr_decay", "decay_every",
+            ft_used = {k: rep.settings.as_dict()[k] for k in ("steps", "batch", "lr_rot", "lr_net", "lr_decay", "decay_every",
                                                  "refit_every")}
             best = min(e, key=e.get)
             rows.append([name, k, e["MVC"], e["harmonic"], e["wtv VBC"], e["ARAP-tuned VBC"],
@@ -115,12 +116,12 @@ def main(quick: bool = False, shapes: dict | None = None, medium: bool = False) 
                                         lap_batch=st["inv_lap_batch"], decay_every=st["inv_decay_every"], seed=0)
         res[mode] = (rep, time.perf_counter() - t)
     diag = float(np.linalg.norm(np.ptp(mesh.V, axis=0)))
-    rest_err = res["cage-only"][0].extra["stages"]["rest"]["vertex_error"]
-    glob_err = res["cage-only"][0].extra["stages"]["global"]["vertex_error"]
+    rest_err = res["cage-only"][0].stages["rest"]["vertex_error"]
+    glob_err = res["cage-only"][0].stages["global"]["vertex_error"]
     for mode, (rep, secs) in res.items():
-        inv_rows.append([name, mode, rep.extra["vertex_error"], rep.extra["vertex_error_rel"] * 100,
+        inv_rows.append([name, mode, rep.vertex_error, rep.vertex_error_rel * 100,
                          rep.energy_after, secs])
-    cut_err = 100 * (1 - res["joint"][0].extra["vertex_error"] / res["cage-only"][0].extra["vertex_error"])
+    cut_err = 100 * (1 - res["joint"][0].vertex_error / res["cage-only"][0].vertex_error)
     cut_en = 100 * (1 - res["joint"][0].energy_after / res["cage-only"][0].energy_after)
     extra.update(finetune=ft_used, timing=timing, inverse={"rows": inv_rows, "rest_error": rest_err, "global_error": glob_err,
                                          "bbox_diag": diag, "joint_error_cut_percent": cut_err,

@@ -41,12 +41,12 @@ def _methods(cage, mesh_v, quick: bool, with_vbc: bool, vbc_steps: int | None = 
     if with_vbc:
         from vbc.field.model import VBCModel
         from vbc.simplices import build_virtual_simplices
-        from vbc.training import preset
+        from vbc.training import get_preset
 
         # the field before training (same simplices, architecture and seed as the fits): the
         # energies that training must lower well below (issue: the paper's Fig. 7)
         yield "vbc-random", lambda: VBCModel(build_virtual_simplices(cage, mesh_v, seed=0),
-                                             preset("fast", cage.dim).field, seed=0)
+                                             get_preset("fast").field, seed=0)
         for energy in ("tv", "wtv", "dirichlet"):
             yield f"vbc-{energy}", (lambda e=energy: vbc.fit(cage, mesh_vertices=mesh_v, energy=e,
                                                              preset="fast", seed=0, device="cpu",

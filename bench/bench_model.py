@@ -33,7 +33,7 @@ def run_one(name: str, energy: str, presets: list[str], steps: dict, seed: int =
     from vbc.geometry import read_cage, read_mesh, sample_inside
     from vbc.simplices import build_virtual_simplices
     from vbc.metrics import reference_mesh
-    from vbc.training import preset, train
+    from vbc.training import get_preset, train
 
     cf, mf = CAGES[name]
     cage = read_cage(DATA / cf)
@@ -44,12 +44,12 @@ def run_one(name: str, energy: str, presets: list[str], steps: dict, seed: int =
     out = {"cage": name, "dim": cage.dim, "simplices": len(vs.simplices), "energy": energy,
            "reference_vertices": ref.n_vertices}
     for pn in presets:
-        ps = preset(pn, cage.dim)
-        tc = replace(ps.train, steps=steps.get(pn, ps.train.steps))
+        ps = get_preset(pn)
+        tc = replace(ps.train(cage.dim), steps=steps.get(pn, ps.train(cage.dim).steps))
         m = VBCModel(vs, ps.field, seed=seed)
         e_init = _energies(m, ref, energy)
         rep = train(m, energy, tc, seed=seed, quiet=True)
-        full_steps = ps.train.steps
+        full_steps = ps.train(cage.dim).steps
         t_full = rep.seconds / max(rep.steps_done, 1) * full_steps
         m.eval()
         t_inf = median_time(lambda: m(X), repeat=9)

@@ -35,7 +35,7 @@ def main() -> None:
     from vbc.baselines.mvc import MeanValueCoordinates
     from vbc.metrics import arap_energy
     from vbc.training import fit
-    from vbc.training.finetune import finetune_arap
+    from vbc.training.arap import finetune_arap
 
     cage, mesh, defs = _load("armadillo", max(CAGES))
     t = time.perf_counter()

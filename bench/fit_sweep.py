@@ -22,24 +22,25 @@ from .common import DATA
 def main(argv: list[str]) -> None:
     import vbc
     from vbc.metrics import element_dirichlet, evaluate_metrics, reference_mesh
-    from vbc.training import measure_energy, preset
+    from vbc.training import get_preset, measure_energy
 
     cage_f, energy, levels, max_res, h, steps = argv[:6]
     extra = dict(a.split("=", 1) for a in argv[6:])
     cage = vbc.read_cage(DATA / cage_f)
-    ps = preset(extra.get("preset", "fast"), cage.dim)
+    ps = get_preset(extra.get("preset", "fast"))
     fc = replace(ps.field, levels=int(levels), max_resolution=int(max_res))
-    tc = replace(ps.train, h=float(h), steps=int(steps), fd=extra.get("fd", ps.train.fd),
-                 r=float(extra.get("r", ps.train.r)))
+    base = ps.train(cage.dim)
+    tc = replace(base, h=float(h), steps=int(steps), fd=extra.get("fd", base.fd), r=float(extra.get("r", base.r)))
     t = time.perf_counter()
-    m = vbc.fit(cage, energy=energy, seed=0, device="cpu", quiet=True, field_config=fc, train_config=tc)
+    m = vbc.fit(cage, energy=energy, seed=0, device="cpu", quiet=True,
+                preset=replace(ps, name="sweep", field=fc, **{f"train{cage.dim}d": tc}))
     secs = time.perf_counter() - t
     ref = reference_mesh(cage)
     r = evaluate_metrics(m, ref, None, None)
     band = cage.boundary_distance_unit(ref.Vn[ref.T].mean(1)) < 0.005
     r["dirichlet_band"] = float(element_dirichlet(ref, m(ref.V))[band].sum())
     print(json.dumps({"args": argv, "fit_s": round(secs, 1),
-                      "measured": round(measure_energy(m, energy, preset("paper", cage.dim).train), 3),
+                      "measured": round(measure_energy(m, energy, get_preset("paper").train(cage.dim)), 3),
                       **{k: round(r[k], 3) for k in ("dirichlet", "dirichlet_band", "tv", "locality", "min_W")}}))
 
 

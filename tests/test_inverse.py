@@ -7,18 +7,16 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from vbc.cli import main
 from vbc.demo import bundled
 from vbc.energies.inverse import (inverse_deformation_energy, sample_surface, surface_area,
                                   vertex_laplacian)
 from vbc.errors import VBCError
-from vbc.field.config import FieldConfig
 from vbc.field.model import VBCModel, load_model
 from vbc.geometry import read_cage, read_mesh, write_mesh
 from vbc.simplices import build_virtual_simplices
-from vbc.training.finetune import invert_deformation
+from vbc.training import InverseConfig, invert_deformation
 
-SMALL = FieldConfig(levels=8, features=2, log2_table=12, hidden=32, layers=2)
+from .conftest import check_coordinates, error_line, run_cli, small_config
 
 
 @pytest.fixture(scope="module")
@@ -62,13 +60,13 @@ def test_inverse_energy_vanishes_at_the_target_and_grows_with_the_distance():
 
 def test_cage_only_inversion_recovers_the_cage_that_made_the_target(sphere):
     cage, mesh, vs, V_true = sphere
-    model = VBCModel(vs, SMALL, seed=0)
+    model = VBCModel(vs, small_config(), seed=0)
     T = model(mesh.V) @ V_true
     _, Vd, rep = invert_deformation(model, mesh.V, mesh.F, T, cage_only=True, global_steps=50,
                                     cage_steps=100, n_samples=4000)
     ext = np.ptp(cage.V, axis=0).max()
     assert np.abs(Vd - V_true).max() < 5e-3 * ext
-    st = rep.extra["stages"]
+    st = rep.stages
     # not exactly 0: eq. 20 compares phi at surface samples with the *linearly interpolated* target
     assert st["cage"]["vertex_error"] < 3e-3 * st["rest"]["vertex_error"]
     assert st["global"]["vertex_error"] < 0.5 * st["rest"]["vertex_error"]
@@ -77,59 +75,92 @@ def test_cage_only_inversion_recovers_the_cage_that_made_the_target(sphere):
 
 def test_joint_inversion_fits_the_target_and_keeps_constraints(sphere):
     cage, mesh, vs, V_true = sphere
-    model = VBCModel(vs, SMALL, seed=0)
+    model = VBCModel(vs, small_config(), seed=0)
     T = model(mesh.V) @ V_true
-    model = VBCModel(vs, SMALL, seed=1)  # a different field: the target is not exactly reachable at once
+    model = VBCModel(vs, small_config(), seed=1)  # a different field: the target is not exactly reachable at once
     model, Vd, rep = invert_deformation(model, mesh.V, mesh.F, T, steps=10, global_steps=30, cage_steps=60,
                                         batch=256, lap_batch=16, n_samples=3000, eval_every=10)
     err = np.linalg.norm(model(mesh.V) @ Vd - T, axis=1).mean()
-    assert err == pytest.approx(rep.extra["vertex_error"], rel=1e-4)
-    assert err < 0.05 * rep.extra["stages"]["rest"]["vertex_error"]
-    assert rep.extra["stages"]["joint"]["vertex_error"] <= 1.5 * rep.extra["stages"]["cage"]["vertex_error"]
-    assert rep.energy_after <= min(e for _, e in rep.history) + 1e-12
-    W = model(mesh.V)
-    assert W.min() >= -1e-7 and np.abs(W.sum(1) - 1).max() < 1e-5
-    assert np.abs(W @ cage.V - mesh.V).max() < 1e-5 * np.ptp(cage.V, axis=0).max()
+    assert err == pytest.approx(rep.vertex_error, rel=1e-4)
+    assert err < 0.05 * rep.stages["rest"]["vertex_error"]
+    assert rep.stages["joint"]["vertex_error"] <= 1.5 * rep.stages["cage"]["vertex_error"]
+    joint = [e for stage, _, e in rep.history if stage == "joint"]
+    assert rep.energy_after == min(joint) and rep.history[0][:2] == ("global", 0)
+    check_coordinates(model(mesh.V), cage.V, mesh.V, tol=1e-5, nonneg_tol=1e-7)
     assert model.meta["finetune"]["energy"] == "inverse"
 
 
 def test_inversion_rejects_a_target_with_another_vertex_count(sphere):
     cage, mesh, vs, _ = sphere
     with pytest.raises(VBCError, match="vertices"):
-        invert_deformation(VBCModel(vs, SMALL, seed=0), mesh.V, mesh.F, mesh.V[:-1], global_steps=1)
+        invert_deformation(VBCModel(vs, small_config(), seed=0), mesh.V, mesh.F, mesh.V[:-1], global_steps=1)
+
+
+def test_inversion_interrupted_in_the_cage_stage_keeps_its_best_and_skips_the_joint_stage(sphere):
+    cage, mesh, vs, V_true = sphere
+    model = VBCModel(vs, small_config(), seed=0)
+    T = model(mesh.V) @ V_true
+    calls = []
+
+    def stop(step, loss):
+        calls.append(step)
+        if len(calls) == 30 + 7:  # step 7 of the cage stage, after 30 global steps
+            raise KeyboardInterrupt
+
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    model, Vd, rep = invert_deformation(model, mesh.V, mesh.F, T, global_steps=30, cage_steps=60, steps=10,
+                                        n_samples=3000, callback=stop)
+    assert rep.interrupted and list(rep.stages) == ["rest", "global", "cage"]
+    assert rep.steps_done == 37 and rep.stages["cage"]["steps_done"] == 7
+    cage_hist = [(s, e) for stage, s, e in rep.history if stage == "cage"]
+    assert [s for s, _ in cage_hist] == list(range(8))  # field fixed: measured after every step
+    assert rep.energy_after == min(e for _, e in cage_hist) == dict(cage_hist)[rep.best_step]
+    assert all(torch.equal(v, before[k]) for k, v in model.state_dict().items())  # joint stage never ran
+    assert np.isfinite(Vd).all() and Vd.shape == cage.V.shape
+
+
+def test_inverse_settings_are_validated():
+    assert InverseConfig().lam == 1e-4 and InverseConfig().steps == 2400
+    for bad in (dict(batch=0), dict(steps=-1), dict(lr_net=0.0), dict(lam=float("nan")), dict(n_samples=0)):
+        with pytest.raises(VBCError):
+            InverseConfig().with_overrides(**bad)
 
 
 def test_cli_invert(sphere, tmp_path, capsys):
     cage, mesh, vs, V_true = sphere
-    model = VBCModel(vs, SMALL, seed=0)
+    model = VBCModel(vs, small_config(), seed=0)
     src = tmp_path / "m.vbc"
     model.save(src)
     tgt = tmp_path / "target.obj"
     write_mesh(tgt, model(mesh.V) @ V_true, mesh.F)
     msh = str(bundled("3d/sphere_mesh.obj"))
     cage_out = tmp_path / "cage2.obj"
-    rc = main(["invert", str(src), "--mesh", msh, "--target", str(tgt), "--cage-out", str(cage_out),
-               "--cage-only", "--global-steps", "30", "--cage-steps", "60", "--samples", "3000", "--json"])
-    res = json.loads(capsys.readouterr().out)
+    rc, out, _ = run_cli(["invert", src, "--mesh", msh, "--target", tgt, "--cage-out", cage_out,
+                          "--cage-only", "--global-steps", "30", "--cage-steps", "60", "--samples", "3000", "--json"],
+                         capsys)
+    res = json.loads(out)
     assert rc == 0 and res["mode"] == "cage-only"
     assert res["vertex_error"] < 3e-3 * res["vertex_error_before"]
     V2 = read_mesh(cage_out).V
     assert V2.shape == cage.V.shape and np.abs(V2 - V_true).max() < 5e-3 * np.ptp(cage.V, axis=0).max()
     out = tmp_path / "m2.vbc"
-    rc = main(["invert", str(src), "--mesh", msh, "--target", str(tgt), "--cage-out", str(cage_out),
-               "-o", str(out), "--steps", "3", "--global-steps", "10", "--cage-steps", "20",
-               "--batch", "128", "--samples", "2000", "-q"])
+    rc, _, _ = run_cli(["invert", src, "--mesh", msh, "--target", tgt, "--cage-out", cage_out,
+                        "-o", out, "--steps", "3", "--global-steps", "10", "--cage-steps", "20",
+                        "--batch", "128", "--samples", "2000", "-q"], capsys)
     assert rc == 0 and load_model(out).meta["finetune"]["energy"] == "inverse"
     # bad input: no -o in joint mode, wrong target size, missing file -> exit 2, nothing written
     bad = tmp_path / "bad.obj"
     write_mesh(bad, mesh.V[:100], mesh.F[(mesh.F < 100).all(1)])
     c3 = tmp_path / "c3.obj"
+    (tmp_path / "d.vbc").mkdir()
     base = ["invert", str(src), "--mesh", msh, "--cage-out", str(c3), "--samples", "500", "--global-steps", "2",
             "--cage-steps", "2", "-q"]
-    assert main(base + ["--target", str(tgt)]) == 2
-    assert main(base + ["--target", str(bad), "--cage-only"]) == 2
-    assert main(base + ["--target", str(tmp_path / "nope.obj"), "--cage-only"]) == 2
-    assert main(base + ["--target", str(tgt), "--cage-only", "--cage-out", str(tmp_path / "c.txt")]) == 2
-    err = capsys.readouterr().err
-    assert "-o MODEL2" in err and "vertices" in err
+    for extra, what in ((["--target", tgt], "-o MODEL2"), (["--target", bad, "--cage-only"], "vertices"),
+                        (["--target", tmp_path / "nope.obj", "--cage-only"], "nope.obj"),
+                        (["--target", tgt, "--cage-only", "--cage-out", tmp_path / "c.txt"], "c.txt"),
+                        (["--target", tgt, "--cage-only", "--batch", "0"], "--batch"),
+                        (["--target", tgt, "--cage-only", "--seed", "-2"], "seed"),
+                        (["--target", tgt, "-o", tmp_path / "d.vbc", "--cage-only"], "directory")):
+        rc, _, err = run_cli(base + extra, capsys)
+        assert rc == 2 and what in error_line(err)
     assert not c3.exists()

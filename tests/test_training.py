@@ -1,79 +1,260 @@
-"""Training: a few steps lower the energy and keep the constraints; CLI fit/eval."""
+"""Training: the optimizer loop's best-state rule and Ctrl-C, presets as data, no global state
+changed, fit flags validated; a few steps lower the energy and keep the constraints; CLI fit/eval."""
+import copy
+import importlib
 import json
+import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
 
-from vbc.cli import main
-from vbc.field.config import FieldConfig
+import vbc
+from vbc.demo import bundled
+from vbc.errors import VBCError
 from vbc.field.model import VBCModel, load_model
 from vbc.geometry import sample_inside
 from vbc.simplices import build_virtual_simplices
-from vbc.training import TrainConfig, measure_energy, train
+from vbc.training import PRESETS, AdamLoop, Preset, TrainConfig, get_preset, measure_energy, train
+from vbc.training.optim import flush_denormal, flush_denormal_enabled
+from vbc.training.presets import describe_default
 
-SMALL = FieldConfig(levels=8, features=2, log2_table=12, hidden=32, layers=2)
+from .conftest import check_coordinates, error_line, run_cli, small_config
 
 
+@pytest.fixture(scope="module")
+def l_simplices():
+    from vbc.geometry import make_cage
+
+    from .conftest import L_SHAPE
+
+    return build_virtual_simplices(make_cage(L_SHAPE), coverage_samples=1000)
+
+
+# --------------------------------------------------------------------------- the loop
+def _toy_loop(steps, callback=None, eval_every=5):
+    """Adam on (p - 3)^2 from p = 0, lr 0.1; checkpoints measure |p - 1| (lowest where p passes 1)."""
+    p = torch.nn.Parameter(torch.zeros(()))
+    seen = {0: 0.0}
+
+    def cb(step, loss):
+        seen[step] = float(p.detach())
+        if callback:
+            callback(step, loss)
+
+    loop = AdamLoop([p], 0.1, steps, lambda: abs(float(p) - 1.0), eval_every, callback=cb)
+    return p, loop.run(lambda step: (p - 3.0) ** 2), seen
+
+
+def test_loop_keeps_the_checkpoint_with_the_lowest_evaluation():
+    p, rep, seen = _toy_loop(60)
+    assert rep.stopped_by == "steps" and rep.steps_done == 60
+    steps = [s for s, _ in rep.history]
+    assert steps == [0] + list(range(5, 61, 5))
+    expect = min(steps, key=lambda s: abs(seen[s] - 1.0))
+    assert 0 < expect < 60  # p overshoots 1 on its way to 3: the best state is in the middle
+    assert rep.best_step == expect
+    assert float(p.detach()) == seen[expect] and rep.best_loss == pytest.approx(abs(seen[expect] - 1.0))
+
+
+def test_loop_interrupt_keeps_the_best_checkpoint_before_it():
+    def stop(step, loss):
+        if step == 7:
+            raise KeyboardInterrupt
+
+    p, rep, seen = _toy_loop(60, stop)
+    assert rep.stopped_by == "interrupt" and rep.interrupted and rep.steps_done == 7
+    assert [s for s, _ in rep.history] == [0, 5]
+    assert rep.best_step == 5 and float(p.detach()) == seen[5]  # |p - 1| fell from 1 at step 0
+    assert rep.best_loss == pytest.approx(abs(seen[5] - 1.0))
+
+
+@pytest.mark.parametrize("before", [False, True])
+def test_flush_denormal_context_restores_the_callers_mode(before):
+    torch.set_flush_denormal(before)
+    try:
+        assert flush_denormal_enabled() == before
+        with flush_denormal():
+            assert flush_denormal_enabled()
+        assert flush_denormal_enabled() == before
+        with pytest.raises(RuntimeError), flush_denormal():
+            raise RuntimeError
+        assert flush_denormal_enabled() == before
+    finally:
+        torch.set_flush_denormal(False)
+
+
+# --------------------------------------------------------------------------- fit
 @pytest.mark.parametrize("energy", ["tv", "wtv", "dirichlet"])
 def test_few_steps_lower_the_energy_and_keep_constraints(l_cage, energy, rng):
     vs = build_virtual_simplices(l_cage, coverage_samples=2000)
-    m = VBCModel(vs, SMALL, seed=0)
+    m = VBCModel(vs, small_config(), seed=0)
     tc = TrainConfig(steps=60, batch=1000, lr=1e-2)
     e0 = measure_energy(m, energy, tc, n=4000)
     rep = train(m, energy, tc, seed=0)
-    e1 = measure_energy(m, energy, tc, n=4000)
+    e1 = measure_energy(m, energy, tc, n=4000)  # other samples and directions than the checkpoints'
     assert rep.steps_done == 60 and e1 < e0
     X = l_cage.norm.from_unit(sample_inside(l_cage, 1000, rng))
-    W = m(X)
-    assert W.min() >= -1e-6 and np.abs(W.sum(1) - 1).max() < 1e-5
-    assert np.abs(W @ l_cage.V - X).max() < 1e-5 * 2
+    check_coordinates(m(X), l_cage.V, X, tol=1e-5, nonneg_tol=1e-6)
 
 
 def test_3d_fit_runs(cube_cage):
     vs = build_virtual_simplices(cube_cage, coverage_samples=1000)
-    m = VBCModel(vs, SMALL, seed=0)
+    m = VBCModel(vs, small_config(), seed=0)
     rep = train(m, "tv", TrainConfig(steps=5, batch=300, lr=1e-2, r=8e-3, delta=1000.0), seed=0)
-    assert rep.steps_done == 5 and np.isfinite(rep.final_loss)
+    assert rep.steps_done == 5 and np.isfinite(rep.final_loss) and np.isfinite(rep.best_loss)
 
 
-def test_training_is_seeded(l_cage):
-    vs = build_virtual_simplices(l_cage, coverage_samples=1000)
+def test_training_is_seeded(l_simplices):
     out = []
     for _ in range(2):
-        m = VBCModel(vs, SMALL, seed=3)
+        m = VBCModel(l_simplices, small_config(), seed=3)
         out.append(train(m, "tv", TrainConfig(steps=10, batch=500), seed=3).final_loss)
     assert out[0] == out[1]
 
 
-def test_cli_fit_then_eval(tmp_path, capsys):
-    from vbc.demo import bundled
+def test_interrupted_fit_reports_the_loss_and_step_of_the_model_it_keeps(l_simplices):
+    """Ctrl-C at step 25 (checkpoints every 10): the model returned is the one of best_step, and
+    best_loss is its checkpoint energy - the same as a fresh run of best_step steps reaches."""
+    tc = TrainConfig(steps=40, batch=500, lr=1e-2, eval_every=10)
+    m = VBCModel(l_simplices, small_config(), seed=0)
+    states = {0: copy.deepcopy(m.state_dict())}
 
+    def cb(step, loss):
+        states[step] = copy.deepcopy(m.state_dict())
+        if step == 25:
+            raise KeyboardInterrupt
+
+    rep = train(m, "tv", tc, seed=0, callback=cb)
+    assert rep.interrupted and rep.steps_done == 25 and [s for s, _ in rep.history] == [0, 10, 20]
+    assert rep.best_loss == min(v for _, v in rep.history) == dict(rep.history)[rep.best_step]
+    kept = states[rep.best_step]
+    assert all(torch.equal(v, kept[k]) for k, v in m.state_dict().items())
+    if rep.best_step:
+        fresh = VBCModel(l_simplices, small_config(), seed=0)
+        again = train(fresh, "tv", replace(tc, steps=rep.best_step), seed=0)
+        assert again.history[-1] == (rep.best_step, rep.best_loss)
+
+
+def test_fit_leaves_the_global_rng_and_denormal_mode_as_they_were(l_cage):
+    for flush in (False, True):
+        torch.set_flush_denormal(flush)
+        torch.manual_seed(1234)
+        state = torch.get_rng_state()
+        try:
+            vbc.fit(l_cage, preset=replace(get_preset("fast"), field=small_config()), steps=3, batch=200, seed=5)
+            assert torch.equal(torch.get_rng_state(), state)
+            assert flush_denormal_enabled() == flush
+        finally:
+            torch.set_flush_denormal(False)
+
+
+# --------------------------------------------------------------------------- presets
+def test_presets_are_a_table_looked_up_by_name(l_cage):
+    assert set(PRESETS) == {"fast", "paper"}
+    for name, ps in PRESETS.items():
+        assert get_preset(name) is ps and ps.name == name and get_preset(ps) is ps
+        assert ps.train(2) is ps.train2d and ps.train(3) is ps.train3d
+    paper = get_preset("paper")
+    assert (paper.train2d.steps, paper.train2d.batch, paper.train2d.lr) == (2000, 3000, 1e-3)  # Table 1
+    assert (paper.train3d.steps, paper.train3d.batch, paper.train3d.lr) == (3000, 2000, 5e-4)
+    assert (paper.arap.steps, paper.arap.lr_net, paper.arap.refit_every) == (1200, 1e-3, 0)
+    with pytest.raises(AttributeError):
+        paper.train2d.steps = 5  # frozen
+    with pytest.raises(VBCError, match="unknown preset"):
+        get_preset("slow")
+    with pytest.raises(TypeError):
+        vbc.fit(l_cage, preset_name="fast")  # no alias
+    custom = Preset("tiny", "test", small_config(), TrainConfig(steps=2, batch=100), TrainConfig(steps=2, batch=100),
+                    paper.arap)
+    m = vbc.fit(l_cage, preset=custom)
+    assert m.meta["preset"] == "tiny" and m.meta["train"]["steps"] == 2 and m.report.steps_done == 2
+
+
+def test_cli_help_reads_its_defaults_from_the_preset_table(capsys, monkeypatch):
+    import vbc.training.presets as presets
+
+    fake = {n: replace(p, train2d=replace(p.train2d, steps=1234 + i), arap=replace(p.arap, lr_net=0.0421 + i))
+            for i, (n, p) in enumerate(PRESETS.items())}
+    monkeypatch.setattr(presets, "PRESETS", fake)
+    assert describe_default("steps").startswith("fast: 1234 (2D)")
+    for cmd, num in (("fit", "1234"), ("finetune", "0.0421")):
+        with pytest.raises(SystemExit):
+            run_cli([cmd, "--help"], capsys)
+        assert num in " ".join(capsys.readouterr().out.split())
+
+
+# --------------------------------------------------------------------------- CLI
+def test_cli_fit_then_eval(tmp_path, capsys):
     model = tmp_path / "g.vbc"
-    rc = main(["fit", str(bundled("2d/gingerbread_cage.txt")), "--steps", "5", "--batch", "500",
-               "-o", str(model), "--json"])
-    out = capsys.readouterr().out
-    assert rc == 0 and json.loads(out)["steps"] == 5 and model.exists()
+    rc, out, _ = run_cli(["fit", bundled("2d/gingerbread_cage.txt"), "--steps", "5", "--batch", "500",
+                          "-o", model, "--json"], capsys)
+    res = json.loads(out)
+    assert rc == 0 and res["steps_done"] == 5 and res["stopped_by"] == "steps" and model.exists()
     m = load_model(model)
+    assert m.meta["steps_done"] == 5 and m.meta["best_step"] == res["best_step"]
     pts = tmp_path / "p.npy"
     X = m.cage.norm.from_unit(sample_inside(m.cage, 100, np.random.default_rng(0)))
     np.save(pts, np.vstack([X, [[1e4, 1e4]]]))
     Wp = tmp_path / "W.npy"
-    rc = main(["eval", str(model), str(pts), "-o", str(Wp), "-q"])
-    err = capsys.readouterr().err
-    assert rc == 2 and "outside" in err and not Wp.exists()
-    rc = main(["eval", str(model), str(pts), "-o", str(Wp), "--outside", "nan", "-q"])
+    rc, _, err = run_cli(["eval", model, pts, "-o", Wp, "-q"], capsys)
+    assert rc == 2 and "outside" in error_line(err) and not Wp.exists()
+    rc, _, _ = run_cli(["eval", model, pts, "-o", Wp, "--outside", "nan", "-q"], capsys)
     W = np.load(Wp)
     assert rc == 0 and W.shape == (101, 20) and W.dtype == np.float32
     assert np.isnan(W[-1]).all() and np.allclose(W[:-1].sum(1), 1, atol=1e-5)
 
 
-def test_cli_fit_rejects_bad_output_and_device(tmp_path, capsys):
-    from vbc.demo import bundled
+def test_cli_fit_interrupted_saves_the_kept_model_and_exits_130(tmp_path, capsys, monkeypatch):
+    fitmod = importlib.import_module("vbc.training.fit")  # the package's `fit` is the function
 
-    cage = str(bundled("2d/gingerbread_cage.txt"))
-    assert main(["fit", cage, "-o", str(tmp_path / "nodir" / "m.vbc")]) == 2
-    assert main(["fit", cage, "-o", str(tmp_path / "m.txt")]) == 2
+    class StopAt7(AdamLoop):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            self.eval_every, self.callback = 3, self._stop
+
+        @staticmethod
+        def _stop(step, loss):
+            if step == 7:
+                raise KeyboardInterrupt
+
+    monkeypatch.setattr(fitmod, "AdamLoop", StopAt7)
+    out = tmp_path / "m.vbc"
+    rc, stdout, _ = run_cli(["fit", bundled("2d/gingerbread_cage.txt"), "--batch", "300", "-o", out, "--json"],
+                            capsys)
+    res = json.loads(stdout)
+    assert rc == 130 and out.exists()
+    assert res["stopped_by"] == "interrupt" and res["steps_done"] == 7 and res["best_step"] in (0, 3, 6)
+    m = load_model(out)
+    assert m.meta["steps_done"] == 7 and m.meta["best_step"] == res["best_step"] and math.isfinite(res["loss"])
+
+
+@pytest.mark.parametrize("flags,what", [
+    (["--batch", "100000000"], "batch"), (["--batch", "0"], "batch"), (["--seed", "-1"], "seed"),
+    (["--steps", "0"], "steps"), (["--steps", "-3"], "steps"), (["--lr", "0"], "lr"), (["--lr=-1e-3"], "lr"),
+    (["--lr", "nan"], "lr"), (["--lr", "inf"], "lr")])
+def test_cli_fit_rejects_bad_flags_before_any_work(flags, what, tmp_path, capsys, monkeypatch):
+    import vbc.geometry.io as io
+
+    monkeypatch.setattr(io, "read_cage", lambda *a, **k: pytest.fail("work started"))
+    out = tmp_path / "m.vbc"
+    rc, _, err = run_cli(["fit", bundled("2d/gingerbread_cage.txt"), *flags, "-o", out], capsys)
+    line = error_line(err)
+    assert rc == 2 and what in line and f"--{what}" in line and not out.exists()
+    assert not list(tmp_path.iterdir())
+
+
+def test_cli_fit_rejects_bad_output_and_device_before_training(tmp_path, capsys, monkeypatch):
+    fitmod = importlib.import_module("vbc.training.fit")  # the package's `fit` is the function
+
+    monkeypatch.setattr(fitmod, "fit", lambda *a, **k: pytest.fail("training started"))
+    cage = bundled("2d/gingerbread_cage.txt")
+    (tmp_path / "d.vbc").mkdir()
+    for o in (tmp_path / "nodir" / "m.vbc", tmp_path / "m.txt", tmp_path / "d.vbc"):
+        rc, _, err = run_cli(["fit", cage, "-o", o], capsys)
+        assert rc == 2 and error_line(err)
     if not torch.cuda.is_available():
-        assert main(["fit", cage, "--device", "cuda", "-o", str(tmp_path / "m.vbc")]) == 2
-    assert "error" in capsys.readouterr().err
+        rc, _, err = run_cli(["fit", cage, "--device", "cuda", "-o", tmp_path / "m.vbc"], capsys)
+        assert rc == 2 and "cuda" in error_line(err)
+    assert [p.name for p in tmp_path.iterdir()] == ["d.vbc"]

@@ -26,6 +26,7 @@ import numpy as np
 
 from .baselines.lbc import element_wtv_weights
 from .baselines.meshing import InteriorMesh, interior_mesh
+from .energies.arap import mesh_arap_energy, mesh_edges
 from .energies.smoothness import ABS_MEAN
 from .errors import OutsideError
 from .geometry.cage import Cage
@@ -113,7 +114,8 @@ def arap_energy(coords, V_deformed: np.ndarray, V_mesh: np.ndarray, F_mesh: np.n
     -------
     float
         mean over vertices i of (1/|n(i)|) sum_j |(x'_i - x'_j) - R_i (x_i - x_j)|^2 with the
-        best-fit rotations R_i, in the rest cage's unit frame.
+        best-fit rotations R_i, in the rest cage's unit frame
+        (:func:`vbc.energies.arap.mesh_arap_energy`).
     """
     cage = coords.cage
     Vd = cage.with_vertices(V_deformed)
@@ -122,28 +124,8 @@ def arap_energy(coords, V_deformed: np.ndarray, V_mesh: np.ndarray, F_mesh: np.n
         W = coords(V_mesh)
     X = cage.norm.to_unit(V_mesh)
     Xd = W @ cage.norm.to_unit(Vd)
-    F = np.asarray(F_mesh, dtype=np.int64)
-    k = F.shape[1]
-    E = np.concatenate([F[:, [a, b]] for a in range(k) for b in range(a + 1, k)])
-    E = np.unique(np.sort(E, axis=1), axis=0)
-    E = np.concatenate([E, E[:, ::-1]])  # directed both ways: (i, j)
-    i, j = E[:, 0], E[:, 1]
-    e, ed = X[i] - X[j], Xd[i] - Xd[j]
-    n = len(X)
-    S = np.zeros((n, cage.dim, cage.dim))
-    np.add.at(S, i, np.einsum("ea,eb->eab", e, ed))  # sum e e'^T
-    U, _, Vt = np.linalg.svd(S)
-    R = np.einsum("nba,ncb->nac", Vt, U)  # V U^T
-    neg = np.linalg.det(R) < 0
-    if neg.any():
-        Vt2 = Vt.copy()
-        Vt2[neg, -1] *= -1
-        R[neg] = np.einsum("nba,ncb->nac", Vt2[neg], U[neg])
-    res = ed - np.einsum("eab,eb->ea", R[i], e)
-    per = np.bincount(i, (res ** 2).sum(1), minlength=n)
-    deg = np.bincount(i, minlength=n)
-    ok = deg > 0
-    return float((per[ok] / deg[ok]).mean())
+    ptr, nbr = mesh_edges(F_mesh, len(X))
+    return mesh_arap_energy(X, Xd, ptr, nbr)
 
 
 def sampled_energies(coords, n: int = 200000, h: float = 2.5e-3, seed: int = 0,

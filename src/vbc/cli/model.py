@@ -3,21 +3,28 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import Timer, add_output_flags, emit_json, resolve_device, spinner
+from .common import Timer, add_output_flags, check_output_path, emit_json, resolve_device, spinner
 
 
 def register(sub) -> None:
+    from ..energies.smoothness import ENERGIES
+    from ..training.config import MAX_BATCH
+    from ..training.presets import DEFAULT_PRESET, PRESETS, describe_default
+
     p = sub.add_parser("fit", help="train variational barycentric coordinates for a cage",
-                       description="Fit a VBC model (paper §4-6) to a cage and save it to one file.")
+                       description="Fit a VBC model (paper §4-6) to a cage and save it to one file. Ctrl-C "
+                                   "stops, saves the best checkpoint so far and exits with code 130.")
     p.add_argument("cage")
     p.add_argument("--mesh", help="interior mesh whose vertices the simplices must cover")
-    p.add_argument("--energy", choices=["tv", "wtv", "dirichlet"], default="tv",
-                   help="tv (total variation), wtv (weighted TV), dirichlet (default tv)")
-    p.add_argument("--preset", choices=["fast", "paper"], default="fast",
-                   help="fast (default) or paper (Table 1 and the 5x256 network)")
-    p.add_argument("--steps", type=int, help="override the preset's number of Adam steps")
-    p.add_argument("--batch", type=int, help="override the preset's batch size")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--energy", choices=ENERGIES, default=ENERGIES[0],
+                   help="tv (total variation), wtv (weighted TV), dirichlet (default %(default)s)")
+    p.add_argument("--preset", choices=list(PRESETS), default=DEFAULT_PRESET,
+                   help="; ".join(f"{n}: {ps.summary}" for n, ps in PRESETS.items()) + " (default %(default)s)")
+    p.add_argument("--steps", type=int, help=f"Adam steps (default: the preset's; {describe_default('steps')})")
+    p.add_argument("--batch", type=int, help=f"interior samples per step, at most {MAX_BATCH:,} (default: the "
+                                             f"preset's; {describe_default('batch')})")
+    p.add_argument("--lr", type=float, help=f"learning rate (default: the preset's; {describe_default('lr')})")
+    p.add_argument("--seed", type=int, default=0, help="random seed, 0..2^32-1 (default %(default)s)")
     p.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu)")
     p.add_argument("-o", "--output", required=True, help="model file to write (.vbc)")
     add_output_flags(p)
@@ -37,46 +44,40 @@ def register(sub) -> None:
     e.set_defaults(func=run_eval)
 
 
-def _check_out(path: str, suffixes) -> None:
-    from ..errors import VBCError
-
-    p = Path(path)
-    if p.suffix.lower() not in suffixes:
-        raise VBCError(f"{path}: output must end in {' or '.join(suffixes)}")
-    if not p.parent.exists():
-        raise VBCError(f"{p.parent}: output directory does not exist; create it first")
-
-
 def run_fit(args) -> int:
     from ..geometry.io import read_cage, read_interior_mesh
+    from ..simplices.virtual import build_virtual_simplices
+    from ..training.config import TrainConfig, check_seed
     from ..training.fit import fit
 
-    _check_out(args.output, (".vbc", ".safetensors"))
+    TrainConfig().with_overrides(steps=args.steps, batch=args.batch, lr=args.lr)  # flags checked before any work
+    check_seed(args.seed)
+    check_output_path(args.output, (".vbc", ".safetensors"))
     dev = resolve_device(args.device)
     cage = read_cage(args.cage)
     mesh_v = read_interior_mesh(args.mesh, cage).V if args.mesh else None
     quiet = args.quiet or args.json
-    from ..simplices.virtual import build_virtual_simplices
-
     with Timer() as t:
         with spinner("virtual simplices", quiet):
             vs = build_virtual_simplices(cage, mesh_v, seed=args.seed)
-        model = fit(cage, mesh_v, energy=args.energy, preset=args.preset, steps=args.steps,
-                    batch=args.batch, seed=args.seed, device=dev, quiet=quiet, simplices=vs)
+        model = fit(cage, mesh_v, energy=args.energy, preset=args.preset, steps=args.steps, batch=args.batch,
+                    lr=args.lr, seed=args.seed, device=dev, quiet=quiet, simplices=vs)
     model.save(args.output)
     rep = model.report
     out = {"cage": args.cage, "model": args.output, "dim": cage.dim, "cage_vertices": cage.n_vertices,
            "simplices": int(len(vs.simplices)), "energy": args.energy, "preset": args.preset,
-           "steps": rep.steps_done, "interrupted": rep.interrupted, "final_loss": rep.final_loss,
-           "train_seconds": rep.seconds, "seconds": t.seconds, "device": str(dev)}
+           "steps_done": rep.steps_done, "best_step": rep.best_step, "loss": rep.best_loss,
+           "stopped_by": rep.stopped_by, "train_loss": rep.final_loss, "train_seconds": rep.seconds,
+           "seconds": t.seconds, "device": str(dev)}
     if args.json:
         emit_json(out)
     elif not args.quiet:
         print(f"{Path(args.cage).name}: {cage.dim}D, {cage.n_vertices} vertices, {len(vs.simplices)} virtual simplices")
-        print(f"  {args.energy} fit, preset {args.preset}: {rep.steps_done} steps in {rep.seconds:.1f} s "
-              f"on {dev}{' (interrupted)' if rep.interrupted else ''}, final loss {rep.final_loss:.4g}")
+        stop = " (interrupted)" if rep.interrupted else ""
+        print(f"  {args.energy} fit, preset {args.preset}: {rep.steps_done} steps{stop} in {rep.seconds:.1f} s "
+              f"on {dev}; kept the model of step {rep.best_step}, loss {rep.best_loss:.4g}")
         print(f"  saved {args.output}")
-    return 0
+    return 130 if rep.interrupted else 0
 
 
 def run_eval(args) -> int:
@@ -86,7 +87,7 @@ def run_eval(args) -> int:
     from ..field.model import load_model
     from ..geometry.io import read_points, save_npy
 
-    _check_out(args.output, (".npy",))
+    check_output_path(args.output, (".npy",))
     model = load_model(args.model, device=resolve_device(args.device))
     X = read_points(args.points, model.cage.dim)
     with Timer() as t, spinner("eval", args.quiet or args.json or len(X) < 200_000):

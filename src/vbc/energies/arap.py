@@ -5,7 +5,8 @@ phi(x) = W(x) V' and per-vertex rotations R_i, the uniform-weight discrete ARAP 
 
     E = mean_i (1/|n(i)|) sum_{j in n(i)} |(phi_i - phi_j) - R_i (x_i - x_j)|^2,
 
-the same quantity as :func:`vbc.metrics.arap_energy` (which uses the best-fit R_i). Drawing a vertex
+computed exactly by :func:`mesh_arap_energy` (with the best-fit R_i it is
+:func:`vbc.metrics.arap_energy`). Drawing a vertex
 uniformly and one incident edge uniformly, the squared residual of that edge is an unbiased
 single-sample estimate of E (eq. 19); :func:`arap_edge_energy` averages it over a batch.
 
@@ -63,6 +64,33 @@ def best_fit_rotations(X: np.ndarray, Xd: np.ndarray, ptr: np.ndarray, nbr: np.n
         R[neg] = np.einsum("nba,ncb->nac", Vt2, U[neg])
     R[np.diff(ptr) == 0] = np.eye(d)
     return R
+
+
+def mesh_arap_energy(X: np.ndarray, Xd: np.ndarray, ptr: np.ndarray, nbr: np.ndarray,
+                     R: np.ndarray | None = None) -> float:
+    """Exact uniform-weight ARAP energy of a deformed mesh (the E of the module docstring).
+
+    Parameters
+    ----------
+    X, Xd : (n, d) arrays
+        Rest and deformed vertex positions.
+    ptr, nbr : the directed edges from :func:`mesh_edges`.
+    R : (n, d, d) array, optional
+        Per-vertex rotations; default the best-fit ones (:func:`best_fit_rotations`).
+
+    Returns
+    -------
+    float: mean over vertices with neighbours of (1/|n(i)|) sum_j |(x'_i - x'_j) - R_i (x_i - x_j)|^2.
+    """
+    if R is None:
+        R = best_fit_rotations(X, Xd, ptr, nbr)
+    n = len(X)
+    deg = np.diff(ptr)
+    i = np.repeat(np.arange(n), deg)
+    res = (Xd[i] - Xd[nbr]) - np.einsum("eab,eb->ea", R[i], X[i] - X[nbr])
+    per = np.bincount(i, (res ** 2).sum(1), minlength=n)
+    ok = deg > 0
+    return float((per[ok] / deg[ok]).mean())
 
 
 def rotation_params(R: np.ndarray) -> np.ndarray:

@@ -1,35 +1,44 @@
 """Fitting a VBC model: sample the interior, estimate the energy, Adam (paper Table 1)."""
 from __future__ import annotations
 
-import copy
-import math
-import sys
-import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
 from ..energies.smoothness import ENERGIES, fd_gradient, smoothness_energy
 from ..errors import VBCError
-from ..field.config import FieldConfig
 from ..field.model import VBCModel
 from ..geometry.cage import Cage
 from ..geometry.sampling import sample_inside
 from ..simplices.virtual import VirtualSimplices, build_virtual_simplices
-from .optim import adam
-from .presets import PRESETS, TrainConfig, preset
+from .config import TrainConfig, check_seed
+from .optim import AdamLoop, flush_denormal
+from .presets import Preset, get_preset
 
 
 @dataclass
 class FitReport:
+    """What a fit did (energies in the unit frame, mollified finite-difference estimates)."""
+
     energy: str
     steps_done: int
-    seconds: float
-    final_loss: float
+    """Adam steps taken (fewer than asked after Ctrl-C)."""
+    best_step: int
+    """Step of the model kept: the checkpoint with the lowest ``best_loss``."""
     best_loss: float
-    interrupted: bool
+    """The energy of the model kept, at the fixed checkpoint samples and directions (see :func:`train`)."""
+    final_loss: float
+    """Moving average of the training-batch loss at the last step (nan if no step ran)."""
+    seconds: float
+    stopped_by: str
+    """'steps' or 'interrupt' (Ctrl-C)."""
     history: list = field(default_factory=list)
+    """(step, checkpoint energy)."""
+
+    @property
+    def interrupted(self) -> bool:
+        return self.stopped_by == "interrupt"
 
 
 class SamplePool:
@@ -76,65 +85,51 @@ def measure_energy(model: VBCModel, energy: str, tc: TrainConfig, n: int = 20000
     return float(sum(vals) / n * vol)
 
 
-def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: bool = True,
-          pool_size: int | None = None, callback=None) -> FitReport:
-    """Optimize ``model`` in place; Ctrl-C stops and keeps the best model seen so far."""
+def check_energy(energy: str) -> None:
+    """Raise VBCError unless ``energy`` names a smoothness energy."""
     if energy not in ENERGIES:
         raise VBCError(f"unknown energy {energy!r}; use one of {', '.join(ENERGIES)}")
-    dev = model.device
-    torch.set_flush_denormal(True)  # Adam on rarely hit hash entries slows ~10x otherwise
-    torch.manual_seed(seed)
-    # a stencil point can leave the cage only if its sample lies within h of the boundary
-    pool = SamplePool(model.cage, tc.r, pool_size or max(20 * tc.batch, 100_000), seed, dev,
-                      near=tc.h * (1 + 1e-6))
-    opt = adam(model.parameters(), tc.lr)
-    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=tc.lr_decay_every, gamma=tc.lr_decay)
-    gen = torch.Generator(device="cpu").manual_seed(seed + 1)
-    from tqdm.auto import tqdm
 
-    bar = tqdm(total=tc.steps, desc=f"fit {energy}", disable=quiet, file=sys.stderr, dynamic_ncols=True)
-    best, best_state, ema = math.inf, None, None
-    hist = []
-    t0 = time.perf_counter()
-    interrupted = False
-    step = 0
-    try:
-        for step in range(1, tc.steps + 1):
+
+def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: bool = True,
+          pool_size: int | None = None, callback=None) -> FitReport:
+    """Optimize ``model`` in place with :class:`~vbc.training.optim.AdamLoop`.
+
+    The model kept is the checkpoint (every ``tc.eval_every`` steps, the start and the end) with
+    the lowest energy at fixed samples and directions (the first ``tc.batch`` samples of the pool,
+    the same at every checkpoint). Ctrl-C stops and keeps that model. ``callback(step, loss)`` is
+    called after every step. Seeded by ``seed`` through private generators; torch's global RNG and
+    denormal mode are left as they were.
+    """
+    check_energy(energy)
+    check_seed(seed)
+    with flush_denormal():
+        # a stencil point can leave the cage only if its sample lies within h of the boundary
+        pool = SamplePool(model.cage, tc.r, pool_size or max(20 * tc.batch, 100_000), seed, model.device,
+                          near=tc.h * (1 + 1e-6))
+        gen = torch.Generator(device="cpu").manual_seed(seed + 1)
+        n_check = min(tc.batch, len(pool.X))
+
+        def checkpoint_energy() -> float:
+            fixed = torch.Generator(device="cpu").manual_seed(seed + 2)  # same directions every time
+            return float(energy_of(model, energy, pool.X[:n_check], tc, generator=fixed, near=pool.near[:n_check]))
+
+        def loss(step: int) -> torch.Tensor:
             x, near = pool.batch(tc.batch)
-            loss = energy_of(model, energy, x, tc, generator=gen, near=near)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            sched.step()
-            lv = float(loss.detach())
-            ema = lv if ema is None else 0.95 * ema + 0.05 * lv
-            if step % 50 == 0 or step == tc.steps:
-                hist.append((step, ema))
-                if ema < best:
-                    best, best_state = ema, copy.deepcopy(model.state_dict())
-                if callback:
-                    callback(step, ema)
-            if step % 10 == 0:
-                bar.set_postfix(loss=f"{ema:.4g}")
-            bar.update(1)
-    except KeyboardInterrupt:
-        interrupted = True
-        if best_state is not None:
-            model.load_state_dict(best_state)
-        print(f"\ninterrupted at step {step}: keeping the best model so far (loss {best:.4g})",
-              file=sys.stderr)
-    finally:
-        bar.close()
-    return FitReport(energy=energy, steps_done=step, seconds=time.perf_counter() - t0,
-                     final_loss=float(ema if ema is not None else math.nan), best_loss=best,
-                     interrupted=interrupted, history=hist)
+            return energy_of(model, energy, x, tc, generator=gen, near=near)
+
+        loop = AdamLoop(model.parameters(), tc.lr, tc.steps, checkpoint_energy, tc.eval_every,
+                        lr_decay=tc.lr_decay, decay_every=tc.lr_decay_every, desc=f"fit {energy}", quiet=quiet,
+                        callback=callback)
+        r = loop.run(loss)
+    return FitReport(energy=energy, steps_done=r.steps_done, best_step=r.best_step, best_loss=r.best_loss,
+                     final_loss=r.train_loss, seconds=r.seconds, stopped_by=r.stopped_by, history=r.history)
 
 
-def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv", preset_name: str = "fast",
-        steps: int | None = None, batch: int | None = None, seed: int = 0, device="cpu",
-        quiet: bool = True, simplices: VirtualSimplices | None = None,
-        field_config: FieldConfig | None = None, train_config: TrainConfig | None = None,
-        preset: str | None = None) -> VBCModel:
+def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv", preset: str | Preset = "fast",
+        steps: int | None = None, batch: int | None = None, lr: float | None = None, seed: int = 0,
+        device="cpu", quiet: bool = True, simplices: VirtualSimplices | None = None,
+        callback=None) -> VBCModel:
     """Fit variational barycentric coordinates to ``cage``.
 
     Parameters
@@ -143,36 +138,27 @@ def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv",
     mesh_vertices : (n, d) array, optional
         Interior-mesh vertices (user units) that the simplices must cover.
     energy : 'tv' | 'wtv' | 'dirichlet'
-    preset : 'fast' (default) or 'paper' (Table 1)
-    steps, batch : override the preset.
+    preset : 'fast' (default), 'paper' (Table 1) or a :class:`~vbc.training.presets.Preset`
+    steps, batch, lr : override the preset's fit settings (validated: VBCError if out of range).
+    seed : int in 0..2^32-1
+    simplices : VirtualSimplices, optional
+        Built from ``cage`` and ``mesh_vertices`` if not given.
+    callback : (step, loss) -> None, optional; see :func:`train`.
 
     Returns
     -------
-    VBCModel, with ``model.report`` (FitReport) attached.
+    VBCModel, with ``model.report`` (FitReport) attached: the model of the best checkpoint.
     """
-    name = preset or preset_name
-    if name not in PRESETS:
-        raise VBCError(f"unknown preset {name!r}; use one of {', '.join(PRESETS)}")
-    ps = _preset(name, cage.dim)
-    fc = field_config or ps.field
-    tc = train_config or ps.train
-    if steps is not None:
-        if steps < 0:
-            raise VBCError("--steps must be >= 0")
-        tc = replace(tc, steps=int(steps))
-    if batch is not None:
-        if batch < 1:
-            raise VBCError("--batch must be >= 1")
-        tc = replace(tc, batch=int(batch))
+    ps = get_preset(preset)
+    tc = ps.train(cage.dim).with_overrides(steps=steps, batch=batch, lr=lr)
+    check_seed(seed)
+    check_energy(energy)
     dev = torch.device(device)
     vs = simplices or build_virtual_simplices(cage, mesh_vertices, seed=seed)
-    model = VBCModel(vs, fc, seed=seed, meta={"energy": energy, "preset": name, "train": tc.as_dict(),
-                                               "seed": seed}).to(dev)
-    model.report = train(model, energy, tc, seed=seed, quiet=quiet)
-    model.meta["steps_done"] = model.report.steps_done
-    model.meta["train_seconds"] = model.report.seconds
+    model = VBCModel(vs, ps.field, seed=seed, meta={"energy": energy, "preset": ps.name, "train": tc.as_dict(),
+                                                     "seed": seed}).to(dev)
+    model.report = train(model, energy, tc, seed=seed, quiet=quiet, callback=callback)
+    model.meta.update(steps_done=model.report.steps_done, best_step=model.report.best_step,
+                      train_seconds=model.report.seconds)
     model.eval()
     return model
-
-
-_preset = preset

@@ -1,7 +1,29 @@
-"""The optimizer every fit and fine-tuning uses: Adam, fused where torch offers it."""
+"""The optimizer loop every fit and fine-tuning uses (Adam, step-decayed rate, best-state keeping).
+
+:class:`AdamLoop` is set up once with the parameters, the schedule and an ``evaluate`` function,
+then runs steps of a loss closure. **Best-state rule** (the same for every caller): at the
+*checkpoints* - the start (step 0), every ``eval_every`` steps and the last step - the loop calls
+``evaluate()``, a deterministic measure of the current parameters (the same samples, directions
+and formula at every checkpoint, never the noisy training batch); the parameters with the lowest
+value are the ones kept. Ctrl-C (KeyboardInterrupt) stops the loop and keeps them too, so the
+reported ``best_loss`` is always the value of the parameters actually returned, and ``best_step``
+the step they come from.
+
+:func:`flush_denormal` is the context manager the loops run in: Adam on rarely hit hash entries
+slows ~10x with denormal floats, and the caller's mode is restored on exit.
+"""
 from __future__ import annotations
 
+import math
+import sys
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
 import torch
+
+EMA_KEEP, EMA_NEW = 0.95, 0.05
+"""Smoothing of the displayed / reported training loss: ema = 0.95 ema + 0.05 loss."""
 
 
 def adam(params, lr: float) -> torch.optim.Adam:
@@ -12,3 +34,145 @@ def adam(params, lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, fused=True)
     except (RuntimeError, TypeError, ValueError):
         return torch.optim.Adam(params, lr=lr)
+
+
+def flush_denormal_enabled() -> bool:
+    """Whether this thread flushes denormal floats to zero (torch has no getter: a denormal
+    float32 times 1 is 0 exactly when flushing is on)."""
+    return bool((torch.tensor([1e-39], dtype=torch.float32) * 1.0 == 0).item())
+
+
+@contextmanager
+def flush_denormal():
+    """Flush denormals to zero inside the block (where the CPU supports it); restore the
+    caller's mode on exit, also on an exception."""
+    before = flush_denormal_enabled()
+    supported = torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        if supported:
+            torch.set_flush_denormal(before)
+
+
+@dataclass
+class LoopReport:
+    """What :meth:`AdamLoop.run` did."""
+
+    steps_done: int
+    """Optimizer steps taken (fewer than asked after Ctrl-C)."""
+    best_step: int
+    """Step whose parameters were kept (0: the starting parameters)."""
+    best_loss: float
+    """``evaluate()`` of the kept parameters."""
+    stopped_by: str
+    """'steps' (all steps ran) or 'interrupt' (Ctrl-C)."""
+    train_loss: float
+    """Moving average of the training loss at the last step taken (nan if none)."""
+    seconds: float
+    history: list = field(default_factory=list)
+    """(step, evaluate()) at every checkpoint reached."""
+
+    @property
+    def interrupted(self) -> bool:
+        return self.stopped_by == "interrupt"
+
+
+class AdamLoop:
+    """Adam over ``params`` for ``steps`` steps with a step-decayed learning rate.
+
+    Parameters
+    ----------
+    params : iterable of tensors, or of param-group dicts (each may carry its own ``lr``)
+        What is optimized, and what is saved and restored as "the best state".
+    lr : float
+        Learning rate (of groups without their own).
+    steps : int
+        Steps to run.
+    evaluate : () -> float
+        The deterministic measure of the current parameters used at checkpoints (see the module
+        docstring); called without gradients.
+    eval_every : int
+        Checkpoint period.
+    lr_decay, decay_every : float, int
+        Multiply every rate by ``lr_decay`` every ``decay_every`` steps.
+    desc : str
+        Progress bar label (stderr).
+    quiet : bool
+        No progress bar.
+    after_step : (step) -> None, optional
+        Called after each optimizer step, before the checkpoint (e.g. ARAP's rotation refits).
+    callback : (step, loss) -> None, optional
+        Called at the end of each step with its training loss; may raise KeyboardInterrupt.
+    """
+
+    def __init__(self, params, lr: float, steps: int, evaluate, eval_every: int, lr_decay: float = 1.0,
+                 decay_every: int = 1, desc: str = "optimize", quiet: bool = True, after_step=None,
+                 callback=None):
+        self.opt = adam(params, lr)
+        self.sched = torch.optim.lr_scheduler.StepLR(self.opt, step_size=max(1, decay_every), gamma=lr_decay)
+        self.params = [p for g in self.opt.param_groups for p in g["params"]]
+        self.steps, self.evaluate, self.eval_every = steps, evaluate, max(1, eval_every)
+        self.desc, self.quiet = desc, quiet
+        self.after_step, self.callback = after_step, callback
+
+    def _snapshot(self) -> list[torch.Tensor]:
+        return [p.detach().clone() for p in self.params]
+
+    @torch.no_grad()
+    def _restore(self, state: list[torch.Tensor]) -> None:
+        for p, s in zip(self.params, state):
+            p.copy_(s)
+
+    def run(self, loss_fn) -> LoopReport:
+        """Run the steps; ``loss_fn(step) -> scalar tensor`` (step = 1..steps) builds the loss.
+
+        On return the parameters are those of the best checkpoint (see the module docstring)."""
+        from tqdm.auto import tqdm
+
+        t0 = time.perf_counter()
+        bar = tqdm(total=self.steps, desc=self.desc, disable=self.quiet, file=sys.stderr, dynamic_ncols=True,
+                   leave=False)
+        best_loss, best_step, best_state = math.inf, 0, None
+        history, done, ema, stopped_by = [], 0, None, "steps"
+
+        def checkpoint(step: int) -> None:
+            nonlocal best_loss, best_step, best_state
+            with torch.no_grad():
+                value = float(self.evaluate())
+            history.append((step, value))
+            if best_state is None or value < best_loss:
+                best_loss, best_step, best_state = value, step, self._snapshot()
+            bar.set_postfix(best=f"{best_loss:.4g}", refresh=False)
+
+        try:
+            checkpoint(0)
+            for step in range(1, self.steps + 1):
+                loss = loss_fn(step)
+                self.opt.zero_grad(set_to_none=True)
+                loss.backward()
+                self.opt.step()
+                self.sched.step()
+                done = step
+                if self.after_step is not None:
+                    self.after_step(step)
+                lv = float(loss.detach())
+                ema = lv if ema is None else EMA_KEEP * ema + EMA_NEW * lv
+                if step % self.eval_every == 0 or step == self.steps:
+                    checkpoint(step)
+                if self.callback is not None:
+                    self.callback(step, lv)
+                if step % 10 == 0:
+                    bar.set_postfix(loss=f"{ema:.4g}", best=f"{best_loss:.4g}", refresh=False)
+                bar.update(1)
+        except KeyboardInterrupt:
+            stopped_by = "interrupt"
+        finally:
+            bar.close()
+        if best_state is not None:
+            self._restore(best_state)
+        else:  # interrupted during the first evaluation: the parameters are untouched
+            best_loss = math.nan
+        return LoopReport(steps_done=done, best_step=best_step, best_loss=best_loss, stopped_by=stopped_by,
+                          train_loss=math.nan if ema is None else ema, seconds=time.perf_counter() - t0,
+                          history=history)

@@ -1,107 +1,105 @@
-"""Training presets: the paper's Table 1 configuration and the faster default."""
+"""Named presets: one table of frozen dataclasses, looked up by name.
+
+A preset fixes the field's architecture, the fit's settings in 2D and 3D and the ARAP fine-tuning
+settings for models fit with it. ``vbc fit --help`` and ``vbc finetune --help`` read their
+defaults from :data:`PRESETS`.
+
+- ``paper``: Table 1 and §6.1 exactly (16 x 4 hash grid with 2^19 entries, 5 x 256 MLP, dense head;
+  the paper's ARAP fine-tuning).
+- ``fast`` (the default), each choice measured with the ruler used for every method (vbc.metrics:
+  P1 on a fine reference mesh; woody, 2000 steps; bench/fit_sweep.md, previous default TV 8.39):
+
+  - one random finite-difference direction per sample: 2 field evaluations (and the centre for
+    samples within h of the boundary) instead of 2d (+ centre), and lower TV than all-axes
+    differences (7.90 vs 8.88 at h = 0.025);
+  - a finer spacing h: a central difference at spacing h cannot see detail finer than h, which the
+    optimizer then leaves rough (TV 7.90 / 7.20 / 7.06 / 7.07 at h = 0.025 / 0.01 / 0.005 /
+    0.0025; Dirichlet 56.5 / - / 34.8 / 33.0);
+  - a hash grid that stops at resolution 64 (8 levels): finer levels only add detail below h
+    (TV 7.51 with 16 levels up to 2048 at h = 0.01, 7.20 with 8 up to 64);
+  - a smoothing radius r ten times below the paper's: samples within r of the cage boundary are
+    dropped, so that band is never trained and the random field there holds most of the excess
+    energy (woody Dirichlet 33.0, 12.5 of it within 0.005 of the boundary; with r = 5e-4: 26.0,
+    of it 3.65; harmonic coordinates: 24.19). The indicator's logistic is r / delta wide, so the
+    smaller r costs nothing elsewhere;
+  - ARAP fine-tuning: the paper's rates are for its 5 x 256 MLP and 2^19 table; on this field they
+    left the armadillo's ARAP energy above MVC's on every deformed cage. A 30x network rate,
+    rotations reset to their best fit every 25 steps and three times the steps reach below MVC
+    (bench/finetune_sweep.md, bench/bench_arap.md).
+"""
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
+from ..errors import VBCError
 from ..field.config import FieldConfig
+from .config import ArapConfig, TrainConfig
 
 
-@dataclass
-class TrainConfig:
-    """Optimization settings (all lengths in the unit frame)."""
-
-    steps: int = 2000
-    """Adam steps."""
-    batch: int = 3000
-    """Interior samples per step."""
-    lr: float = 1e-3
-    """Learning rate of the network (hash table and MLP)."""
-    delta: float = 3000.0
-    """Logistic sharpness of the mollified simplex indicator."""
-    r: float = 5e-3
-    """Smoothing radius; samples closer than r to the cage boundary are dropped."""
-    h: float = 2.5e-2
-    """Finite-difference spacing (the paper's; the default preset uses a finer one)."""
-    fd: str = "axes"
-    """'axes' (central differences along every axis) or 'random' (one random direction)."""
-    lr_decay: float = 1.0
-    """Multiply the learning rate by this every ``lr_decay_every`` steps."""
-    lr_decay_every: int = 1000
-
-    def as_dict(self) -> dict:
-        return asdict(self)
-
-
-@dataclass
+@dataclass(frozen=True)
 class Preset:
+    """A named set of settings (see the module docstring for each preset's reasons)."""
+
+    name: str
+    """Key in :data:`PRESETS`; stored in a fitted model's ``meta['preset']``."""
+    summary: str
+    """One line for ``--help``."""
     field: FieldConfig
-    train: TrainConfig
+    """Architecture of the neural field."""
+    train2d: TrainConfig
+    """Fit settings for 2D cages."""
+    train3d: TrainConfig
+    """Fit settings for 3D cages."""
+    arap: ArapConfig
+    """ARAP fine-tuning settings for models fit with this preset."""
+
+    def train(self, dim: int) -> TrainConfig:
+        """The fit settings for a ``dim``-dimensional cage."""
+        return self.train2d if dim == 2 else self.train3d
 
 
-def preset(name: str, dim: int) -> Preset:
-    """'paper' (Table 1 and §6.1 exactly) or 'fast' (the default, chosen by bench/bench_model.py)."""
-    if name == "paper":
-        f = FieldConfig(levels=16, features=4, log2_table=19, hidden=256, layers=5, head="dense")
-        t = TrainConfig(steps=2000, batch=3000, lr=1e-3, delta=3000.0, r=5e-3) if dim == 2 else \
-            TrainConfig(steps=3000, batch=2000, lr=5e-4, delta=1000.0, r=8e-3)
-        return Preset(f, t)
-    if name == "fast":
-        # chosen by measuring on the ruler used for every method (vbc.metrics: P1 on a fine
-        # reference mesh; woody, 2000 steps; bench/fit_sweep.md, previous default: TV 8.39):
-        # - one random finite-difference direction per sample: 2 field evaluations (and the centre
-        #   for samples within h of the boundary) instead of 2d (+ centre), and lower TV than
-        #   all-axes differences (7.90 vs 8.88 at h = 0.025);
-        # - a finer spacing h: a central difference at spacing h cannot see detail finer than h,
-        #   which the optimizer then leaves rough (TV 7.90 / 7.20 / 7.06 / 7.07 at h = 0.025 /
-        #   0.01 / 0.005 / 0.0025; Dirichlet 56.5 / - / 34.8 / 33.0);
-        # - a hash grid that stops at resolution 64 (8 levels): finer levels only add detail
-        #   below h (TV 7.51 with 16 levels up to 2048 at h = 0.01, 7.20 with 8 up to 64);
-        # - a smoothing radius r ten times below the paper's: samples within r of the cage boundary
-        #   are dropped, so that band is never trained and the random field there holds most of
-        #   the excess energy (woody Dirichlet 33.0, 12.5 of it within 0.005 of the boundary; with
-        #   r = 5e-4: 26.0, of it 3.65; harmonic coordinates: 24.19; bench/fit_sweep.md).
-        #   Our indicator's logistic is r / delta wide, so the smaller r costs nothing elsewhere.
-        f = FieldConfig(levels=8, features=2, log2_table=15, max_resolution=64, hidden=64, layers=2,
-                        head="sparse")
-        t = TrainConfig(steps=2000, batch=3000, lr=1e-3, delta=3000.0, r=5e-4, h=2.5e-3, fd="random") \
-            if dim == 2 else \
-            TrainConfig(steps=3000, batch=2000, lr=5e-4, delta=1000.0, r=8e-4, h=5e-3, fd="random")
-        return Preset(f, t)
-    raise ValueError(f"unknown preset {name!r}; use 'fast' or 'paper'")
+PRESETS: dict[str, Preset] = {p.name: p for p in (
+    Preset(name="fast", summary="small field, random-direction differences, finer h (bench/fit_sweep.md)",
+           field=FieldConfig(levels=8, features=2, log2_table=15, max_resolution=64, hidden=64, layers=2,
+                             head="sparse"),
+           train2d=TrainConfig(steps=2000, batch=3000, lr=1e-3, delta=3000.0, r=5e-4, h=2.5e-3, fd="random"),
+           train3d=TrainConfig(steps=3000, batch=2000, lr=5e-4, delta=1000.0, r=8e-4, h=5e-3, fd="random"),
+           arap=ArapConfig(steps=3600, lr_net=3e-2, decay_every=450, refit_every=25)),
+    Preset(name="paper", summary="Table 1 of the paper and its 5 x 256 network",
+           field=FieldConfig(levels=16, features=4, log2_table=19, hidden=256, layers=5, head="dense"),
+           train2d=TrainConfig(steps=2000, batch=3000, lr=1e-3, delta=3000.0, r=5e-3),
+           train3d=TrainConfig(steps=3000, batch=2000, lr=5e-4, delta=1000.0, r=8e-3),
+           arap=ArapConfig()),
+)}
+
+DEFAULT_PRESET = "fast"
 
 
-PRESETS = ("fast", "paper")
+def get_preset(preset: str | Preset) -> Preset:
+    """The preset named ``preset`` (a :class:`Preset` is returned as is)."""
+    if isinstance(preset, Preset):
+        return preset
+    if preset not in PRESETS:
+        raise VBCError(f"unknown preset {preset!r}; use one of {', '.join(PRESETS)}")
+    return PRESETS[preset]
 
 
-@dataclass
-class FinetuneConfig:
-    """ARAP fine-tuning settings (paper §5.4 and §6.1)."""
-
-    steps: int = 1200
-    batch: int = 1024
-    """Mesh vertices sampled per step, one incident edge each (eq. 19)."""
-    lr_rot: float = 0.1
-    lr_net: float = 1e-3
-    lr_decay: float = 0.8
-    decay_every: int = 150
-    refit_every: int = 0
-    """Reset the rotations to their best fit every N steps (0: never, as the paper)."""
-
-    def as_dict(self) -> dict:
-        return asdict(self)
+def preset_of_model(meta: dict) -> Preset:
+    """The preset a model was fit with (``meta['preset']``); the default for unknown names."""
+    return PRESETS.get(meta.get("preset"), PRESETS[DEFAULT_PRESET])
 
 
-def finetune_preset(name: str) -> FinetuneConfig:
-    """The fine-tuning settings for a model trained with preset ``name``.
-
-    'paper': the paper's (network lr 1e-3, rotations 0.1, x0.8 every 150 of 1,200 steps).
-    'fast': those rates are for the paper's 5 x 256 MLP and 2^19 table; on the default field they
-    left the armadillo's ARAP energy above MVC's on every deformed cage (bench/bench_arap.md of
-    the previous sessions). A 30x network rate, rotations reset to their best fit every 25 steps
-    and three times the steps reach below MVC (bench/finetune_sweep.md, bench/bench_arap.md).
-    """
-    if name == "paper":
-        return FinetuneConfig()
-    if name == "fast":
-        return FinetuneConfig(steps=3600, lr_net=3e-2, decay_every=450, refit_every=25)
-    raise ValueError(f"unknown preset {name!r}; use 'fast' or 'paper'")
+def describe_default(setting: str, part: str = "train") -> str:
+    """Each preset's value of one setting, for ``--help``: e.g. ``describe_default('steps')`` ->
+    "fast: 2000 (2D), 3000 (3D); paper: 2000 (2D), 3000 (3D)"; one value if all agree.
+    ``part``: 'train' (the fit) or 'arap' (ARAP fine-tuning)."""
+    out = {}
+    for p in PRESETS.values():
+        if part == "arap":
+            out[p.name] = f"{getattr(p.arap, setting):g}"
+            continue
+        v2, v3 = getattr(p.train2d, setting), getattr(p.train3d, setting)
+        out[p.name] = f"{v2:g}" if v2 == v3 else f"{v2:g} (2D), {v3:g} (3D)"
+    if len(set(out.values())) == 1:
+        return next(iter(out.values()))
+    return "; ".join(f"{k}: {v}" for k, v in out.items())
