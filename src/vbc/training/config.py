@@ -12,6 +12,7 @@ allowed range, before any work starts.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import asdict, dataclass, fields, replace
 
 from ..energies.inverse import LAMBDA
@@ -30,7 +31,7 @@ def _flag(name: str) -> str:
 
 def check_int(name: str, value, lo: int, hi: int | None = None, flag: str | None = None) -> None:
     """Raise VBCError unless ``value`` is an integer in [lo, hi]."""
-    ok = isinstance(value, int) and not isinstance(value, bool) and value >= lo and (hi is None or value <= hi)
+    ok = isinstance(value, numbers.Integral) and not isinstance(value, bool) and value >= lo and (hi is None or value <= hi)
     if not ok:
         rng = f">= {lo}" if hi is None else f"in {lo}..{hi:,}"
         raise VBCError(f"{name} must be an integer {rng}, got {value!r}; change {flag or _flag(name)}")
@@ -38,7 +39,7 @@ def check_int(name: str, value, lo: int, hi: int | None = None, flag: str | None
 
 def check_positive(name: str, value, flag: str | None = None, allow_zero: bool = False) -> None:
     """Raise VBCError unless ``value`` is a finite number > 0 (>= 0 with ``allow_zero``)."""
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) \
         and (value >= 0 if allow_zero else value > 0)
     if not ok:
         raise VBCError(f"{name} must be a finite number {'>= 0' if allow_zero else '> 0'}, got {value!r}; "
