@@ -10,9 +10,9 @@ from vbc.field.model import VBCModel, load_model
 from vbc.geometry import sample_inside
 from vbc.simplices import build_virtual_simplices
 
-from .conftest import check_coordinates, check_lagrange
+from .conftest import check_coordinates, check_lagrange, small_config
 
-SMALL = FieldConfig(levels=4, features=2, log2_table=10, hidden=16, layers=2)
+SMALL = small_config()
 
 
 def _model(cage, head="sparse", seed=0):

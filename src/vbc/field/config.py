@@ -4,9 +4,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 
 
-@dataclass
+@dataclass(frozen=True)
 class FieldConfig:
-    """Architecture of the field x -> p(x) over virtual simplices."""
+    """Architecture of the field x -> p(x) over virtual simplices (immutable: presets share it)."""
 
     levels: int = 16
     """Hash-grid levels."""

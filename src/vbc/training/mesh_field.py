@@ -11,6 +11,7 @@ import torch
 
 from ..errors import MeshError, OutsideError
 from ..field.model import VBCModel
+from ..geometry.cage import check_points
 from ..simplices.locate import Pairs
 
 
@@ -68,19 +69,8 @@ class MeshField:
 
 def check_mesh(model: VBCModel, V, F, what: str = "mesh") -> tuple[np.ndarray, np.ndarray]:
     """Validated (V (n, d) float64, F (m, 3) int64) of a triangle mesh for ``model``'s cage (a 2D
-    cage accepts z = 0 vertices); MeshError says what is wrong."""
-    d = model.cage.dim
-    V = np.asarray(V, dtype=np.float64)
-    if V.ndim != 2 or V.shape[1] not in (2, 3):
-        raise MeshError(f"{what}: vertices must be (n, {d}), got shape {V.shape}")
-    if d == 2 and V.shape[1] == 3:
-        if np.abs(V[:, 2]).max(initial=0) > 0:
-            raise MeshError(f"{what}: the mesh has non-zero z but the cage is 2D")
-        V = V[:, :2]
-    if V.shape[1] != d:
-        raise MeshError(f"{what}: the mesh is {V.shape[1]}D but the cage is {d}D")
-    if not np.isfinite(V).all():
-        raise MeshError(f"{what}: vertex coordinates contain NaN or infinity")
+    cage accepts z = 0 vertices); a VBCError says what is wrong."""
+    V = check_points(V, model.cage.dim, f"{what}: vertices")
     F = np.asarray(F, dtype=np.int64)
     if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
         raise MeshError(f"{what}: needs triangles (m, 3), got shape {F.shape}")
