@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 # into .venv before running make; it is kept.
 TORCH  ?= torch==2.13.0
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test bench clean gpu-wheels gpu-check
 
 setup: $(STAMP)
 
@@ -34,3 +34,53 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache
+
+# ---- the GPU check (issue 15): the GPU machine has Python 3.12 + CUDA torch and no network.
+# `make gpu-wheels` (here, with network) fills .whl/ (ignored) with the x86-64 CPython 3.12 wheels
+# that machine lacks, the project's own wheel, a few data files and a fallback pytest;
+# `make gpu-check` (there) installs them into /tmp/site, keeps the machine's own torch, checks the
+# CUDA path against the CPU one and writes bench/bench_gpu.md (bench/gpu_check.py).
+WHL      := .whl
+WHL_PLAT := --only-binary=:all: --no-deps --python-version 3.12 --implementation cp --abi cp312 \
+            --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
+            --platform manylinux2014_x86_64 --platform manylinux1_x86_64
+GPU_SITE ?= /tmp/site
+GPU_ARGS ?=
+
+gpu-wheels:
+	rm -rf $(WHL) && mkdir -p $(WHL)/pytest $(WHL)/data/2d $(WHL)/data/3d
+	$(PYTHON) -m pip download -q --disable-pip-version-check $(WHL_PLAT) -d $(WHL) \
+	  "trimesh>=4.0" "triangle>=20230923" "tetgen>=0.8"
+	$(PYTHON) -m pip download -q --disable-pip-version-check $(WHL_PLAT) -d $(WHL)/pytest \
+	  "pytest>=7" iniconfig pluggy packaging pygments
+	$(PYTHON) -m pip wheel -q --disable-pip-version-check --no-deps . -w $(WHL)
+	for f in 2d/woody_cage.txt 2d/woody_mesh.obj 3d/horse_cage.obj 3d/horse_mesh.obj; do \
+	  test -f ../shared/data/$$f && cp ../shared/data/$$f $(WHL)/data/$$f || \
+	  echo "warning: ../shared/data/$$f not found; gpu-check will use the bundled cages"; done
+	@ls -1 $(WHL) $(WHL)/pytest
+	@du -sh $(WHL)
+	@test $$(du -sk $(WHL) | cut -f1) -lt 60000 || { echo "error: $(WHL) is over 60 MiB; the GPU machine takes 64 MiB in all"; exit 1; }
+
+gpu-check:
+	@ls $(WHL)/vbc-*.whl >/dev/null 2>&1 || { echo "error: no $(WHL)/vbc-*.whl: run make gpu-wheels here first and carry .whl"; exit 2; }
+	@python3 -c "import torch, sys; sys.exit(0 if torch.cuda.is_available() else 1)" 2>/dev/null || \
+	  { echo "error: no CUDA device (or no torch in python3): run make gpu-check on the GPU machine"; exit 2; }
+	python3 -m pip install -q --disable-pip-version-check --no-index --no-deps --no-compile --no-cache-dir \
+	  --upgrade --target $(GPU_SITE) $(filter-out $(WHL)/vbc-%,$(wildcard $(WHL)/*.whl)) || \
+	  { echo "error: installing the wheels of $(WHL) failed (see above)"; exit 2; }
+	@# the project from this tree (needs the machine's setuptools); else the wheel gpu-wheels built
+	python3 -m pip install -q --disable-pip-version-check --no-index --no-deps --no-build-isolation --no-cache-dir \
+	  --upgrade --target $(GPU_SITE) . 2>/dev/null || { echo "warning: building vbc here failed; installing $(WHL)/vbc-*.whl (as of make gpu-wheels)"; \
+	  python3 -m pip install -q --disable-pip-version-check --no-index --no-deps --no-cache-dir --upgrade --target $(GPU_SITE) $(WHL)/vbc-*.whl; } || \
+	  { echo "error: installing vbc failed (see above)"; exit 2; }
+	python3 -c "import pytest" 2>/dev/null || python3 -m pip install -q --disable-pip-version-check --no-index \
+	  --no-deps --no-compile --target $(GPU_SITE) $(WHL)/pytest/*.whl
+	PYTHONPATH=$(GPU_SITE) python3 -c "import torch, vbc, trimesh, triangle, tetgen; \
+	  assert vbc.__file__.startswith('$(GPU_SITE)'), vbc.__file__; print('vbc', vbc.__version__, 'torch', torch.__version__)" \
+	  || { echo "error: the installed packages do not import (see above)"; exit 2; }
+	@# the torch-vs-numba agreement tests (on the CPU: the tests pick no device); a failure is reported, not fatal
+	PYTHONPATH=$(GPU_SITE) timeout 100 python3 -m pytest -q -p no:cacheprovider \
+	  -k "torch or every_path or million" tests/test_field.py tests/test_simplices.py || \
+	  echo "warning: the backend-agreement tests failed or ran past 100 s (above); the GPU check goes on"
+	PYTHONUNBUFFERED=1 PYTHONPATH=$(GPU_SITE):$(CURDIR) timeout 360 python3 -m bench.gpu_check --device cuda $(GPU_ARGS) || \
+	  { echo "error: bench/gpu_check.py reported a failure or ran past 360 s (see above)"; exit 2; }
