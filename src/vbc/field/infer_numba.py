@@ -6,7 +6,9 @@ run separately they write and re-read the pairs through memory and convert them 
 torch three times. Fused, a point's candidates are tested, scored and mixed while they are hot in
 cache, and nothing but W is written. Same function as ``VBCModel.coords_pairs``: the location rule
 of ``simplices/locate.py`` and the mixture rule of ``field/mixture.py`` (``row_weights``);
-barycentrics and the mixture in float64, the logits in float32 like the network.
+barycentrics and the mixture in float64, the logits in float32 like the network. Compiled with
+fast-math, the kernel cannot see non-finite values: the caller sends a field with non-finite
+features or weights down the pair path instead (``VBCModel._coords_fused``).
 """
 from __future__ import annotations
 
@@ -14,10 +16,10 @@ import numba as nb
 import numpy as np
 
 from ..simplices.locate import NO_SIMPLEX, SNAP_TOL, accept_level, bary_of, cell_of, clamp_normalize, min_bary
-from .pairs_numba import FINITE_FAST, row_weights
+from .pairs_numba import row_weights
 
 
-@nb.njit(parallel=True, cache=True, fastmath=FINITE_FAST, error_model="numpy")
+@nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
 def infer_coords(X, lo, cell, res, ptr, items, A, o, simplices, h, Wt, bias, K, chunks, cap):
     """W (n, K) float64 and counts (n,) of the simplices each point takes, at unit-frame points
     X (n, d).
@@ -68,7 +70,7 @@ def infer_coords(X, lo, cell, res, ptr, items, A, o, simplices, h, Wt, bias, K, 
             counts[i] = k
             if k == 0:
                 continue
-            row_weights(zs, no_chi, zs, 0, k)
+            row_weights(zs, no_chi, zs, 0, k, False, 1.0)  # the caller checked that h, Wt, bias are finite
             for j in range(k):
                 s = ss[j]
                 for r in range(d + 1):

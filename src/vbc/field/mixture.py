@@ -14,8 +14,7 @@ The numerics, shared by the torch code below and the numba kernels (``pairs_numb
   or mixed). ``logsoftplus(l) = l`` for ``l < LOG_LINEAR`` (relative error e^l / 2 < 5e-14),
   ``log(softplus(l))`` above.
 - **The one fallback**: a row with a non-finite logit (NaN or +-inf: a diverged or corrupt
-  field) on a pair with chi_j > 0 gets the uniform mixture over those pairs, still a valid
-  coordinate.
+  field) gets the uniform mixture over its pairs with chi_j > 0, still a valid coordinate.
 - A row whose every chi_j is 0 (training only: a sample farther than r outside every simplex)
   has no mixture: W = 0 there and the row is reported as not valid.
 
@@ -67,7 +66,7 @@ def mixture_weights(logits: torch.Tensor, pt: torch.Tensor, n: int, chi: torch.T
     z = Fn.softplus(logits) if chi is None else Fn.softplus(logits) * chi
     z = torch.where(live & torch.isfinite(z), z, torch.zeros_like(z))
     tot = _segment_sum(z, pt, n)
-    bad = _segment_sum((live & ~torch.isfinite(logits)).to(z.dtype), pt, n) > 0
+    bad = _segment_sum((~torch.isfinite(logits)).to(z.dtype), pt, n) > 0
     small = (tot < TINY) & ~bad
     if bool(small.any()):  # the log domain for rows whose direct sum is below TINY
         ls = logsoftplus(logits) if chi is None else logsoftplus(logits) + torch.log(torch.where(live, chi, one))

@@ -148,6 +148,12 @@ class VBCModel(nn.Module):
         lin = self.head.linear
         Wt = lin.weight.detach().float().contiguous().numpy()
         b = lin.bias.detach().float().contiguous().numpy()
+        if not (np.isfinite(h).all() and np.isfinite(Wt).all() and np.isfinite(b).all()):
+            # a diverged field: the kernel's fast-math would not see its non-finite logits, so the
+            # mixture rule runs in torch (float64), fallback included
+            pairs = loc.pairs(xn64)
+            p, _ = mixture_weights(self._pair_logits(xn64, pairs).double(), pairs.pt, len(xn64))
+            return self._mix_pairs(p, pairs, len(xn64)).numpy(), pairs.counts.numpy()
         if not hasattr(self, "_simplices_np"):
             self._simplices_np = self.simplices.cpu().numpy()
         chunks = max(1, min(4 * torch.get_num_threads(), len(xn64)))

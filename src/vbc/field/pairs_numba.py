@@ -75,38 +75,39 @@ class PairLogits(torch.autograd.Function):
         return torch.from_numpy(gh), torch.from_numpy(gW), torch.from_numpy(gb), None, None
 
 
-# fast-math without the no-NaN / no-inf assumptions: these kernels must see a non-finite total
-FINITE_FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
-
-
-@nb.njit(inline="always", fastmath=FINITE_FAST, error_model="numpy", cache=True)
+@nb.njit(inline="always", fastmath=True, error_model="numpy", cache=True)
 def mollifier(dist, r, delta, lo, span):
     """Smoothed simplex indicator of eq. 21-22 (as ``mixture.mollifier``), 0 below CHI_FLOOR."""
     c = (sigmoid(delta * min(max(dist / r, -1.0), 1.0)) - lo) / span
     return c if c >= CHI_FLOOR else 0.0
 
 
-@nb.njit(inline="always", fastmath=FINITE_FAST, error_model="numpy", cache=True)
-def row_weights(l, chi, p, a, e):
+@nb.njit(inline="always", fastmath=True, error_model="numpy", cache=True)
+def row_weights(l, chi, p, a, e, bad, one):
     """Mixture weights p[a:e] of one point's pairs from logits l[a:e] and indicators chi[a:e]
     (chi empty: every indicator is 1): the rule of ``field/mixture.py``, where the constants live.
-    Returns the normalizer: > 0, or < 0 on a fallback row (which does not depend on the logits),
-    or 0 when the row has no mixture (every chi is 0; p = 0).
-    ``p`` may be ``l`` (in place). The direct loops run over contiguous pairs on their own, so
-    that they vectorize (vecmath)."""
+    ``bad``: the row has a non-finite logit (found by the caller outside fast-math code, which
+    may assume every value is finite: see :func:`nonfinite_rows`).
+    Returns (normalizer, mode): mode DIRECT (normalizer sum z), LOG_DOMAIN, FALLBACK (p does
+    not depend on the logits) or NONE (every chi is 0; p = 0, normalizer 0).
+    ``p`` may be ``l`` (in place). ``one`` (1 in p's dtype) keeps the direct form's sums and
+    scaling in that dtype (float32 in training: mixing in float64 stops them vectorizing). The
+    direct loops run over contiguous pairs on their own, so that they vectorize (vecmath)."""
     exact = chi.shape[0] == 0
     if exact:
         for j in range(a, e):
             p[j] = softplus(float(l[j]))
     else:
         for j in range(a, e):
-            p[j] = softplus(float(l[j])) * chi[j] if chi[j] > 0 else 0.0
-    t = 0.0
+            p[j] = softplus(float(l[j])) * chi[j]
+    t = one - one
     for j in range(a, e):
         t += p[j]
-    bad = not all_finite(l, chi, a, e)
+    mode = DIRECT
     if not bad and t < TINY:  # the log domain: same ratios, no underflow
-        m = -np.inf
+        mode = LOG_DOMAIN
+        m = -1e300  # fast-math kernels: no infinities, so live pairs are counted instead
+        live = 0
         for j in range(a, e):
             if exact or chi[j] > 0:
                 x = float(l[j])
@@ -115,51 +116,58 @@ def row_weights(l, chi, p, a, e):
                     ls += math.log(chi[j])
                 p[j] = ls
                 m = max(m, ls)
-            else:
-                p[j] = -np.inf
+                live += 1
         t = 0.0
-        if np.isfinite(m):
-            for j in range(a, e):
+        for j in range(a, e):
+            if live and (exact or chi[j] > 0):
                 p[j] = math.exp(p[j] - m)
                 t += p[j]
-        else:
-            for j in range(a, e):
+            else:
                 p[j] = 0.0
     if bad:  # the one fallback: uniform over the live pairs
+        mode = FALLBACK
         t = 0.0
         for j in range(a, e):
             p[j] = 1.0 if exact or chi[j] > 0 else 0.0
             t += p[j]
     if t > 0:
-        inv = 1.0 / t
+        inv = one / t
         for j in range(a, e):
             p[j] *= inv
-    return -t if bad else t
+    else:
+        mode = NONE
+    return t, mode
 
 
-@nb.njit(cache=True)  # not inlined, no fast-math: the caller's flags would let LLVM assume finiteness
-def all_finite(l, chi, a, e):
-    """Every live logit of l[a:e] is finite (chi empty: every pair is live)."""
-    exact = chi.shape[0] == 0
-    for j in range(a, e):
-        if (exact or chi[j] > 0) and not np.isfinite(l[j]):
-            return False
-    return True
+NONE, DIRECT, LOG_DOMAIN, FALLBACK = 0, 1, 2, 3
 
 
-@nb.njit(inline="always", fastmath=FINITE_FAST, error_model="numpy", cache=True)
+def nonfinite_rows(logits: np.ndarray, ptr: np.ndarray) -> np.ndarray:
+    """(n,) bool rows of CSR pairs (ptr (n+1,)) with a non-finite logit, or an empty array when
+    every logit is finite (the common case: one vectorized check). numpy, outside the kernels:
+    under fast-math LLVM may fold a finiteness test away."""
+    nf = ~np.isfinite(logits)
+    if not nf.any():
+        return np.zeros(0, bool)
+    n = len(ptr) - 1
+    rows = np.repeat(np.arange(n), np.diff(ptr))
+    return np.bincount(rows[nf], minlength=n) > 0
+
+
+@nb.njit(inline="always", fastmath=True, error_model="numpy", cache=True)
 def dlogsoftplus(x):
     """d/dl log(softplus(l)) = sigmoid(l) / softplus(l) (1 below LOG_LINEAR, as logsoftplus)."""
     return 1.0 if x < LOG_LINEAR else sigmoid(x) / softplus(x)
 
 
-@nb.njit(parallel=True, cache=True, fastmath=FINITE_FAST, error_model="numpy")
-def mix_forward(logits, dist, r, delta, bary, sid, simplices, ptr, K):
+@nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
+def mix_forward(logits, dist, r, delta, bary, sid, simplices, ptr, K, bad):
     """W[i] = sum_j p_j B_j with p from ``row_weights``.
 
     chi_j is the mollified indicator of the pair's signed distance ``dist`` (P,), or 1 when
-    ``dist`` is empty (exact indicator, inference). Returns W (n, K) float32, the normalizer per
-    point (n,; as ``row_weights``), p (P,) and chi (P,)."""
+    ``dist`` is empty (exact indicator, inference); ``bad`` (n,) from :func:`nonfinite_rows`
+    (empty: none). Returns W (n, K) float32, the normalizer per
+    point (n,), the row modes (n,) of ``row_weights``, p (P,) and chi (P,)."""
     n = ptr.shape[0] - 1
     d1 = bary.shape[1]
     P = logits.shape[0]
@@ -168,6 +176,7 @@ def mix_forward(logits, dist, r, delta, bary, sid, simplices, ptr, K):
     span = sigmoid(delta) - lo
     W = np.zeros((n, K), np.float32)
     tot = np.zeros(n, np.float32)
+    mode = np.zeros(n, np.int8)
     p = np.empty(P, np.float32)
     chi = np.empty(P if not exact else 0, np.float32)  # every entry written below
     for i in nb.prange(n):
@@ -175,44 +184,54 @@ def mix_forward(logits, dist, r, delta, bary, sid, simplices, ptr, K):
         if not exact:
             for j in range(a, e):
                 chi[j] = mollifier(float(dist[j]), r, delta, lo, span)
-        t = row_weights(logits, chi, p, a, e)
+        t, mode[i] = row_weights(logits, chi, p, a, e, bad.shape[0] > 0 and bad[i], np.float32(1.0))
         tot[i] = t
-        if t != 0:
+        if t > 0:
             for j in range(a, e):
                 s = sid[j]
                 for q in range(d1):
                     W[i, simplices[s, q]] += p[j] * bary[j, q]
-    return W, tot, p, chi
+    return W, tot, mode, p, chi
 
 
-@nb.njit(parallel=True, cache=True, fastmath=FINITE_FAST, error_model="numpy")
-def mix_backward(logits, chi, bary, sid, simplices, ptr, tot, p, G):
-    """dL/dl_j = p_j dlogsoftplus(l_j) (g_j - sum_k p_k g_k), g_j = B_j . dL/dW[i] (0 on
-    fallback rows, which do not depend on the logits)."""
+@nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
+def mix_backward(logits, chi, bary, sid, simplices, ptr, tot, mode, p, G):
+    """dL/dl_j = p_j dlogsoftplus(l_j) (g_j - sum_k p_k g_k), g_j = B_j . dL/dW[i]; on DIRECT rows
+    p_j dlogsoftplus(l_j) = chi_j sigmoid(l_j) / t (no second softplus); 0 on FALLBACK rows, which
+    do not depend on the logits."""
     n = ptr.shape[0] - 1
     d1 = bary.shape[1]
     exact = chi.shape[0] == 0
     gl = np.zeros(logits.shape[0], np.float32)
     for i in nb.prange(n):
-        if tot[i] <= 0:
+        if mode[i] != DIRECT and mode[i] != LOG_DOMAIN:
             continue
         a, e = ptr[i], ptr[i + 1]
-        abar = 0.0
+        abar = np.float32(0.0)
         for j in range(a, e):
             s = sid[j]
-            acc = 0.0
+            acc = np.float32(0.0)
             for q in range(d1):
                 acc += bary[j, q] * G[i, simplices[s, q]]
             gl[j] = acc
             abar += p[j] * acc
-        for j in range(a, e):
-            live = exact or chi[j] > 0
-            gl[j] = p[j] * dlogsoftplus(float(logits[j])) * (gl[j] - abar) if live else 0.0
+        if mode[i] == DIRECT:
+            inv = np.float32(1.0) / tot[i]
+            if exact:
+                for j in range(a, e):
+                    gl[j] = sigmoid(float(logits[j])) * (gl[j] - abar) * inv
+            else:
+                for j in range(a, e):
+                    gl[j] = chi[j] * sigmoid(float(logits[j])) * (gl[j] - abar) * inv
+        else:
+            for j in range(a, e):
+                live = exact or chi[j] > 0
+                gl[j] = p[j] * dlogsoftplus(float(logits[j])) * (gl[j] - abar) if live else 0.0
     return gl
 
 
 class MixPairs(torch.autograd.Function):
-    """logits (P,) -> (W (n, K), normalizer (n,); 0 where the row has no mixture, < 0 on fallback
+    """logits (P,) -> (W (n, K), normalizer (n,); 0 where the row has no mixture, -1 on fallback
     rows), gradient to the logits. ``dist`` (P,) signed distances mollify each pair's indicator with (r, delta);
     None = exact."""
 
@@ -221,8 +240,10 @@ class MixPairs(torch.autograd.Function):
         ln = logits.detach().float().contiguous().numpy()
         dn = np.zeros(0, np.float32) if dist is None else dist.detach().contiguous().numpy()
         bn, sn, Sn, pn = (bary.detach().contiguous().numpy(), sid.numpy(), simplices.numpy(), ptr.numpy())
-        W, tot, p, chi = mix_forward(ln, dn, float(r), float(delta), bn, sn, Sn, pn, K)
-        ctx.args = (ln, chi, bn, sn, Sn, pn, tot, p)
+        W, tot, mode, p, chi = mix_forward(ln, dn, float(r), float(delta), bn, sn, Sn, pn, K,
+                                           nonfinite_rows(ln, pn))
+        ctx.args = (ln, chi, bn, sn, Sn, pn, tot, mode, p)
+        tot[mode == FALLBACK] = -1.0  # a mixture, but not one the logits shape
         return torch.from_numpy(W), torch.from_numpy(tot)
 
     @staticmethod

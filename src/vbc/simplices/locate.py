@@ -328,9 +328,9 @@ class SimplexLocator:
     def pairs(self, X: torch.Tensor, dist: float | None = None, snap: float = SNAP_TOL,
               backend: str = "auto") -> Pairs:
         """Flat incidences: simplices within ``dist`` of each point (raw barycentrics and signed
-        distances; needs ``dilate >= dist``), or, with ``dist=None``, the simplices the point
-        takes by the module's rule (clamped barycentrics; none when it is farther than ``snap``
-        outside every simplex)."""
+        distances in the locator's dtype; needs ``dilate >= dist``), or, with ``dist=None``, the
+        simplices the point takes by the module's rule (clamped float64 barycentrics; none when it
+        is farther than ``snap`` outside every simplex)."""
         if dist is not None and dist > self.dilate + 1e-12:
             raise ValueError(f"pairs(dist={dist}) needs a locator built with dilate >= dist")
         if self.device.type != "cpu" or backend == "torch":
@@ -340,7 +340,9 @@ class SimplexLocator:
             self._ginv_np = self._ginv.numpy().astype(np.float64)
         Xn = np.ascontiguousarray(X.detach().numpy().astype(np.float64))  # no copy if float64
         n, d = Xn.shape
-        dt = np.float32 if self.dtype == torch.float32 else np.float64
+        # taken simplices' barycentrics in float64 (the constraints hold to round-off), near pairs
+        # (training) in the locator's dtype
+        dt = np.float64 if dist is None or self.dtype == torch.float64 else np.float32
         dd = -1.0 if dist is None else float(dist)
         best = np.zeros(n)
         if dist is None:
