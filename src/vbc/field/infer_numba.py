@@ -5,7 +5,7 @@ their logits, mix their barycentrics) are each a short loop over the same (point
 run separately they write and re-read the pairs through memory and convert them between numpy and
 torch three times. Fused, a point's candidates are tested, scored and mixed while they are hot in
 cache, and nothing but W is written. Same function as ``VBCModel.coords_pairs``: the location rule
-of ``simplices/locate.py`` and the mixture rule of ``field/mixture.py`` (``row_weights``);
+of ``simplices/locate.py`` and the mixture rule of ``field/mixture.py`` (``finish_row``);
 barycentrics and the mixture in float64, the logits in float32 like the network. Compiled with
 fast-math, the kernel cannot see non-finite values: the caller sends a field with non-finite
 features or weights down the pair path instead (``VBCModel._coords_fused``).
@@ -16,7 +16,8 @@ import numba as nb
 import numpy as np
 
 from ..simplices.locate import NO_SIMPLEX, SNAP_TOL, accept_level, bary_of, cell_of, clamp_normalize, min_bary
-from .pairs_numba import row_weights
+from .pairs_numba import finish_row
+from .vecmath import softplus
 
 
 @nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
@@ -35,7 +36,8 @@ def infer_coords(X, lo, cell, res, ptr, items, A, o, simplices, h, Wt, bias, K, 
     per = (n + chunks - 1) // chunks
     no_chi = np.zeros(0)
     for c in nb.prange(chunks):
-        zs = np.empty(cap)  # per chunk scratch: candidates, their logits / weights and barycentrics
+        lg = np.empty(cap)  # per chunk scratch: candidates, their logits, weights and barycentrics
+        zs = np.empty(cap)
         mb = np.empty(cap)
         ss = np.empty(cap, np.int64)
         bs = np.empty((cap, 4))
@@ -65,12 +67,17 @@ def infer_coords(X, lo, cell, res, ptr, items, A, o, simplices, h, Wt, bias, K, 
                 acc = bias[s]
                 for t in range(H):
                     acc += h[i, t] * Wt[s, t]
-                zs[k] = acc
+                lg[k] = acc
                 k += 1
             counts[i] = k
             if k == 0:
                 continue
-            row_weights(zs, no_chi, zs, 0, k, False, 1.0)  # the caller checked that h, Wt, bias are finite
+            for j in range(k):  # a loop of its own, so that it vectorizes
+                zs[j] = softplus(lg[j])
+            t = 0.0
+            for j in range(k):
+                t += zs[j]
+            finish_row(lg, no_chi, zs, 0, k, False, t, 1.0)  # the caller checked that h, Wt, bias are finite
             for j in range(k):
                 s = ss[j]
                 for r in range(d + 1):

@@ -5,8 +5,8 @@ For the (point, simplex) pairs j of one point, with logits l_j and indicators ch
 
     z_j = softplus(l_j) chi_j,        p_j = z_j / sum_k z_k,        W = sum_j p_j B_j.
 
-The numerics, shared by the torch code below and the numba kernels (``pairs_numba``,
-``infer_numba``), which import these constants:
+The numerics, shared by the torch code below and the numba kernels (``pairs_numba.finish_row``,
+used by ``infer_numba`` too), which import these constants:
 
 - **Direct form** while ``sum_k z_k >= TINY``.
 - **Log domain** below it: ``log z_j = logsoftplus(l_j) + log chi_j`` and p = softmax over the
@@ -58,7 +58,7 @@ def mixture_weights(logits: torch.Tensor, pt: torch.Tensor, n: int, chi: torch.T
     """p (P,) over flat pairs (``pt`` (P,) the point of each pair, sorted) and valid (n,).
 
     Differentiable in ``logits``; computed in the logits' dtype. See the module docstring for the
-    numerics (``pairs_numba.row_weights`` is the same rule for the CPU kernels). Rows without
+    numerics (``pairs_numba.finish_row`` is the same rule for the CPU kernels). Rows without
     pairs, and (with ``chi``) rows whose every chi is 0, are not valid and their p is 0.
     """
     live = torch.ones_like(logits, dtype=torch.bool) if chi is None else chi > 0

@@ -83,28 +83,24 @@ def mollifier(dist, r, delta, lo, span):
 
 
 @nb.njit(inline="always", fastmath=True, error_model="numpy", cache=True)
-def row_weights(l, chi, p, a, e, bad, one):
-    """Mixture weights p[a:e] of one point's pairs from logits l[a:e] and indicators chi[a:e]
-    (chi empty: every indicator is 1): the rule of ``field/mixture.py``, where the constants live.
-    ``bad``: the row has a non-finite logit (found by the caller outside fast-math code, which
-    may assume every value is finite: see :func:`nonfinite_rows`).
-    Returns (normalizer, mode): mode DIRECT (normalizer sum z), LOG_DOMAIN, FALLBACK (p does
-    not depend on the logits) or NONE (every chi is 0; p = 0, normalizer 0).
-    ``p`` may be ``l`` (in place). ``one`` (1 in p's dtype) keeps the direct form's sums and
-    scaling in that dtype (float32 in training: mixing in float64 stops them vectorizing). The
-    direct loops run over contiguous pairs on their own, so that they vectorize (vecmath)."""
+def finish_row(l, chi, p, a, e, bad, t, one):
+    """Mixture weights p[a:e] of one point's pairs, given p[a:e] = z_j = softplus(l_j) chi_j and
+    t = sum z_j as the caller's own (vectorized) loops computed them: the rule of
+    ``field/mixture.py``, where the constants live. chi empty: every indicator is 1. ``bad``: the
+    row has a non-finite logit (found outside fast-math code, which may assume every value is
+    finite: see :func:`nonfinite_rows`). ``one`` is 1 in p's dtype (float32 sums in training).
+
+    Returns (normalizer, mode): DIRECT (normalizer t), LOG_DOMAIN, FALLBACK (p does not depend on
+    the logits) or NONE (every chi is 0; p = 0, normalizer 0)."""
     exact = chi.shape[0] == 0
-    if exact:
-        for j in range(a, e):
-            p[j] = softplus(float(l[j]))
-    else:
-        for j in range(a, e):
-            p[j] = softplus(float(l[j])) * chi[j]
-    t = one - one
-    for j in range(a, e):
-        t += p[j]
     mode = DIRECT
-    if not bad and t < TINY:  # the log domain: same ratios, no underflow
+    if bad:  # the one fallback: uniform over the live pairs
+        mode = FALLBACK
+        t = one - one
+        for j in range(a, e):
+            p[j] = one if exact or chi[j] > 0 else one - one
+            t += p[j]
+    elif t < TINY:  # the log domain: same ratios, no underflow
         mode = LOG_DOMAIN
         m = -1e300  # fast-math kernels: no infinities, so live pairs are counted instead
         live = 0
@@ -117,19 +113,13 @@ def row_weights(l, chi, p, a, e, bad, one):
                 p[j] = ls
                 m = max(m, ls)
                 live += 1
-        t = 0.0
+        t = one - one
         for j in range(a, e):
             if live and (exact or chi[j] > 0):
                 p[j] = math.exp(p[j] - m)
                 t += p[j]
             else:
                 p[j] = 0.0
-    if bad:  # the one fallback: uniform over the live pairs
-        mode = FALLBACK
-        t = 0.0
-        for j in range(a, e):
-            p[j] = 1.0 if exact or chi[j] > 0 else 0.0
-            t += p[j]
     if t > 0:
         inv = one / t
         for j in range(a, e):
@@ -162,12 +152,12 @@ def dlogsoftplus(x):
 
 @nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
 def mix_forward(logits, dist, r, delta, bary, sid, simplices, ptr, K, bad):
-    """W[i] = sum_j p_j B_j with p from ``row_weights``.
+    """W[i] = sum_j p_j B_j with p by the mixture rule (``finish_row``).
 
     chi_j is the mollified indicator of the pair's signed distance ``dist`` (P,), or 1 when
     ``dist`` is empty (exact indicator, inference); ``bad`` (n,) from :func:`nonfinite_rows`
     (empty: none). Returns W (n, K) float32, the normalizer per
-    point (n,), the row modes (n,) of ``row_weights``, p (P,) and chi (P,)."""
+    point (n,), the row modes (n,) of ``finish_row``, p (P,) and chi (P,)."""
     n = ptr.shape[0] - 1
     d1 = bary.shape[1]
     P = logits.shape[0]
@@ -181,10 +171,18 @@ def mix_forward(logits, dist, r, delta, bary, sid, simplices, ptr, K, bad):
     chi = np.empty(P if not exact else 0, np.float32)  # every entry written below
     for i in nb.prange(n):
         a, e = ptr[i], ptr[i + 1]
-        if not exact:
+        if exact:  # z = softplus(l) chi in loops of their own, so that they vectorize (vecmath)
             for j in range(a, e):
-                chi[j] = mollifier(float(dist[j]), r, delta, lo, span)
-        t, mode[i] = row_weights(logits, chi, p, a, e, bad.shape[0] > 0 and bad[i], np.float32(1.0))
+                p[j] = softplus(float(logits[j]))
+        else:
+            for j in range(a, e):
+                c = mollifier(float(dist[j]), r, delta, lo, span)
+                chi[j] = c
+                p[j] = softplus(float(logits[j])) * c
+        t = np.float32(0.0)
+        for j in range(a, e):
+            t += p[j]
+        t, mode[i] = finish_row(logits, chi, p, a, e, bad.shape[0] > 0 and bad[i], t, np.float32(1.0))
         tot[i] = t
         if t > 0:
             for j in range(a, e):
