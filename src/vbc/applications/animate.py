@@ -5,6 +5,8 @@
 * :func:`write_video` — GIF (Pillow) or MP4 (ffmpeg through ``imageio-ffmpeg`` or on the PATH) of
   RGB frames; the frames are drawn by :class:`vbc.viz.render.FrameRenderer`.
 * :func:`write_frames_dir` — one mesh file per frame, written atomically.
+* :func:`write_point_cache` — the frames as a point cache: USD time-sampled points (usd-core) or
+  PC2 (Blender's Mesh Cache modifier), written atomically (:mod:`vbc.applications.export`).
 """
 from __future__ import annotations
 
@@ -83,6 +85,26 @@ def animate_mesh(binding, cages) -> np.ndarray:
 
 # --------------------------------------------------------------------------- writers
 VIDEO_EXTS = (".gif", ".mp4")
+CACHE_EXTS = (".usd", ".usda", ".usdc", ".pc2")  # point caches: no rendering
+
+
+def write_point_cache(path, frames, F, fps: float = 24.0) -> None:
+    """Write the deformed vertices of every frame (T, n, d) as a point cache, atomically.
+
+    ``.usd`` / ``.usda`` / ``.usdc``: one Mesh with ``points`` time-sampled at time codes 0..T-1
+    (``timeCodesPerSecond`` = ``fps``; needs usd-core). ``.pc2``: PC2, start frame 0, one sample
+    per frame (Blender: Mesh Cache modifier on the same mesh, same vertex order).
+    """
+    from .export import write_pc2, write_usd_points
+
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext not in CACHE_EXTS:
+        raise VBCError(f"{path}: unknown point-cache format {path.suffix!r}; use {', '.join(CACHE_EXTS)}")
+    if ext == ".pc2":
+        write_pc2(path, frames)
+    else:
+        write_usd_points(path, frames, F, fps=fps)
 
 
 def check_video_path(path) -> Path:

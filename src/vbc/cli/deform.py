@@ -147,7 +147,8 @@ def register(sub) -> None:
     add_output_flags(p)
     p.set_defaults(func=run_interpolate)
 
-    p = sub.add_parser("animate", help="animate a mesh through keyframed cages (GIF/MP4, OBJ frames)",
+    p = sub.add_parser("animate", help="animate a mesh through keyframed cages (GIF/MP4, OBJ frames, "
+                                       "USD/PC2 point caches)",
                        description="Inbetween keyframe cages (linear or Catmull-Rom), deform the bound "
                                    "mesh for every frame and render a GIF/MP4 (headless, CPU).")
     p.add_argument("inputs", nargs="+", metavar="FILE",
@@ -157,7 +158,9 @@ def register(sub) -> None:
                    help="inbetweening (default linear; catmull-rom is smooth through the keys)")
     p.add_argument("--loop", action="store_true", help="return to the first key at the end")
     p.add_argument("--from-rest", action="store_true", help="start from the rest cage (prepended as a key)")
-    p.add_argument("-o", "--out", metavar="OUT.gif", help="animation (.gif or .mp4)")
+    p.add_argument("-o", "--out", metavar="OUT.gif",
+                   help="animation (.gif or .mp4), or a point cache: .usd/.usda/.usdc (time-sampled "
+                        "points) or .pc2 (Blender's Mesh Cache modifier)")
     p.add_argument("--frames-dir", metavar="DIR", help="also write one OBJ per frame into DIR")
     p.add_argument("--fps", type=float, default=24.0)
     p.add_argument("--size", type=int, default=480, help="image size in pixels (default 480)")
@@ -266,18 +269,25 @@ def run_interpolate(args) -> int:
 
 
 def run_animate(args) -> int:
-    from ..applications.animate import (VIDEO_EXTS, animate_mesh, check_video_path, inbetween,
-                                        write_frames_dir, write_video)
+    from ..applications.animate import (CACHE_EXTS, VIDEO_EXTS, animate_mesh, check_video_path, inbetween,
+                                        write_frames_dir, write_point_cache, write_video)
     from ..applications.interpolate import values_to_colors
     from ..geometry.io import read_deformed_cage
     from ..viz.render import FrameRenderer, parse_view
 
     model, rest = _split_inputs(args, 2, "[MODEL | BINDING.npz] MESH KEY1 [KEY2 ...]", at_least=True)
     if not args.out and not args.frames_dir:
-        raise VBCError("nothing to write: give -o OUT.gif/.mp4 and/or --frames-dir DIR")
+        raise VBCError("nothing to write: give -o OUT.gif/.mp4/.usd/.pc2 and/or --frames-dir DIR")
+    cache = bool(args.out) and Path(args.out).suffix.lower() in CACHE_EXTS
     if args.out:
-        check_output_path(args.out, VIDEO_EXTS)
-        check_video_path(args.out)  # and ffmpeg for .mp4
+        check_output_path(args.out, VIDEO_EXTS + CACHE_EXTS)
+        if cache:
+            if Path(args.out).suffix.lower() != ".pc2":
+                from ..applications.export import import_pxr
+
+                import_pxr()  # usd-core present, before binding
+        else:
+            check_video_path(args.out)  # and ffmpeg for .mp4
     if args.frames_dir:
         fdir = Path(args.frames_dir)
         if fdir.exists() and not fdir.is_dir():
@@ -309,7 +319,10 @@ def run_animate(args) -> int:
         with progress(len(frames), "mesh frames", quiet) as bar:
             write_frames_dir(args.frames_dir, frames, F, progress=bar.update)
         res["frames_dir"] = str(args.frames_dir)
-    if args.out:
+    if cache:
+        write_point_cache(args.out, frames, F, fps=args.fps)
+        res["out"] = str(args.out)
+    elif args.out:
         colors = (0.78, 0.72, 0.62)
         if args.values:
             vals = _load_values(args.values, b.n_cage, 0)

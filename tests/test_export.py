@@ -1,0 +1,342 @@
+"""Skinned-mesh export (glTF / UsdSkel) and point caches, read back with readers that are not ours.
+
+The exported skin must deform the mesh exactly like the cage: usd-core's own UsdSkel skinning and
+linear blend skinning of what pygltflib reads give ``W @ V'`` to 1e-5 (float32 files).
+"""
+import json
+import struct
+
+import numpy as np
+import pytest
+
+from vbc import registry
+from vbc.applications import animate_mesh, bind, inbetween, read_deformed_cage
+from vbc.applications.export import cap_influences, capped_error, influence_counts
+from vbc.demo import bundled
+from vbc.geometry import read_cage, read_mesh
+
+from .conftest import error_line, run_cli, small_config
+
+pxr = pytest.importorskip("pxr", reason="usd-core not installed (pip install 'vbc[export]')")
+pygltflib = pytest.importorskip("pygltflib", reason="pygltflib not installed (pip install 'vbc[export]')")
+
+CAGE, MESH, DEFORMED = (bundled(f"3d/sphere_{s}.obj") for s in ("cage", "mesh", "cage_deformed"))
+TOL = 1e-5  # float32 files, relative to the mesh's size
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    cage = read_cage(CAGE)
+    mesh = read_mesh(MESH)
+    Vd = read_deformed_cage(DEFORMED, cage)
+    b = bind(registry.build_method("mvc", cage), mesh.V)
+    return cage, mesh, Vd, b
+
+
+def _rel(A, B, ref):
+    return float(np.abs(np.asarray(A) - np.asarray(B)).max() / np.ptp(ref, axis=0).max())
+
+
+def _export(tmp_path, capsys, out, *extra):
+    rc, so, err = run_cli(["export", "--coords", "mvc", "--cage", CAGE, MESH, "-o", tmp_path / out,
+                           "--json", *extra], capsys)
+    assert rc == 0, err
+    return tmp_path / out, json.loads(so)
+
+
+# --------------------------------------------------------------------------- USD (usd-core's skinning)
+def _usd_skinned(path, times):
+    from pxr import Usd, UsdGeom, UsdSkel, Vt
+
+    stage = Usd.Stage.Open(str(path))
+    cache = UsdSkel.Cache()
+    cache.Populate(UsdSkel.Root(stage.GetPrimAtPath("/Root")), Usd.TraverseInstanceProxies())
+    skel_q = cache.GetSkelQuery(UsdSkel.Skeleton(stage.GetPrimAtPath("/Root/Skeleton")))
+    mesh_prim = stage.GetPrimAtPath("/Root/Mesh")
+    skin_q = cache.GetSkinningQuery(mesh_prim)
+    out = []
+    for t in times:
+        xf = skel_q.ComputeSkinningTransforms(Usd.TimeCode(t))
+        pts = Vt.Vec3fArray(UsdGeom.Mesh(mesh_prim).GetPointsAttr().Get(t))
+        assert skin_q.ComputeSkinnedPoints(xf, pts, Usd.TimeCode(t))
+        out.append(np.array(pts, dtype=np.float64))
+    return stage, skel_q, skin_q, out
+
+
+@pytest.mark.parametrize("ext", [".usda", ".usdc", ".usd"])
+def test_usdskel_skinning_equals_cage_deformation(sphere, tmp_path, capsys, ext):
+    cage, mesh, Vd, b = sphere
+    path, res = _export(tmp_path, capsys, "skin" + ext, "--keys", DEFORMED, "--from-rest", "--frames", "5",
+                        "--fps", "30")
+    cages = inbetween(np.stack([cage.V, Vd]), 5)
+    stage, skel_q, skin_q, skinned = _usd_skinned(path, range(5))
+    assert stage.GetTimeCodesPerSecond() == 30 and res["frames"] == 5
+    for P, S in zip(cages, skinned):
+        assert _rel(S, b.deform(P), mesh.V) < TOL
+    assert _rel(skinned[-1], b.deform(Vd), mesh.V) < TOL  # the last frame is the deformed cage
+    # joint j = cage vertex j, translation-only rest transforms at the vertex; mesh in file order
+    rest = np.array(skel_q.GetSkeleton().GetRestTransformsAttr().Get())
+    assert np.allclose(rest[:, 3, :3], cage.V, atol=1e-12)
+    assert np.allclose(rest[:, :3, :3], np.eye(3)) and list(skel_q.GetJointOrder())[:2] == ["cage_0", "cage_1"]
+    pts = np.array(pxr.UsdGeom.Mesh(stage.GetPrimAtPath("/Root/Mesh")).GetPointsAttr().Get())
+    assert _rel(pts, mesh.V, mesh.V) < 1e-7
+    # every non-zero weight is there: elementSize = the largest influence count
+    assert skin_q.GetNumInfluencesPerComponent() == int(np.diff(b.W.indptr).max()) == res["max_influences"]
+
+
+# --------------------------------------------------------------------------- glTF (pygltflib + LBS)
+_DT = {5126: np.float32, 5121: np.uint8, 5123: np.uint16, 5125: np.uint32}
+_NC = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+
+
+def _gltf_read(path):
+    g = pygltflib.GLTF2().load(str(path))
+    if str(path).endswith(".gltf"):
+        g.convert_buffers(pygltflib.BufferFormat.BINARYBLOB)
+    blob = g.binary_blob()
+
+    def acc(i):
+        a = g.accessors[i]
+        v = g.bufferViews[a.bufferView]
+        n = _NC[a.type]
+        return np.frombuffer(blob, _DT[a.componentType], a.count * n,
+                             v.byteOffset + (a.byteOffset or 0)).reshape(a.count, n)
+
+    return g, acc
+
+
+def _gltf_lbs(path, frame=None):
+    """Linear blend skinning of a glTF file as a reader sees it: sum_s w_s (G_js IBM_js) x, with
+    G the joint's global matrix (parent chain of node TRS; animated translation at ``frame``)."""
+    g, acc = _gltf_read(path)
+    prim = g.meshes[0].primitives[0]
+    X = acc(prim.attributes.POSITION).astype(np.float64)
+    skin = g.skins[0]
+    ibm = acc(skin.inverseBindMatrices).astype(np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
+    trans = {i: np.array(n.translation if n.translation else [0.0, 0, 0], dtype=np.float64)
+             for i, n in enumerate(g.nodes)}
+    if frame is not None:
+        anim = g.animations[0]
+        for ch in anim.channels:
+            assert ch.target.path == "translation"
+            s = anim.samplers[ch.sampler]
+            assert s.interpolation == "LINEAR"
+            trans[ch.target.node] = acc(s.output)[frame].astype(np.float64)
+    parent = {c: i for i, n in enumerate(g.nodes) for c in (n.children or [])}
+
+    def glob(i):
+        M = np.eye(4)
+        M[:3, 3] = trans[i]
+        assert not g.nodes[i].rotation and not g.nodes[i].scale and not g.nodes[i].matrix
+        return glob(parent[i]) @ M if i in parent else M
+
+    G = np.stack([glob(j) @ ibm[k] for k, j in enumerate(skin.joints)])
+    Xh = np.concatenate([X, np.ones((len(X), 1))], axis=1)
+    out = np.zeros((len(X), 3))
+    s = 0
+    while getattr(prim.attributes, f"JOINTS_{s}", None) is not None:
+        J = acc(getattr(prim.attributes, f"JOINTS_{s}")).astype(np.int64)
+        W = acc(getattr(prim.attributes, f"WEIGHTS_{s}")).astype(np.float64)
+        for c in range(4):
+            out += W[:, c:c + 1] * np.einsum("nij,nj->ni", G[J[:, c]], Xh)[:, :3]
+        s += 1
+    return out, g, acc, s
+
+
+@pytest.mark.parametrize("ext", [".glb", ".gltf"])
+def test_gltf_linear_blend_skinning_equals_cage_deformation(sphere, tmp_path, capsys, ext):
+    cage, mesh, Vd, b = sphere
+    path, res = _export(tmp_path, capsys, "skin" + ext, "--keys", DEFORMED, "--from-rest", "--frames", "4",
+                        "--fps", "12")
+    cages = inbetween(np.stack([cage.V, Vd]), 4)
+    rest, g, acc, n_sets = _gltf_lbs(path)
+    assert _rel(rest, mesh.V, mesh.V) < TOL  # no animation applied: the rest pose
+    for f in range(4):
+        assert _rel(_gltf_lbs(path, f)[0], b.deform(cages[f]), mesh.V) < TOL
+    # all non-zero weights, over ceil(max / 4) sets; joint j = cage vertex j at its rest position
+    assert n_sets == -(-int(np.diff(b.W.indptr).max()) // 4) == res["weight_sets"]
+    skin = g.skins[0]
+    assert [g.nodes[j].name for j in skin.joints[:3]] == ["cage_0", "cage_1", "cage_2"]
+    assert np.allclose([g.nodes[j].translation for j in skin.joints], cage.V, atol=1e-6)
+    root = g.nodes[skin.skeleton]
+    assert sorted(root.children) == sorted(skin.joints) and not root.translation
+    times = acc(g.animations[0].samplers[0].input)[:, 0]
+    assert np.allclose(times, np.arange(4) / 12)
+
+
+def test_gltf_opened_by_trimesh_keeps_file_vertex_order(sphere, tmp_path, capsys):
+    trimesh = pytest.importorskip("trimesh")
+    _, mesh, _, _ = sphere
+    path, _ = _export(tmp_path, capsys, "skin.glb")
+    scene = trimesh.load(str(path), process=False)
+    (geom,) = scene.geometry.values()
+    assert _rel(geom.vertices, mesh.V, mesh.V) < 1e-7
+    assert np.array_equal(np.asarray(geom.faces), mesh.F)
+
+
+def test_single_key_is_a_pose(sphere, tmp_path, capsys):
+    _, mesh, Vd, b = sphere
+    path, res = _export(tmp_path, capsys, "pose.glb", "--keys", DEFORMED)
+    assert res["frames"] == 1
+    assert _rel(_gltf_lbs(path, 0)[0], b.deform(Vd), mesh.V) < TOL
+
+
+def test_vbc_model_export_is_exact(sphere, tmp_path, capsys):
+    from vbc.field.model import VBCModel
+    from vbc.simplices import build_virtual_simplices
+
+    cage, mesh, Vd, _ = sphere
+    vs = build_virtual_simplices(cage, mesh.V, seed=0)
+    model_path = tmp_path / "m.vbc"
+    VBCModel(vs, small_config(), seed=0).save(model_path)
+    model = registry.load_method(model_path)
+    Wm = model(mesh.V)
+    rc, so, err = run_cli(["export", model_path, MESH, "-o", tmp_path / "v.usdc", "--keys", DEFORMED,
+                           "--json"], capsys)
+    assert rc == 0, err
+    res = json.loads(so)
+    counts = (np.abs(Wm) > 1e-12).sum(1)
+    assert res["max_influences"] == counts.max()  # every non-zero weight of the field
+    _, _, _, (S,) = _usd_skinned(tmp_path / "v.usdc", [0])
+    assert _rel(S, Wm @ Vd, mesh.V) < TOL
+
+
+# --------------------------------------------------------------------------- influence cap
+def _independent_cap(W, n):
+    idx = np.argsort(-np.abs(W), axis=1, kind="stable")[:, :n]
+    C = np.zeros_like(W)
+    np.put_along_axis(C, idx, np.take_along_axis(W, idx, 1), 1)
+    return C / C.sum(1, keepdims=True)
+
+
+@pytest.mark.parametrize("cap", [1, 4, 8])
+def test_max_influences_error_reported_matches_independent_computation(sphere, tmp_path, capsys, cap):
+    cage, mesh, Vd, _ = sphere
+    W = registry.build_method("mvc", cage)(mesh.V)  # dense, straight from the method
+    C = _independent_cap(W, cap)
+    Vd2 = cage.V + 0.5 * (Vd - cage.V)
+    path, res = _export(tmp_path, capsys, "cap.glb", "--keys", DEFORMED, Vd2_path(tmp_path, cage, Vd2),
+                        "--frames", "3", "--max-influences", str(cap))
+    c = res["capped"]
+    assert c["cap"] == cap and res["max_influences"] == cap and res["weight_sets"] == -(-cap // 4)
+    # what the file shows at each key, read back: rest vertices moved by the capped blend of the
+    # joint displacements; its distance from the exact deformation W V' is the error reported
+    diag = np.linalg.norm(np.ptp(mesh.V, axis=0))
+    d = []
+    for frame, P in ((0, Vd), (2, Vd2)):
+        shown = _gltf_lbs(path, frame)[0]
+        assert _rel(shown, mesh.V + C @ (P - cage.V), mesh.V) < TOL
+        d.append(np.linalg.norm(shown - W @ P, axis=1) / diag)
+    assert c["max"] == pytest.approx(max(x.max() for x in d), rel=1e-4, abs=1e-6)
+    assert c["mean"] == pytest.approx(np.mean([x.mean() for x in d]), rel=1e-4, abs=1e-6)
+    assert c["per_pose"][1]["max"] == pytest.approx(d[1].max(), rel=1e-4, abs=1e-6)
+    assert c["max"] > 1e-3  # MVC on this cage is global: a cap costs something
+    assert c["dropped_weight"]["max"] == pytest.approx(np.abs(W - W * (C != 0)).sum(1).max(), rel=1e-12)
+    assert (influence_counts(C) <= cap).all()
+
+
+def Vd2_path(tmp_path, cage, Vd2):
+    from vbc.geometry.io import write_mesh
+
+    p = tmp_path / "half.obj"
+    write_mesh(p, Vd2, cage.F)
+    return p
+
+
+def test_max_influences_without_keys_reports_dropped_weight(tmp_path, capsys):
+    rc, so, err = run_cli(["export", "--coords", "mvc", "--cage", CAGE, MESH, "-o", tmp_path / "c.glb",
+                           "--max-influences", "4"], capsys)
+    assert rc == 0, err
+    assert "give --keys" in so and "dropped" in so
+
+
+def test_cap_influences_keeps_rows_within_cap(rng):
+    W = rng.random((50, 12)) ** 4
+    W /= W.sum(1, keepdims=True)
+    C = cap_influences(W, 3).toarray()
+    assert np.allclose(C.sum(1), 1) and ((C > 0).sum(1) == 3).all()
+    assert np.allclose(C, _independent_cap(W, 3))
+    assert cap_influences(W, 12).nnz == W.size
+    err = capped_error(W, W, rng.random((50, 3)), rng.random((12, 3)), [rng.random((12, 3))])
+    assert err["max"] < 1e-15 and err["dropped_weight"]["max"] == 0
+
+
+def test_max_influences_above_count_changes_nothing(sphere, tmp_path, capsys):
+    _, mesh, Vd, b = sphere
+    path, res = _export(tmp_path, capsys, "cap.usda", "--keys", DEFORMED, "--max-influences", "64")
+    assert res["capped"]["max"] < 1e-15
+    _, _, _, (S,) = _usd_skinned(path, [0])
+    assert _rel(S, b.deform(Vd), mesh.V) < TOL
+
+
+# --------------------------------------------------------------------------- point caches
+def test_animate_pc2_round_trip(sphere, tmp_path, capsys):
+    cage, mesh, Vd, b = sphere
+    out = tmp_path / "a.pc2"
+    rc, _, err = run_cli(["animate", "--coords", "mvc", "--cage", CAGE, MESH, DEFORMED, "--from-rest",
+                          "--frames", "7", "-o", out, "--quiet"], capsys)
+    assert rc == 0, err
+    raw = out.read_bytes()
+    assert raw[:12] == b"POINTCACHE2\0"
+    version, n, start, rate, T = struct.unpack("<iiffi", raw[12:32])
+    assert (version, n, start, rate, T) == (1, len(mesh.V), 0.0, 1.0, 7)
+    assert len(raw) == 32 + 12 * n * T
+    P = np.frombuffer(raw, "<f4", offset=32).reshape(T, n, 3)
+    frames = animate_mesh(b, inbetween(np.stack([cage.V, Vd]), 7))
+    assert _rel(P, frames, mesh.V) < 1e-6
+
+
+def test_animate_usd_point_cache(sphere, tmp_path, capsys):
+    from pxr import Usd, UsdGeom
+
+    cage, mesh, Vd, b = sphere
+    out = tmp_path / "a.usdc"
+    rc, so, err = run_cli(["animate", "--coords", "mvc", "--cage", CAGE, MESH, DEFORMED, "--from-rest",
+                           "--frames", "5", "--fps", "25", "-o", out, "--json"], capsys)
+    assert rc == 0, err
+    assert json.loads(so)["out"] == str(out)
+    stage = Usd.Stage.Open(str(out))
+    pts = UsdGeom.Mesh(stage.GetPrimAtPath("/Root/Mesh")).GetPointsAttr()
+    assert pts.GetTimeSamples() == [0, 1, 2, 3, 4] and stage.GetTimeCodesPerSecond() == 25
+    frames = animate_mesh(b, inbetween(np.stack([cage.V, Vd]), 5))
+    for t in range(5):
+        assert _rel(np.array(pts.Get(t)), frames[t], mesh.V) < 1e-6
+
+
+# --------------------------------------------------------------------------- bad input
+def _bad_cases(tmp_path, b):
+    bpath = tmp_path / "b.npz"
+    b.save(bpath)
+    other = tmp_path / "other.obj"
+    other.write_text("v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nf 1 2 3\n")
+    outside = tmp_path / "outside.obj"
+    outside.write_text("v 0 0 0\nv 5 0 0\nv 0 0.1 0\nf 1 2 3\n")
+    src = ["--coords", "mvc", "--cage", CAGE]
+    return {
+        "vertex count": ([bpath, other], "out.glb", [], "vertices"),
+        "unknown extension": (src + [MESH], "out.fbx", [], "unknown output format"),
+        "no extension": (src + [MESH], "out", [], "unknown output format"),
+        "zero influences": (src + [MESH], "out.glb", ["--max-influences", "0"], "at least 1"),
+        "negative influences": (src + [MESH], "out.usda", ["--max-influences", "-2"], "at least 1"),
+        "outside": (src + [outside], "out.glb", [], "outside the cage"),
+        "key count": (src + [MESH], "out.glb", ["--keys", bundled("3d/bishop_cage.obj")], "vertices"),
+        "fps": (src + [MESH], "out.glb", ["--keys", DEFORMED, DEFORMED, "--fps", "0"], "frame rate"),
+        "loop without keys": (src + [MESH], "out.glb", ["--loop"], "--keys"),
+    }
+
+
+@pytest.mark.parametrize("case", ["vertex count", "unknown extension", "no extension", "zero influences",
+                                  "negative influences", "outside", "key count", "fps", "loop without keys"])
+def test_bad_input_one_line_exit_2_nothing_written(sphere, tmp_path, capsys, case):
+    inputs, out, extra, msg = _bad_cases(tmp_path, sphere[3])[case]
+    before = set(tmp_path.iterdir())
+    rc, _, err = run_cli(["export", *inputs, "-o", tmp_path / out, *extra], capsys)
+    assert rc == 2
+    assert msg in error_line(err)
+    assert set(tmp_path.iterdir()) == before  # nothing written, no temporary left
+
+
+def test_animate_bad_cache_extension(tmp_path, capsys):
+    rc, _, err = run_cli(["animate", "--coords", "mvc", "--cage", CAGE, MESH, DEFORMED, "--from-rest",
+                          "-o", tmp_path / "a.abc"], capsys)
+    assert rc == 2 and ".pc2" in error_line(err) and not list(tmp_path.iterdir())
