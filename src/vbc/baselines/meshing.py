@@ -283,7 +283,13 @@ def _triangulate_2d(cage: Cage, h: float):
     area = np.sqrt(3.0) / 4.0 * h * h
     out = triangle.triangulate({"vertices": cage.Vn, "segments": cage.F}, f"pq30a{area:.12f}Q")
     Vn, T = np.asarray(out["vertices"], np.float64), np.asarray(out["triangles"], np.int64)
-    return Vn, T
+    # Triangle meshes every region the segments enclose; holes (and the space between islands)
+    # are dropped by the cage's winding number at the triangle centroids, then unused vertices
+    T = T[cage.winding_number_unit(Vn[T].mean(1)) > 0.5]
+    used = np.unique(T)
+    remap = -np.ones(len(Vn), np.int64)
+    remap[used] = np.arange(used.size)
+    return Vn[used], remap[T]
 
 
 def _tetrahedralize_tetgen(cage: Cage, h: float):

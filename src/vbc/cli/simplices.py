@@ -37,7 +37,10 @@ def run(args) -> int:
                                      coverage=args.coverage, coverage_samples=args.samples,
                                      seed=args.seed)
     s = vs.stats
-    out = {"cage": str(args.cage), **s.as_dict(), "seconds": t.seconds}
+    from ..geometry.cage import domain_summary
+
+    dom = domain_summary(cage)
+    out = {"cage": str(args.cage), **dom, **s.as_dict(), "seconds": t.seconds}
     if args.plot:
         from ..viz.simplices import plot_simplices
 
@@ -46,7 +49,9 @@ def run(args) -> int:
     if args.json:
         emit_json(out)
     elif not args.quiet:
-        print(f"{Path(args.cage).name}: {s.dim}D cage, {s.cage_vertices} vertices")
+        shape = dom["domain"] + (f", {dom['components']} components" if (dom["components"] or 1) > 1 else "") + \
+            (f", {dom['holes']} holes" if dom["holes"] else "")
+        print(f"{Path(args.cage).name}: {s.dim}D cage, {s.cage_vertices} vertices ({shape})")
         print(f"  possible simplices  {s.possible}")
         print(f"  interior simplices  {s.interior}   ({s.candidates_tested} candidates tested)")
         print(f"  used simplices      {s.used}   ({s.pruned} after pruning, +{s.coverage_added} for coverage)")

@@ -221,6 +221,93 @@ def _make_polygon(V: np.ndarray, loop: np.ndarray, name: str) -> Cage:
     return Cage(V=V, F=np.ascontiguousarray(E), norm=norm)
 
 
+def make_polygons(V, loops, name: str = "cage") -> Cage:
+    """Validate and build a 2D cage of one or more closed loops: outer boundaries, holes, islands.
+
+    Parameters
+    ----------
+    V : (K, 2) array
+        Vertices, in file order (the column order of every W).
+    loops : list of (k_i,) int arrays
+        Each loop's vertex indices in boundary order, any orientation; every vertex on exactly
+        one loop.
+
+    Nesting decides the roles: a loop inside an even number of others bounds material from
+    outside (its edges are oriented counter-clockwise), one inside an odd number bounds a hole
+    (clockwise), so the winding number is 1 in the domain and 0 in holes and outside. ``F`` of
+    the cage holds every loop's directed edges.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    if V.ndim != 2 or V.shape[1] != 2 or V.shape[0] < 3:
+        raise CageError(f"{name}: expected a (K, 2) vertex array with K >= 3, got {V.shape}")
+    if not np.isfinite(V).all():
+        raise CageError(f"{name}: vertex coordinates contain NaN or infinity")
+    K = V.shape[0]
+    loops = [np.asarray(lp, dtype=np.int64) for lp in loops]
+    for i, lp in enumerate(loops):
+        if lp.size < 3:
+            raise CageError(f"{name}: loop {i + 1} has {lp.size} vertices; a loop needs at least 3")
+    allv = np.concatenate(loops)
+    if allv.min() < 0 or allv.max() >= K:
+        raise CageError(f"{name}: a loop refers to missing vertices")
+    if allv.size != np.unique(allv).size:
+        raise CageError(f"{name}: a vertex is used twice by the loops; each vertex lies on one loop, once")
+    if allv.size != K:
+        raise CageError(f"{name}: {K - allv.size} vertices lie on no loop; remove them or add them to a loop")
+    norm = Normalization.fit(V)
+    Vn = norm.to_unit(V)
+    d = np.linalg.norm(Vn[:, None] - Vn[None], axis=-1) + np.eye(K)
+    if d.min() < 1e-9:
+        i, j = np.unravel_index(np.argmin(d), d.shape)
+        raise CageError(f"{name}: vertices {i} and {j} coincide; remove the duplicate")
+    edges = [np.stack([lp, np.roll(lp, -1)], axis=1) for lp in loops]
+    if not _polygon_is_simple(Vn, np.concatenate(edges)):
+        what = "the polygon intersects itself" if len(loops) == 1 else \
+            "the loops intersect themselves or each other"
+        raise CageError(f"{name}: {what}; fix the cage so that its edges only meet at shared vertices")
+    areas = [_signed_area(Vn, E) for E in edges]
+    for i, a in enumerate(areas):
+        if abs(a) < 1e-12:
+            raise CageError(f"{name}: loop {i + 1} has zero area")
+    depth = [sum(1 for j, Ej in enumerate(edges) if j != i and
+                 abs(pr.winding_number_2d(Vn[loops[i][:1]], Vn, Ej)[0]) > 0.5) for i in range(len(loops))]
+    F = [E if (areas[i] > 0) == (depth[i] % 2 == 0) else E[::-1, ::-1] for i, E in enumerate(edges)]
+    return Cage(V=V.copy(), F=np.ascontiguousarray(np.concatenate(F)), norm=norm)
+
+
+def _signed_area(Vn: np.ndarray, E: np.ndarray) -> float:
+    a, b = Vn[E[:, 0]], Vn[E[:, 1]]
+    return 0.5 * float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
+
+
+def polygon_loops(F: np.ndarray) -> list[np.ndarray]:
+    """The loops (vertex indices in edge order) of a 2D cage's directed edges F (m, 2)."""
+    nxt = dict(zip(F[:, 0].tolist(), F[:, 1].tolist()))
+    seen, loops = set(), []
+    for start in F[:, 0].tolist():
+        if start in seen:
+            continue
+        lp, v = [], start
+        while v not in seen:
+            seen.add(v)
+            lp.append(v)
+            v = nxt[v]
+        loops.append(np.asarray(lp, dtype=np.int64))
+    return loops
+
+
+def domain_summary(cage: Cage) -> dict:
+    """What the cage's domain is: ``domain`` ('polygon', 'polygon-with-holes', 'closed-mesh'),
+    ``components`` (2D: outer loops) and ``holes`` (2D: loops bounding a hole)."""
+    if cage.dim == 3:
+        return {"domain": "closed-mesh", "components": None, "holes": 0}
+    loops = polygon_loops(cage.F)
+    Vn = cage.Vn
+    holes = sum(1 for lp in loops if _signed_area(Vn, np.stack([lp, np.roll(lp, -1)], 1)) < 0)
+    return {"domain": "polygon-with-holes" if holes else "polygon",
+            "components": len(loops) - holes, "holes": holes}
+
+
 def _polygon_is_simple(Vn: np.ndarray, E: np.ndarray) -> bool:
     K = E.shape[0]
     for i in range(K):

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CageError, MeshError, VBCError, VBCWarning
-from .cage import Cage, check_points, make_cage
+from .cage import Cage, check_points, make_cage, make_polygons
 
 MESH_EXTS = (".obj", ".off", ".ply", ".stl")
 
@@ -126,65 +126,138 @@ def _parse_obj(p: Path):
     return np.asarray(V, dtype=np.float64), lines, faces
 
 
-def _obj_polygon(p: Path, V: np.ndarray, lines, faces):
-    """The 2D cage of an OBJ: (V2 (k, 2) the vertices the loop uses, in file order; loop (k,))."""
-    loop = lines[0] if lines else (faces[0] if faces else None)
-    if loop is None:
-        raise CageError(f"{p}: a 2D cage OBJ needs one 'l' polyline or one 'f' face")
-    if len(lines) + (0 if lines else len(faces)) != 1:
-        raise CageError(f"{p}: a 2D cage OBJ must contain exactly one loop; found several")
-    loop = np.asarray(loop, dtype=np.int64)
-    loop = np.where(loop < 0, len(V) + loop + 1, loop) - 1
-    if len(loop) > 3 and loop[0] == loop[-1]:
-        loop = loop[:-1]
-    if loop.min() < 0 or loop.max() >= len(V):
-        raise CageError(f"{p}: the polyline refers to missing vertices")
+def _chain_segments(p: Path, segs: list) -> list[list[int]]:
+    """Loops from two-vertex ``l a b`` segments (as Blender writes edges): every vertex must be
+    on exactly two segments."""
+    nbr: dict = {}
+    for a, b in segs:
+        nbr.setdefault(a, []).append(b)
+        nbr.setdefault(b, []).append(a)
+    bad = [v for v, n in nbr.items() if len(n) != 2]
+    if bad:
+        raise CageError(f"{p}: the 'l' segments do not close into loops (vertex {bad[0] + 1} is on "
+                        f"{len(nbr[bad[0]])} segments; each must be on two)")
+    seen, loops = set(), []
+    for start in nbr:
+        if start in seen:
+            continue
+        lp, prev, v = [start], None, start
+        seen.add(start)
+        while True:
+            a, b = nbr[v]
+            nxt = a if a != prev else b
+            if nxt == start:
+                break
+            if nxt in seen:
+                raise CageError(f"{p}: the 'l' segments do not close into simple loops")
+            lp.append(nxt)
+            seen.add(nxt)
+            prev, v = v, nxt
+        loops.append(lp)
+    return loops
+
+
+def _obj_loops(p: Path, V: np.ndarray, lines, faces):
+    """The 2D cage of an OBJ: (V2 (k, 2) the vertices the loops use, in file order; loops).
+
+    Loops are the ``l`` polylines (closed implicitly; a repeated first index is dropped), loops
+    chained from two-vertex ``l`` segments, or, without ``l`` lines, the polygon ``f`` faces."""
+    def index(seq):
+        a = np.asarray(seq, dtype=np.int64)
+        a = np.where(a < 0, len(V) + a + 1, a) - 1
+        if a.size and (a.min() < 0 or a.max() >= len(V)):
+            raise CageError(f"{p}: a polyline or face refers to missing vertices")
+        return a
+
+    if not lines and not faces:
+        raise CageError(f"{p}: a 2D cage OBJ needs 'l' polylines or polygon 'f' faces")
+    loops, segs = [], []
+    for seq in (lines if lines else faces):
+        a = index(seq)
+        if len(a) > 3 and a[0] == a[-1]:
+            a = a[:-1]
+        if len(a) == 2 and lines:
+            segs.append(tuple(a.tolist()))
+        elif len(a) >= 3:
+            loops.append(a)
+        else:
+            raise CageError(f"{p}: a polyline or face with {len(a)} vertex; loops need at least 3")
+    loops += [np.asarray(lp, dtype=np.int64) for lp in (_chain_segments(p, segs) if segs else [])]
     if np.abs(V[:, 2]).max() != 0:
         raise CageError(f"{p}: 2D cage vertices must have z = 0")
-    used = np.unique(loop)
+    used = np.unique(np.concatenate(loops))
     remap = -np.ones(len(V), np.int64)
     remap[used] = np.arange(used.size)
-    return V[used, :2], remap[loop]
+    return V[used, :2], [remap[lp] for lp in loops]
 
 
-def _polygon_from_loop(V2: np.ndarray, loop: np.ndarray, name: str) -> Cage:
-    """Polygon whose vertex i is V2[i] (file order) and whose boundary visits ``loop``."""
-    from .cage import Normalization
+def _faces_share_vertices(faces) -> bool:
+    """True for a triangle mesh (faces meet at vertices), False for polygon loops."""
+    idx = [i for f in faces for i in f]
+    return len(idx) != len(set(idx))
 
-    ordered = make_cage(V2[loop], name=name)  # validates in loop order
-    F = loop[ordered.F]  # edges back to file-order indices
-    return Cage(V=V2.copy(), F=np.ascontiguousarray(F), norm=Normalization.fit(V2))
+
+def _read_txt_loops(p: Path) -> tuple[np.ndarray, list[np.ndarray]]:
+    """A .txt cage: ``x y`` lines, loops separated by blank lines -> (V (K, 2), loops)."""
+    try:
+        text = p.read_text()
+    except UnicodeDecodeError:
+        raise VBCError(f"{p}: not a text file; {_CAGE_TXT_HINT}")
+    blocks, cur = [], []
+    for ln in text.splitlines():
+        body = ln.split("#", 1)[0].strip()
+        if body:
+            cur.append(body)
+        elif cur and not ln.lstrip().startswith("#"):
+            blocks.append(cur)
+            cur = []
+    if cur:
+        blocks.append(cur)
+    if not blocks:
+        raise VBCError(f"{p}: no cage vertices found (the file is empty); {_CAGE_TXT_HINT}")
+    Vs, loops, k = [], [], 0
+    for b in blocks:
+        try:
+            A = np.loadtxt(b, ndmin=2)
+        except ValueError as e:
+            raise VBCError(f"{p}: cannot read the cage vertices ({e}); {_CAGE_TXT_HINT}")
+        if A.shape[1] == 3 and np.abs(A[:, 2]).max() == 0:
+            A = A[:, :2]
+        if A.shape[1] != 2:
+            raise CageError(f"{p}: a .txt cage needs two numbers per line (x y), found {A.shape[1]}")
+        A = _drop_closing_vertex(A, p)
+        Vs.append(A)
+        loops.append(np.arange(k, k + len(A)))
+        k += len(A)
+    return np.concatenate(Vs), loops
 
 
 # --------------------------------------------------------------------------- readers
-_CAGE_TXT_HINT = "a .txt cage has one 'x y' line per vertex, in loop order"
+_CAGE_TXT_HINT = "a .txt cage has one 'x y' line per vertex, in loop order, loops separated by a blank line"
 
 
 def read_cage(path, dim: int | None = None) -> Cage:
     """Read and validate a cage file.
 
-    2D: ``.txt`` (one ``x y`` per line in loop order; a last line repeating the first is dropped
-    with a :class:`vbc.errors.VBCWarning`) or ``.obj`` with a closed ``l`` polyline or one polygon
-    ``f`` face, z = 0. 3D: closed triangle mesh ``.obj/.off/.ply/.stl``. An ``.obj`` with one loop
+    2D: ``.txt`` (one ``x y`` per line in loop order, loops separated by a blank line; a last line
+    of a loop repeating its first is dropped with a :class:`vbc.errors.VBCWarning`) or ``.obj``
+    with closed ``l`` polylines, ``l a b`` segments that chain into loops, or polygon ``f`` faces,
+    z = 0: outer boundaries, holes and islands by nesting (see :func:`make_polygons`).
+    3D: closed triangle mesh ``.obj/.off/.ply/.stl``. A flat ``.obj`` whose faces share no vertex
     is 2D unless ``dim`` = 3; ``dim`` forces a choice.
     """
     p = need_file(path)
     ext = p.suffix.lower()
     name = p.name
     if ext == ".txt":
-        V = _load_txt(p, "cage vertices", _CAGE_TXT_HINT)
-        if V.shape[1] == 3 and np.abs(V[:, 2]).max() == 0:
-            V = V[:, :2]
-        if V.shape[1] != 2:
-            raise CageError(f"{p}: a .txt cage needs two numbers per line (x y), found {V.shape[1]}")
-        return make_cage(_drop_closing_vertex(V, p), name=name)
+        return make_polygons(*_read_txt_loops(p), name=name)
     if ext not in MESH_EXTS:
         raise CageError(f"{p}: unknown cage format {ext!r}; use .txt or .obj (2D) or .obj/.off/.ply/.stl (3D)")
     if ext == ".obj" and dim != 3:
         V, lines, faces = _parse_obj(p)
         flat = np.abs(V[:, 2]).max() == 0
-        if dim == 2 or lines or (flat and len(faces) == 1):
-            return _polygon_from_loop(*_obj_polygon(p, V, lines, faces), name)
+        if dim == 2 or lines or (flat and faces and not _faces_share_vertices(faces)):
+            return make_polygons(*_obj_loops(p, V, lines, faces), name=name)
     mesh = read_mesh(p, dim=3 if dim == 3 else None)
     if mesh.V.shape[1] == 2:
         raise CageError(f"{p}: this is a 2D triangle mesh, not a cage; give the polygon as an 'l' loop")
