@@ -8,7 +8,7 @@ import sys
 from ..errors import VBCError
 
 # module name -> registers these sub-commands
-COMMAND_MODULES = ["simplices", "model", "baselines", "deform", "finetune", "viz", "export"]
+COMMAND_MODULES = ["simplices", "model", "baselines", "deform", "finetune", "viz", "export", "batch"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,273 @@
+"""The JOBS file: a TOML list of ``[[job]]`` tables, read and checked field by field.
+
+Every problem is one line naming the job and the field (:class:`JobsFileError`, exit 2 on the
+CLI); nothing runs until the whole file is valid. Paths are relative to the JOBS file.
+
+Keys of a job (a ``[defaults]`` table may set any of them except ``name``):
+
+========================  ==========================================================================
+``name``                  outputs go to ``OUTDIR/<name>/`` (letters, digits, ``. _ -``; unique)
+``cage``                  the cage file (as for ``vbc fit``)
+``mesh``                  interior mesh (optional; needed by bind, deform, finetune)
+``energy``                ``tv`` | ``wtv`` | ``dirichlet`` (default ``tv``)
+``preset``                a preset of ``vbc fit`` (default ``fast``)
+``steps``, ``batch``,     fit settings (default: the preset's)
+``lr``, ``seed``
+``deform``                deformed cages: ``deformed_<stem>.obj`` for each (needs ``mesh``)
+``finetune``              deformed cages (or ``true`` for every ``deform`` cage) to fine-tune the
+                          model for with ARAP: ``finetuned_<stem>.vbc`` and, for ``deform`` cages,
+                          ``deformed_<stem>_arap.obj``
+``finetune_steps``,       ARAP settings (default: the preset's)
+``finetune_batch``
+``simplices``             write ``simplices.json`` (``vbc simplices --json``; default true)
+``bind``                  write ``binding.npz`` (default true when there is a mesh)
+``figures``               ``true`` or a list of ``coords`` / ``deformed`` (PNG; default none)
+``figure_vertices``       cage vertices drawn by the ``coords`` figure (default ``[0]``)
+``device``                ``cpu`` | ``cuda`` | ``auto`` for the fits (default ``cpu``)
+``num_cpus``              CPUs the job's tasks ask for (default 1)
+``retries``               times a task whose worker died is retried (Ray; default 3)
+``export``                formats of ``vbc export`` (``glb``, ``gltf``, ``usd`` ...): ``skinned.<ext>``,
+                          the ``deform`` cages as its keyframes (needs ``mesh``)
+========================  ==========================================================================
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from ..errors import VBCError
+
+
+class JobsFileError(VBCError):
+    """The JOBS file cannot be used (one line naming the job and the field)."""
+
+
+FIGURES = ("coords", "deformed")
+EXPORT_FORMATS = ("glb", "gltf", "usd", "usda", "usdc")
+NAME_RE = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9._-]*$")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One job of a JOBS file, checked, with absolute paths."""
+
+    name: str
+    cage: str
+    mesh: str | None = None
+    energy: str = "tv"
+    preset: str = "fast"
+    steps: int | None = None
+    batch: int | None = None
+    lr: float | None = None
+    seed: int = 0
+    deform: tuple[str, ...] = ()
+    finetune: tuple[str, ...] = ()
+    finetune_steps: int | None = None
+    finetune_batch: int | None = None
+    simplices: bool = True
+    bind: bool | None = None
+    figures: tuple[str, ...] = ()
+    figure_vertices: tuple[int, ...] = (0,)
+    device: str = "cpu"
+    num_cpus: int = 1
+    retries: int = 3
+    export: tuple[str, ...] = ()
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Job":
+        d = dict(d)
+        for k in ("deform", "finetune", "figures", "figure_vertices", "export"):
+            d[k] = tuple(d[k])
+        return cls(**d)
+
+    @property
+    def wants_bind(self) -> bool:
+        return self.mesh is not None and (self.bind is None or self.bind)
+
+    @property
+    def num_gpus(self) -> int:
+        """GPUs the fitting tasks ask for: 1 with ``device = "cuda"``."""
+        return 1 if self.device.startswith("cuda") else 0
+
+
+KEYS = set(Job.__dataclass_fields__)
+
+
+def export_available() -> bool:
+    """Whether this vbc has the ``vbc export`` command (skinned glTF / USD)."""
+    import importlib.util
+
+    return importlib.util.find_spec("vbc.cli.export") is not None
+
+
+def load_jobs(path) -> list[Job]:
+    """Read and check a JOBS file.
+
+    Parameters
+    ----------
+    path : path
+        A TOML file with one ``[[job]]`` table per job (and an optional ``[defaults]`` table).
+
+    Returns
+    -------
+    list of Job
+        The jobs in file order, paths made absolute (relative to the file's folder).
+    """
+    import tomllib
+
+    p = Path(path)
+    if not p.is_file():
+        raise JobsFileError(f"{p}: no such JOBS file; check the path")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise JobsFileError(f"{p}: not a valid TOML file: {str(e).splitlines()[0]}")
+    unknown = sorted(set(data) - {"job", "defaults"})
+    if unknown:
+        raise JobsFileError(f"{p}: unknown top-level key {unknown[0]!r}; use [[job]] tables and an "
+                            "optional [defaults] table")
+    defaults = data.get("defaults", {})
+    if not isinstance(defaults, dict):
+        raise JobsFileError(f"{p}: [defaults] must be a table")
+    if "name" in defaults:
+        raise JobsFileError(f"{p}: defaults: name: each job needs its own name")
+    tables = data.get("job")
+    if not isinstance(tables, list) or not tables or not all(isinstance(t, dict) for t in tables):
+        raise JobsFileError(f"{p}: no jobs; add at least one [[job]] table with name and cage")
+    jobs, seen = [], {}
+    for i, t in enumerate(tables, 1):
+        job = _check_job(p, i, {**defaults, **t})
+        if job.name in seen:
+            raise JobsFileError(f"{p}: job {job.name!r} (#{i}): name: already used by job #{seen[job.name]}")
+        seen[job.name] = i
+        jobs.append(job)
+    return jobs
+
+
+def _check_job(p: Path, i: int, t: dict) -> Job:
+    from ..energies.smoothness import ENERGIES
+    from ..training.config import ArapConfig, TrainConfig, check_seed
+    from ..training.presets import PRESETS
+
+    name = t.get("name")
+    where = f"{p}: job {name!r} (#{i})" if isinstance(name, str) else f"{p}: job #{i}"
+
+    def bad(key, msg):
+        return JobsFileError(f"{where}: {key}: {msg}")
+
+    unknown = sorted(set(t) - KEYS)
+    if unknown:
+        raise bad(unknown[0], f"unknown key; known keys: {', '.join(sorted(KEYS))}")
+    if not isinstance(name, str) or not NAME_RE.match(name):
+        raise bad("name", "required: letters, digits, '.', '_' or '-' (it names the folder OUTDIR/<name>)")
+
+    def typed(key, kind, default=None):
+        v = t.get(key, default)
+        if v is None:
+            return None
+        ok = {"str": isinstance(v, str), "bool": isinstance(v, bool),
+              "int": isinstance(v, int) and not isinstance(v, bool),
+              "num": isinstance(v, (int, float)) and not isinstance(v, bool)}[kind]
+        if not ok:
+            word = {"str": "a string", "bool": "true or false", "int": "an integer", "num": "a number"}[kind]
+            raise bad(key, f"must be {word}, got {v!r}")
+        return v
+
+    def file(key, v):
+        if not isinstance(v, str) or not v:
+            raise bad(key, f"must be a file path (a string), got {v!r}")
+        f = (p.parent / v).resolve()
+        if not f.is_file():
+            raise bad(key, f"{v}: no such file (paths are relative to the JOBS file)")
+        return str(f)
+
+    def files(key):
+        v = t.get(key, [])
+        if isinstance(v, str):
+            v = [v]
+        if not isinstance(v, list):
+            raise bad(key, f"must be a list of file paths, got {v!r}")
+        out = [file(key, x) for x in v]
+        stems = [Path(x).stem for x in out]
+        dup = next((s for s in stems if stems.count(s) > 1), None)
+        if dup is not None:
+            raise bad(key, f"two deformed cages named {dup!r}; their outputs would collide, rename one")
+        return tuple(out)
+
+    if "cage" not in t:
+        raise bad("cage", "required: the cage file")
+    cage = file("cage", t["cage"])
+    mesh = file("mesh", t["mesh"]) if t.get("mesh") is not None else None
+    energy = typed("energy", "str", "tv")
+    if energy not in ENERGIES:
+        raise bad("energy", f"{energy!r} is not one of {', '.join(ENERGIES)}")
+    preset = typed("preset", "str", "fast")
+    if preset not in PRESETS:
+        raise bad("preset", f"{preset!r} is not one of {', '.join(PRESETS)}")
+    steps, batch, lr = typed("steps", "int"), typed("batch", "int"), typed("lr", "num")
+    for key, val in (("steps", steps), ("batch", batch), ("lr", lr)):
+        try:
+            TrainConfig().with_overrides(**{key: val})
+        except VBCError as e:
+            raise bad(key, str(e).splitlines()[0])
+    seed = typed("seed", "int", 0)
+    try:
+        check_seed(seed)
+    except VBCError as e:
+        raise bad("seed", str(e).splitlines()[0])
+    fs, fb = typed("finetune_steps", "int"), typed("finetune_batch", "int")
+    for key, arg, val in (("finetune_steps", "steps", fs), ("finetune_batch", "batch", fb)):
+        try:
+            ArapConfig().with_overrides(**{arg: val})
+        except VBCError as e:
+            raise bad(key, str(e).splitlines()[0])
+    deform = files("deform")
+    ft = t.get("finetune", [])
+    finetune = deform if ft is True else (() if ft is False else files("finetune"))
+    if (deform or finetune) and mesh is None:
+        raise bad("deform" if deform else "finetune", "needs a mesh: add mesh = \"...\" to the job")
+    clash = {Path(x).stem for x in finetune} & {Path(x).stem for x in deform}
+    for x in finetune:  # a finetune cage also listed under deform must be the same file
+        if Path(x).stem in clash and x not in deform:
+            raise bad("finetune", f"{Path(x).name}: a different file of the same name is under deform; rename one")
+    figs = t.get("figures", [])
+    figures = FIGURES if figs is True else (() if figs is False else figs)
+    if isinstance(figures, str):
+        figures = [figures]
+    if not isinstance(figures, (list, tuple)) or any(f not in FIGURES for f in figures):
+        raise bad("figures", f"must be true, false or a list of {', '.join(FIGURES)}; got {figs!r}")
+    if "deformed" in figures and not deform:
+        raise bad("figures", "'deformed' needs deformed cages: add deform = [...]")
+    fv = t.get("figure_vertices", [0])
+    if not isinstance(fv, list) or not fv or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0
+                                                      for x in fv):
+        raise bad("figure_vertices", f"must be a non-empty list of cage vertex indices, got {fv!r}")
+    device = typed("device", "str", "cpu")
+    if not re.match(r"^(cpu|auto|cuda(:\d+)?)$", device):
+        raise bad("device", f"{device!r}: use cpu, cuda or auto")
+    num_cpus = typed("num_cpus", "num", 1)
+    if num_cpus <= 0:
+        raise bad("num_cpus", f"must be positive, got {num_cpus!r}")
+    retries = typed("retries", "int", 3)
+    if retries < 0:
+        raise bad("retries", f"must be 0 or more, got {retries!r}")
+    ex = t.get("export", [])
+    ex = [ex] if isinstance(ex, str) else ex
+    if not isinstance(ex, list) or not all(isinstance(x, str) and x.lstrip(".").lower() in EXPORT_FORMATS
+                                           for x in ex):
+        raise bad("export", f"must be a list of formats ({', '.join(EXPORT_FORMATS)}), got {t.get('export')!r}")
+    export = tuple(dict.fromkeys(x.lstrip(".").lower() for x in ex))
+    if export and not export_available():
+        raise bad("export", "'vbc export' is not part of this version of vbc; remove the key")
+    if export and mesh is None:
+        raise bad("export", "needs a mesh: add mesh = \"...\" to the job")
+    return Job(name=name, cage=cage, mesh=mesh, energy=energy, preset=preset, steps=steps, batch=batch, lr=lr,
+               seed=seed, deform=deform, finetune=finetune, finetune_steps=fs, finetune_batch=fb,
+               simplices=typed("simplices", "bool", True), bind=typed("bind", "bool"), figures=tuple(figures),
+               figure_vertices=tuple(fv), device=device, num_cpus=num_cpus, retries=retries,
+               export=export)
+

@@ -1,0 +1,225 @@
+"""Run a list of jobs on an engine and write ``summary.json`` / ``summary.md``.
+
+Engines:
+
+- ``local`` (default): a :class:`concurrent.futures.ProcessPoolExecutor` (spawn) on this machine,
+  ``workers`` processes, each job one task; torch / numba threads split evenly between workers.
+- ``ray``: each job is two Ray tasks (``train`` with the job's CPUs and a GPU for ``device =
+  "cuda"``; ``apply`` on CPUs), retried ``retries`` times when their worker dies. ``address`` joins
+  a running cluster; without it a local Ray instance with ``workers`` CPUs is started and stopped.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from ..errors import VBCError
+from .jobs import Job
+from .steps import run_phase
+
+ENGINES = ("local", "ray")
+INTERRUPTED = "interrupted; rerun the batch to resume"
+
+
+def _blank(job: Job, error: str) -> dict:
+    return {"name": job.name, "status": "failed", "error": error, "seconds": 0.0, "outputs": [], "steps": [],
+            "results": {}}
+
+
+# --------------------------------------------------------------------------- local engine
+def _init_worker(threads: int) -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
+    import numba  # already imported with vbc: its thread count is set by a call, not the environment
+    import torch
+
+    torch.set_num_threads(threads)
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+
+
+def _run_local(jobs, outdir, workers, on_done):
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_init_worker, initargs=(threads,))
+    futs = {ex.submit(run_phase, j.as_dict(), str(outdir)): j for j in jobs}
+    try:
+        for f in as_completed(futs):
+            try:
+                on_done(f.result())
+            except BrokenProcessPool:
+                on_done(_blank(futs[f], "its worker process died"))
+        ex.shutdown()
+    except KeyboardInterrupt:
+        procs = list((getattr(ex, "_processes", None) or {}).values())
+        ex.shutdown(wait=False, cancel_futures=True)
+        for p in procs:  # steps in flight are lost (their outputs are written atomically)
+            p.terminate()
+        for p in procs:
+            p.join(5)
+        raise
+
+
+# --------------------------------------------------------------------------- ray engine
+def vbc_batch_phase(job_dict: dict, outdir: str, phase: str, previous: dict | None = None) -> dict:
+    """The Ray task: one phase of one job (see :func:`vbc.batch.steps.run_phase`)."""
+    import torch
+
+    torch.set_num_threads(max(1, int(job_dict.get("num_cpus", 1))))
+    return run_phase(job_dict, outdir, phase, previous)
+
+
+def _ray():
+    try:
+        import ray
+    except ImportError:
+        raise VBCError("--engine ray needs Ray: pip install 'vbc[ray]' (or pip install 'ray>=2.9')")
+    return ray
+
+
+def _run_ray(jobs, outdir, workers, address, on_done):
+    ray = _ray()
+    kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        if address:
+            ray.init(address=address, **kw)
+        else:
+            ray.init(num_cpus=workers, **kw)
+    except Exception as e:  # noqa: BLE001 - ConnectionError and Ray's own errors
+        raise VBCError(f"cannot start or join Ray{f' at {address}' if address else ''}: "
+                       f"{str(e).splitlines()[0] if str(e) else type(e).__name__}")
+    task = ray.remote(vbc_batch_phase)
+    refs = {}
+    try:
+        for j in jobs:
+            opts = dict(num_cpus=j.num_cpus, max_retries=j.retries, retry_exceptions=False)
+            train = task.options(num_gpus=j.num_gpus, name=f"vbc_batch_phase:train:{j.name}", **opts)
+            apply = task.options(name=f"vbc_batch_phase:apply:{j.name}", **opts)
+            t = train.remote(j.as_dict(), str(outdir), "train")
+            refs[apply.remote(j.as_dict(), str(outdir), "apply", t)] = j
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for r in done:
+                try:
+                    on_done(ray.get(r))
+                except Exception as e:  # noqa: BLE001 - a task that failed for good (retries used up)
+                    msg = str(e).strip().splitlines()
+                    on_done(_blank(refs[r], f"Ray task failed: {msg[0] if msg else type(e).__name__}"))
+    except KeyboardInterrupt:
+        for r in refs:
+            ray.cancel(r, force=True)
+        raise
+    finally:
+        ray.shutdown()  # disconnects from a cluster; stops the instance started here
+
+
+# --------------------------------------------------------------------------- batch
+def run_batch(jobs: list[Job], outdir, engine: str = "local", workers: int | None = None,
+              address: str | None = None, quiet: bool = False, log=None) -> dict:
+    """Run ``jobs`` and write ``outdir/summary.json`` and ``summary.md``.
+
+    Parameters
+    ----------
+    jobs : list of Job
+        From :func:`vbc.batch.load_jobs`.
+    outdir : path
+        Outputs go to ``outdir/<job name>/``; created if missing.
+    engine : {"local", "ray"}
+    workers : int, optional
+        Local processes (default: the CPU count, at most the number of jobs); CPUs of a local Ray
+        instance (default: the CPU count). Ignored with ``address``.
+    address : str, optional
+        A running Ray cluster to join (``--engine ray``).
+    quiet : bool
+        No progress bar or status lines.
+    log : callable, optional
+        Called with each per-job status line (default: ``tqdm.write`` to stderr).
+
+    Returns
+    -------
+    dict
+        The summary: ``{"jobs": [{"name", "status", "error", "seconds", "outputs", ...}], ...}``;
+        jobs that did not finish because of Ctrl-C are ``failed`` with error "interrupted ..." and
+        the summary has ``"interrupted": true``.
+    """
+    from tqdm.auto import tqdm
+
+    if engine not in ENGINES:
+        raise VBCError(f"unknown engine {engine!r}; use local or ray")
+    if workers is not None and workers < 1:
+        raise VBCError(f"--workers {workers}: must be at least 1")
+    if address and engine != "ray":
+        raise VBCError("--address joins a Ray cluster: add --engine ray")
+    if engine == "ray":
+        _ray()  # a missing Ray fails before any work
+    outdir = Path(outdir)
+    if outdir.exists() and not outdir.is_dir():
+        raise VBCError(f"{outdir}: exists and is not a folder; give a folder for -o")
+    outdir.mkdir(parents=True, exist_ok=True)
+    n_cpu = os.cpu_count() or 1
+    t0 = time.perf_counter()
+    records: dict[str, dict] = {}
+    bar = tqdm(total=len(jobs), desc="jobs", unit="job", file=sys.stderr, disable=quiet, dynamic_ncols=True)
+    say = log or (lambda s: tqdm.write(s, file=sys.stderr))
+
+    def on_done(rec):
+        records[rec["name"]] = rec
+        bar.update(1)
+        if not quiet:
+            n_run = sum(s["status"] == "done" for s in rec["steps"])
+            n_skip = sum(s["status"] == "skipped" for s in rec["steps"])
+            what = f"error: {rec['error']}" if rec["status"] == "failed" else \
+                f"{n_run} step(s) run, {n_skip} unchanged"
+            say(f"{rec['name']}: {rec['status']} in {rec['seconds']:.1f} s ({what})")
+
+    interrupted = False
+    try:
+        if engine == "local":
+            _run_local(jobs, outdir, workers or max(1, min(n_cpu, len(jobs))), on_done)
+        else:
+            _run_ray(jobs, outdir, workers or n_cpu, address, on_done)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+    summary = {"jobs": [records.get(j.name) or _blank(j, INTERRUPTED) for j in jobs], "engine": engine,
+               "workers": workers, "address": address, "seconds": time.perf_counter() - t0,
+               "interrupted": interrupted}
+    write_summary(outdir, summary)
+    return summary
+
+
+def _fmt(x, spec=".4g"):
+    return "" if x is None else format(x, spec)
+
+
+def write_summary(outdir, summary: dict) -> None:
+    """``summary.json`` (the records) and ``summary.md`` (a table), both written atomically."""
+    from ..geometry.io import atomic_path
+
+    with atomic_path(Path(outdir) / "summary.json") as tmp:
+        Path(tmp).write_text(json.dumps(summary, indent=1, default=str))
+    rows = ["| job | status | seconds | simplices | fit loss | ARAP energy (before -> after) | outputs | error |",
+            "|---|---|---:|---:|---:|---|---|---|"]
+    for r in summary["jobs"]:
+        res = r.get("results", {})
+        simp = res.get("simplices", {}).get("used", res.get("fit", {}).get("simplices"))
+        arap = [f"{k.split(':', 1)[1]}: {_fmt(v.get('energy_before'))} -> {_fmt(v.get('energy_after'))}"
+                for k, v in res.items() if k.startswith("finetune:")]
+        rows.append(f"| {r['name']} | {r['status']} | {r['seconds']:.1f} | {'' if simp is None else simp} | "
+                    f"{_fmt(res.get('fit', {}).get('loss'))} | {'; '.join(arap)} | "
+                    f"{', '.join(Path(o).name for o in r['outputs'])} | {(r['error'] or '').replace('|', '/')} |")
+    n = {s: sum(r["status"] == s for r in summary["jobs"]) for s in ("done", "skipped", "failed")}
+    head = (f"# vbc batch summary\n\n{len(summary['jobs'])} jobs on engine {summary['engine']}: {n['done']} done, "
+            f"{n['skipped']} unchanged (skipped), {n['failed']} failed, in {summary['seconds']:.1f} s"
+            f"{' (interrupted)' if summary.get('interrupted') else ''}.\n\n")
+    with atomic_path(Path(outdir) / "summary.md") as tmp:
+        Path(tmp).write_text(head + "\n".join(rows) + "\n")
