@@ -340,3 +340,40 @@ def test_animate_bad_cache_extension(tmp_path, capsys):
     rc, _, err = run_cli(["animate", "--coords", "mvc", "--cage", CAGE, MESH, DEFORMED, "--from-rest",
                           "-o", tmp_path / "a.abc"], capsys)
     assert rc == 2 and ".pc2" in error_line(err) and not list(tmp_path.iterdir())
+
+
+# --------------------------------------------------------------------------- other sources
+def test_binding_file_exports_the_same_skin(sphere, tmp_path, capsys):
+    _, mesh, Vd, b = sphere
+    rc, _, err = run_cli(["bind", "--coords", "mvc", "--cage", CAGE, MESH, "-o", tmp_path / "b.npz", "--quiet"],
+                         capsys)
+    assert rc == 0, err
+    rc, so, err = run_cli(["export", tmp_path / "b.npz", MESH, "-o", tmp_path / "b.glb", "--keys", DEFORMED,
+                           "--json"], capsys)
+    assert rc == 0, err
+    assert _rel(_gltf_lbs(tmp_path / "b.glb", 0)[0], b.deform(Vd), mesh.V) < TOL
+
+
+@pytest.mark.filterwarnings("ignore::vbc.errors.VBCWarning")  # concave: negative MVC weights
+def test_2d_binding_exports_in_the_plane(tmp_path):
+    from vbc.applications.export import export_binding
+
+    cage = read_cage(bundled("2d/gingerbread_cage.txt"))
+    mesh = read_mesh(bundled("2d/gingerbread_mesh.obj"))
+    b = bind(registry.build_method("mvc", cage), mesh.V)
+    P = cage.V + 0.1 * np.sin(3 * cage.V[:, ::-1])
+    res = export_binding(tmp_path / "g.glb", b, mesh.F, frames=P[None])
+    shown = _gltf_lbs(tmp_path / "g.glb", 0)[0]
+    assert res["frames"] == 1 and np.abs(shown[:, 2]).max() == 0
+    assert _rel(shown[:, :2], b.deform(P), mesh.V) < TOL
+
+
+def test_negative_weights_are_kept_with_a_warning(tmp_path, capsys):
+    cage = bundled("3d/bishop_cage.obj")  # concave: MVC has negative weights
+    rc, so, err = run_cli(["export", "--coords", "mvc", "--cage", cage, bundled("3d/bishop_mesh.obj"), "-o",
+                           tmp_path / "b.glb", "--json"], capsys)
+    assert rc == 0, err
+    assert json.loads(so)["negative_weights"] > 0
+    assert any(ln.startswith("vbc: warning:") and "negative skin weights" in ln for ln in err.splitlines())
+    _, _, acc, n_sets = _gltf_lbs(tmp_path / "b.glb")
+    assert n_sets == 7  # 28 joints, all influences
