@@ -17,8 +17,16 @@ from vbc.geometry import read_cage, read_mesh
 
 from .conftest import error_line, run_cli, small_config
 
-pxr = pytest.importorskip("pxr", reason="usd-core not installed (pip install 'vbc[export]')")
-pygltflib = pytest.importorskip("pygltflib", reason="pygltflib not installed (pip install 'vbc[export]')")
+try:
+    import pxr
+except ImportError:
+    pxr = None
+try:
+    import pygltflib
+except ImportError:
+    pygltflib = None
+needs_usd = pytest.mark.skipif(pxr is None, reason="usd-core not installed (pip install 'vbc[export]')")
+needs_gltf = pytest.mark.skipif(pygltflib is None, reason="pygltflib not installed (pip install 'vbc[export]')")
 
 CAGE, MESH, DEFORMED = (bundled(f"3d/sphere_{s}.obj") for s in ("cage", "mesh", "cage_deformed"))
 TOL = 1e-5  # float32 files, relative to the mesh's size
@@ -63,6 +71,7 @@ def _usd_skinned(path, times):
     return stage, skel_q, skin_q, out
 
 
+@needs_usd
 @pytest.mark.parametrize("ext", [".usda", ".usdc", ".usd"])
 def test_usdskel_skinning_equals_cage_deformation(sphere, tmp_path, capsys, ext):
     cage, mesh, Vd, b = sphere
@@ -143,6 +152,7 @@ def _gltf_lbs(path, frame=None):
     return out, g, acc, s
 
 
+@needs_gltf
 @pytest.mark.parametrize("ext", [".glb", ".gltf"])
 def test_gltf_linear_blend_skinning_equals_cage_deformation(sphere, tmp_path, capsys, ext):
     cage, mesh, Vd, b = sphere
@@ -174,6 +184,7 @@ def test_gltf_opened_by_trimesh_keeps_file_vertex_order(sphere, tmp_path, capsys
     assert np.array_equal(np.asarray(geom.faces), mesh.F)
 
 
+@needs_gltf
 def test_single_key_is_a_pose(sphere, tmp_path, capsys):
     _, mesh, Vd, b = sphere
     path, res = _export(tmp_path, capsys, "pose.glb", "--keys", DEFORMED)
@@ -181,6 +192,7 @@ def test_single_key_is_a_pose(sphere, tmp_path, capsys):
     assert _rel(_gltf_lbs(path, 0)[0], b.deform(Vd), mesh.V) < TOL
 
 
+@needs_usd
 def test_vbc_model_export_is_exact(sphere, tmp_path, capsys):
     from vbc.field.model import VBCModel
     from vbc.simplices import build_virtual_simplices
@@ -209,6 +221,7 @@ def _independent_cap(W, n):
     return C / C.sum(1, keepdims=True)
 
 
+@needs_gltf
 @pytest.mark.parametrize("cap", [1, 4, 8])
 def test_max_influences_error_reported_matches_independent_computation(sphere, tmp_path, capsys, cap):
     cage, mesh, Vd, _ = sphere
@@ -261,6 +274,7 @@ def test_cap_influences_keeps_rows_within_cap(rng):
     assert err["max"] < 1e-15 and err["dropped_weight"]["max"] == 0
 
 
+@needs_usd
 def test_max_influences_above_count_changes_nothing(sphere, tmp_path, capsys):
     _, mesh, Vd, b = sphere
     path, res = _export(tmp_path, capsys, "cap.usda", "--keys", DEFORMED, "--max-influences", "64")
@@ -286,6 +300,7 @@ def test_animate_pc2_round_trip(sphere, tmp_path, capsys):
     assert _rel(P, frames, mesh.V) < 1e-6
 
 
+@needs_usd
 def test_animate_usd_point_cache(sphere, tmp_path, capsys):
     from pxr import Usd, UsdGeom
 
@@ -317,7 +332,7 @@ def _bad_cases(tmp_path, b):
         "unknown extension": (src + [MESH], "out.fbx", [], "unknown output format"),
         "no extension": (src + [MESH], "out", [], "unknown output format"),
         "zero influences": (src + [MESH], "out.glb", ["--max-influences", "0"], "at least 1"),
-        "negative influences": (src + [MESH], "out.usda", ["--max-influences", "-2"], "at least 1"),
+        "negative influences": (src + [MESH], "out.gltf", ["--max-influences", "-2"], "at least 1"),
         "outside": (src + [outside], "out.glb", [], "outside the cage"),
         "key count": (src + [MESH], "out.glb", ["--keys", bundled("3d/bishop_cage.obj")], "vertices"),
         "fps": (src + [MESH], "out.glb", ["--keys", DEFORMED, DEFORMED, "--fps", "0"], "frame rate"),
@@ -343,6 +358,7 @@ def test_animate_bad_cache_extension(tmp_path, capsys):
 
 
 # --------------------------------------------------------------------------- other sources
+@needs_gltf
 def test_binding_file_exports_the_same_skin(sphere, tmp_path, capsys):
     _, mesh, Vd, b = sphere
     rc, _, err = run_cli(["bind", "--coords", "mvc", "--cage", CAGE, MESH, "-o", tmp_path / "b.npz", "--quiet"],
@@ -354,6 +370,7 @@ def test_binding_file_exports_the_same_skin(sphere, tmp_path, capsys):
     assert _rel(_gltf_lbs(tmp_path / "b.glb", 0)[0], b.deform(Vd), mesh.V) < TOL
 
 
+@needs_gltf
 @pytest.mark.filterwarnings("ignore::vbc.errors.VBCWarning")  # concave: negative MVC weights
 def test_2d_binding_exports_in_the_plane(tmp_path):
     from vbc.applications.export import export_binding
@@ -368,6 +385,7 @@ def test_2d_binding_exports_in_the_plane(tmp_path):
     assert _rel(shown[:, :2], b.deform(P), mesh.V) < TOL
 
 
+@needs_gltf
 def test_negative_weights_are_kept_with_a_warning(tmp_path, capsys):
     cage = bundled("3d/bishop_cage.obj")  # concave: MVC has negative weights
     rc, so, err = run_cli(["export", "--coords", "mvc", "--cage", cage, bundled("3d/bishop_mesh.obj"), "-o",
