@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 # into .venv before running make; it is kept.
 TORCH  ?= torch==2.13.0
 
-.PHONY: setup demo test bench clean gpu-wheels gpu-check
+.PHONY: setup demo test bench clean gpu-wheels gpu-check test-blender blender-env blender-addon
 
 setup: $(STAMP)
 
@@ -28,6 +28,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest tests
+	@$(MAKE) --no-print-directory test-blender
 
 bench: $(STAMP)
 	$(BIN)/python -m bench.run_all
@@ -84,3 +85,33 @@ gpu-check:
 	  echo "warning: the backend-agreement tests failed or ran past 100 s (above); the GPU check goes on"
 	PYTHONUNBUFFERED=1 PYTHONPATH=$(GPU_SITE):$(CURDIR) timeout 360 python3 -m bench.gpu_check --device cuda $(GPU_ARGS) || \
 	  { echo "error: bench/gpu_check.py reported a failure or ran past 360 s (see above)"; exit 2; }
+
+# ---- the Blender add-on (issue 14): blender/vbc_cage_deform, tested in real Blender through the
+# bpy wheel (Blender as a Python module; 5.0.x is the last for CPython 3.11). Its environment,
+# .venv-blender (~1.8 GB), is built once and reused (stamp); `make test` runs the tests there, or
+# skips them with one line where the wheel cannot be installed.
+BLENDER_PYTHON ?= python3.11
+BPY            ?= bpy==5.0.*
+BVENV          := .venv-blender
+BSTAMP         := $(BVENV)/.installed
+BLOG           := $(BVENV).log
+
+blender-env: $(BSTAMP)
+
+$(BSTAMP): pyproject.toml
+	@echo "building $(BVENV) (bpy + vbc; once, ~1.8 GB; log in $(BLOG))"
+	@{ test -x $(BVENV)/bin/python || $(BLENDER_PYTHON) -m venv $(BVENV); } >$(BLOG) 2>&1 && \
+	{ $(BVENV)/bin/python -c "import torch" 2>/dev/null || \
+	  $(BVENV)/bin/python -m pip install -q --disable-pip-version-check "$(TORCH)"; } >>$(BLOG) 2>&1 && \
+	{ $(BVENV)/bin/python -c "import bpy" 2>/dev/null || \
+	  $(BVENV)/bin/python -m pip install -q --disable-pip-version-check "$(BPY)"; } >>$(BLOG) 2>&1 && \
+	$(BVENV)/bin/python -m pip install -q --disable-pip-version-check -e ".[meshing,tetgen,dev]" >>$(BLOG) 2>&1 && \
+	$(BVENV)/bin/python -c "import bpy, vbc" >>$(BLOG) 2>&1 && touch $(BSTAMP)
+
+test-blender:
+	@if $(MAKE) --no-print-directory blender-env; then \
+	  $(BVENV)/bin/python -m pytest tests/test_blender.py; \
+	else echo "test-blender: SKIPPED: could not install $(BPY) for $(BLENDER_PYTHON) here (see $(BLOG)); the Blender add-on tests did not run"; fi
+
+blender-addon:
+	$(PYTHON) blender/build_zip.py dist/vbc_cage_deform.zip

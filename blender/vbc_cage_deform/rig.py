@@ -1,0 +1,300 @@
+"""The live rig and the bakes, in plain Blender data (no vbc at playback).
+
+Coordinates reproduce linear functions, so one translation-only bone per cage vertex j, its head at
+the vertex's rest position v_j, with the coordinates as vertex-group weights, deforms the mesh like
+the cage: the Armature modifier moves vertex i by sum_j W_ij (v'_j - v_j), which is
+sum_j W_ij v'_j - x_i since sum_j W_ij v_j = x_i and sum_j W_ij = 1. Bone j follows its cage vertex
+through a Copy Location constraint (world space to world space) whose target is the cage object with
+a one-vertex group ``vbc_NNNN`` as subtarget, so moving, shape-keying, hooking or animating the
+cage's vertices drives the mesh.
+"""
+from __future__ import annotations
+
+import os
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+PREFIX = "vbc_"           # cage and mesh vertex groups, bone names: vbc_0000, vbc_0001, ...
+MODIFIER = "vbc cage"     # the Armature modifier on the mesh
+CACHE_MODIFIER = "vbc cache"
+KEY_PREFIX = "vbc_frame_"
+
+
+def group_name(j: int) -> str:
+    return f"{PREFIX}{j:04d}"
+
+
+def world_coords(obj, evaluated: bool = False, depsgraph=None) -> np.ndarray:
+    """(n, 3) world positions of a mesh object's vertices (rest data, or evaluated)."""
+    if evaluated:
+        ev = obj.evaluated_get(depsgraph or bpy.context.evaluated_depsgraph_get())
+        me = ev.to_mesh()
+        try:
+            co = np.empty(len(me.vertices) * 3)
+            me.vertices.foreach_get("co", co)
+            M = np.array(ev.matrix_world)
+        finally:
+            ev.to_mesh_clear()
+    else:
+        me = obj.data
+        co = np.empty(len(me.vertices) * 3)
+        me.vertices.foreach_get("co", co)
+        M = np.array(obj.matrix_world)
+    co = co.reshape(-1, 3)
+    return co @ M[:3, :3].T + M[:3, 3]
+
+
+def triangles(obj) -> np.ndarray:
+    """(m, 3) triangles of a mesh object (its faces split as Blender draws them)."""
+    me = obj.data
+    me.calc_loop_triangles()
+    F = np.empty(len(me.loop_triangles) * 3, np.int64)
+    me.loop_triangles.foreach_get("vertices", F)
+    return F.reshape(-1, 3)
+
+
+def cage_frames(cage) -> dict:
+    """Frames a model's cage may be given in (name -> frame-to-world 4x4)."""
+    M = np.array(cage.matrix_world)
+    from .compute import Y_UP
+
+    return {"world": np.eye(4), "local": M, "local Y-up": M @ Y_UP}
+
+
+def unbind(mesh_obj) -> bool:
+    """Remove the rig made by :func:`build_rig` (modifier, armature, vbc vertex groups); True if
+    there was one."""
+    arm_name = mesh_obj.get("vbc_armature")
+    found = False
+    for mod in list(mesh_obj.modifiers):
+        if mod.name in (MODIFIER, CACHE_MODIFIER):
+            mesh_obj.modifiers.remove(mod)
+            found = True
+    if arm_name and arm_name in bpy.data.objects:
+        arm = bpy.data.objects[arm_name]
+        data = arm.data
+        bpy.data.objects.remove(arm, do_unlink=True)
+        if data is not None and data.users == 0:
+            bpy.data.armatures.remove(data)
+        found = True
+    for vg in list(mesh_obj.vertex_groups):
+        if vg.name.startswith(PREFIX):
+            mesh_obj.vertex_groups.remove(vg)
+    for k in ("vbc_armature", "vbc_cage", "vbc_method", "vbc_info"):
+        if k in mesh_obj:
+            del mesh_obj[k]
+    return found
+
+
+def _ensure_cage_groups(cage, K: int) -> None:
+    for j in range(K):
+        name = group_name(j)
+        vg = cage.vertex_groups.get(name) or cage.vertex_groups.new(name=name)
+        vg.remove(list(range(len(cage.data.vertices))))
+        vg.add([j], 1.0, "REPLACE")
+
+
+def build_rig(context, mesh_obj, cage, indptr, indices, data, info: dict):
+    """Armature (one bone per cage vertex), vertex groups = W, Armature modifier; returns the
+    armature object."""
+    unbind(mesh_obj)
+    Vc = world_coords(cage)
+    K = len(Vc)
+    ext = float(np.ptp(Vc, axis=0).max()) or 1.0
+    _ensure_cage_groups(cage, K)
+
+    arm_data = bpy.data.armatures.new(f"vbc rig {mesh_obj.name}")
+    arm_data.display_type = "STICK"
+    arm = bpy.data.objects.new(f"vbc rig {mesh_obj.name}", arm_data)
+    colls = mesh_obj.users_collection or (context.scene.collection,)
+    colls[0].objects.link(arm)
+    arm.matrix_world = Matrix.Identity(4)
+    arm.show_in_front = True
+
+    view_layer = context.view_layer
+    prev_active = view_layer.objects.active
+    prev_mode = prev_active.mode if prev_active is not None else "OBJECT"
+    if prev_mode != "OBJECT":
+        bpy.ops.object.mode_set(mode="OBJECT")
+    view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        length = 0.03 * ext
+        for j in range(K):
+            eb = arm_data.edit_bones.new(group_name(j))
+            eb.head = Vc[j]
+            eb.tail = Vc[j] + np.array([0.0, 0.0, length])
+            eb.use_deform = True
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    for pb in arm.pose.bones:
+        c = pb.constraints.new("COPY_LOCATION")
+        c.name = "vbc follow cage vertex"
+        c.target = cage
+        c.subtarget = pb.name  # the cage group of the same name
+        c.target_space = "WORLD"
+        c.owner_space = "WORLD"
+        pb.lock_rotation = (True, True, True)
+        pb.lock_rotation_w = True
+        pb.lock_scale = (True, True, True)
+
+    # vertex groups = weights (one call per non-zero)
+    groups = [mesh_obj.vertex_groups.new(name=group_name(j)) for j in range(K)]
+    rows = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
+    order = np.lexsort((rows, indices))
+    for i, j, w in zip(rows[order].tolist(), indices[order].tolist(), data[order].tolist()):
+        groups[j].add((i,), w, "REPLACE")
+
+    mod = mesh_obj.modifiers.new(MODIFIER, "ARMATURE")
+    mod.object = arm
+    mod.use_vertex_groups = True
+    mod.use_bone_envelopes = False
+    mod.use_deform_preserve_volume = False
+    try:
+        mesh_obj.modifiers.move(len(mesh_obj.modifiers) - 1, 0)  # skin first, like any rig
+    except (AttributeError, RuntimeError):  # older API
+        pass
+    mesh_obj["vbc_armature"] = arm.name
+    mesh_obj["vbc_cage"] = cage.name
+    mesh_obj["vbc_method"] = info.get("method", "")
+    mesh_obj["vbc_info"] = (f"{info.get('n_cage')} bones, {info.get('nnz')} weights "
+                            f"(<= {info.get('max_influences')} per vertex), "
+                            f"reproduction {info.get('reproduction_error', 0):.1e}")
+    view_layer.objects.active = prev_active if prev_active is not None else mesh_obj
+    if prev_active is not None and prev_mode != "OBJECT":
+        bpy.ops.object.mode_set(mode=prev_mode)
+    return arm
+
+
+# --------------------------------------------------------------------------- bakes
+def _sample(context, mesh_obj, frame_start: int, frame_end: int) -> np.ndarray:
+    """(frames, n, 3) object-space positions of the mesh after the vbc modifier (later modifiers
+    off while sampling)."""
+    mods = list(mesh_obj.modifiers)
+    names = [m.name for m in mods]
+    if MODIFIER not in names:
+        raise ValueError(f"{mesh_obj.name} is not bound to a cage (no '{MODIFIER}' modifier); bind it first")
+    later = [m for m in mods[names.index(MODIFIER) + 1:] if m.show_viewport]
+    scene = context.scene
+    frame0 = scene.frame_current
+    n = len(mesh_obj.data.vertices)
+    out = np.empty((frame_end - frame_start + 1, n, 3))
+    try:
+        for m in later:
+            m.show_viewport = False
+        for k, f in enumerate(range(frame_start, frame_end + 1)):
+            scene.frame_set(f)
+            ev = mesh_obj.evaluated_get(context.evaluated_depsgraph_get())
+            me = ev.to_mesh()
+            try:
+                if len(me.vertices) != n:
+                    raise ValueError(f"{mesh_obj.name}: the modifiers before '{MODIFIER}' change the vertex "
+                                     "count; apply or remove them before baking")
+                co = np.empty(n * 3)
+                me.vertices.foreach_get("co", co)
+            finally:
+                ev.to_mesh_clear()
+            out[k] = co.reshape(n, 3)
+    finally:
+        for m in later:
+            m.show_viewport = True
+        scene.frame_set(frame0)
+    return out
+
+
+def _disable_rig(mesh_obj) -> None:
+    mod = mesh_obj.modifiers.get(MODIFIER)
+    if mod is not None:
+        mod.show_viewport = False
+        mod.show_render = False
+
+
+def bake_shape_keys(context, mesh_obj, frame_start: int, frame_end: int) -> int:
+    """One shape key per frame (value 1 on its frame, 0 on the neighbours, linear), then the rig's
+    modifier is switched off; returns the number of keys."""
+    P = _sample(context, mesh_obj, frame_start, frame_end)
+    if mesh_obj.data.shape_keys is None:
+        mesh_obj.shape_key_add(name="Basis", from_mix=False)
+    keys = mesh_obj.data.shape_keys
+    for kb in list(keys.key_blocks):
+        if kb.name.startswith(KEY_PREFIX):
+            mesh_obj.shape_key_remove(kb)
+    if keys.animation_data and keys.animation_data.action:
+        act = keys.animation_data.action
+        try:
+            fcurves = act.fcurves
+        except AttributeError:  # layered actions (Blender 5)
+            fcurves = None
+        if fcurves is not None:
+            for fc in list(fcurves):
+                if KEY_PREFIX in fc.data_path:
+                    fcurves.remove(fc)
+    for k, f in enumerate(range(frame_start, frame_end + 1)):
+        kb = mesh_obj.shape_key_add(name=f"{KEY_PREFIX}{f:04d}", from_mix=False)
+        kb.data.foreach_set("co", P[k].ravel())
+        for ff, v in ((f - 1, 0.0), (f, 1.0), (f + 1, 0.0)):
+            if frame_start <= ff <= frame_end or ff == f:
+                kb.value = v
+                kb.keyframe_insert("value", frame=ff)
+        kb.value = 0.0
+    _set_linear(keys)
+    _disable_rig(mesh_obj)
+    return len(P)
+
+
+def _set_linear(id_data) -> None:
+    ad = id_data.animation_data
+    if not ad or not ad.action:
+        return
+    act = ad.action
+    curves = []
+    try:
+        curves = list(act.fcurves)
+    except AttributeError:  # Blender 5: layered actions (layers -> strips -> channelbags)
+        for layer in act.layers:
+            for strip in layer.strips:
+                for bag in strip.channelbags:
+                    curves.extend(bag.fcurves)
+    for fc in curves:
+        for kp in fc.keyframe_points:
+            kp.interpolation = "LINEAR"
+
+
+def write_pc2(path: str, P: np.ndarray, frame_start: float, sample_rate: float = 1.0) -> None:
+    """PC2 point cache (Blender's Mesh Cache modifier reads it), written atomically."""
+    P = np.ascontiguousarray(P, "<f4")
+    head = (b"POINTCACHE2\0" + np.array([1, P.shape[1]], "<i4").tobytes()
+            + np.array([frame_start, sample_rate], "<f4").tobytes() + np.array([P.shape[0]], "<i4").tobytes())
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    tmp = os.path.join(d, f".{os.path.basename(path)}.part")
+    with open(tmp, "wb") as fh:
+        fh.write(head)
+        fh.write(P.tobytes())
+    os.replace(tmp, path)
+
+
+def bake_point_cache(context, mesh_obj, frame_start: int, frame_end: int, path: str):
+    """Write the frames to a PC2 file and play them with a Mesh Cache modifier (the rig's modifier
+    is switched off); returns the modifier."""
+    P = _sample(context, mesh_obj, frame_start, frame_end)
+    write_pc2(path, P, frame_start)
+    mod = mesh_obj.modifiers.get(CACHE_MODIFIER) or mesh_obj.modifiers.new(CACHE_MODIFIER, "MESH_CACHE")
+    mod.cache_format = "PC2"
+    mod.filepath = path
+    mod.deform_mode = "OVERWRITE"
+    mod.time_mode = "FRAME"
+    mod.play_mode = "SCENE"
+    mod.frame_start = frame_start
+    mod.frame_scale = 1.0
+    mod.forward_axis = "POS_Y"
+    mod.up_axis = "POS_Z"
+    names = [m.name for m in mesh_obj.modifiers]
+    try:
+        mesh_obj.modifiers.move(names.index(CACHE_MODIFIER), names.index(MODIFIER))
+    except (AttributeError, RuntimeError, ValueError):
+        pass
+    _disable_rig(mesh_obj)
+    return mod

@@ -1,0 +1,346 @@
+"""The Blender add-on (blender/vbc_cage_deform) in real Blender: the ``bpy`` wheel as a module.
+
+Run with ``.venv-blender/bin/python -m pytest tests/test_blender.py`` (``make test-blender`` builds
+that environment once). Each test starts from an empty factory scene, registers the add-on, binds
+with its operator, poses the cage, evaluates the depsgraph and compares with vbc's own W @ V'.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not installed here; "
+                                        "run make test-blender (it builds .venv-blender)")
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA3 = ROOT / "src" / "vbc" / "data" / "3d"
+sys.path.insert(0, str(ROOT / "blender"))
+
+import vbc_cage_deform as addon  # noqa: E402
+from vbc_cage_deform import rig  # noqa: E402
+
+from vbc.applications.binding import bind  # noqa: E402
+from vbc.geometry.cage import make_cage  # noqa: E402
+from vbc.geometry.io import read_mesh  # noqa: E402
+from vbc.registry import build_method  # noqa: E402
+
+TOL = 1e-5  # relative to the cage's extent (float32 vertex groups and coordinates in Blender)
+
+
+@pytest.fixture
+def scene():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    addon.register()
+    yield bpy.context.scene
+    addon.unregister()
+
+
+def make_object(name, V, F=(), matrix=None):
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(np.asarray(V, float).tolist(), [], np.asarray(F, int).tolist())
+    me.update()
+    obj = bpy.data.objects.new(name, me)
+    bpy.context.scene.collection.objects.link(obj)
+    if matrix is not None:
+        from mathutils import Matrix
+
+        obj.matrix_world = Matrix(np.asarray(matrix).tolist())
+    return obj
+
+
+def affine(M, P):
+    return np.asarray(P) @ M[:3, :3].T + M[:3, 3]
+
+
+def similarity(angle=0.4, scale=1.5, t=(1.0, -2.0, 0.5)):
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    M = np.eye(4)
+    M[:3, :3] = scale * R
+    M[:3, 3] = t
+    return M
+
+
+def bind_active(mesh_obj, **kw):
+    bpy.context.view_layer.objects.active = mesh_obj
+    return bpy.ops.object.vbc_bind(**kw)
+
+
+def vertex_group_weights(obj, K):
+    W = np.zeros((len(obj.data.vertices), K))
+    names = {vg.index: vg.name for vg in obj.vertex_groups}
+    for v in obj.data.vertices:
+        for g in v.groups:
+            W[v.index, int(names[g.group][len(rig.PREFIX):])] = g.weight
+    return W
+
+
+def pose_cage(cage, V_local):
+    for j, v in enumerate(cage.data.vertices):
+        v.co = V_local[j]
+    cage.data.update()
+
+
+def evaluated_world(obj):
+    return rig.world_coords(obj, evaluated=True, depsgraph=bpy.context.evaluated_depsgraph_get())
+
+
+def rel_err(A, B, ref):
+    return float(np.abs(A - B).max() / np.ptp(ref, axis=0).max())
+
+
+def sphere_scene(cage_matrix, mesh_matrix):
+    """The bundled sphere cage (14 vertices) and mesh (642), placed with object transforms."""
+    c, m = read_mesh(DATA3 / "sphere_cage.obj"), read_mesh(DATA3 / "sphere_mesh.obj")
+    cage = make_object("Cage", c.V, c.F, cage_matrix)
+    X_world = affine(cage_matrix, m.V)
+    mesh = make_object("Mesh", affine(np.linalg.inv(mesh_matrix), X_world), m.F, mesh_matrix)
+    return cage, mesh, c, X_world
+
+
+# --------------------------------------------------------------------------- live rig
+def test_bind_mvc_rig_deforms_like_vbc_w_times_deformed_cage(scene):
+    Mc, Mm = similarity(0.4, 1.5, (1, -2, 0.5)), similarity(-0.7, 0.8, (0.3, 0.2, -1))
+    cage, mesh, c, X = sphere_scene(Mc, Mm)
+    assert bind_active(mesh, cage="Cage", method="MVC") == {"FINISHED"}
+    Vw = affine(Mc, c.V)
+    W = bind(build_method("mvc", make_cage(Vw, c.F)), X).W.toarray()
+    # the vertex groups are vbc's coordinates (float32)
+    assert np.abs(vertex_group_weights(mesh, len(c.V)) - W).max() < 1e-6
+    # at rest the rig changes nothing; posed, it gives W @ V'
+    assert rel_err(evaluated_world(mesh), X, Vw) < TOL
+    Vd = read_mesh(DATA3 / "sphere_cage_deformed.obj").V
+    pose_cage(cage, Vd)
+    P = evaluated_world(mesh)
+    expected = W @ affine(Mc, Vd)
+    assert rel_err(P, expected, Vw) < TOL
+    assert rel_err(P, X, Vw) > 0.05  # the pose really moves the mesh
+    # a second pose (the depsgraph follows the cage's vertices, not a cached first pose)
+    Vd2 = c.V + 0.2 * np.sin(3 * c.V[:, [1, 2, 0]])
+    pose_cage(cage, Vd2)
+    assert rel_err(evaluated_world(mesh), W @ affine(Mc, Vd2), Vw) < TOL
+
+
+def test_playback_needs_neither_vbc_nor_the_addon(scene, tmp_path):
+    cage, mesh, c, X = sphere_scene(np.eye(4), similarity(0.3, 1.0, (0, 0, 1)))
+    bind_active(mesh, cage="Cage", method="MVC")
+    Vd = read_mesh(DATA3 / "sphere_cage_deformed.obj").V
+    W = bind(build_method("mvc", make_cage(c.V, c.F)), X).W.toarray()
+    blend, out = tmp_path / "rig.blend", tmp_path / "P.npy"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    np.save(tmp_path / "Vd.npy", Vd)
+    script = f"""
+import sys
+sys.modules['vbc'] = None  # importing vbc now fails
+import bpy, numpy as np
+bpy.ops.wm.open_mainfile(filepath={str(blend)!r})
+assert 'vbc_cage_deform' not in sys.modules
+cage, mesh = bpy.data.objects['Cage'], bpy.data.objects['Mesh']
+for j, v in enumerate(cage.data.vertices):
+    v.co = np.load({str(tmp_path / 'Vd.npy')!r})[j]
+cage.data.update()
+ev = mesh.evaluated_get(bpy.context.evaluated_depsgraph_get())
+me = ev.to_mesh(); co = np.empty(3 * len(me.vertices)); me.vertices.foreach_get('co', co)
+M = np.array(ev.matrix_world); np.save({str(out)!r}, co.reshape(-1, 3) @ M[:3, :3].T + M[:3, 3])
+"""
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                       cwd=tmp_path)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert rel_err(np.load(out), W @ Vd, c.V) < TOL
+
+
+def test_max_influences_caps_and_renormalizes_the_vertex_groups(scene):
+    cage, mesh, c, X = sphere_scene(np.eye(4), np.eye(4))
+    bind_active(mesh, cage="Cage", method="MVC", max_influences=4)
+    Wg = vertex_group_weights(mesh, len(c.V))
+    W = bind(build_method("mvc", make_cage(c.V, c.F)), X).W.toarray()
+    assert (np.count_nonzero(Wg, axis=1) <= 4).all()
+    assert np.abs(Wg.sum(1) - 1).max() < 1e-6
+    top = np.argsort(-W, axis=1)[:, :4]
+    Wc = np.zeros_like(W)
+    np.put_along_axis(Wc, top, np.take_along_axis(W, top, 1), 1)
+    assert np.abs(Wg - Wc / Wc.sum(1, keepdims=True)).max() < 1e-6
+
+
+# --------------------------------------------------------------------------- routes and methods
+def box(lo=-1.0, hi=1.0):
+    V = np.array([[x, y, z] for x in (lo, hi) for y in (lo, hi) for z in (lo, hi)], float)
+    F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    return V, F
+
+
+def test_subprocess_route_gives_the_import_routes_weights(scene):
+    V, F = box()
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-0.8, 0.8, (60, 3))
+    make_object("Cage", V, F)
+    a, b = make_object("A", X), make_object("B", X)
+    bind_active(a, cage="Cage", method="MVC", backend="IMPORT")
+    bind_active(b, cage="Cage", method="MVC", backend="SUBPROCESS", python=sys.executable)
+    Wa, Wb = vertex_group_weights(a, 8), vertex_group_weights(b, 8)
+    assert np.abs(Wa - Wb).max() < 1e-7 and np.abs(Wa.sum(1) - 1).max() < 1e-6
+    with pytest.raises(RuntimeError, match="not found"):
+        bind_active(b, cage="Cage", method="MVC", backend="SUBPROCESS", python=str(Path("/nonexistent/python")))
+
+
+def test_model_route_matches_a_cage_given_in_the_files_y_up_frame(scene, tmp_path):
+    from vbc.training.fit import fit
+
+    c, m = read_mesh(DATA3 / "sphere_cage.obj"), read_mesh(DATA3 / "sphere_mesh.obj")
+    X = m.V[::8]
+    model = fit(make_cage(c.V, c.F), X, steps=3, batch=256)
+    path = tmp_path / "sphere.vbc"
+    model.save(path)
+    from vbc_cage_deform.compute import Y_UP
+
+    # the cage as Blender's OBJ importer makes it: Z-up vertex data, then an object transform
+    Mc = similarity(0.2, 2.0, (0, 1, 0))
+    cage = make_object("Cage", affine(Y_UP, c.V), c.F, Mc)
+    Mw = Mc @ Y_UP  # file frame -> world
+    mesh = make_object("Mesh", affine(Mw, X))
+    bind_active(mesh, cage="Cage", method="MODEL", model_path=str(path))
+    assert np.abs(vertex_group_weights(mesh, len(c.V)) - np.asarray(model(X))).max() < 1e-5
+    Vd = read_mesh(DATA3 / "sphere_cage_deformed.obj").V
+    pose_cage(cage, affine(Y_UP, Vd))
+    assert rel_err(evaluated_world(mesh), affine(Mw, np.asarray(model(X), float) @ Vd), affine(Mw, c.V)) < TOL
+    # another cage is refused with one line
+    other = make_object("Other", *box())
+    with pytest.raises(RuntimeError, match="not the model's cage"):
+        bind_active(mesh, cage=other.name, method="MODEL", model_path=str(path))
+
+
+def test_negative_mvc_weights_are_refused_or_clamped(scene):
+    c, m = read_mesh(DATA3 / "bishop_cage.obj"), read_mesh(DATA3 / "bishop_mesh.obj")
+    make_object("Cage", c.V, c.F)
+    mesh = make_object("Mesh", m.V[::40])
+    W = bind(build_method("mvc", make_cage(c.V, c.F)), m.V[::40]).W.toarray()
+    assert W.min() < -1e-3  # the bishop's cage is concave
+    with pytest.raises(RuntimeError, match="negative weights"):
+        bind_active(mesh, cage="Cage", method="MVC")
+    assert "vbc_armature" not in mesh  # nothing half-made
+    bind_active(mesh, cage="Cage", method="MVC", negative="CLAMP")
+    Wg = vertex_group_weights(mesh, len(c.V))
+    assert Wg.min() >= 0 and np.abs(Wg.sum(1) - 1).max() < 1e-6
+
+
+def test_outside_vertices_are_refused_with_one_line(scene):
+    V, F = box()
+    make_object("Cage", V, F)
+    mesh = make_object("Mesh", np.array([[0.0, 0, 0], [3.0, 0, 0]]))
+    with pytest.raises(RuntimeError, match="outside"):
+        bind_active(mesh, cage="Cage", method="MVC")
+    assert not mesh.modifiers
+
+
+# --------------------------------------------------------------------------- bakes
+def animated_sphere_scene():
+    c, m = read_mesh(DATA3 / "sphere_cage.obj"), read_mesh(DATA3 / "sphere_mesh.obj")
+    cage = make_object("Cage", c.V, c.F)
+    mesh = make_object("Mesh", m.V, m.F)
+    cage.shape_key_add(name="Basis", from_mix=False)
+    kb = cage.shape_key_add(name="pose", from_mix=False)
+    kb.data.foreach_set("co", read_mesh(DATA3 / "sphere_cage_deformed.obj").V.ravel())
+    for f, v in ((1, 0.0), (5, 1.0)):
+        kb.value = v
+        kb.keyframe_insert("value", frame=f)
+    W = bind(build_method("mvc", make_cage(c.V, c.F)), m.V).W.toarray()
+    return cage, mesh, W
+
+
+@pytest.mark.parametrize("mode", ["SHAPE_KEYS", "PC2"])
+def test_bake_plays_back_w_times_the_animated_cage(scene, mode, tmp_path):
+    cage, mesh, W = animated_sphere_scene()
+    bind_active(mesh, cage="Cage", method="MVC")
+    kw = {"filepath": str(tmp_path / "mesh.pc2")} if mode == "PC2" else {}
+    assert bpy.ops.object.vbc_bake(mode=mode, frame_start=1, frame_end=5, **kw) == {"FINISHED"}
+    assert not mesh.modifiers[rig.MODIFIER].show_viewport  # the bake plays alone
+    if mode == "SHAPE_KEYS":
+        assert sum(kb.name.startswith(rig.KEY_PREFIX) for kb in mesh.data.shape_keys.key_blocks) == 5
+    else:
+        raw = (tmp_path / "mesh.pc2").read_bytes()
+        assert raw[:12] == b"POINTCACHE2\0" and len(raw) == 32 + 5 * len(W) * 12
+    moved = 0.0
+    for f in (1, 2, 3, 5):
+        scene.frame_set(f)
+        Vc = evaluated_world(cage)
+        P = evaluated_world(mesh)
+        assert rel_err(P, W @ Vc, Vc) < TOL, f
+        moved = max(moved, rel_err(P, W @ read_mesh(DATA3 / "sphere_cage.obj").V, Vc))
+    assert moved > 0.05
+
+
+def test_bake_without_binding_is_refused(scene):
+    mesh = make_object("Mesh", *box())
+    bpy.context.view_layer.objects.active = mesh
+    with pytest.raises(RuntimeError, match="not bound"):
+        bpy.ops.object.vbc_bake(mode="SHAPE_KEYS", frame_start=1, frame_end=2)
+
+
+# --------------------------------------------------------------------------- Blender's Mesh Deform
+def test_harmonic_rig_agrees_with_blenders_mesh_deform(scene, capsys):
+    """Mesh Deform is harmonic coordinates on a voxel grid (Joshi et al. 2007): compare with vbc's
+    harmonic coordinates (tetrahedral mesh) through the add-on, on a box cage with a shear-and-pinch
+    pose. Loose bound: the two discretizations differ; the figure goes to the README."""
+    V, F = box()
+    cage = make_object("Cage", V, F)
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=3, radius=0.7)
+    ref = bpy.context.active_object
+    X = rig.world_coords(ref)
+    ours = make_object("Ours", X, rig.triangles(ref))
+    mvc = make_object("MVC", X, rig.triangles(ref))
+    md = ref.modifiers.new("md", "MESH_DEFORM")
+    md.object = cage
+    md.precision = 5
+    with bpy.context.temp_override(object=ref, active_object=ref):
+        bpy.ops.object.meshdeform_bind(modifier=md.name)
+    assert md.is_bound
+    bind_active(ours, cage="Cage", method="HARMONIC")
+    bind_active(mvc, cage="Cage", method="MVC")
+    Vd = V.copy()
+    top = V[:, 2] > 0
+    Vd[top, 0] += 0.6          # shear the top
+    Vd[7] += [0.3, 0.3, 0.5]   # pull one corner
+    pose_cage(cage, Vd)
+    P_md, P_h, P_mvc = evaluated_world(ref), evaluated_world(ours), evaluated_world(mvc)
+    diag = float(np.linalg.norm(np.ptp(V, axis=0)))
+    err_h = np.linalg.norm(P_h - P_md, axis=1) / diag
+    err_mvc = np.linalg.norm(P_mvc - P_md, axis=1) / diag
+    moved = np.linalg.norm(P_md - X, axis=1).max() / diag
+    figure = {"mesh_deform_vs_vbc_harmonic_max": float(err_h.max()), "mean": float(err_h.mean()),
+              "mesh_deform_vs_vbc_mvc_max": float(err_mvc.max()), "mvc_mean": float(err_mvc.mean()),
+              "max_displacement": float(moved)}
+    with capsys.disabled():
+        print("\nMesh Deform agreement (relative to the cage diagonal):", json.dumps(figure))
+    assert moved > 0.1
+    # same deformation up to the discretizations (measured: 1.9e-4 max), and closer than MVC's
+    assert err_h.max() < 2e-3 and err_h.mean() < 0.5 * err_mvc.mean()
+
+
+def test_addon_zip_installs_as_a_blender_extension(tmp_path):
+    sys.path.insert(0, str(ROOT / "blender"))
+    import build_zip
+
+    out = tmp_path / "vbc_cage_deform.zip"
+    files = build_zip.build(out)
+    with zipfile.ZipFile(out) as z:
+        assert sorted(z.namelist()) == sorted(files)
+    assert "vbc_cage_deform/blender_manifest.toml" in files and not any("__pycache__" in f for f in files)
+    script = f"""
+import bpy
+r = bpy.ops.extensions.package_install_files(filepath={str(out)!r}, repo='user_default', enable_on_install=True)
+assert r == {{'FINISHED'}}, r
+assert hasattr(bpy.types, 'OBJECT_OT_vbc_bind') and hasattr(bpy.types, 'OBJECT_OT_vbc_bake')
+print('installed', bpy.utils.user_resource('EXTENSIONS'))
+"""
+    env = {**__import__("os").environ, "BLENDER_USER_RESOURCES": str(tmp_path / "user")}
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                       env=env, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert (tmp_path / "user" / "extensions" / "user_default" / "vbc_cage_deform" / "__init__.py").is_file()
