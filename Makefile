@@ -88,7 +88,7 @@ gpu-check:
 
 # ---- the Blender add-on (issue 14): blender/vbc_cage_deform, tested in real Blender through the
 # bpy wheel (Blender as a Python module; 5.0.x is the last for CPython 3.11). Its environment,
-# .venv-blender (~1.8 GB), is built once and reused (stamp); `make test` runs the tests there, or
+# .venv-blender (~2.4 GB), is built once and reused (stamp); `make test` runs the tests there, or
 # skips them with one line where the wheel cannot be installed.
 BLENDER_PYTHON ?= python3.11
 BPY            ?= bpy==5.0.*
@@ -99,7 +99,7 @@ BLOG           := $(BVENV).log
 blender-env: $(BSTAMP)
 
 $(BSTAMP): pyproject.toml
-	@echo "building $(BVENV) (bpy + vbc; once, ~1.8 GB; log in $(BLOG))"
+	@echo "building $(BVENV) (bpy + vbc; once, ~2.4 GB; log in $(BLOG))"
 	@{ test -x $(BVENV)/bin/python || $(BLENDER_PYTHON) -m venv $(BVENV); } >$(BLOG) 2>&1 && \
 	{ $(BVENV)/bin/python -c "import torch" 2>/dev/null || \
 	  $(BVENV)/bin/python -m pip install -q --disable-pip-version-check "$(TORCH)"; } >>$(BLOG) 2>&1 && \
@@ -109,7 +109,7 @@ $(BSTAMP): pyproject.toml
 	$(BVENV)/bin/python -c "import bpy, vbc" >>$(BLOG) 2>&1 && touch $(BSTAMP)
 
 test-blender:
-	@if $(MAKE) --no-print-directory blender-env; then \
+	@if $(MAKE) --no-print-directory -s blender-env 2>>$(BLOG); then \
 	  $(BVENV)/bin/python -m pytest tests/test_blender.py; \
 	else echo "test-blender: SKIPPED: could not install $(BPY) for $(BLENDER_PYTHON) here (see $(BLOG)); the Blender add-on tests did not run"; fi
 
