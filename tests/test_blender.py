@@ -168,6 +168,21 @@ def test_max_influences_caps_and_renormalizes_the_vertex_groups(scene):
     assert np.abs(Wg - Wc / Wc.sum(1, keepdims=True)).max() < 1e-6
 
 
+def test_rebind_replaces_the_rig_and_unbind_removes_it(scene):
+    cage, mesh, c, X = sphere_scene(np.eye(4), np.eye(4))
+    bind_active(mesh, cage="Cage", method="MVC")
+    bind_active(mesh, cage="Cage", method="MVC", max_influences=3)
+    arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    assert len(arms) == 1 and len(arms[0].data.bones) == len(c.V)
+    assert [m.type for m in mesh.modifiers] == ["ARMATURE"]
+    pose_cage(cage, read_mesh(DATA3 / "sphere_cage_deformed.obj").V)
+    assert rel_err(evaluated_world(mesh), X, c.V) > 0.05
+    assert bpy.ops.object.vbc_unbind() == {"FINISHED"}
+    assert not mesh.modifiers and not mesh.vertex_groups and "vbc_armature" not in mesh
+    assert not [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    assert rel_err(evaluated_world(mesh), X, c.V) < 1e-7
+
+
 # --------------------------------------------------------------------------- routes and methods
 def box(lo=-1.0, hi=1.0):
     V = np.array([[x, y, z] for x in (lo, hi) for y in (lo, hi) for z in (lo, hi)], float)
