@@ -174,7 +174,7 @@ def compute_weights(X, cage_V, cage_F, method, model_path="", frames=None, outsi
     if backend == "import" or (backend == "auto" and vbc_importable()):
         if not vbc_importable():
             raise BindError("vbc is not importable in this Python; set the add-on's Python path to one "
-                            "that has vbc (pip install vbc) or use the subprocess route")
+                            "that has vbc or use the subprocess route")
         return compute_in_process(X, cage_V, cage_F, method, **kw)
     if backend not in ("auto", "subprocess"):
         raise BindError(f"backend {backend!r}: use auto, import or subprocess")
@@ -201,7 +201,7 @@ def compute_weights(X, cage_V, cage_F, method, model_path="", frames=None, outsi
             if msg is None:
                 msg = f"{python} failed (exit {p.returncode}): " + (lines[-1] if lines else "no output")
                 if any("No module named 'vbc'" in ln for ln in lines):
-                    msg = f"{python} has no vbc; install it there (pip install vbc) or choose another Python"
+                    msg = f"{python} has no vbc; install vbc there or choose another Python"
             raise BindError(msg)
         with np.load(res, allow_pickle=False) as z:
             return (z["indptr"].astype(np.int64), z["indices"].astype(np.int64),
@@ -223,7 +223,7 @@ def _main(argv) -> int:
         print(f"vbc: error: {e}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as e:
-        print(f"vbc: error: {sys.executable} has no {e.name}; install vbc there (pip install vbc)",
+        print(f"vbc: error: {sys.executable} has no {e.name}; install vbc there",
               file=sys.stderr)
         return 2
     indptr, indices, data, info = out
