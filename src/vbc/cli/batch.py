@@ -1,6 +1,8 @@
 """``vbc batch``: run a JOBS file (many cages, meshes and poses) locally or on a Ray cluster."""
 from __future__ import annotations
 
+import sys
+
 from .common import add_output_flags, emit_json
 
 
@@ -31,6 +33,10 @@ def run(args) -> int:
     n_failed = sum(r["status"] == "failed" for r in summary["jobs"])
     if args.json:
         emit_json(summary)
+    elif summary["interrupted"]:
+        n = sum(r["status"] != "failed" for r in summary["jobs"])
+        print(f"vbc: interrupted: {n} of {len(jobs)} jobs finished; finished steps are kept, rerun the same "
+              f"command to resume", file=sys.stderr)
     elif not args.quiet:
         n = {s: sum(r["status"] == s for r in summary["jobs"]) for s in ("done", "skipped")}
         print(f"{len(jobs)} jobs in {summary['seconds']:.1f} s: {n['done']} done, {n['skipped']} unchanged, "
