@@ -89,7 +89,7 @@ def test_deform_3d_cube_cage(tmp_path, capsys):
     (["deform", "--coords", "mvc2d", "--cage", CAGE2, MESH2, CAGE2, "-o", "x.xyz"], "unknown output format"),
     (["bind", "--coords", "mvc2d", "--cage", CAGE2, MESH2, "-o", "b.bin"], "use .npz"),
     (["animate", "--coords", "mvc2d", "--cage", CAGE2, MESH2, CAGE2, CAGE2], "nothing to write"),
-    (["animate", "--coords", "mvc2d", "--cage", CAGE2, MESH2, CAGE2, CAGE2, "-o", "a.avi"], "use .gif or .mp4"),
+    (["animate", "--coords", "mvc2d", "--cage", CAGE2, MESH2, CAGE2, CAGE2, "-o", "a.avi"], "use .gif, .mp4"),
 ])
 def test_bad_usage_exits_2_with_one_line(tmp_path, capsys, monkeypatch, args, msg):
     monkeypatch.chdir(tmp_path)

@@ -44,22 +44,30 @@ def test_duplicate_vertex_is_rejected():
         make_cage(np.array([[0, 0], [1, 0], [1, 0], [0, 1]], float))
 
 
-def test_open_or_misoriented_mesh_is_rejected():
+def test_open_or_misoriented_mesh_is_rejected_when_strict_else_a_winding_domain():
+    from vbc.errors import VBCWarning
+
     V, F = cube_mesh()
     with pytest.raises(CageError, match="not closed"):
-        make_cage(V, F[:-1])
+        make_cage(V, F[:-1], strict=True)
     F2 = F.copy()
     F2[0] = F2[0, ::-1]
     with pytest.raises(CageError, match="consistently oriented"):
-        make_cage(V, F2)
+        make_cage(V, F2, strict=True)
+    with pytest.warns(VBCWarning, match="open mesh: 1 boundary loop; inside = winding number >= 0.5"):
+        assert make_cage(V, F[:-1]).domain == "winding"
+    with pytest.warns(VBCWarning, match="inconsistent orientation"):
+        c = make_cage(V, F2)
+    # reoriented: the winding number is 1 inside, 0 outside
+    assert np.allclose(c.winding_number_unit(np.array([[0.5, 0.5, 0.5], [2.0, 0.5, 0.5]])), [1, 0], atol=1e-9)
 
 
 def test_self_intersecting_mesh_is_rejected():
     V, F = cube_mesh()
     V2 = V.copy()
     V2[7] = [-0.5, -0.5, -0.5]  # pull a corner through the opposite corner
-    with pytest.raises(CageError):
-        make_cage(V2, F)
+    with pytest.raises(CageError, match="intersect"):
+        make_cage(V2, F, strict=True)
 
 
 def test_inward_mesh_is_flipped_outward():
@@ -131,9 +139,13 @@ def test_bad_files_raise_clear_errors(tmp_path):
     p.write_text("1 2\nfoo bar\n")
     with pytest.raises(VBCError):
         read_cage(p)
-    p = tmp_path / "x.xyz"
+    p = tmp_path / "x.abc"
     p.write_text("0 0\n")
     with pytest.raises(VBCError, match="unknown cage format"):
+        read_cage(p)
+    p = tmp_path / "x.xyz"  # a point cloud needs (K, 3) points
+    p.write_text("0 0\n")
+    with pytest.raises(VBCError, match="point-cloud cage"):
         read_cage(p)
     q = tmp_path / "nan.npy"
     np.save(q, np.array([[0.0, np.nan]]))

@@ -212,9 +212,9 @@ def test_deformed_3d_cage_may_self_intersect_and_carry_vertices_only(tmp_path):
     V, F = cube_mesh()
     cube = make_cage(V, F)
     V2 = V.copy()
-    V2[7] = [-0.5, -0.5, -0.5]  # pulled through the opposite corner: make_cage would refuse it
+    V2[7] = [-0.5, -0.5, -0.5]  # pulled through the opposite corner: a strict cage read refuses it
     with pytest.raises(CageError):
-        make_cage(V2, F)
+        make_cage(V2, F, strict=True)
     p = tmp_path / "pose.obj"
     write_mesh(p, V2, F)
     assert np.array_equal(read_deformed_cage(p, cube), V2)

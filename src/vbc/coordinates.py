@@ -39,8 +39,16 @@ def evaluate(coords: CoordinateFunction, X, outside: Literal["error", "nan"] = "
         from .errors import VBCError
 
         raise VBCError(f"outside={outside!r}: use 'error' or 'nan'")
-    inside = coords.cage.contains(X, tol)
+    from .errors import OutsideError
+
+    inside = np.flatnonzero(coords.cage.contains(X, tol))
     W = np.full((len(X), coords.cage.n_vertices), np.nan)
-    if inside.any():
-        W[inside] = coords(X[inside])
+    if inside.size:
+        try:
+            W[inside] = coords(X[inside])
+        except OutsideError as e:  # the method's own inside test is stricter at a few points
+            bad = np.zeros(inside.size, bool)
+            bad[np.asarray(e.indices, dtype=np.int64)] = True
+            if (~bad).any():
+                W[inside[~bad]] = coords(X[inside[~bad]])
     return W

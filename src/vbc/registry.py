@@ -41,7 +41,10 @@ class Method:
     load : callable, optional
         ``load(path, device) -> CoordinateFunction`` for methods stored in a file.
     dims : tuple of int
-        Cage dimensions supported (2: polygons, 3: closed triangle meshes).
+        Cage dimensions supported (2: polygons with holes and islands, 3: triangle meshes).
+    domains3d : tuple of str
+        3D cage kinds supported: 'closed-mesh', 'winding' (open or unclean meshes), 'hull'
+        (point clouds).
     options : tuple of str
         Keyword options ``build`` takes (e.g. ``h``, ``mesh``); other options are not passed.
     summary : str
@@ -54,6 +57,8 @@ class Method:
     dims: tuple[int, ...] = (2, 3)
     options: tuple[str, ...] = ()
     summary: str = ""
+    domains3d: tuple[str, ...] = ("closed-mesh", "winding", "hull")
+    """3D cage kinds (``Cage.domain``) the method is defined on."""
 
 
 def _mvc(cage, **kw):
@@ -81,10 +86,13 @@ def _vbc(path, device="cpu"):
 
 
 METHODS: dict[str, Method] = {
-    "mvc": Method("mvc", build=_mvc, summary="mean value coordinates (closed form; negative in concave cages)"),
-    "harmonic": Method("harmonic", build=_harmonic, options=("h", "mesh"),
+    # Ju et al.'s 3D MVC needs a closed, consistently oriented surface; harmonic / LBC a
+    # tetrahedralization of a clean closed cage (TetGen)
+    "mvc": Method("mvc", build=_mvc, summary="mean value coordinates (closed form; negative in concave cages)",
+                  domains3d=("closed-mesh",)),
+    "harmonic": Method("harmonic", build=_harmonic, options=("h", "mesh"), domains3d=("closed-mesh",),
                        summary="harmonic coordinates (Laplace equation on an interior mesh)"),
-    "lbc": Method("lbc", build=_lbc, options=("h", "mesh"),
+    "lbc": Method("lbc", build=_lbc, options=("h", "mesh"), domains3d=("closed-mesh",),
                   summary="local barycentric coordinates (minimal total variation on an interior mesh)"),
     "vbc": Method("vbc", load=_vbc, summary="variational barycentric coordinates: a model file from 'vbc fit'"),
 }
@@ -141,6 +149,10 @@ def build_method(name: str, cage: Cage, **options) -> CoordinateFunction:
     if cage.dim not in m.dims:
         raise VBCError(f"--coords {name}: supports {' and '.join(f'{d}D' for d in m.dims)} cages, "
                        f"not this {cage.dim}D one")
+    if cage.dim == 3 and cage.domain not in m.domains3d:
+        ok = sorted(n for n, x in METHODS.items() if 3 in x.dims and cage.domain in x.domains3d)
+        raise VBCError(f"--coords {name}: not defined on a {cage.domain!r} 3D cage (open, unclean or a point "
+                       f"cloud); methods for this cage: {', '.join(ok)}")
     kw = {k: v for k, v in options.items() if k in m.options and v is not None}
     return m.build(cage, **kw)
 

@@ -165,8 +165,8 @@ class Binding:
                     raise ModelFileError(f"{p}: not a vbc binding file (no metadata); make one with 'vbc bind'")
                 meta = json.loads(str(z["meta"][()]))
                 if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-                    raise ModelFileError(f"{p}: not a vbc binding file (format {meta.get('format')!r}); "
-                                         "make one with 'vbc bind'")
+                    fmt = meta.get("format") if isinstance(meta, dict) else None
+                    raise ModelFileError(f"{p}: not a vbc binding file (format {fmt!r}); make one with 'vbc bind'")
                 ver = meta.get("version")
                 if not isinstance(ver, int) or ver > FORMAT_VERSION:
                     raise ModelFileError(
@@ -177,8 +177,9 @@ class Binding:
                 arrs = {k: z[k] for k in _ARRAYS if k != "meta"}
         except ModelFileError:
             raise
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError, json.JSONDecodeError) as e:
-            raise ModelFileError(f"{p}: corrupt or unreadable binding file ({type(e).__name__}: {e}); bind again")
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError, json.JSONDecodeError,
+                RecursionError) as e:
+            raise ModelFileError(f"{p}: corrupt or unreadable binding file ({type(e).__name__}); bind again")
         try:
             n, K = int(meta["n_points"]), int(meta["n_cage"])
             W = sp.csr_matrix((arrs["W_data"], arrs["W_indices"], arrs["W_indptr"]), shape=(n, K))
@@ -192,6 +193,12 @@ class Binding:
             raise ModelFileError(f"{p}: corrupt binding file ({e}); bind again")
         if not np.isfinite(b.W.data).all():
             raise ModelFileError(f"{p}: corrupt binding file (non-finite weights); bind again")
+        X, CV, CF = np.asarray(b.X), np.asarray(b.cage_V), np.asarray(b.cage_F)
+        d = CV.shape[1] if CV.ndim == 2 else 0
+        if d not in (2, 3) or X.ndim != 2 or X.shape != (b.W.shape[0], d) or CV.shape[0] != b.W.shape[1] \
+                or not (np.isfinite(X).all() and np.isfinite(CV).all()) or CF.ndim != 2 \
+                or (CF.size and (CF.min() < 0 or CF.max() >= CV.shape[0])):
+            raise ModelFileError(f"{p}: corrupt binding file (points, cage or faces inconsistent); bind again")
         return b
 
 

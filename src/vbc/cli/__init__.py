@@ -20,7 +20,24 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(f".{name}", __name__).register(sub)
+    _add_cage_flags(sub)
     return p
+
+
+def _add_cage_flags(sub) -> None:
+    """``--strict`` and ``--domain`` on every command (they set how cages are read)."""
+    for parser in sub.choices.values():
+        nested = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        if nested:
+            for a in nested:
+                _add_cage_flags(a)
+            continue
+        g = parser.add_argument_group("cage")
+        g.add_argument("--strict", action="store_true",
+                       help="refuse a cage that is not a clean closed manifold (3D) or simple polygons (2D) "
+                            "instead of using its winding-number domain")
+        g.add_argument("--domain", choices=["hull"],
+                       help="hull: the convex hull of a 3D cage's vertices as its domain")
 
 
 def main(argv=None) -> int:
@@ -31,8 +48,11 @@ def main(argv=None) -> int:
         return 2
     from .common import warnings_as_lines
 
+    from ..geometry.io import cage_options
+
     try:
-        with warnings_as_lines():
+        with warnings_as_lines(), cage_options(strict=getattr(args, "strict", False),
+                                               domain=getattr(args, "domain", None)):
             return int(args.func(args) or 0)
     except VBCError as e:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import VBCError
 from .common import Timer, add_output_flags, check_output_path, emit_json, spinner
 
 
@@ -28,6 +29,11 @@ def run(args) -> int:
     from ..geometry.io import read_cage, read_interior_mesh
     from ..simplices.virtual import build_virtual_simplices
 
+    from ..training.config import check_seed
+
+    check_seed(args.seed)
+    if args.samples is not None and args.samples < 0:
+        raise VBCError(f"--samples {args.samples}: give 0 (no coverage samples) or more")
     if args.plot:
         check_output_path(args.plot, (".png",))
     cage = read_cage(args.cage)

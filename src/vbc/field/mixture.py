@@ -13,8 +13,9 @@ used by ``infer_numba`` too), which import these constants:
   row. The same ratios, computed without underflow for any finite logit (all at -32, -80 or -1e4,
   or mixed). ``logsoftplus(l) = l`` for ``l < LOG_LINEAR`` (relative error e^l / 2 < 5e-14),
   ``log(softplus(l))`` above.
-- **The one fallback**: a row with a non-finite logit (NaN or +-inf: a diverged or corrupt
-  field) gets the uniform mixture over its pairs with chi_j > 0, still a valid coordinate.
+- **The one fallback**: a row with a non-finite logit, or one beyond +-LOGIT_MAX (NaN, inf or
+  1e38: a diverged or corrupt field, whose float32 sums would overflow), gets the uniform mixture
+  over its pairs with chi_j > 0, still a valid coordinate.
 - A row whose every chi_j is 0 (training only: a sample farther than r outside every simplex)
   has no mixture: W = 0 there and the row is reported as not valid.
 
@@ -30,6 +31,8 @@ TINY = 1e-30
 """Below this total weight a row is normalized in the log domain."""
 LOG_LINEAR = -30.0
 """logsoftplus(l) = l below this logit (softplus(l) = e^l (1 - e^l / 2 + ...))."""
+LOGIT_MAX = 1e30
+"""Logits beyond +-LOGIT_MAX count as non-finite (softplus sums of them could overflow float32)."""
 CHI_FLOOR = 1e-30
 """Mollified indicators below this are 0 (keeps subnormals out of the products)."""
 
@@ -66,7 +69,7 @@ def mixture_weights(logits: torch.Tensor, pt: torch.Tensor, n: int, chi: torch.T
     z = Fn.softplus(logits) if chi is None else Fn.softplus(logits) * chi
     z = torch.where(live & torch.isfinite(z), z, torch.zeros_like(z))
     tot = _segment_sum(z, pt, n)
-    bad = _segment_sum((~torch.isfinite(logits)).to(z.dtype), pt, n) > 0
+    bad = _segment_sum((~(logits.abs() <= LOGIT_MAX)).to(z.dtype), pt, n) > 0  # NaN too
     small = (tot < TINY) & ~bad
     if bool(small.any()):  # the log domain for rows whose direct sum is below TINY
         ls = logsoftplus(logits) if chi is None else logsoftplus(logits) + torch.log(torch.where(live, chi, one))

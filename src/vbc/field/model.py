@@ -22,11 +22,13 @@ from ..simplices.virtual import SimplexStats, VirtualSimplices
 from .config import FieldConfig
 from .encoding import HashGridEncoding
 from .head import SimplexHead
-from .mixture import mixture_weights, mollifier
+from .mixture import LOGIT_MAX, mixture_weights, mollifier
 from .mlp import MLP
 
 FORMAT = "vbc-model"
 FORMAT_VERSION = 1
+META_TYPES = {"seed": int, "preset": str, "energy": str, "finetune_history": list}
+"""Types of the model-file meta entries that vbc reads back (checked on load)."""
 
 
 class VBCModel(nn.Module):
@@ -148,9 +150,10 @@ class VBCModel(nn.Module):
         lin = self.head.linear
         Wt = lin.weight.detach().float().contiguous().numpy()
         b = lin.bias.detach().float().contiguous().numpy()
-        if not (np.isfinite(h).all() and np.isfinite(Wt).all() and np.isfinite(b).all()):
-            # a diverged field: the kernel's fast-math would not see its non-finite logits, so the
-            # mixture rule runs in torch (float64), fallback included
+        if not np.abs(b).max() + np.abs(h).sum(1).max() * np.abs(Wt).max() < LOGIT_MAX:
+            # logits that may be non-finite or beyond LOGIT_MAX (a diverged field; NaN fails the
+            # test too): the kernel's fast-math would not see them, so the mixture rule runs in
+            # torch (float64), fallback included
             pairs = loc.pairs(xn64)
             p, _ = mixture_weights(self._pair_logits(xn64, pairs).double(), pairs.pt, len(xn64))
             return self._mix_pairs(p, pairs, len(xn64)).numpy(), pairs.counts.numpy()
@@ -205,7 +208,8 @@ class VBCModel(nn.Module):
         tensors["simplices"] = self.simplices.cpu()
         meta = {"format": FORMAT, "format_version": str(FORMAT_VERSION), "vbc_version": __version__,
                 "config": json.dumps(self.config.as_dict()),
-                "norm": json.dumps({"offset": self.cage.norm.offset.tolist(), "scale": self.cage.norm.scale}),
+                "norm": json.dumps({"offset": self.cage.norm.offset.tolist(), "scale": self.cage.norm.scale,
+                                    "domain": self.cage.domain}),
                 "stats": json.dumps(self.vs.stats.as_dict()), "meta": json.dumps(self.meta)}
         with atomic_path(path) as tmp:
             save_file(tensors, str(tmp), metadata=meta)
@@ -250,6 +254,9 @@ class VBCModel(nn.Module):
         if not all(isinstance(records[k], dict) for k in ("config", "norm", "stats")) or \
                 not isinstance(user_meta, dict):
             raise bad("a metadata record is not a JSON object")
+        for key, kind in META_TYPES.items():  # what vbc itself reads back from the user record
+            if key in user_meta and not isinstance(user_meta[key], kind):
+                raise bad(f"meta '{key}' is {type(user_meta[key]).__name__}")
         try:
             config = FieldConfig(**records["config"])
             stats = SimplexStats(**records["stats"])
@@ -293,7 +300,10 @@ class VBCModel(nn.Module):
             raise bad(f"{stored} stored weights for a configuration of {config.n_parameters(len(Sn))}")
         if not all(bool(torch.isfinite(v).all()) for v in params.values() if v.dtype.is_floating_point):
             raise bad("non-finite weights (NaN or inf)")
-        cage = Cage(V=Vd, F=F.numpy().astype(np.int64), norm=norm)
+        domain = norm_rec.get("domain", "closed-mesh")
+        if domain not in ("closed-mesh", "winding", "hull"):
+            raise bad(f"cage domain {domain!r}")
+        cage = Cage(V=Vd, F=F.numpy().astype(np.int64), norm=norm, domain=domain)
         vs = VirtualSimplices(cage=cage, simplices=Sn, stats=stats)
         model = cls(vs, config, meta=user_meta)
         params["simplices"] = torch.as_tensor(Sn)

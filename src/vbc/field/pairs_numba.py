@@ -13,7 +13,7 @@ import numba as nb
 import numpy as np
 import torch
 
-from .mixture import CHI_FLOOR, LOG_LINEAR, TINY
+from .mixture import CHI_FLOOR, LOG_LINEAR, LOGIT_MAX, TINY
 from .vecmath import sigmoid, softplus
 
 
@@ -133,10 +133,10 @@ NONE, DIRECT, LOG_DOMAIN, FALLBACK = 0, 1, 2, 3
 
 
 def nonfinite_rows(logits: np.ndarray, ptr: np.ndarray) -> np.ndarray:
-    """(n,) bool rows of CSR pairs (ptr (n+1,)) with a non-finite logit, or an empty array when
-    every logit is finite (the common case: one vectorized check). numpy, outside the kernels:
+    """(n,) bool rows of CSR pairs (ptr (n+1,)) with a logit that is not finite or is beyond
+    LOGIT_MAX, or an empty array when there is none (the common case: one vectorized check). numpy, outside the kernels:
     under fast-math LLVM may fold a finiteness test away."""
-    nf = ~np.isfinite(logits)
+    nf = ~(np.abs(logits) <= LOGIT_MAX)  # NaN, inf, or sums that could overflow float32
     if not nf.any():
         return np.zeros(0, bool)
     n = len(ptr) - 1

@@ -43,12 +43,17 @@ class Cage:
     V : (K, d) float64 numpy array
         Cage vertices in user units, in file order.
     F : (m, d) int64 numpy array
-        2D: directed boundary edges, counter-clockwise. 3D: triangles, outward normals.
+        2D: directed boundary edges, counter-clockwise around material. 3D: triangles, outward
+        normals (for a point cloud, its convex hull).
     """
 
     V: np.ndarray
     F: np.ndarray
     norm: Normalization = field(repr=False)
+    domain: str = "closed-mesh"
+    """3D: 'closed-mesh' (clean closed manifold), 'winding' (an open, non-manifold or otherwise
+    unclean mesh: the domain is where the generalized winding number is >= 1/2) or 'hull' (a
+    point cloud: F is its convex hull). 2D cages are 'polygon' (see :func:`domain_summary`)."""
 
     @property
     def dim(self) -> int:
@@ -166,7 +171,7 @@ def check_points(X, dim: int, what: str = "points") -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- construction
-def make_cage(V, F=None, name: str = "cage") -> Cage:
+def make_cage(V, F=None, name: str = "cage", strict: bool = False) -> Cage:
     """Validate and build a cage.
 
     Parameters
@@ -192,7 +197,7 @@ def make_cage(V, F=None, name: str = "cage") -> Cage:
     F = np.asarray(F, dtype=np.int64)
     if V.shape[1] == 2:
         raise CageError(f"{name}: a 2D cage is a polygon loop, not a face list")
-    return _make_polyhedron(V, F, name)
+    return _make_polyhedron(V, F, name, strict)
 
 
 def _make_polygon(V: np.ndarray, loop: np.ndarray, name: str) -> Cage:
@@ -221,7 +226,7 @@ def _make_polygon(V: np.ndarray, loop: np.ndarray, name: str) -> Cage:
     return Cage(V=V, F=np.ascontiguousarray(E), norm=norm)
 
 
-def make_polygons(V, loops, name: str = "cage") -> Cage:
+def make_polygons(V, loops, name: str = "cage", strict: bool = False) -> Cage:
     """Validate and build a 2D cage of one or more closed loops: outer boundaries, holes, islands.
 
     Parameters
@@ -235,7 +240,7 @@ def make_polygons(V, loops, name: str = "cage") -> Cage:
     Nesting decides the roles: a loop inside an even number of others bounds material from
     outside (its edges are oriented counter-clockwise), one inside an odd number bounds a hole
     (clockwise), so the winding number is 1 in the domain and 0 in holes and outside. ``F`` of
-    the cage holds every loop's directed edges.
+    the cage holds every loop's directed edges. ``strict`` accepts one loop only.
     """
     V = np.asarray(V, dtype=np.float64)
     if V.ndim != 2 or V.shape[1] != 2 or V.shape[0] < 3:
@@ -244,6 +249,8 @@ def make_polygons(V, loops, name: str = "cage") -> Cage:
         raise CageError(f"{name}: vertex coordinates contain NaN or infinity")
     K = V.shape[0]
     loops = [np.asarray(lp, dtype=np.int64) for lp in loops]
+    if strict and len(loops) > 1:
+        raise CageError(f"{name}: {len(loops)} loops (holes or islands) (--strict); give one simple polygon")
     for i, lp in enumerate(loops):
         if lp.size < 3:
             raise CageError(f"{name}: loop {i + 1} has {lp.size} vertices; a loop needs at least 3")
@@ -297,10 +304,11 @@ def polygon_loops(F: np.ndarray) -> list[np.ndarray]:
 
 
 def domain_summary(cage: Cage) -> dict:
-    """What the cage's domain is: ``domain`` ('polygon', 'polygon-with-holes', 'closed-mesh'),
-    ``components`` (2D: outer loops) and ``holes`` (2D: loops bounding a hole)."""
+    """What the cage's domain is: ``domain`` ('polygon', 'polygon-with-holes', 'closed-mesh',
+    'winding', 'hull'), ``components`` (2D: outer loops; 3D: connected face sets) and ``holes``
+    (2D: loops bounding a hole; 3D: boundary loops of the faces)."""
     if cage.dim == 3:
-        return {"domain": "closed-mesh", "components": None, "holes": 0}
+        return {"domain": cage.domain, **mesh_report(cage.F, cage.n_vertices)}
     loops = polygon_loops(cage.F)
     Vn = cage.Vn
     holes = sum(1 for lp in loops if _signed_area(Vn, np.stack([lp, np.roll(lp, -1)], 1)) < 0)
@@ -347,7 +355,34 @@ def _segments_touch(a, b, c, d, eps=1e-12) -> bool:
         (abs(o3) <= eps and on_seg(c, d, a)) or (abs(o4) <= eps and on_seg(c, d, b))
 
 
-def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str) -> Cage:
+def mesh_report(F: np.ndarray, K: int) -> dict:
+    """Connected components and boundary loops of a triangle set F (m, 3) over K vertices."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    und, cnt = np.unique(np.sort(E, axis=1), axis=0, return_counts=True)
+    A = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(K, K))
+    used = np.unique(F)
+    n_comp, lab = connected_components(A, directed=False)
+    comps = np.unique(lab[used]).size
+    B = und[cnt == 1]
+    loops = 0
+    if len(B):
+        G = sp.coo_matrix((np.ones(len(B)), (B[:, 0], B[:, 1])), shape=(K, K))
+        _, bl = connected_components(G, directed=False)
+        loops = np.unique(bl[np.unique(B)]).size
+    return {"components": int(comps), "holes": int(loops)}
+
+
+def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = False) -> Cage:
+    """A 3D cage. A clean closed manifold (``closed-mesh``) as before; anything else (open,
+    non-manifold, inconsistently oriented, self-intersecting, duplicate faces) is refused with
+    ``strict``, else accepted as a ``winding`` domain with one warning line saying what was found."""
+    import warnings
+
+    from ..errors import VBCWarning
+
     K = V.shape[0]
     if F.ndim != 2 or F.shape[1] != 3:
         raise CageError(f"{name}: a 3D cage must be a triangle mesh (faces with 3 vertices)")
@@ -359,33 +394,97 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str) -> Cage:
         raise CageError(f"{name}: vertices {np.flatnonzero(~used)[:10].tolist()} are not used by any face; remove them")
     norm = Normalization.fit(V)
     Vn = norm.to_unit(V)
-    a, b, c = Vn[F[:, 0]], Vn[F[:, 1]], Vn[F[:, 2]]
-    area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    if area2.min() < 1e-14:
-        raise CageError(f"{name}: face {int(np.argmin(area2))} is degenerate (zero area); remove it")
-    directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    und = np.sort(directed, axis=1)
-    _, cnt = np.unique(und, axis=0, return_counts=True)
-    if (cnt == 1).any():
-        raise CageError(f"{name}: the mesh is not closed ({int((cnt == 1).sum())} boundary edges); close the holes")
-    if (cnt > 2).any():
-        raise CageError(f"{name}: the mesh is not edge-manifold ({int((cnt > 2).sum())} edges shared by more than two faces)")
-    _, dcnt = np.unique(directed, axis=0, return_counts=True)
-    if (dcnt > 1).any():
-        raise CageError(f"{name}: faces are not consistently oriented; reorient them (e.g. in MeshLab or trimesh.repair.fix_normals)")
     d = np.linalg.norm(Vn[:, None] - Vn[None], axis=-1) + np.eye(K)
     if d.min() < 1e-9:
         i, j = np.unravel_index(np.argmin(d), d.shape)
         raise CageError(f"{name}: vertices {i} and {j} coincide; merge them")
-    bad = _self_intersection(Vn, F)
-    if bad is not None:
-        raise CageError(f"{name}: faces {bad[0]} and {bad[1]} intersect; the cage must not self-intersect")
+    a, b, c = Vn[F[:, 0]], Vn[F[:, 1]], Vn[F[:, 2]]
+    area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    found = []  # (message as strict mode says it, short form for the warning)
+    if area2.min() < 1e-14:
+        found.append((f"face {int(np.argmin(area2))} is degenerate (zero area); remove it",
+                      f"{int((area2 < 1e-14).sum())} degenerate faces dropped"))
+        F = F[area2 >= 1e-14]
+    key = np.sort(F, axis=1)
+    _, first, fcnt = np.unique(key, axis=0, return_index=True, return_counts=True)
+    if (fcnt > 1).any():
+        found.append((f"{int((fcnt > 1).sum())} faces are repeated; remove the duplicates",
+                      f"{int((fcnt - 1).sum())} duplicate faces dropped"))
+        F = F[np.sort(first)]
+    directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    und = np.sort(directed, axis=1)
+    _, cnt = np.unique(und, axis=0, return_counts=True)
+    rep = mesh_report(F, K)
+    if (cnt == 1).any():
+        found.append((f"the mesh is not closed ({int((cnt == 1).sum())} boundary edges); close the holes",
+                      f"open mesh: {rep['holes']} boundary loop{'s' if rep['holes'] != 1 else ''}"))
+    if (cnt > 2).any():
+        found.append((f"the mesh is not edge-manifold ({int((cnt > 2).sum())} edges shared by more than two faces)",
+                      f"{int((cnt > 2).sum())} non-manifold edges"))
+    _, dcnt = np.unique(directed, axis=0, return_counts=True)
+    if (dcnt > 1).any():
+        found.append(("faces are not consistently oriented; reorient them (e.g. in MeshLab or "
+                      "trimesh.repair.fix_normals)", "inconsistent orientation (reoriented)"))
+        F = _orient_consistently(V, F)
+    if not found or strict:
+        bad = _self_intersection(Vn, F)
+        if bad is not None:
+            found.append((f"faces {bad[0]} and {bad[1]} intersect; the cage must not self-intersect",
+                          "self-intersections"))
+    if strict and found:
+        raise CageError(f"{name}: {found[0][0]} (--strict)")
+    a, b, c = Vn[F[:, 0]], Vn[F[:, 1]], Vn[F[:, 2]]
     vol = np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0
-    if abs(vol) < 1e-12:
+    if abs(vol) < 1e-12 and not found:
         raise CageError(f"{name}: the mesh encloses no volume")
     if vol < 0:
         F = F[:, ::-1].copy()
-    return Cage(V=V.copy(), F=np.ascontiguousarray(F), norm=norm)
+    if not found:
+        return Cage(V=V.copy(), F=np.ascontiguousarray(F), norm=norm)
+    if rep["components"] > 1:
+        found.append(("", f"{rep['components']} components"))
+    warnings.warn(f"{name}: " + ", ".join(f[1] for f in found) + "; inside = winding number >= 0.5 "
+                  "(--strict refuses such cages)", VBCWarning, stacklevel=2)
+    return Cage(V=V.copy(), F=np.ascontiguousarray(F), norm=norm, domain="winding")
+
+
+def _orient_consistently(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Faces reoriented to agree across shared edges where they can (trimesh.repair.fix_winding,
+    per connected component)."""
+    import trimesh
+
+    m = trimesh.Trimesh(V, F.copy(), process=False, validate=False)
+    trimesh.repair.fix_winding(m)
+    return np.asarray(m.faces, dtype=np.int64)
+
+
+def make_point_cloud_cage(V, name: str = "cage") -> Cage:
+    """A 3D cage of points only: every point is a cage vertex, the domain is their convex hull
+    (F = the hull's triangles, outward)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    V = np.asarray(V, dtype=np.float64)
+    if V.ndim != 2 or V.shape[1] != 3 or len(V) < 4:
+        raise CageError(f"{name}: a point-cloud cage needs at least 4 points (K, 3), got {V.shape}")
+    if not np.isfinite(V).all():
+        raise CageError(f"{name}: point coordinates contain NaN or infinity")
+    norm = Normalization.fit(V)
+    Vn = norm.to_unit(V)
+    d = np.linalg.norm(Vn[:, None] - Vn[None], axis=-1) + np.eye(len(V))
+    if d.min() < 1e-9:
+        i, j = np.unravel_index(np.argmin(d), d.shape)
+        raise CageError(f"{name}: points {i} and {j} coincide; remove the duplicate")
+    try:
+        hull = ConvexHull(Vn)
+    except QhullError:
+        raise CageError(f"{name}: the points are coplanar (no volume); a 3D cage needs points that span a volume")
+    if hull.volume < 1e-12:
+        raise CageError(f"{name}: the points are coplanar (no volume); a 3D cage needs points that span a volume")
+    T = hull.simplices.copy()
+    a, b, c = Vn[T[:, 0]], Vn[T[:, 1]], Vn[T[:, 2]]
+    flip = np.einsum("ij,ij->i", np.cross(b - a, c - a), hull.equations[:, :3]) < 0
+    T[flip] = T[flip][:, ::-1]
+    return Cage(V=V.copy(), F=np.ascontiguousarray(T), norm=norm, domain="hull")
 
 
 def _self_intersection(Vn: np.ndarray, F: np.ndarray):

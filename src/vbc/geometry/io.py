@@ -17,6 +17,7 @@ trimesh turns OBJ polylines into Path objects that need optional extras. Every f
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import os
 import tempfile
 import warnings
@@ -26,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CageError, MeshError, VBCError, VBCWarning
-from .cage import Cage, check_points, make_cage, make_polygons
+from .cage import Cage, check_points, make_cage, make_point_cloud_cage, make_polygons
 
 MESH_EXTS = (".obj", ".off", ".ply", ".stl")
 
@@ -236,32 +237,89 @@ def _read_txt_loops(p: Path) -> tuple[np.ndarray, list[np.ndarray]]:
 _CAGE_TXT_HINT = "a .txt cage has one 'x y' line per vertex, in loop order, loops separated by a blank line"
 
 
-def read_cage(path, dim: int | None = None) -> Cage:
+CAGE_OPTIONS: contextvars.ContextVar = contextvars.ContextVar("vbc_cage_options", default={})
+"""Defaults of :func:`read_cage`'s ``strict`` and ``domain`` for one command (the CLI's
+``--strict`` and ``--domain hull``), set only through :func:`cage_options`."""
+
+
+@contextlib.contextmanager
+def cage_options(strict: bool = False, domain: str | None = None):
+    """Within the block, :func:`read_cage` defaults to these ``strict`` / ``domain``."""
+    token = CAGE_OPTIONS.set({"strict": strict, "domain": domain})
+    try:
+        yield
+    finally:
+        CAGE_OPTIONS.reset(token)
+
+
+POINT_CLOUD_EXTS = (".xyz", ".npy")
+
+
+def read_cage(path, dim: int | None = None, strict: bool | None = None, domain: str | None = None) -> Cage:
     """Read and validate a cage file.
 
     2D: ``.txt`` (one ``x y`` per line in loop order, loops separated by a blank line; a last line
     of a loop repeating its first is dropped with a :class:`vbc.errors.VBCWarning`) or ``.obj``
     with closed ``l`` polylines, ``l a b`` segments that chain into loops, or polygon ``f`` faces,
     z = 0: outer boundaries, holes and islands by nesting (see :func:`make_polygons`).
-    3D: closed triangle mesh ``.obj/.off/.ply/.stl``. A flat ``.obj`` whose faces share no vertex
-    is 2D unless ``dim`` = 3; ``dim`` forces a choice.
+    3D: a triangle mesh ``.obj/.off/.ply/.stl``: a clean closed manifold, or (unless ``strict``)
+    any triangle set, whose domain is where the winding number is >= 1/2; or a point cloud
+    (``.xyz``, ``.npy`` (K, 3), or an ``.obj``/``.ply`` without faces), whose domain is its convex
+    hull. ``domain="hull"`` takes the convex hull of any 3D cage's vertices. A flat ``.obj`` whose
+    faces share no vertex is 2D unless ``dim`` = 3; ``dim`` forces a choice. ``strict`` and
+    ``domain`` default to the enclosing :func:`cage_options`.
     """
+    opts = CAGE_OPTIONS.get()
+    strict = opts.get("strict", False) if strict is None else strict
+    domain = opts.get("domain") if domain is None else domain
+    if domain not in (None, "hull"):
+        raise VBCError(f"domain={domain!r}: use 'hull' (or none: the cage's own inside)")
     p = need_file(path)
     ext = p.suffix.lower()
     name = p.name
     if ext == ".txt":
-        return make_polygons(*_read_txt_loops(p), name=name)
+        if domain == "hull":
+            raise CageError(f"{p}: --domain hull is for 3D cages")
+        return make_polygons(*_read_txt_loops(p), name=name, strict=strict)
+    if ext in POINT_CLOUD_EXTS:
+        V = load_npy(p, "cage points") if ext == ".npy" else _load_txt(p, "cage points", "one 'x y z' line per point")
+        if V.ndim != 2 or V.shape[1] != 3:
+            raise CageError(f"{p}: a point-cloud cage is (K, 3) points, got shape {V.shape}")
+        return make_point_cloud_cage(V.astype(np.float64), name=name)
     if ext not in MESH_EXTS:
-        raise CageError(f"{p}: unknown cage format {ext!r}; use .txt or .obj (2D) or .obj/.off/.ply/.stl (3D)")
+        raise CageError(f"{p}: unknown cage format {ext!r}; use .txt or .obj (2D), .obj/.off/.ply/.stl "
+                        "(3D mesh) or .xyz/.npy (3D points)")
     if ext == ".obj" and dim != 3:
         V, lines, faces = _parse_obj(p)
         flat = np.abs(V[:, 2]).max() == 0
         if dim == 2 or lines or (flat and faces and not _faces_share_vertices(faces)):
-            return make_polygons(*_obj_loops(p, V, lines, faces), name=name)
+            return make_polygons(*_obj_loops(p, V, lines, faces), name=name, strict=strict)
+        if not faces:
+            return make_point_cloud_cage(V, name=name)
+    if ext == ".ply":
+        pts = _ply_points_without_faces(p)
+        if pts is not None:
+            return make_point_cloud_cage(pts, name=name)
     mesh = read_mesh(p, dim=3 if dim == 3 else None)
     if mesh.V.shape[1] == 2:
         raise CageError(f"{p}: this is a 2D triangle mesh, not a cage; give the polygon as an 'l' loop")
-    return make_cage(mesh.V, mesh.F, name=name)
+    if domain == "hull":
+        return make_point_cloud_cage(mesh.V, name=name)
+    return make_cage(mesh.V, mesh.F, name=name, strict=strict)
+
+
+def _ply_points_without_faces(p: Path):
+    """The vertices of a .ply that has no faces (a point cloud), else None."""
+    import trimesh
+
+    try:
+        with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
+            m = trimesh.load(str(p), file_type="ply", process=False)
+    except Exception:
+        return None  # read_mesh reports what is wrong
+    if isinstance(m, trimesh.PointCloud) and len(m.vertices):
+        return np.asarray(m.vertices, dtype=np.float64)
+    return None
 
 
 def _reason(e: Exception) -> str:
@@ -397,12 +455,12 @@ def read_deformed_cage(path, rest_cage: Cage) -> np.ndarray:
         V = load_npy(p, "deformed cage")
     elif ext == ".txt":
         V = _load_txt(p, "deformed cage vertices", "give one 'x y [z]' line per cage vertex")
-        if d == 2:
-            V = _drop_closing_vertex(V, p, expected=K)
+        if d == 2 and len(V) != K:  # loops written closed (a pose's own vertices may coincide)
+            V = _read_txt_loops(p)[0] if len(V) > K + 1 else _drop_closing_vertex(V, p, expected=K)
     elif ext == ".obj":
         V, lines, faces = _parse_obj(p)
         if d == 2 and (lines or faces):
-            V = _obj_polygon(p, V, lines, faces)[0]
+            V = _obj_loops(p, V, lines, faces)[0]
     elif ext in MESH_EXTS:
         V = read_mesh(p, dim=d).V
     else:

@@ -326,6 +326,41 @@ def _classify_tets(V, F, cand, tol, min_height):
     return status
 
 
+LATTICE_LEVEL = 8
+"""Interior lattice of the winding-domain test: barycentrics i / 8 with every i >= 1 (35 points
+in a tetrahedron)."""
+
+
+def _interior_lattice(d1: int, L: int) -> np.ndarray:
+    from itertools import product
+
+    pts = [c for c in product(range(1, L), repeat=d1 - 1) if sum(c) < L]
+    return np.array([list(c) + [L - sum(c)] for c in pts], dtype=np.float64) / L
+
+
+@nb.njit(parallel=True, cache=True)
+def _lattice_winding_ok(V, F, S, B):
+    n = S.shape[0]
+    ok = np.ones(n, np.bool_)
+    p = np.empty(3)
+    for s in nb.prange(n):
+        for q in range(B.shape[0]):
+            p = B[q, 0] * V[S[s, 0]] + B[q, 1] * V[S[s, 1]] + B[q, 2] * V[S[s, 2]] + B[q, 3] * V[S[s, 3]]
+            if pr.winding_number_point_3d(p, V, F) < 0.5:
+                ok[s] = False
+                break
+    return ok
+
+
+def lattice_inside(V: np.ndarray, F: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """(s,) bool: every point of the interior lattice of tetrahedra S (s, 4) has generalized
+    winding number >= 1/2 w.r.t. the triangles F (unit frame V): the containment test for
+    domains bounded by open or unclean meshes, where no face need be crossed to leave."""
+    if len(S) == 0:
+        return np.zeros(0, bool)
+    return _lattice_winding_ok(V, F, np.ascontiguousarray(S), _interior_lattice(4, LATTICE_LEVEL))
+
+
 # ----------------------------------------------------------------------------------- API
 def interior_simplices(cage: Cage, tol: float = 1e-7, min_height: float = 1e-5) -> EnumerationResult:
     """All interior virtual simplices of ``cage`` (see module docstring).
@@ -361,6 +396,10 @@ def interior_simplices(cage: Cage, tol: float = 1e-7, min_height: float = 1e-5) 
         method = ("exact test of every tetrahedron whose edges and faces pass necessary "
                   "conditions (hierarchical edge -> triangle -> tetrahedron filter)")
     keep = status == 0
+    if cage.domain == "winding":  # an unclean mesh: a simplex may leave through an opening
+        idx = np.flatnonzero(keep)
+        keep[idx[~lattice_inside(V, np.ascontiguousarray(cage.F), cand[idx])]] = False
+        method += "; winding domain: every point of a level-8 interior lattice has winding >= 1/2"
     return EnumerationResult(
         simplices=cand[keep].copy(), possible=possible, tested=int(len(cand)),
         non_degenerate=int((status != 1).sum()), interior=int(keep.sum()),

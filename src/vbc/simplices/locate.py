@@ -87,11 +87,12 @@ def clamp_normalize(b0, b1, b2, b3):
 
 @nb.njit(parallel=True, cache=True, fastmath=True)
 def _best_kernel(X, lo, cell, res, ptr, items, A, o, out):
-    """Largest smallest barycentric (n,) of each point over its cell's candidates (-1e300: none)."""
+    """Largest smallest barycentric (n,) of each point over its cell's candidates (below
+    NO_SIMPLEX: none)."""
     n, d = X.shape
     for i in nb.prange(n):
         cid = cell_of(X, i, lo, cell, res)
-        best = -1e300
+        best = NO_SIMPLEX * 10.0
         for q in range(ptr[cid], ptr[cid + 1]):
             b0, b1, b2, b3 = bary_of(A, o, items[q], X, i, d)
             best = max(best, min_bary(b0, b1, b2, b3, d))
@@ -347,7 +348,7 @@ class SimplexLocator:
         best = np.zeros(n)
         if dist is None:
             best = self._best_cpu(Xn)
-            best[best < -snap] = -1e300  # not covered: takes nothing
+            best[best < -snap] = NO_SIMPLEX * 10.0  # not covered: takes nothing
         ptr = np.zeros(n + 1, np.int64)
         e1, e2, e3 = np.zeros(1, np.int64), np.zeros((1, d + 1), dt), np.zeros(1, dt)
         _pairs_kernel(Xn, lo, self.cell, self.res, ptr_c, items, A, o, self._ginv_np, dd, best, True,

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .locate import SNAP_TOL, SimplexLocator
+from .locate import CONTAIN_TOL, SNAP_TOL, SimplexLocator
 
 
 def longest_edge(corners: np.ndarray) -> np.ndarray:
@@ -54,7 +54,9 @@ def ensure_coverage(simplices: np.ndarray, Vn: np.ndarray, kept: np.ndarray, poi
     keep[kept] = True
     X = torch.as_tensor(points, dtype=torch.float64)
     loc = SimplexLocator(Vn[simplices[kept]], dtype=torch.float64)
-    unc = np.flatnonzero(~loc.covered(X, snap).numpy())
+    # covered = inside a kept simplex up to round-off (not merely within the snap band, where
+    # W V = x would hold only to the band's width)
+    unc = np.flatnonzero(~loc.covered(X, CONTAIN_TOL).numpy())
     if unc.size == 0:
         return kept, 0, 0
     full = full or all_simplices_locator(simplices, Vn)
