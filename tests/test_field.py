@@ -245,9 +245,10 @@ def _set_logits(models, case, rng):
             m.head.linear.bias.copy_(bias)
 
 
-@pytest.mark.parametrize("case", ["-32", "-80", "-1e4", "mixed", "nonfinite"])
+@pytest.mark.parametrize("case", ["-32", "-80", "-1e4", "3e38", "mixed", "nonfinite"])
 def test_underflowing_and_nonfinite_logits_give_valid_coordinates_on_every_path(l_cage, rng, case):
-    """Every logit at -32, -80, -1e4, mixed magnitudes, or non-finite: every constraint holds on
+    """Every logit at -32, -80, -1e4 or 3e38 (float32 sums overflow), mixed magnitudes, or non-finite:
+    every constraint holds on
     the fused inference, the numba pair kernels (fine-tuning), the torch path and the mollified
     training fields of both backends."""
     models = _every_path(l_cage)

@@ -150,7 +150,13 @@ class VBCModel(nn.Module):
         lin = self.head.linear
         Wt = lin.weight.detach().float().contiguous().numpy()
         b = lin.bias.detach().float().contiguous().numpy()
-        if not np.abs(b).max() + np.abs(h).sum(1).max() * np.abs(Wt).max() < LOGIT_MAX:
+        # |logit| <= |b|max + H |h|max |W|max: the head's part is cached per weight version
+        key = (lin.weight._version, lin.bias._version, lin.weight.data_ptr(), lin.bias.data_ptr())
+        if getattr(self, "_head_bound_key", None) != key:
+            self._head_bound = (float(np.abs(b).max()), h.shape[1] * float(np.abs(Wt).max()), key)
+            self._head_bound_key = key
+        hmax = max(abs(float(h.max())), abs(float(h.min()))) if h.size else 0.0
+        if not self._head_bound[0] + self._head_bound[1] * hmax < LOGIT_MAX:
             # logits that may be non-finite or beyond LOGIT_MAX (a diverged field; NaN fails the
             # test too): the kernel's fast-math would not see them, so the mixture rule runs in
             # torch (float64), fallback included
