@@ -72,6 +72,7 @@ class VBCModel(nn.Module):
         out = super()._apply(fn, *args, **kwargs)
         self.backend = self._pick_backend()
         self._locators = {}
+        self._params = None
         return out
 
     # ------------------------------------------------------------------ geometry helpers
@@ -138,6 +139,22 @@ class VBCModel(nn.Module):
         pairs = self.locator(dilate=r).pairs(xn, r, backend=self.backend).to(self.device)
         return self._mix(self._pair_logits(xn, pairs), pairs, n, r, delta)
 
+    def _logit_bound(self) -> float:
+        """An upper bound of |logit| at any point, from the parameters alone (cached per
+        parameter version): the hash grid interpolates its table with convex weights, each
+        Linear + LeakyReLU maps |x|max to at most ||W||_inf |x|max + |b|max. NaN if a parameter
+        is not finite."""
+        if getattr(self, "_params", None) is None:  # module traversal costs ~0.07 ms per call
+            self._params = list(self.parameters())
+        key = tuple((p.data_ptr(), p._version) for p in self._params)
+        if getattr(self, "_bound_key", None) != key:
+            with torch.no_grad():
+                x = float(self.encoding.table.abs().max())
+                for layer in [m for m in self.mlp.modules() if isinstance(m, torch.nn.Linear)] + [self.head.linear]:
+                    x = float(layer.weight.abs().sum(1).max()) * x + float(layer.bias.abs().max())
+            self._bound, self._bound_key = x, key
+        return self._bound
+
     def _coords_fused(self, xn64: torch.Tensor):
         """CPU inference in one fused kernel (field/infer_numba.py): (W (n, K) float64 numpy,
         counts (n,) of containing simplices). Same function as ``coords_unit``."""
@@ -150,13 +167,7 @@ class VBCModel(nn.Module):
         lin = self.head.linear
         Wt = lin.weight.detach().float().contiguous().numpy()
         b = lin.bias.detach().float().contiguous().numpy()
-        # |logit| <= |b|max + H |h|max |W|max: the head's part is cached per weight version
-        key = (lin.weight._version, lin.bias._version, lin.weight.data_ptr(), lin.bias.data_ptr())
-        if getattr(self, "_head_bound_key", None) != key:
-            self._head_bound = (float(np.abs(b).max()), h.shape[1] * float(np.abs(Wt).max()), key)
-            self._head_bound_key = key
-        hmax = max(abs(float(h.max())), abs(float(h.min()))) if h.size else 0.0
-        if not self._head_bound[0] + self._head_bound[1] * hmax < LOGIT_MAX:
+        if not self._logit_bound() < LOGIT_MAX:
             # logits that may be non-finite or beyond LOGIT_MAX (a diverged field; NaN fails the
             # test too): the kernel's fast-math would not see them, so the mixture rule runs in
             # torch (float64), fallback included
