@@ -193,37 +193,19 @@ def make_cage(V, F=None, name: str = "cage", strict: bool = False) -> Cage:
             if np.abs(V[:, 2]).max() > 0 and F is None:
                 raise CageError(f"{name}: a 3D cage needs faces; a 2D cage needs z = 0")
             V = V[:, :2]
-        return _make_polygon(V, loop, name)
+        return _make_polygon(V, loop, name, strict)
     F = np.asarray(F, dtype=np.int64)
     if V.shape[1] == 2:
         raise CageError(f"{name}: a 2D cage is a polygon loop, not a face list")
     return _make_polyhedron(V, F, name, strict)
 
 
-def _make_polygon(V: np.ndarray, loop: np.ndarray, name: str) -> Cage:
+def _make_polygon(V: np.ndarray, loop: np.ndarray, name: str, strict: bool = False) -> Cage:
+    """One polygon: vertex i of ``V`` sits at position ``loop[i]`` of the boundary."""
     K = V.shape[0]
     if loop.size != K or np.unique(loop).size != K:
         raise CageError(f"{name}: the polygon loop must visit each of the {K} vertices exactly once")
-    V = V[np.argsort(loop)] if not np.array_equal(loop, np.arange(K)) else V
-    V = V.copy()
-    loop = np.sort(loop)
-    E = np.stack([np.arange(K), np.roll(np.arange(K), -1)], axis=1)
-    norm = Normalization.fit(V)
-    Vn = norm.to_unit(V)
-    # duplicate / coincident vertices
-    d = np.linalg.norm(Vn[:, None] - Vn[None], axis=-1) + np.eye(K)
-    if d.min() < 1e-9:
-        i, j = np.unravel_index(np.argmin(d), d.shape)
-        raise CageError(f"{name}: vertices {i} and {j} coincide; remove the duplicate")
-    if not _polygon_is_simple(Vn, E):
-        raise CageError(f"{name}: the polygon intersects itself; fix the cage so that its edges only meet at shared vertices")
-    a, b = Vn[E[:, 0]], Vn[E[:, 1]]
-    area = 0.5 * np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
-    if abs(area) < 1e-12:
-        raise CageError(f"{name}: the polygon has zero area")
-    if area < 0:
-        E = E[:, ::-1][::-1].copy()
-    return Cage(V=V, F=np.ascontiguousarray(E), norm=norm)
+    return make_polygons(V[np.argsort(loop)], [np.arange(K)], name, strict)
 
 
 def make_polygons(V, loops, name: str = "cage", strict: bool = False) -> Cage:
@@ -263,10 +245,7 @@ def make_polygons(V, loops, name: str = "cage", strict: bool = False) -> Cage:
         raise CageError(f"{name}: {K - allv.size} vertices lie on no loop; remove them or add them to a loop")
     norm = Normalization.fit(V)
     Vn = norm.to_unit(V)
-    d = np.linalg.norm(Vn[:, None] - Vn[None], axis=-1) + np.eye(K)
-    if d.min() < 1e-9:
-        i, j = np.unravel_index(np.argmin(d), d.shape)
-        raise CageError(f"{name}: vertices {i} and {j} coincide; remove the duplicate")
+    _require_distinct(Vn, name, "vertices", "remove the duplicate")
     edges = [np.stack([lp, np.roll(lp, -1)], axis=1) for lp in loops]
     if not _polygon_is_simple(Vn, np.concatenate(edges)):
         what = "the polygon intersects itself" if len(loops) == 1 else \
@@ -280,6 +259,14 @@ def make_polygons(V, loops, name: str = "cage", strict: bool = False) -> Cage:
                  abs(pr.winding_number_2d(Vn[loops[i][:1]], Vn, Ej)[0]) > 0.5) for i in range(len(loops))]
     F = [E if (areas[i] > 0) == (depth[i] % 2 == 0) else E[::-1, ::-1] for i, E in enumerate(edges)]
     return Cage(V=V.copy(), F=np.ascontiguousarray(np.concatenate(F)), norm=norm)
+
+
+def _require_distinct(Vn: np.ndarray, name: str, noun: str = "vertices", fix: str = "remove the duplicate") -> None:
+    """A CageError naming two of ``noun`` closer than 1e-9 (unit frame), if there are any."""
+    d = np.linalg.norm(Vn[:, None] - Vn[None], axis=-1) + np.eye(len(Vn))
+    if d.min() < 1e-9:
+        i, j = np.unravel_index(np.argmin(d), d.shape)
+        raise CageError(f"{name}: {noun} {i} and {j} coincide; {fix}")
 
 
 def _signed_area(Vn: np.ndarray, E: np.ndarray) -> float:
@@ -394,10 +381,7 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
         raise CageError(f"{name}: vertices {np.flatnonzero(~used)[:10].tolist()} are not used by any face; remove them")
     norm = Normalization.fit(V)
     Vn = norm.to_unit(V)
-    d = np.linalg.norm(Vn[:, None] - Vn[None], axis=-1) + np.eye(K)
-    if d.min() < 1e-9:
-        i, j = np.unravel_index(np.argmin(d), d.shape)
-        raise CageError(f"{name}: vertices {i} and {j} coincide; merge them")
+    _require_distinct(Vn, name, "vertices", "merge them")
     a, b, c = Vn[F[:, 0]], Vn[F[:, 1]], Vn[F[:, 2]]
     area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
     found = []  # (message as strict mode says it, short form for the warning)
@@ -470,10 +454,7 @@ def make_point_cloud_cage(V, name: str = "cage") -> Cage:
         raise CageError(f"{name}: point coordinates contain NaN or infinity")
     norm = Normalization.fit(V)
     Vn = norm.to_unit(V)
-    d = np.linalg.norm(Vn[:, None] - Vn[None], axis=-1) + np.eye(len(V))
-    if d.min() < 1e-9:
-        i, j = np.unravel_index(np.argmin(d), d.shape)
-        raise CageError(f"{name}: points {i} and {j} coincide; remove the duplicate")
+    _require_distinct(Vn, name, "points", "remove the duplicate")
     try:
         hull = ConvexHull(Vn)
     except QhullError:
