@@ -15,7 +15,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..simplices.locate import NO_SIMPLEX, SNAP_TOL, accept_level, bary_of, cell_of, clamp_normalize, min_bary
+from ..simplices.locate import (CONTAIN_TOL, NO_SIMPLEX, SNAP_TOL, accept_level, bary_of, cell_of,
+                                clamp_normalize, min_bary)
 from .pairs_numba import finish_row
 from .vecmath import softplus
 
@@ -43,7 +44,11 @@ def infer_coords(X, lo, cell, res, ptr, items, A, o, simplices, h, Wt, bias, K, 
         bs = np.empty((cap, 4))
         for i in range(c * per, min(n, (c + 1) * per)):
             cid = cell_of(X, i, lo, cell, res)
-            m = 0
+            # locate.py's rule in one pass: simplices containing the point (to CONTAIN_TOL) are
+            # taken at once from the front of the scratch arrays; near misses (within SNAP_TOL)
+            # wait at the back and are taken only if the point is in no simplex (best < 0)
+            k = 0
+            r = cap
             best = NO_SIMPLEX * 10.0
             for q in range(ptr[cid], ptr[cid + 1]):
                 s = items[q]
@@ -51,24 +56,33 @@ def infer_coords(X, lo, cell, res, ptr, items, A, o, simplices, h, Wt, bias, K, 
                 v = min_bary(b0, b1, b2, b3, d)
                 if v < -SNAP_TOL:
                     continue
-                bs[m, 0], bs[m, 1], bs[m, 2], bs[m, 3] = b0, b1, b2, b3
-                mb[m] = v
-                ss[m] = s
                 best = max(best, v)
-                m += 1
-            level = accept_level(best)
-            k = 0
-            for j in range(m):  # the simplices this point takes (locate.py's rule)
-                if mb[j] < level:
-                    continue
-                bs[k, 0], bs[k, 1], bs[k, 2], bs[k, 3] = clamp_normalize(bs[j, 0], bs[j, 1], bs[j, 2], bs[j, 3])
-                s = ss[j]
-                ss[k] = s
-                acc = bias[s]
-                for t in range(H):
-                    acc += h[i, t] * Wt[s, t]
-                lg[k] = acc
-                k += 1
+                if v >= -CONTAIN_TOL:
+                    bs[k, 0], bs[k, 1], bs[k, 2], bs[k, 3] = clamp_normalize(b0, b1, b2, b3)
+                    ss[k] = s
+                    acc = bias[s]
+                    for t in range(H):
+                        acc += h[i, t] * Wt[s, t]
+                    lg[k] = acc
+                    k += 1
+                else:
+                    r -= 1
+                    bs[r, 0], bs[r, 1], bs[r, 2], bs[r, 3] = b0, b1, b2, b3
+                    mb[r] = v
+                    ss[r] = s
+            if best < 0:
+                level = accept_level(best)
+                for j in range(r, cap):
+                    if mb[j] < level:
+                        continue
+                    s = ss[j]
+                    bs[k, 0], bs[k, 1], bs[k, 2], bs[k, 3] = clamp_normalize(bs[j, 0], bs[j, 1], bs[j, 2], bs[j, 3])
+                    ss[k] = s
+                    acc = bias[s]
+                    for t in range(H):
+                        acc += h[i, t] * Wt[s, t]
+                    lg[k] = acc
+                    k += 1
             counts[i] = k
             if k == 0:
                 continue
