@@ -17,8 +17,17 @@ import numpy as np
 
 from ..simplices.locate import (CONTAIN_TOL, NO_SIMPLEX, SNAP_TOL, accept_level, bary_of, cell_of,
                                 clamp_normalize, min_bary)
-from .pairs_numba import finish_row
+from .pairs_numba import finish_row, head_logit
 from .vecmath import softplus
+
+
+@nb.njit(inline="always", fastmath=True, cache=True)
+def _take(k, s, b0, b1, b2, b3, bs, ss, lg, h, i, Wt, bias):
+    """Put simplex s, its clamped barycentrics and its logit in slot k of the scratch; k + 1."""
+    bs[k, 0], bs[k, 1], bs[k, 2], bs[k, 3] = clamp_normalize(b0, b1, b2, b3)
+    ss[k] = s
+    lg[k] = head_logit(h, i, Wt, bias, s)
+    return k + 1
 
 
 @nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
@@ -31,7 +40,6 @@ def infer_coords(X, lo, cell, res, ptr, items, A, o, simplices, h, Wt, bias, K, 
     take no simplex are zero with count 0.
     """
     n, d = X.shape
-    H = h.shape[1]
     out = np.zeros((n, K))
     counts = np.zeros(n, np.int64)
     per = (n + chunks - 1) // chunks
@@ -58,13 +66,7 @@ def infer_coords(X, lo, cell, res, ptr, items, A, o, simplices, h, Wt, bias, K, 
                     continue
                 best = max(best, v)
                 if v >= -CONTAIN_TOL:
-                    bs[k, 0], bs[k, 1], bs[k, 2], bs[k, 3] = clamp_normalize(b0, b1, b2, b3)
-                    ss[k] = s
-                    acc = bias[s]
-                    for t in range(H):
-                        acc += h[i, t] * Wt[s, t]
-                    lg[k] = acc
-                    k += 1
+                    k = _take(k, s, b0, b1, b2, b3, bs, ss, lg, h, i, Wt, bias)
                 else:
                     r -= 1
                     bs[r, 0], bs[r, 1], bs[r, 2], bs[r, 3] = b0, b1, b2, b3
@@ -75,14 +77,7 @@ def infer_coords(X, lo, cell, res, ptr, items, A, o, simplices, h, Wt, bias, K, 
                 for j in range(r, cap):
                     if mb[j] < level:
                         continue
-                    s = ss[j]
-                    bs[k, 0], bs[k, 1], bs[k, 2], bs[k, 3] = clamp_normalize(bs[j, 0], bs[j, 1], bs[j, 2], bs[j, 3])
-                    ss[k] = s
-                    acc = bias[s]
-                    for t in range(H):
-                        acc += h[i, t] * Wt[s, t]
-                    lg[k] = acc
-                    k += 1
+                    k = _take(k, ss[j], bs[j, 0], bs[j, 1], bs[j, 2], bs[j, 3], bs, ss, lg, h, i, Wt, bias)
             counts[i] = k
             if k == 0:
                 continue

@@ -17,17 +17,22 @@ from .mixture import CHI_FLOOR, LOG_LINEAR, LOGIT_MAX, TINY
 from .vecmath import sigmoid, softplus
 
 
+@nb.njit(inline="always", fastmath=True, cache=True)
+def head_logit(h, i, W, b, s):
+    """The head's logit of simplex s at point i: b[s] + h[i] . W[s] (float32, as the network)."""
+    acc = b[s]
+    for k in range(h.shape[1]):
+        acc += h[i, k] * W[s, k]
+    return acc
+
+
 @nb.njit(parallel=True, cache=True, fastmath=True)
 def pair_logits_forward(h, W, b, ptr, sid):
-    n, H = h.shape
+    n = h.shape[0]
     out = np.empty(sid.shape[0], np.float32)
     for i in nb.prange(n):
         for j in range(ptr[i], ptr[i + 1]):
-            s = sid[j]
-            acc = b[s]
-            for k in range(H):
-                acc += h[i, k] * W[s, k]
-            out[j] = acc
+            out[j] = head_logit(h, i, W, b, sid[j])
     return out
 
 
