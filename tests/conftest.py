@@ -100,3 +100,11 @@ def error_line(err: str) -> str:
     lines = [ln for ln in err.strip().splitlines() if ln.startswith("vbc: error")]
     assert len(lines) == 1, err
     return lines[0]
+
+
+def simplex_samples(corners, m, rng):
+    """m random points in each simplex of corners (s, d+1, d): (s * m, d), for checking that kept
+    simplices lie in a domain against an independent inside test."""
+    C = np.asarray(corners)
+    B = rng.dirichlet(np.ones(C.shape[1]), size=(len(C), m))
+    return np.einsum("smk,skd->smd", B, C).reshape(-1, C.shape[2])

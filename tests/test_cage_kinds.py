@@ -15,7 +15,8 @@ from vbc.geometry.cage import domain_summary, make_point_cloud_cage
 from vbc.registry import build_method
 from vbc.simplices import build_virtual_simplices
 
-from .conftest import check_coordinates, check_lagrange, cube_mesh, data_path, error_line, run_cli, small_config
+from .conftest import (check_coordinates, check_lagrange, cube_mesh, data_path, error_line, run_cli,
+                       simplex_samples, small_config)
 
 
 def _cases():
@@ -37,9 +38,8 @@ def test_unclean_meshes_constraints_and_simplices_inside_the_winding_domain(case
         with pytest.raises(CageError, match="--strict"):
             make_cage(V, F, name=case, strict=True)
     vs = build_virtual_simplices(c, seed=0)
-    C = vs.corners_unit  # independent dense check: kept simplices lie where the winding number >= 1/2
-    B = rng.dirichlet(np.ones(4), size=(len(C), 64))
-    assert c.winding_number_unit(np.einsum("smk,skd->smd", B, C).reshape(-1, 3)).min() > 0.5 - 1e-9
+    # independent dense check: kept simplices lie where the winding number >= 1/2
+    assert c.winding_number_unit(simplex_samples(vs.corners_unit, 64, rng)).min() > 0.5 - 1e-9
     X = c.norm.from_unit(sample_inside(c, 5000, np.random.default_rng(0)))
     assert bool(vs.locator().covered(torch.as_tensor(c.norm.to_unit(X))).all())
     m = VBCModel(vs, small_config())
@@ -94,9 +94,7 @@ def test_horse_with_a_face_removed(rng):
     with pytest.warns(VBCWarning, match="open mesh"):
         c = make_cage(cage.V, cage.F[1:])
     vs = build_virtual_simplices(c, seed=0, coverage_samples=5000)
-    C = vs.corners_unit
-    B = rng.dirichlet(np.ones(4), size=(len(C), 16))
-    assert c.winding_number_unit(np.einsum("smk,skd->smd", B, C).reshape(-1, 3)).min() > 0.5 - 1e-9
+    assert c.winding_number_unit(simplex_samples(vs.corners_unit, 16, rng)).min() > 0.5 - 1e-9
     X = c.norm.from_unit(sample_inside(c, 3000, np.random.default_rng(0)))
     m = VBCModel(vs, small_config())
     check_coordinates(m(X), c.V, X, tol=1e-12)

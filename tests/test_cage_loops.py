@@ -13,7 +13,7 @@ from vbc.geometry.cage import domain_summary, polygon_loops
 from vbc.registry import build_method
 from vbc.simplices import build_virtual_simplices
 
-from .conftest import check_coordinates, check_lagrange, error_line, run_cli, small_config
+from .conftest import check_coordinates, check_lagrange, error_line, run_cli, simplex_samples, small_config
 
 HERE = Path(__file__).parent / "data"
 ANNULUS, ISLANDS, SEGMENTS = HERE / "annulus.txt", HERE / "two_islands.obj", HERE / "two_islands_segments.obj"
@@ -42,10 +42,7 @@ def test_vbc_constraints_simplices_inside_and_coverage(path, rng):
     cage = read_cage(path)
     vs = build_virtual_simplices(cage, seed=0)
     # every kept simplex lies in the domain: dense samples in each have winding number 1
-    C = vs.corners_unit
-    B = rng.dirichlet(np.ones(3), size=(len(C), 64))
-    P = np.einsum("smk,skd->smd", B, C).reshape(-1, 2)
-    assert cage.winding_number_unit(P).min() > 0.5
+    assert cage.winding_number_unit(simplex_samples(vs.corners_unit, 64, rng)).min() > 0.5
     X = cage.norm.from_unit(sample_inside(cage, 20000, np.random.default_rng(1)))
     assert bool(vs.locator().covered(torch.as_tensor(cage.norm.to_unit(X))).all())
     m = VBCModel(vs, small_config())
