@@ -68,6 +68,12 @@ class Cage:
         """(K, d) vertices in the unit box."""
         return self.norm.to_unit(self.V)
 
+    @property
+    def boundary_unit(self) -> tuple[np.ndarray, np.ndarray]:
+        """(Vb (n, d), Fb (f, d)): the domain boundary in the unit frame, what simplices must not
+        cross and what winding numbers are taken against (today the cage itself)."""
+        return self.Vn, self.F
+
     # ----------------------------------------------------------------- queries (unit frame)
     def winding_number_unit(self, Xn: np.ndarray) -> np.ndarray:
         """(n,) winding numbers of points given in the unit frame."""
