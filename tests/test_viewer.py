@@ -320,6 +320,160 @@ def test_scene_3d_deform_is_the_affine_map_of_a_tetrahedron_cage():
     np.testing.assert_allclose(sc.deform("tet-double", sc.cage_target), mesh.V * 2.0 + 1.0, atol=1e-12)
 
 
+# --------------------------------------------------------------------------- the .glb download
+def read_glb(data: bytes):
+    """A minimal independent .glb reader: ``(json, accessor(i) -> array)`` (float / ubyte / ushort / uint)."""
+    import struct
+
+    magic, version, total = struct.unpack_from("<III", data, 0)
+    assert magic == 0x46546C67 and version == 2 and total == len(data)
+    jlen, jtype = struct.unpack_from("<II", data, 12)
+    assert jtype == 0x4E4F534A
+    doc = json.loads(data[20:20 + jlen])
+    blen, btype = struct.unpack_from("<II", data, 20 + jlen)
+    assert btype == 0x004E4942
+    bin_ = data[28 + jlen:28 + jlen + blen]
+    dtypes = {5126: np.float32, 5121: np.uint8, 5123: np.uint16, 5125: np.uint32}
+    width = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+
+    def accessor(i):
+        a = doc["accessors"][i]
+        v = doc["bufferViews"][a["bufferView"]]
+        dt = np.dtype(dtypes[a["componentType"]]).newbyteorder("<")
+        w = width[a["type"]]
+        arr = np.frombuffer(bin_, dtype=dt, count=a["count"] * w, offset=v.get("byteOffset", 0) + a.get("byteOffset", 0))
+        return arr.reshape(a["count"], w) if w > 1 else arr
+
+    return doc, accessor
+
+
+def glb_skin_weights(data: bytes, K: int) -> np.ndarray:
+    """The dense (n, K) skin weights of a vbc .glb, summed over its JOINTS_n / WEIGHTS_n sets."""
+    doc, acc = read_glb(data)
+    attrs = doc["meshes"][0]["primitives"][0]["attributes"]
+    n = doc["accessors"][attrs["POSITION"]]["count"]
+    W = np.zeros((n, K))
+    s = 0
+    while f"JOINTS_{s}" in attrs:
+        J, Wt = acc(attrs[f"JOINTS_{s}"]), acc(attrs[f"WEIGHTS_{s}"])
+        np.add.at(W, (np.repeat(np.arange(n), 4), J.ravel().astype(np.int64)), Wt.ravel().astype(np.float64))
+        s += 1
+    return W
+
+
+def top_n(W, n):
+    """The n largest |w| of each row kept and renormalized (written out here, independent of vbc's cap)."""
+    out = np.zeros_like(W)
+    idx = np.argsort(-np.abs(W), axis=1, kind="stable")[:, :n]
+    rows = np.arange(len(W))[:, None]
+    out[rows, idx] = W[rows, idx]
+    return out / out.sum(1, keepdims=True)
+
+
+def _post_raw(srv, path, obj):
+    return _request(srv, "POST", path, body=json.dumps(obj).encode(), headers={"Content-Type": "application/json"})
+
+
+@pytest.mark.parametrize("cap", [4, 8, None])
+def test_export_glb_download_is_the_capped_binding_with_the_posted_pose_and_reports_its_error(server2d, scene2d,
+                                                                                            cap):
+    """POST /api/export.glb: the .glb (read by a reader written here) holds the mesh in file order, the
+    top-``cap`` weights of W renormalized (all of them for null), one joint per cage vertex at its rest
+    position, the posted cage as the one-frame joint translations; the header reports the error of
+    the cap on that pose, |(W_cap - W)(P - V)| / bbox diagonal, computed here from scratch."""
+    rng = np.random.default_rng(7)
+    name = next(iter(scene2d.weights))
+    W, V = scene2d.weights[name], scene2d.cage.V
+    P = V + rng.normal(scale=0.05 * np.ptp(V), size=V.shape)
+    st, hd, body = _post_raw(server2d, "/api/export.glb", {"method": name, "max_influences": cap, "cage": P.tolist()})
+    assert st == 200 and hd["Content-Type"] == "model/gltf-binary"
+    assert hd["Content-Disposition"] == f'attachment; filename="mesh-{name}-{cap or "all"}.glb"'
+    doc, acc = read_glb(body)
+    attrs = doc["meshes"][0]["primitives"][0]["attributes"]
+    np.testing.assert_allclose(acc(attrs["POSITION"])[:, :2], scene2d.mesh.V, rtol=2.0**-23)
+    np.testing.assert_array_equal(acc(attrs["POSITION"])[:, 2], 0)
+    np.testing.assert_array_equal(acc(doc["meshes"][0]["primitives"][0]["indices"]), scene2d.mesh.F.ravel())
+    Wf = glb_skin_weights(body, len(V))
+    expect = W if cap is None else top_n(W, cap)
+    np.testing.assert_allclose(Wf, expect, rtol=0, atol=1e-7)
+    assert ((Wf != 0).sum(1) <= (cap or len(V))).all()
+    assert len([k for k in attrs if k.startswith("JOINTS_")]) == -(-int((W != 0).sum(1).max() if cap is None
+                                                                         else cap) // 4)
+    joints = doc["skins"][0]["joints"]
+    np.testing.assert_allclose([doc["nodes"][j]["translation"][:2] for j in joints], V, rtol=2.0**-23)
+    (anim,) = doc["animations"]
+    T = [acc(anim["samplers"][c["sampler"]]["output"]) for c in anim["channels"]]
+    assert [c["target"]["node"] for c in anim["channels"]] == joints
+    np.testing.assert_allclose(np.concatenate(T)[:, :2], P, rtol=2.0**-23)
+    report = json.loads(hd["X-VBC-Export"])
+    assert report["method"] == name and report["max_influences"] == cap and report["posed"] is True
+    diag = np.linalg.norm(np.ptp(scene2d.mesh.V, axis=0))
+    e = np.linalg.norm((expect - W) @ (P - V), axis=1) / diag
+    if cap is None:
+        assert "error" not in report and e.max() == 0
+    else:
+        np.testing.assert_allclose([report["error"]["max"], report["error"]["mean"]], [e.max(), e.mean()],
+                                   rtol=1e-9)
+        assert report["error"]["max"] > 0 if (W != 0).sum(1).max() > cap else True
+
+
+def test_export_glb_without_a_pose_has_no_animation_and_is_named_by_the_mesh(scene2d, tmp_path):
+    """No cage posted: no animation; the 3D tetrahedron scene exports in 3D; the file name keeps only
+    [A-Za-z0-9._-] of the mesh name."""
+    from vbc.viz.viewer import ViewerServer, build_scene
+
+    cage, mesh = tet_cage(), tet_inner_mesh()
+    sc = build_scene([TetBarycentric(cage)], mesh, name="inner sphere/é")
+    with ViewerServer(sc, port=0) as srv:
+        st, hd, body = _post_raw(srv, "/api/export.glb", {"method": "tet-double", "max_influences": "all"})
+    assert st == 200
+    assert hd["Content-Disposition"] == 'attachment; filename="inner_sphere__-tet-double-all.glb"'
+    doc, acc = read_glb(body)
+    assert "animations" not in doc
+    np.testing.assert_allclose(acc(doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]), mesh.V,
+                               rtol=2.0**-23)
+    np.testing.assert_allclose(glb_skin_weights(body, 4), sc.weights["tet-double"], atol=1e-7)
+    report = json.loads(hd["X-VBC-Export"])
+    assert report == {"method": "tet-double", "max_influences": None, "n_vertices": len(mesh.V), "n_joints": 4,
+                      "posed": False, "influences": 4}
+
+
+BAD_EXPORTS = {
+    "cap 0": ({"method": "mvc-double", "max_influences": 0}, "max_influences"),
+    "cap negative": ({"method": "mvc-double", "max_influences": -3}, "max_influences"),
+    "cap float": ({"method": "mvc-double", "max_influences": 2.5}, "max_influences"),
+    "cap bool": ({"method": "mvc-double", "max_influences": True}, "max_influences"),
+    "cap text": ({"method": "mvc-double", "max_influences": "four"}, "max_influences"),
+    "no method": ({"max_influences": 4}, "'method'"),
+    "unknown method": ({"method": "nope", "max_influences": 4}, "unknown method"),
+    "cage too few": ({"method": "mvc-double", "max_influences": 4, "cage": [[0, 0], [1, 1]]}, "2 vertices"),
+    "cage not numbers": ({"method": "mvc-double", "cage": [["a", 0]]}, "'cage'"),
+}
+
+
+@pytest.mark.parametrize("what", list(BAD_EXPORTS))
+def test_a_bad_export_request_gets_400_with_one_line_and_the_server_goes_on(server2d, scene2d, capfd, what):
+    obj, word = BAD_EXPORTS[what]
+    st, hd, b = _post_raw(server2d, "/api/export.glb", obj)
+    msg = json.loads(b)["error"]
+    assert st == 400 and hd["Content-Type"] == "application/json" and word in msg, msg
+    assert "\n" not in msg and len(msg) < 300, msg
+    assert "Traceback" not in capfd.readouterr().err
+    st, hd, body = _post_raw(server2d, "/api/export.glb", {"method": "mvc-double", "max_influences": 4})
+    assert st == 200 and body[:4] == b"glTF"
+
+
+def test_export_glb_needs_the_token_off_loopback(scene2d):
+    from vbc.viz.viewer import ViewerServer
+
+    with ViewerServer(scene2d, port=0, require_token=True) as srv:
+        body = json.dumps({"method": "mvc-double", "max_influences": 4}).encode()
+        assert _request(srv, "POST", "/api/export.glb", body=body)[0] == 403
+        st, _, glb = _request(srv, "POST", "/api/export.glb", body=body,
+                              headers={"Authorization": f"token {srv.token}"})
+        assert st == 200 and glb[:4] == b"glTF"
+
+
 @contextlib.contextmanager
 def _view_process(tmp_path, *flags):
     """``vbc view ... --port 0 FLAGS`` in a subprocess; yields ``(process, URL it printed, stderr line)``."""

@@ -109,7 +109,7 @@ def cap_influences(W, n: int) -> sp.csr_matrix:
     return sparse_weights(out)
 
 
-def capped_error(W, W_capped, X, cage_V, poses) -> dict:
+def capped_error(W, W_capped, X, cage_V, poses, per_vertex: bool = False) -> dict:
     """What capping the weights costs on the cage poses ``poses``.
 
     A skinned mesh shows ``x + W_capped (P - V)`` at pose P (rest vertices x, rest cage V:
@@ -120,29 +120,55 @@ def capped_error(W, W_capped, X, cage_V, poses) -> dict:
     Parameters
     ----------
     W, W_capped : (n, K) arrays or sparse matrices; X : (n, d) rest vertices; cage_V : (K, d) rest
-    cage; poses : sequence of (K, d) deformed cages.
+    cage; poses : sequence of (K, d) deformed cages; per_vertex : also return the errors themselves.
 
     Returns
     -------
     dict: ``max`` (over poses and vertices), ``mean`` (over both), ``per_pose`` ([{"max", "mean"}]),
-    and ``dropped_weight`` ({"max", "mean"} of the per-vertex sum of |weights| dropped; pose-free).
+    and ``dropped_weight`` ({"max", "mean"} of the per-vertex sum of |weights| dropped; pose-free);
+    with ``per_vertex``, ``vertex``: (n_poses, n) float64 array of the relative errors.
     """
     W, Wc = sparse_weights(W), sparse_weights(W_capped)
     X = np.asarray(X, dtype=np.float64)
     V = np.asarray(cage_V, dtype=np.float64)
     diag = float(np.linalg.norm(np.ptp(X, axis=0))) or 1.0
     D = Wc - W
-    per = []
+    per, errs = [], []
     for P in poses:
         d = np.linalg.norm(D @ (np.asarray(P, dtype=np.float64) - V), axis=1) / diag
         per.append({"max": float(d.max(initial=0.0)), "mean": float(d.mean()) if len(d) else 0.0})
+        if per_vertex:
+            errs.append(d)
     # weight mass dropped: sum |w| over entries of W that W_capped does not keep
     kept = sp.csr_matrix((np.ones(Wc.nnz), Wc.indices, Wc.indptr), shape=Wc.shape)
     dropped = abs(W) - abs(W).multiply(kept)
     dm = np.asarray(dropped.sum(axis=1)).ravel()
-    return {"max": max((p["max"] for p in per), default=0.0),
-            "mean": float(np.mean([p["mean"] for p in per])) if per else 0.0, "per_pose": per,
-            "dropped_weight": {"max": float(dm.max(initial=0.0)), "mean": float(dm.mean()) if len(dm) else 0.0}}
+    out = {"max": max((p["max"] for p in per), default=0.0),
+           "mean": float(np.mean([p["mean"] for p in per])) if per else 0.0, "per_pose": per,
+           "dropped_weight": {"max": float(dm.max(initial=0.0)), "mean": float(dm.mean()) if len(dm) else 0.0}}
+    if per_vertex:
+        out["vertex"] = np.array(errs).reshape(len(per), W.shape[0])
+    return out
+
+
+def skinned_points(W, X, cage_V, P) -> np.ndarray:
+    """What a skinned mesh with translation-only joints shows at the cage pose P: ``X + W (P - V)``.
+
+    Each vertex moves by the blend of its joints' displacements from their rest positions (the
+    cage vertices V). For coordinates (``W V = X``) this is the cage deformation ``W P``; for capped
+    weights (:func:`cap_influences`, which lose linear precision) it is what engines show, and the
+    rest pose stays exact.
+
+    Parameters
+    ----------
+    W : (n, K) array or sparse matrix; X : (n, d) rest vertices; cage_V, P : (K, d) rest and posed cage.
+
+    Returns
+    -------
+    (n, d) float64 array.
+    """
+    P = np.asarray(P, dtype=np.float64)
+    return np.asarray(X, dtype=np.float64) + sparse_weights(W) @ (P - np.asarray(cage_V, dtype=np.float64))
 
 
 def padded_influences(W) -> tuple[np.ndarray, np.ndarray]:
@@ -208,8 +234,8 @@ class SkinnedMesh:
         return int(np.diff(self.W.indptr).max(initial=0))
 
     def deform(self, P) -> np.ndarray:
-        """``W @ P`` for a cage pose P (K, 3): what the skinned mesh shows at that pose."""
-        return self.W @ _as3d(P)
+        """What the skinned mesh shows at the cage pose P (K, 3): :func:`skinned_points`."""
+        return skinned_points(self.W, self.V, self.cage_V, _as3d(P))
 
 
 def _as3d(A) -> np.ndarray:
@@ -342,34 +368,41 @@ def gltf_document(sm: SkinnedMesh) -> tuple[dict, bytes]:
     return doc, data
 
 
+def glb_bytes(sm: SkinnedMesh) -> bytes:
+    """``sm`` as one binary glTF (.glb) file's bytes: the 12-byte header, the JSON chunk, the BIN chunk."""
+    doc, data = gltf_document(sm)
+    js = json.dumps(doc, separators=(",", ":")).encode("utf-8")
+    js += b" " * ((-len(js)) % 4)
+    data += b"\0" * ((-len(data)) % 4)
+    total = 12 + 8 + len(js) + 8 + len(data)
+    return b"".join([struct.pack("<III", 0x46546C67, 2, total), struct.pack("<II", len(js), 0x4E4F534A), js,
+                     struct.pack("<II", len(data), 0x004E4942), data])
+
+
+def warn_negative_weights(name: str, sm: SkinnedMesh, stacklevel: int = 3) -> None:
+    """One VBCWarning if ``sm`` has negative skin weights (kept: engines with float weights apply them)."""
+    if (sm.W.data < 0).any():
+        import warnings
+
+        warnings.warn(f"{name}: {int((sm.W.data < 0).sum())} negative skin weights (these coordinates "
+                      "are not non-negative); engines with float weights apply them, glTF validators "
+                      "flag them", VBCWarning, stacklevel=stacklevel)
+
+
 def write_gltf(path, sm: SkinnedMesh) -> None:
     """Binary glTF (.glb) or JSON glTF with the buffer embedded as a data URI (.gltf), atomically."""
     from ..geometry.io import atomic_path
 
     path = Path(path)
-    doc, data = gltf_document(sm)
-    if (sm.W.data < 0).any():
-        import warnings
-
-        warnings.warn(f"{path.name}: {int((sm.W.data < 0).sum())} negative skin weights (these coordinates "
-                      "are not non-negative); engines with float weights apply them, glTF validators "
-                      "flag them", VBCWarning, stacklevel=2)
+    warn_negative_weights(path.name, sm)
     with atomic_path(path) as tmp:
         if path.suffix.lower() == ".gltf":
+            doc, data = gltf_document(sm)
             doc["buffers"][0]["uri"] = ("data:application/octet-stream;base64,"
                                         + base64.b64encode(data).decode("ascii"))
             tmp.write_text(json.dumps(doc, separators=(",", ":")))
         else:
-            js = json.dumps(doc, separators=(",", ":")).encode("utf-8")
-            js += b" " * ((-len(js)) % 4)
-            data += b"\0" * ((-len(data)) % 4)
-            total = 12 + 8 + len(js) + 8 + len(data)
-            with open(tmp, "wb") as fh:
-                fh.write(struct.pack("<III", 0x46546C67, 2, total))
-                fh.write(struct.pack("<II", len(js), 0x4E4F534A))
-                fh.write(js)
-                fh.write(struct.pack("<II", len(data), 0x004E4942))
-                fh.write(data)
+            tmp.write_bytes(glb_bytes(sm))
 
 
 # --------------------------------------------------------------------------- USD

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from .common import Timer, add_output_flags, check_output_path, emit_json, parse_int_list, spinner
 
@@ -98,7 +99,9 @@ def register(sub) -> None:
     v = sub.add_parser("view", help="interactive viewer: drag cage vertices, the mesh deforms live",
                        description="Serve a local web page showing the cage and the bound mesh. Drag cage "
                                    "vertices to deform the mesh live, switch the method, colour the mesh "
-                                   "by a vertex's coordinate (click a vertex). Ctrl-C stops the server.")
+                                   "by a vertex's coordinate (click a vertex), download the binding as a "
+                                   "skinned .glb (4 / 8 / all influences, optionally with the current cage "
+                                   "pose). Ctrl-C stops the server.")
     _add_coord_args(v, mesh_positional=True)
     v.add_argument("--deformed", metavar="CAGE2", help="a deformed cage the page can jump to")
     v.add_argument("--host", default="127.0.0.1",
@@ -212,7 +215,7 @@ def run_view(args) -> int:
     mesh = read_interior_mesh(mesh_path, cage)
     target = read_deformed_cage(args.deformed, cage) if args.deformed else None
     with spinner("binding mesh", args.quiet):
-        scene = build_scene(methods, mesh, cage_target=target)
+        scene = build_scene(methods, mesh, cage_target=target, name=Path(mesh_path).stem)
     srv = ViewerServer(scene, host=args.host, port=args.port)
     if srv.token is not None:
         print(f"vbc view: listening on {args.host}, reachable from other machines; only requests "

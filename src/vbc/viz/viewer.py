@@ -6,6 +6,10 @@ as little-endian typed arrays: the mesh (vertices float32, faces uint32) and, fo
 weights ``W = coords(mesh.V)`` as CSR (indptr, indices int32; data float64, so the page's
 deformation matches Python's to rounding). The page deforms the mesh itself (``mesh' = W @ cage'``)
 so dragging cage vertices is live. ``POST /api/deform`` returns Python's ``W @ cage'`` for checks.
+``POST /api/export.glb`` returns the current binding as a skinned binary glTF, written by vbc's own
+exporter (:mod:`vbc.applications.export`: one translation-only joint per cage vertex, the weights
+capped to 4 / 8 / any number of influences or all of them, optionally the page's cage pose as a
+one-frame joint animation), and reports what the cap costs on that pose in an ``X-VBC-Export`` header.
 
 The server binds 127.0.0.1 by default and serves only its own static files. On loopback it answers
 only requests whose ``Host`` header names a loopback address or the bound host (no DNS rebinding).
@@ -49,6 +53,8 @@ LOOPBACK_NAMES = {"127.0.0.1", "localhost", "::1", "[::1]"}
 TOKEN_BYTES = 32  # secrets.token_urlsafe: 43 characters
 MAX_BODY_BASE, MAX_BODY_PER_NUMBER = 4096, 64  # a deform body: bytes + bytes per cage coordinate
 DEFORM_BODY = '{"method": NAME, "cage": [[x, y(, z)], ...]}'
+EXPORT_BODY = '{"method": NAME, "max_influences": N or null (all), "cage": [[x, y(, z)], ...] (optional pose)}'
+GLB_TYPE = "model/gltf-binary"
 
 
 @dataclass
@@ -64,12 +70,15 @@ class Scene:
         ``W = coords(mesh.V)`` per method, in display order.
     cage_target : (K, d) float64 array, optional
         A deformed cage the page can jump to.
+    name : str
+        The mesh's name (file stem): the exported mesh's name and the download's file name.
     """
 
     cage: Cage
     mesh: Mesh
     weights: dict[str, np.ndarray]
     cage_target: np.ndarray | None = None
+    name: str = "mesh"
     _payload: tuple[bytes, bytes] | None = field(default=None, repr=False)
 
     def deform(self, method: str, cage_V) -> np.ndarray:
@@ -78,6 +87,55 @@ class Scene:
             raise VBCError(f"unknown method {method[:80]!r}; the viewer has {', '.join(self.weights)}")
         Vc = self.cage.with_vertices(np.asarray(cage_V, dtype=np.float64))
         return self.weights[method] @ Vc
+
+    def export_glb(self, method: str, max_influences: int | None = None, cage_V=None) -> tuple[bytes, dict]:
+        """The binding of ``method`` as a skinned .glb, written by :func:`vbc.applications.export.glb_bytes`.
+
+        Parameters
+        ----------
+        method : a name of :attr:`weights`
+        max_influences : int >= 1, optional
+            Keep this many weights per vertex (:func:`~vbc.applications.export.cap_influences`);
+            None writes every non-zero weight.
+        cage_V : (K, d) array, optional
+            A cage pose (the page's current cage) stored as a one-frame joint animation; the capped
+            error is measured on it.
+
+        Returns
+        -------
+        (glb bytes, report): ``report`` has ``method``, ``max_influences`` (the cap asked for or None),
+        ``influences`` (the largest count written), ``n_vertices``, ``n_joints``, ``posed`` and, when
+        capped, ``dropped_weight`` (mean, max) and, with a pose, ``error`` (max, mean relative to the
+        mesh's bounding-box diagonal: :func:`~vbc.applications.export.capped_error`).
+        """
+        from ..applications.export import SkinnedMesh, cap_influences, capped_error, glb_bytes, sparse_weights
+
+        if method not in self.weights:
+            raise VBCError(f"unknown method {method[:80]!r}; the viewer has {', '.join(self.weights)}")
+        if max_influences is not None and (isinstance(max_influences, bool) or not isinstance(max_influences, int)
+                                           or max_influences < 1):
+            raise VBCError(f"max_influences {max_influences!r}: give a whole number >= 1, or null for all weights")
+        W = sparse_weights(self.weights[method])
+        P = None if cage_V is None else self.cage.with_vertices(np.asarray(cage_V, dtype=np.float64))
+        report = {"method": method, "max_influences": max_influences, "n_vertices": int(W.shape[0]),
+                  "n_joints": int(W.shape[1]), "posed": P is not None}
+        if max_influences is not None:
+            Wc = cap_influences(W, max_influences)
+            err = capped_error(W, Wc, self.mesh.V, self.cage.V, [] if P is None else [P])
+            report["dropped_weight"] = err["dropped_weight"]
+            if P is not None:
+                report["error"] = {"max": err["max"], "mean": err["mean"]}
+            W = Wc
+        sm = SkinnedMesh(V=self.mesh.V, F=self.mesh.F, W=W, cage_V=self.cage.V,
+                         frames=None if P is None else P[None], name=self.name,
+                         meta={"method": method, "max_influences": max_influences})
+        report["influences"] = sm.max_influences
+        return glb_bytes(sm), report
+
+    def export_filename(self, method: str, max_influences: int | None) -> str:
+        """``<mesh>-<method>-<N or all>.glb`` with only ``[A-Za-z0-9._-]`` kept."""
+        raw = f"{self.name}-{method}-{'all' if max_influences is None else max_influences}"
+        return "".join(c if c.isalnum() and c.isascii() or c in "._-" else "_" for c in raw)[:120] + ".glb"
 
     def payload(self) -> tuple[bytes, bytes]:
         """The scene as the page reads it: ``(meta, blob)``, built once.
@@ -125,10 +183,11 @@ class Scene:
 
 
 def build_scene(methods: Sequence[CoordinateFunction], mesh: Mesh, cage_target=None,
-                progress=None) -> Scene:
+                progress=None, name: str = "mesh") -> Scene:
     """Evaluate every method at the mesh vertices (checked: inside the cage, finite).
 
-    ``progress``, if given, is called with each method's label after it is evaluated.
+    ``progress``, if given, is called with each method's label after it is evaluated; ``name`` names
+    the mesh in exported files.
     """
     if not methods:
         raise VBCError("no coordinate method for the viewer")
@@ -141,7 +200,7 @@ def build_scene(methods: Sequence[CoordinateFunction], mesh: Mesh, cage_target=N
         if progress:
             progress(lab)
     tgt = None if cage_target is None else cage.with_vertices(cage_target)
-    return Scene(cage=cage, mesh=mesh, weights=weights, cage_target=tgt)
+    return Scene(cage=cage, mesh=mesh, weights=weights, cage_target=tgt, name=name)
 
 
 def _static_bytes(name: str) -> bytes:
@@ -159,30 +218,57 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+def _json_object(body: bytes, shape: str) -> dict:
+    """The JSON object in ``body``; VBCError (one line, ending 'send <shape>') otherwise."""
+    try:
+        req = json.loads(body)
+    except RecursionError:
+        raise VBCError(f"the JSON body is nested too deeply; send {shape}") from None
+    except ValueError as e:  # JSONDecodeError, UnicodeDecodeError, too many digits
+        raise VBCError(f"the body is not JSON ({str(e).splitlines()[0]}); send {shape}") from None
+    if not isinstance(req, dict):
+        raise VBCError(f"the JSON body must be an object; send {shape}")
+    if not isinstance(req.get("method"), str):
+        raise VBCError(f"'method' must be a method name (a string); send {shape}")
+    return req
+
+
+def _check_cage_list(cage, shape: str) -> list:
+    number = (int, float)
+    if not (isinstance(cage, list) and all(
+            isinstance(p, list) and all(isinstance(c, number) and not isinstance(c, bool) for c in p)
+            for p in cage) and len({len(p) for p in cage}) <= 1):
+        raise VBCError("'cage' must be a list of vertices, each a list of the same count of numbers; "
+                       f"send {shape}")
+    return cage
+
+
 def parse_deform_request(body: bytes) -> tuple[str, list]:
     """``(method, cage)`` from the JSON body of ``POST /api/deform``; VBCError (one line) if malformed.
 
     The body must be an object ``{"method": str, "cage": [[x, y(, z)], ...]}`` (numbers only); the
     cage's shape and values are checked by :meth:`Scene.deform`.
     """
-    try:
-        req = json.loads(body)
-    except RecursionError:
-        raise VBCError(f"the JSON body is nested too deeply; send {DEFORM_BODY}") from None
-    except ValueError as e:  # JSONDecodeError, UnicodeDecodeError, too many digits
-        raise VBCError(f"the body is not JSON ({str(e).splitlines()[0]}); send {DEFORM_BODY}") from None
-    if not isinstance(req, dict):
-        raise VBCError(f"the JSON body must be an object; send {DEFORM_BODY}")
-    method, cage = req.get("method"), req.get("cage")
-    if not isinstance(method, str):
-        raise VBCError(f"'method' must be a method name (a string); send {DEFORM_BODY}")
-    number = (int, float)
-    if not (isinstance(cage, list) and all(
-            isinstance(p, list) and all(isinstance(c, number) and not isinstance(c, bool) for c in p)
-            for p in cage) and len({len(p) for p in cage}) <= 1):
-        raise VBCError("'cage' must be a list of vertices, each a list of the same count of numbers; "
-                       f"send {DEFORM_BODY}")
-    return method, cage
+    req = _json_object(body, DEFORM_BODY)
+    return req["method"], _check_cage_list(req.get("cage"), DEFORM_BODY)
+
+
+def parse_export_request(body: bytes) -> tuple[str, int | None, list | None]:
+    """``(method, max_influences, cage)`` from the JSON body of ``POST /api/export.glb``.
+
+    ``{"method": str, "max_influences": int >= 1 | null | "all", "cage": [[x, y(, z)], ...]}``; the
+    cage (a pose) is optional. VBCError (one line) if malformed; the cage's shape and values are
+    checked by :meth:`Scene.export_glb`.
+    """
+    req = _json_object(body, EXPORT_BODY)
+    cap = req.get("max_influences")
+    if cap == "all":
+        cap = None
+    if cap is not None and (isinstance(cap, bool) or not isinstance(cap, int) or cap < 1):
+        raise VBCError(f"'max_influences' {str(cap)[:40]}: give a whole number >= 1, or null / \"all\" for every "
+                       f"weight; send {EXPORT_BODY}")
+    cage = req.get("cage")
+    return req["method"], cap, None if cage is None else _check_cage_list(cage, EXPORT_BODY)
 
 
 class _Handler(BaseHTTPRequestHandler):
@@ -282,26 +368,38 @@ class _Handler(BaseHTTPRequestHandler):
         if why:
             self.close_connection = True  # the body is not read
             return self._json(HTTPStatus.FORBIDDEN, {"error": why})
-        if urlsplit(self.path).path != "/api/deform":
+        path = urlsplit(self.path).path
+        if path not in ("/api/deform", "/api/export.glb"):
             self.close_connection = True
             return self._json(HTTPStatus.NOT_FOUND, {"error": f"no such endpoint {self.path}"})
+        shape = DEFORM_BODY if path == "/api/deform" else EXPORT_BODY
         scene = self.server.scene
         limit = MAX_BODY_BASE + MAX_BODY_PER_NUMBER * scene.cage.V.size
         length = (self.headers.get("Content-Length") or "").strip()
         if not (length.isdigit() and 0 < int(length) <= limit):
             self.close_connection = True
             return self._bad_request(f"Content-Length {length or 'missing'}: send a JSON body of 1 to "
-                                     f"{limit} bytes, {DEFORM_BODY}")
+                                     f"{limit} bytes, {shape}")
         try:
             body = self.rfile.read(int(length))
         except TimeoutError:
             self.close_connection = True
             return self._bad_request(f"the body did not arrive within {self.timeout} s")
         try:
-            V = scene.deform(*parse_deform_request(body))
+            if path == "/api/deform":
+                V = scene.deform(*parse_deform_request(body))
+            else:
+                method, cap, cage = parse_export_request(body)
+                glb, report = scene.export_glb(method, cap, cage)
         except VBCError as e:
             return self._bad_request(str(e).splitlines()[0])
-        return self._json(200, {"V": V.tolist()})
+        if path == "/api/deform":
+            return self._json(200, {"V": V.tolist()})
+        fname = scene.export_filename(method, cap)
+        return self._send(200, glb, GLB_TYPE, (
+            ("Content-Disposition", f'attachment; filename="{fname}"'),
+            ("X-VBC-Export", json.dumps(report, separators=(",", ":"))),
+            ("Access-Control-Expose-Headers", "Content-Disposition, X-VBC-Export")))
 
 
 class _Server(ThreadingHTTPServer):

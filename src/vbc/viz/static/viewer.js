@@ -267,6 +267,46 @@ async function main() {
     status(d.moved ? `moved vertex ${d.i}` : `colouring by vertex ${d.i}`);
   });
 
+  // ---------- download: the server writes the binding as a skinned .glb (vbc's exporter) ----------
+  // POST api/export.glb {method, max_influences: N | null, cage?}: the .glb bytes, and in the
+  // X-VBC-Export header what the cap costs on the posted cage.
+  async function exportGlb(cap, withPose) {
+    const body = { method: S.methods[cur].name, max_influences: cap === 'all' || cap == null ? null : Number(cap) };
+    if (withPose) body.cage = cage.map((p) => p.slice(0, dim));
+    const res = await fetch('api/export.glb', { method: 'POST', credentials: 'same-origin',
+      headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(body) });
+    if (!res.ok) {
+      const why = await res.json().then((j) => j.error, () => '');
+      throw new Error(`export failed: ${res.status}${why ? ' (' + why + ')' : ''}`);
+    }
+    const report = JSON.parse(res.headers.get('X-VBC-Export') || '{}');
+    const name = /filename="([^"]+)"/.exec(res.headers.get('Content-Disposition') || '');
+    return { bytes: await res.arrayBuffer(), report, filename: name ? name[1] : 'vbc.glb' };
+  }
+  function describe(r) {
+    let s = `${r.n_vertices} vertices, ${r.n_joints} joints, up to ${r.influences} influences`;
+    if (r.error) s += `\ncap error on this pose: max ${r.error.max.toExponential(2)}, mean ` +
+      `${r.error.mean.toExponential(2)} of the bbox diagonal`;
+    else if (r.dropped_weight) s += `\nweight dropped per vertex: mean ${r.dropped_weight.mean.toExponential(2)}`;
+    return s;
+  }
+  $('download').addEventListener('click', async () => {
+    $('exportInfo').textContent = 'exporting...';
+    try {
+      const out = await exportGlb($('cap').value, $('withPose').checked);
+      const url = URL.createObjectURL(new Blob([out.bytes], { type: 'model/gltf-binary' }));
+      const a = document.createElement('a');
+      a.href = url; a.download = out.filename;
+      document.body.appendChild(a); a.click(); a.remove();
+      setTimeout(() => URL.revokeObjectURL(url), 10000);
+      api.lastExport = out.report;
+      $('exportInfo').textContent = `${out.filename}: ` + describe(out.report);
+    } catch (e) {
+      $('exportInfo').textContent = '';
+      fail(e.message);
+    }
+  });
+
   // ---------- scripting interface ----------
   Object.assign(api, {
     dim, K, n,
@@ -290,6 +330,8 @@ async function main() {
     meshColors: () => Array.from(colAttr.array),
     handleScreen: (i) => screenOf(cage[i]),
     viewDirection: () => camera.getWorldDirection(new THREE.Vector3()).toArray(),
+    exportGlb,  // (cap: 4 | 8 | 'all', withPose) -> Promise<{bytes: ArrayBuffer, report, filename}>
+    lastExport: null,
     webgl: !!renderer,
   });
   deform();
