@@ -71,7 +71,7 @@ def test_point_cloud_cage_is_its_convex_hull(tmp_path, rng):
     p = tmp_path / "m.vbc"
     m.save(p)
     assert load_model(p).cage.domain == "hull"
-    with pytest.raises(VBCError, match="methods for this cage: vbc"):
+    with pytest.raises(VBCError, match="methods for this cage: harmonic, lbc, vbc"):
         build_method("mvc", c)
 
 
@@ -98,3 +98,136 @@ def test_horse_with_a_face_removed(rng):
     X = c.norm.from_unit(sample_inside(c, 3000, np.random.default_rng(0)))
     m = VBCModel(vs, small_config())
     check_coordinates(m(X), c.V, X, tol=1e-12)
+
+
+# ------------------------------------------------------------------- exact duplicate vertices
+def _unmerged_cube():
+    """The cube as an unmerged export: every face has its own three vertices (36, 28 copies)."""
+    V, F = cube_mesh()
+    return V[F.ravel()], np.arange(36).reshape(12, 3)
+
+
+def _simplices_of_distinct_vertices(cage, **kw):
+    """Virtual simplices built on the merged cage, in file indices (what build_virtual_simplices
+    does for cages with duplicates once it merges them; see test_cli_simplices_and_fit_...)."""
+    from dataclasses import replace
+
+    from vbc.simplices.virtual import VirtualSimplices
+
+    merged, keep = cage.merged()
+    vs = build_virtual_simplices(merged, **kw)
+    return VirtualSimplices(cage=cage, simplices=keep[vs.simplices],
+                            stats=replace(vs.stats, cage_vertices=cage.n_vertices))
+
+
+def test_duplicate_vertices_merge_with_one_warning_and_first_copy_rule():
+    Vs, Fs = _unmerged_cube()
+    with pytest.warns(VBCWarning, match="28 duplicate vertices merged") as rec:
+        c = make_cage(Vs, Fs, name="soup.obj")
+    assert len(rec) == 1  # one line, although the soup alone would be an open, non-manifold mesh
+    assert c.domain == "closed-mesh" and c.n_merged == 28 and domain_summary(c)["merged"] == 28
+    assert np.array_equal(c.V, Vs)  # W columns: one per file vertex
+    first = c.copies
+    assert (Vs[first] == Vs).all() and (first <= np.arange(36)).all() and np.isin(c.F, c.distinct).all()
+    with pytest.raises(CageError, match="exact duplicates; merge them .--strict."):
+        make_cage(Vs, Fs, strict=True)
+    # an unclean mesh with duplicates: still one warning line, naming both
+    with pytest.warns(VBCWarning) as rec:
+        make_cage(Vs[6:], Fs[2:] - 6)
+    assert len(rec) == 1 and "merged" in str(rec[0].message) and "open mesh" in str(rec[0].message)
+
+
+@pytest.mark.parametrize("method", ["mvc", "harmonic", "lbc", "vbc"])
+def test_duplicate_vertices_every_method_keeps_the_constraints(method):
+    Vs, Fs = _unmerged_cube()
+    with pytest.warns(VBCWarning):
+        c = make_cage(Vs, Fs)
+    X = c.norm.from_unit(sample_inside(c, 2000, np.random.default_rng(0)))
+    if method == "vbc":
+        co = VBCModel(_simplices_of_distinct_vertices(c, seed=0), small_config())
+    else:
+        co = build_method(method, c, h=0.25)
+    W, Wv = np.asarray(co(X)), np.asarray(co(c.V))
+    # discrete harmonic coordinates on a coarse TetGen mesh dip slightly below 0 (no 3D maximum
+    # principle), with or without duplicates
+    neg = {"mvc": 1e-12, "harmonic": 1e-2, "lbc": 1e-4, "vbc": 1e-12}[method]
+    check_coordinates(W, c.V, X, tol=1e-10, nonneg_tol=neg)
+    if method in ("mvc", "harmonic"):  # the same as the method on the merged cage, copies' columns 0
+        merged, keep = c.merged()
+        assert np.abs(W[:, keep] - build_method(method, merged, h=0.25)(X)).max() < 1e-12
+    copies = np.setdiff1d(np.arange(36), c.distinct)
+    assert np.abs(W[:, copies]).max() == 0  # the copies' columns are 0
+    # Lagrange in the merged sense: W(v_j) = e_(first copy of j)
+    assert np.abs(Wv - c.lagrange_matrix()).max() <= 1e-10
+
+
+def _write_obj(path, V, F):
+    with open(path, "w") as fh:
+        np.savetxt(fh, V, fmt="v %.17g %.17g %.17g")
+        np.savetxt(fh, np.asarray(F) + 1, fmt="f %d %d %d")
+
+
+def test_duplicate_vertices_cli_coords_bind_deform_and_copies_moved_apart(tmp_path, capsys):
+    from vbc.geometry import read_mesh
+
+    Vs, Fs = _unmerged_cube()
+    cage_p = tmp_path / "soup.obj"
+    _write_obj(cage_p, Vs, Fs)
+    mesh_V = np.random.default_rng(3).uniform(0.1, 0.9, (40, 3))
+    mesh_p = tmp_path / "mesh.obj"
+    _write_obj(mesh_p, mesh_V, [[0, 1, 2], [1, 2, 3]])
+    np.save(tmp_path / "x.npy", mesh_V)
+    rc, out, err = run_cli(["coords", "mvc", cage_p, tmp_path / "x.npy", "-o", tmp_path / "W.npy", "-q", "--float64"], capsys)
+    assert rc == 0 and err.count("vbc: warning") == 1 and "duplicate vertices merged" in err
+    W = np.load(tmp_path / "W.npy")
+    assert W.shape == (40, 36) and np.abs(W @ Vs - mesh_V).max() < 1e-12
+    rc, _, _ = run_cli(["bind", "--coords", "harmonic", "--cage", cage_p, mesh_p, "-o", tmp_path / "b.npz", "-q"],
+                       capsys)
+    assert rc == 0
+    A = np.diag([1.5, 0.8, 1.2])
+    posed = tmp_path / "posed.obj"  # an affine pose moving every copy with its first copy
+    _write_obj(posed, Vs @ A.T + [0.3, -0.2, 0.1], Fs)
+    for src in (["--coords", "mvc", "--cage", cage_p], [tmp_path / "b.npz"]):
+        out_p = tmp_path / "out.obj"
+        rc, _, _ = run_cli(["deform", *src, mesh_p, posed, "-o", out_p, "-q"], capsys)
+        assert rc == 0
+        assert np.abs(read_mesh(out_p).V - (mesh_V @ A.T + [0.3, -0.2, 0.1])).max() < 1e-9
+    apart = Vs.copy()
+    apart[35] += 0.1  # vertex 35 is a copy of an earlier vertex
+    _write_obj(tmp_path / "apart.obj", apart, Fs)
+    for src in (["--coords", "mvc", "--cage", cage_p], [tmp_path / "b.npz"]):
+        rc, _, err = run_cli(["deform", *src, mesh_p, tmp_path / "apart.obj", "-o", tmp_path / "bad.obj"], capsys)
+        assert rc == 2 and "apart" in error_line(err) and not (tmp_path / "bad.obj").exists()
+
+
+def test_duplicate_vertices_2d_blender_segments_and_point_clouds(tmp_path):
+    # a square whose four edges were exported unmerged: each 'l a b' segment has its own vertices
+    sq = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    p = tmp_path / "sq.obj"
+    lines = [f"v {x} {y} 0" for i in range(4) for x, y in (sq[i], sq[(i + 1) % 4])]
+    p.write_text("\n".join(lines + [f"l {2 * i + 1} {2 * i + 2}" for i in range(4)]) + "\n")
+    with pytest.warns(VBCWarning, match="4 duplicate vertices merged"):
+        c = read_cage(p)
+    assert c.n_vertices == 8 and c.n_merged == 4 and domain_summary(c)["domain"] == "polygon"
+    X = np.random.default_rng(0).random((200, 2))
+    for m in ("mvc", "harmonic"):
+        co = build_method(m, c)
+        check_coordinates(co(X), c.V, X, tol=1e-10)
+        assert np.abs(co(c.V) - c.lagrange_matrix()).max() < 1e-10
+    P = np.random.default_rng(1).normal(size=(20, 3))
+    with pytest.warns(VBCWarning, match="2 duplicate vertices merged"):
+        pc = make_point_cloud_cage(np.r_[P, P[:2]])
+    assert pc.domain == "hull" and pc.n_vertices == 22 and np.isin(pc.F, np.arange(20)).all()
+
+
+@pytest.mark.xfail(reason="needs build_virtual_simplices to build on Cage.merged() and map back to file "
+                          "indices (src/vbc/simplices/, another engineer's files)", strict=False)
+def test_cli_simplices_and_fit_on_a_cage_with_duplicates(tmp_path, capsys):
+    Vs, Fs = _unmerged_cube()
+    cage_p = tmp_path / "soup.obj"
+    _write_obj(cage_p, Vs, Fs)
+    rc, out, _ = run_cli(["simplices", cage_p, "--json", "-q", "--samples", "2000"], capsys)
+    assert rc == 0 and json.loads(out)["merged"] == 28
+    c = read_cage(cage_p)
+    vs = build_virtual_simplices(c, seed=0)
+    assert np.isin(vs.simplices, c.distinct).all()

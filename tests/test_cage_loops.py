@@ -23,7 +23,7 @@ def test_annulus_txt_loops_nesting_orientation_and_file_order():
     cage = read_cage(ANNULUS)
     rows = np.loadtxt(ANNULUS)  # numpy skips the blank line: the file's vertex order
     assert np.array_equal(cage.V, rows)
-    assert domain_summary(cage) == {"domain": "polygon-with-holes", "components": 1, "holes": 1}
+    assert domain_summary(cage) == {"domain": "polygon-with-holes", "components": 1, "holes": 1, "merged": 0}
     # winding number 1 in the ring, 0 in the hole and outside, whatever the files' orientations
     w = cage.winding_number_unit(cage.norm.to_unit(np.array([[1.3, 0.0], [0.0, 0.0], [3.0, 0.0]])))
     assert np.allclose(w, [1, 0, 0], atol=1e-12)
@@ -34,7 +34,7 @@ def test_obj_loops_and_blender_segments_give_the_same_islands():
     a, b = read_cage(ISLANDS), read_cage(SEGMENTS)
     assert np.array_equal(a.V, b.V)
     assert {tuple(e) for e in a.F} == {tuple(e) for e in b.F}
-    assert domain_summary(a) == {"domain": "polygon", "components": 2, "holes": 0}
+    assert domain_summary(a) == {"domain": "polygon", "components": 2, "holes": 0, "merged": 0}
 
 
 @pytest.mark.parametrize("path", [ANNULUS, ISLANDS])
@@ -71,7 +71,7 @@ def test_classical_coordinates_with_holes_and_islands(method, path):
 @pytest.mark.parametrize("content,words", [
     ("0 0\n4 0\n4 4\n0 4\n\n1 1\n5 2\n1 3\n", "intersect"),           # a hole crossing the outer loop
     ("0 0\n4 0\n4 4\n0 4\n\n1 1\n2 1\n", "at least 3"),                # a two-vertex loop
-    ("0 0\n4 0\n4 4\n0 4\n\n0 0\n2 1\n1 2\n", "coincide"),            # a vertex shared by two loops
+    ("0 0\n4 0\n4 4\n0 4\n\n0 0\n2 1\n1 2\n", "used twice"),          # a vertex shared by two loops
 ])
 def test_bad_loops_exit_2_with_one_line(tmp_path, capsys, content, words):
     p = tmp_path / "bad.txt"

@@ -86,13 +86,15 @@ def _vbc(path, device="cpu"):
 
 
 METHODS: dict[str, Method] = {
-    # Ju et al.'s 3D MVC needs a closed, consistently oriented surface; harmonic / LBC a
-    # tetrahedralization of a clean closed cage (TetGen)
+    # Ju et al.'s 3D MVC needs a closed, consistently oriented surface; harmonic / LBC run on a
+    # tetrahedralization of the domain (TetGen for clean closed cages, a winding-number-carved
+    # Delaunay mesh for the others, see vbc.baselines.meshing)
     "mvc": Method("mvc", build=_mvc, summary="mean value coordinates (closed form; negative in concave cages)",
                   domains3d=("closed-mesh",)),
-    "harmonic": Method("harmonic", build=_harmonic, options=("h", "mesh"), domains3d=("closed-mesh",),
+    "harmonic": Method("harmonic", build=_harmonic, options=("h", "mesh"),
+                       domains3d=("closed-mesh", "winding", "hull"),
                        summary="harmonic coordinates (Laplace equation on an interior mesh)"),
-    "lbc": Method("lbc", build=_lbc, options=("h", "mesh"), domains3d=("closed-mesh",),
+    "lbc": Method("lbc", build=_lbc, options=("h", "mesh"), domains3d=("closed-mesh", "winding", "hull"),
                   summary="local barycentric coordinates (minimal total variation on an interior mesh)"),
     "vbc": Method("vbc", load=_vbc, summary="variational barycentric coordinates: a model file from 'vbc fit'"),
 }

@@ -81,6 +81,11 @@ def lbc_weights(mesh: InteriorMesh, weighting: str = "tv", rho: float = 1.0, mu:
     if weighting not in ("tv", "wtv"):
         raise VBCError(f"unknown LBC weighting {weighting!r}; use 'tv' or 'wtv'")
     cage = mesh.cage
+    keep = cage.distinct  # exact duplicate vertices: solved once, the copies' columns stay 0
+    if keep.size < cage.n_vertices:
+        Wk, info = lbc_weights(_columns(mesh, keep), weighting, rho, mu, max_iter, tol,
+                               None if W0 is None else np.asarray(W0)[:, keep], c, callback)
+        return cage.expand(Wk), info
     n, d, K = mesh.n_vertices, mesh.dim, cage.n_vertices
     G = mesh.gradient.tocsr()  # (m*d, n)
     vol = mesh.volumes
@@ -147,6 +152,14 @@ def lbc_weights(mesh: InteriorMesh, weighting: str = "tv", rho: float = 1.0, mu:
                 break
             tv_prev = tv
     return W, info
+
+
+def _columns(mesh: InteriorMesh, keep: np.ndarray) -> InteriorMesh:
+    """The same mesh for the cage of the distinct vertices ``keep`` (boundary values restricted)."""
+    from dataclasses import replace
+
+    merged, _ = mesh.cage.merged()
+    return replace(mesh, cage=merged, boundary_W=mesh.boundary_W[:, keep], _locator=None)
 
 
 def _solve_columns(lu, Rhs: np.ndarray) -> np.ndarray:

@@ -13,6 +13,19 @@ Backends
   ('pq1.5aM'), conforming to the cage faces. Without it, ``delaunay``: a Delaunay tetrahedralization
   (scipy) of cage vertices, dense face samples and an interior lattice, carved by the winding
   number. It conforms for convex cages; for concave ones ``conforming`` says whether it did.
+- 3D cages that are not clean closed manifolds (``Cage.domain`` 'winding': open, non-manifold,
+  self-intersecting, several shells; 'hull': point clouds) are always meshed with ``delaunay``
+  (TetGen needs a clean closed surface): the kept tetrahedra are those whose centroid has winding
+  number >= 1/2, and every cage vertex is a mesh vertex. Their Dirichlet set is every boundary
+  vertex of the mesh plus every cage vertex: on a cage face the values are linear on the face, at
+  a cage vertex e_j, elsewhere (the mesh boundary across an opening, or where the carving leaves
+  the faces) the piecewise-linear coordinates of a Delaunay tetrahedralization of the cage
+  vertices (:class:`VertexDelaunayCoordinates`), which also serve the domain points that no mesh
+  tetrahedron contains. All of these are valid coordinates (non-negative, partition of unity,
+  linear reproduction, Lagrange), so the mesh-based methods keep the constraints.
+
+Exact duplicate cage vertices are meshed once (:meth:`vbc.geometry.cage.Cage.merged`); their
+columns follow the first-copy rule of the cage (the copies' columns are 0).
 """
 from __future__ import annotations
 
@@ -60,6 +73,9 @@ class InteriorMesh:
     cage_vertex: np.ndarray
     conforming: bool
     backend: str
+    fallback: object = None
+    """'winding' / 'hull' cages: the :class:`VertexDelaunayCoordinates` that give the coordinates of
+    domain points outside every mesh simplex (None: clamp to the nearest simplex)."""
     _locator: object = field(default=None, repr=False)
 
     # ------------------------------------------------------------------ basic properties
@@ -128,7 +144,7 @@ class InteriorMesh:
         return self.boundary, self.boundary_W
 
     # ------------------------------------------------------------------ point location
-    def locate(self, Xn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def locate(self, Xn: np.ndarray, return_inside: bool = False):
         """Simplex and barycentric coordinates of points given in the unit frame.
 
         Points outside every simplex (outside the cage, or in a sliver between a non-conforming mesh
@@ -138,6 +154,7 @@ class InteriorMesh:
         -------
         idx : (n,) int64 simplex indices
         B : (n, d+1) float64 barycentric coordinates (non-negative, summing to 1)
+        inside : (n,) bool, with ``return_inside``: the point lies in its simplex (to 1e-10)
         """
         from scipy.spatial import cKDTree
 
@@ -175,6 +192,8 @@ class InteriorMesh:
             k *= 4
         B = np.clip(B, 0.0, None)
         B /= B.sum(1, keepdims=True)
+        if return_inside:
+            return idx, B, best_min >= -1e-10
         return idx, B
 
     def interpolate(self, values: np.ndarray, Xn: np.ndarray) -> np.ndarray:
@@ -208,6 +227,8 @@ def interior_mesh(cage: Cage, h: float | None = None, backend: str = "auto") -> 
     True
     """
     d = cage.dim
+    domain = cage.domain if d == 3 else "polygon"
+    merged, keep = cage.merged()  # exact duplicates meshed once
     if h is None:
         h = 0.02 if d == 2 else 0.05
     h = float(h)
@@ -217,33 +238,51 @@ def interior_mesh(cage: Cage, h: float | None = None, backend: str = "auto") -> 
     if d == 2:
         if backend not in ("auto", "triangle"):
             raise VBCError(f"unknown 2D meshing backend {backend!r}; use 'triangle'")
-        Vn, T = _triangulate_2d(cage, h)
+        Vn, T = _triangulate_2d(merged, h)
         name, conforming = "triangle", True
     else:
+        if backend not in ("auto", "tetgen", "delaunay"):
+            raise VBCError(f"unknown 3D meshing backend {backend!r}; use 'tetgen' or 'delaunay'")
+        if domain != "closed-mesh":
+            if backend == "tetgen":
+                raise VBCError(f"the 'tetgen' backend needs a clean closed cage; this {domain!r} cage is "
+                               "meshed with backend='delaunay' (or 'auto')")
+            backend = "delaunay"
         if backend == "auto":
             backend = "tetgen" if _has_module("tetgen") else "delaunay"
         if backend == "tetgen":
-            Vn, T = _tetrahedralize_tetgen(cage, h)
-            conforming = None
-        elif backend == "delaunay":
-            Vn, T = _tetrahedralize_delaunay(cage, h)
-            conforming = None
+            Vn, T = _tetrahedralize_tetgen(merged, h)
         else:
-            raise VBCError(f"unknown 3D meshing backend {backend!r}; use 'tetgen' or 'delaunay'")
+            Vn, T = _tetrahedralize_delaunay(merged, h)
+        conforming = None
         name = backend
     T = _orient(Vn, T)
     boundary = _boundary_vertices(T, Vn.shape[0], d)
     bW, dist = _boundary_values(cage, Vn[boundary])
     on = dist <= 1e-8
     if conforming is None:
-        conforming = bool(on.all()) and _covers_volume(cage, Vn, T)
+        conforming = bool(on.all()) and (domain != "closed-mesh" or _covers_volume(cage, Vn, T))
     else:
         conforming = bool(on.all())
-    # boundary vertices off the cage surface (non-conforming Delaunay) keep interior status
-    boundary, bW = boundary[on], bW[on]
-    cage_vertex = _match_cage_vertices(cage, Vn)
+    cage_vertex = _match_cage_vertices(cage, Vn, missing_ok=domain == "winding")
+    fallback = None
+    if domain in ("winding", "hull"):
+        fallback = VertexDelaunayCoordinates(cage)
+        if (~on).any():  # the mesh boundary off the cage faces: Dirichlet values of the fallback
+            bW[~on] = fallback(Vn[boundary[~on]])
+        cv = cage_vertex[keep]
+        present = cv >= 0
+        ids, vals = cv[present], np.eye(cage.n_vertices)[keep[present]]
+        other = ~np.isin(boundary, ids)
+        boundary = np.concatenate([boundary[other], ids])
+        bW = np.concatenate([bW[other], vals])
+        order = np.argsort(boundary)
+        boundary, bW = boundary[order], bW[order]
+    else:  # boundary vertices off the cage surface (non-conforming Delaunay) keep interior status
+        boundary, bW = boundary[on], bW[on]
     return InteriorMesh(cage=cage, Vn=Vn, T=T, boundary=boundary, boundary_W=bW,
-                        cage_vertex=cage_vertex, conforming=bool(conforming), backend=name)
+                        cage_vertex=cage_vertex, conforming=bool(conforming), backend=name,
+                        fallback=fallback)
 
 
 def _has_module(name: str) -> bool:
@@ -335,6 +374,10 @@ def _tetrahedralize_delaunay(cage: Cage, h: float):
         inside = cage.winding_number_unit(G) > 0.5
         G = G[inside]
         G = G[cage.boundary_distance_unit(G) > 0.45 * h]
+        if cage.domain == "hull" and len(G):  # interior cloud points are mesh vertices too
+            from scipy.spatial import cKDTree
+
+            G = G[cKDTree(Vn).query(G)[0] > 0.45 * h]
         pts.append(G)
     P = np.concatenate(pts)
     # dedupe exactly repeated samples (shared edges), keeping the cage vertices first
@@ -440,13 +483,72 @@ def _covers_volume(cage: Cage, Vn: np.ndarray, T: np.ndarray) -> bool:
     return abs(vol - cv) <= 1e-9 * max(cv, 1e-12)
 
 
-def _match_cage_vertices(cage: Cage, Vn: np.ndarray) -> np.ndarray:
+def _match_cage_vertices(cage: Cage, Vn: np.ndarray, missing_ok: bool = False) -> np.ndarray:
+    """Mesh vertex of each cage vertex (copies share one); -1 for one outside the mesh (a vertex
+    of a 'winding' cage where the winding number is below 1/2, with ``missing_ok``)."""
     from scipy.spatial import cKDTree
 
     d, i = cKDTree(Vn).query(cage.Vn)
+    i = i.astype(np.int64)
     if d.max() > 1e-9:
-        raise VBCError("internal meshing error: a cage vertex is missing from the interior mesh")
-    return i.astype(np.int64)
+        if not missing_ok:
+            raise VBCError("internal meshing error: a cage vertex is missing from the interior mesh")
+        i[d > 1e-9] = -1
+    return i
+
+
+class VertexDelaunayCoordinates:
+    """Piecewise-linear coordinates on a Delaunay tetrahedralization of the distinct cage vertices.
+
+    Valid generalized barycentric coordinates in the convex hull of the cage vertices
+    (non-negative, partition of unity, linear reproduction, ``W(v_j) = e_j`` with the first-copy
+    rule for duplicates), though only C0: the Dirichlet values of the mesh-based methods where the
+    mesh boundary leaves the cage faces, and their values at domain points outside the mesh.
+    Points outside the hull get the nearest tetrahedron's clamped barycentrics.
+    Called with points in the unit frame; returns (n, K).
+    """
+
+    def __init__(self, cage: Cage):
+        from scipy.spatial import Delaunay, QhullError
+
+        self.cage = cage
+        self.keep = cage.distinct
+        P = cage.Vn[self.keep]
+        try:
+            tri = Delaunay(P, qhull_options="Qbb Qc Qz Q12")
+        except QhullError:
+            raise VBCError("the cage vertices are coplanar (no volume); a 3D cage needs vertices that span "
+                           "a volume") from None
+        S = tri.simplices.astype(np.int64)
+        X = P[S]
+        E = np.swapaxes(X[:, 1:] - X[:, :1], 1, 2)
+        ok = np.abs(np.linalg.det(E)) > 1e-14
+        self.tri, self.S, self.origin = tri, S, X[:, 0]
+        self.Ainv = np.zeros_like(E)
+        self.Ainv[ok] = np.linalg.inv(E[ok])
+        self.ok = ok
+
+    def _bary(self, Xn: np.ndarray, s: np.ndarray) -> np.ndarray:
+        b = np.einsum("pij,pj->pi", self.Ainv[s], Xn - self.origin[s])
+        return np.concatenate([1.0 - b.sum(1, keepdims=True), b], axis=1)
+
+    def __call__(self, Xn) -> np.ndarray:
+        Xn = np.atleast_2d(np.asarray(Xn, dtype=np.float64))
+        s = self.tri.find_simplex(Xn)
+        s = np.where(s >= 0, s, 0)
+        B = self._bary(Xn, s)
+        bad = np.flatnonzero(~self.ok[s] | (B.min(1) < -1e-12) | ~np.isfinite(B).all(1))
+        good = np.flatnonzero(self.ok)
+        for p in bad:  # outside the hull, or found in a flat sliver: best non-degenerate simplex
+            Bp = self._bary(np.repeat(Xn[p:p + 1], good.size, 0), good)
+            j = int(np.argmax(Bp.min(1)))
+            s[p], B[p] = good[j], Bp[j]
+        B = np.clip(B, 0.0, None)
+        B /= B.sum(1, keepdims=True)
+        W = np.zeros((len(Xn), self.cage.n_vertices))
+        rows = np.repeat(np.arange(len(Xn)), B.shape[1])
+        np.add.at(W, (rows, self.keep[self.S[s]].ravel()), B.ravel())
+        return W
 
 
 class MeshCoordinates:
@@ -477,4 +579,17 @@ class MeshCoordinates:
         Xn = self.cage.norm.to_unit(check_points(X, self.cage.dim))
         if len(Xn) == 0:
             return np.zeros((0, self.cage.n_vertices))
-        return self.mesh.interpolate(self.W_mesh, Xn)
+        M = self.mesh
+        if M.fallback is None:
+            return M.interpolate(self.W_mesh, Xn)
+        idx, B, inside = M.locate(Xn, return_inside=True)
+        W = np.einsum("pc,pck->pk", B, self.W_mesh[M.T[idx]])
+        if not inside.all():  # domain points outside the mesh (along openings)
+            W[~inside] = M.fallback(Xn[~inside])
+        from scipy.spatial import cKDTree
+
+        dist, j = cKDTree(self.cage.Vn).query(Xn)
+        at = dist <= 1e-12  # cage vertices (possibly outside the carved mesh): exactly e_(first copy)
+        if at.any():
+            W[at] = self.cage.lagrange_matrix()[j[at]]
+        return W

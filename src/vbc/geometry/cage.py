@@ -7,6 +7,7 @@ column order of every coordinate array ``W``), plus the normalization into the u
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -58,6 +59,52 @@ class Cage:
     @property
     def dim(self) -> int:
         return self.V.shape[1]
+
+    # ----------------------------------------------------------------- duplicate vertices
+    @cached_property
+    def copies(self) -> np.ndarray:
+        """(K,) int64: for each vertex, the first vertex of the file at exactly the same position
+        (itself for a vertex without duplicates). Exact duplicates (unmerged exports) are merged
+        for every computation: ``F`` refers to first copies only, and every method gives a merged
+        vertex's whole weight to its first copy and 0 to the others (:meth:`lagrange_matrix`)."""
+        return exact_copies(self.V)
+
+    @property
+    def n_merged(self) -> int:
+        """Number of vertices merged into an earlier exact copy."""
+        return int((self.copies != np.arange(self.n_vertices)).sum())
+
+    @property
+    def distinct(self) -> np.ndarray:
+        """(k,) increasing indices of the first copies: the vertices computations run on."""
+        return np.flatnonzero(self.copies == np.arange(self.n_vertices))
+
+    def merged(self) -> tuple["Cage", np.ndarray]:
+        """The cage of distinct vertices and ``keep`` (k,), its vertices' file indices.
+
+        ``keep`` is increasing, so a method computed on the merged cage gives this cage's
+        coordinates as ``W[:, keep] = W_merged`` (other columns 0, see :meth:`expand`)."""
+        keep = self.distinct
+        if keep.size == self.n_vertices:
+            return self, keep
+        new = -np.ones(self.n_vertices, np.int64)
+        new[keep] = np.arange(keep.size)
+        return Cage(V=self.V[keep].copy(), F=np.ascontiguousarray(new[self.F]), norm=self.norm,
+                    domain=self.domain), keep
+
+    def expand(self, W_merged: np.ndarray) -> np.ndarray:
+        """(n, K) coordinates from (n, k) coordinates of :meth:`merged`'s cage (copies get 0)."""
+        W_merged = np.asarray(W_merged)
+        if W_merged.shape[1] == self.n_vertices:
+            return W_merged
+        W = np.zeros((W_merged.shape[0], self.n_vertices), dtype=W_merged.dtype)
+        W[:, self.distinct] = W_merged
+        return W
+
+    def lagrange_matrix(self) -> np.ndarray:
+        """(K, K) the coordinates every method gives at the cage vertices: row j is e_c with c
+        the first copy of j (the identity for a cage without duplicates)."""
+        return np.eye(self.n_vertices)[self.copies]
 
     @property
     def n_vertices(self) -> int:
@@ -150,7 +197,35 @@ class Cage:
                 "use a deformation of the same cage (same vertex count and order)")
         if not np.isfinite(V_new).all():
             raise CageError("deformed cage has NaN or infinite coordinates")
+        if self.n_merged:
+            c = self.copies
+            apart = np.abs(V_new - V_new[c]).max(1) * self.norm.scale > COPY_TOL
+            if apart.any():
+                j = int(np.flatnonzero(apart)[0])
+                raise CageError(
+                    f"deformed cage moves vertices {int(c[j])} and {j} apart, but they are copies of one "
+                    f"rest-cage vertex ({int(apart.sum())} such copies); move copies together "
+                    "or merge them in the cage")
         return V_new
+
+
+COPY_TOL = 1e-9
+"""Copies of a merged vertex in a deformed cage may differ by this much (unit frame of the rest
+cage) and still count as moved together (text files round both the same way in practice)."""
+
+
+def exact_copies(V: np.ndarray) -> np.ndarray:
+    """(K,) index of the first row of V (K, d) exactly equal to each row (-0.0 equals 0.0)."""
+    V = np.asarray(V, dtype=np.float64)
+    if len(V) == 0:
+        return np.zeros(0, np.int64)
+    _, first, inv = np.unique(V + 0.0, axis=0, return_index=True, return_inverse=True)
+    return first[inv.ravel()].astype(np.int64)
+
+
+def _merge_note(n: int) -> str:
+    return (f"{n} duplicate vertices merged (each merged vertex's weight goes to its first copy "
+            "in the file, 0 to the others)")
 
 
 def check_points(X, dim: int, what: str = "points") -> np.ndarray:
@@ -239,19 +314,29 @@ def make_polygons(V, loops, name: str = "cage", strict: bool = False) -> Cage:
     loops = [np.asarray(lp, dtype=np.int64) for lp in loops]
     if strict and len(loops) > 1:
         raise CageError(f"{name}: {len(loops)} loops (holes or islands) (--strict); give one simple polygon")
-    for i, lp in enumerate(loops):
-        if lp.size < 3:
-            raise CageError(f"{name}: loop {i + 1} has {lp.size} vertices; a loop needs at least 3")
+    if any(lp.size == 0 for lp in loops):
+        raise CageError(f"{name}: an empty loop; a loop needs at least 3 vertices")
     allv = np.concatenate(loops)
     if allv.min() < 0 or allv.max() >= K:
         raise CageError(f"{name}: a loop refers to missing vertices")
-    if allv.size != np.unique(allv).size:
-        raise CageError(f"{name}: a vertex is used twice by the loops; each vertex lies on one loop, once")
-    if allv.size != K:
-        raise CageError(f"{name}: {K - allv.size} vertices lie on no loop; remove them or add them to a loop")
     norm = Normalization.fit(V)
     Vn = norm.to_unit(V)
-    _require_distinct(Vn, name, "vertices", "remove the duplicate")
+    copies = exact_copies(V)
+    merged = int((copies != np.arange(K)).sum())
+    if merged and strict:
+        _require_distinct(Vn, name, "vertices", "merge them (--strict)")
+    if merged:  # loops through first copies; a zero-length edge between two copies disappears
+        loops = [_drop_repeats(copies[lp]) for lp in loops]
+        allv = np.concatenate(loops)
+    for i, lp in enumerate(loops):
+        if lp.size < 3:
+            raise CageError(f"{name}: loop {i + 1} has {lp.size} distinct vertices; a loop needs at least 3")
+    if allv.size != np.unique(allv).size:
+        raise CageError(f"{name}: a vertex is used twice by the loops; each vertex lies on one loop, once")
+    keep = np.flatnonzero(copies == np.arange(K))
+    if allv.size != keep.size:
+        raise CageError(f"{name}: {keep.size - allv.size} vertices lie on no loop; remove them or add them to a loop")
+    _require_distinct(Vn, name, "vertices", "remove the duplicate", keep)
     edges = [np.stack([lp, np.roll(lp, -1)], axis=1) for lp in loops]
     if not _polygon_is_simple(Vn, np.concatenate(edges)):
         what = "the polygon intersects itself" if len(loops) == 1 else \
@@ -264,15 +349,33 @@ def make_polygons(V, loops, name: str = "cage", strict: bool = False) -> Cage:
     depth = [sum(1 for j, Ej in enumerate(edges) if j != i and
                  abs(pr.winding_number_2d(Vn[loops[i][:1]], Vn, Ej)[0]) > 0.5) for i in range(len(loops))]
     F = [E if (areas[i] > 0) == (depth[i] % 2 == 0) else E[::-1, ::-1] for i, E in enumerate(edges)]
+    if merged:
+        import warnings
+
+        from ..errors import VBCWarning
+
+        warnings.warn(f"{name}: {_merge_note(merged)}", VBCWarning, stacklevel=2)
     return Cage(V=V.copy(), F=np.ascontiguousarray(np.concatenate(F)), norm=norm)
 
 
-def _require_distinct(Vn: np.ndarray, name: str, noun: str = "vertices", fix: str = "remove the duplicate") -> None:
-    """A CageError naming two of ``noun`` closer than 1e-9 (unit frame), if there are any."""
-    d = np.linalg.norm(Vn[:, None] - Vn[None], axis=-1) + np.eye(len(Vn))
-    if d.min() < 1e-9:
-        i, j = np.unravel_index(np.argmin(d), d.shape)
-        raise CageError(f"{name}: {noun} {i} and {j} coincide; {fix}")
+def _drop_repeats(lp: np.ndarray) -> np.ndarray:
+    """A cyclic vertex sequence without consecutive repeats."""
+    keep = lp != np.roll(lp, 1)
+    return lp[keep] if keep.any() else lp[:1]
+
+
+def _require_distinct(Vn: np.ndarray, name: str, noun: str = "vertices", fix: str = "remove the duplicate",
+                      subset: np.ndarray | None = None) -> None:
+    """A CageError naming two of ``noun`` (among ``subset``, default all) closer than 1e-9 (unit
+    frame), if there are any; exactly equal ones are said to be exact duplicates."""
+    idx = np.arange(len(Vn)) if subset is None else np.asarray(subset)
+    P = Vn[idx]
+    d = np.linalg.norm(P[:, None] - P[None], axis=-1) + np.eye(len(P))
+    if d.size and d.min() < 1e-9:
+        i, j = (int(idx[k]) for k in np.unravel_index(np.argmin(d), d.shape))
+        how = "are exact duplicates" if np.array_equal(P[idx == i], P[idx == j]) else \
+            "coincide (closer than 1e-9 of the cage size, not equal)"
+        raise CageError(f"{name}: {noun} {min(i, j)} and {max(i, j)} {how}; {fix}")
 
 
 def _signed_area(Vn: np.ndarray, E: np.ndarray) -> float:
@@ -298,15 +401,16 @@ def polygon_loops(F: np.ndarray) -> list[np.ndarray]:
 
 def domain_summary(cage: Cage) -> dict:
     """What the cage's domain is: ``domain`` ('polygon', 'polygon-with-holes', 'closed-mesh',
-    'winding', 'hull'), ``components`` (2D: outer loops; 3D: connected face sets) and ``holes``
-    (2D: loops bounding a hole; 3D: boundary loops of the faces)."""
+    'winding', 'hull'), ``components`` (2D: outer loops; 3D: connected face sets), ``holes``
+    (2D: loops bounding a hole; 3D: boundary loops of the faces) and ``merged`` (exact duplicate
+    vertices merged into an earlier copy)."""
     if cage.dim == 3:
-        return {"domain": cage.domain, **mesh_report(cage.F, cage.n_vertices)}
+        return {"domain": cage.domain, **mesh_report(cage.F, cage.n_vertices), "merged": cage.n_merged}
     loops = polygon_loops(cage.F)
     Vn = cage.Vn
     holes = sum(1 for lp in loops if _signed_area(Vn, np.stack([lp, np.roll(lp, -1)], 1)) < 0)
     return {"domain": "polygon-with-holes" if holes else "polygon",
-            "components": len(loops) - holes, "holes": holes}
+            "components": len(loops) - holes, "holes": holes, "merged": cage.n_merged}
 
 
 def _polygon_is_simple(Vn: np.ndarray, E: np.ndarray) -> bool:
@@ -381,13 +485,19 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
         raise CageError(f"{name}: a 3D cage must be a triangle mesh (faces with 3 vertices)")
     if F.min() < 0 or F.max() >= K:
         raise CageError(f"{name}: face indices out of range")
-    used = np.zeros(K, bool)
-    used[F.ravel()] = True
-    if not used.all():
-        raise CageError(f"{name}: vertices {np.flatnonzero(~used)[:10].tolist()} are not used by any face; remove them")
     norm = Normalization.fit(V)
     Vn = norm.to_unit(V)
-    _require_distinct(Vn, name, "vertices", "merge them")
+    copies = exact_copies(V)
+    merged = int((copies != np.arange(K)).sum())
+    if merged and strict:
+        _require_distinct(Vn, name, "vertices", "merge them (--strict)")
+    F = copies[F]  # faces through first copies: an unmerged export becomes the mesh it shows
+    used = np.zeros(K, bool)
+    used[F.ravel()] = True
+    used = used[copies]
+    if not used.all():
+        raise CageError(f"{name}: vertices {np.flatnonzero(~used)[:10].tolist()} are not used by any face; remove them")
+    _require_distinct(Vn, name, "vertices", "merge them", np.flatnonzero(copies == np.arange(K)))
     a, b, c = Vn[F[:, 0]], Vn[F[:, 1]], Vn[F[:, 2]]
     area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
     found = []  # (message as strict mode says it, short form for the warning)
@@ -429,11 +539,14 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
         raise CageError(f"{name}: the mesh encloses no volume")
     if vol < 0:
         F = F[:, ::-1].copy()
+    note = [_merge_note(merged)] if merged else []
     if not found:
+        if note:
+            warnings.warn(f"{name}: {note[0]}", VBCWarning, stacklevel=2)
         return Cage(V=V.copy(), F=np.ascontiguousarray(F), norm=norm)
     if rep["components"] > 1:
         found.append(("", f"{rep['components']} components"))
-    warnings.warn(f"{name}: " + ", ".join(f[1] for f in found) + "; inside = winding number >= 0.5 "
+    warnings.warn(f"{name}: " + ", ".join(note + [f[1] for f in found]) + "; inside = winding number >= 0.5 "
                   "(--strict refuses such cages)", VBCWarning, stacklevel=2)
     return Cage(V=V.copy(), F=np.ascontiguousarray(F), norm=norm, domain="winding")
 
@@ -460,14 +573,24 @@ def make_point_cloud_cage(V, name: str = "cage") -> Cage:
         raise CageError(f"{name}: point coordinates contain NaN or infinity")
     norm = Normalization.fit(V)
     Vn = norm.to_unit(V)
-    _require_distinct(Vn, name, "points", "remove the duplicate")
+    copies = exact_copies(V)
+    keep = np.flatnonzero(copies == np.arange(len(V)))
+    _require_distinct(Vn, name, "points", "remove the duplicate", keep)
+    if len(keep) < 4:
+        raise CageError(f"{name}: a point-cloud cage needs at least 4 distinct points, got {len(keep)}")
     try:
-        hull = ConvexHull(Vn)
+        hull = ConvexHull(Vn[keep])
     except QhullError:
         raise CageError(f"{name}: the points are coplanar (no volume); a 3D cage needs points that span a volume")
     if hull.volume < 1e-12:
         raise CageError(f"{name}: the points are coplanar (no volume); a 3D cage needs points that span a volume")
-    T = hull.simplices.copy()
+    T = keep[hull.simplices]
+    if len(keep) < len(V):
+        import warnings
+
+        from ..errors import VBCWarning
+
+        warnings.warn(f"{name}: {_merge_note(len(V) - len(keep))}", VBCWarning, stacklevel=2)
     a, b, c = Vn[T[:, 0]], Vn[T[:, 1]], Vn[T[:, 2]]
     flip = np.einsum("ij,ij->i", np.cross(b - a, c - a), hull.equations[:, :3]) < 0
     T[flip] = T[flip][:, ::-1]

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CageError, MeshError, VBCError, VBCWarning
-from .cage import Cage, check_points, make_cage, make_point_cloud_cage, make_polygons
+from .cage import Cage, check_points, exact_copies, make_cage, make_point_cloud_cage, make_polygons
 
 MESH_EXTS = (".obj", ".off", ".ply", ".stl")
 
@@ -172,24 +172,30 @@ def _obj_loops(p: Path, V: np.ndarray, lines, faces):
 
     if not lines and not faces:
         raise CageError(f"{p}: a 2D cage OBJ needs 'l' polylines or polygon 'f' faces")
+    seqs = [index(seq) for seq in (lines if lines else faces)]
+    if np.abs(V[:, 2]).max() != 0:
+        raise CageError(f"{p}: 2D cage vertices must have z = 0")
+    # every vertex a line or face refers to is a cage vertex (a W column), in file order;
+    # exact duplicates (unmerged exports) are chained through their first copy
+    used = np.unique(np.concatenate(seqs))
+    remap = -np.ones(len(V), np.int64)
+    remap[used] = np.arange(used.size)
+    V2 = V[used, :2]
+    first = exact_copies(V2)
     loops, segs = [], []
-    for seq in (lines if lines else faces):
-        a = index(seq)
+    for a in seqs:
+        a = first[remap[a]]
         if len(a) > 3 and a[0] == a[-1]:
             a = a[:-1]
         if len(a) == 2 and lines:
-            segs.append(tuple(a.tolist()))
+            if a[0] != a[1]:  # a segment between two copies has no length
+                segs.append(tuple(a.tolist()))
         elif len(a) >= 3:
             loops.append(a)
         else:
             raise CageError(f"{p}: a polyline or face with {len(a)} vertex; loops need at least 3")
     loops += [np.asarray(lp, dtype=np.int64) for lp in (_chain_segments(p, segs) if segs else [])]
-    if np.abs(V[:, 2]).max() != 0:
-        raise CageError(f"{p}: 2D cage vertices must have z = 0")
-    used = np.unique(np.concatenate(loops))
-    remap = -np.ones(len(V), np.int64)
-    remap[used] = np.arange(used.size)
-    return V[used, :2], [remap[lp] for lp in loops]
+    return V2, loops
 
 
 def _faces_share_vertices(faces) -> bool:
