@@ -8,7 +8,7 @@ vertices by hand and the file's animation played by an ``AnimationMixer``; the p
 ``SkinnedMesh.applyBoneTransform`` computes must equal vbc's capped deformation
 ``skinned_points(cap_influences(W, 4), X, V, V') = X + W_4 (V' - V)`` to 1e-5 of the bounding-box
 diagonal (float32 file), and differ from the uncapped ``W V'`` by the error ``vbc export`` reports. The page's own
-download button (``POST /api/export.glb``) is checked the same way.
+download button (``POST /api/export.glb``, the file Chromium saves) is checked the same way.
 """
 from __future__ import annotations
 
@@ -144,35 +144,45 @@ def test_threejs_gltfloader_skins_a_max_influences_4_export_like_vbcs_capped_def
 
 
 @needs_chromium
-def test_the_pages_glb_download_loads_in_threejs_and_skins_to_the_capped_deformation_of_its_pose(
-        sphere, browser):  # noqa: F811
-    """Move two cage vertices in the page, download with 4 influences and the current pose (what the
-    button does, through window.vbcViewer.exportGlb), parse the bytes with GLTFLoader, play the pose."""
+def test_the_pages_download_button_saves_a_glb_that_threejs_skins_to_the_capped_deformation_of_its_pose(
+        sphere, browser, tmp_path):  # noqa: F811
+    """Move two cage vertices in the page, pick 4 influences, press "download .glb" (Chromium saves
+    the file into tmp_path), parse the saved bytes with GLTFLoader and play the pose it carries."""
+    import time
+
+    from selenium.webdriver.support.ui import Select
+
     from vbc.viz.viewer import build_scene
 
     cage, mesh, Vd, mvc = sphere
     scene = build_scene([mvc], mesh)
-    W = scene.weights[next(iter(scene.weights))]
+    name = next(iter(scene.weights))
+    W = scene.weights[name]
+    downloads = tmp_path / "downloads"
+    downloads.mkdir()
+    browser.execute_cdp_cmd("Browser.setDownloadBehavior", {"behavior": "allow", "downloadPath": str(downloads)})
     srv = _page(browser, scene)
     try:
         browser.execute_script("window.vbcViewer.setCageVertex(0, arguments[0]);"
                                "window.vbcViewer.setCageVertex(5, arguments[1]);", Vd[0].tolist(), Vd[5].tolist())
         P = np.array(browser.execute_script("return window.vbcViewer.cagePositions()"))
-        got = browser.execute_async_script(
-            "const done = arguments[0]; window.vbcViewer.exportGlb(4, true).then((o) => {"
-            " let s = ''; const u = new Uint8Array(o.bytes);"
-            " for (let i = 0; i < u.length; i += 8192) s += String.fromCharCode.apply(null, u.subarray(i, i + 8192));"
-            " done({ b64: btoa(s), report: o.report, filename: o.filename }); },"
-            " (e) => done({ error: String(e) }));")
-        assert "error" not in got, got["error"]
-        res = _skin_in_page(browser, base64.b64decode(got["b64"]), P)
+        Select(browser.find_element("id", "cap")).select_by_value("4")
+        assert browser.find_element("id", "withPose").is_selected()
+        browser.find_element("id", "download").click()
+        _wait(browser, "return window.vbcViewer.lastExport")
+        saved = downloads / f"mesh-{name}-4.glb"
+        t0 = time.monotonic()
+        while not saved.exists() and time.monotonic() - t0 < 20:
+            time.sleep(0.1)
+        assert saved.exists(), list(downloads.iterdir())
+        assert saved.name in browser.find_element("id", "exportInfo").text
+        r = browser.execute_script("return window.vbcViewer.lastExport")
+        res = _skin_in_page(browser, saved.read_bytes(), P)
     finally:
         srv.stop()
     expect = skinned_points(cap_influences(W, 4), mesh.V, cage.V, P)
     a, b = np.reshape(res["a"], (-1, 3)), np.reshape(res["b"], (-1, 3))
     assert _rel(a, expect, mesh.V) < TOL and _rel(b, expect, mesh.V) < TOL
-    assert got["filename"] == f"mesh-{next(iter(scene.weights))}-4.glb"
-    r = got["report"]
     assert r["posed"] and r["influences"] == 4 and r["error"]["max"] > 100 * TOL
     diag = np.linalg.norm(np.ptp(mesh.V, axis=0))
     e = np.linalg.norm((expect - W @ P), axis=1) / diag
