@@ -13,9 +13,14 @@ measures, on the mesh vertices:
 Methods: MVC, harmonic, LBC, VBC (TV, weighted TV, and weighted TV fine-tuned with ARAP for each
 deformed cage, each tuned model measured on its own cage), on the horse and the armadillo.
 
+For the VBC models it also counts, per vertex, the virtual simplices containing it and those its
+mixture uses (weight > 1e-3): a vertex inside one simplex only has at most d + 1 = 4 coordinates.
+
 Run: ``.venv/bin/python -m bench.bench_export`` (full: long, VBC fits of 3000 steps and one ARAP
 fine-tuning per deformed cage) or ``--quick`` (horse only, every 4th mesh vertex, MVC + harmonic +
-a 200-step TV fit: a smoke test, minutes).
+a 200-step TV fit: a smoke test, minutes). On a machine with spare cores the shapes can run side by
+side: ``--shapes horse --part DIR`` and ``--shapes armadillo --part DIR`` in two processes, then
+``--merge DIR`` writes the tables.
 """
 from __future__ import annotations
 
@@ -104,7 +109,7 @@ def _verdict(name: str, res: dict, errs: dict) -> tuple[str, dict]:
             parts.append(f"{key}: {s['best']}{r}")
         else:
             n = int(key[-1])
-            parts.append(f"{key}: {s['best']}; best VBC {s['best_vbc']} is {s['ratio']:.2f}x higher "
+            parts.append(f"{key}: {s['best']}; the best VBC variant, {s['best_vbc']}, is {s['ratio']:.2f}x higher "
                          f"(dropped weight {res[s['best_vbc']][f'dropped{n}']:.3g} vs "
                          f"{res[s['best']][f'dropped{n}']:.3g}; lower at {100 * s['vbc_lower_share']:.0f}% of "
                          "vertex-cage pairs)")
@@ -120,73 +125,109 @@ def _verdict(name: str, res: dict, errs: dict) -> tuple[str, dict]:
     return f"**{name}**: " + "; ".join(parts) + ".", summary
 
 
-def main(quick: bool = False) -> None:
+def _mixture_stats(model, X) -> dict:
+    """Why a VBC vertex has many weights: per mesh vertex, the virtual simplices containing it, those
+    its mixture gives more than THRESH, and the largest mixture weight (one simplex alone: at most
+    d + 1 = 4 coordinates). Medians / shares over the vertices."""
+    import torch
+
+    from vbc.field.mixture import mixture_weights
+
+    xn = torch.as_tensor(model.cage.norm.to_unit(X), dtype=torch.float64)
+    n = len(X)
+    with torch.no_grad():
+        pairs = model.locator().pairs(xn)
+        p, _ = mixture_weights(model._pair_logits(xn, pairs).double(), pairs.pt, n)
+    pt, p = pairs.pt.numpy(), p.numpy()
+    contain = np.bincount(pt, minlength=n)
+    mixed = np.bincount(pt[p > THRESH], minlength=n)
+    top = np.zeros(n)
+    np.maximum.at(top, pt, p)
+    return {"median_containing": float(np.median(contain)), "median_mixed": float(np.median(mixed)),
+            "share_one_simplex": float((top > 1 - THRESH).mean()), "mean_top_p": float(top.mean())}
+
+
+def run_shape(name: str, st: dict) -> dict:
+    """Every method on one shape: rows, per-method results, the verdict, mixture stats, timings."""
     from vbc import registry
     from vbc.simplices import build_virtual_simplices
     from vbc.training import fit
     from vbc.training.arap import finetune_arap
 
-    st = _settings(quick)
-    rows, extra, timing = [], {"settings": st, "threshold": THRESH, "results": {}, "summary": {}}, {}
-    verdicts = []
-    for name in st["shapes"]:
-        cage, mesh, defs = _load(name, SHAPES[name])
-        X = mesh.V[::st["stride"]]
-        res, errs = {}, {}
-        for m in ("MVC", "harmonic", "LBC"):
-            if m not in st["methods"]:
-                continue
-            t = time.perf_counter()
-            W = registry.build_method(m.lower(), cage)(X)
-            res[m], errs[m] = _measure(W, X, cage.V, defs)
-            timing[f"{name} {m}"] = time.perf_counter() - t
-            print(name, m, {k: v for k, v in res[m].items() if "per_pose" not in k}, flush=True)
-        vbc = [m for m in st["methods"] if m.startswith("VBC")]
-        if vbc:
-            vs = build_virtual_simplices(cage, mesh.V, seed=0)
-            models = {}
-            for m, energy in (("VBC TV", "tv"), ("VBC wTV", "wtv")):
-                if m in st["methods"] or (m == "VBC wTV" and "VBC ARAP-tuned" in st["methods"]):
-                    t = time.perf_counter()
-                    models[m] = fit(cage, mesh.V, energy=energy, preset="fast", steps=st["fit_steps"], seed=0,
-                                    simplices=vs)
-                    res[m], errs[m] = _measure(models[m](X), X, cage.V, defs)
-                    timing[f"{name} {m}"] = time.perf_counter() - t
-                    print(name, m, {k: v for k, v in res[m].items() if "per_pose" not in k}, flush=True)
-            if "VBC ARAP-tuned" in st["methods"]:
+    cage, mesh, defs = _load(name, SHAPES[name])
+    X = mesh.V[::st["stride"]]
+    res, errs, mix, timing = {}, {}, {}, {}
+    for m in ("MVC", "harmonic", "LBC"):
+        if m not in st["methods"]:
+            continue
+        t = time.perf_counter()
+        W = registry.build_method(m.lower(), cage)(X)
+        res[m], errs[m] = _measure(W, X, cage.V, defs)
+        timing[f"{name} {m}"] = time.perf_counter() - t
+        print(name, m, {k: v for k, v in res[m].items() if "per_pose" not in k}, flush=True)
+    if any(m.startswith("VBC") for m in st["methods"]):
+        vs = build_virtual_simplices(cage, mesh.V, seed=0)
+        models = {}
+        for m, energy in (("VBC TV", "tv"), ("VBC wTV", "wtv")):
+            if m in st["methods"] or (m == "VBC wTV" and "VBC ARAP-tuned" in st["methods"]):
                 t = time.perf_counter()
-                parts = []
-                for Vd in defs:
-                    kw = {} if st["ft_steps"] is None else {"steps": st["ft_steps"]}
-                    m2, _ = finetune_arap(copy.deepcopy(models["VBC wTV"]), mesh.V, mesh.F, Vd, seed=0, **kw)
-                    parts.append(_measure(m2(X), X, cage.V, [Vd]))
-                res["VBC ARAP-tuned"], errs["VBC ARAP-tuned"] = _combine(parts)
-                timing[f"{name} VBC ARAP-tuned"] = time.perf_counter() - t
-                print(name, "VBC ARAP-tuned", {k: v for k, v in res["VBC ARAP-tuned"].items() if "per_pose" not in k},
-                      flush=True)
-        for m, r in res.items():
-            rows.append([name, m, 100 * r["le4"], 100 * r["le8"], r["median_count"], r["max4"], r["mean4"],
-                         r["dropped4"], r["max8"], r["mean8"], r["dropped8"]])
-        text, summary = _verdict(name, res, errs)
-        verdicts.append(text)
-        extra["results"][name] = {m: {k: v for k, v in r.items()} for m, r in res.items()}
-        extra["results"][name]["best_mean4"] = summary["mean4"]["best"]
-        extra["summary"][name] = summary
+                models[m] = fit(cage, mesh.V, energy=energy, preset="fast", steps=st["fit_steps"], seed=0,
+                                simplices=vs)
+                res[m], errs[m] = _measure(models[m](X), X, cage.V, defs)
+                timing[f"{name} {m}"] = time.perf_counter() - t
+                mix[m] = _mixture_stats(models[m], X)
+                print(name, m, {k: v for k, v in res[m].items() if "per_pose" not in k}, mix[m], flush=True)
+        if "VBC ARAP-tuned" in st["methods"]:
+            t = time.perf_counter()
+            parts, mixes = [], []
+            for Vd in defs:
+                kw = {} if st["ft_steps"] is None else {"steps": st["ft_steps"]}
+                m2, _ = finetune_arap(copy.deepcopy(models["VBC wTV"]), mesh.V, mesh.F, Vd, seed=0, **kw)
+                parts.append(_measure(m2(X), X, cage.V, [Vd]))
+                mixes.append(_mixture_stats(m2, X))
+            res["VBC ARAP-tuned"], errs["VBC ARAP-tuned"] = _combine(parts)
+            mix["VBC ARAP-tuned"] = {k: float(np.mean([x[k] for x in mixes])) for k in mixes[0]}
+            timing[f"{name} VBC ARAP-tuned"] = time.perf_counter() - t
+            print(name, "VBC ARAP-tuned", {k: v for k, v in res["VBC ARAP-tuned"].items() if "per_pose" not in k},
+                  flush=True)
+    rows = [[name, m, 100 * r["le4"], 100 * r["le8"], r["median_count"], r["max4"], r["mean4"], r["dropped4"],
+             r["max8"], r["mean8"], r["dropped8"]] for m, r in res.items()]
+    text, summary = _verdict(name, res, errs)
+    if mix:
+        text += (" VBC mixtures (median over vertices of the virtual simplices containing a vertex / mixed with "
+                 f"weight > {THRESH:g}; share of vertices where one simplex has weight > 1 - {THRESH:g}): "
+                 + "; ".join(f"{m} {x['median_containing']:.0f} / {x['median_mixed']:.0f}, "
+                             f"{100 * x['share_one_simplex']:.1f}%" for m, x in mix.items()) + ".")
+    results = {m: dict(r) for m, r in res.items()}
+    results["best_mean4"] = summary["mean4"]["best"]
+    return {"name": name, "rows": rows, "verdict": text, "summary": summary, "results": results, "mixture": mix,
+            "timing": timing}
+
+
+def write_results(parts: list[dict], st: dict, quick: bool = False) -> None:
+    """bench/bench_export.md and .json from the per-shape parts (in SHAPES order)."""
+    parts = sorted(parts, key=lambda p: list(SHAPES).index(p["name"]))
+    shapes = [p["name"] for p in parts]
+    rows = [r for p in parts for r in p["rows"]]
+    extra = {"settings": {**st, "shapes": shapes}, "threshold": THRESH,
+             "results": {p["name"]: p["results"] for p in parts}, "summary": {p["name"]: p["summary"] for p in parts},
+             "mixture": {p["name"]: p["mixture"] for p in parts}}
+    timing = {k: v for p in parts for k, v in p["timing"].items()}
     notes = [
         f"Weights counted above {THRESH:g}. Errors: `|(W_N - W)(V' - V)|` per mesh vertex (the capped skinned "
         "mesh against the method's own cage deformation), relative to the mesh's bounding-box diagonal; max over "
-        "vertices and deformed cages, mean over both. Deformed cages: "
-        + ", ".join(f"{s} {SHAPES[s]}" for s in st["shapes"]) + ".",
-        f"Settings: {st}. VBC: `fit(..., preset='fast', steps={st['fit_steps']})`; ARAP-tuned: `finetune_arap` "
-        "from the wTV model, once per deformed cage (shares averaged over the tuned models).",
+        "vertices and deformed cages, mean over both. 'dropped N': mean over vertices of the weight mass the cap "
+        "drops (sum of |w| not kept). Deformed cages: " + ", ".join(f"{s} {SHAPES[s]}" for s in shapes) + ".",
+        f"Settings: {extra['settings']}. VBC: `fit(..., preset='fast', steps={st['fit_steps']})`; ARAP-tuned: "
+        "`finetune_arap` from the wTV model, once per deformed cage, each tuned model measured on its own cage "
+        "(shares averaged over the tuned models).",
         ("QUICK RUN (smoke test: horse only, every 4th mesh vertex, a 200-step TV fit): not the figures of "
          "the issue." if quick else ""),
         "Lowest capped error (mean / max over vertices and cages, at N = 4 and 8 influences); where it is not "
-        "a VBC variant: the best VBC variant's ratio to it, the mean weight mass the cap drops per vertex "
-        "(sum of |w| not kept), and the share of (vertex, deformed cage) pairs where the VBC variant's error is "
-        "the lower one:",
-        "\n\n".join(verdicts),
-        "Timings (s): " + ", ".join(f"{k} {v:.0f}" for k, v in timing.items()),
+        "a VBC variant: the best VBC variant's ratio to it, the dropped weight of both, and the share of "
+        "(vertex, deformed cage) pairs where the VBC variant's error is the lower one:",
+        "\n\n".join(p["verdict"] for p in parts),
+        "Timings (s, wall, on a shared machine): " + ", ".join(f"{k} {v:.0f}" for k, v in timing.items()),
     ]
     write_table("bench_export", "Influence caps for skinned export (vbc export --max-influences)",
                 ["shape", "method", "% <= 4 weights", "% <= 8 weights", "median weights", "max err 4",
@@ -194,7 +235,54 @@ def main(quick: bool = False) -> None:
                 notes="\n\n".join(n for n in notes if n), extra=extra)
 
 
-if __name__ == "__main__":
-    import sys
+def main(quick: bool = False, shapes: list[str] | None = None, part_dir=None) -> None:
+    """Run every shape (or ``shapes``) and write the tables; with ``part_dir``, write each shape's
+    part to ``part_dir/<shape>.json`` instead (run shapes in separate processes, then ``--merge``)."""
+    import json
+    from pathlib import Path
 
-    main(quick="--quick" in sys.argv)
+    st = _settings(quick)
+    todo = shapes or st["shapes"]
+    parts = []
+    for name in todo:
+        parts.append(run_shape(name, st))
+        if part_dir is not None:
+            Path(part_dir).mkdir(parents=True, exist_ok=True)
+            (Path(part_dir) / f"{name}.json").write_text(json.dumps({"settings": st, **parts[-1]}, default=float))
+    if part_dir is None:
+        write_results(parts, st, quick)
+
+
+def merge(part_dir) -> None:
+    """Write the tables from the parts in ``part_dir`` (same settings)."""
+    import json
+    from pathlib import Path
+
+    parts = [json.loads(p.read_text()) for p in sorted(Path(part_dir).glob("*.json"))]
+    if not parts:
+        raise SystemExit(f"no parts in {part_dir}")
+    st = parts[0].pop("settings")
+    for p in parts[1:]:
+        if p.pop("settings") != st:
+            raise SystemExit("the parts were run with different settings")
+    write_results(parts, st)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="smoke test (horse, every 4th vertex, 200-step fit)")
+    ap.add_argument("--shapes", default=None, help="comma-separated subset of " + ",".join(SHAPES))
+    ap.add_argument("--part", default=None, metavar="DIR", help="write DIR/<shape>.json instead of the tables")
+    ap.add_argument("--merge", default=None, metavar="DIR", help="write the tables from the parts in DIR")
+    ap.add_argument("--ft-steps", type=int, default=None, metavar="N",
+                    help="ARAP fine-tuning steps per deformed cage (default: the preset's)")
+    a = ap.parse_args()
+    if a.ft_steps is not None:
+        _base = _settings
+        _settings = lambda quick: {**_base(quick), "ft_steps": a.ft_steps}  # noqa: E731
+    if a.merge:
+        merge(a.merge)
+    else:
+        main(quick=a.quick, shapes=a.shapes.split(",") if a.shapes else None, part_dir=a.part)
