@@ -500,11 +500,17 @@ def _view_process(tmp_path, *flags):
 
 
 def test_view_command_prints_address_serves_and_stops_on_ctrl_c(tmp_path):
-    """``vbc view`` in a subprocess: prints the 127.0.0.1 address, serves, exits 0 on SIGINT."""
+    """``vbc view`` in a subprocess: prints the 127.0.0.1 address, serves (the .glb download is named
+    after the mesh file), exits 0 on SIGINT."""
     with _view_process(tmp_path) as (p, url, _):
         assert url.startswith("http://127.0.0.1:") and "token" not in url
         st, _, body = _get(url + "api/health")
         assert st == 200 and json.loads(body)["ok"]
+        req = urllib.request.Request(url + "api/export.glb", method="POST",
+                                     data=json.dumps({"method": "mvc-double", "max_influences": 8}).encode())
+        with urllib.request.urlopen(req, timeout=10) as r:
+            assert r.headers["Content-Disposition"] == 'attachment; filename="gingerbread_mesh-mvc-double-8.glb"'
+            assert r.read(4) == b"glTF"
         p.send_signal(signal.SIGINT)
         assert p.wait(timeout=60) == 0
 

@@ -398,8 +398,7 @@ class _Handler(BaseHTTPRequestHandler):
         fname = scene.export_filename(method, cap)
         return self._send(200, glb, GLB_TYPE, (
             ("Content-Disposition", f'attachment; filename="{fname}"'),
-            ("X-VBC-Export", json.dumps(report, separators=(",", ":"))),
-            ("Access-Control-Expose-Headers", "Content-Disposition, X-VBC-Export")))
+            ("X-VBC-Export", json.dumps(report, separators=(",", ":")))))
 
 
 class _Server(ThreadingHTTPServer):
