@@ -181,7 +181,7 @@ def test_duplicate_vertices_cli_coords_bind_deform_and_copies_moved_apart(tmp_pa
     assert rc == 0 and err.count("vbc: warning") == 1 and "duplicate vertices merged" in err
     W = np.load(tmp_path / "W.npy")
     assert W.shape == (40, 36) and np.abs(W @ Vs - mesh_V).max() < 1e-12
-    rc, _, _ = run_cli(["bind", "--coords", "harmonic", "--cage", cage_p, mesh_p, "-o", tmp_path / "b.npz", "-q"],
+    rc, _, _ = run_cli(["bind", "--coords", "mvc", "--cage", cage_p, mesh_p, "-o", tmp_path / "b.npz", "-q"],
                        capsys)
     assert rc == 0
     A = np.diag([1.5, 0.8, 1.2])
@@ -231,3 +231,38 @@ def test_cli_simplices_and_fit_on_a_cage_with_duplicates(tmp_path, capsys):
     c = read_cage(cage_p)
     vs = build_virtual_simplices(c, seed=0)
     assert np.isin(vs.simplices, c.distinct).all()
+
+
+# ------------------------------------------------------- a decimated armadillo (non-manifold)
+ARMADILLO = {"large": "armadillo_nonmanifold.obj", "small": "armadillo_nonmanifold_small.obj"}
+
+
+def test_decimated_armadillo_is_a_winding_cage_with_non_manifold_edges():
+    from pathlib import Path
+
+    with pytest.warns(VBCWarning, match="2 non-manifold edges") as rec:
+        c = read_cage(Path(__file__).parent / "data" / ARMADILLO["large"])
+    assert len(rec) == 1 and c.domain == "winding" and c.n_vertices == 197
+    with pytest.raises(CageError, match="--strict"):
+        read_cage(Path(__file__).parent / "data" / ARMADILLO["large"], strict=True)
+
+
+@pytest.mark.skipif(__import__("os").environ.get("VBC_SLOW_TESTS") != "1",
+                    reason="virtual simplices of the 92-vertex winding armadillo take ~90 s on a 2-core VM; "
+                           "set VBC_SLOW_TESTS=1")
+def test_decimated_armadillo_builds_fits_and_evaluates(rng):
+    from pathlib import Path
+
+    from dataclasses import replace
+
+    from vbc.training.fit import fit
+    from vbc.training.presets import get_preset
+
+    with pytest.warns(VBCWarning, match="non-manifold"):
+        c = read_cage(Path(__file__).parent / "data" / ARMADILLO["small"])
+    vs = build_virtual_simplices(c, seed=0, coverage_samples=5000)
+    assert c.winding_number_unit(simplex_samples(vs.corners_unit, 16, rng)).min() > 0.5 - 1e-9
+    m = fit(c, simplices=vs, preset=replace(get_preset("fast"), field=small_config()), steps=3, batch=200, seed=0)
+    X = c.norm.from_unit(sample_inside(c, 3000, np.random.default_rng(0)))
+    check_coordinates(m(X), c.V, X, tol=1e-12)
+    check_lagrange(m(c.V), tol=1e-12)

@@ -75,3 +75,64 @@ def test_bad_resolution_is_rejected(square_cage):
         HarmonicCoordinates(square_cage, h=0.0)
     with pytest.raises(VBCError, match="backend"):
         interior_mesh(square_cage, 0.1, backend="nope")
+
+
+# ------------------------------------------------- 3D cages that are not clean closed manifolds
+def _unclean_cages():
+    import warnings
+    from pathlib import Path
+
+    from vbc.geometry import make_cage, read_cage
+    from vbc.geometry.cage import make_point_cloud_cage
+
+    from .conftest import cube_mesh
+
+    V, F = cube_mesh()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return {"open box": make_cage(V, F[2:]), "duplicate face": make_cage(V, np.r_[F, F[:1]]),
+                "point cloud": make_point_cloud_cage(np.random.default_rng(0).normal(size=(25, 3))),
+                "armadillo non-manifold": read_cage(Path(__file__).parent / "data" / "armadillo_nonmanifold.obj")}
+
+
+# bounds on the negative weights of these h = 0.1 Delaunay meshes (measured -0.0032, -0.0019,
+# -0.042, -0.12): no 3D discrete maximum principle; at h = 0.05 a TetGen mesh of the clean horse
+# cage dips to -0.013, the closed-mesh 'delaunay' backend to -0.035
+UNCLEAN_NEG = {"open box": 0.01, "duplicate face": 0.01, "point cloud": 0.06, "armadillo non-manifold": 0.15}
+
+
+@pytest.mark.parametrize("case", list(UNCLEAN_NEG))
+def test_unclean_3d_cages_constraints_and_lagrange_to_round_off(case):
+    from vbc.geometry import sample_inside
+    from vbc.registry import build_method
+
+    cage = _unclean_cages()[case]
+    assert cage.domain in ("winding", "hull")
+    hc = build_method("harmonic", cage, h=0.1)
+    assert hc.mesh.backend == "delaunay" and hc.mesh.fallback is not None
+    X = cage.norm.from_unit(sample_inside(cage, 3000, np.random.default_rng(0)))
+    check_coordinates(hc(X), cage.V, X, tol=1e-12, nonneg_tol=UNCLEAN_NEG[case])
+    check_lagrange(hc(cage.V), tol=1e-12)  # interior points of the cloud too
+    # the kept tetrahedra lie in the domain: independent winding numbers at their centroids
+    M = hc.mesh
+    assert (cage.winding_number_unit(M.Vn[M.T].mean(1)) > 0.5).all()
+    # every Dirichlet row is a valid coordinate of its vertex
+    b, bc = M.boundary_condition()
+    assert np.abs(bc @ cage.Vn - M.Vn[b]).max() < 1e-12 and bc.min() >= 0
+
+
+def test_tetgen_backend_refuses_a_winding_cage():
+    with pytest.raises(VBCError, match="clean closed cage"):
+        interior_mesh(_unclean_cages()["open box"], 0.3, backend="tetgen")
+
+
+def test_vertex_delaunay_fallback_is_a_valid_coordinate():
+    from vbc.baselines.meshing import VertexDelaunayCoordinates
+
+    cage = _unclean_cages()["point cloud"]
+    fb = VertexDelaunayCoordinates(cage)
+    from vbc.geometry import sample_inside
+
+    Xn = sample_inside(cage, 2000, np.random.default_rng(1))
+    check_coordinates(fb(Xn), cage.Vn, Xn, tol=1e-12)
+    check_lagrange(fb(cage.Vn), tol=1e-12)

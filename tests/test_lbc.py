@@ -34,3 +34,14 @@ def test_weighted_tv_and_bad_weighting(square_cage):
     check_coordinates(lbc.W_mesh, square_cage.V, lbc.mesh.V, tol=1e-10, nonneg_tol=1e-4)
     with pytest.raises(VBCError, match="weighting"):
         LocalBarycentricCoordinates(square_cage, h=0.2, weighting="l2")
+
+
+@pytest.mark.parametrize("case", ["open box", "point cloud", "armadillo non-manifold"])
+def test_unclean_3d_cages(case):
+    from .test_harmonic import _unclean_cages
+
+    cage = _unclean_cages()[case]
+    M = interior_mesh(cage, 0.2 if case != "armadillo non-manifold" else 0.12)
+    lbc = LocalBarycentricCoordinates(cage, mesh=M, tol=1e-4, max_iter=400)
+    check_coordinates(lbc.W_mesh, cage.V, M.V, tol=1e-10, nonneg_tol=2e-3)
+    check_lagrange(lbc(cage.V), tol=1e-10)
