@@ -220,8 +220,6 @@ def test_duplicate_vertices_2d_blender_segments_and_point_clouds(tmp_path):
     assert pc.domain == "hull" and pc.n_vertices == 22 and np.isin(pc.F, np.arange(20)).all()
 
 
-@pytest.mark.xfail(reason="needs build_virtual_simplices to build on Cage.merged() and map back to file "
-                          "indices (src/vbc/simplices/, another engineer's files)", strict=False)
 def test_cli_simplices_and_fit_on_a_cage_with_duplicates(tmp_path, capsys):
     Vs, Fs = _unmerged_cube()
     cage_p = tmp_path / "soup.obj"

@@ -39,9 +39,15 @@ def test_self_intersecting_polygon_is_rejected():
         make_cage(np.array([[0, 0], [1, 1], [1, 0], [0, 1]], float))
 
 
-def test_duplicate_vertex_is_rejected():
-    with pytest.raises(CageError, match="coincide"):
-        make_cage(np.array([[0, 0], [1, 0], [1, 0], [0, 1]], float))
+def test_duplicate_vertex_is_merged_or_rejected_when_strict():
+    from vbc.errors import VBCWarning
+
+    V = np.array([[0, 0], [1, 0], [1, 0], [0, 1]], float)
+    with pytest.raises(CageError, match="exact duplicates"):
+        make_cage(V, strict=True)
+    with pytest.warns(VBCWarning, match="duplicate"):
+        c = make_cage(V)
+    assert c.n_vertices == 4 and c.n_merged == 1
 
 
 def test_open_or_misoriented_mesh_is_rejected_when_strict_else_a_winding_domain():

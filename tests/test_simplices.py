@@ -194,20 +194,18 @@ def test_torch_path_matches_numba_path(rng, cube_cage, dist):
         assert all(i <= n for i, n in zip(inside, near))
 
 
-def test_hole_probes_lie_just_outside_faces_and_inside_simplices(l_cage, rng):
+def test_hole_probes_lie_just_outside_faces(l_cage, rng):
     r = interior_simplices(l_cage)
-    kept = np.arange(0, len(r.simplices), 3)
-    C = l_cage.Vn[r.simplices]
-    P = hole_probes(r.simplices, l_cage.Vn, kept, rng, n_volume=500, per_face=2, eta=1e-3)
+    kept = r.simplices[::3]
+    C = l_cage.Vn[kept]
+    P = hole_probes(l_cage.Vn, kept, rng, per_face=2, eta=1e-3)
     m = len(kept) * 2
-    assert len(P) == 3 * m + 500
+    assert len(P) == 3 * m
     for i in range(3):  # the face opposite corner i: that barycentric is -eta, the others sum to 1 + eta
         Q = P[i * m:(i + 1) * m].reshape(len(kept), 2, 2)
-        A = np.concatenate([C[kept].transpose(0, 2, 1), np.ones((len(kept), 1, 3))], 1)  # (s, 3, 3)
+        A = np.concatenate([C.transpose(0, 2, 1), np.ones((len(kept), 1, 3))], 1)  # (s, 3, 3)
         b = np.linalg.solve(A[:, None], np.concatenate([Q, np.ones((len(kept), 2, 1))], -1)[..., None])[..., 0]
         assert np.allclose(b[..., i], -1e-3) and (np.delete(b, i, -1) > -1e-9).all()
-    loc = SimplexLocator(C, dtype=torch.float64)
-    assert loc.covered(torch.as_tensor(P[3 * m:])).all()
 
 
 def test_hole_rounds_cover_the_interior_without_samples(l_cage):
@@ -226,3 +224,75 @@ def test_full_rows_are_not_overwritten_by_rejected_candidates(cube_cage):
         assert (pr.bary.sum(1) - 1).abs().max() < 1e-6
         rec = torch.einsum("pk,pkd->pd", pr.bary.double(), torch.as_tensor(vs.corners_unit)[pr.sid])
         assert (rec - X[pr.pt]).abs().max() < 1e-6
+
+
+# ------------------------------------------------ the search finds the pruned set without the list
+@pytest.mark.parametrize("name,Mp", [("2d/woody_cage.txt", 28), ("2d/gecko_cage.txt", 28), ("2d/gecko_cage.txt", 3),
+                                     ("3d/cube_cage.obj", 80), ("3d/horse_cage.obj", 80), ("3d/horse_cage.obj", 7)])
+def test_search_equals_pruning_the_full_enumeration(name, Mp):
+    from vbc.simplices.prune import min_longest_edge
+    from vbc.simplices.search import SimplexSearch
+
+    cage = read_cage(data_path(name))
+    full = interior_simplices(cage)
+    ref = full.simplices[min_longest_edge(full.simplices, cage.Vn, Mp)]
+    s = SimplexSearch(cage.Vn, cage.F)
+    got = s.pruned(Mp)
+    assert sorted(map(tuple, got.simplices)) == sorted(map(tuple, ref))
+    assert got.candidates_tested <= full.tested  # it never tests more than the full enumeration
+
+
+def test_search_equals_pruning_on_holes_and_open_meshes():
+    from pathlib import Path
+
+    from vbc.simplices.prune import min_longest_edge
+    from vbc.simplices.search import SimplexSearch
+
+    for cage in (read_cage(Path(__file__).parent / "data" / "annulus.txt"), open_box()):
+        full = interior_simplices(cage)
+        ref = full.simplices[min_longest_edge(full.simplices, cage.Vn, 6)]
+        got = SimplexSearch(cage.Vn, cage.F, winding=cage.domain == "winding").pruned(6)
+        assert sorted(map(tuple, got.simplices)) == sorted(map(tuple, ref))
+
+
+def open_box():
+    """A cube cage with one triangle missing (a winding domain)."""
+    import warnings
+
+    from .conftest import cube_mesh
+
+    Vc, Fc = cube_mesh()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return make_cage(Vc, Fc[:-1])
+
+
+def test_coverage_search_takes_containing_simplices_at_the_closest_vertex(l_cage, rng):
+    """Every simplex coverage adds for a point contains it and has its closest cage vertex as a
+    corner, and is among the M_c with the shortest longest edge there (checked on the full list)."""
+    from vbc.geometry.barycentric import simplex_barycentric
+    from vbc.simplices.prune import longest_edge
+    from vbc.simplices.search import SimplexSearch
+
+    full = interior_simplices(l_cage).simplices
+    X = sample_inside(l_cage, 40, rng)
+    s = SimplexSearch(l_cage.Vn, l_cage.F)
+    for x in X:
+        added, none = s.cover(x[None], 2)
+        assert none == 0
+        got = np.concatenate(added)
+        v = np.argmin(np.linalg.norm(l_cage.Vn - x, axis=1))
+        b = simplex_barycentric(np.repeat(x[None], len(full), 0), l_cage.Vn[full])
+        cont = full[(b.min(1) >= -1e-10) & (full == v).any(1)]
+        L = longest_edge(l_cage.Vn[cont])
+        best = cont[np.lexsort((cont[:, 2], cont[:, 1], cont[:, 0], L))][:2]
+        assert sorted(map(tuple, got)) == sorted(map(tuple, best))
+
+
+def test_too_big_for_memory_is_one_line():
+    from vbc.errors import VBCError
+    from vbc.simplices.search import check_memory
+
+    with pytest.raises(VBCError, match="GiB.*decimate"):
+        check_memory(200_000, 3)
+    check_memory(50, 3)

@@ -90,7 +90,7 @@ def constraint_violations(coords, mesh: InteriorMesh, W: np.ndarray | None = Non
         "min_W": float(W.min()),
         "sum_err": float(np.abs(W.sum(1) - 1.0).max()),
         "repro_err": float(np.abs(W @ cage.Vn - mesh.Vn).max()),
-        "lagrange_err": float(np.abs(Wv - np.eye(cage.n_vertices)).max()),
+        "lagrange_err": float(np.abs(Wv - cage.lagrange_matrix()).max()),  # e_(first copy) at duplicates
     }
 
 

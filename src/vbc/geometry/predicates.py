@@ -30,8 +30,9 @@ def cross3(a, b):
 
 
 @nb.njit(**_JIT)
-def _overlap_on_axis(A, B, ax):
-    """Penetration depth of the projections of point sets A (n,3), B (m,3) on unit axis ax.
+def _overlap_on_axis(A, B, a0, a1, a2):
+    """Penetration depth of the projections of point sets A (n,3), B (m,3) on the unit axis
+    (a0, a1, a2) (scalars: no temporary arrays in the hot loop).
 
     ``min(bmax - amin, amax - bmin)``: positive when the intervals overlap by more than a touch,
     also when one of them is a single point (a flat set seen along its normal) strictly inside
@@ -40,13 +41,13 @@ def _overlap_on_axis(A, B, ax):
     amin = 1e300
     amax = -1e300
     for i in range(A.shape[0]):
-        p = A[i, 0] * ax[0] + A[i, 1] * ax[1] + A[i, 2] * ax[2]
+        p = A[i, 0] * a0 + A[i, 1] * a1 + A[i, 2] * a2
         amin = min(amin, p)
         amax = max(amax, p)
     bmin = 1e300
     bmax = -1e300
     for i in range(B.shape[0]):
-        p = B[i, 0] * ax[0] + B[i, 1] * ax[1] + B[i, 2] * ax[2]
+        p = B[i, 0] * a0 + B[i, 1] * a1 + B[i, 2] * a2
         bmin = min(bmin, p)
         bmax = max(bmax, p)
     return min(bmax - amin, amax - bmin)
@@ -62,19 +63,23 @@ def convex_overlap_strict(A, edgesA, B, edgesB, normals, tol):
     so this decides whether B meets the *open* interior of a full-dimensional A.
     """
     for k in range(normals.shape[0]):
-        ax = normals[k]
-        n = math.sqrt(dot3(ax, ax))
+        n0, n1, n2 = normals[k, 0], normals[k, 1], normals[k, 2]
+        n = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
         if n < 1e-14:
             continue
-        if _overlap_on_axis(A, B, ax / n) <= tol:
+        if _overlap_on_axis(A, B, n0 / n, n1 / n, n2 / n) <= tol:
             return False
     for i in range(edgesA.shape[0]):
+        e0, e1, e2 = edgesA[i, 0], edgesA[i, 1], edgesA[i, 2]
         for j in range(edgesB.shape[0]):
-            ax = cross3(edgesA[i], edgesB[j])
-            n = math.sqrt(dot3(ax, ax))
+            f0, f1, f2 = edgesB[j, 0], edgesB[j, 1], edgesB[j, 2]
+            c0 = e1 * f2 - e2 * f1
+            c1 = e2 * f0 - e0 * f2
+            c2 = e0 * f1 - e1 * f0
+            n = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
             if n < 1e-12:
                 continue
-            if _overlap_on_axis(A, B, ax / n) <= tol:
+            if _overlap_on_axis(A, B, c0 / n, c1 / n, c2 / n) <= tol:
                 return False
     return True
 
@@ -173,17 +178,23 @@ def winding_number_point_2d(px, py, V, E):
 @nb.njit(cache=True, inline="always")
 def winding_number_point_3d(p, V, F):
     """Generalized winding number of the point p (3,) w.r.t. triangles F (m,3): Van Oosterom &
-    Strackee solid angles, summed over faces, over 4 pi."""
+    Strackee solid angles, summed over faces, over 4 pi. Exact brute force over the faces, in
+    scalars (no temporary arrays: several times faster than with them)."""
     s = 0.0
+    p0, p1, p2 = p[0], p[1], p[2]
     for f in range(F.shape[0]):
-        a = V[F[f, 0]] - p
-        b = V[F[f, 1]] - p
-        c = V[F[f, 2]] - p
-        la = math.sqrt(dot3(a, a))
-        lb = math.sqrt(dot3(b, b))
-        lc = math.sqrt(dot3(c, c))
-        num = dot3(a, cross3(b, c))
-        den = la * lb * lc + dot3(a, b) * lc + dot3(a, c) * lb + dot3(b, c) * la
+        i, j, k = F[f, 0], F[f, 1], F[f, 2]
+        a0, a1, a2 = V[i, 0] - p0, V[i, 1] - p1, V[i, 2] - p2
+        b0, b1, b2 = V[j, 0] - p0, V[j, 1] - p1, V[j, 2] - p2
+        c0, c1, c2 = V[k, 0] - p0, V[k, 1] - p1, V[k, 2] - p2
+        la = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        lb = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+        lc = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        num = a0 * (b1 * c2 - b2 * c1) + a1 * (b2 * c0 - b0 * c2) + a2 * (b0 * c1 - b1 * c0)
+        ab = a0 * b0 + a1 * b1 + a2 * b2
+        ac = a0 * c0 + a1 * c1 + a2 * c2
+        bc = b0 * c0 + b1 * c1 + b2 * c2
+        den = la * lb * lc + ab * lc + ac * lb + bc * la
         s += 2.0 * math.atan2(num, den)
     return s / (4 * math.pi)
 

@@ -100,11 +100,15 @@ def _combinations(K: int, r: int) -> np.ndarray:
 
 # ----------------------------------------------------------------------------------- 3D
 @nb.njit(**_J)
-def _outside_clearly(p, V, F, tol):
-    """True if p is outside the cage and farther than tol from its surface."""
+def _outside_clearly(p, V, F, lo, hi, tol):
+    """True if p is outside the cage and farther than tol from its surface (faces whose bounding
+    box lo/hi (m, 3) is farther than tol are skipped)."""
     if pr.winding_number_point_3d(p, V, F) >= 0.5:
         return False
     for f in range(F.shape[0]):
+        if p[0] < lo[f, 0] - tol or p[0] > hi[f, 0] + tol or p[1] < lo[f, 1] - tol or \
+                p[1] > hi[f, 1] + tol or p[2] < lo[f, 2] - tol or p[2] > hi[f, 2] + tol:
+            continue
         if pr.point_triangle_dist(p, V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]) <= tol:
             return False
     return True
@@ -187,8 +191,8 @@ def _valid_edges(V, F, cand, tol):
         if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
             ok[c] = False
             continue
-        for s in range(1, 4):
-            if _outside_clearly(a + (s / 4.0) * ab, V, F, tol):
+        for s in (2, 1, 3):  # the midpoint first: it rules out the most
+            if _outside_clearly(a + (s / 4.0) * ab, V, F, lo, hi, tol):
                 ok[c] = False
                 break
     return ok
@@ -232,7 +236,7 @@ def _valid_triangles(V, F, cand, tol, min_height):
         if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
             ok[c] = False
             continue
-        if _outside_clearly((Q[0] + Q[1] + Q[2]) / 3.0, V, F, tol):
+        if _outside_clearly((Q[0] + Q[1] + Q[2]) / 3.0, V, F, lo, hi, tol):
             ok[c] = False
     return ok
 

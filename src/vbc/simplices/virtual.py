@@ -1,8 +1,9 @@
 """The set of virtual simplices a VBC model mixes: enumeration + pruning + coverage."""
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -10,13 +11,15 @@ from ..errors import VBCError
 from ..geometry.cage import Cage
 from ..geometry.sampling import sample_inside
 from .enumerate import interior_simplices
-from .locate import SimplexLocator
-from .prune import all_simplices_locator, ensure_coverage, hole_probes, min_longest_edge
+from .locate import CONTAIN_TOL, SNAP_TOL, SimplexLocator
+from .prune import hole_probes
+from .search import SimplexSearch, check_memory
 
 DEFAULT_MAX_PER_VERTEX = {2: 28, 3: 80}
 DEFAULT_COVERAGE = 5
 DEFAULT_COVERAGE_SAMPLES = {2: 20000, 3: 20000}
 HOLE_VOLUME_SAMPLES = {2: 20000, 3: 100000}
+"""Volume hole probes per round: interior samples jittered by their spacing."""
 HOLE_PROBES_PER_FACE = 4
 HOLE_ROUNDS = 4
 
@@ -28,7 +31,9 @@ class SimplexStats:
     dim: int
     cage_vertices: int
     possible: int
-    interior: int
+    interior: int | None
+    """Every interior simplex, counted only on request (``count_interior``): the search finds the
+    kept ones without enumerating them all."""
     used: int
     pruned: int
     coverage_added: int
@@ -40,6 +45,12 @@ class SimplexStats:
     coverage: int
     tol: float
     min_height: float
+    interior_found: int = 0
+    """Interior simplices the search classified on its way (a lower bound on ``interior``)."""
+    unsaturated: int = 0
+    """Cage vertices with fewer than M_p incident interior simplices (they keep all of theirs)."""
+    search_seconds: float = 0.0
+    """Of ``seconds``: the edge tests and the search for the pruned set (the rest is coverage)."""
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -68,8 +79,9 @@ class VirtualSimplices:
 def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
                             max_per_vertex: int | None = None, coverage: int = DEFAULT_COVERAGE,
                             coverage_samples: int | None = None, seed: int = 0,
-                            tol: float = 1e-7, min_height: float = 1e-5) -> VirtualSimplices:
-    """Enumerate interior simplices, prune (min longest edge), ensure coverage (Algorithm 1).
+                            tol: float = 1e-7, min_height: float = 1e-5, count_interior: bool = False,
+                            progress: bool = False) -> VirtualSimplices:
+    """Find the pruned interior simplices (min longest edge), then ensure coverage (Algorithm 1).
 
     Parameters
     ----------
@@ -81,42 +93,111 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
         M_c: simplices added per uncovered point (0 disables the coverage step).
     coverage_samples : int
         Interior samples checked for coverage (default 20k).
+    count_interior : bool
+        Also enumerate every interior simplex, for the count of the paper's Table 2 (O(K^(d+1))
+        candidates: small cages only). The kept set does not depend on it.
+    progress : bool
+        Progress bars on stderr for the phases that take over 2 s.
 
-    After the samples of Algorithm 1, rounds of :func:`~vbc.simplices.prune.hole_probes` (points
-    just outside every kept simplex face and uniform in the union of all interior simplices) add
-    simplices until a round finds no uncovered interior probe: sampling alone left the armadillo
-    with small holes deep inside.
+    The pruned set is found by :class:`~vbc.simplices.search.SimplexSearch` without enumerating
+    every interior simplex (it equals pruning the full enumeration). After the samples of
+    Algorithm 1, rounds of hole probes (points just outside every kept simplex face, and the interior
+    samples jittered by their spacing) add simplices until a round finds no uncovered probe inside the domain:
+    sampling alone left the armadillo with small holes deep inside.
     """
+    if getattr(cage, "n_merged", 0):  # exact duplicates: simplices of the distinct vertices, file indices
+        merged, keep = cage.merged()
+        vs = build_virtual_simplices(merged, mesh_vertices, max_per_vertex, coverage, coverage_samples, seed,
+                                     tol, min_height, count_interior, progress)
+        return VirtualSimplices(cage=cage, simplices=keep[vs.simplices],  # keep increases: corners stay sorted
+                                stats=replace(vs.stats, cage_vertices=cage.n_vertices))
     t0 = time.perf_counter()
     d = cage.dim
     Mp = DEFAULT_MAX_PER_VERTEX[d] if max_per_vertex is None else int(max_per_vertex)
     if Mp < 1 or coverage < 0:
         raise VBCError("--max-per-vertex must be >= 1 and --coverage >= 0")
-    en = interior_simplices(cage, tol=tol, min_height=min_height)
-    if len(en.simplices) == 0:
+    check_memory(cage.n_vertices, d)
+    bar = _bar_factory() if progress else None
+    search = SimplexSearch(cage.Vn, cage.F, winding=cage.domain == "winding", tol=tol, min_height=min_height,
+                           progress=bar)
+    res = search.pruned(Mp)
+    t_search = time.perf_counter() - t0
+    if len(res.simplices) == 0:
         raise VBCError("no virtual simplex fits inside this cage; it cannot be covered "
                        "(for example a Schoenhardt-like polyhedron); refine the cage")
-    kept = min_longest_edge(en.simplices, cage.Vn, Mp)
+    kept = res.simplices
     n_pruned = len(kept)
     rng = np.random.default_rng(seed)
     ns = DEFAULT_COVERAGE_SAMPLES[d] if coverage_samples is None else int(coverage_samples)
-    pts = [sample_inside(cage, ns, rng)] if ns > 0 else []
+    base = sample_inside(cage, max(ns, DEFAULT_COVERAGE_SAMPLES[d]), rng)  # also the probes' seed points
+    pts = [base[:ns]]
     if mesh_vertices is not None and len(mesh_vertices):
         pts.append(cage.norm.to_unit(mesh_vertices))
-    pts = np.concatenate(pts) if pts else np.zeros((0, d))
-    full = all_simplices_locator(en.simplices, cage.Vn) if coverage > 0 else None
-    kept, added, impossible = ensure_coverage(en.simplices, cage.Vn, kept, pts, coverage, full=full)
-    for _ in range(HOLE_ROUNDS if coverage > 0 else 0):
-        probes = hole_probes(en.simplices, cage.Vn, kept, rng, HOLE_VOLUME_SAMPLES[d], HOLE_PROBES_PER_FACE,
-                             cage_faces=cage.F)
-        kept, more, _ = ensure_coverage(en.simplices, cage.Vn, kept, probes, coverage, full=full)  # outside: skipped
+    pts = np.concatenate(pts)
+    kept, added, impossible = _cover(search, cage, kept, pts, coverage, bar, "simplices: coverage")
+    # volume probes: the interior samples jittered by about their spacing (near-uniform in the
+    # domain; few land outside, so few need the inside test)
+    h = (abs(cage.volume()) * cage.norm.scale ** d / len(base)) ** (1.0 / d)
+    for r in range(HOLE_ROUNDS if coverage > 0 else 0):
+        jitter = base[rng.integers(0, len(base), HOLE_VOLUME_SAMPLES[d])] + h * rng.standard_normal(
+            (HOLE_VOLUME_SAMPLES[d], d))
+        probes = np.concatenate([hole_probes(cage.Vn, kept, rng, HOLE_PROBES_PER_FACE, cage_faces=cage.F), jitter])
+        kept, more, _ = _cover(search, cage, kept, probes, coverage, bar, f"simplices: holes {r + 1}")
         added += more
         if more == 0:
             break
+    interior = interior_simplices(cage, tol=tol, min_height=min_height).interior if count_interior else None
     stats = SimplexStats(
-        dim=d, cage_vertices=cage.n_vertices, possible=en.possible, interior=en.interior,
+        dim=d, cage_vertices=cage.n_vertices, possible=math.comb(cage.n_vertices, d + 1), interior=interior,
         used=len(kept), pruned=n_pruned, coverage_added=added, uncoverable_points=impossible,
-        candidates_tested=en.tested, interior_method=en.method,
-        seconds=time.perf_counter() - t0, max_per_vertex=Mp, coverage=coverage, tol=tol,
-        min_height=min_height)
-    return VirtualSimplices(cage=cage, simplices=en.simplices[kept], stats=stats)
+        candidates_tested=search.tested, interior_method=SEARCH_METHOD, seconds=time.perf_counter() - t0,
+        max_per_vertex=Mp, coverage=coverage, tol=tol, min_height=min_height,
+        interior_found=res.interior_found, unsaturated=res.unsaturated, search_seconds=t_search)
+    return VirtualSimplices(cage=cage, simplices=kept, stats=stats)
+
+
+SEARCH_METHOD = ("search by increasing longest edge, exact test of each candidate with an unsaturated "
+                 "corner (vbc.simplices.search)")
+
+
+def _cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, points: np.ndarray, per_point: int,
+           bar, desc: str):
+    """Add simplices so that every point (unit frame) inside the domain lies in a kept one.
+
+    Returns (kept (s, d+1) in lexicographic order, number added, number of points in the domain
+    or not that no interior simplex covers)."""
+    kept = np.unique(kept, axis=0)
+    if len(points) == 0 or per_point <= 0:
+        return kept, 0, 0
+    import torch
+
+    loc = SimplexLocator(cage.Vn[kept], dtype=torch.float64)
+    X = np.ascontiguousarray(points, dtype=np.float64)
+    # covered = inside a kept simplex up to round-off (not merely within the snap band, where
+    # W V = x would hold only to the band's width)
+    unc = np.flatnonzero(~loc.covered(torch.as_tensor(X), CONTAIN_TOL).numpy())
+    if unc.size == 0:
+        return kept, 0, 0
+    inside = cage.winding_number_unit(X[unc]) > 0.5
+    # outside the domain: fine when within the snap band of a kept simplex (on the boundary up to
+    # rounding; inference takes the nearest simplices there), else in no interior simplex
+    out = unc[~inside]
+    outside = int((~loc.covered(torch.as_tensor(X[out]), SNAP_TOL).numpy()).sum()) if out.size else 0
+    pbar = bar(total=int(inside.sum()), desc=desc) if bar else None
+    new, none = search.cover(X[unc[inside]], per_point, progress=pbar)
+    if pbar is not None:
+        pbar.close()
+    if not new:
+        return kept, 0, outside + none
+    allk = np.unique(np.concatenate([kept] + new), axis=0)
+    return allk, len(allk) - len(kept), outside + none
+
+
+def _bar_factory():
+    """tqdm bars on stderr that appear only for phases longer than 2 s."""
+    import sys
+    from functools import partial
+
+    from tqdm.auto import tqdm
+
+    return partial(tqdm, file=sys.stderr, delay=2.0, leave=False, dynamic_ncols=True)

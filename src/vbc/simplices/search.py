@@ -1,0 +1,686 @@
+"""Find the kept virtual simplices without enumerating every interior one (big cages).
+
+Pruning (SPEC, Algorithm 1) keeps, per cage vertex, the M_p incident interior simplices with the
+shortest longest edge (ties: lexicographic corner order); the kept set is the union over
+vertices. Enumerating every interior simplex first (:func:`~vbc.simplices.enumerate.interior_simplices`)
+costs O(K^(d+1)) candidates: the horse decimated to K = 254 did not fit in memory, K = 450 did
+not finish. The kept set grows only linearly in K, so this module searches for it directly:
+
+1. Every cage-vertex pair is tested once as an edge, by necessary conditions (no other vertex on
+   it, no strict crossing of the boundary, midpoint not clearly outside): an invalid edge rules out
+   every simplex built on it.
+2. Valid edges are visited by increasing length (the order of the simplices' longest edges). The
+   candidates whose longest edge is the current edge are built from shorter valid edges (a
+   simplex is generated exactly once, by its longest edge), and only those with a corner that has
+   not yet found its M_p are classified, exactly, by the same kernels as the full enumeration
+   (3D: through a memo of triangle tests). The search ends once every vertex has its M_p or the
+   edges run out; a vertex that never finds M_p (few interior simplices touch it) is finished
+   by the same walk, which keeps only candidates that touch it.
+3. The result is exactly ``min_longest_edge(interior_simplices(cage))`` (a test checks it).
+
+Coverage (:func:`cover_points`) follows the same idea: for a point that no kept simplex covers,
+the simplices incident to its closest cage vertex that contain it are listed by increasing
+longest edge and classified in that order until M_c interior ones are found (the next closest
+vertex if none is interior), as Algorithm 1 asks, without a list of every interior simplex.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from ..errors import VBCError
+from .enumerate import (_classify_tets, _classify_triangles_2d, _valid_edges, _valid_triangles,
+                        lattice_inside)
+from ..geometry import predicates as pr
+
+_J = dict(cache=True)
+
+SEARCH_TOL = 1e-10
+"""Barycentric slack when listing the candidates that contain an uncovered point."""
+
+
+# ------------------------------------------------------------------------------- edges
+@nb.njit(parallel=True, **_J)
+def _valid_edges_2d(V, E, cand, tol):
+    """(n,) bool per vertex pair: no other vertex within ``tol`` of the open segment, no strict
+    crossing of a boundary edge, midpoint inside or within ``tol`` of the boundary. Necessary for
+    the pair to be an edge of an interior triangle."""
+    n = cand.shape[0]
+    K = V.shape[0]
+    ok = np.ones(n, np.bool_)
+    for c in nb.prange(n):
+        a, b = V[cand[c, 0]], V[cand[c, 1]]
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        L2 = dx * dx + dy * dy
+        L = math.sqrt(L2)
+        for v in range(K):
+            if v == cand[c, 0] or v == cand[c, 1]:
+                continue
+            px, py = V[v, 0] - a[0], V[v, 1] - a[1]
+            t = (px * dx + py * dy) / L2
+            if t > 0 and t < 1 and abs(px * dy - py * dx) / L <= tol:
+                ok[c] = False
+                break
+        if not ok[c]:
+            continue
+        for e in range(E.shape[0]):
+            if pr.seg_seg_cross_2d(a, b, V[E[e, 0]], V[E[e, 1]], tol):
+                ok[c] = False
+                break
+        if not ok[c]:
+            continue
+        mx, my = 0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])
+        if pr.winding_number_point_2d(mx, my, V, E) < 0.5:
+            m = np.array([mx, my])
+            near = False
+            for e in range(E.shape[0]):
+                if pr.point_segment_dist_2d(m, V[E[e, 0]], V[E[e, 1]]) <= tol:
+                    near = True
+                    break
+            ok[c] = near
+    return ok
+
+
+def _pairs(K: int) -> np.ndarray:
+    i, j = np.triu_indices(K, 1)
+    return np.stack([i, j], 1).astype(np.int64)
+
+
+# ------------------------------------------------------------------------------- walk
+@nb.njit(**_J)
+def _tri_index(i, j, k):
+    """Combinatorial index of the sorted triple i < j < k."""
+    return k * (k - 1) * (k - 2) // 6 + j * (j - 1) // 2 + i
+
+
+@nb.njit(parallel=True, **_J)
+def _count_candidates(P, r0, r1, rank, valid, sat, dim):
+    """Per edge P[r] (r0 <= r < r1): how many candidates have it as longest edge and a corner not
+    yet saturated (see :func:`_fill_candidates`)."""
+    n = r1 - r0
+    out = np.zeros(n, np.int64)
+    K = valid.shape[0]
+    for t in nb.prange(n):
+        out[t] = _walk_edge(P, r0 + t, rank, valid, sat, dim, np.zeros((0, 4), np.int64), 0)
+    return out
+
+
+@nb.njit(parallel=True, **_J)
+def _fill_candidates(P, r0, r1, rank, valid, sat, dim, offsets, out):
+    n = r1 - r0
+    for t in nb.prange(n):
+        _walk_edge(P, r0 + t, rank, valid, sat, dim, out, offsets[t])
+
+
+@nb.njit(**_J)
+def _emit(out, pos, i, j, a, b, dim):
+    """Write the sorted corners of one candidate at out[pos] (an empty ``out``: count only).
+    i < j is the longest edge; 2D: third corner a; 3D: a < b."""
+    if out.shape[0] == 0:
+        return
+    if dim == 2:
+        if a < i:
+            out[pos, 0], out[pos, 1], out[pos, 2] = a, i, j
+        elif a < j:
+            out[pos, 0], out[pos, 1], out[pos, 2] = i, a, j
+        else:
+            out[pos, 0], out[pos, 1], out[pos, 2] = i, j, a
+        return
+    # merge the sorted pairs (i, j) and (a, b)
+    x, y = 0, 0
+    for k in range(4):
+        if y == 2 or (x < 2 and (i if x == 0 else j) < (a if y == 0 else b)):
+            out[pos, k] = i if x == 0 else j
+            x += 1
+        else:
+            out[pos, k] = a if y == 0 else b
+            y += 1
+
+
+@nb.njit(**_J)
+def _walk_edge(P, r, rank, valid, sat, dim, out, pos0):
+    """Candidates whose longest edge is P[r]: the other edges valid and of lower rank, at least one
+    corner unsaturated. Writes them from out[pos0] when ``out`` is not empty; returns the count."""
+    i, j = P[r, 0], P[r, 1]
+    R = rank[i, j]
+    K = valid.shape[0]
+    C = np.empty(K, np.int64)
+    nC = 0
+    for k in range(K):
+        if valid[i, k] and valid[j, k] and rank[i, k] < R and rank[j, k] < R:
+            C[nC] = k
+            nC += 1
+    both = sat[i] and sat[j]
+    cnt = 0
+    if dim == 2:
+        for x in range(nC):
+            if both and sat[C[x]]:
+                continue
+            _emit(out, pos0 + cnt, i, j, C[x], 0, 2)
+            cnt += 1
+        return cnt
+    if not both:
+        for x in range(nC):
+            a = C[x]
+            for y in range(x + 1, nC):
+                b = C[y]
+                if valid[a, b] and rank[a, b] < R:
+                    _emit(out, pos0 + cnt, i, j, a, b, 3)
+                    cnt += 1
+        return cnt
+    for x in range(nC):  # i, j saturated: a pair (a, b) needs an unsaturated member
+        a = C[x]
+        if sat[a]:
+            continue
+        for y in range(nC):
+            b = C[y]
+            if b == a or (not sat[b] and b < a):
+                continue
+            if valid[a, b] and rank[a, b] < R:
+                _emit(out, pos0 + cnt, i, j, min(a, b), max(a, b), 3)
+                cnt += 1
+    return cnt
+
+
+@nb.njit(**_J)
+def _greedy(S, taken, Mp, keep):
+    """Min-longest-edge pruning over simplices S (n, d+1) given in key order: a simplex is kept
+    when one of its corners has taken fewer than Mp so far; each such corner counts it."""
+    for s in range(S.shape[0]):
+        k = False
+        for c in range(S.shape[1]):
+            v = S[s, c]
+            if taken[v] < Mp:
+                taken[v] += 1
+                k = True
+        keep[s] = k
+
+
+@nb.njit(**_J)
+def _face_indices(S):
+    """(n, 4) combinatorial indices of the four faces of sorted tetrahedra S (n, 4)."""
+    n = S.shape[0]
+    out = np.empty((n, 4), np.int64)
+    for s in range(n):
+        a, b, c, d = S[s, 0], S[s, 1], S[s, 2], S[s, 3]
+        out[s, 0] = _tri_index(b, c, d)
+        out[s, 1] = _tri_index(a, c, d)
+        out[s, 2] = _tri_index(a, b, d)
+        out[s, 3] = _tri_index(a, b, c)
+    return out
+
+
+def _decode_triangles(idx: np.ndarray) -> np.ndarray:
+    """Sorted triples (n, 3) from combinatorial indices (inverse of :func:`_tri_index`)."""
+    idx = idx.astype(np.int64)
+    k = np.floor(np.cbrt(6.0 * idx)).astype(np.int64) + 2
+    for _ in range(3):  # fix the float estimate: largest k with C(k, 3) <= idx
+        k = np.where(k * (k - 1) * (k - 2) // 6 > idx, k - 1, k)
+        k = np.where((k + 1) * k * (k - 1) // 6 <= idx, k + 1, k)
+    r = idx - k * (k - 1) * (k - 2) // 6
+    j = np.floor(np.sqrt(2.0 * r)).astype(np.int64) + 1
+    for _ in range(3):
+        j = np.where(j * (j - 1) // 2 > r, j - 1, j)
+        j = np.where((j + 1) * j // 2 <= r, j + 1, j)
+    i = r - j * (j - 1) // 2
+    return np.stack([i, j, k], 1)
+
+
+@dataclass
+class SearchResult:
+    """Kept simplices (s, d+1) int64 (sorted corners), in key order, and what the search did."""
+
+    simplices: np.ndarray
+    edges_valid: int
+    edges_visited: int
+    candidates_tested: int
+    interior_found: int
+    unsaturated: int
+    seconds: float
+
+
+class SimplexSearch:
+    """Set up once per cage: edge tests, edge order and the memos the walk and coverage share.
+
+    Parameters
+    ----------
+    Vn : (K, d) cage vertices, unit frame;  F : boundary faces (edges in 2D) indexing Vn
+    winding : bool   the domain is where the winding number is >= 1/2 (unclean mesh): kept
+        tetrahedra also pass the lattice test of :func:`~vbc.simplices.enumerate.lattice_inside`.
+    """
+
+    CHUNK_CANDIDATES = 400_000
+
+    def __init__(self, Vn: np.ndarray, F: np.ndarray, winding: bool = False, tol: float = 1e-7,
+                 min_height: float = 1e-5, progress=None):
+        self.V = np.ascontiguousarray(Vn, dtype=np.float64)
+        self.F = np.ascontiguousarray(F, dtype=np.int64)
+        self.K, self.dim = self.V.shape
+        self.winding = bool(winding and self.dim == 3)
+        self.tol, self.min_height = float(tol), float(min_height)
+        self.progress = progress
+        K = self.K
+        pairs = _pairs(K)
+        # the same arithmetic as prune.longest_edge, so that ties are the same ties
+        L = np.linalg.norm(self.V[pairs[:, 0]] - self.V[pairs[:, 1]], axis=1)
+        order = np.lexsort((pairs[:, 1], pairs[:, 0], L))
+        self.rank = np.full((K, K), np.iinfo(np.int64).max, np.int64)
+        r = np.empty(len(pairs), np.int64)
+        r[order] = np.arange(len(pairs))
+        self.rank[pairs[:, 0], pairs[:, 1]] = r
+        self.rank[pairs[:, 1], pairs[:, 0]] = r
+        self.length = np.zeros((K, K))
+        self.length[pairs[:, 0], pairs[:, 1]] = L
+        self.length[pairs[:, 1], pairs[:, 0]] = L
+        if self.dim == 2:
+            ok = _valid_edges_2d(self.V, self.F, pairs, self.tol)
+        else:
+            ok = _valid_edges(self.V, self.F, pairs, self.tol)
+        self.valid = np.zeros((K, K), bool)
+        self.valid[pairs[ok, 0], pairs[ok, 1]] = True
+        self.valid[pairs[ok, 1], pairs[ok, 0]] = True
+        ordered = order[ok[order]]
+        self.P = np.ascontiguousarray(pairs[ordered])  # valid edges by increasing (length, i, j)
+        self.PL = L[ordered]
+        self.tri_state = np.zeros(K * (K - 1) * (K - 2) // 6 if self.dim == 3 else 0, np.int8)
+        self.status: dict[int, int] = {}  # candidate key -> exact status (0 = interior)
+        self.tested = 0
+
+    # ------------------------------------------------------------------ exact tests
+    def _key(self, S: np.ndarray) -> np.ndarray:
+        k = np.zeros(len(S), np.int64)
+        for c in range(S.shape[1]):
+            k = k * self.K + S[:, c]
+        return k
+
+    def classify(self, S: np.ndarray, memo: bool = True) -> np.ndarray:
+        """(n,) bool: sorted candidates S (n, d+1) are interior (exact). With ``memo`` results are
+        kept for later calls (coverage lists the same candidates again; the walk never does)."""
+        if len(S) == 0:
+            return np.zeros(0, bool)
+        keys = self._key(S) if memo else None
+        if memo and self.status:
+            known = np.array([self.status.get(k, -1) for k in keys.tolist()], np.int64)
+        else:
+            known = np.full(len(S), -1, np.int64)
+        todo = np.flatnonzero(known < 0)
+        if todo.size:
+            T = np.ascontiguousarray(S[todo])
+            st = np.full(len(T), 5, np.int8)
+            if self.dim == 3:
+                fi = _face_indices(T)
+                state = self.tri_state[fi]
+                unknown = np.unique(fi[state == 0])
+                if unknown.size:
+                    tri = np.ascontiguousarray(_decode_triangles(unknown))
+                    okt = _valid_triangles(self.V, self.F, tri, self.tol, self.min_height)
+                    self.tri_state[unknown] = np.where(okt, 1, 2)
+                    state = self.tri_state[fi]
+                faces_ok = (state == 1).all(1)
+                idx = np.flatnonzero(faces_ok)
+                if idx.size:
+                    st[idx] = _classify_tets(self.V, self.F, np.ascontiguousarray(T[idx]), self.tol,
+                                             self.min_height)
+                    if self.winding:
+                        inner = idx[st[idx] == 0]
+                        if inner.size:
+                            bad = ~lattice_inside(self.V, self.F, T[inner])
+                            st[inner[bad]] = 4
+            else:
+                st[:] = _classify_triangles_2d(self.V, self.F, T, self.tol, self.min_height)
+            self.tested += len(T)
+            known[todo] = st
+            if memo:
+                self.status.update(zip(keys[todo].tolist(), st.tolist()))
+        return known == 0
+
+    # ------------------------------------------------------------------ the walk
+    def pruned(self, Mp: int) -> SearchResult:
+        """The min-longest-edge pruned set (see module docstring)."""
+        t0 = time.perf_counter()
+        K, d = self.K, self.dim
+        taken = np.zeros(K, np.int64)
+        sat = np.zeros(K, bool)
+        kept: list[np.ndarray] = []
+        found = 0
+        r0, m = 0, len(self.P)
+        width = 256
+        bar = self.progress(total=K, desc="simplices: search") if self.progress else None
+        while r0 < m and not sat.all():
+            counts = _count_candidates(self.P, r0, min(m, r0 + width), self.rank, self.valid, sat, d)
+            w = len(counts)
+            r1 = r0 + max(1, int(np.searchsorted(np.cumsum(counts), self.CHUNK_CANDIDATES, side="right")))
+            while r1 < r0 + w and self.PL[r1] == self.PL[r1 - 1]:
+                r1 += 1  # a chunk never splits edges of equal length (their ties order by corners)
+            if r1 < m and r1 == r0 + w and self.PL[r1] == self.PL[r1 - 1]:
+                width *= 2  # a run of equal lengths longer than the window: count a wider one
+                continue
+            width = 2 * width if r1 == r0 + w else max(64, 2 * (r1 - r0))
+            counts = counts[: r1 - r0]
+            cand = np.empty((int(counts.sum()), d + 1), np.int64)
+            if len(cand):
+                offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+                _fill_candidates(self.P, r0, r1, self.rank, self.valid, sat, d, offsets, cand)
+                ok = self.classify(cand, memo=False)
+                inner = cand[ok]
+                if len(inner):
+                    found += len(inner)
+                    Lk = np.repeat(self.PL[r0:r1], counts)[ok]
+                    order = np.lexsort(tuple(inner[:, c] for c in range(d, -1, -1)) + (Lk,))
+                    inner = np.ascontiguousarray(inner[order])
+                    keep = np.zeros(len(inner), bool)
+                    _greedy(inner, taken, Mp, keep)
+                    kept.append(inner[keep])
+                    sat = taken >= Mp
+                    if bar is not None:
+                        bar.update(int(sat.sum()) - bar.n)
+            r0 = r1
+        if bar is not None:
+            bar.update(int(sat.sum()) - bar.n)
+            bar.close()
+        S = np.concatenate(kept) if kept else np.zeros((0, d + 1), np.int64)
+        return SearchResult(simplices=S, edges_valid=m, edges_visited=r0, candidates_tested=self.tested,
+                            interior_found=found, unsaturated=int((~sat).sum()),
+                            seconds=time.perf_counter() - t0)
+
+    # ------------------------------------------------------------------ coverage
+    def cover(self, X: np.ndarray, per_point: int, batch: int = 256, progress=None) -> tuple[list[np.ndarray], int]:
+        """For each point of X (n, d) (unit frame; callers pass only uncovered points), the up to
+        ``per_point`` interior simplices with the shortest longest edge among those containing it
+        and incident to its closest cage vertex (the next closest if none is interior).
+
+        Returns (list of (m, d+1) simplices to add, number of points no interior simplex covers).
+        Points are handled in batches; a point covered by what earlier batches added is skipped.
+        """
+        import torch
+
+        from .locate import CONTAIN_TOL, SimplexLocator
+
+        added: list[np.ndarray] = []
+        impossible = 0
+        todo = np.arange(len(X))
+        while todo.size:
+            B, todo = todo[:batch], todo[batch:]
+            picks, none = self._cover_batch(X[B], per_point)
+            impossible += none
+            if progress is not None:
+                progress.update(len(X) - len(todo) - progress.n)
+            if len(picks):
+                added.append(picks)
+                if todo.size:
+                    loc = SimplexLocator(self.V[picks], dtype=torch.float64)
+                    cov = loc.covered(torch.as_tensor(X[todo], dtype=torch.float64), CONTAIN_TOL).numpy()
+                    todo = todo[~cov]
+        return added, impossible
+
+    def _cover_batch(self, X: np.ndarray, Mc: int, T: int = 32):
+        n, d = X.shape
+        dist = np.linalg.norm(X[:, None, :] - self.V[None], axis=2)
+        near = np.ascontiguousarray(np.argsort(dist, axis=1, kind="stable"))
+        vpos = np.zeros(n, np.int64)  # which of its nearest vertices each point is at
+        offset = np.zeros(n, np.int64)  # how far into that vertex's sorted candidates
+        got: list[list[np.ndarray]] = [[] for _ in range(n)]
+        active = np.arange(n)
+        none = 0
+        while active.size:
+            out, total, vpos_now = _containing(np.ascontiguousarray(X[active]), near[active],
+                                               vpos[active], offset[active], T, self.V, self.valid,
+                                               self.length, self.tri_state, d, SEARCH_TOL)
+            vpos[active] = vpos_now
+            flat = out.reshape(-1, d + 1)
+            live = flat[:, 0] >= 0
+            inter = np.zeros(len(flat), bool)
+            if live.any():
+                inter[live] = self.classify(np.ascontiguousarray(flat[live]))
+            inter = inter.reshape(len(active), T)
+            nxt = []
+            for r, p in enumerate(active):
+                if vpos[p] >= self.K:  # every vertex tried: no interior simplex contains it
+                    none += 1
+                    continue
+                have = sum(len(g) for g in got[p])
+                take = out[r][inter[r]][: Mc - have]
+                if len(take):
+                    got[p].append(take)
+                    have += len(take)
+                if have >= Mc:
+                    continue
+                if offset[p] + T < total[r]:  # more candidates around this vertex
+                    offset[p] += T
+                    nxt.append(p)
+                elif have == 0:  # none interior around this vertex: the next closest one
+                    vpos[p] += 1
+                    offset[p] = 0
+                    nxt.append(p)
+            active = np.array(nxt, np.int64)
+        # as if one point after the other: a point that the simplices taken for the points before
+        # it already cover takes none of its own
+        own = [np.concatenate(g) if g else np.zeros((0, d + 1), np.int64) for g in got]
+        allp = np.concatenate(own)
+        if len(allp) == 0:
+            return allp, none
+        owner = np.repeat(np.arange(n), [len(g) for g in own])
+        inside = _contains_matrix(X, self.V, allp, SEARCH_TOL)  # (n, picks)
+        accepted = np.zeros(len(allp), bool)
+        for p in range(n):
+            if len(own[p]) and not (inside[p] & accepted).any():
+                accepted[owner == p] = True
+        return np.unique(allp[accepted], axis=0), none
+
+
+@nb.njit(parallel=True, **_J)
+def _containing(X, near, vpos, offset, T, V, valid, length, tri_state, dim, slack):
+    """Per point: from its vpos-th nearest vertex on, the first vertex with at least one candidate
+    (valid edges, faces not known invalid, containing the point within ``slack``); that vertex's
+    candidates sorted by (longest edge, corners), entries [offset, offset + T) written to out
+    (-1 padded). Returns out (n, T, d+1), the vertex's total candidate count, the vertex position
+    (K when no vertex has any)."""
+    n = X.shape[0]
+    K = V.shape[0]
+    out = np.full((n, T, dim + 1), -1, np.int64)
+    total = np.zeros(n, np.int64)
+    vp = vpos.copy()
+    for q in nb.prange(n):
+        while vp[q] < K:
+            v = near[q, vp[q]]
+            S, Lk = _candidates_around(X[q], v, V, valid, length, tri_state, dim, slack)
+            if S.shape[0] > 0:
+                order = np.argsort(Lk, kind="mergesort")
+                Lk = Lk[order]
+                S = _tie_sort(S[order], Lk)  # ties: lexicographic corners
+                total[q] = S.shape[0]
+                for t in range(T):
+                    if offset[q] + t >= S.shape[0]:
+                        break
+                    out[q, t] = S[offset[q] + t]
+                break
+            vp[q] += 1
+    return out, total, vp
+
+
+@nb.njit(parallel=True, **_J)
+def _contains_matrix(X, V, S, slack):
+    """(n, s) bool: point X[i] lies in simplex S[j] (barycentrics >= -slack)."""
+    n, d = X.shape
+    out = np.zeros((n, S.shape[0]), np.bool_)
+    for j in nb.prange(S.shape[0]):
+        A = np.empty((d, d))
+        for c in range(d):
+            for k in range(d):
+                A[k, c] = V[S[j, c + 1], k] - V[S[j, 0], k]
+        if abs(np.linalg.det(A)) == 0.0:
+            continue
+        Ai = np.linalg.inv(A)
+        for i in range(n):
+            ok = True
+            tot = 0.0
+            for c in range(d):
+                w = 0.0
+                for k in range(d):
+                    w += Ai[c, k] * (X[i, k] - V[S[j, 0], k])
+                tot += w
+                if w < -slack:
+                    ok = False
+                    break
+            out[i, j] = ok and tot <= 1.0 + slack
+    return out
+
+
+@nb.njit(**_J)
+def _lex_less(a, b):
+    for k in range(a.shape[0]):
+        if a[k] != b[k]:
+            return a[k] < b[k]
+    return False
+
+
+@nb.njit(**_J)
+def _tie_sort(S, Lk):
+    """Within runs of equal Lk, order rows of S lexicographically (insertion sort; runs are short)."""
+    n = S.shape[0]
+    S = S.copy()
+    i = 0
+    while i < n:
+        j = i + 1
+        while j < n and Lk[j] == Lk[i]:
+            j += 1
+        for a in range(i + 1, j):
+            row = S[a].copy()
+            b = a - 1
+            while b >= i and _lex_less(row, S[b]):
+                S[b + 1] = S[b]
+                b -= 1
+            S[b + 1] = row
+        i = j
+    return S
+
+
+@nb.njit(**_J)
+def _candidates_around(p, v, V, valid, length, tri_state, dim, slack):
+    """Sorted-corner candidates incident to vertex v that contain p (barycentrics >= -slack), with
+    valid edges and faces not known to be invalid; and their longest edge lengths."""
+    K = V.shape[0]
+    N = np.empty(K, np.int64)
+    nN = 0
+    for a in range(K):
+        if valid[v, a]:
+            N[nN] = a
+            nN += 1
+    d = p - V[v]
+    U = np.empty((nN, dim))
+    for x in range(nN):
+        U[x] = V[N[x]] - V[v]
+    cap = 64
+    S = np.empty((cap, dim + 1), np.int64)
+    Lk = np.empty(cap)
+    cnt = 0
+    if dim == 2:
+        cr = np.empty(nN)
+        for x in range(nN):
+            cr[x] = U[x, 0] * d[1] - U[x, 1] * d[0]  # cross(u_a, d)
+        for x in range(nN):
+            a = N[x]
+            for y in range(x + 1, nN):
+                b = N[y]
+                if not valid[a, b]:
+                    continue
+                det = U[x, 0] * U[y, 1] - U[x, 1] * U[y, 0]
+                if det == 0.0:
+                    continue
+                beta = cr[x] / det  # weight of b
+                alpha = -cr[y] / det  # weight of a
+                if alpha < -slack or beta < -slack or alpha + beta > 1 + slack:
+                    continue
+                if cnt == cap:
+                    S, Lk, cap = _grow(S, Lk, cap)
+                tri = np.array([v, a, b])
+                tri.sort()
+                S[cnt] = tri
+                Lk[cnt] = max(length[v, a], max(length[v, b], length[a, b]))
+                cnt += 1
+        return S[:cnt], Lk[:cnt]
+    D = np.empty((nN, nN))  # det(u_a, u_b, d)
+    for x in range(nN):
+        for y in range(nN):
+            D[x, y] = (U[x, 1] * U[y, 2] - U[x, 2] * U[y, 1]) * d[0] + \
+                      (U[x, 2] * U[y, 0] - U[x, 0] * U[y, 2]) * d[1] + \
+                      (U[x, 0] * U[y, 1] - U[x, 1] * U[y, 0]) * d[2]
+    for x in range(nN):
+        a = N[x]
+        for y in range(x + 1, nN):
+            b = N[y]
+            if not valid[a, b]:
+                continue
+            g = D[x, y]
+            for z in range(y + 1, nN):
+                c = N[z]
+                # weights (Cramer): w_a = D[y,z]/det, w_b = -D[x,z]/det, w_c = D[x,y]/det
+                h = D[y, z]
+                e = -D[x, z]
+                pos = g > 1e-12 or h > 1e-12 or e > 1e-12
+                neg = g < -1e-12 or h < -1e-12 or e < -1e-12
+                if pos and neg:  # the weights' signs disagree: p is outside the cone at v
+                    continue
+                if not valid[a, c] or not valid[b, c]:
+                    continue
+                det = U[x, 0] * (U[y, 1] * U[z, 2] - U[y, 2] * U[z, 1]) - \
+                    U[x, 1] * (U[y, 0] * U[z, 2] - U[y, 2] * U[z, 0]) + \
+                    U[x, 2] * (U[y, 0] * U[z, 1] - U[y, 1] * U[z, 0])
+                if det == 0.0:
+                    continue
+                wa, wb, wc = h / det, e / det, g / det
+                if wa < -slack or wb < -slack or wc < -slack or wa + wb + wc > 1 + slack:
+                    continue
+                tet = np.array([v, a, b, c])
+                tet.sort()
+                if tri_state.shape[0]:
+                    if tri_state[_tri_index(tet[1], tet[2], tet[3])] == 2 or \
+                            tri_state[_tri_index(tet[0], tet[2], tet[3])] == 2 or \
+                            tri_state[_tri_index(tet[0], tet[1], tet[3])] == 2 or \
+                            tri_state[_tri_index(tet[0], tet[1], tet[2])] == 2:
+                        continue
+                if cnt == cap:
+                    S, Lk, cap = _grow(S, Lk, cap)
+                S[cnt] = tet
+                Lk[cnt] = max(max(length[v, a], length[v, b]), max(length[v, c], max(
+                    length[a, b], max(length[a, c], length[b, c]))))
+                cnt += 1
+    return S[:cnt], Lk[:cnt]
+
+
+@nb.njit(**_J)
+def _grow(S, Lk, cap):
+    S2 = np.empty((2 * cap, S.shape[1]), np.int64)
+    L2 = np.empty(2 * cap)
+    S2[:cap] = S
+    L2[:cap] = Lk
+    return S2, L2, 2 * cap
+
+
+def memory_needed(K: int, dim: int) -> int:
+    """Bytes the search's tables take for a K-vertex cage (pair rank, length and validity
+    matrices; in 3D the triangle memo)."""
+    return K * K * 17 + (K * (K - 1) * (K - 2) // 6 if dim == 3 else 0)
+
+
+def check_memory(K: int, dim: int) -> None:
+    """Raise VBCError (one line) when the search's tables would not fit in the available memory."""
+    need = memory_needed(K, dim)
+    try:
+        import psutil
+
+        avail = psutil.virtual_memory().available
+    except Exception:  # psutil missing: use the POSIX page counts
+        try:
+            import os
+
+            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            return
+    if need > 0.8 * avail:
+        raise VBCError(f"a {K}-vertex {dim}D cage needs about {need / 2**30:.1f} GiB for its simplex "
+                       f"search and {avail / 2**30:.1f} GiB are free; decimate the cage (fewer vertices)")
