@@ -272,6 +272,7 @@ BAD_BODIES = {
     "cage NaN": (b'{"method": "mvc-double", "cage": [[NaN, 0]' + b", [0, 0]" * 19 + b"]}", "NaN"),
     "cage inf": (b'{"method": "mvc-double", "cage": [[1e999, 0]' + b", [0, 0]" * 19 + b"]}", "infinite"),
     "huge integer": (b'{"method": "mvc-double", "cage": [[' + b"9" * 5000 + b", 0]]}", "not JSON"),
+    "integer beyond float": (b'{"method": "mvc-double", "cage": [[' + b"9" * 400 + b", 0]]}", "float range"),
     "unknown method": (b'{"method": "' + b"x" * 2000 + b'", "cage": [[0, 0]]}', "unknown method"),
 }
 
@@ -448,6 +449,7 @@ BAD_EXPORTS = {
     "unknown method": ({"method": "nope", "max_influences": 4}, "unknown method"),
     "cage too few": ({"method": "mvc-double", "max_influences": 4, "cage": [[0, 0], [1, 1]]}, "2 vertices"),
     "cage not numbers": ({"method": "mvc-double", "cage": [["a", 0]]}, "'cage'"),
+    "cage beyond float": ({"method": "mvc-double", "cage": [[10**400, 0]]}, "float range"),
 }
 
 

@@ -240,7 +240,10 @@ def _check_cage_list(cage, shape: str) -> list:
             for p in cage) and len({len(p) for p in cage}) <= 1):
         raise VBCError("'cage' must be a list of vertices, each a list of the same count of numbers; "
                        f"send {shape}")
-    return cage
+    try:
+        return [[float(c) for c in p] for p in cage]
+    except OverflowError:  # a JSON integer beyond float range (e.g. 400 digits)
+        raise VBCError(f"'cage' has a number beyond the float range; send {shape}") from None
 
 
 def parse_deform_request(body: bytes) -> tuple[str, list]:
