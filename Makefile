@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml Makefile
 	  echo "warning: chromium not installed; the viewer e2e test will be skipped"
 	$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip
 	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/python -m pip install -q --disable-pip-version-check "$(TORCH)"
-	$(BIN)/python -m pip install -q --disable-pip-version-check -e ".[meshing,tetgen,video,export,ray,dev]"
+	$(BIN)/python -m pip install -q --disable-pip-version-check -e ".[meshing,tetgen,video,export,ray,igl,bench,dev]"
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -23,11 +23,18 @@ CAGES = {"woody": ("2d/woody_cage.txt", "2d/woody_mesh.obj"), "gecko": ("2d/geck
 _CHILD = r"""
 import json, resource, sys, time
 from vbc.geometry import read_cage, read_mesh
-from vbc.simplices import build_virtual_simplices
+from vbc.simplices import build_virtual_simplices, interior_simplices
+from vbc.simplices.prune import min_longest_edge
 cage = read_cage(sys.argv[1]); mv = read_mesh(sys.argv[2]).V if sys.argv[2] != "-" else None
 t = time.perf_counter(); vs = build_virtual_simplices(cage, mv); dt = time.perf_counter() - t
 s = vs.stats.as_dict(); s["build_seconds"] = dt
 s["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+# what the search saves: the full enumeration (the interior count of Table 2) and pruning it
+t = time.perf_counter(); en = interior_simplices(cage); kept = min_longest_edge(en.simplices, cage.Vn, s["max_per_vertex"])
+s["enumeration_seconds"] = time.perf_counter() - t
+s["interior"] = en.interior; s["enumeration_tested"] = en.tested
+s["pruned_equal"] = sorted(map(tuple, en.simplices[kept].tolist())) == sorted(map(tuple, vs.simplices.tolist())) \
+    if s["coverage_added"] == 0 else None
 print(json.dumps(s))
 """
 
@@ -36,12 +43,11 @@ def construct(name: str) -> dict:
     cf, mf = CAGES[name]
     args = [sys.executable, "-c", _CHILD, str(DATA / cf), str(DATA / mf) if mf else "-"]
     subprocess.run(args, capture_output=True, check=True)  # warm numba's cache
-    times, last = [], None
-    for _ in range(3):
-        out = subprocess.run(args, capture_output=True, text=True, check=True).stdout
-        last = json.loads(out.strip().splitlines()[-1])
-        times.append(last["build_seconds"])
-    last["build_seconds"] = sorted(times)[1]
+    runs = [json.loads(subprocess.run(args, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1])
+            for _ in range(3)]
+    last = runs[-1]
+    for k in ("build_seconds", "search_seconds", "enumeration_seconds"):
+        last[k] = sorted(r[k] for r in runs)[1]
     return last
 
 
@@ -86,17 +92,24 @@ def main(quick: bool = False) -> None:
         res[name] = s
         K, poss, inter, used = PAPER[name]
         rows.append([name, s["dim"], s["cage_vertices"], s["possible"], poss, s["interior"], inter,
-                     s["used"], used, s["coverage_added"], s["uncovered"], s["build_seconds"], s["peak_mb"]])
+                     s["used"], used, s["coverage_added"], s["uncovered"], s["candidates_tested"],
+                     s["enumeration_tested"], s["search_seconds"], s["enumeration_seconds"], s["build_seconds"],
+                     s["peak_mb"]])
     write_table("bench_simplices", "Virtual simplices: counts (ours vs paper Table 2) and construction",
                 ["cage", "dim", "K", "possible", "paper", "interior", "paper", "used", "paper",
-                 "coverage added", f"uncovered of {n_check:,}", "build (s, median of 3)", "peak RSS (MB)"], rows,
-                "interior = candidates passing the exact interior test (computed exactly; in 3D only "
-                "candidates whose edges and faces pass necessary conditions are tested). used = after "
-                "min-longest-edge pruning (M_p 28 / 80) and coverage (M_c 5) of 20k interior samples "
-                "and the mesh vertices, then rounds of hole probes (points just outside every kept face and "
-                "uniform in the union of all interior simplices) until a round finds none uncovered. "
+                 "coverage added", f"uncovered of {n_check:,}", "tested (search)", "tested (full enumeration)",
+                 "search (s)", "full enumeration + pruning (s)", "build (s)", "peak RSS (MB)"], rows,
+                "interior = candidates passing the exact interior test, counted by the full enumeration "
+                "(vbc.simplices.interior_simplices; in 3D only candidates whose edges and faces pass necessary "
+                "conditions are tested). The build does not enumerate them: the search "
+                "(vbc.simplices.search) visits edges by increasing length and classifies only candidates with "
+                "a corner that has not found its M_p (its pruned set equals pruning the full enumeration, "
+                "tested). used = after min-longest-edge pruning (M_p 28 / 80) and coverage (M_c 5) of 20k "
+                "interior samples and the mesh vertices, then rounds of hole probes (points just outside every "
+                "kept face, and interior samples jittered by their spacing) until a round finds none uncovered. "
                 "uncovered = fresh uniform interior points (seed 99) in no kept simplex (inference "
-                "tolerance 1e-6). Build time includes coverage; numba compile excluded.",
+                "tolerance 1e-6). Times: medians of 3 fresh processes; build includes coverage; numba "
+                "compile excluded; peak RSS of the build process before the full enumeration.",
                 extra={"results": res})
     loc = locate_bench(quick)
     write_table("bench_locate", "Point location: 15,000 points vs the armadillo's kept simplices",

@@ -161,3 +161,17 @@ def test_bad_files_raise_clear_errors(tmp_path):
     np.save(q3, np.zeros((4, 3)) + 1)
     with pytest.raises(VBCError, match="non-zero z"):
         read_points(q3, 2)
+
+
+def test_fast_winding_is_exact_where_the_inside_test_depends_on_it():
+    pytest.importorskip("igl")
+    from vbc.geometry import predicates as pr
+
+    cage = read_cage(data_path("3d/armadillo_cage.obj"))
+    V = cage.Vn
+    X = V.min(0) + (V.max(0) - V.min(0)) * np.random.default_rng(0).random((30000, 3))
+    w = pr.inside_winding_3d(X, V, cage.F)
+    e = pr.winding_number_3d(X, V, cage.F)
+    assert ((w >= 0.5) == (e >= 0.5)).all()
+    near = np.abs(w - 0.5) <= pr.FAST_WINDING_MARGIN
+    assert near.any() and np.array_equal(w[near], e[near]) and np.abs(w - e).max() < 0.01

@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import VBCError
-from .common import Timer, add_output_flags, check_output_path, emit_json, spinner
+from .common import Timer, add_output_flags, check_output_path, emit_json
 
 
 def register(sub) -> None:
@@ -19,6 +19,9 @@ def register(sub) -> None:
                    help="M_c: simplices added per uncovered point (default 5; 0 disables)")
     p.add_argument("--samples", type=int, default=None,
                    help="interior samples checked for coverage (default 20000)")
+    p.add_argument("--count-interior", action="store_true",
+                   help="also enumerate every interior simplex, for the count of the paper's Table 2 "
+                        "(O(K^(d+1)) candidates: small cages only; the kept set does not depend on it)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--plot", metavar="PNG", help="draw the cage and its kept simplices")
     add_output_flags(p)
@@ -38,10 +41,11 @@ def run(args) -> int:
         check_output_path(args.plot, (".png",))
     cage = read_cage(args.cage)
     mesh_v = read_interior_mesh(args.mesh, cage).V if args.mesh else None
-    with Timer() as t, spinner("virtual simplices", args.quiet or args.json):
+    with Timer() as t:
         vs = build_virtual_simplices(cage, mesh_v, max_per_vertex=args.max_per_vertex,
                                      coverage=args.coverage, coverage_samples=args.samples,
-                                     seed=args.seed)
+                                     seed=args.seed, count_interior=args.count_interior,
+                                     progress=not (args.quiet or args.json))
     s = vs.stats
     from ..geometry.cage import domain_summary
 
@@ -59,7 +63,12 @@ def run(args) -> int:
             (f", {dom['holes']} holes" if dom["holes"] else "")
         print(f"{Path(args.cage).name}: {s.dim}D cage, {s.cage_vertices} vertices ({shape})")
         print(f"  possible simplices  {s.possible}")
-        print(f"  interior simplices  {s.interior}   ({s.candidates_tested} candidates tested)")
+        if s.interior is not None:
+            print(f"  interior simplices  {s.interior}")
+        else:
+            print(f"  interior simplices  not enumerated ({s.interior_found} found by the search; "
+                  f"--count-interior counts them all)")
+        print(f"  candidates tested   {s.candidates_tested}   ({s.search_seconds:.2f} s to find the pruned set)")
         print(f"  used simplices      {s.used}   ({s.pruned} after pruning, +{s.coverage_added} for coverage)")
         if s.uncoverable_points:
             print(f"  warning: {s.uncoverable_points} points lie in no interior simplex")

@@ -189,8 +189,8 @@ def run_simplices(args) -> int:
     mesh_v = read_interior_mesh(args.mesh, cage).V if args.mesh else None
     if args.vertex is not None and not 0 <= args.vertex < cage.n_vertices:
         raise VBCError(f"--vertex {args.vertex}: out of range; the cage has {cage.n_vertices} vertices")
-    with Timer() as t, spinner("virtual simplices", args.quiet or args.json):
-        vs = build_virtual_simplices(cage, mesh_v, seed=args.seed)
+    with Timer() as t:
+        vs = build_virtual_simplices(cage, mesh_v, seed=args.seed, progress=not (args.quiet or args.json))
         plot_simplices(vs, out_path, vertex=args.vertex)
     out = {"output": out_path, "simplices": int(len(vs.simplices)), "seconds": t.seconds}
     if args.json:

@@ -123,11 +123,13 @@ class Cage:
 
     # ----------------------------------------------------------------- queries (unit frame)
     def winding_number_unit(self, Xn: np.ndarray) -> np.ndarray:
-        """(n,) winding numbers of points given in the unit frame."""
+        """(n,) winding numbers of points given in the unit frame (3D: exact within 1/4 of 1/2,
+        libigl's fast approximation elsewhere when installed, see
+        :func:`~vbc.geometry.predicates.inside_winding_3d`)."""
         Xn = np.ascontiguousarray(Xn, dtype=np.float64)
         if self.dim == 2:
             return pr.winding_number_2d(Xn, self.Vn, self.F)
-        return pr.winding_number_3d(Xn, self.Vn, self.F)
+        return pr.inside_winding_3d(Xn, self.Vn, self.F)  # exact near 1/2, fast elsewhere
 
     def boundary_distance_unit(self, Xn: np.ndarray) -> np.ndarray:
         """(n,) distance to the cage boundary, unit frame."""

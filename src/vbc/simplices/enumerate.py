@@ -100,21 +100,6 @@ def _combinations(K: int, r: int) -> np.ndarray:
 
 # ----------------------------------------------------------------------------------- 3D
 @nb.njit(**_J)
-def _outside_clearly(p, V, F, lo, hi, tol):
-    """True if p is outside the cage and farther than tol from its surface (faces whose bounding
-    box lo/hi (m, 3) is farther than tol are skipped)."""
-    if pr.winding_number_point_3d(p, V, F) >= 0.5:
-        return False
-    for f in range(F.shape[0]):
-        if p[0] < lo[f, 0] - tol or p[0] > hi[f, 0] + tol or p[1] < lo[f, 1] - tol or \
-                p[1] > hi[f, 1] + tol or p[2] < lo[f, 2] - tol or p[2] > hi[f, 2] + tol:
-            continue
-        if pr.point_triangle_dist(p, V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]) <= tol:
-            return False
-    return True
-
-
-@nb.njit(**_J)
 def _face_data(V, F):
     m = F.shape[0]
     lo = np.empty((m, 3))
@@ -190,11 +175,50 @@ def _valid_edges(V, F, cand, tol):
         NQ = np.zeros((1, 3))
         if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
             ok[c] = False
+    return ok
+
+
+@nb.njit(parallel=True, **_J)
+def _far_outside(X, w, V, F, tol):
+    """(n,) bool: point X[i] with winding number w[i] is outside and farther than tol from the
+    surface (faces whose bounding box is farther than tol are skipped)."""
+    P, Ed, N, lo, hi = _face_data(V, F)
+    out = np.zeros(X.shape[0], np.bool_)
+    for i in nb.prange(X.shape[0]):
+        if w[i] >= 0.5:
             continue
-        for s in (2, 1, 3):  # the midpoint first: it rules out the most
-            if _outside_clearly(a + (s / 4.0) * ab, V, F, lo, hi, tol):
-                ok[c] = False
+        far = True
+        p = X[i]
+        for f in range(F.shape[0]):
+            if p[0] < lo[f, 0] - tol or p[0] > hi[f, 0] + tol or p[1] < lo[f, 1] - tol or \
+                    p[1] > hi[f, 1] + tol or p[2] < lo[f, 2] - tol or p[2] > hi[f, 2] + tol:
+                continue
+            if pr.point_triangle_dist(p, V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]) <= tol:
+                far = False
                 break
+        out[i] = far
+    return out
+
+
+def _clearly_outside(X: np.ndarray, V: np.ndarray, F: np.ndarray, tol: float) -> np.ndarray:
+    """(n,) bool: points X (n, 3) outside the cage and farther than tol from its surface (winding
+    numbers in bulk: :func:`~vbc.geometry.predicates.inside_winding_3d`)."""
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    if len(X) == 0:
+        return np.zeros(0, bool)
+    return _far_outside(X, pr.inside_winding_3d(X, V, F), V, F, tol)
+
+
+def valid_edges(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float) -> np.ndarray:
+    """(n,) bool per vertex pair cand (n, 2): no other vertex on it, no strict crossing of the
+    surface, and none of its points at 1/4, 1/2, 3/4 clearly outside. Necessary for the pair to be
+    an edge of an interior tetrahedron."""
+    ok = _valid_edges(V, F, cand, tol)
+    idx = np.flatnonzero(ok)
+    if idx.size:
+        a, b = V[cand[idx, 0]], V[cand[idx, 1]]
+        X = np.concatenate([a + (s / 4.0) * (b - a) for s in (1, 2, 3)])
+        ok[idx[_clearly_outside(X, V, F, tol).reshape(3, -1).any(0)]] = False
     return ok
 
 
@@ -235,9 +259,16 @@ def _valid_triangles(V, F, cand, tol, min_height):
             NQ[1 + e] = pr.cross3(nq, EQ[e])
         if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
             ok[c] = False
-            continue
-        if _outside_clearly((Q[0] + Q[1] + Q[2]) / 3.0, V, F, lo, hi, tol):
-            ok[c] = False
+    return ok
+
+
+def valid_triangles(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float, min_height: float) -> np.ndarray:
+    """(n,) bool per triple cand (n, 3): not degenerate, no other vertex on it, no strict crossing
+    of the surface, centroid not clearly outside. Necessary for a face of an interior tetrahedron."""
+    ok = _valid_triangles(V, F, cand, tol, min_height)
+    idx = np.flatnonzero(ok)
+    if idx.size:
+        ok[idx[_clearly_outside(V[cand[idx]].mean(1), V, F, tol)]] = False
     return ok
 
 
@@ -324,9 +355,17 @@ def _classify_tets(V, F, cand, tol, min_height):
             EQ[e] = Q[edges[e, 1]] - Q[edges[e, 0]]
         if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
             status[c] = 3
-            continue
-        if pr.winding_number_point_3d((Q[0] + Q[1] + Q[2] + Q[3]) / 4.0, V, F) < 0.5:
-            status[c] = 4
+    return status
+
+
+def classify_tets(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float, min_height: float) -> np.ndarray:
+    """Status per candidate tetrahedron (n, 4): 0 interior, 1 degenerate, 2 holds a vertex,
+    3 crosses the surface, 4 centroid outside (winding numbers in bulk, exact near 1/2)."""
+    status = _classify_tets(V, F, np.ascontiguousarray(cand), tol, min_height)
+    idx = np.flatnonzero(status == 0)
+    if idx.size:
+        w = pr.inside_winding_3d(np.ascontiguousarray(V[cand[idx]].mean(1)), V, F)
+        status[idx[w < 0.5]] = 4
     return status
 
 
@@ -342,27 +381,15 @@ def _interior_lattice(d1: int, L: int) -> np.ndarray:
     return np.array([list(c) + [L - sum(c)] for c in pts], dtype=np.float64) / L
 
 
-@nb.njit(parallel=True, cache=True)
-def _lattice_winding_ok(V, F, S, B):
-    n = S.shape[0]
-    ok = np.ones(n, np.bool_)
-    p = np.empty(3)
-    for s in nb.prange(n):
-        for q in range(B.shape[0]):
-            p = B[q, 0] * V[S[s, 0]] + B[q, 1] * V[S[s, 1]] + B[q, 2] * V[S[s, 2]] + B[q, 3] * V[S[s, 3]]
-            if pr.winding_number_point_3d(p, V, F) < 0.5:
-                ok[s] = False
-                break
-    return ok
-
-
 def lattice_inside(V: np.ndarray, F: np.ndarray, S: np.ndarray) -> np.ndarray:
     """(s,) bool: every point of the interior lattice of tetrahedra S (s, 4) has generalized
     winding number >= 1/2 w.r.t. the triangles F (unit frame V): the containment test for
     domains bounded by open or unclean meshes, where no face need be crossed to leave."""
     if len(S) == 0:
         return np.zeros(0, bool)
-    return _lattice_winding_ok(V, F, np.ascontiguousarray(S), _interior_lattice(4, LATTICE_LEVEL))
+    B = _interior_lattice(4, LATTICE_LEVEL)  # (q, 4)
+    X = np.einsum("qk,skx->sqx", B, V[S]).reshape(-1, 3)
+    return (pr.inside_winding_3d(X, V, F).reshape(len(S), len(B)) >= 0.5).all(1)
 
 
 # ----------------------------------------------------------------------------------- API
@@ -389,14 +416,14 @@ def interior_simplices(cage: Cage, tol: float = 1e-7, min_height: float = 1e-5) 
     else:
         F = np.ascontiguousarray(cage.F)
         edges = _combinations(K, 2)
-        e_ok = _valid_edges(V, F, edges, tol)
+        e_ok = valid_edges(V, F, edges, tol)
         ok_pair = np.zeros((K, K), bool)
         ok_pair[edges[e_ok, 0], edges[e_ok, 1]] = True
         tri = _combinations(K, 3)
         tri = tri[ok_pair[tri[:, 0], tri[:, 1]] & ok_pair[tri[:, 0], tri[:, 2]] & ok_pair[tri[:, 1], tri[:, 2]]]
-        t_ok = _valid_triangles(V, F, np.ascontiguousarray(tri), tol, min_height)
+        t_ok = valid_triangles(V, F, np.ascontiguousarray(tri), tol, min_height)
         cand = _tets_from_triangles(tri, t_ok, K)
-        status = _classify_tets(V, F, cand, tol, min_height)
+        status = classify_tets(V, F, cand, tol, min_height)
         method = ("exact test of every tetrahedron whose edges and faces pass necessary "
                   "conditions (hierarchical edge -> triangle -> tetrahedron filter)")
     keep = status == 0

@@ -33,8 +33,7 @@ import numba as nb
 import numpy as np
 
 from ..errors import VBCError
-from .enumerate import (_classify_tets, _classify_triangles_2d, _valid_edges, _valid_triangles,
-                        lattice_inside)
+from .enumerate import _classify_triangles_2d, classify_tets, lattice_inside, valid_edges, valid_triangles
 from ..geometry import predicates as pr
 
 _J = dict(cache=True)
@@ -276,10 +275,17 @@ class SimplexSearch:
         self.length = np.zeros((K, K))
         self.length[pairs[:, 0], pairs[:, 1]] = L
         self.length[pairs[:, 1], pairs[:, 0]] = L
-        if self.dim == 2:
-            ok = _valid_edges_2d(self.V, self.F, pairs, self.tol)
-        else:
-            ok = _valid_edges(self.V, self.F, pairs, self.tol)
+        test = (lambda c: _valid_edges_2d(self.V, self.F, c, self.tol)) if self.dim == 2 else \
+            (lambda c: valid_edges(self.V, self.F, c, self.tol))
+        n_chunks = max(1, min(50, len(pairs) // 20000))
+        bar = progress(total=len(pairs), desc="simplices: edges") if progress else None
+        ok = np.zeros(len(pairs), bool)
+        for c in np.array_split(np.arange(len(pairs)), n_chunks):
+            ok[c] = test(np.ascontiguousarray(pairs[c]))
+            if bar is not None:
+                bar.update(len(c))
+        if bar is not None:
+            bar.close()
         self.valid = np.zeros((K, K), bool)
         self.valid[pairs[ok, 0], pairs[ok, 1]] = True
         self.valid[pairs[ok, 1], pairs[ok, 0]] = True
@@ -317,14 +323,14 @@ class SimplexSearch:
                 unknown = np.unique(fi[state == 0])
                 if unknown.size:
                     tri = np.ascontiguousarray(_decode_triangles(unknown))
-                    okt = _valid_triangles(self.V, self.F, tri, self.tol, self.min_height)
+                    okt = valid_triangles(self.V, self.F, tri, self.tol, self.min_height)
                     self.tri_state[unknown] = np.where(okt, 1, 2)
                     state = self.tri_state[fi]
                 faces_ok = (state == 1).all(1)
                 idx = np.flatnonzero(faces_ok)
                 if idx.size:
-                    st[idx] = _classify_tets(self.V, self.F, np.ascontiguousarray(T[idx]), self.tol,
-                                             self.min_height)
+                    st[idx] = classify_tets(self.V, self.F, np.ascontiguousarray(T[idx]), self.tol,
+                                            self.min_height)
                     if self.winding:
                         inner = idx[st[idx] == 0]
                         if inner.size:
@@ -477,8 +483,12 @@ def _containing(X, near, vpos, offset, T, V, valid, length, tri_state, dim, slac
     """Per point: from its vpos-th nearest vertex on, the first vertex with at least one candidate
     (valid edges, faces not known invalid, containing the point within ``slack``); that vertex's
     candidates sorted by (longest edge, corners), entries [offset, offset + T) written to out
-    (-1 padded). Returns out (n, T, d+1), the vertex's total candidate count, the vertex position
-    (K when no vertex has any)."""
+    (-1 padded). Returns out (n, T, d+1), a count that exceeds offset + T when more candidates may
+    follow, and the vertex position (K when no vertex has any).
+
+    The vertex's neighbours are taken nearest first, 32, 64, ... at a time: a candidate with a
+    corner beyond the first m has a longest edge at least the m-th neighbour's distance, so the
+    candidates found below that distance are complete and in order (most points need 32)."""
     n = X.shape[0]
     K = V.shape[0]
     out = np.full((n, T, dim + 1), -1, np.int64)
@@ -487,16 +497,29 @@ def _containing(X, near, vpos, offset, T, V, valid, length, tri_state, dim, slac
     for q in nb.prange(n):
         while vp[q] < K:
             v = near[q, vp[q]]
-            S, Lk = _candidates_around(X[q], v, V, valid, length, tri_state, dim, slack)
+            N = np.flatnonzero(valid[v])
+            N = N[np.argsort(length[v, N], kind="mergesort")]
+            m = min(32, N.shape[0])
+            found = False
+            while True:
+                bound = length[v, N[m]] if m < N.shape[0] else np.inf
+                S, Lk = _candidates_around(X[q], v, N[:m], V, valid, length, tri_state, dim, slack)
+                sel = Lk < bound
+                S, Lk = S[sel], Lk[sel]
+                if S.shape[0] >= offset[q] + T or m == N.shape[0]:
+                    break
+                m = min(2 * m, N.shape[0])
             if S.shape[0] > 0:
                 order = np.argsort(Lk, kind="mergesort")
                 Lk = Lk[order]
                 S = _tie_sort(S[order], Lk)  # ties: lexicographic corners
-                total[q] = S.shape[0]
+                total[q] = S.shape[0] if m == N.shape[0] else offset[q] + T + 1
                 for t in range(T):
                     if offset[q] + t >= S.shape[0]:
                         break
                     out[q, t] = S[offset[q] + t]
+                found = True
+            if found:
                 break
             vp[q] += 1
     return out, total, vp
@@ -560,16 +583,11 @@ def _tie_sort(S, Lk):
 
 
 @nb.njit(**_J)
-def _candidates_around(p, v, V, valid, length, tri_state, dim, slack):
-    """Sorted-corner candidates incident to vertex v that contain p (barycentrics >= -slack), with
-    valid edges and faces not known to be invalid; and their longest edge lengths."""
-    K = V.shape[0]
-    N = np.empty(K, np.int64)
-    nN = 0
-    for a in range(K):
-        if valid[v, a]:
-            N[nN] = a
-            nN += 1
+def _candidates_around(p, v, N, V, valid, length, tri_state, dim, slack):
+    """Sorted-corner candidates with corner v and the others among neighbours N that contain p
+    (barycentrics >= -slack), with valid edges and faces not known to be invalid; and their
+    longest edge lengths."""
+    nN = N.shape[0]
     d = p - V[v]
     U = np.empty((nN, dim))
     for x in range(nN):

@@ -19,7 +19,9 @@ DEFAULT_MAX_PER_VERTEX = {2: 28, 3: 80}
 DEFAULT_COVERAGE = 5
 DEFAULT_COVERAGE_SAMPLES = {2: 20000, 3: 20000}
 HOLE_VOLUME_SAMPLES = {2: 20000, 3: 100000}
-"""Volume hole probes per round: interior samples jittered by their spacing."""
+"""Volume hole probes per round: interior samples jittered by their spacing ..."""
+HOLE_PROBES_PER_VERTEX = {2: 200, 3: 1000}
+"""... and at least this many per cage vertex (bigger cages have more, smaller holes)."""
 HOLE_PROBES_PER_FACE = 4
 HOLE_ROUNDS = 4
 
@@ -138,9 +140,9 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
     # volume probes: the interior samples jittered by about their spacing (near-uniform in the
     # domain; few land outside, so few need the inside test)
     h = (abs(cage.volume()) * cage.norm.scale ** d / len(base)) ** (1.0 / d)
+    n_probe = max(HOLE_VOLUME_SAMPLES[d], HOLE_PROBES_PER_VERTEX[d] * cage.n_vertices)
     for r in range(HOLE_ROUNDS if coverage > 0 else 0):
-        jitter = base[rng.integers(0, len(base), HOLE_VOLUME_SAMPLES[d])] + h * rng.standard_normal(
-            (HOLE_VOLUME_SAMPLES[d], d))
+        jitter = base[rng.integers(0, len(base), n_probe)] + h * rng.standard_normal((n_probe, d))
         probes = np.concatenate([hole_probes(cage.Vn, kept, rng, HOLE_PROBES_PER_FACE, cage_faces=cage.F), jitter])
         kept, more, _ = _cover(search, cage, kept, probes, coverage, bar, f"simplices: holes {r + 1}")
         added += more
