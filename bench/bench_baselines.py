@@ -21,23 +21,35 @@ CASES = [  # name, cage, interior mesh, deformed cage (ARAP)
 ]
 
 
-def _methods(cage, mesh_v, quick: bool, with_vbc: bool, vbc_steps: int | None = None):
-    import vbc
-    from vbc.baselines import (HarmonicCoordinates, LocalBarycentricCoordinates,
-                               MeanValueCoordinates, interior_mesh)
+def classical_peers(cage, quick: bool = False, share_mesh: bool = True) -> dict:
+    """{'harmonic': make, 'lbc': make}: constructors of the classical peers with this benchmark's
+    settings (mesh h = 0.02 2D / 0.05 3D, LBC at most 3,000 ADMM iterations; quick: coarser, 300).
+    With ``share_mesh`` LBC reuses the mesh harmonic built (its set-up then excludes meshing; call
+    harmonic first), else each meshes the cage itself (set-up = meshing + solve)."""
+    from vbc.baselines import HarmonicCoordinates, LocalBarycentricCoordinates, interior_mesh
 
     h = (0.04 if quick else 0.02) if cage.dim == 2 else (0.08 if quick else 0.05)
     it = 300 if quick else 3000
-    yield "mvc", lambda: MeanValueCoordinates(cage)
     shared = {}
 
     def harm():
         shared["mesh"] = interior_mesh(cage, h)
         return HarmonicCoordinates(cage, mesh=shared["mesh"])
 
-    yield "harmonic", harm
-    yield "lbc", lambda: LocalBarycentricCoordinates(cage, mesh=shared.get("mesh") or interior_mesh(cage, h),
-                                                      max_iter=it)
+    def lbc():
+        mesh = shared.get("mesh") if share_mesh else None
+        return LocalBarycentricCoordinates(cage, mesh=mesh if mesh is not None else interior_mesh(cage, h),
+                                           max_iter=it)
+
+    return {"harmonic": harm, "lbc": lbc}
+
+
+def _methods(cage, mesh_v, quick: bool, with_vbc: bool, vbc_steps: int | None = None):
+    import vbc
+    from vbc.baselines import MeanValueCoordinates
+
+    yield "mvc", lambda: MeanValueCoordinates(cage)
+    yield from classical_peers(cage, quick).items()
     if with_vbc:
         from vbc.field.model import VBCModel
         from vbc.simplices import build_virtual_simplices

@@ -9,7 +9,7 @@ from .common import Timer, add_output_flags, check_output_path, emit_json, resol
 def register(sub) -> None:
     from ..energies.smoothness import ENERGIES
     from ..training.config import MAX_BATCH
-    from ..training.presets import DEFAULT_PRESET, PRESETS, describe_default
+    from ..training.presets import DEFAULT_PRESET, PRESETS, describe_default, describe_stop
 
     p = sub.add_parser("fit", help="train variational barycentric coordinates for a cage",
                        description="Fit a VBC model (paper §4-6) to a cage and save it to one file. Ctrl-C "
@@ -20,7 +20,9 @@ def register(sub) -> None:
                    help="tv (total variation), wtv (weighted TV), dirichlet (default %(default)s)")
     p.add_argument("--preset", choices=list(PRESETS), default=DEFAULT_PRESET,
                    help="; ".join(f"{n}: {ps.summary}" for n, ps in PRESETS.items()) + " (default %(default)s)")
-    p.add_argument("--steps", type=int, help=f"Adam steps (default: the preset's; {describe_default('steps')})")
+    p.add_argument("--steps", type=int,
+                   help="run exactly N Adam steps (default: stop when the energy has converged: "
+                        + describe_stop() + ")")
     p.add_argument("--batch", type=int, help=f"interior samples per step, at most {MAX_BATCH:,} (default: the "
                                              f"preset's; {describe_default('batch')})")
     p.add_argument("--lr", type=float, help=f"learning rate (default: the preset's; {describe_default('lr')})")
@@ -42,6 +44,10 @@ def register(sub) -> None:
     e.add_argument("--device", default="cpu")
     add_output_flags(e)
     e.set_defaults(func=run_eval)
+
+
+STOP_REASONS = {"steps": "the step count (--steps)", "plateau": "the plateau rule (the energy converged)",
+                "max_steps": "the most steps (the plateau rule did not fire)", "interrupt": "Ctrl-C (interrupted)"}
 
 
 def run_fit(args) -> int:
@@ -67,15 +73,15 @@ def run_fit(args) -> int:
     out = {"cage": args.cage, "model": args.output, "dim": cage.dim, "cage_vertices": cage.n_vertices,
            "simplices": int(len(vs.simplices)), "energy": args.energy, "preset": args.preset,
            "steps_done": rep.steps_done, "best_step": rep.best_step, "loss": rep.best_loss,
-           "stopped_by": rep.stopped_by, "train_loss": rep.final_loss, "train_seconds": rep.seconds,
+           "stopped_by": rep.stopped_by, "warm_steps": rep.warm_steps, "train_loss": rep.final_loss, "train_seconds": rep.seconds,
            "seconds": t.seconds, "device": str(dev)}
     if args.json:
         emit_json(out)
     elif not args.quiet:
         print(f"{Path(args.cage).name}: {cage.dim}D, {cage.n_vertices} vertices, {len(vs.simplices)} virtual simplices")
-        stop = " (interrupted)" if rep.interrupted else ""
-        print(f"  {args.energy} fit, preset {args.preset}: {rep.steps_done} steps{stop} in {rep.seconds:.1f} s "
-              f"on {dev}; kept the model of step {rep.best_step}, loss {rep.best_loss:.4g}")
+        print(f"  {args.energy} fit, preset {args.preset}: {rep.steps_done} steps in {rep.seconds:.1f} s on {dev}, "
+              f"stopped by {STOP_REASONS.get(rep.stopped_by, rep.stopped_by)}; kept the model of step "
+              f"{rep.best_step}, loss {rep.best_loss:.4g}")
         print(f"  saved {args.output}")
     return 130 if rep.interrupted else 0
 

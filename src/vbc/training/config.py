@@ -97,6 +97,29 @@ class TrainConfig(_Config):
     eval_every: int = 50
     """Checkpoint period: the energy at fixed samples is measured every this many steps (and at
     the start and the last step); the lowest is the model kept (:class:`vbc.training.optim.AdamLoop`)."""
+    schedule: str = "step"
+    """'step' (``lr_decay`` every ``lr_decay_every`` steps) or 'cosine' (linear warm-up over
+    ``warmup`` steps, then a half cosine down to ``lr * lr_final`` at step ``steps``)."""
+    warmup: int = 0
+    """Warm-up steps of the 'cosine' schedule."""
+    lr_final: float = 0.01
+    """Final rate of the 'cosine' schedule, as a fraction of ``lr``."""
+    stop: str = "fixed"
+    """'fixed': run ``steps`` steps. 'plateau': ``steps`` is the most; stop at a checkpoint once
+    the kept (lowest checkpoint) energy improved by less than ``plateau_tol`` (relative) over the
+    last ``plateau_window`` steps, and not before ``min_steps`` (:class:`vbc.training.optim.PlateauRule`)."""
+    plateau_window: int = 500
+    """Steps over which the plateau rule compares the kept energy."""
+    plateau_tol: float = 0.005
+    """Relative improvement over ``plateau_window`` steps below which the fit has converged."""
+    min_steps: int = 500
+    """The plateau rule never stops before this step."""
+    warm_start: str = "none"
+    """'none', or 'harmonic': before descending the energy, regress the field for ``warm_steps``
+    steps onto harmonic coordinates (a cheap classical solution; supervised, one field evaluation
+    per sample)."""
+    warm_steps: int = 200
+    """Regression steps of the warm start."""
 
     def __post_init__(self):
         check_int("steps", self.steps, 1)
@@ -110,6 +133,18 @@ class TrainConfig(_Config):
         check_positive("lr_decay", self.lr_decay)
         check_int("lr_decay_every", self.lr_decay_every, 1)
         check_int("eval_every", self.eval_every, 1)
+        if self.schedule not in ("step", "cosine"):
+            raise VBCError(f"schedule must be 'step' or 'cosine', got {self.schedule!r}")
+        check_int("warmup", self.warmup, 0)
+        check_positive("lr_final", self.lr_final, allow_zero=True)
+        if self.stop not in ("fixed", "plateau"):
+            raise VBCError(f"stop must be 'fixed' or 'plateau', got {self.stop!r}")
+        check_int("plateau_window", self.plateau_window, 1)
+        check_positive("plateau_tol", self.plateau_tol, allow_zero=True)
+        check_int("min_steps", self.min_steps, 0)
+        if self.warm_start not in ("none", "harmonic"):
+            raise VBCError(f"warm_start must be 'none' or 'harmonic', got {self.warm_start!r}")
+        check_int("warm_steps", self.warm_steps, 0)
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,7 @@
 """Fitting a VBC model: sample the interior, estimate the energy, Adam (paper Table 1)."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -13,7 +14,7 @@ from ..geometry.cage import Cage
 from ..geometry.sampling import sample_inside
 from ..simplices.virtual import VirtualSimplices, build_virtual_simplices
 from .config import TrainConfig, check_seed
-from .optim import AdamLoop, flush_denormal
+from .optim import AdamLoop, PlateauRule, flush_denormal, warmup_cosine
 from .presets import Preset, get_preset
 
 
@@ -32,9 +33,15 @@ class FitReport:
     """Moving average of the training-batch loss at the last step (nan if no step ran)."""
     seconds: float
     stopped_by: str
-    """'steps' or 'interrupt' (Ctrl-C)."""
+    """Why the fit stopped: 'steps' (the fixed count ran), 'plateau' (the plateau rule of
+    :class:`~vbc.training.config.TrainConfig` fired), 'max_steps' (the rule never fired before the
+    most steps) or 'interrupt' (Ctrl-C)."""
     history: list = field(default_factory=list)
     """(step, checkpoint energy)."""
+    warm_steps: int = 0
+    """Regression steps of the warm start (``TrainConfig.warm_start``) before the energy steps."""
+    warm_seconds: float = 0.0
+    """Time of the warm start (classical solution + regression), included in ``seconds``."""
 
     @property
     def interrupted(self) -> bool:
@@ -118,12 +125,51 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
             x, near = pool.batch(tc.batch)
             return energy_of(model, energy, x, tc, generator=gen, near=near)
 
+        warm = None
+        if tc.warm_start != "none" and tc.warm_steps > 0:
+            warm = warm_start(model, tc, pool, seed, quiet)
+            if warm.interrupted:
+                return FitReport(energy=energy, steps_done=0, best_step=0, best_loss=checkpoint_energy(),
+                                 final_loss=math.nan, seconds=warm.seconds, stopped_by="interrupt",
+                                 warm_steps=warm.steps_done, warm_seconds=warm.seconds)
+        schedule = warmup_cosine(tc.steps, tc.warmup, tc.lr_final) if tc.schedule == "cosine" else None
+        stop = PlateauRule(tc.plateau_window, tc.plateau_tol, tc.min_steps) if tc.stop == "plateau" else None
         loop = AdamLoop(model.parameters(), tc.lr, tc.steps, checkpoint_energy, tc.eval_every,
                         lr_decay=tc.lr_decay, decay_every=tc.lr_decay_every, desc=f"fit {energy}", quiet=quiet,
-                        callback=callback)
+                        callback=callback, schedule=schedule, stop=stop)
         r = loop.run(loss)
+    ws = 0.0 if warm is None else warm.seconds
     return FitReport(energy=energy, steps_done=r.steps_done, best_step=r.best_step, best_loss=r.best_loss,
-                     final_loss=r.train_loss, seconds=r.seconds, stopped_by=r.stopped_by, history=r.history)
+                     final_loss=r.train_loss, seconds=r.seconds + ws, stopped_by=r.stopped_by, history=r.history,
+                     warm_steps=0 if warm is None else warm.steps_done, warm_seconds=ws)
+
+
+def warm_start(model: VBCModel, tc: TrainConfig, pool: SamplePool, seed: int, quiet: bool = True):
+    """Regress the field onto a classical solution (``tc.warm_start``: harmonic coordinates on
+    the default interior mesh) at the pool's samples for ``tc.warm_steps`` Adam steps at rate
+    ``tc.lr`` (mean squared coordinate error; one mollified field evaluation per sample).
+    Returns the loop's :class:`~vbc.training.optim.LoopReport` (``seconds`` include the solve)."""
+    import time
+
+    from ..baselines.harmonic import HarmonicCoordinates
+
+    t0 = time.perf_counter()
+    n = min(len(pool.X), max(20 * tc.batch, 20_000))
+    X = pool.X[:n]
+    H = HarmonicCoordinates(model.cage)(model.cage.norm.from_unit(X.double().cpu().numpy()))
+    H = torch.as_tensor(H, dtype=torch.float32, device=X.device)
+    gen = torch.Generator(device="cpu").manual_seed(seed + 3)
+
+    def mse(idx):
+        W, ok = model.coords_mollified(X[idx], tc.r, tc.delta)
+        return (((W - H[idx]) ** 2).sum(1) * ok).sum() / ok.sum().clamp_min(1)
+
+    fixed = torch.arange(min(n, tc.batch), device=X.device)
+    loop = AdamLoop(model.parameters(), tc.lr, tc.warm_steps, lambda: float(mse(fixed)), tc.warm_steps,
+                    desc="warm start", quiet=quiet)
+    r = loop.run(lambda step: mse(torch.randint(0, n, (tc.batch,), generator=gen).to(X.device)))
+    r.seconds = time.perf_counter() - t0
+    return r
 
 
 def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv", preset: str | Preset = "fast",
@@ -139,7 +185,10 @@ def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv",
         Interior-mesh vertices (user units) that the simplices must cover.
     energy : 'tv' | 'wtv' | 'dirichlet'
     preset : 'fast' (default), 'paper' (Table 1) or a :class:`~vbc.training.presets.Preset`
-    steps, batch, lr : override the preset's fit settings (validated: VBCError if out of range).
+    steps : int, optional
+        Run exactly this many Adam steps. None: the preset's rule (the default preset stops at
+        the plateau of the energy, at most its ``steps``; see ``model.report.stopped_by``).
+    batch, lr : override the preset's fit settings (validated: VBCError if out of range).
     seed : int in 0..2^32-1
     simplices : VirtualSimplices, optional
         Built from ``cage`` and ``mesh_vertices`` if not given.
@@ -151,6 +200,8 @@ def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv",
     """
     ps = get_preset(preset)
     tc = ps.train(cage.dim).with_overrides(steps=steps, batch=batch, lr=lr)
+    if steps is not None:  # a given count is run exactly
+        tc = tc.with_overrides(stop="fixed")
     check_seed(seed)
     check_energy(energy)
     dev = torch.device(device)
@@ -159,6 +210,6 @@ def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv",
                                                      "seed": seed}).to(dev)
     model.report = train(model, energy, tc, seed=seed, quiet=quiet, callback=callback)
     model.meta.update(steps_done=model.report.steps_done, best_step=model.report.best_step,
-                      train_seconds=model.report.seconds)
+                      train_seconds=model.report.seconds, stopped_by=model.report.stopped_by)
     model.eval()
     return model

@@ -66,7 +66,8 @@ class LoopReport:
     best_loss: float
     """``evaluate()`` of the kept parameters."""
     stopped_by: str
-    """'steps' (all steps ran) or 'interrupt' (Ctrl-C)."""
+    """'steps' (all steps ran), 'plateau' (the ``stop`` rule fired), 'max_steps' (a loop with a
+    ``stop`` rule ran all its steps without it firing) or 'interrupt' (Ctrl-C)."""
     train_loss: float
     """Moving average of the training loss at the last step taken (nan if none)."""
     seconds: float
@@ -76,6 +77,40 @@ class LoopReport:
     @property
     def interrupted(self) -> bool:
         return self.stopped_by == "interrupt"
+
+
+def warmup_cosine(steps: int, warmup: int = 0, final: float = 0.0):
+    """Learning-rate factor for :class:`AdamLoop`: linear from 1/warmup to 1 over the first
+    ``warmup`` steps, then a half cosine from 1 down to ``final`` at step ``steps``."""
+    def factor(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        t = min(1.0, (step - warmup) / max(1, steps - warmup))
+        return final + (1 - final) * 0.5 * (1 + math.cos(math.pi * t))
+    return factor
+
+
+@dataclass(frozen=True)
+class PlateauRule:
+    """Stop rule for :class:`AdamLoop` on its checkpoint values (deterministic, lower is better).
+
+    At a checkpoint of step s >= ``min_steps``: stop when the best value so far is less than
+    ``tol`` (relative) below the best value at or before step s - ``window``, i.e. the last
+    ``window`` steps improved the kept model by less than ``100 tol`` %."""
+
+    window: int
+    tol: float
+    min_steps: int
+
+    def __call__(self, history: list) -> bool:
+        step = history[-1][0]
+        if step < max(self.min_steps, self.window):
+            return False
+        before = [v for s, v in history if s <= step - self.window]
+        if not before:
+            return False
+        old, now = min(before), min(v for _, v in history)
+        return not (old - now > self.tol * abs(old))
 
 
 class AdamLoop:
@@ -104,17 +139,26 @@ class AdamLoop:
         Called after each optimizer step, before the checkpoint (e.g. ARAP's rotation refits).
     callback : (step, loss) -> None, optional
         Called at the end of each step with its training loss; may raise KeyboardInterrupt.
+    schedule : (step) -> float, optional
+        Learning-rate factor of step ``step`` (0-based: the factor the first step uses is
+        ``schedule(0)``); replaces the step decay when given (see :func:`warmup_cosine`).
+    stop : (history) -> bool, optional
+        Called after every checkpoint with the (step, evaluate()) list so far; True stops the loop
+        ('plateau'). With a rule, running all ``steps`` reports 'max_steps' (see :class:`PlateauRule`).
     """
 
     def __init__(self, params, lr: float, steps: int, evaluate, eval_every: int, lr_decay: float = 1.0,
                  decay_every: int = 1, desc: str = "optimize", quiet: bool = True, after_step=None,
-                 callback=None):
+                 callback=None, schedule=None, stop=None):
         self.opt = adam(params, lr)
-        self.sched = torch.optim.lr_scheduler.StepLR(self.opt, step_size=max(1, decay_every), gamma=lr_decay)
+        if schedule is None:
+            self.sched = torch.optim.lr_scheduler.StepLR(self.opt, step_size=max(1, decay_every), gamma=lr_decay)
+        else:
+            self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, schedule)
         self.params = [p for g in self.opt.param_groups for p in g["params"]]
         self.steps, self.evaluate, self.eval_every = steps, evaluate, max(1, eval_every)
         self.desc, self.quiet = desc, quiet
-        self.after_step, self.callback = after_step, callback
+        self.after_step, self.callback, self.stop = after_step, callback, stop
 
     def _snapshot(self) -> list[torch.Tensor]:
         return [p.detach().clone() for p in self.params]
@@ -134,7 +178,8 @@ class AdamLoop:
         bar = tqdm(total=self.steps, desc=self.desc, disable=self.quiet, file=sys.stderr, dynamic_ncols=True,
                    leave=False)
         best_loss, best_step, best_state = math.inf, 0, None
-        history, done, ema, stopped_by = [], 0, None, "steps"
+        history, done, ema = [], 0, None
+        stopped_by = "steps" if self.stop is None else "max_steps"
 
         def checkpoint(step: int) -> None:
             nonlocal best_loss, best_step, best_state
@@ -158,13 +203,18 @@ class AdamLoop:
                     self.after_step(step)
                 lv = float(loss.detach())
                 ema = lv if ema is None else EMA_KEEP * ema + EMA_NEW * lv
+                plateau = False
                 if step % self.eval_every == 0 or step == self.steps:
                     checkpoint(step)
+                    plateau = step < self.steps and self.stop is not None and bool(self.stop(history))
                 if self.callback is not None:
                     self.callback(step, lv)
                 if step % 10 == 0:
                     bar.set_postfix(loss=f"{ema:.4g}", best=f"{best_loss:.4g}", refresh=False)
                 bar.update(1)
+                if plateau:
+                    stopped_by = "plateau"
+                    break
         except KeyboardInterrupt:
             stopped_by = "interrupt"
         finally:

@@ -22,6 +22,11 @@ defaults from :data:`PRESETS`.
     energy (woody Dirichlet 33.0, 12.5 of it within 0.005 of the boundary; with r = 5e-4: 26.0,
     of it 3.65; harmonic coordinates: 24.19). The indicator's logistic is r / delta wide, so the
     smaller r costs nothing elsewhere;
+  - time to quality (bench/bench_convergence.md): a 10x rate (1e-2 2D, 5e-3 3D) with 50 warm-up
+    steps and a cosine decay to 1% over at most 1,200 (2D) / 1,500 (3D) steps, stopped earlier by
+    the plateau rule (the kept energy improved by < 0.5% over the last 300 steps, not before step
+    400), replaces a constant 1e-3 / 5e-4 for a fixed 2,000 / 3,000 steps (woody TV 6.72 after 600
+    steps at 1e-2 against 6.79 after 2,000 at 1e-3, on the sampled ruler);
   - ARAP fine-tuning: the paper's rates are for its 5 x 256 MLP and 2^19 table; on this field they
     left the armadillo's ARAP energy above MVC's on every deformed cage. A 30x network rate,
     rotations reset to their best fit every 25 steps and three times the steps reach below MVC
@@ -58,12 +63,18 @@ class Preset:
         return self.train2d if dim == 2 else self.train3d
 
 
+_FAST_STOP = dict(schedule="cosine", warmup=50, lr_final=0.01, stop="plateau", plateau_window=300,
+                  plateau_tol=0.005, min_steps=400)
+"""The default preset's rate schedule and stop rule (bench/bench_convergence.md)."""
+
 PRESETS: dict[str, Preset] = {p.name: p for p in (
     Preset(name="fast", summary="small field, random-direction differences, finer h (bench/fit_sweep.md)",
            field=FieldConfig(levels=8, features=2, log2_table=15, max_resolution=64, hidden=64, layers=2,
                              head="sparse"),
-           train2d=TrainConfig(steps=2000, batch=3000, lr=1e-3, delta=3000.0, r=5e-4, h=2.5e-3, fd="random"),
-           train3d=TrainConfig(steps=3000, batch=2000, lr=5e-4, delta=1000.0, r=8e-4, h=5e-3, fd="random"),
+           train2d=TrainConfig(steps=1200, batch=3000, lr=1e-2, delta=3000.0, r=5e-4, h=2.5e-3, fd="random",
+                               **_FAST_STOP),
+           train3d=TrainConfig(steps=1500, batch=2000, lr=5e-3, delta=1000.0, r=8e-4, h=5e-3, fd="random",
+                               **_FAST_STOP),
            arap=ArapConfig(steps=3600, lr_net=3e-2, decay_every=450, refit_every=25)),
     Preset(name="paper", summary="Table 1 of the paper and its 5 x 256 network",
            field=FieldConfig(levels=16, features=4, log2_table=19, hidden=256, layers=5, head="dense"),
@@ -103,3 +114,16 @@ def describe_default(setting: str, part: str = "train") -> str:
     if len(set(out.values())) == 1:
         return next(iter(out.values()))
     return "; ".join(f"{k}: {v}" for k, v in out.items())
+
+
+def describe_stop(preset: str = DEFAULT_PRESET) -> str:
+    """The stop rule of a preset's fit, for ``--help`` (argparse-escaped): e.g. "fast: at most
+    2000 (2D) / 3000 (3D) steps, stop once the kept energy improved by less than 0.5%% over the
+    last 500 steps (not before step 500)"."""
+    p = PRESETS[preset]
+    a, b = p.train2d, p.train3d
+    most = f"{a.steps}" if a.steps == b.steps else f"{a.steps} (2D) / {b.steps} (3D)"
+    if a.stop != "plateau":
+        return f"{preset}: {most} steps"
+    return (f"{preset}: at most {most} steps, stop once the kept energy improved by less than "
+            f"{100 * a.plateau_tol:g}%% over the last {a.plateau_window} steps (not before step {a.min_steps})")
