@@ -169,9 +169,10 @@ def test_fast_winding_is_exact_where_the_inside_test_depends_on_it():
 
     cage = read_cage(data_path("3d/armadillo_cage.obj"))
     V = cage.Vn
+    F = cage.F[::3]  # an open mesh: winding numbers between 0 and 1 all around
     X = V.min(0) + (V.max(0) - V.min(0)) * np.random.default_rng(0).random((30000, 3))
-    w = pr.inside_winding_3d(X, V, cage.F)
-    e = pr.winding_number_3d(X, V, cage.F)
+    w = pr.inside_winding_3d(X, V, F)
+    e = pr.winding_number_3d(X, V, F)
     assert ((w >= 0.5) == (e >= 0.5)).all()
     near = np.abs(w - 0.5) <= pr.FAST_WINDING_MARGIN
     assert near.any() and np.array_equal(w[near], e[near]) and np.abs(w - e).max() < 0.01

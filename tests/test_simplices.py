@@ -296,3 +296,22 @@ def test_too_big_for_memory_is_one_line():
     with pytest.raises(VBCError, match="GiB.*decimate"):
         check_memory(200_000, 3)
     check_memory(50, 3)
+
+
+def test_a_cage_too_big_for_memory_exits_2_with_one_line(tmp_path, capsys, monkeypatch):
+    from vbc.simplices import search
+
+    from .conftest import error_line, run_cli
+
+    monkeypatch.setattr(search, "memory_needed", lambda K, dim: 1 << 62)
+    rc, _, err = run_cli(["simplices", data_path("2d/woody_cage.txt")], capsys)
+    assert rc == 2 and "decimate" in error_line(err)
+    # any other allocation failure is one line too
+    from vbc.simplices import virtual
+
+    def no_memory(K, dim):
+        raise MemoryError("Unable to allocate 9 GiB")
+
+    monkeypatch.setattr(virtual, "check_memory", no_memory)
+    rc, _, err = run_cli(["simplices", data_path("2d/woody_cage.txt")], capsys)
+    assert rc == 2 and "out of memory (Unable to allocate 9 GiB)" in error_line(err)

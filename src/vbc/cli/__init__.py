@@ -58,6 +58,11 @@ def main(argv=None) -> int:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         print(f"vbc: error: {msg}", file=sys.stderr)
         return 2
+    except MemoryError as e:  # numpy says how much it wanted; nothing was written (atomic outputs)
+        need = str(e).splitlines()[0] if str(e) else "more memory than is free"
+        print(f"vbc: error: out of memory ({need}); use a smaller cage (decimate it), mesh or --batch",
+              file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("vbc: interrupted", file=sys.stderr)
         return 130

@@ -370,11 +370,17 @@ def _require_distinct(Vn: np.ndarray, name: str, noun: str = "vertices", fix: st
                       subset: np.ndarray | None = None) -> None:
     """A CageError naming two of ``noun`` (among ``subset``, default all) closer than 1e-9 (unit
     frame), if there are any; exactly equal ones are said to be exact duplicates."""
+    from scipy.spatial import cKDTree
+
     idx = np.arange(len(Vn)) if subset is None else np.asarray(subset)
     P = Vn[idx]
-    d = np.linalg.norm(P[:, None] - P[None], axis=-1) + np.eye(len(P))
-    if d.size and d.min() < 1e-9:
-        i, j = (int(idx[k]) for k in np.unravel_index(np.argmin(d), d.shape))
+    if len(P) < 2:
+        return
+    pairs = cKDTree(P).query_pairs(1e-9, output_type="ndarray")  # O(K log K): no K x K array
+    if len(pairs):
+        d = np.linalg.norm(P[pairs[:, 0]] - P[pairs[:, 1]], axis=1)
+        a, b = pairs[np.lexsort((pairs[:, 1], pairs[:, 0], d))[0]]
+        i, j = int(idx[a]), int(idx[b])
         how = "are exact duplicates" if np.array_equal(P[idx == i], P[idx == j]) else \
             "coincide (closer than 1e-9 of the cage size, not equal)"
         raise CageError(f"{name}: {noun} {min(i, j)} and {max(i, j)} {how}; {fix}")

@@ -92,6 +92,9 @@ def tri_normal(a, b, c):
 @nb.njit(**_JIT)
 def seg_seg_cross_2d(a, b, c, d, tol):
     """True if 2D segments ab and cd cross properly (interiors intersect transversally)."""
+    if max(a[0], b[0]) < min(c[0], d[0]) or max(c[0], d[0]) < min(a[0], b[0]) or \
+            max(a[1], b[1]) < min(c[1], d[1]) or max(c[1], d[1]) < min(a[1], b[1]):
+        return False  # bounding boxes apart: no proper crossing
     d1 = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
     d2 = (b[0] - a[0]) * (d[1] - a[1]) - (b[1] - a[1]) * (d[0] - a[0])
     d3 = (d[0] - c[0]) * (a[1] - c[1]) - (d[1] - c[1]) * (a[0] - c[0])
@@ -161,18 +164,19 @@ def point_triangle_dist(p, a, b, c):
 
 @nb.njit(cache=True, inline="always")
 def winding_number_point_2d(px, py, V, E):
-    """Winding number of the point (px, py) w.r.t. the closed polylines with edges E (m,2):
-    the signed angles the edges subtend, summed, over 2 pi."""
-    s = 0.0
+    """Winding number of the point (px, py) w.r.t. the closed polylines with edges E (m,2), by
+    signed crossings of the rightward ray (Sunday 2001): exact, and no trigonometry. Points on the
+    boundary get the count of one side (callers that care test the boundary distance)."""
+    w = 0
     for e in range(E.shape[0]):
-        a = V[E[e, 0]]
-        b = V[E[e, 1]]
-        ax = a[0] - px
-        ay = a[1] - py
-        bx = b[0] - px
-        by = b[1] - py
-        s += math.atan2(ax * by - ay * bx, ax * bx + ay * by)
-    return s / (2 * math.pi)
+        ax, ay = V[E[e, 0], 0], V[E[e, 0], 1]
+        bx, by = V[E[e, 1], 0], V[E[e, 1], 1]
+        if ay <= py:
+            if by > py and (bx - ax) * (py - ay) - (px - ax) * (by - ay) > 0:
+                w += 1  # an upward crossing with the point on its left
+        elif by <= py and (bx - ax) * (py - ay) - (px - ax) * (by - ay) < 0:
+            w -= 1  # a downward crossing with the point on its right
+    return float(w)
 
 
 @nb.njit(cache=True, inline="always")

@@ -56,18 +56,18 @@ def _valid_edges_2d(V, E, cand, tol):
         dx, dy = b[0] - a[0], b[1] - a[1]
         L2 = dx * dx + dy * dy
         L = math.sqrt(L2)
+        for e in range(E.shape[0]):  # first: it rules out most pairs, early
+            if pr.seg_seg_cross_2d(a, b, V[E[e, 0]], V[E[e, 1]], tol):
+                ok[c] = False
+                break
+        if not ok[c]:
+            continue
         for v in range(K):
             if v == cand[c, 0] or v == cand[c, 1]:
                 continue
             px, py = V[v, 0] - a[0], V[v, 1] - a[1]
             t = (px * dx + py * dy) / L2
             if t > 0 and t < 1 and abs(px * dy - py * dx) / L <= tol:
-                ok[c] = False
-                break
-        if not ok[c]:
-            continue
-        for e in range(E.shape[0]):
-            if pr.seg_seg_cross_2d(a, b, V[E[e, 0]], V[E[e, 1]], tol):
                 ok[c] = False
                 break
         if not ok[c]:
