@@ -8,7 +8,7 @@ Chaikin corner cutting) and resampled uniformly by arc length to K = 25 ... 1,00
 (a simple polygon, checked by vbc's ``make_cage(strict=True)``). Generated cages are cached in
 bench/.cache/scale/.
 
-Per cage, in one fresh subprocess (numba's compiled kernels loaded first by building a tiny cage):
+Per cage, in one fresh subprocess (numba's kernels loaded first by building a shipped cage):
 the simplex build (the search and the coverage separately, from ``vs.stats``), its peak RSS minus
 the peak RSS of the same warm-up alone, the counts, then fit time per step with the default
 preset (steps 11-60 of a 60-step fit; the full fit is estimated as set-up + max steps x time per
@@ -43,6 +43,8 @@ SOURCES2 = {"woody": "2d/woody_cage.txt", "gecko": "2d/gecko_cage.txt"}
 ENUM_MAX = {2: 250, 3: 200}
 """Largest K for which the old exhaustive enumeration is run (O(K^(d+1)) candidates)."""
 CACHE = BENCH / ".cache" / "scale"
+WARM_CAGE = {2: "2d/woody_cage.txt", 3: "3d/horse_cage.obj"}
+"""Built first in every measuring process so that numba's kernels are loaded (or compiled) before the clock starts."""
 K_TOL = 0.03
 FLOORS = {"build3d_s": 60.0, "build3d_gb": 4.0, "fit3d_s": 300.0, "build2d_s": 30.0}
 
@@ -199,20 +201,13 @@ _CHILD = r"""
 import json, resource, statistics, sys, time, warnings
 import numpy as np
 warnings.simplefilter("ignore")
-from vbc.geometry import make_cage, read_cage, sample_inside
+from vbc.geometry import read_cage, sample_inside
 from vbc.simplices import build_virtual_simplices, interior_simplices
 mode, path, dim = sys.argv[1], sys.argv[2], int(sys.argv[3])
 opts = json.loads(sys.argv[4])
 rss = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # MB (Linux: KiB)
-# warm-up: load numba's cached kernels on a tiny cage (same code paths)
-if dim == 3:
-    c = np.array([[0, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 0], [0, 0, 1], [2, 0, 1], [2, 2, 1], [0, 2, 1],
-                  [1, 1, 1.6]], float)
-    F = [[0, 2, 1], [0, 3, 2], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6],
-         [3, 0, 4], [3, 4, 7], [4, 5, 8], [5, 6, 8], [6, 7, 8], [7, 4, 8]]
-    tiny = make_cage(c, np.array(F))
-else:
-    tiny = make_cage(np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], float))
+# warm-up: load (or compile) numba's kernels, coverage ones included, on a shipped cage
+tiny = read_cage(opts["warm_cage"])
 build_virtual_simplices(tiny)
 if mode == "enum":
     interior_simplices(tiny)
@@ -275,6 +270,7 @@ print("FIT " + json.dumps(out), flush=True)
 
 def _child(mode: str, path, dim: int, opts: dict, timeout: float) -> dict:
     """Run the measuring child; its last JSON line (or what went wrong)."""
+    opts = {**opts, "warm_cage": str(DATA / WARM_CAGE[dim])}
     args = [sys.executable, "-c", _CHILD, mode, str(path), str(dim), json.dumps(opts)]
     env = dict(os.environ, PYTHONWARNINGS="ignore")
     t = time.perf_counter()
@@ -337,16 +333,17 @@ def _load_avg() -> str:
 
 
 # ------------------------------------------------------------------------------ main
-def main(quick: bool = False, replot: bool = False) -> dict:
+def main(quick: bool = False, replot: bool = False, sizes2=None, sizes3=None, light: bool = False) -> dict:
     name = "bench_scale_quick" if quick else "bench_scale"
     jpath = BENCH / f"{name}.json"
     if replot:
         data = json.loads(jpath.read_text())
         write_report(data, name)
         return data
-    sizes = {3: QUICK3 if quick else SIZES3, 2: QUICK2 if quick else SIZES2}
-    opts = {"fit": True, "warm_steps": 10, "time_steps": 50, "infer_repeat": 5 if quick else 9,
-            "bind_points": 20_000 if quick else 100_000, "bind_repeat": 1 if quick else 3}
+    sizes = {3: tuple(sizes3 or (QUICK3 if quick else SIZES3)), 2: tuple(sizes2 or (QUICK2 if quick else SIZES2))}
+    few = quick or light  # fewer repeats and a 20k-point binding scaled to 100k
+    opts = {"fit": True, "warm_steps": 10, "time_steps": 50, "infer_repeat": 5 if few else 9,
+            "bind_points": 20_000 if few else 100_000, "bind_repeat": 1 if few else 3}
     data = {"machine": machine(), "date": time.strftime("%Y-%m-%d %H:%M"), "load_start": _load_avg(),
             "quick": quick, "opts": opts, "results": [], "baseline": {}}
     t_all = time.perf_counter()
@@ -446,12 +443,12 @@ def write_report(data: dict, name: str) -> None:
            "2D, the woody and gecko polygons after 6 rounds of Chaikin corner cutting, resampled uniformly by "
            "arc length to exactly K vertices (simple polygons, checked the same way). They are cached in "
            "bench/.cache/scale/ (rerunning regenerates them identically).",
-           "- Each cage is measured in one fresh subprocess that first builds a tiny cage (numba's cached "
-           "kernels loaded, not counted). build = `build_virtual_simplices(cage)` (no mesh: the decimated "
+           "- Each cage is measured in one fresh subprocess that first builds the shipped woody (2D) / horse "
+           "(3D) cage (numba's kernels loaded, coverage included; not counted). build = `build_virtual_simplices(cage)` (no mesh: the decimated "
            "surfaces are not enclosures of their source meshes), one run; search = `stats.search_seconds` "
            "(edge tests + the pruned-set search), coverage = the rest of `stats.seconds`. build memory = the "
            "process's peak RSS (`resource.getrusage`) after the build minus its peak after the warm-up "
-           f"(an idle interpreter that imported vbc and built the tiny cage: {_fmt(b3.get('rss_warm_mb', 0))} MB "
+           f"(an idle interpreter that imported vbc and built that cage: {_fmt(b3.get('rss_warm_mb', 0))} MB "
            f"3D, {_fmt(b2.get('rss_warm_mb', 0))} MB 2D).",
            "- old enum = `vbc.simplices.interior_simplices(cage)` (every interior simplex, the previous "
            f"method) in its own subprocess, timeout {120 if data['quick'] else 300} s, only for K <= "
@@ -536,5 +533,8 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="K up to 200 (3D) / 250 (2D), fewer repeats")
     ap.add_argument("--replot", action="store_true", help="only rewrite the .md and plots from the .json")
+    ap.add_argument("--sizes2", type=int, nargs="*", help="2D cage sizes (default 25 ... 1000)")
+    ap.add_argument("--sizes3", type=int, nargs="*", help="3D cage sizes (default 50 ... 600)")
+    ap.add_argument("--light", action="store_true", help="the quick run's repeats at the given sizes")
     a = ap.parse_args()
-    main(a.quick, a.replot)
+    main(a.quick, a.replot, a.sizes2, a.sizes3, a.light)
