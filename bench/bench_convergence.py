@@ -206,6 +206,12 @@ def main(cases: list[str] | None = None, quick: bool = False, with_levers: bool 
               "peer s", "ratio to peer", "time / LBC's", f"goal (<= {GOAL} x, < LBC's time)"]
     lever_header = ["cage", "energy", "lever", "steps", "wall s", "ruler energy", "ratio to peer", "time / LBC's"]
     notes = _notes(quick, lever_header, lever_rows)
+    cut = [n for n in names if n not in out or not out[n].get("complete")]
+    if cut:
+        notes = (f"**Incomplete run**: the run was stopped before it finished {', '.join(cut)}; only the fits "
+                 f"it finished are listed (cages without a part: {', '.join(n for n in names if n not in out) or 'none'}; "
+                 f"Dirichlet fits and lever rows of a listed cage are missing when that cage did not get to them). "
+                 + notes)
     write_table("bench_convergence_quick" if quick else "bench_convergence",
                 "Time to quality: VBC against LBC (TV) and harmonic coordinates (Dirichlet)", header, rows,
                 notes, {"cages": out, "lever_header": lever_header, "lever_rows": lever_rows,

@@ -25,8 +25,9 @@ defaults from :data:`PRESETS`.
   - time to quality (bench/bench_convergence.md): a 10x rate (1e-2 2D, 5e-3 3D) with 50 warm-up
     steps and a cosine decay to 1% over at most 1,200 (2D) / 1,500 (3D) steps, stopped earlier by
     the plateau rule (the kept energy improved by < 0.5% over the last 300 steps, not before step
-    400), replaces a constant 1e-3 / 5e-4 for a fixed 2,000 / 3,000 steps (woody TV 6.72 after 600
-    steps at 1e-2 against 6.79 after 2,000 at 1e-3, on the sampled ruler);
+    400), replaces a constant 1e-3 / 5e-4 for a fixed 2,000 / 3,000 steps (sampled-ruler TV: woody
+    6.61 after 1,150 steps, gecko 6.70 after 1,050, against 6.79 / 6.79 after 2,000 in
+    bench/bench_baselines.md, a separate run);
   - ARAP fine-tuning: the paper's rates are for its 5 x 256 MLP and 2^19 table; on this field they
     left the armadillo's ARAP energy above MVC's on every deformed cage. A 30x network rate,
     rotations reset to their best fit every 25 steps and three times the steps reach below MVC
