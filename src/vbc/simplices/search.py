@@ -303,9 +303,11 @@ class SimplexSearch:
             k = k * self.K + S[:, c]
         return k
 
-    def classify(self, S: np.ndarray, memo: bool = True) -> np.ndarray:
+    def classify(self, S: np.ndarray, memo: bool = True, lattice: bool = True) -> np.ndarray:
         """(n,) bool: sorted candidates S (n, d+1) are interior (exact). With ``memo`` results are
-        kept for later calls (coverage lists the same candidates again; the walk never does)."""
+        kept for later calls (coverage lists the same candidates again; the walk never does).
+        ``lattice=False`` skips a winding domain's lattice test (the walk runs it only on the
+        candidates pruning would keep)."""
         if len(S) == 0:
             return np.zeros(0, bool)
         keys = self._key(S) if memo else None
@@ -331,7 +333,7 @@ class SimplexSearch:
                 if idx.size:
                     st[idx] = classify_tets(self.V, self.F, np.ascontiguousarray(T[idx]), self.tol,
                                             self.min_height)
-                    if self.winding:
+                    if self.winding and lattice:
                         inner = idx[st[idx] == 0]
                         if inner.size:
                             bad = ~lattice_inside(self.V, self.F, T[inner])
@@ -371,15 +373,14 @@ class SimplexSearch:
             if len(cand):
                 offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
                 _fill_candidates(self.P, r0, r1, self.rank, self.valid, sat, d, offsets, cand)
-                ok = self.classify(cand, memo=False)
+                ok = self.classify(cand, memo=False, lattice=False)
                 inner = cand[ok]
                 if len(inner):
-                    found += len(inner)
                     Lk = np.repeat(self.PL[r0:r1], counts)[ok]
                     order = np.lexsort(tuple(inner[:, c] for c in range(d, -1, -1)) + (Lk,))
                     inner = np.ascontiguousarray(inner[order])
-                    keep = np.zeros(len(inner), bool)
-                    _greedy(inner, taken, Mp, keep)
+                    keep = self._greedy_checked(inner, taken, Mp)
+                    found += len(inner)
                     kept.append(inner[keep])
                     sat = taken >= Mp
                     if bar is not None:
@@ -392,6 +393,31 @@ class SimplexSearch:
         return SearchResult(simplices=S, edges_valid=m, edges_visited=r0, candidates_tested=self.tested,
                             interior_found=found, unsaturated=int((~sat).sum()),
                             seconds=time.perf_counter() - t0)
+
+    def _greedy_checked(self, inner: np.ndarray, taken: np.ndarray, Mp: int) -> np.ndarray:
+        """Greedy pruning of ``inner`` (key order), updating ``taken``. On a winding domain the
+        lattice test runs only on the candidates the greedy would keep: those that fail are
+        dropped and the greedy reruns, until every kept one has passed (the same result as testing
+        them all first, at a fraction of the winding numbers)."""
+        keep = np.zeros(len(inner), bool)
+        if not self.winding:
+            _greedy(inner, taken, Mp, keep)
+            return keep
+        alive = np.ones(len(inner), bool)
+        passed = np.zeros(len(inner), bool)
+        start = taken.copy()
+        while True:
+            taken[:] = start
+            idx = np.flatnonzero(alive)
+            k = np.zeros(idx.size, bool)
+            _greedy(np.ascontiguousarray(inner[idx]), taken, Mp, k)
+            todo = idx[k & ~passed[idx]]
+            if todo.size == 0:
+                keep[idx[k]] = True
+                return keep
+            good = lattice_inside(self.V, self.F, inner[todo])
+            passed[todo[good]] = True
+            alive[todo[~good]] = False
 
     # ------------------------------------------------------------------ coverage
     def cover(self, X: np.ndarray, per_point: int, batch: int = 256, progress=None) -> tuple[list[np.ndarray], int]:
