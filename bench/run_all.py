@@ -5,7 +5,8 @@ import argparse
 import importlib
 import sys
 
-MODULES = ["bench_simplices", "bench_model", "bench_baselines", "bench_deform", "bench_arap"]
+MODULES = ["bench_simplices", "bench_domains", "bench_model", "bench_baselines", "bench_deform", "bench_arap",
+           "bench_convergence", "bench_scale", "bench_export"]
 
 
 def main(argv=None) -> int:
@@ -22,7 +23,7 @@ def main(argv=None) -> int:
                 continue
             raise
         print(f"\n=== {name} ===", flush=True)
-        mod.main(quick=a.quick)
+        mod.main(quick=a.quick)  # every module's main takes quick= (keyword)
     return 0
 
 
