@@ -256,7 +256,7 @@ def _free_port() -> int:
 
 
 @pytest.fixture
-def ray_cluster():
+def ray_cluster(monkeypatch):
     """A real local Ray cluster on 127.0.0.1 with 2 CPUs (ray start --head ... ; ray stop)."""
     pytest.importorskip("ray", reason="Ray is not installed (pip install 'vbc[ray]')")
     ray_bin = shutil.which("ray", path=str(Path(sys.executable).parent)) or shutil.which("ray")
@@ -264,6 +264,11 @@ def ray_cluster():
         pytest.skip("the 'ray' command is not installed")
     port = _free_port()
     tmp = tempfile.mkdtemp(prefix="vbcray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    # Ray >= 2.61 starts clusters with token authentication: one token for the cluster and this
+    # process (older Rays ignore the variable)
+    import secrets
+
+    monkeypatch.setenv("RAY_AUTH_TOKEN", secrets.token_hex(16))
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
     cmd = [ray_bin, "start", "--head", f"--port={port}", "--node-ip-address=127.0.0.1", "--num-cpus=2",
            "--include-dashboard=false", f"--temp-dir={tmp}", "--disable-usage-stats"]
