@@ -44,11 +44,22 @@ class EnumerationResult:
 
 
 # ----------------------------------------------------------------------------------- 2D
+def classify_triangles_2d(V: np.ndarray, E: np.ndarray, cand: np.ndarray, tol: float, min_height: float,
+                          edges_valid: bool = False) -> np.ndarray:
+    """Status per candidate triangle (n, 3): 0 interior, 1 degenerate, 2 holds a vertex, 3 crosses,
+    4 outside. ``edges_valid``: the candidates' edges are known to cross no boundary edge (the
+    search builds them from valid edges), so the crossing test (3) is skipped."""
+    order = np.argsort(V[:, 0], kind="stable")
+    return _classify_triangles_2d(V, E, np.ascontiguousarray(cand), tol, min_height, order,
+                                  np.ascontiguousarray(V[order, 0]), not edges_valid)
+
+
 @nb.njit(parallel=True, **_J)
-def _classify_triangles_2d(V, E, cand, tol, min_height):
-    """Status per candidate: 0 interior, 1 degenerate, 2 holds a vertex, 3 crosses, 4 outside."""
+def _classify_triangles_2d(V, E, cand, tol, min_height, order, xs, check_cross):
+    """Status per candidate: 0 interior, 1 degenerate, 2 holds a vertex, 3 crosses, 4 outside.
+    Vertices are looked up by x (``order``: vertex indices sorted by x, ``xs`` their x): only those
+    within the triangle's x-range can lie in it."""
     n = cand.shape[0]
-    K = V.shape[0]
     status = np.zeros(n, np.int8)
     for c in nb.prange(n):
         i, j, k = cand[c, 0], cand[c, 1], cand[c, 2]
@@ -64,7 +75,10 @@ def _classify_triangles_2d(V, E, cand, tol, min_height):
             status[c] = 1
             continue
         bad = False
-        for v in range(K):
+        xmin = min(a[0], min(b[0], d[0])) - tol
+        xmax = max(a[0], max(b[0], d[0])) + tol
+        for q in range(np.searchsorted(xs, xmin), np.searchsorted(xs, xmax, side="right")):
+            v = order[q]
             if v == i or v == j or v == k:
                 continue
             p = V[v]
@@ -77,7 +91,7 @@ def _classify_triangles_2d(V, E, cand, tol, min_height):
         if bad:
             status[c] = 2
             continue
-        for e in range(E.shape[0]):
+        for e in range(E.shape[0] if check_cross else 0):
             p, q = V[E[e, 0]], V[E[e, 1]]
             if pr.seg_seg_cross_2d(a, b, p, q, tol) or pr.seg_seg_cross_2d(b, d, p, q, tol) or \
                     pr.seg_seg_cross_2d(d, a, p, q, tol):
@@ -411,7 +425,7 @@ def interior_simplices(cage: Cage, tol: float = 1e-7, min_height: float = 1e-5) 
     possible = math.comb(K, d + 1)
     if d == 2:
         cand = _combinations(K, 3)
-        status = _classify_triangles_2d(V, cage.F, cand, tol, min_height)
+        status = classify_triangles_2d(V, cage.F, cand, tol, min_height)
         method = "all candidates tested exactly"
     else:
         F = np.ascontiguousarray(cage.F)

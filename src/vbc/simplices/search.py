@@ -33,7 +33,7 @@ import numba as nb
 import numpy as np
 
 from ..errors import VBCError
-from .enumerate import _classify_triangles_2d, classify_tets, lattice_inside, valid_edges, valid_triangles
+from .enumerate import classify_tets, classify_triangles_2d, lattice_inside, valid_edges, valid_triangles
 from ..geometry import predicates as pr
 
 _J = dict(cache=True)
@@ -339,7 +339,7 @@ class SimplexSearch:
                             bad = ~lattice_inside(self.V, self.F, T[inner])
                             st[inner[bad]] = 4
             else:
-                st[:] = _classify_triangles_2d(self.V, self.F, T, self.tol, self.min_height)
+                st[:] = classify_triangles_2d(self.V, self.F, T, self.tol, self.min_height, edges_valid=True)
             self.tested += len(T)
             known[todo] = st
             if memo:
