@@ -321,12 +321,7 @@ def make_polygons(V, loops, name: str = "cage", strict: bool = False) -> Cage:
     allv = np.concatenate(loops)
     if allv.min() < 0 or allv.max() >= K:
         raise CageError(f"{name}: a loop refers to missing vertices")
-    norm = Normalization.fit(V)
-    Vn = norm.to_unit(V)
-    copies = exact_copies(V)
-    merged = int((copies != np.arange(K)).sum())
-    if merged and strict:
-        _require_distinct(Vn, name, "vertices", "merge them (--strict)")
+    norm, Vn, copies, merged = _normalize_and_merge(V, name, strict)
     if merged:  # loops through first copies; a zero-length edge between two copies disappears
         loops = [_drop_repeats(copies[lp]) for lp in loops]
         allv = np.concatenate(loops)
@@ -364,6 +359,18 @@ def _drop_repeats(lp: np.ndarray) -> np.ndarray:
     """A cyclic vertex sequence without consecutive repeats."""
     keep = lp != np.roll(lp, 1)
     return lp[keep] if keep.any() else lp[:1]
+
+
+def _normalize_and_merge(V: np.ndarray, name: str, strict: bool):
+    """(norm, Vn, copies, merged): the unit frame of V (K, d), each vertex's first exact copy and
+    how many vertices are copies; ``strict`` refuses copies with one line."""
+    norm = Normalization.fit(V)
+    Vn = norm.to_unit(V)
+    copies = exact_copies(V)
+    merged = int((copies != np.arange(len(V))).sum())
+    if merged and strict:
+        _require_distinct(Vn, name, "vertices", "merge them (--strict)")
+    return norm, Vn, copies, merged
 
 
 def _require_distinct(Vn: np.ndarray, name: str, noun: str = "vertices", fix: str = "remove the duplicate",
@@ -493,12 +500,7 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
         raise CageError(f"{name}: a 3D cage must be a triangle mesh (faces with 3 vertices)")
     if F.min() < 0 or F.max() >= K:
         raise CageError(f"{name}: face indices out of range")
-    norm = Normalization.fit(V)
-    Vn = norm.to_unit(V)
-    copies = exact_copies(V)
-    merged = int((copies != np.arange(K)).sum())
-    if merged and strict:
-        _require_distinct(Vn, name, "vertices", "merge them (--strict)")
+    norm, Vn, copies, merged = _normalize_and_merge(V, name, strict)
     F = copies[F]  # faces through first copies: an unmerged export becomes the mesh it shows
     used = np.zeros(K, bool)
     used[F.ravel()] = True
