@@ -208,7 +208,7 @@ opts = json.loads(sys.argv[4])
 rss = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # MB (Linux: KiB)
 # warm-up: load (or compile) numba's kernels, coverage ones included, on a shipped cage
 tiny = read_cage(opts["warm_cage"])
-build_virtual_simplices(tiny)
+build_virtual_simplices(tiny, max_per_vertex=1)  # M_p = 1 leaves points uncovered: coverage runs too
 if mode == "enum":
     interior_simplices(tiny)
 out = {"rss_warm_mb": rss()}
@@ -345,7 +345,8 @@ def main(quick: bool = False, replot: bool = False, sizes2=None, sizes3=None, li
     opts = {"fit": True, "warm_steps": 10, "time_steps": 50, "infer_repeat": 5 if few else 9,
             "bind_points": 20_000 if few else 100_000, "bind_repeat": 1 if few else 3}
     data = {"machine": machine(), "date": time.strftime("%Y-%m-%d %H:%M"), "load_start": _load_avg(),
-            "quick": quick, "opts": opts, "results": [], "baseline": {}}
+            "quick": quick, "opts": opts, "results": [], "baseline": {},
+            "command": "python -m bench.bench_scale " + " ".join(sys.argv[1:])}
     t_all = time.perf_counter()
     for dim in (2, 3):
         base = _child("baseline", "-", dim, {}, 600)
@@ -396,12 +397,12 @@ def write_report(data: dict, name: str) -> None:
     (BENCH / f"{name}.json").write_text(json.dumps(data, indent=1, default=float))
     base = data["baseline"]
     md = [f"# Cost against cage size (issue 15 §2)", "",
-          f"Machine: {data['machine']} (a 2-core Xeon VM shared with other engineers' jobs: load average "
+          f"Machine: {data['machine']} (a 2-core VM shared with other engineers' jobs: load average "
           f"(1/5/15 min) {data['load_start']} at the start, {data.get('load_end', '?')} at the end; "
           "times are therefore pessimistic and noisy)",
           f"Date: {data['date']}; {'quick run' if data['quick'] else 'full run'}"
           f"{'; total ' + _fmt(data['total_s'] / 60) + ' min' if 'total_s' in data else ''}. "
-          f"Command: `python -m bench.bench_scale{' --quick' if data['quick'] else ''}`.", ""]
+          f"Command: `{data.get('command', 'python -m bench.bench_scale' + (' --quick' if data['quick'] else '')).strip()}`.", ""]
     md += ["## Floors", "", "| check | measured | floor | met |", "|---|---|---|---|"]
     for f in floors:
         md.append(f"| {f['check']} | {f['measured']} | {f['floor']} | {f['met']} |")
