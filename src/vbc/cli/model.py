@@ -64,8 +64,7 @@ def run_fit(args) -> int:
     mesh_v = read_interior_mesh(args.mesh, cage).V if args.mesh else None
     quiet = args.quiet or args.json
     with Timer() as t:
-        with spinner("virtual simplices", quiet):
-            vs = build_virtual_simplices(cage, mesh_v, seed=args.seed)
+        vs = build_virtual_simplices(cage, mesh_v, seed=args.seed, progress=not quiet)
         model = fit(cage, mesh_v, energy=args.energy, preset=args.preset, steps=args.steps, batch=args.batch,
                     lr=args.lr, seed=args.seed, device=dev, quiet=quiet, simplices=vs)
     model.save(args.output)
