@@ -706,9 +706,10 @@ def _grow(S, Lk, cap):
 
 
 def memory_needed(K: int, dim: int) -> int:
-    """Bytes the search's tables take for a K-vertex cage (pair rank, length and validity
-    matrices; in 3D the triangle memo)."""
-    return K * K * 17 + (K * (K - 1) * (K - 2) // 6 if dim == 3 else 0)
+    """Bytes the search's tables take for a K-vertex cage: the pair rank, length and validity
+    matrices (17 K^2), the pair list and its sort keys while they are built (about 24 K^2), and
+    in 3D the triangle memo (C(K, 3))."""
+    return K * K * 41 + (K * (K - 1) * (K - 2) // 6 if dim == 3 else 0)
 
 
 def check_memory(K: int, dim: int) -> None:
