@@ -3,6 +3,7 @@ that look for holes in the kept set. The search in :mod:`vbc.simplices.search` f
 pruned set without the list."""
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 
@@ -21,14 +22,25 @@ def min_longest_edge(simplices: np.ndarray, Vn: np.ndarray, max_per_vertex: int)
     simplices with the shortest longest edge (ties: lower index first), united."""
     L = longest_edge(Vn[simplices])
     order = np.lexsort((np.arange(len(L)), L))  # increasing longest edge, stable
-    keep = np.zeros(len(simplices), bool)
-    taken = np.zeros(Vn.shape[0], np.int64)
-    for s in order:
-        for v in simplices[s]:
-            if taken[v] < max_per_vertex:
+    kept_in_order = np.zeros(len(simplices), bool)
+    greedy_keep(np.ascontiguousarray(simplices[order]), np.zeros(Vn.shape[0], np.int64), max_per_vertex,
+                kept_in_order)
+    return np.sort(order[kept_in_order])
+
+
+@nb.njit(cache=True)
+def greedy_keep(S, taken, Mp, keep):
+    """The min-longest-edge rule over simplices S (n, d+1) given in key order: a simplex is kept
+    (keep[s] = True) when one of its corners has taken fewer than Mp so far; each such corner
+    counts it (``taken`` (K,) is updated, so a walk can call it chunk after chunk)."""
+    for s in range(S.shape[0]):
+        k = False
+        for c in range(S.shape[1]):
+            v = S[s, c]
+            if taken[v] < Mp:
                 taken[v] += 1
-                keep[s] = True
-    return np.flatnonzero(keep)
+                k = True
+        keep[s] = k
 
 
 def hole_probes(Vn: np.ndarray, kept: np.ndarray, rng: np.random.Generator, per_face: int,

@@ -33,8 +33,10 @@ import numba as nb
 import numpy as np
 
 from ..errors import VBCError
-from .enumerate import classify_tets, classify_triangles_2d, lattice_inside, valid_edges, valid_triangles
 from ..geometry import predicates as pr
+from ..geometry.barycentric import simplex_barycentric
+from .enumerate import classify_tets, classify_triangles_2d, lattice_inside, valid_edges, valid_triangles
+from .prune import greedy_keep
 
 _J = dict(cache=True)
 
@@ -102,7 +104,6 @@ def _count_candidates(P, r0, r1, rank, valid, sat, dim):
     yet saturated (see :func:`_fill_candidates`)."""
     n = r1 - r0
     out = np.zeros(n, np.int64)
-    K = valid.shape[0]
     for t in nb.prange(n):
         out[t] = _walk_edge(P, r0 + t, rank, valid, sat, dim, np.zeros((0, 4), np.int64), 0)
     return out
@@ -183,20 +184,6 @@ def _walk_edge(P, r, rank, valid, sat, dim, out, pos0):
                 _emit(out, pos0 + cnt, i, j, min(a, b), max(a, b), 3)
                 cnt += 1
     return cnt
-
-
-@nb.njit(**_J)
-def _greedy(S, taken, Mp, keep):
-    """Min-longest-edge pruning over simplices S (n, d+1) given in key order: a simplex is kept
-    when one of its corners has taken fewer than Mp so far; each such corner counts it."""
-    for s in range(S.shape[0]):
-        k = False
-        for c in range(S.shape[1]):
-            v = S[s, c]
-            if taken[v] < Mp:
-                taken[v] += 1
-                k = True
-        keep[s] = k
 
 
 @nb.njit(**_J)
@@ -401,7 +388,7 @@ class SimplexSearch:
         them all first, at a fraction of the winding numbers)."""
         keep = np.zeros(len(inner), bool)
         if not self.winding:
-            _greedy(inner, taken, Mp, keep)
+            greedy_keep(inner, taken, Mp, keep)
             return keep
         alive = np.ones(len(inner), bool)
         passed = np.zeros(len(inner), bool)
@@ -410,7 +397,7 @@ class SimplexSearch:
             taken[:] = start
             idx = np.flatnonzero(alive)
             k = np.zeros(idx.size, bool)
-            _greedy(np.ascontiguousarray(inner[idx]), taken, Mp, k)
+            greedy_keep(np.ascontiguousarray(inner[idx]), taken, Mp, k)
             todo = idx[k & ~passed[idx]]
             if todo.size == 0:
                 keep[idx[k]] = True
@@ -496,7 +483,9 @@ class SimplexSearch:
         if len(allp) == 0:
             return allp, none
         owner = np.repeat(np.arange(n), [len(g) for g in own])
-        inside = _contains_matrix(X, self.V, allp, SEARCH_TOL)  # (n, picks)
+        m = len(allp)  # (n, picks): point p lies in pick j, barycentrics >= -SEARCH_TOL
+        inside = (simplex_barycentric(np.repeat(X, m, 0), np.tile(self.V[allp], (n, 1, 1))).min(1)
+                  >= -SEARCH_TOL).reshape(n, m)
         accepted = np.zeros(len(allp), bool)
         for p in range(n):
             if len(own[p]) and not (inside[p] & accepted).any():
@@ -549,34 +538,6 @@ def _containing(X, near, vpos, offset, T, V, valid, length, tri_state, dim, slac
                 break
             vp[q] += 1
     return out, total, vp
-
-
-@nb.njit(parallel=True, **_J)
-def _contains_matrix(X, V, S, slack):
-    """(n, s) bool: point X[i] lies in simplex S[j] (barycentrics >= -slack)."""
-    n, d = X.shape
-    out = np.zeros((n, S.shape[0]), np.bool_)
-    for j in nb.prange(S.shape[0]):
-        A = np.empty((d, d))
-        for c in range(d):
-            for k in range(d):
-                A[k, c] = V[S[j, c + 1], k] - V[S[j, 0], k]
-        if abs(np.linalg.det(A)) == 0.0:
-            continue
-        Ai = np.linalg.inv(A)
-        for i in range(n):
-            ok = True
-            tot = 0.0
-            for c in range(d):
-                w = 0.0
-                for k in range(d):
-                    w += Ai[c, k] * (X[i, k] - V[S[j, 0], k])
-                tot += w
-                if w < -slack:
-                    ok = False
-                    break
-            out[i, j] = ok and tot <= 1.0 + slack
-    return out
 
 
 @nb.njit(**_J)

@@ -24,6 +24,8 @@ HOLE_PROBES_PER_VERTEX = {2: 200, 3: 1000}
 """... and at least this many per cage vertex (bigger cages have more, smaller holes)."""
 HOLE_PROBES_PER_FACE = 4
 HOLE_ROUNDS = 4
+SEARCH_METHOD = ("search by increasing longest edge, exact test of each candidate with an unsaturated "
+                 "corner (vbc.simplices.search)")
 
 
 @dataclass
@@ -107,7 +109,7 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
     samples jittered by their spacing) add simplices until a round finds no uncovered probe inside the domain:
     sampling alone left the armadillo with small holes deep inside.
     """
-    if getattr(cage, "n_merged", 0):  # exact duplicates: simplices of the distinct vertices, file indices
+    if cage.n_merged:  # exact duplicates: simplices of the distinct vertices, file indices
         merged, keep = cage.merged()
         vs = build_virtual_simplices(merged, mesh_vertices, max_per_vertex, coverage, coverage_samples, seed,
                                      tol, min_height, count_interior, progress)
@@ -156,10 +158,6 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
         max_per_vertex=Mp, coverage=coverage, tol=tol, min_height=min_height,
         interior_found=res.interior_found, unsaturated=res.unsaturated, search_seconds=t_search)
     return VirtualSimplices(cage=cage, simplices=kept, stats=stats)
-
-
-SEARCH_METHOD = ("search by increasing longest edge, exact test of each candidate with an unsaturated "
-                 "corner (vbc.simplices.search)")
 
 
 def _cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, points: np.ndarray, per_point: int,
