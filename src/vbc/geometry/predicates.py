@@ -258,11 +258,10 @@ def inside_winding_3d(P: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray
     the inside test (>= 1/2) could depend on it.
 
     With libigl installed (the optional ``igl`` extra, MPL-2.0) and enough work, libigl's fast
-    winding number (Barill et al. 2018, a Barnes-Hut tree over the triangles; measured 11x faster
-    than the exact sum on a 900-face cage, 2 cores) gives every value, and the points within
-    ``FAST_WINDING_MARGIN`` of 1/2 get the exact sum (its tree's error, measured <= 2e-3, cannot flip
-    them). Without libigl: the exact brute force (:func:`winding_number_3d`) everywhere.
-    """
+    winding number (Barill et al. 2018, a Barnes-Hut tree over the triangles) gives every value,
+    and the points within ``FAST_WINDING_MARGIN`` of 1/2 get the exact sum (the tree's error, under
+    0.01 in the tests, cannot flip them). Without libigl: the exact brute force
+    (:func:`winding_number_3d`) everywhere."""
     P = np.ascontiguousarray(P, dtype=np.float64)
     if len(P) * len(F) < FAST_WINDING_MIN * 1000 or len(P) == 0:
         return winding_number_3d(P, V, F)
