@@ -44,7 +44,7 @@ class Method:
         Cage dimensions supported (2: polygons with holes and islands, 3: triangle meshes).
     domains3d : tuple of str
         3D cage kinds supported: 'closed-mesh', 'winding' (open or unclean meshes), 'hull'
-        (point clouds).
+        (point clouds), 'mesh' (a separate domain mesh, ``--domain MESH``).
     options : tuple of str
         Keyword options ``build`` takes (e.g. ``h``, ``mesh``); other options are not passed.
     summary : str
@@ -88,7 +88,9 @@ def _vbc(path, device="cpu"):
 METHODS: dict[str, Method] = {
     # Ju et al.'s 3D MVC needs a closed, consistently oriented surface; harmonic / LBC run on a
     # tetrahedralization of the domain (TetGen for clean closed cages, a winding-number-carved
-    # Delaunay mesh for the others, see vbc.baselines.meshing)
+    # Delaunay mesh for the others, see vbc.baselines.meshing). None of them is built for a separate
+    # domain mesh (--domain MESH): their boundary conditions live on cage faces, and a domain
+    # mesh's boundary is not made of them (VBC needs only simplices of cage vertices inside it)
     "mvc": Method("mvc", build=_mvc, summary="mean value coordinates (closed form; negative in concave cages)",
                   domains3d=("closed-mesh",)),
     "harmonic": Method("harmonic", build=_harmonic, options=("h", "mesh"),
@@ -96,7 +98,7 @@ METHODS: dict[str, Method] = {
                        summary="harmonic coordinates (Laplace equation on an interior mesh)"),
     "lbc": Method("lbc", build=_lbc, options=("h", "mesh"), domains3d=("closed-mesh", "winding", "hull"),
                   summary="local barycentric coordinates (minimal total variation on an interior mesh)"),
-    "vbc": Method("vbc", load=_vbc, summary="variational barycentric coordinates: a model file from 'vbc fit'"),
+    "vbc": Method("vbc", load=_vbc, domains3d=("closed-mesh", "winding", "hull", "mesh"), summary="variational barycentric coordinates: a model file from 'vbc fit'"),
 }
 
 
@@ -153,8 +155,10 @@ def build_method(name: str, cage: Cage, **options) -> CoordinateFunction:
                        f"not this {cage.dim}D one")
     if cage.dim == 3 and cage.domain not in m.domains3d:
         ok = sorted(n for n, x in METHODS.items() if 3 in x.dims and cage.domain in x.domains3d)
-        raise VBCError(f"--coords {name}: not defined on a {cage.domain!r} 3D cage (open, unclean or a point "
-                       f"cloud); methods for this cage: {', '.join(ok)}")
+        what = {"winding": "an open or unclean mesh", "hull": "a point cloud's convex hull",
+                "mesh": "the inside of a separate domain mesh"}.get(cage.domain, "this cage kind")
+        raise VBCError(f"--coords {name}: not defined on a {cage.domain!r} 3D domain ({what}); methods for "
+                       f"this cage: {', '.join(ok)}")
     kw = {k: v for k, v in options.items() if k in m.options and v is not None}
     return m.build(cage, **kw)
 

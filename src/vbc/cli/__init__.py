@@ -36,8 +36,10 @@ def _add_cage_flags(sub) -> None:
         g.add_argument("--strict", action="store_true",
                        help="refuse a cage that is not a clean closed manifold (3D) or simple polygons (2D) "
                             "instead of using its winding-number domain")
-        g.add_argument("--domain", choices=["hull"],
-                       help="hull: the convex hull of a 3D cage's vertices as its domain")
+        g.add_argument("--domain", metavar="hull|MESH",
+                       help="the domain of a 3D cage: 'hull' (the convex hull of its vertices) or a mesh file "
+                            "(its inside, closed or a triangle soup; every cage vertex must lie inside or on it; "
+                            "VBC only)")
 
 
 def main(argv=None) -> int:

@@ -222,11 +222,14 @@ class VBCModel(nn.Module):
                    if k != "simplices"}
         tensors["cage.V"] = torch.as_tensor(self.cage.V)
         tensors["cage.F"] = torch.as_tensor(self.cage.F)
+        if self.cage.domain == "mesh":  # the domain is part of the coordinates' definition
+            tensors["domain.V"] = torch.as_tensor(self.cage.domain_V)
+            tensors["domain.F"] = torch.as_tensor(self.cage.domain_F)
         tensors["simplices"] = self.simplices.cpu()
         meta = {"format": FORMAT, "format_version": str(FORMAT_VERSION), "vbc_version": __version__,
                 "config": json.dumps(self.config.as_dict()),
                 "norm": json.dumps({"offset": self.cage.norm.offset.tolist(), "scale": self.cage.norm.scale,
-                                    "domain": self.cage.domain}),
+                                    "domain": self.cage.domain, "domain_clean": bool(self.cage.domain_clean)}),
                 "stats": json.dumps(self.vs.stats.as_dict()), "meta": json.dumps(self.meta)}
         with atomic_path(path) as tmp:
             save_file(tensors, str(tmp), metadata=meta)
@@ -318,9 +321,22 @@ class VBCModel(nn.Module):
         if not all(bool(torch.isfinite(v).all()) for v in params.values() if v.dtype.is_floating_point):
             raise bad("non-finite weights (NaN or inf)")
         domain = norm_rec.get("domain", "closed-mesh")
-        if domain not in ("closed-mesh", "winding", "hull"):
+        if domain not in ("closed-mesh", "winding", "hull", "mesh"):
             raise bad(f"cage domain {domain!r}")
-        cage = Cage(V=Vd, F=F.numpy().astype(np.int64), norm=norm, domain=domain)
+        extra = {}
+        if domain == "mesh":
+            DV, DF = T.get("domain.V"), T.get("domain.F")
+            if DV is None or DF is None:
+                raise bad("a 'mesh' domain without its 'domain.V' / 'domain.F' tensors")
+            if DV.ndim != 2 or DV.shape[1] != 3 or not DV.dtype.is_floating_point or \
+                    not bool(torch.isfinite(DV).all()) or DF.dtype not in (torch.int32, torch.int64) or \
+                    DF.ndim != 2 or DF.shape[1] != 3 or DF.shape[0] == 0 or int(DF.min()) < 0 or \
+                    int(DF.max()) >= DV.shape[0]:
+                raise bad(f"domain mesh of shapes {tuple(DV.shape)} / {tuple(DF.shape)} (want finite (n, 3) "
+                          "vertices and (f, 3) faces indexing them)")
+            extra = dict(domain_V=DV.numpy().astype(np.float64), domain_F=DF.numpy().astype(np.int64),
+                         domain_clean=bool(norm_rec.get("domain_clean", False)))
+        cage = Cage(V=Vd, F=F.numpy().astype(np.int64), norm=norm, domain=domain, **extra)
         vs = VirtualSimplices(cage=cage, simplices=Sn, stats=stats)
         model = cls(vs, config, meta=user_meta)
         params["simplices"] = torch.as_tensor(Sn)

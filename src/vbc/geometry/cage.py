@@ -6,7 +6,7 @@ column order of every coordinate array ``W``), plus the normalization into the u
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -53,8 +53,23 @@ class Cage:
     norm: Normalization = field(repr=False)
     domain: str = "closed-mesh"
     """3D: 'closed-mesh' (clean closed manifold), 'winding' (an open, non-manifold or otherwise
-    unclean mesh: the domain is where the generalized winding number is >= 1/2) or 'hull' (a
-    point cloud: F is its convex hull). 2D cages are 'polygon' (see :func:`domain_summary`)."""
+    unclean mesh: the domain is where the generalized winding number is >= 1/2), 'hull' (a
+    point cloud: F is its convex hull) or 'mesh' (the inside of another mesh, ``domain_V`` /
+    ``domain_F``; F is then only what the cage looks like). 2D cages are 'polygon' (see
+    :func:`domain_summary`)."""
+    domain_V: np.ndarray | None = field(default=None, repr=False)
+    """'mesh' domain: (n, 3) float64 vertices of the domain mesh, user units."""
+    domain_F: np.ndarray | None = field(default=None, repr=False)
+    """'mesh' domain: (f, 3) int64 triangles of the domain mesh (outward where it is orientable)."""
+    domain_clean: bool = True
+    """'mesh' domain: the domain mesh is a clean closed manifold (else its inside is where its
+    winding number is >= 1/2, and simplices are checked as on a 'winding' cage)."""
+
+    @property
+    def winding_domain(self) -> bool:
+        """The domain is bounded by an unclean mesh: a simplex can leave it through an opening
+        without crossing a face, so kept simplices also pass the lattice test."""
+        return self.domain == "winding" or (self.domain == "mesh" and not self.domain_clean)
 
     @property
     def dim(self) -> int:
@@ -89,8 +104,7 @@ class Cage:
             return self, keep
         new = -np.ones(self.n_vertices, np.int64)
         new[keep] = np.arange(keep.size)
-        return Cage(V=self.V[keep].copy(), F=np.ascontiguousarray(new[self.F]), norm=self.norm,
-                    domain=self.domain), keep
+        return replace(self, V=self.V[keep].copy(), F=np.ascontiguousarray(new[self.F])), keep
 
     def expand(self, W_merged: np.ndarray) -> np.ndarray:
         """(n, K) coordinates from (n, k) coordinates of :meth:`merged`'s cage (copies get 0)."""
@@ -118,7 +132,9 @@ class Cage:
     @property
     def boundary_unit(self) -> tuple[np.ndarray, np.ndarray]:
         """(Vb (n, d), Fb (f, d)): the domain boundary in the unit frame, what simplices must not
-        cross and what winding numbers are taken against (today the cage itself)."""
+        cross and what winding numbers are taken against: the cage itself, or the domain mesh."""
+        if self.domain == "mesh":
+            return self.norm.to_unit(self.domain_V), self.domain_F
         return self.Vn, self.F
 
     # ----------------------------------------------------------------- queries (unit frame)
@@ -129,14 +145,14 @@ class Cage:
         Xn = np.ascontiguousarray(Xn, dtype=np.float64)
         if self.dim == 2:
             return pr.winding_number_2d(Xn, self.Vn, self.F)
-        return pr.inside_winding_3d(Xn, self.Vn, self.F)  # exact near 1/2, fast elsewhere
+        return pr.inside_winding_3d(Xn, *self.boundary_unit)  # exact near 1/2, fast elsewhere
 
     def boundary_distance_unit(self, Xn: np.ndarray) -> np.ndarray:
         """(n,) distance to the cage boundary, unit frame."""
         Xn = np.ascontiguousarray(Xn, dtype=np.float64)
         if self.dim == 2:
             return pr.boundary_distance_2d(Xn, self.Vn, self.F)
-        return pr.boundary_distance_3d(Xn, self.Vn, self.F)
+        return pr.boundary_distance_3d(Xn, *self.boundary_unit)
 
     def contains_unit(self, Xn: np.ndarray, tol: float = 1e-7) -> np.ndarray:
         """(n,) bool: inside or on the boundary (within ``tol``), points in the unit frame."""
@@ -164,11 +180,13 @@ class Cage:
         return inside
 
     def volume(self) -> float:
-        """Area (2D) / volume (3D) in user units."""
+        """Area (2D) / volume (3D) of the domain in user units (an unclean boundary: the signed
+        volume its faces enclose)."""
         if self.dim == 2:
             a, b = self.V[self.F[:, 0]], self.V[self.F[:, 1]]
             return 0.5 * float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
-        a, b, c = (self.V[self.F[:, i]] for i in range(3))
+        V, F = (self.domain_V, self.domain_F) if self.domain == "mesh" else (self.V, self.F)
+        a, b, c = (V[F[:, i]] for i in range(3))
         return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
     def edges(self) -> np.ndarray:
@@ -416,9 +434,12 @@ def polygon_loops(F: np.ndarray) -> list[np.ndarray]:
 
 def domain_summary(cage: Cage) -> dict:
     """What the cage's domain is: ``domain`` ('polygon', 'polygon-with-holes', 'closed-mesh',
-    'winding', 'hull'), ``components`` (2D: outer loops; 3D: connected face sets), ``holes``
+    'winding', 'hull', 'mesh'), ``components`` (2D: outer loops; 3D: connected face sets), ``holes``
     (2D: loops bounding a hole; 3D: boundary loops of the faces) and ``merged`` (exact duplicate
     vertices merged into an earlier copy)."""
+    if cage.dim == 3 and cage.domain == "mesh":  # components and holes of the domain mesh
+        return {"domain": "mesh", **mesh_report(cage.domain_F, len(cage.domain_V)), "merged": cage.n_merged,
+                "domain_mesh": "closed-mesh" if cage.domain_clean else "winding"}
     if cage.dim == 3:
         return {"domain": cage.domain, **mesh_report(cage.F, cage.n_vertices), "merged": cage.n_merged}
     loops = polygon_loops(cage.F)
@@ -680,3 +701,40 @@ def _self_intersection_kernel(Vn, F, tol):
             if pr.convex_overlap_strict(A, eA, B, eB, normals, tol):
                 return f, g
     return -1, -1
+
+
+DOMAIN_CONTACT_TOL = 1e-6
+"""A cage vertex this close to the domain mesh (unit frame) counts as on it."""
+
+
+def with_domain_mesh(cage: Cage, V, F, name: str = "domain", strict: bool = False) -> Cage:
+    """``cage`` with the inside of the mesh (V (n, 3), F (f, 3), user units) as its domain
+    (``--domain MESH``): a clean closed manifold, or any triangle set, whose inside is where its
+    winding number is >= 1/2 (one warning line says what was found; ``strict`` refuses it).
+
+    The cage keeps its vertices (the coordinates' columns), normalization and faces (what it looks
+    like). Every cage vertex must lie inside or on the domain (a simplex inside the domain has its
+    corners in it): :class:`CageError` naming the ones outside otherwise."""
+    if cage.dim != 3:
+        raise CageError(f"{name}: --domain MESH is for 3D cages (a 2D cage's domain is its polygons)")
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    if V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
+        raise CageError(f"{name}: a domain must be a 3D triangle mesh with faces")
+    used = np.unique(F)  # unused vertices (a point cloud's) do not bound anything
+    remap = -np.ones(len(V), np.int64)
+    remap[used] = np.arange(used.size)
+    dom = _make_polyhedron(V[used], remap[F], name, strict=strict)
+    Vb = cage.norm.to_unit(dom.V)
+    Xn = np.ascontiguousarray(cage.Vn)
+    inside = pr.inside_winding_3d(Xn, Vb, dom.F) >= 0.5
+    if not inside.all():
+        out = np.flatnonzero(~inside)
+        inside[out] = pr.boundary_distance_3d(np.ascontiguousarray(Xn[out]), Vb, dom.F) <= DOMAIN_CONTACT_TOL
+    if not inside.all():
+        bad = np.flatnonzero(~inside)
+        shown = ", ".join(map(str, bad[:10])) + (", ..." if bad.size > 10 else "")
+        raise CageError(f"{name}: {bad.size} of {cage.n_vertices} cage vertices lie outside this domain "
+                        f"(indices {shown}); every cage vertex must lie inside or on the domain mesh")
+    return replace(cage, domain="mesh", domain_V=dom.V.copy(), domain_F=np.ascontiguousarray(dom.F),
+                   domain_clean=dom.domain == "closed-mesh")

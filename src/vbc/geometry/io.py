@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CageError, MeshError, VBCError, VBCWarning
-from .cage import Cage, check_points, exact_copies, make_cage, make_point_cloud_cage, make_polygons
+from .cage import (Cage, check_points, exact_copies, make_cage, make_point_cloud_cage, make_polygons,
+                   with_domain_mesh)
 
 MESH_EXTS = (".obj", ".off", ".ply", ".stl")
 
@@ -245,7 +246,7 @@ _CAGE_TXT_HINT = "a .txt cage has one 'x y' line per vertex, in loop order, loop
 
 CAGE_OPTIONS: contextvars.ContextVar = contextvars.ContextVar("vbc_cage_options", default={})
 """Defaults of :func:`read_cage`'s ``strict`` and ``domain`` for one command (the CLI's
-``--strict`` and ``--domain hull``), set only through :func:`cage_options`."""
+``--strict`` and ``--domain hull|MESH``), set only through :func:`cage_options`."""
 
 
 @contextlib.contextmanager
@@ -271,15 +272,17 @@ def read_cage(path, dim: int | None = None, strict: bool | None = None, domain: 
     3D: a triangle mesh ``.obj/.off/.ply/.stl``: a clean closed manifold, or (unless ``strict``)
     any triangle set, whose domain is where the winding number is >= 1/2; or a point cloud
     (``.xyz``, ``.npy`` (K, 3), or an ``.obj``/``.ply`` without faces), whose domain is its convex
-    hull. ``domain="hull"`` takes the convex hull of any 3D cage's vertices. A flat ``.obj`` whose
+    hull. ``domain="hull"`` takes the convex hull of any 3D cage's vertices; a path to a triangle
+    mesh (closed or a soup) takes its inside instead (:func:`~vbc.geometry.cage.with_domain_mesh`:
+    the cage is then only its vertices, and its faces what it looks like). A flat ``.obj`` whose
     faces share no vertex is 2D unless ``dim`` = 3; ``dim`` forces a choice. ``strict`` and
     ``domain`` default to the enclosing :func:`cage_options`.
     """
     opts = CAGE_OPTIONS.get()
     strict = opts.get("strict", False) if strict is None else strict
     domain = opts.get("domain") if domain is None else domain
-    if domain not in (None, "hull"):
-        raise VBCError(f"domain={domain!r}: use 'hull' (or none: the cage's own inside)")
+    if domain is not None and domain != "hull":
+        return _read_cage_with_domain_mesh(path, domain, strict)
     p = need_file(path)
     ext = p.suffix.lower()
     name = p.name
@@ -312,6 +315,30 @@ def read_cage(path, dim: int | None = None, strict: bool | None = None, domain: 
     if domain == "hull":
         return make_point_cloud_cage(mesh.V, name=name)
     return make_cage(mesh.V, mesh.F, name=name, strict=strict)
+
+
+def _read_cage_with_domain_mesh(path, domain, strict: bool) -> Cage:
+    """``--domain MESH``: the cage file's vertices (any 3D cage file), the faces it has for show
+    (else its hull's), and the inside of the mesh ``domain`` as the domain."""
+    p, d = need_file(path), need_file(domain)
+    if p.suffix.lower() == ".txt":
+        raise CageError(f"{p}: --domain MESH is for 3D cages (a 2D cage's domain is its polygons)")
+    if d.suffix.lower() not in MESH_EXTS:
+        raise CageError(f"{d}: a domain must be a triangle mesh (.obj/.off/.ply/.stl), got {d.suffix!r}")
+    cage = read_cage(p, strict=False, domain="hull")  # its vertices (merged copies: one warning)
+    if p.suffix.lower() in MESH_EXTS:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                m = read_mesh(p, dim=3)
+            except VBCError:  # a file without faces: the hull's stay
+                m = None
+        if m is not None and len(m.F) and len(m.V) == cage.n_vertices and np.array_equal(m.V, cage.V):
+            from dataclasses import replace
+
+            cage = replace(cage, F=np.ascontiguousarray(cage.copies[m.F]))
+    dm = read_mesh(d, dim=3)
+    return with_domain_mesh(cage, dm.V, dm.F, name=d.name, strict=strict)
 
 
 def _ply_points_without_faces(p: Path):
@@ -449,9 +476,9 @@ def read_points(path, dim: int) -> np.ndarray:
 def read_deformed_cage(path, rest_cage: Cage) -> np.ndarray:
     """Read a pose of ``rest_cage``: (K, d) float64 vertices in the rest cage's order.
 
-    Accepts ``.npy`` (K, d), ``.txt`` (``x y [z]`` lines; a 2D loop written closed loses its repeated
-    last line), ``.obj`` (only ``v`` lines are needed; a 2D OBJ gives the vertices its loop uses,
-    as :func:`read_cage` does) and ``.off/.ply/.stl``. A pose may self-intersect or flip, so only the
+    Accepts ``.npy`` (K, d), ``.txt`` / ``.xyz`` (``x y [z]`` lines; a 2D loop written closed loses
+    its repeated last line), ``.obj`` (only ``v`` lines are needed; a 2D OBJ gives the vertices its
+    loop uses, as :func:`read_cage` does) and ``.off/.ply/.stl`` (a ``.ply`` may have no faces). A pose may self-intersect or flip, so only the
     vertex count, dimension and finiteness are checked (:meth:`Cage.with_vertices`).
     """
     p = need_file(path)
@@ -467,10 +494,13 @@ def read_deformed_cage(path, rest_cage: Cage) -> np.ndarray:
         V, lines, faces = _parse_obj(p)
         if d == 2 and (lines or faces):
             V = _obj_loops(p, V, lines, faces)[0]
+    elif ext == ".xyz":  # a posed point cloud
+        V = _load_txt(p, "deformed cage points", "give one 'x y z' line per cage point")
     elif ext in MESH_EXTS:
-        V = read_mesh(p, dim=d).V
+        pts = _ply_points_without_faces(p) if ext == ".ply" else None
+        V = pts if pts is not None else read_mesh(p, dim=d).V
     else:
-        raise CageError(f"{p}: unknown deformed-cage format {ext!r}; use .txt, .obj, .off, .ply, .stl or .npy")
+        raise CageError(f"{p}: unknown deformed-cage format {ext!r}; use .txt, .obj, .off, .ply, .stl, .xyz or .npy")
     try:
         return np.ascontiguousarray(rest_cage.with_vertices(V))
     except CageError as e:

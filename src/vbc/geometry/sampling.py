@@ -15,7 +15,8 @@ def sample_inside(cage: Cage, n: int, rng: np.random.Generator, min_boundary_dis
     distance to the boundary (n,) in the unit frame (computed once, for the filter and the caller).
     """
     d = cage.dim
-    lo, hi = cage.Vn.min(0), cage.Vn.max(0)
+    Vb = cage.boundary_unit[0]  # a separate domain mesh may reach beyond the cage's vertices
+    lo, hi = Vb.min(0), Vb.max(0)
     frac = abs(cage.volume()) * cage.norm.scale ** d / np.prod(hi - lo)
     out, dists, have = [], [], 0
     while have < n:

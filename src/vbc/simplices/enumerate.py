@@ -160,10 +160,10 @@ def _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
 
 
 @nb.njit(parallel=True, **_J)
-def _valid_edges(V, F, cand, tol):
+def _valid_edges(V, F, cand, tol, nc):
     P, Ed, N, lo, hi = _face_data(V, F)
     n = cand.shape[0]
-    K = V.shape[0]
+    K = nc  # the other-vertex test runs over the cage vertices V[:nc] (the rest bound a domain mesh)
     ok = np.ones(n, np.bool_)
     for c in nb.prange(n):
         i, j = cand[c, 0], cand[c, 1]
@@ -223,11 +223,15 @@ def _clearly_outside(X: np.ndarray, V: np.ndarray, F: np.ndarray, tol: float) ->
     return _far_outside(X, pr.inside_winding_3d(X, V, F), V, F, tol)
 
 
-def valid_edges(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float) -> np.ndarray:
-    """(n,) bool per vertex pair cand (n, 2): no other vertex on it, no strict crossing of the
+def valid_edges(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float,
+                n_corners: int | None = None) -> np.ndarray:
+    """(n,) bool per vertex pair cand (n, 2): no other cage vertex on it, no strict crossing of the
     surface, and none of its points at 1/4, 1/2, 3/4 clearly outside. Necessary for the pair to be
-    an edge of an interior tetrahedron."""
-    ok = _valid_edges(V, F, cand, tol)
+    an edge of an interior tetrahedron.
+
+    ``n_corners``: V[:n_corners] are the cage vertices (all of V by default); a separate domain
+    mesh appends its vertices after them, and F then indexes those (``--domain MESH``)."""
+    ok = _valid_edges(V, F, cand, tol, V.shape[0] if n_corners is None else int(n_corners))
     idx = np.flatnonzero(ok)
     if idx.size:
         a, b = V[cand[idx, 0]], V[cand[idx, 1]]
@@ -237,10 +241,10 @@ def valid_edges(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float) -> n
 
 
 @nb.njit(parallel=True, **_J)
-def _valid_triangles(V, F, cand, tol, min_height):
+def _valid_triangles(V, F, cand, tol, min_height, nc):
     P, Ed, N, lo, hi = _face_data(V, F)
     n = cand.shape[0]
-    K = V.shape[0]
+    K = nc
     ok = np.ones(n, np.bool_)
     for c in nb.prange(n):
         i, j, k = cand[c, 0], cand[c, 1], cand[c, 2]
@@ -276,10 +280,12 @@ def _valid_triangles(V, F, cand, tol, min_height):
     return ok
 
 
-def valid_triangles(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float, min_height: float) -> np.ndarray:
-    """(n,) bool per triple cand (n, 3): not degenerate, no other vertex on it, no strict crossing
-    of the surface, centroid not clearly outside. Necessary for a face of an interior tetrahedron."""
-    ok = _valid_triangles(V, F, cand, tol, min_height)
+def valid_triangles(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float, min_height: float,
+                    n_corners: int | None = None) -> np.ndarray:
+    """(n,) bool per triple cand (n, 3): not degenerate, no other cage vertex on it, no strict
+    crossing of the surface, centroid not clearly outside. Necessary for a face of an interior
+    tetrahedron. ``n_corners``: as :func:`valid_edges`."""
+    ok = _valid_triangles(V, F, cand, tol, min_height, V.shape[0] if n_corners is None else int(n_corners))
     idx = np.flatnonzero(ok)
     if idx.size:
         ok[idx[_clearly_outside(V[cand[idx]].mean(1), V, F, tol)]] = False
@@ -317,11 +323,12 @@ def _tets_from_triangles(tri, tri_ok, K):
 
 
 @nb.njit(parallel=True, **_J)
-def _classify_tets(V, F, cand, tol, min_height):
-    """Status per candidate: 0 interior, 1 degenerate, 2 holds a vertex, 3 crosses, 4 outside."""
+def _classify_tets(V, F, cand, tol, min_height, nc):
+    """Status per candidate: 0 interior, 1 degenerate, 2 holds a cage vertex (V[:nc]), 3 crosses,
+    4 outside."""
     P, Ed, N, lo, hi = _face_data(V, F)
     n = cand.shape[0]
-    K = V.shape[0]
+    K = nc
     status = np.zeros(n, np.int8)
     faces = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
     edges = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
@@ -372,10 +379,14 @@ def _classify_tets(V, F, cand, tol, min_height):
     return status
 
 
-def classify_tets(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float, min_height: float) -> np.ndarray:
-    """Status per candidate tetrahedron (n, 4): 0 interior, 1 degenerate, 2 holds a vertex,
-    3 crosses the surface, 4 centroid outside (winding numbers in bulk, exact near 1/2)."""
-    status = _classify_tets(V, F, np.ascontiguousarray(cand), tol, min_height)
+def classify_tets(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float, min_height: float,
+                  n_corners: int | None = None) -> np.ndarray:
+    """Status per candidate tetrahedron (n, 4): 0 interior, 1 degenerate, 2 holds a cage vertex,
+    3 crosses the surface, 4 centroid outside (winding numbers in bulk, exact near 1/2).
+    ``n_corners``: as :func:`valid_edges` (a domain mesh's own vertices need no test of their own:
+    one strictly inside a tetrahedron makes its faces cross it)."""
+    status = _classify_tets(V, F, np.ascontiguousarray(cand), tol, min_height,
+                            V.shape[0] if n_corners is None else int(n_corners))
     idx = np.flatnonzero(status == 0)
     if idx.size:
         w = pr.inside_winding_3d(np.ascontiguousarray(V[cand[idx]].mean(1)), V, F)
@@ -407,6 +418,18 @@ def lattice_inside(V: np.ndarray, F: np.ndarray, S: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------- API
+def corners_and_boundary(cage: Cage) -> tuple[np.ndarray, np.ndarray]:
+    """(V (K + n, d), F): what the exact tests take, unit frame. V starts with the K cage vertices
+    (the corners); F bounds the domain. For a separate domain mesh (``--domain MESH``) its n
+    vertices follow the cage's and F indexes them (the tests' other-vertex checks then run over
+    the first K only: pass ``n_corners=K``)."""
+    if cage.domain != "mesh":
+        return np.ascontiguousarray(cage.Vn), np.ascontiguousarray(cage.F)
+    Vb, Fb = cage.boundary_unit
+    return (np.ascontiguousarray(np.concatenate([cage.Vn, Vb])),
+            np.ascontiguousarray(Fb + cage.n_vertices))
+
+
 def interior_simplices(cage: Cage, tol: float = 1e-7, min_height: float = 1e-5) -> EnumerationResult:
     """All interior virtual simplices of ``cage`` (see module docstring).
 
@@ -419,7 +442,7 @@ def interior_simplices(cage: Cage, tol: float = 1e-7, min_height: float = 1e-5) 
         Simplices with an altitude at most this (unit frame) are degenerate.
     """
     t0 = time.perf_counter()
-    V = np.ascontiguousarray(cage.Vn)
+    V, F = corners_and_boundary(cage)
     K = cage.n_vertices
     d = cage.dim
     possible = math.comb(K, d + 1)
@@ -428,22 +451,21 @@ def interior_simplices(cage: Cage, tol: float = 1e-7, min_height: float = 1e-5) 
         status = classify_triangles_2d(V, cage.F, cand, tol, min_height)
         method = "all candidates tested exactly"
     else:
-        F = np.ascontiguousarray(cage.F)
         edges = _combinations(K, 2)
-        e_ok = valid_edges(V, F, edges, tol)
+        e_ok = valid_edges(V, F, edges, tol, K)
         ok_pair = np.zeros((K, K), bool)
         ok_pair[edges[e_ok, 0], edges[e_ok, 1]] = True
         tri = _combinations(K, 3)
         tri = tri[ok_pair[tri[:, 0], tri[:, 1]] & ok_pair[tri[:, 0], tri[:, 2]] & ok_pair[tri[:, 1], tri[:, 2]]]
-        t_ok = valid_triangles(V, F, np.ascontiguousarray(tri), tol, min_height)
+        t_ok = valid_triangles(V, F, np.ascontiguousarray(tri), tol, min_height, K)
         cand = _tets_from_triangles(tri, t_ok, K)
-        status = classify_tets(V, F, cand, tol, min_height)
+        status = classify_tets(V, F, cand, tol, min_height, K)
         method = ("exact test of every tetrahedron whose edges and faces pass necessary "
                   "conditions (hierarchical edge -> triangle -> tetrahedron filter)")
     keep = status == 0
-    if cage.domain == "winding":  # an unclean mesh: a simplex may leave through an opening
+    if cage.winding_domain:  # an unclean mesh: a simplex may leave through an opening
         idx = np.flatnonzero(keep)
-        keep[idx[~lattice_inside(V, np.ascontiguousarray(cage.F), cand[idx])]] = False
+        keep[idx[~lattice_inside(V, F, cand[idx])]] = False
         method += "; winding domain: every point of a level-8 interior lattice has winding >= 1/2"
     return EnumerationResult(
         simplices=cand[keep].copy(), possible=possible, tested=int(len(cand)),

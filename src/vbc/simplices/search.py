@@ -237,22 +237,30 @@ class SimplexSearch:
     Vn : (K, d) cage vertices, unit frame;  F : boundary faces (edges in 2D) indexing Vn
     winding : bool   the domain is where the winding number is >= 1/2 (unclean mesh): kept
         tetrahedra also pass the lattice test of :func:`~vbc.simplices.enumerate.lattice_inside`.
+    n_corners : int, optional
+        Vn[:n_corners] are the cage vertices (the corners) and the rest the vertices of a separate
+        domain mesh that F indexes (``--domain MESH``, see
+        :func:`~vbc.simplices.enumerate.corners_and_boundary`); default: all of Vn.
     """
 
     CHUNK_CANDIDATES = 400_000
 
     def __init__(self, Vn: np.ndarray, F: np.ndarray, winding: bool = False, tol: float = 1e-7,
-                 min_height: float = 1e-5, progress=None):
-        self.V = np.ascontiguousarray(Vn, dtype=np.float64)
+                 min_height: float = 1e-5, progress=None, n_corners: int | None = None):
+        self.V = np.ascontiguousarray(Vn, dtype=np.float64)  # corners first, then any domain mesh's
         self.F = np.ascontiguousarray(F, dtype=np.int64)
-        self.K, self.dim = self.V.shape
+        self.K = self.V.shape[0] if n_corners is None else int(n_corners)
+        self.dim = self.V.shape[1]
+        if self.dim == 2 and self.K != self.V.shape[0]:
+            raise VBCError("a separate domain mesh is for 3D cages")
+        self.Vc = np.ascontiguousarray(self.V[: self.K])  # the cage vertices
         self.winding = bool(winding and self.dim == 3)
         self.tol, self.min_height = float(tol), float(min_height)
         self.progress = progress
         K = self.K
         pairs = _pairs(K)
         # the same arithmetic as prune.longest_edge, so that ties are the same ties
-        L = np.linalg.norm(self.V[pairs[:, 0]] - self.V[pairs[:, 1]], axis=1)
+        L = np.linalg.norm(self.Vc[pairs[:, 0]] - self.Vc[pairs[:, 1]], axis=1)
         order = np.lexsort((pairs[:, 1], pairs[:, 0], L))
         self.rank = np.full((K, K), np.iinfo(np.int64).max, np.int64)
         r = np.empty(len(pairs), np.int64)
@@ -263,7 +271,7 @@ class SimplexSearch:
         self.length[pairs[:, 0], pairs[:, 1]] = L
         self.length[pairs[:, 1], pairs[:, 0]] = L
         test = (lambda c: _valid_edges_2d(self.V, self.F, c, self.tol)) if self.dim == 2 else \
-            (lambda c: valid_edges(self.V, self.F, c, self.tol))
+            (lambda c: valid_edges(self.V, self.F, c, self.tol, self.K))
         n_chunks = max(1, min(50, len(pairs) // 20000))
         bar = progress(total=len(pairs), desc="simplices: edges") if progress else None
         ok = np.zeros(len(pairs), bool)
@@ -312,14 +320,14 @@ class SimplexSearch:
                 unknown = np.unique(fi[state == 0])
                 if unknown.size:
                     tri = np.ascontiguousarray(_decode_triangles(unknown))
-                    okt = valid_triangles(self.V, self.F, tri, self.tol, self.min_height)
+                    okt = valid_triangles(self.V, self.F, tri, self.tol, self.min_height, self.K)
                     self.tri_state[unknown] = np.where(okt, 1, 2)
                     state = self.tri_state[fi]
                 faces_ok = (state == 1).all(1)
                 idx = np.flatnonzero(faces_ok)
                 if idx.size:
                     st[idx] = classify_tets(self.V, self.F, np.ascontiguousarray(T[idx]), self.tol,
-                                            self.min_height)
+                                            self.min_height, self.K)
                     if self.winding and lattice:
                         inner = idx[st[idx] == 0]
                         if inner.size:
@@ -438,7 +446,7 @@ class SimplexSearch:
 
     def _cover_batch(self, X: np.ndarray, Mc: int, T: int = 32):
         n, d = X.shape
-        dist = np.linalg.norm(X[:, None, :] - self.V[None], axis=2)
+        dist = np.linalg.norm(X[:, None, :] - self.Vc[None], axis=2)
         near = np.ascontiguousarray(np.argsort(dist, axis=1, kind="stable"))
         vpos = np.zeros(n, np.int64)  # which of its nearest vertices each point is at
         offset = np.zeros(n, np.int64)  # how far into that vertex's sorted candidates
@@ -447,7 +455,7 @@ class SimplexSearch:
         none = 0
         while active.size:
             out, total, vpos_now = _containing(np.ascontiguousarray(X[active]), near[active],
-                                               vpos[active], offset[active], T, self.V, self.valid,
+                                               vpos[active], offset[active], T, self.Vc, self.valid,
                                                self.length, self.tri_state, d, SEARCH_TOL)
             vpos[active] = vpos_now
             flat = out.reshape(-1, d + 1)

@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import VBCError
 from ..geometry.cage import Cage
 from ..geometry.sampling import sample_inside
-from .enumerate import interior_simplices
+from .enumerate import corners_and_boundary, interior_simplices
 from .locate import CONTAIN_TOL, SNAP_TOL, SimplexLocator
 from .prune import hole_probes
 from .search import SimplexSearch, check_memory
@@ -122,8 +122,9 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
         raise VBCError("--max-per-vertex must be >= 1 and --coverage >= 0")
     check_memory(cage.n_vertices, d)
     bar = _bar_factory() if progress else None
-    search = SimplexSearch(cage.Vn, cage.F, winding=cage.domain == "winding", tol=tol, min_height=min_height,
-                           progress=bar)
+    Vt, Ft = corners_and_boundary(cage)  # the cage's vertices, then any domain mesh's
+    search = SimplexSearch(Vt, Ft, winding=cage.winding_domain, tol=tol, min_height=min_height,
+                           progress=bar, n_corners=cage.n_vertices)
     res = search.pruned(Mp)
     t_search = time.perf_counter() - t0
     if len(res.simplices) == 0:
@@ -145,11 +146,14 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
     n_probe = max(HOLE_VOLUME_SAMPLES[d], HOLE_PROBES_PER_VERTEX[d] * cage.n_vertices)
     for r in range(HOLE_ROUNDS if coverage > 0 else 0):
         jitter = base[rng.integers(0, len(base), n_probe)] + h * rng.standard_normal((n_probe, d))
-        probes = np.concatenate([hole_probes(cage.Vn, kept, rng, HOLE_PROBES_PER_FACE, cage_faces=cage.F), jitter])
+        faces = None if cage.domain == "mesh" else cage.F  # faces on the boundary need no probes
+        probes = np.concatenate([hole_probes(cage.Vn, kept, rng, HOLE_PROBES_PER_FACE, cage_faces=faces), jitter])
         kept, more, _ = _cover(search, cage, kept, probes, coverage, bar, f"simplices: holes {r + 1}")
         added += more
         if more == 0:
             break
+    if cage.domain == "mesh" and coverage > 0:
+        _require_domain_covered(cage, kept, base)
     interior = interior_simplices(cage, tol=tol, min_height=min_height).interior if count_interior else None
     stats = SimplexStats(
         dim=d, cage_vertices=cage.n_vertices, possible=math.comb(cage.n_vertices, d + 1), interior=interior,
@@ -191,6 +195,19 @@ def _cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, points: np.ndarr
         return kept, 0, outside + none
     allk = np.unique(np.concatenate([kept] + new), axis=0)
     return allk, len(allk) - len(kept), outside + none
+
+
+def _require_domain_covered(cage: Cage, kept: np.ndarray, samples: np.ndarray) -> None:
+    """A separate domain mesh may reach where no simplex of cage vertices inside it goes (the
+    cage's points do not span it): no valid coordinates exist there, so refuse with one line."""
+    import torch
+
+    loc = SimplexLocator(cage.Vn[kept], dtype=torch.float64)
+    bad = int((~loc.covered(torch.as_tensor(samples), SNAP_TOL).numpy()).sum())
+    if bad:
+        raise VBCError(f"the cage's vertices do not span this domain: {bad} of {len(samples)} samples of it "
+                       f"({100 * bad / len(samples):.2g}%) lie in no simplex of cage vertices inside it; add cage "
+                       "points where the domain reaches beyond them (e.g. the domain mesh's own vertices)")
 
 
 def _bar_factory():
