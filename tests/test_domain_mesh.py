@@ -183,3 +183,14 @@ def test_non_convex_domain_mesh_excludes_what_the_hull_would_take(tmp_path, caps
     mesh = _write_obj(tmp_path / "mesh.obj", np.r_[inside, notch], [[0, 1, 2]])
     rc, _, err = run_cli(["bind", model, mesh, "-o", tmp_path / "b.npz"], capsys)
     assert rc == 2 and "outside" in error_line(err) and not (tmp_path / "b.npz").exists()
+
+
+def test_an_empty_domain_exits_2_as_cage_or_as_domain(tmp_path, capsys, rng):
+    # two triangles hinged on an edge: an open surface that encloses nothing
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    empty = _write_obj(tmp_path / "empty.obj", V, [[0, 1, 2], [0, 1, 3]])
+    rc, _, err = run_cli(["simplices", empty, "--plot", tmp_path / "s.png"], capsys)
+    assert rc == 2 and "encloses nothing" in error_line(err) and not (tmp_path / "s.png").exists()
+    np.save(tmp_path / "pts.npy", V)
+    rc, _, err = run_cli(["fit", tmp_path / "pts.npy", "--domain", empty, "-o", tmp_path / "m.vbc"], capsys)
+    assert rc == 2 and "encloses nothing" in error_line(err) and not (tmp_path / "m.vbc").exists()

@@ -575,11 +575,28 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
         if note:
             warnings.warn(f"{name}: {note[0]}", VBCWarning, stacklevel=2)
         return Cage(V=V.copy(), F=np.ascontiguousarray(F), norm=norm)
+    _require_some_inside(Vn, F, name)
     if rep["components"] > 1:
         found.append(("", f"{rep['components']} components"))
     warnings.warn(f"{name}: " + ", ".join(note + [f[1] for f in found]) + "; inside = winding number >= 0.5 "
                   "(--strict refuses such cages)", VBCWarning, stacklevel=2)
     return Cage(V=V.copy(), F=np.ascontiguousarray(F), norm=norm, domain="winding")
+
+
+EMPTY_DOMAIN_SAMPLES = 20_000
+"""Seeded bounding-box samples that look for the inside of an unclean mesh: a domain that fills
+0.05% of its box is missed with probability e^-10."""
+
+
+def _require_some_inside(Vn: np.ndarray, F: np.ndarray, name: str) -> None:
+    """An unclean mesh whose winding number is below 1/2 everywhere (a flat or open surface that
+    encloses nothing) has an empty domain: :class:`CageError`."""
+    used = Vn[np.unique(F)]
+    lo, hi = used.min(0), used.max(0)
+    X = lo + (hi - lo) * np.random.default_rng(0).random((EMPTY_DOMAIN_SAMPLES, 3))
+    if (hi - lo).min() <= 1e-9 * (hi - lo).max() or not (pr.inside_winding_3d(X, Vn, F) >= 0.5).any():
+        raise CageError(f"{name}: the mesh encloses nothing (its winding number is below 1/2 everywhere, an empty "
+                        "domain); close it, or give its points with --domain hull")
 
 
 def _orient_consistently(V: np.ndarray, F: np.ndarray) -> np.ndarray:
