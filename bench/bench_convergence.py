@@ -179,7 +179,10 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
 def _worker(args):
     import torch
 
+    import numba
+
     torch.set_num_threads(1)  # one core per cage: the workers run side by side
+    numba.set_num_threads(1)  # the simplex kernels too (two threads per worker would oversubscribe)
     return run_cage(*args)
 
 
