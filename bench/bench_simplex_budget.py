@@ -1,0 +1,83 @@
+"""Does the simplex budget M_p limit the energy VBC can reach? (issue 15 §1, the armadillo gap)
+
+bench/bench_convergence.md leaves the armadillo 1.25x LBC's TV and 1.62x harmonic's Dirichlet
+whatever the optimizer lever. This fits the same cage with more virtual simplices per vertex
+(M_p = 80, the paper's Table 1 value and vbc's default, against larger budgets), at one fixed budget of
+Adam steps (the 10x rate, constant, as the best optimizer lever there), and measures the
+energies on the ruler of bench_convergence (vbc.metrics.sampled_energies, 200k points) against the
+same peers (bench_baselines' classical_peers).
+
+Run: ``.venv/bin/python -m bench.bench_simplex_budget [--cases armadillo horse] [--mp 80 240] [--steps 500]``
+(one process, one thread: minutes per cage).
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+
+from .bench_baselines import classical_peers
+from .common import DATA, write_table
+
+CASES = {"horse": ("3d/horse_cage.obj", "3d/horse_mesh.obj"),
+         "armadillo": ("3d/armadillo_cage.obj", "3d/armadillo_mesh.obj"),
+         "woody": ("2d/woody_cage.txt", "2d/woody_mesh.obj")}
+PEER = {"tv": "lbc", "dirichlet": "harmonic"}
+RULER = {"tv": "sampled_tv", "dirichlet": "sampled_dirichlet"}
+
+
+def run(cases: list[str], budgets: list[int], steps: int, energies: list[str]) -> list[list]:
+    import torch
+
+    import vbc
+    from vbc.field.model import VBCModel
+    from vbc.metrics import sampled_energies
+    from vbc.simplices import build_virtual_simplices
+    from vbc.training import get_preset
+    from vbc.training.fit import train
+
+    torch.set_num_threads(1)
+    ps = get_preset("fast")
+    rows = []
+    for name in cases:
+        cage_f, mesh_f = CASES[name]
+        cage = vbc.read_cage(DATA / cage_f)
+        mesh = vbc.read_mesh(DATA / mesh_f).V[:, : cage.dim]
+        peers = {}
+        for meth, make in classical_peers(cage, False, share_mesh=False).items():
+            t0 = time.perf_counter()
+            co = make()
+            peers[meth] = {"seconds": time.perf_counter() - t0, **sampled_energies(co, n=200_000)}
+        tc = replace(ps.train(cage.dim), steps=steps, stop="fixed", schedule="step", warmup=0, warm_start="none")
+        for mp in budgets:
+            t0 = time.perf_counter()
+            vs = build_virtual_simplices(cage, mesh, max_per_vertex=mp, seed=0)
+            t_build = time.perf_counter() - t0
+            for energy in energies:
+                model = VBCModel(vs, ps.field, seed=0)
+                rep = train(model, energy, tc, seed=0)
+                model.eval()
+                e = sampled_energies(model, n=200_000)[RULER[energy]]
+                peer = peers[PEER[energy]]
+                rows.append([name, energy, mp, len(vs.simplices), t_build, rep.seconds, e, PEER[energy],
+                             peer[RULER[energy]], e / peer[RULER[energy]], (t_build + rep.seconds) / peers["lbc"]["seconds"]])
+                print(rows[-1], flush=True)
+    return rows
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--cases", nargs="*", default=["armadillo", "horse"], choices=list(CASES))
+    ap.add_argument("--mp", nargs="*", type=int, default=[80, 160, 240], help="M_p values (simplices per vertex)")
+    ap.add_argument("--steps", type=int, default=500)
+    ap.add_argument("--energies", nargs="*", default=["dirichlet", "tv"], choices=list(PEER))
+    a = ap.parse_args()
+    rows = run(a.cases, a.mp, a.steps, a.energies)
+    write_table("bench_simplex_budget", "Simplex budget M_p against the energy VBC reaches",
+                ["cage", "energy", "M_p", "kept simplices", "build s", "fit s", "ruler energy", "peer",
+                 "peer energy", "ratio to peer", "time / LBC's"], rows,
+                f"Fit: preset 'fast' field, {a.steps} Adam steps at its 10x rate, constant (no schedule, no warm "
+                "start, the same seed and initial field for every M_p), one thread. Ruler and peers as "
+                "bench/bench_convergence.md (sampled energies, 200k points; LBC / harmonic on their own meshes). "
+                "time / LBC's = (build + fit) / LBC's set-up time, in this process.",
+                {"settings": vars(a)})
