@@ -7,7 +7,7 @@ Adam steps (the 10x rate, constant, as the best optimizer lever there), and meas
 energies on the ruler of bench_convergence (vbc.metrics.sampled_energies, 200k points) against the
 same peers (bench_baselines' classical_peers).
 
-Run: ``.venv/bin/python -m bench.bench_simplex_budget [--cases armadillo horse] [--mp 80 240] [--steps 500]``
+Run: ``.venv/bin/python -m bench.bench_simplex_budget [--cases armadillo horse] [--mp 80 240 480] [--steps 500]``
 (one process, one thread: minutes per cage).
 """
 from __future__ import annotations
@@ -65,19 +65,33 @@ def run(cases: list[str], budgets: list[int], steps: int, energies: list[str]) -
     return rows
 
 
-if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--cases", nargs="*", default=["armadillo", "horse"], choices=list(CASES))
-    ap.add_argument("--mp", nargs="*", type=int, default=[80, 160, 240], help="M_p values (simplices per vertex)")
-    ap.add_argument("--steps", type=int, default=500)
-    ap.add_argument("--energies", nargs="*", default=["dirichlet", "tv"], choices=list(PEER))
-    a = ap.parse_args()
-    rows = run(a.cases, a.mp, a.steps, a.energies)
-    write_table("bench_simplex_budget", "Simplex budget M_p against the energy VBC reaches",
+def main(quick: bool = False, cases: list[str] | None = None, budgets: list[int] | None = None,
+         steps: int | None = None, energies: list[str] | None = None) -> None:
+    """Run and write bench/bench_simplex_budget.md (``quick``: the horse, M_p 80 / 160, 50 steps,
+    written to bench_simplex_budget_quick.md)."""
+    cases = cases or (["horse"] if quick else ["armadillo", "horse"])
+    budgets = budgets or ([80, 160] if quick else [80, 240, 480])
+    steps = steps or (50 if quick else 500)
+    energies = energies or list(PEER)
+    rows = run(cases, budgets, steps, energies)
+    write_table("bench_simplex_budget_quick" if quick else "bench_simplex_budget",
+                "Simplex budget M_p against the energy VBC reaches",
                 ["cage", "energy", "M_p", "kept simplices", "build s", "fit s", "ruler energy", "peer",
                  "peer energy", "ratio to peer", "time / LBC's"], rows,
-                f"Fit: preset 'fast' field, {a.steps} Adam steps at its 10x rate, constant (no schedule, no warm "
+                f"Fit: preset 'fast' field, {steps} Adam steps at its 10x rate, constant (no schedule, no warm "
                 "start, the same seed and initial field for every M_p), one thread. Ruler and peers as "
                 "bench/bench_convergence.md (sampled energies, 200k points; LBC / harmonic on their own meshes). "
-                "time / LBC's = (build + fit) / LBC's set-up time, in this process.",
-                {"settings": vars(a)})
+                "time / LBC's = (build + fit) / LBC's set-up time, in this process."
+                + (" QUICK run: not for quoting." if quick else ""),
+                {"settings": {"cases": cases, "mp": budgets, "steps": steps, "energies": energies}})
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--cases", nargs="*", default=None, choices=list(CASES))
+    ap.add_argument("--mp", nargs="*", type=int, default=None, help="M_p values (default 80 240 480)")
+    ap.add_argument("--steps", type=int, default=None, help="Adam steps per fit (default 500)")
+    ap.add_argument("--energies", nargs="*", default=None, choices=list(PEER))
+    ap.add_argument("--quick", action="store_true", help="the horse, M_p 80 / 160, 50 steps: checks the script")
+    a = ap.parse_args()
+    main(a.quick, a.cases, a.mp, a.steps, a.energies)
