@@ -258,3 +258,19 @@ def test_cli_fit_rejects_bad_output_and_device_before_training(tmp_path, capsys,
         rc, _, err = run_cli(["fit", cage, "--device", "cuda", "-o", tmp_path / "m.vbc"], capsys)
         assert rc == 2 and "cuda" in error_line(err)
     assert [p.name for p in tmp_path.iterdir()] == ["d.vbc"]
+
+
+def test_cli_fit_max_per_vertex_sets_the_simplex_budget(tmp_path, capsys):
+    cage = bundled("2d/gingerbread_cage.txt")
+    counts = {}
+    for mp in ("4", "28"):
+        model = tmp_path / f"g{mp}.vbc"
+        rc, out, _ = run_cli(["fit", cage, "--steps", "2", "--batch", "300", "--max-per-vertex", mp, "-o", model,
+                              "--json"], capsys)
+        assert rc == 0
+        counts[mp] = json.loads(out)["simplices"]
+        m = load_model(model)
+        assert m.vs.stats.max_per_vertex == int(mp) and len(m.simplices) == counts[mp]
+    assert counts["4"] < counts["28"]
+    rc, _, err = run_cli(["fit", cage, "--max-per-vertex", "0", "-o", tmp_path / "bad.vbc"], capsys)
+    assert rc == 2 and "--max-per-vertex" in error_line(err) and not (tmp_path / "bad.vbc").exists()

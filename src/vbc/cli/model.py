@@ -26,6 +26,10 @@ def register(sub) -> None:
     p.add_argument("--batch", type=int, help=f"interior samples per step, at most {MAX_BATCH:,} (default: the "
                                              f"preset's; {describe_default('batch')})")
     p.add_argument("--lr", type=float, help=f"learning rate (default: the preset's; {describe_default('lr')})")
+    p.add_argument("--max-per-vertex", type=int, metavar="M",
+                   help="M_p: virtual simplices kept per cage vertex (default 28 in 2D, 80 in 3D, the paper's); "
+                        "more reach lower energies on detailed 3D cages at a higher cost per step "
+                        "(bench/bench_simplex_budget.md)")
     p.add_argument("--seed", type=int, default=0, help="random seed, 0..2^32-1 (default %(default)s)")
     p.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu)")
     p.add_argument("-o", "--output", required=True, help="model file to write (.vbc)")
@@ -64,7 +68,8 @@ def run_fit(args) -> int:
     mesh_v = read_interior_mesh(args.mesh, cage).V if args.mesh else None
     quiet = args.quiet or args.json
     with Timer() as t:
-        vs = build_virtual_simplices(cage, mesh_v, seed=args.seed, progress=not quiet)
+        vs = build_virtual_simplices(cage, mesh_v, max_per_vertex=args.max_per_vertex, seed=args.seed,
+                                     progress=not quiet)
         model = fit(cage, mesh_v, energy=args.energy, preset=args.preset, steps=args.steps, batch=args.batch,
                     lr=args.lr, seed=args.seed, device=dev, quiet=quiet, simplices=vs)
     model.save(args.output)

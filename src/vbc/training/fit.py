@@ -175,7 +175,7 @@ def warm_start(model: VBCModel, tc: TrainConfig, pool: SamplePool, seed: int, qu
 def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv", preset: str | Preset = "fast",
         steps: int | None = None, batch: int | None = None, lr: float | None = None, seed: int = 0,
         device="cpu", quiet: bool = True, simplices: VirtualSimplices | None = None,
-        callback=None) -> VBCModel:
+        callback=None, max_per_vertex: int | None = None) -> VBCModel:
     """Fit variational barycentric coordinates to ``cage``.
 
     Parameters
@@ -193,6 +193,10 @@ def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv",
     simplices : VirtualSimplices, optional
         Built from ``cage`` and ``mesh_vertices`` if not given.
     callback : (step, loss) -> None, optional; see :func:`train`.
+    max_per_vertex : int, optional
+        M_p of the simplices built here (default: the paper's 28 in 2D, 80 in 3D). More simplices
+        let the field reach lower energies on detailed 3D cages, at a higher cost per step
+        (bench/bench_simplex_budget.md).
 
     Returns
     -------
@@ -205,7 +209,7 @@ def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv",
     check_seed(seed)
     check_energy(energy)
     dev = torch.device(device)
-    vs = simplices or build_virtual_simplices(cage, mesh_vertices, seed=seed)
+    vs = simplices or build_virtual_simplices(cage, mesh_vertices, max_per_vertex=max_per_vertex, seed=seed)
     model = VBCModel(vs, ps.field, seed=seed, meta={"energy": energy, "preset": ps.name, "train": tc.as_dict(),
                                                      "seed": seed}).to(dev)
     model.report = train(model, energy, tc, seed=seed, quiet=quiet, callback=callback)
