@@ -65,6 +65,22 @@ def levers(tc, dim: int) -> list[tuple[str, object]]:
     ]
 
 
+def timed_peers(cage, quick: bool, n_ruler: int, label: str | None = None) -> dict:
+    """{method: {'seconds': set-up time, **ruler energies}} of the classical peers of ``cage``
+    (bench_baselines' classical_peers, each on its own mesh)."""
+    from vbc.metrics import sampled_energies
+
+    peers = {}
+    for meth, make in classical_peers(cage, quick, share_mesh=False).items():
+        t0 = time.perf_counter()
+        co = make()
+        sec = time.perf_counter() - t0
+        peers[meth] = {"seconds": sec, **sampled_energies(co, n=n_ruler)}
+        if label:
+            print(f"{label} {meth}: {sec:.1f} s {peers[meth]}", flush=True)
+    return peers
+
+
 def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
     """Everything measured on one cage, in this process, one after the other."""
     import torch
@@ -89,13 +105,7 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
         print(f"{name}: start", flush=True)
         cage = vbc.read_cage(DATA / cage_f)
         mesh_v = vbc.read_mesh(DATA / mesh_f).V[:, : cage.dim] if mesh_f and (DATA / mesh_f).exists() else None
-        peers = {}
-        for meth, make in classical_peers(cage, quick, share_mesh=False).items():
-            t0 = time.perf_counter()
-            co = make()
-            sec = time.perf_counter() - t0
-            peers[meth] = {"seconds": sec, **ruler(co)}
-            print(f"{name} {meth}: {sec:.1f} s {peers[meth]}", flush=True)
+        peers = timed_peers(cage, quick, n_ruler, label=name)
         t_lbc = peers["lbc"]["seconds"]
         t0 = time.perf_counter()
         vs = build_virtual_simplices(cage, mesh_v, seed=0)

@@ -17,14 +17,12 @@ import argparse
 import time
 from dataclasses import replace
 
-from .bench_baselines import classical_peers
+from .bench_convergence import PEER, RULER, timed_peers
 from .common import DATA, write_table
 
 CASES = {"horse": ("3d/horse_cage.obj", "3d/horse_mesh.obj"),
          "armadillo": ("3d/armadillo_cage.obj", "3d/armadillo_mesh.obj"),
          "woody": ("2d/woody_cage.txt", "2d/woody_mesh.obj")}
-PEER = {"tv": "lbc", "dirichlet": "harmonic"}
-RULER = {"tv": "sampled_tv", "dirichlet": "sampled_dirichlet"}
 
 
 def run(cases: list[str], budgets: list[int], steps: int, energies: list[str]) -> list[list]:
@@ -44,11 +42,7 @@ def run(cases: list[str], budgets: list[int], steps: int, energies: list[str]) -
         cage_f, mesh_f = CASES[name]
         cage = vbc.read_cage(DATA / cage_f)
         mesh = vbc.read_mesh(DATA / mesh_f).V[:, : cage.dim]
-        peers = {}
-        for meth, make in classical_peers(cage, False, share_mesh=False).items():
-            t0 = time.perf_counter()
-            co = make()
-            peers[meth] = {"seconds": time.perf_counter() - t0, **sampled_energies(co, n=200_000)}
+        peers = timed_peers(cage, False, 200_000)
         tc = ps.train(cage.dim) if steps == 0 else replace(  # 0: the default preset's own rule (plateau stop)
             ps.train(cage.dim), steps=steps, stop="fixed", schedule="step", warmup=0, warm_start="none")
         for mp in budgets:

@@ -108,3 +108,12 @@ def simplex_samples(corners, m, rng):
     C = np.asarray(corners)
     B = rng.dirichlet(np.ones(C.shape[1]), size=(len(C), m))
     return np.einsum("smk,skd->smd", B, C).reshape(-1, C.shape[2])
+
+
+def write_obj(path, V, F=()):
+    """Write vertices V (n, 3) and optional triangles F (0-based) as an .obj; returns ``path``."""
+    with open(path, "w") as fh:
+        np.savetxt(fh, V, fmt="v %.17g %.17g %.17g")
+        if len(F):
+            np.savetxt(fh, np.asarray(F) + 1, fmt="f %d %d %d")
+    return path

@@ -16,7 +16,7 @@ from vbc.registry import build_method
 from vbc.simplices import build_virtual_simplices
 
 from .conftest import (check_coordinates, check_lagrange, cube_mesh, data_path, error_line, run_cli,
-                       simplex_samples, small_config)
+                       simplex_samples, small_config, write_obj)
 
 
 def _cases():
@@ -161,21 +161,15 @@ def test_duplicate_vertices_every_method_keeps_the_constraints(method):
     assert np.abs(Wv - c.lagrange_matrix()).max() <= 1e-10
 
 
-def _write_obj(path, V, F):
-    with open(path, "w") as fh:
-        np.savetxt(fh, V, fmt="v %.17g %.17g %.17g")
-        np.savetxt(fh, np.asarray(F) + 1, fmt="f %d %d %d")
-
-
 def test_duplicate_vertices_cli_coords_bind_deform_and_copies_moved_apart(tmp_path, capsys):
     from vbc.geometry import read_mesh
 
     Vs, Fs = _unmerged_cube()
     cage_p = tmp_path / "soup.obj"
-    _write_obj(cage_p, Vs, Fs)
+    write_obj(cage_p, Vs, Fs)
     mesh_V = np.random.default_rng(3).uniform(0.1, 0.9, (40, 3))
     mesh_p = tmp_path / "mesh.obj"
-    _write_obj(mesh_p, mesh_V, [[0, 1, 2], [1, 2, 3]])
+    write_obj(mesh_p, mesh_V, [[0, 1, 2], [1, 2, 3]])
     np.save(tmp_path / "x.npy", mesh_V)
     rc, out, err = run_cli(["coords", "mvc", cage_p, tmp_path / "x.npy", "-o", tmp_path / "W.npy", "-q", "--float64"], capsys)
     assert rc == 0 and err.count("vbc: warning") == 1 and "duplicate vertices merged" in err
@@ -186,7 +180,7 @@ def test_duplicate_vertices_cli_coords_bind_deform_and_copies_moved_apart(tmp_pa
     assert rc == 0
     A = np.diag([1.5, 0.8, 1.2])
     posed = tmp_path / "posed.obj"  # an affine pose moving every copy with its first copy
-    _write_obj(posed, Vs @ A.T + [0.3, -0.2, 0.1], Fs)
+    write_obj(posed, Vs @ A.T + [0.3, -0.2, 0.1], Fs)
     for src in (["--coords", "mvc", "--cage", cage_p], [tmp_path / "b.npz"]):
         out_p = tmp_path / "out.obj"
         rc, _, _ = run_cli(["deform", *src, mesh_p, posed, "-o", out_p, "-q"], capsys)
@@ -194,7 +188,7 @@ def test_duplicate_vertices_cli_coords_bind_deform_and_copies_moved_apart(tmp_pa
         assert np.abs(read_mesh(out_p).V - (mesh_V @ A.T + [0.3, -0.2, 0.1])).max() < 1e-9
     apart = Vs.copy()
     apart[35] += 0.1  # vertex 35 is a copy of an earlier vertex
-    _write_obj(tmp_path / "apart.obj", apart, Fs)
+    write_obj(tmp_path / "apart.obj", apart, Fs)
     for src in (["--coords", "mvc", "--cage", cage_p], [tmp_path / "b.npz"]):
         rc, _, err = run_cli(["deform", *src, mesh_p, tmp_path / "apart.obj", "-o", tmp_path / "bad.obj"], capsys)
         assert rc == 2 and "apart" in error_line(err) and not (tmp_path / "bad.obj").exists()
@@ -223,7 +217,7 @@ def test_duplicate_vertices_2d_blender_segments_and_point_clouds(tmp_path):
 def test_cli_simplices_and_fit_on_a_cage_with_duplicates(tmp_path, capsys):
     Vs, Fs = _unmerged_cube()
     cage_p = tmp_path / "soup.obj"
-    _write_obj(cage_p, Vs, Fs)
+    write_obj(cage_p, Vs, Fs)
     rc, out, _ = run_cli(["simplices", cage_p, "--json", "-q", "--samples", "2000"], capsys)
     assert rc == 0 and json.loads(out)["merged"] == 28
     c = read_cage(cage_p)

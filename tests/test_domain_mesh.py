@@ -16,15 +16,7 @@ from vbc.registry import build_method
 from vbc.simplices import build_virtual_simplices
 
 from .conftest import (check_coordinates, check_lagrange, cube_mesh, data_path, error_line, run_cli,
-                       simplex_samples, small_config)
-
-
-def _write_obj(path, V, F=()):
-    with open(path, "w") as fh:
-        np.savetxt(fh, V, fmt="v %.17g %.17g %.17g")
-        if len(F):
-            np.savetxt(fh, np.asarray(F) + 1, fmt="f %d %d %d")
-    return path
+                       simplex_samples, small_config, write_obj)
 
 
 def _box_points(rng, n_inner=6):
@@ -53,7 +45,7 @@ def test_horse_points_with_the_horse_cage_as_domain_keep_the_clean_cages_simplic
 def test_soup_domain_simplices_inside_cover_and_constraints(kind, tmp_path, rng):
     V, F = cube_mesh()
     F = F[2:] if kind == "open box" else np.r_[F, F[:1]]
-    dom = _write_obj(tmp_path / "dom.obj", V, F)
+    dom = write_obj(tmp_path / "dom.obj", V, F)
     P = _box_points(rng)
     np.save(tmp_path / "pts.npy", P)
     with pytest.warns(VBCWarning, match="inside = winding number >= 0.5"):
@@ -83,14 +75,14 @@ def test_soup_domain_simplices_inside_cover_and_constraints(kind, tmp_path, rng)
 
 def test_vertices_outside_the_domain_or_a_domain_they_do_not_span_exit_2(tmp_path, capsys, rng):
     V, F = cube_mesh()
-    dom = _write_obj(tmp_path / "dom.obj", V, F)
+    dom = write_obj(tmp_path / "dom.obj", V, F)
     P = np.r_[_box_points(rng), [[0.5, 0.5, 1.5]]]  # one point above the box
     np.save(tmp_path / "out.npy", P)
     out = tmp_path / "s.png"
     rc, _, err = run_cli(["simplices", tmp_path / "out.npy", "--domain", dom, "--plot", out], capsys)
     assert rc == 2 and "1 of 15 cage vertices lie outside this domain (indices 14)" in error_line(err)
     assert not out.exists()
-    big = _write_obj(tmp_path / "big.obj", 3.0 * V - 1.0, F)  # reaches far beyond the points
+    big = write_obj(tmp_path / "big.obj", 3.0 * V - 1.0, F)  # reaches far beyond the points
     np.save(tmp_path / "in.npy", _box_points(rng))
     rc, _, err = run_cli(["simplices", tmp_path / "in.npy", "--domain", big, "-q"], capsys)
     assert rc == 2 and "do not span this domain" in error_line(err)
@@ -102,7 +94,7 @@ def test_vertices_outside_the_domain_or_a_domain_they_do_not_span_exit_2(tmp_pat
 
 def test_cli_end_to_end_simplices_fit_eval_coords_deform(tmp_path, capsys, rng):
     V, F = cube_mesh()
-    dom = _write_obj(tmp_path / "dom.obj", V, F[1:])  # one face missing: a soup domain
+    dom = write_obj(tmp_path / "dom.obj", V, F[1:])  # one face missing: a soup domain
     pts = tmp_path / "pts.xyz"
     P = _box_points(rng)
     np.savetxt(pts, P)
@@ -121,7 +113,7 @@ def test_cli_end_to_end_simplices_fit_eval_coords_deform(tmp_path, capsys, rng):
     rc, _, err = run_cli(["coords", "harmonic", pts, tmp_path / "x.npy", "--domain", dom, "-o",
                           tmp_path / "H.npy"], capsys)
     assert rc == 2 and "methods for this cage: vbc" in error_line(err) and not (tmp_path / "H.npy").exists()
-    mesh = _write_obj(tmp_path / "mesh.obj", X[:30], [[0, 1, 2], [2, 3, 4]])
+    mesh = write_obj(tmp_path / "mesh.obj", X[:30], [[0, 1, 2], [2, 3, 4]])
     posed = tmp_path / "posed.xyz"
     A = np.diag([1.2, 0.9, 1.1])
     np.savetxt(posed, P @ A.T)
@@ -137,7 +129,7 @@ def test_search_equals_pruning_the_full_enumeration_on_a_domain_mesh(tmp_path, r
     from vbc.simplices.search import SimplexSearch
 
     V, F = cube_mesh()
-    dom = _write_obj(tmp_path / "dom.obj", V, F[1:])
+    dom = write_obj(tmp_path / "dom.obj", V, F[1:])
     np.save(tmp_path / "pts.npy", _box_points(rng, 10))
     with pytest.warns(VBCWarning):
         c = read_cage(tmp_path / "pts.npy", domain=dom)
@@ -159,7 +151,7 @@ def _l_prism():
 
 def test_non_convex_domain_mesh_excludes_what_the_hull_would_take(tmp_path, capsys, rng):
     V, F = _l_prism()
-    dom = _write_obj(tmp_path / "L.obj", V, F)
+    dom = write_obj(tmp_path / "L.obj", V, F)
     np.savetxt(tmp_path / "pts.xyz", V)
     c = read_cage(tmp_path / "pts.xyz", domain=dom)
     assert c.domain == "mesh" and c.domain_clean
@@ -180,7 +172,7 @@ def test_non_convex_domain_mesh_excludes_what_the_hull_would_take(tmp_path, caps
     np.save(tmp_path / "x.npy", np.r_[inside, notch])
     rc, _, err = run_cli(["eval", model, tmp_path / "x.npy", "-o", tmp_path / "W.npy"], capsys)
     assert rc == 2 and "outside" in error_line(err) and not (tmp_path / "W.npy").exists()
-    mesh = _write_obj(tmp_path / "mesh.obj", np.r_[inside, notch], [[0, 1, 2]])
+    mesh = write_obj(tmp_path / "mesh.obj", np.r_[inside, notch], [[0, 1, 2]])
     rc, _, err = run_cli(["bind", model, mesh, "-o", tmp_path / "b.npz"], capsys)
     assert rc == 2 and "outside" in error_line(err) and not (tmp_path / "b.npz").exists()
 
@@ -188,7 +180,7 @@ def test_non_convex_domain_mesh_excludes_what_the_hull_would_take(tmp_path, caps
 def test_an_empty_domain_exits_2_as_cage_or_as_domain(tmp_path, capsys, rng):
     # two triangles hinged on an edge: an open surface that encloses nothing
     V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
-    empty = _write_obj(tmp_path / "empty.obj", V, [[0, 1, 2], [0, 1, 3]])
+    empty = write_obj(tmp_path / "empty.obj", V, [[0, 1, 2], [0, 1, 3]])
     rc, _, err = run_cli(["simplices", empty, "--plot", tmp_path / "s.png"], capsys)
     assert rc == 2 and "encloses nothing" in error_line(err) and not (tmp_path / "s.png").exists()
     np.save(tmp_path / "pts.npy", V)

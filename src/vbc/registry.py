@@ -98,7 +98,8 @@ METHODS: dict[str, Method] = {
                        summary="harmonic coordinates (Laplace equation on an interior mesh)"),
     "lbc": Method("lbc", build=_lbc, options=("h", "mesh"), domains3d=("closed-mesh", "winding", "hull"),
                   summary="local barycentric coordinates (minimal total variation on an interior mesh)"),
-    "vbc": Method("vbc", load=_vbc, domains3d=("closed-mesh", "winding", "hull", "mesh"), summary="variational barycentric coordinates: a model file from 'vbc fit'"),
+    "vbc": Method("vbc", load=_vbc, domains3d=("closed-mesh", "winding", "hull", "mesh"),
+                  summary="variational barycentric coordinates: a model file from 'vbc fit'"),
 }
 
 

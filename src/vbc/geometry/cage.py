@@ -130,12 +130,19 @@ class Cage:
         return self.norm.to_unit(self.V)
 
     @property
-    def boundary_unit(self) -> tuple[np.ndarray, np.ndarray]:
-        """(Vb (n, d), Fb (f, d)): the domain boundary in the unit frame, what simplices must not
-        cross and what winding numbers are taken against: the cage itself, or the domain mesh."""
+    def boundary(self) -> tuple[np.ndarray, np.ndarray]:
+        """(Vb (n, d), Fb (f, d)): the domain boundary in user units: the cage itself, or the
+        domain mesh."""
         if self.domain == "mesh":
-            return self.norm.to_unit(self.domain_V), self.domain_F
-        return self.Vn, self.F
+            return self.domain_V, self.domain_F
+        return self.V, self.F
+
+    @property
+    def boundary_unit(self) -> tuple[np.ndarray, np.ndarray]:
+        """:attr:`boundary` in the unit frame: what simplices must not cross and what winding
+        numbers are taken against."""
+        Vb, Fb = self.boundary
+        return self.norm.to_unit(Vb), Fb
 
     # ----------------------------------------------------------------- queries (unit frame)
     def winding_number_unit(self, Xn: np.ndarray) -> np.ndarray:
@@ -185,7 +192,7 @@ class Cage:
         if self.dim == 2:
             a, b = self.V[self.F[:, 0]], self.V[self.F[:, 1]]
             return 0.5 * float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
-        V, F = (self.domain_V, self.domain_F) if self.domain == "mesh" else (self.V, self.F)
+        V, F = self.boundary
         a, b, c = (V[F[:, i]] for i in range(3))
         return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
@@ -742,16 +749,12 @@ def with_domain_mesh(cage: Cage, V, F, name: str = "domain", strict: bool = Fals
     remap = -np.ones(len(V), np.int64)
     remap[used] = np.arange(used.size)
     dom = _make_polyhedron(V[used], remap[F], name, strict=strict)
-    Vb = cage.norm.to_unit(dom.V)
-    Xn = np.ascontiguousarray(cage.Vn)
-    inside = pr.inside_winding_3d(Xn, Vb, dom.F) >= 0.5
-    if not inside.all():
-        out = np.flatnonzero(~inside)
-        inside[out] = pr.boundary_distance_3d(np.ascontiguousarray(Xn[out]), Vb, dom.F) <= DOMAIN_CONTACT_TOL
+    out = replace(cage, domain="mesh", domain_V=dom.V.copy(), domain_F=np.ascontiguousarray(dom.F),
+                  domain_clean=dom.domain == "closed-mesh")
+    inside = out.contains_unit(out.Vn, tol=DOMAIN_CONTACT_TOL)
     if not inside.all():
         bad = np.flatnonzero(~inside)
         shown = ", ".join(map(str, bad[:10])) + (", ..." if bad.size > 10 else "")
         raise CageError(f"{name}: {bad.size} of {cage.n_vertices} cage vertices lie outside this domain "
                         f"(indices {shown}); every cage vertex must lie inside or on the domain mesh")
-    return replace(cage, domain="mesh", domain_V=dom.V.copy(), domain_F=np.ascontiguousarray(dom.F),
-                   domain_clean=dom.domain == "closed-mesh")
+    return out

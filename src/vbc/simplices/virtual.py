@@ -144,9 +144,9 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
     # domain; few land outside, so few need the inside test)
     h = (abs(cage.volume()) * cage.norm.scale ** d / len(base)) ** (1.0 / d)
     n_probe = max(HOLE_VOLUME_SAMPLES[d], HOLE_PROBES_PER_VERTEX[d] * cage.n_vertices)
+    faces = None if cage.domain == "mesh" else cage.F  # faces on the boundary need no probes
     for r in range(HOLE_ROUNDS if coverage > 0 else 0):
         jitter = base[rng.integers(0, len(base), n_probe)] + h * rng.standard_normal((n_probe, d))
-        faces = None if cage.domain == "mesh" else cage.F  # faces on the boundary need no probes
         probes = np.concatenate([hole_probes(cage.Vn, kept, rng, HOLE_PROBES_PER_FACE, cage_faces=faces), jitter])
         kept, more, _ = _cover(search, cage, kept, probes, coverage, bar, f"simplices: holes {r + 1}")
         added += more
