@@ -98,7 +98,7 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
     def ruler(co) -> dict:
         return sampled_energies(co, n=n_ruler)
 
-    rows, lever_rows = [], []
+    rows, lever_rows, budget_rows = [], [], []
     for cname, cage_f, mesh_f in CASES:
         if cname != name:
             continue
@@ -117,14 +117,14 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
         if quick:
             tc_old = replace(tc_old, steps=40)
         res = {"peers": peers, "simplices_seconds": t_simplices, "lbc_seconds": t_lbc, "vbc": {}, "levers": {},
-               "rows": rows, "lever_rows": lever_rows}
+               "rows": rows, "lever_rows": lever_rows, "budget_rows": budget_rows}
         part = PARTS / f"{name}{'_quick' if quick else ''}.json"
         part.parent.mkdir(parents=True, exist_ok=True)
 
         def save():  # after every fit: a run cut short still leaves what it measured
             part.write_text(json.dumps(res, default=float))
 
-        def run_fit(energy, tc, curve_steps=()):
+        def run_fit(energy, tc, curve_steps=(), vs=vs, t_simplices=t_simplices):
             """Fit from the same initial field; the ruler at ``curve_steps`` (not timed) and of the kept model."""
             model = VBCModel(vs, ps.field, seed=0)
             snaps, clock = [], {"t0": time.perf_counter(), "pause": 0.0}
@@ -180,10 +180,38 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
                                        r["vs_lbc_time"]])
                     print(lever_rows[-1], flush=True)
                     save()
+        if with_levers:
+            label, mp, tc = budget_lever(cage.dim)
+            if quick:
+                tc = replace(tc, steps=40, min_steps=20, plateau_window=10, eval_every=10)
+            t0 = time.perf_counter()
+            vs_big = vs if mp is None else build_virtual_simplices(cage, mesh_v, max_per_vertex=mp, seed=0)
+            t_big = t_simplices if mp is None else time.perf_counter() - t0
+            for energy in ("tv", "dirichlet"):
+                r = run_fit(energy, tc, vs=vs_big, t_simplices=t_big)
+                res.setdefault("budget", {})[energy] = {"label": label, "simplices": len(vs_big.simplices), **r}
+                budget_rows.append([name, energy, label, len(vs_big.simplices), r["steps"], r["stopped_by"],
+                                    r["seconds"], r["ruler"], r["ratio"], r["vs_lbc_time"],
+                                    "yes" if r["ratio"] <= GOAL and r["vs_lbc_time"] < 1 else "no"])
+                print(budget_rows[-1], flush=True)
+                save()
         res["complete"] = True
         save()
         return res
     raise SystemExit(f"unknown cage {name!r}")
+
+
+def budget_lever(dim: int) -> tuple[str, int | None, object]:
+    """(label, M_p, TrainConfig) of the preset 'quality': the default stop rule with a third of
+    the batch and three times its step counts (the batch/step trade-off) and, in 3D, 480
+    simplices per vertex (bench/bench_simplex_budget.md)."""
+    from vbc.training import get_preset
+
+    q = get_preset("quality")
+    cfg, mp = q.train(dim), q.max_per_vertex(dim)
+    label = (f"preset quality: {f'M_p {mp}, ' if mp else ''}batch {cfg.batch}, at most {cfg.steps:,} steps, "
+             f"plateau window {cfg.plateau_window}")
+    return label, mp, cfg
 
 
 def _worker(args):
@@ -214,11 +242,14 @@ def main(cases: list[str] | None = None, quick: bool = False, with_levers: bool 
     ps = get_preset("fast")
     rows = [r for n in out for r in _rows(n, out[n])]
     lever_rows = [r for n in out for r in out[n]["lever_rows"]]
+    budget_rows = [r for n in out for r in out[n].get("budget_rows", [])]
     plot(out, BENCH / f"bench_convergence{'_quick' if quick else ''}.png")
     header = ["cage", "energy", "VBC run", "steps", "stopped by", "wall s", "ruler energy", "peer", "peer energy",
               "peer s", "ratio to peer", "time / LBC's", f"goal (<= {GOAL} x, < LBC's time)"]
     lever_header = ["cage", "energy", "lever", "steps", "wall s", "ruler energy", "ratio to peer", "time / LBC's"]
-    notes = _notes(quick, lever_header, lever_rows)
+    budget_header = ["cage", "energy", "budget", "simplices", "steps", "stopped by", "wall s", "ruler energy",
+                     "ratio to peer", "time / LBC's", f"goal (<= {GOAL} x, < LBC's time)"]
+    notes = _notes(quick, lever_header, lever_rows, budget_header, budget_rows, jobs)
     cut = [n for n in names if n not in out or not out[n].get("complete")]
     if cut:
         notes = (f"**Incomplete run**: the run was stopped before it finished {', '.join(cut)}; only the fits "
@@ -228,6 +259,7 @@ def main(cases: list[str] | None = None, quick: bool = False, with_levers: bool 
     write_table("bench_convergence_quick" if quick else "bench_convergence",
                 "Time to quality: VBC against LBC (TV) and harmonic coordinates (Dirichlet)", header, rows,
                 notes, {"cages": out, "lever_header": lever_header, "lever_rows": lever_rows,
+                        "budget_header": budget_header, "budget_rows": budget_rows,
                         "default_fit": {"2d": ps.train2d.as_dict(), "3d": ps.train3d.as_dict()}})
 
 
@@ -249,14 +281,24 @@ def _rows(name: str, res: dict) -> list[list]:
     return rows
 
 
-def _notes(quick: bool, lever_header, lever_rows) -> str:
+def _notes(quick: bool, lever_header, lever_rows, budget_header=(), budget_rows=(), jobs: int = 1) -> str:
     from .common import _fmt
 
     md = ["", "## Levers, one at a time (same run, same seed, same simplices)", "",
           "| " + " | ".join(lever_header) + " |", "|" + "---|" * len(lever_header)]
     md += ["| " + " | ".join(_fmt(x) for x in r) + " |" for r in lever_rows]
-    text = ("Machine: 2-core VM (above), shared with other jobs (wall times are noisy; every figure of one cage comes "
-            "from the same process, one after the other). Ruler: vbc.metrics.sampled_energies, the 'sampled' "
+    if budget_rows:
+        md += ["", "## A larger budget: `vbc fit --preset quality`", "",
+               "Same run. The default rule with a third of the batch and three times the steps, plateau window, "
+               "minimum steps, warm-up and checkpoint period (the batch/step trade-off); in 3D with M_p = 480 "
+               "simplices per vertex (their build is in the wall time).", "",
+               "| " + " | ".join(budget_header) + " |", "|" + "---|" * len(budget_header)]
+        md += ["| " + " | ".join(_fmt(x) for x in r) + " |" for r in budget_rows]
+    how = ("One cage at a time, every method with the whole machine (torch and numba threads as the machine has; "
+           "LBC's ADMM and harmonic's solve run on one core whatever the thread count)" if jobs == 1 else
+           f"{jobs} cages side by side, one process and one thread each")
+    text = (f"Machine: 2-core VM (above). {how}; every figure of one cage comes from the same process, one after "
+            "the other. Ruler: vbc.metrics.sampled_energies, the 'sampled' "
             "columns of bench_baselines (200k interior points, one random central difference each, h = 2.5e-3, "
             "seed 0), unit frame. Peers as bench_baselines' classical_peers (harmonic: P1 on a mesh of h = 0.02 "
             "2D / 0.05 3D; LBC: ADMM, at most 3,000 iterations, on its own mesh of the same size); peer s = "
@@ -305,7 +347,7 @@ def plot(out: dict, path) -> None:
             if j == 0:
                 ax.set_ylabel("ruler energy", fontsize=8)
             if i == 1:
-                ax.set_xlabel("wall s (2-core Xeon VM)", fontsize=8)
+                ax.set_xlabel(f"wall s ({machine()})", fontsize=6)
             if i == 0 and j == 0:
                 ax.legend(fontsize=6)
     fig.tight_layout()
@@ -318,7 +360,8 @@ if __name__ == "__main__":
     ap.add_argument("--cases", nargs="*", help="only these cages (woody gecko horse armadillo)")
     ap.add_argument("--quick", action="store_true", help="a few steps only: checks the script, not for quoting")
     ap.add_argument("--no-levers", action="store_true", help="only the two defaults and the peers")
-    ap.add_argument("--jobs", type=int, default=1, help="cages measured in parallel, one process (and thread) each")
+    ap.add_argument("--jobs", type=int, default=1, help="cages measured in parallel, one process (and thread) each (default 1: one cage at a time "
+                    "with the whole machine, the setting of the committed table)")
     ap.add_argument("--from-parts", action="store_true", help="rebuild the table and figure from the last run's parts")
     a = ap.parse_args()
     main(cases=a.cases, quick=a.quick, with_levers=not a.no_levers, jobs=a.jobs, from_parts=a.from_parts)

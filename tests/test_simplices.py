@@ -194,6 +194,22 @@ def test_torch_path_matches_numba_path(rng, cube_cage, dist):
         assert all(i <= n for i, n in zip(inside, near))
 
 
+@pytest.mark.parametrize("dist", [None, 0.01])
+def test_pairs_without_the_candidate_marks_are_the_same(rng, cube_cage, dist, monkeypatch):
+    """A query too big to mark its candidates (MARK_BUDGET) tests each one twice: same pairs."""
+    from vbc.simplices import locate
+
+    vs = build_virtual_simplices(cube_cage, coverage_samples=0)
+    loc = vs.locator(dtype=torch.float64, dilate=0.01)
+    X = torch.as_tensor(np.concatenate([sample_inside(cube_cage, 2000, rng), cube_cage.Vn]))
+    a = loc.pairs(X, dist)
+    monkeypatch.setattr(locate, "MARK_BUDGET", 0)
+    b = loc.pairs(X, dist)
+    assert torch.equal(a.ptr, b.ptr) and torch.equal(a.sid, b.sid) and torch.equal(a.bary, b.bary)
+    if dist is not None:
+        assert torch.equal(a.dist, b.dist)
+
+
 def test_hole_probes_lie_just_outside_faces(l_cage, rng):
     r = interior_simplices(l_cage)
     kept = r.simplices[::3]

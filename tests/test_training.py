@@ -20,7 +20,7 @@ from vbc.training import PRESETS, AdamLoop, Preset, TrainConfig, get_preset, mea
 from vbc.training.optim import flush_denormal, flush_denormal_enabled
 from vbc.training.presets import describe_default
 
-from .conftest import check_coordinates, error_line, run_cli, small_config
+from .conftest import check_coordinates, error_line, run_cli, small_config, write_obj
 
 
 @pytest.fixture(scope="module")
@@ -152,7 +152,7 @@ def test_fit_leaves_the_global_rng_and_denormal_mode_as_they_were(l_cage):
 
 # --------------------------------------------------------------------------- presets
 def test_presets_are_a_table_looked_up_by_name(l_cage):
-    assert set(PRESETS) == {"fast", "paper"}
+    assert set(PRESETS) == {"fast", "quality", "paper"}
     for name, ps in PRESETS.items():
         assert get_preset(name) is ps and ps.name == name and get_preset(ps) is ps
         assert ps.train(2) is ps.train2d and ps.train(3) is ps.train3d
@@ -160,6 +160,14 @@ def test_presets_are_a_table_looked_up_by_name(l_cage):
     assert (paper.train2d.steps, paper.train2d.batch, paper.train2d.lr) == (2000, 3000, 1e-3)  # Table 1
     assert (paper.train3d.steps, paper.train3d.batch, paper.train3d.lr) == (3000, 2000, 5e-4)
     assert (paper.arap.steps, paper.arap.lr_net, paper.arap.refit_every) == (1200, 1e-3, 0)
+    fast, quality = get_preset("fast"), get_preset("quality")
+    assert quality.field == fast.field and quality.arap == fast.arap
+    for dim in (2, 3):  # the batch/step trade-off: a third of the batch, every step count x3
+        f, q = fast.train(dim), quality.train(dim)
+        assert q.batch * 3 in (f.batch, f.batch + 100) and q.lr == f.lr and q.stop == "plateau"
+        assert (q.steps, q.plateau_window, q.min_steps, q.warmup, q.eval_every) == tuple(
+            3 * v for v in (f.steps, f.plateau_window, f.min_steps, f.warmup, f.eval_every))
+    assert (quality.max_per_vertex(2), quality.max_per_vertex(3), fast.max_per_vertex(3)) == (None, 480, None)
     with pytest.raises(AttributeError):
         paper.train2d.steps = 5  # frozen
     with pytest.raises(VBCError, match="unknown preset"):
@@ -274,3 +282,18 @@ def test_cli_fit_max_per_vertex_sets_the_simplex_budget(tmp_path, capsys):
     assert counts["4"] < counts["28"]
     rc, _, err = run_cli(["fit", cage, "--max-per-vertex", "0", "-o", tmp_path / "bad.vbc"], capsys)
     assert rc == 2 and "--max-per-vertex" in error_line(err) and not (tmp_path / "bad.vbc").exists()
+
+
+def test_quality_preset_builds_its_simplex_budget_in_3d(tmp_path, capsys, cube_cage):
+    """--preset quality keeps 480 simplices per vertex in 3D (a flag overrides it), the paper's M_p in 2D."""
+    model = vbc.fit(cube_cage, preset="quality", steps=1, batch=200)
+    assert model.vs.stats.max_per_vertex == 480 and model.meta["preset"] == "quality"
+    assert vbc.fit(cube_cage, preset="quality", steps=1, batch=200, max_per_vertex=3).vs.stats.max_per_vertex == 3
+    cage = tmp_path / "cube.obj"
+    write_obj(cage, cube_cage.V, cube_cage.F)
+    rc, out, _ = run_cli(["fit", cage, "--preset", "quality", "--steps", "1", "--batch", "200", "-o",
+                          tmp_path / "q.vbc", "--json"], capsys)
+    assert rc == 0 and load_model(tmp_path / "q.vbc").vs.stats.max_per_vertex == 480
+    rc, out, _ = run_cli(["fit", bundled("2d/gingerbread_cage.txt"), "--preset", "quality", "--steps", "1",
+                          "--batch", "200", "-o", tmp_path / "q2.vbc", "--json"], capsys)
+    assert rc == 0 and load_model(tmp_path / "q2.vbc").vs.stats.max_per_vertex == 28

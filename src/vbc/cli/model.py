@@ -27,9 +27,9 @@ def register(sub) -> None:
                                              f"preset's; {describe_default('batch')})")
     p.add_argument("--lr", type=float, help=f"learning rate (default: the preset's; {describe_default('lr')})")
     p.add_argument("--max-per-vertex", type=int, metavar="M",
-                   help="M_p: virtual simplices kept per cage vertex (default 28 in 2D, 80 in 3D, the paper's); "
-                        "more reach lower energies on detailed 3D cages at a higher cost per step "
-                        "(bench/bench_simplex_budget.md)")
+                   help="M_p: virtual simplices kept per cage vertex (default: the preset's; 28 in 2D, 80 in 3D, "
+                        "the paper's, and 480 in 3D with --preset quality); more reach lower energies on detailed "
+                        "3D cages at a higher cost per step (bench/bench_simplex_budget.md)")
     p.add_argument("--seed", type=int, default=0, help="random seed, 0..2^32-1 (default %(default)s)")
     p.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu)")
     p.add_argument("-o", "--output", required=True, help="model file to write (.vbc)")
@@ -59,6 +59,7 @@ def run_fit(args) -> int:
     from ..simplices.virtual import build_virtual_simplices
     from ..training.config import TrainConfig, check_seed
     from ..training.fit import fit
+    from ..training.presets import PRESETS
 
     TrainConfig().with_overrides(steps=args.steps, batch=args.batch, lr=args.lr)  # flags checked before any work
     check_seed(args.seed)
@@ -68,7 +69,8 @@ def run_fit(args) -> int:
     mesh_v = read_interior_mesh(args.mesh, cage).V if args.mesh else None
     quiet = args.quiet or args.json
     with Timer() as t:
-        vs = build_virtual_simplices(cage, mesh_v, max_per_vertex=args.max_per_vertex, seed=args.seed,
+        mp = args.max_per_vertex if args.max_per_vertex is not None else PRESETS[args.preset].max_per_vertex(cage.dim)
+        vs = build_virtual_simplices(cage, mesh_v, max_per_vertex=mp, seed=args.seed,
                                      progress=not quiet)
         model = fit(cage, mesh_v, energy=args.energy, preset=args.preset, steps=args.steps, batch=args.batch,
                     lr=args.lr, seed=args.seed, device=dev, quiet=quiet, simplices=vs)

@@ -101,12 +101,16 @@ def _best_kernel(X, lo, cell, res, ptr, items, A, o, out):
 
 @nb.njit(parallel=True, cache=True, fastmath=True)
 def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, best, count_only, out_ptr,
-                  out_pt, out_sid, out_bary, out_d):
+                  out_pt, out_sid, out_bary, out_d, mark, moff):
     """Flat (CSR) point location. ``dist >= 0``: keep simplices within that distance, raw
     barycentrics + signed distance (training). ``dist < 0``: the simplices a point takes by the
     module's rule, given its ``best`` (n,), with clamped barycentrics (inference).
-    Pass 1 (count_only) writes counts into out_ptr[1:], pass 2 fills from out_ptr offsets."""
+    Pass 1 (count_only) writes counts into out_ptr[1:], pass 2 fills from out_ptr offsets.
+    ``mark`` (one byte per (point, cell candidate), point i's from ``moff[i]``; empty: not used):
+    pass 1 marks the candidates it keeps and pass 2 tests only those, so each candidate's
+    barycentrics are computed once (the candidates outnumber the kept pairs ~3-10x)."""
     n, d = X.shape
+    marked = mark.shape[0] > 0
     for i in nb.prange(n):
         cid = cell_of(X, i, lo, cell, res)
         m = 0
@@ -117,6 +121,8 @@ def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, best, count_on
                 out_ptr[i + 1] = 0
             continue
         for q in range(ptr[cid], ptr[cid + 1]):
+            if marked and not count_only and mark[moff[i] + q - ptr[cid]] == 0:
+                continue
             s = items[q]
             b0, b1, b2, b3 = bary_of(A, o, s, X, i, d)
             dm = 0.0
@@ -128,6 +134,8 @@ def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, best, count_on
                     continue
             elif min_bary(b0, b1, b2, b3, d) < level:
                 continue
+            if count_only and marked:
+                mark[moff[i] + q - ptr[cid]] = 1
             if not count_only:
                 j = base + m
                 out_pt[j] = i
@@ -144,6 +152,19 @@ def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, best, count_on
             m += 1
         if count_only:
             out_ptr[i + 1] = m
+
+
+@nb.njit(parallel=True, cache=True)
+def _candidate_counts(X, lo, cell, res, ptr, out):
+    """Candidates (cell list length) of each point, out (n,)."""
+    for i in nb.prange(X.shape[0]):
+        cid = cell_of(X, i, lo, cell, res)
+        out[i] = ptr[cid + 1] - ptr[cid]
+
+
+MARK_BUDGET = 64_000_000
+"""Most (point, candidate) bytes :meth:`SimplexLocator.pairs` marks in one call; bigger queries
+test every candidate twice instead (the same result)."""
 
 
 @nb.njit(parallel=True, cache=True)
@@ -351,15 +372,19 @@ class SimplexLocator:
             best[best < -snap] = NO_SIMPLEX * 10.0  # not covered: takes nothing
         ptr = np.zeros(n + 1, np.int64)
         e1, e2, e3 = np.zeros(1, np.int64), np.zeros((1, d + 1), dt), np.zeros(1, dt)
+        moff = np.zeros(n + 1, np.int64)
+        _candidate_counts(Xn, lo, self.cell, self.res, ptr_c, moff[1:])
+        np.cumsum(moff, out=moff)
+        mark = np.zeros(int(moff[-1]) if moff[-1] <= MARK_BUDGET else 0, np.uint8)
         _pairs_kernel(Xn, lo, self.cell, self.res, ptr_c, items, A, o, self._ginv_np, dd, best, True,
-                      ptr, e1, e1, e2, e3)
+                      ptr, e1, e1, e2, e3, mark, moff)
         np.cumsum(ptr, out=ptr)
         P = int(ptr[-1])
         pt, sid = np.empty(P, np.int64), np.empty(P, np.int64)
         bary = np.empty((P, d + 1), dt)
         dists = np.empty(P if dist is not None else 1, dt)
         _pairs_kernel(Xn, lo, self.cell, self.res, ptr_c, items, A, o, self._ginv_np, dd, best, False,
-                      ptr, pt, sid, bary, dists)
+                      ptr, pt, sid, bary, dists, mark, moff)
         return Pairs(torch.from_numpy(ptr), torch.from_numpy(pt), torch.from_numpy(sid), torch.from_numpy(bary),
                      torch.from_numpy(dists) if dist is not None else None)
 

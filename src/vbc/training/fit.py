@@ -184,7 +184,7 @@ def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv",
     mesh_vertices : (n, d) array, optional
         Interior-mesh vertices (user units) that the simplices must cover.
     energy : 'tv' | 'wtv' | 'dirichlet'
-    preset : 'fast' (default), 'paper' (Table 1) or a :class:`~vbc.training.presets.Preset`
+    preset : 'fast' (default), 'quality', 'paper' (Table 1) or a :class:`~vbc.training.presets.Preset`
     steps : int, optional
         Run exactly this many Adam steps. None: the preset's rule (the default preset stops at
         the plateau of the energy, at most its ``steps``; see ``model.report.stopped_by``).
@@ -194,7 +194,8 @@ def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv",
         Built from ``cage`` and ``mesh_vertices`` if not given.
     callback : (step, loss) -> None, optional; see :func:`train`.
     max_per_vertex : int, optional
-        M_p of the simplices built here (default: the paper's 28 in 2D, 80 in 3D). More simplices
+        M_p of the simplices built here (default: the preset's; the paper's 28 in 2D, 80 in 3D,
+        except 480 in 3D with preset 'quality'). More simplices
         let the field reach lower energies on detailed 3D cages, at a higher cost per step
         (bench/bench_simplex_budget.md).
 
@@ -209,6 +210,8 @@ def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv",
     check_seed(seed)
     check_energy(energy)
     dev = torch.device(device)
+    if max_per_vertex is None:
+        max_per_vertex = ps.max_per_vertex(cage.dim)
     vs = simplices or build_virtual_simplices(cage, mesh_vertices, max_per_vertex=max_per_vertex, seed=seed)
     model = VBCModel(vs, ps.field, seed=seed, meta={"energy": energy, "preset": ps.name, "train": tc.as_dict(),
                                                      "seed": seed}).to(dev)

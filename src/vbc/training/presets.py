@@ -6,6 +6,11 @@ defaults from :data:`PRESETS`.
 
 - ``paper``: Table 1 and §6.1 exactly (16 x 4 hash grid with 2^19 entries, 5 x 256 MLP, dense head;
   the paper's ARAP fine-tuning).
+- ``quality``: the ``fast`` field and stop rule with the batch/step trade-off (a third of the
+  batch, three times the steps of every part of the rule) and, in 3D, M_p = 480 simplices per
+  vertex: about 3-4x the time of ``fast`` on a cage like the horse, for lower energies where the
+  default's simplices limit the field (the armadillo: sampled TV 1.25x -> 1.00x LBC's,
+  Dirichlet 1.62x -> 0.88x harmonic's, in less time than LBC; bench/bench_convergence.md).
 - ``fast`` (the default), each choice measured with the ruler used for every method (vbc.metrics:
   P1 on a fine reference mesh; woody, 2000 steps; bench/fit_sweep.md, previous default TV 8.39):
 
@@ -35,7 +40,7 @@ defaults from :data:`PRESETS`.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from ..errors import VBCError
 from ..field.config import FieldConfig
@@ -58,25 +63,43 @@ class Preset:
     """Fit settings for 3D cages."""
     arap: ArapConfig
     """ARAP fine-tuning settings for models fit with this preset."""
+    max_per_vertex3d: int | None = None
+    """M_p of the virtual simplices of 3D cages (None: the paper's 80); 2D keeps the paper's 28
+    (a larger M_p changed woody's TV by < 1%, bench/bench_simplex_budget.md)."""
 
     def train(self, dim: int) -> TrainConfig:
         """The fit settings for a ``dim``-dimensional cage."""
         return self.train2d if dim == 2 else self.train3d
+
+    def max_per_vertex(self, dim: int) -> int | None:
+        """M_p of the simplices this preset builds (None: the paper's Table 1 value)."""
+        return self.max_per_vertex3d if dim == 3 else None
 
 
 _FAST_STOP = dict(schedule="cosine", warmup=50, lr_final=0.01, stop="plateau", plateau_window=300,
                   plateau_tol=0.005, min_steps=400)
 """The default preset's rate schedule and stop rule (bench/bench_convergence.md)."""
 
+_FAST_FIELD = FieldConfig(levels=8, features=2, log2_table=15, max_resolution=64, hidden=64, layers=2, head="sparse")
+_FAST_2D = TrainConfig(steps=1200, batch=3000, lr=1e-2, delta=3000.0, r=5e-4, h=2.5e-3, fd="random", **_FAST_STOP)
+_FAST_3D = TrainConfig(steps=1500, batch=2000, lr=5e-3, delta=1000.0, r=8e-4, h=5e-3, fd="random", **_FAST_STOP)
+_FAST_ARAP = ArapConfig(steps=3600, lr_net=3e-2, decay_every=450, refit_every=25)
+
+
+def _longer(tc: TrainConfig, batch: int) -> TrainConfig:
+    """The batch/step trade-off of the 'quality' preset: a smaller batch, and the step counts of
+    the stop rule (most steps, window, minimum, warm-up, checkpoint period) three times longer."""
+    return replace(tc, batch=batch, steps=3 * tc.steps, plateau_window=3 * tc.plateau_window,
+                   min_steps=3 * tc.min_steps, warmup=3 * tc.warmup, eval_every=3 * tc.eval_every)
+
+
 PRESETS: dict[str, Preset] = {p.name: p for p in (
     Preset(name="fast", summary="small field, random-direction differences, finer h (bench/fit_sweep.md)",
-           field=FieldConfig(levels=8, features=2, log2_table=15, max_resolution=64, hidden=64, layers=2,
-                             head="sparse"),
-           train2d=TrainConfig(steps=1200, batch=3000, lr=1e-2, delta=3000.0, r=5e-4, h=2.5e-3, fd="random",
-                               **_FAST_STOP),
-           train3d=TrainConfig(steps=1500, batch=2000, lr=5e-3, delta=1000.0, r=8e-4, h=5e-3, fd="random",
-                               **_FAST_STOP),
-           arap=ArapConfig(steps=3600, lr_net=3e-2, decay_every=450, refit_every=25)),
+           field=_FAST_FIELD, train2d=_FAST_2D, train3d=_FAST_3D, arap=_FAST_ARAP),
+    Preset(name="quality", summary="the fast field, 3x the steps at a third of the batch, 480 simplices per vertex "
+                                   "in 3D (bench/bench_convergence.md)",
+           field=_FAST_FIELD, train2d=_longer(_FAST_2D, 1000), train3d=_longer(_FAST_3D, 700), arap=_FAST_ARAP,
+           max_per_vertex3d=480),
     Preset(name="paper", summary="Table 1 of the paper and its 5 x 256 network",
            field=FieldConfig(levels=16, features=4, log2_table=19, hidden=256, layers=5, head="dense"),
            train2d=TrainConfig(steps=2000, batch=3000, lr=1e-3, delta=3000.0, r=5e-3),
