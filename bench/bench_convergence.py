@@ -98,7 +98,7 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
     def ruler(co) -> dict:
         return sampled_energies(co, n=n_ruler)
 
-    rows, lever_rows, budget_rows = [], [], []
+    lever_rows = []
     for cname, cage_f, mesh_f in CASES:
         if cname != name:
             continue
@@ -117,7 +117,7 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
         if quick:
             tc_old = replace(tc_old, steps=40)
         res = {"peers": peers, "simplices_seconds": t_simplices, "lbc_seconds": t_lbc, "vbc": {}, "levers": {},
-               "rows": rows, "lever_rows": lever_rows, "budget_rows": budget_rows}
+               "lever_rows": lever_rows}
         part = PARTS / f"{name}{'_quick' if quick else ''}.json"
         part.parent.mkdir(parents=True, exist_ok=True)
 
@@ -155,7 +155,6 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
                     "curve": curve + [(rep.steps_done, wall, e[RULER[energy]])]}
 
         for energy in ("tv", "dirichlet"):
-            peer = PEER[energy]
             marks_old = tuple(s for s in (250, 500, 1000, 2000) if s < tc_old.steps)
             marks_new = tuple(s for s in (250, 500, 1000) if s < tc_new.steps)
             new = run_fit(energy, tc_new, marks_new)
@@ -163,11 +162,7 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
             save()
             old = run_fit(energy, tc_old, marks_old)
             res["vbc"][energy]["previous"] = old
-            for label, r in (("previous default (fixed steps)", old), ("default (plateau stop)", new)):
-                rows.append([name, energy, label, r["steps"], r["stopped_by"], r["seconds"], r["ruler"],
-                             peer, peers[peer][RULER[energy]], peers[peer]["seconds"], r["ratio"], r["vs_lbc_time"],
-                             "yes" if r["ratio"] <= GOAL and r["vs_lbc_time"] < 1 else "no"])
-            print(rows[-2], rows[-1], sep="\n", flush=True)
+            print(*_rows(name, res)[-2:], sep="\n", flush=True)
             save()
         for energy in ("tv", "dirichlet"):
             if with_levers:
@@ -188,12 +183,10 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
             vs_big = vs if mp is None else build_virtual_simplices(cage, mesh_v, max_per_vertex=mp, seed=0)
             t_big = t_simplices if mp is None else time.perf_counter() - t0
             for energy in ("tv", "dirichlet"):
-                r = run_fit(energy, tc, vs=vs_big, t_simplices=t_big)
+                marks = tuple(tc.steps * k // 6 for k in range(1, 6))
+                r = run_fit(energy, tc, marks, vs=vs_big, t_simplices=t_big)
                 res.setdefault("budget", {})[energy] = {"label": label, "simplices": len(vs_big.simplices), **r}
-                budget_rows.append([name, energy, label, len(vs_big.simplices), r["steps"], r["stopped_by"],
-                                    r["seconds"], r["ruler"], r["ratio"], r["vs_lbc_time"],
-                                    "yes" if r["ratio"] <= GOAL and r["vs_lbc_time"] < 1 else "no"])
-                print(budget_rows[-1], flush=True)
+                print(_budget_rows(name, res)[-1], flush=True)
                 save()
         res["complete"] = True
         save()
@@ -242,13 +235,15 @@ def main(cases: list[str] | None = None, quick: bool = False, with_levers: bool 
     ps = get_preset("fast")
     rows = [r for n in out for r in _rows(n, out[n])]
     lever_rows = [r for n in out for r in out[n]["lever_rows"]]
-    budget_rows = [r for n in out for r in out[n].get("budget_rows", [])]
+    budget_rows = [r for n in out for r in _budget_rows(n, out[n])]
     plot(out, BENCH / f"bench_convergence{'_quick' if quick else ''}.png")
     header = ["cage", "energy", "VBC run", "steps", "stopped by", "wall s", "ruler energy", "peer", "peer energy",
-              "peer s", "ratio to peer", "time / LBC's", f"goal (<= {GOAL} x, < LBC's time)"]
+              "peer s", "ratio to peer", "time / LBC's", f"<= {GOAL} x first at (time / LBC's)",
+              f"goal (<= {GOAL} x in < LBC's time)"]
     lever_header = ["cage", "energy", "lever", "steps", "wall s", "ruler energy", "ratio to peer", "time / LBC's"]
     budget_header = ["cage", "energy", "budget", "simplices", "steps", "stopped by", "wall s", "ruler energy",
-                     "ratio to peer", "time / LBC's", f"goal (<= {GOAL} x, < LBC's time)"]
+                     "ratio to peer", "time / LBC's", f"<= {GOAL} x first at (time / LBC's)",
+                     f"goal (<= {GOAL} x in < LBC's time)"]
     notes = _notes(quick, lever_header, lever_rows, budget_header, budget_rows, jobs)
     cut = [n for n in names if n not in out or not out[n].get("complete")]
     if cut:
@@ -263,6 +258,30 @@ def main(cases: list[str] | None = None, quick: bool = False, with_levers: bool 
                         "default_fit": {"2d": ps.train2d.as_dict(), "3d": ps.train3d.as_dict()}})
 
 
+def reached(r: dict, peer_energy: float, t_lbc: float) -> float | None:
+    """Wall time / LBC's at which the fit's ruler curve (the field at its marked steps, then the
+    kept model) first was <= GOAL x the peer's energy; None if it never was."""
+    for _, sec, e in r["curve"]:
+        if sec > 0 and e <= GOAL * peer_energy:
+            return sec / t_lbc
+    return None
+
+
+def _verdict(r: dict, peer_energy: float, t_lbc: float) -> tuple:
+    """(reached time / LBC's or '-', 'yes'/'no'): the goal is <= GOAL x in less time than LBC."""
+    t = reached(r, peer_energy, t_lbc)
+    return ("-" if t is None else t), ("yes" if t is not None and t < 1 else "no")
+
+
+def _budget_rows(name: str, res: dict) -> list[list]:
+    rows = []
+    for energy, r in res.get("budget", {}).items():
+        p = res["peers"][PEER[energy]][RULER[energy]]
+        rows.append([name, energy, r["label"], r["simplices"], r["steps"], r["stopped_by"], r["seconds"], r["ruler"],
+                     r["ratio"], r["vs_lbc_time"], *_verdict(r, p, res["lbc_seconds"])])
+    return rows
+
+
 def _rows(name: str, res: dict) -> list[list]:
     """The main table's rows of one cage (also of a run cut short: the fits it finished)."""
     rows = []
@@ -272,12 +291,12 @@ def _rows(name: str, res: dict) -> list[list]:
         for key, label in (("previous", "previous default (fixed steps)"), ("default", "default (plateau stop)")):
             if key not in v:
                 rows.append([name, energy, label, "not run (cut short)", "-", "-", "-", peer, p[RULER[energy]],
-                             p["seconds"], "-", "-", "-"])
+                             p["seconds"], "-", "-", "-", "-"])
                 continue
             r = v[key]
             rows.append([name, energy, label, r["steps"], r["stopped_by"], r["seconds"], r["ruler"], peer,
                          p[RULER[energy]], p["seconds"], r["ratio"], r["vs_lbc_time"],
-                         "yes" if r["ratio"] <= GOAL and r["vs_lbc_time"] < 1 else "no"])
+                         *_verdict(r, p[RULER[energy]], res["lbc_seconds"])])
     return rows
 
 
