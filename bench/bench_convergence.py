@@ -137,6 +137,7 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
                     clock["pause"] += time.perf_counter() - t
 
             rep = train(model, energy, tc, seed=0, callback=cb)
+            fit_seconds = time.perf_counter() - clock["t0"] - clock["pause"]  # the curve's clock
             model.eval()
             curve = []
             if curve_steps:
@@ -147,8 +148,8 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
                     probe.load_state_dict(state)
                     curve.append((step, sec + t_simplices, ruler(probe)[RULER[energy]]))
             e = ruler(model)
-            wall = t_simplices + rep.seconds
-            return {"seconds": wall, "fit_seconds": rep.seconds, "steps": rep.steps_done, "best_step": rep.best_step,
+            wall = t_simplices + fit_seconds
+            return {"seconds": wall, "fit_seconds": fit_seconds, "steps": rep.steps_done, "best_step": rep.best_step,
                     "stopped_by": rep.stopped_by, "warm_seconds": rep.warm_seconds, "ruler": e[RULER[energy]],
                     "sampled_tv": e["sampled_tv"], "sampled_dirichlet": e["sampled_dirichlet"],
                     "ratio": e[RULER[energy]] / peers[PEER[energy]][RULER[energy]], "vs_lbc_time": wall / t_lbc,

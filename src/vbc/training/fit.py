@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,6 +33,7 @@ class FitReport:
     final_loss: float
     """Moving average of the training-batch loss at the last step (nan if no step ran)."""
     seconds: float
+    """Wall time of the whole fit: drawing the interior samples, the warm start and the steps."""
     stopped_by: str
     """Why the fit stopped: 'steps' (the fixed count ran), 'plateau' (the plateau rule of
     :class:`~vbc.training.config.TrainConfig` fired), 'max_steps' (the rule never fired before the
@@ -110,6 +112,7 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
     """
     check_energy(energy)
     check_seed(seed)
+    t_start = time.perf_counter()
     with flush_denormal():
         # a stencil point can leave the cage only if its sample lies within h of the boundary
         pool = SamplePool(model.cage, tc.r, pool_size or max(20 * tc.batch, 100_000), seed, model.device,
@@ -130,7 +133,7 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
             warm = warm_start(model, tc, pool, seed, quiet)
             if warm.interrupted:
                 return FitReport(energy=energy, steps_done=0, best_step=0, best_loss=checkpoint_energy(),
-                                 final_loss=math.nan, seconds=warm.seconds, stopped_by="interrupt",
+                                 final_loss=math.nan, seconds=time.perf_counter() - t_start, stopped_by="interrupt",
                                  warm_steps=warm.steps_done, warm_seconds=warm.seconds)
         schedule = warmup_cosine(tc.steps, tc.warmup, tc.lr_final) if tc.schedule == "cosine" else None
         stop = PlateauRule(tc.plateau_window, tc.plateau_tol, tc.min_steps) if tc.stop == "plateau" else None
@@ -140,7 +143,8 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
         r = loop.run(loss)
     ws = 0.0 if warm is None else warm.seconds
     return FitReport(energy=energy, steps_done=r.steps_done, best_step=r.best_step, best_loss=r.best_loss,
-                     final_loss=r.train_loss, seconds=r.seconds + ws, stopped_by=r.stopped_by, history=r.history,
+                     final_loss=r.train_loss, seconds=time.perf_counter() - t_start, stopped_by=r.stopped_by,
+                     history=r.history,
                      warm_steps=0 if warm is None else warm.steps_done, warm_seconds=ws)
 
 
@@ -149,8 +153,6 @@ def warm_start(model: VBCModel, tc: TrainConfig, pool: SamplePool, seed: int, qu
     the default interior mesh) at the pool's samples for ``tc.warm_steps`` Adam steps at rate
     ``tc.lr`` (mean squared coordinate error; one mollified field evaluation per sample).
     Returns the loop's :class:`~vbc.training.optim.LoopReport` (``seconds`` include the solve)."""
-    import time
-
     from ..baselines.harmonic import HarmonicCoordinates
 
     t0 = time.perf_counter()
