@@ -8,9 +8,9 @@ defaults from :data:`PRESETS`.
   the paper's ARAP fine-tuning).
 - ``quality``: the ``fast`` field and stop rule with the batch/step trade-off (a third of the
   batch, three times the steps of every part of the rule) and, in 3D, M_p = 480 simplices per
-  vertex: about 3-4x the time of ``fast`` on a cage like the horse, for lower energies where the
-  default's simplices limit the field (the armadillo: sampled TV 1.25x -> 1.00x LBC's,
-  Dirichlet 1.62x -> 0.88x harmonic's, in less time than LBC; bench/bench_convergence.md).
+  vertex: about 3x the time of ``fast`` on the horse, for lower energies where the default's
+  simplices limit the field (the armadillo: sampled TV 1.25x -> 0.998x LBC's, Dirichlet 1.66x
+  -> 0.881x harmonic's; both pass 1.02x in less time than LBC needs; bench/bench_convergence.md).
 - ``fast`` (the default), each choice measured with the ruler used for every method (vbc.metrics:
   P1 on a fine reference mesh; woody, 2000 steps; bench/fit_sweep.md, previous default TV 8.39):
 
