@@ -38,6 +38,8 @@ CASES = [  # name, cage, interior mesh (the simplices cover its vertices, as ben
 PEER = {"tv": "lbc", "dirichlet": "harmonic"}
 RULER = {"tv": "sampled_tv", "dirichlet": "sampled_dirichlet"}
 GOAL = 1.02
+QUICK_RULE = dict(steps=40, min_steps=20, plateau_window=10, eval_every=10)
+"""The stop rule of ``--quick`` fits (checks the script)."""
 PARTS = Path(tempfile.gettempdir()) / "vbc_bench_convergence"
 """Each cage's results as it finishes (``--from-parts`` rebuilds the table from them)."""
 
@@ -112,7 +114,7 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
         t_simplices = time.perf_counter() - t0
         tc_new = ps.train(cage.dim)
         if quick:
-            tc_new = replace(tc_new, steps=40, min_steps=20, plateau_window=10, eval_every=10, warm_steps=5)
+            tc_new = replace(tc_new, warm_steps=5, **QUICK_RULE)
         tc_old = previous_default(ps.train(cage.dim), cage.dim)
         if quick:
             tc_old = replace(tc_old, steps=40)
@@ -179,7 +181,7 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
         if with_levers:
             label, mp, tc = budget_lever(cage.dim)
             if quick:
-                tc = replace(tc, steps=40, min_steps=20, plateau_window=10, eval_every=10)
+                tc = replace(tc, **QUICK_RULE)
             t0 = time.perf_counter()
             vs_big = vs if mp is None else build_virtual_simplices(cage, mesh_v, max_per_vertex=mp, seed=0)
             t_big = t_simplices if mp is None else time.perf_counter() - t0

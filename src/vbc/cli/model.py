@@ -56,10 +56,8 @@ STOP_REASONS = {"steps": "the step count (--steps)", "plateau": "the plateau rul
 
 def run_fit(args) -> int:
     from ..geometry.io import read_cage, read_interior_mesh
-    from ..simplices.virtual import build_virtual_simplices
     from ..training.config import TrainConfig, check_seed
     from ..training.fit import fit
-    from ..training.presets import PRESETS
 
     TrainConfig().with_overrides(steps=args.steps, batch=args.batch, lr=args.lr)  # flags checked before any work
     check_seed(args.seed)
@@ -69,11 +67,9 @@ def run_fit(args) -> int:
     mesh_v = read_interior_mesh(args.mesh, cage).V if args.mesh else None
     quiet = args.quiet or args.json
     with Timer() as t:
-        mp = args.max_per_vertex if args.max_per_vertex is not None else PRESETS[args.preset].max_per_vertex(cage.dim)
-        vs = build_virtual_simplices(cage, mesh_v, max_per_vertex=mp, seed=args.seed,
-                                     progress=not quiet)
         model = fit(cage, mesh_v, energy=args.energy, preset=args.preset, steps=args.steps, batch=args.batch,
-                    lr=args.lr, seed=args.seed, device=dev, quiet=quiet, simplices=vs)
+                    lr=args.lr, seed=args.seed, device=dev, quiet=quiet, max_per_vertex=args.max_per_vertex)
+    vs = model.vs
     model.save(args.output)
     rep = model.report
     out = {"cage": args.cage, "model": args.output, "dim": cage.dim, "cage_vertices": cage.n_vertices,

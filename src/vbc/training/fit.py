@@ -193,7 +193,7 @@ def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv",
     batch, lr : override the preset's fit settings (validated: VBCError if out of range).
     seed : int in 0..2^32-1
     simplices : VirtualSimplices, optional
-        Built from ``cage`` and ``mesh_vertices`` if not given.
+        Built from ``cage`` and ``mesh_vertices`` if not given (with a progress bar unless ``quiet``).
     callback : (step, loss) -> None, optional; see :func:`train`.
     max_per_vertex : int, optional
         M_p of the simplices built here (default: the preset's; the paper's 28 in 2D, 80 in 3D,
@@ -214,7 +214,8 @@ def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv",
     dev = torch.device(device)
     if max_per_vertex is None:
         max_per_vertex = ps.max_per_vertex(cage.dim)
-    vs = simplices or build_virtual_simplices(cage, mesh_vertices, max_per_vertex=max_per_vertex, seed=seed)
+    vs = simplices or build_virtual_simplices(cage, mesh_vertices, max_per_vertex=max_per_vertex, seed=seed,
+                                              progress=not quiet)
     model = VBCModel(vs, ps.field, seed=seed, meta={"energy": energy, "preset": ps.name, "train": tc.as_dict(),
                                                      "seed": seed}).to(dev)
     model.report = train(model, energy, tc, seed=seed, quiet=quiet, callback=callback)
