@@ -12,7 +12,7 @@ Per cage, in one fresh subprocess (numba's kernels loaded first by building a sh
 the simplex build (the search and the coverage separately, from ``vs.stats``), its peak RSS minus
 the peak RSS of the same warm-up alone, the counts, then fit time per step with the default
 preset (steps 11-60 of a 60-step fit; the full fit is estimated as set-up + max steps x time per
-step), inference of 2,000 interior points (median) and binding of uniform interior points
+step; the 450-vertex 3D cages of the floor also get a measured full fit), inference of 2,000 interior points (median) and binding of uniform interior points
 (scaled to 100,000). The old exhaustive enumeration (``interior_simplices``) runs in its own
 subprocess with a timeout where feasible. Growth exponents: least-squares slopes in log-log over
 the three largest sizes measured.
@@ -38,6 +38,8 @@ SIZES3 = (50, 100, 200, 300, 450, 600)
 SIZES2 = (25, 50, 100, 250, 500, 1000)
 QUICK3 = (50, 100, 200)
 QUICK2 = (25, 50, 100, 250)
+FULL_FIT_K = (450,)
+"""3D sizes (targets) that also get a measured full default fit: the floor's 450-vertex cages."""
 SOURCES3 = {"horse": "3d/horse_mesh.obj", "armadillo": "3d/armadillo_mesh.obj"}
 SOURCES2 = {"woody": "2d/woody_cage.txt", "gecko": "2d/gecko_cage.txt"}
 ENUM_MAX = {2: 250, 3: 200}
@@ -263,6 +265,10 @@ for _ in range(opts["bind_repeat"]):
 out["bind100k_s"] = statistics.median(ts) * 100_000 / nb_
 out["bind_points"] = nb_
 out["bind_reproduction"] = float(b.meta["reproduction_error"])
+if opts.get("full_fit"):  # the floor's cages: a measured full fit with the default rule, not only the estimate
+    full = VBCModel(vs, ps.field, seed=0)
+    t = time.perf_counter(); rep = train(full, "tv", tc0, seed=0, quiet=True)
+    out.update(full_fit_s=time.perf_counter() - t, full_fit_steps=rep.steps_done, full_fit_stopped_by=rep.stopped_by)
 out["peak_mb"] = rss()
 print("FIT " + json.dumps(out), flush=True)
 """
@@ -364,7 +370,8 @@ def main(quick: bool = False, replot: bool = False, sizes2=None, sizes3=None, li
                     continue
                 r = {"dim": dim, "source": src, "K_target": K, "K": meta["K"], "cage": str(path.relative_to(BENCH)),
                      "cage_meta": meta, "cage_gen_s": time.perf_counter() - tc}
-                r.update(_child("build", path, dim, opts, 1500 if not quick else 600))
+                full = dim == 3 and K in FULL_FIT_K and not quick
+                r.update(_child("build", path, dim, {**opts, "full_fit": full}, 1500 if not quick else 600))
                 if meta["K"] <= ENUM_MAX[dim]:
                     e = _child("enum", path, dim, {}, 120 if quick else 300)
                     r.update({k: v for k, v in e.items() if k.startswith("enum")})
@@ -458,7 +465,9 @@ def write_report(data: dict, name: str) -> None:
            f"then the wall time of the next {o['time_steps']} steps (one checkpoint included, as in a real "
            "fit) / "
            f"{o['time_steps']}. fit est. = set-up (sample pool) + the preset's maximum steps x s/step: an "
-           "estimate, not a measured full fit (the plateau rule may stop earlier).",
+           "estimate, not a measured full fit (the plateau rule may stop earlier). The 3D cages of the floor "
+           f"(target K in {FULL_FIT_K}) also get a measured full fit: a fresh field, the default preset's rule "
+           "(plateau stop), TV; the floors' table gives it, and it with the simplex build in brackets.",
            f"- infer 2k: `model(X)` for 2,000 uniform interior points, median of {o['infer_repeat']}. "
            f"bind 100k: `applications.bind(model, X)` of {o['bind_points']:,} uniform interior points "
            f"(median of {o['bind_repeat']}, scaled to 100,000), inside check included.",
@@ -480,6 +489,13 @@ def _floors(res: list[dict]) -> list[dict]:
                         "measured": f"{r['build_peak_mb'] / 1024:.2f} / {r['build_mem_mb'] / 1024:.2f} GB" if ok
                         else r.get("error"), "floor": "<= 4 GB",
                         "met": ok and r["build_peak_mb"] / 1024 <= FLOORS["build3d_gb"]})
+            if "full_fit_s" in r:
+                out.append({"check": f"3D {r['source']} K={r['K']}: default-preset fit (measured: "
+                                     f"{r['full_fit_steps']} steps, stopped by {r['full_fit_stopped_by']}; "
+                                     f"simplex build + fit)",
+                            "measured": f"{r['full_fit_s']:.0f} s ({r['build_s'] + r['full_fit_s']:.0f} s)",
+                            "floor": "<= 300 s", "met": r["full_fit_s"] <= FLOORS["fit3d_s"]})
+                continue
             f = "fit_est_s" in r
             out.append({"check": f"3D {r['source']} K={r['K']}: default-preset fit (estimate: "
                                  f"{r.get('fit_steps_max', '?')} steps x s/step + set-up)",
