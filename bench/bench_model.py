@@ -50,11 +50,14 @@ def run_one(name: str, energy: str, presets: list[str], steps: dict, seed: int =
         e_init = _energies(m, ref, energy)
         rep = train(m, energy, tc, seed=seed, quiet=True)
         full_steps = ps.train(cage.dim).steps
-        t_full = rep.seconds / max(rep.steps_done, 1) * full_steps
+        # the preset's own rule (a plateau stop may end before its most steps) is a full fit; a
+        # forced shorter run is extrapolated to the preset's steps from its time per step
+        shortened = pn in steps and steps[pn] < full_steps
+        t_full = rep.seconds / max(rep.steps_done, 1) * full_steps if shortened else rep.seconds
         m.eval()
         t_inf = median_time(lambda: m(X), repeat=9)
         out[pn] = {"steps": rep.steps_done, "train_s": rep.seconds, "train_s_full": t_full,
-                   "extrapolated": rep.steps_done != full_steps, "infer_ms": 1e3 * t_inf,
+                   "extrapolated": shortened, "stopped_by": rep.stopped_by, "infer_ms": 1e3 * t_inf,
                    "energy_init": e_init["p1"], "energy_final": (e_fin := _energies(m, ref, energy))["p1"],
                    "sampled_init": e_init["sampled"], "sampled_final": e_fin["sampled"],
                    "field": ps.field.as_dict(), "train": tc.as_dict()}
@@ -103,7 +106,8 @@ def write_results(results: list[dict], energy: str, name: str) -> None:
         def minutes(x):
             return "-" if x is None else f"{x['train_s_full'] / 60:.2f}{'*' if x['extrapolated'] else ''}"
 
-        row = [r["cage"], r["simplices"], minutes(f), f["infer_ms"] if f else "-", minutes(p),
+        fsteps = "-" if f is None else f"{f['steps']} ({f.get('stopped_by', 'steps')})"
+        row = [r["cage"], r["simplices"], minutes(f), fsteps, f["infer_ms"] if f else "-", minutes(p),
                p["infer_ms"] if p else "-", pt[0], pt[1]]
         if f and p:
             row += [p["train_s_full"] / max(f["train_s_full"], 1e-9), f["energy_init"], f["energy_final"],
@@ -112,12 +116,15 @@ def write_results(results: list[dict], energy: str, name: str) -> None:
         elif f:
             row += ["-", f["energy_init"], f["energy_final"], "-", "-", f"{f['sampled_final']:.3f} / -"]
         rows.append(row)
-    header = ["cage", "simplices", "default train (min)", "default infer 2k (ms)", "paper-preset train (min)",
+    header = ["cage", "simplices", "default train (min)", "default steps (stopped by)", "default infer 2k (ms)",
+              "paper-preset train (min)",
               "paper-preset infer (ms)", "paper Table 2 train (min, GPU)", "paper Table 2 infer (ms, GPU)",
               "speed-up", f"{energy} random init", f"{energy} default", f"{energy} paper preset",
               "default / paper energy", f"sampled {energy} default / paper"]
     notes = ("Default = preset 'fast'; paper preset = Table 1 + 5x256 MLP, 16x4 hash grid (2^19), dense head. "
-             "Same steps/batch/lr for both (Table 1). Energies (unit frame) on bench_baselines' ruler: "
+             "The default runs its own rule (rate 1e-2 2D / 5e-3 3D with warm-up and cosine decay, stopped at the "
+             "plateau of the energy, at most 1,200 / 1,500 steps); the paper preset Table 1's fixed 2,000 / 3,000 "
+             "steps at 1e-3 / 5e-4, same batch. Energies (unit frame) on bench_baselines' ruler: "
              "P1 interpolant of W at the vertices of one reference mesh (h = 0.01 2D, 0.03 3D); "
              "'sampled' = vbc.metrics.sampled_energies (200k points, random-direction central "
              "differences, h = 2.5e-3). "
