@@ -106,8 +106,8 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> tuple[l
                     max_per_vertex=max_per_vertex)
         return m, time.perf_counter() - t0
 
-    def with_train(tc, label="fast"):
-        return replace(fast, name=label, train2d=replace(tc, **small))
+    def with_train(tc):
+        return replace(fast, train2d=replace(tc, **small))
 
     tv_rows, default_model = [], None
     q = get_preset("quality")
