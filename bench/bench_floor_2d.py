@@ -56,6 +56,38 @@ def ruler_density(coords, n: int, h: float = 2.5e-3, seed: int = 0, batch: int =
     return X, bd, np.concatenate(out)
 
 
+def tv_density(vs) -> np.ndarray:
+    """(S,) sum_i |grad B_i| of each simplex of ``vs`` (2D, unit frame): the TV density of its
+    barycentric coordinates, constant inside it."""
+    C = vs.corners_unit  # (S, 3, 2)
+    inv = np.linalg.inv(np.stack([C[:, 1] - C[:, 0], C[:, 2] - C[:, 0]], 2))  # rows: grad B_1, grad B_2
+    grads = np.stack([-(inv[:, 0] + inv[:, 1]), inv[:, 0], inv[:, 1]], 1)
+    return np.linalg.norm(grads, axis=2).sum(1)
+
+
+class BestSimplex:
+    """Coordinates that pick, at every point, the kept simplex of least TV density (one simplex,
+    no mixing): a valid coordinate function whose TV is the best single simplex's density plus the
+    jumps where the choice changes. ``coords(X (n, 2) user units) -> W (n, K)``."""
+
+    def __init__(self, model):
+        self.cage, self.vs = model.cage, model.vs
+        self.locator = model.locator()
+        self.density = tv_density(model.vs)
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        import torch
+
+        xn = torch.as_tensor(self.cage.norm.to_unit(np.asarray(X, dtype=np.float64)))
+        pairs = self.locator.pairs(xn, None, backend="torch")
+        pt, sid, bary = pairs.pt.numpy(), pairs.sid.numpy(), pairs.bary.double().numpy()
+        order = np.lexsort((self.density[sid], pt))  # by point, then by density
+        first = order[np.r_[True, pt[order][1:] != pt[order][:-1]]]
+        W = np.zeros((len(xn), self.cage.n_vertices))
+        W[pt[first][:, None], self.vs.simplices[sid[first]]] = bary[first]
+        return W
+
+
 def mixture_stats(model, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(effective number of mixed simplices 1 / sum_j p_j^2 (n,), best single simplex's TV
     density min_j sum_i |grad B_i(T_j)| over the simplices containing x (n,)) at unit-frame X.
@@ -64,10 +96,7 @@ def mixture_stats(model, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     from vbc.field.mixture import mixture_weights
 
-    C = model.vs.corners_unit  # (S, 3, 2)
-    inv = np.linalg.inv(np.stack([C[:, 1] - C[:, 0], C[:, 2] - C[:, 0]], 2))  # rows: grad B_1, grad B_2
-    grads = np.stack([-(inv[:, 0] + inv[:, 1]), inv[:, 0], inv[:, 1]], 1)
-    density = np.linalg.norm(grads, axis=2).sum(1)  # (S,)
+    density = tv_density(model.vs)
     xs = torch.as_tensor(X)
     with torch.no_grad():
         pairs = model.locator().pairs(xs, None, backend="torch")
@@ -141,15 +170,16 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> tuple[l
     X, bd, dv = ruler_density(default_model, n_ruler)
     _, _, dl = ruler_density(made["lbc"], n_ruler)
     vol = abs(cage.volume()) * cage.norm.scale ** 2
+    _, _, dp = ruler_density(BestSimplex(default_model), n_ruler)
     eff, best = mixture_stats(default_model, X)
     band_rows = []
     for lo, hi in zip(BANDS[:-1], BANDS[1:]):
         s = (bd >= lo) & (bd < hi)
         band_rows.append([name, f"[{lo:g}, {hi:g})", float(s.mean()), vol * dl[s].sum() / len(X),
                           vol * dv[s].sum() / len(X), vol * (dv[s] - dl[s]).sum() / len(X),
-                          vol * best[s].sum() / len(X), float(eff[s].mean())])
+                          vol * best[s].sum() / len(X), vol * dp[s].sum() / len(X), float(eff[s].mean())])
     band_rows.append([name, "all", 1.0, vol * dl.mean(), vol * dv.mean(), vol * (dv - dl).mean(), vol * best.mean(),
-                      float(eff.mean())])
+                      vol * dp.mean(), float(eff.mean())])
     for r in band_rows:
         print(r, flush=True)
     return tv_rows, dir_rows, band_rows
@@ -173,7 +203,7 @@ def main(cases: list[str] | None = None, quick: bool = False, from_json: bool = 
     dir_header = ["cage", "warm-start steps", "energy steps", "warm start s", "wall s", "ruler Dirichlet",
                   "ratio to harmonic", "time / LBC's"]
     band_header = ["cage", "distance to boundary", "share of area", "LBC's TV", "VBC's TV", "VBC - LBC",
-                   "best single simplex", "simplices mixed (1 / sum p^2)"]
+                   "best single simplex's density", "TV of picking it (jumps too)", "simplices mixed (1 / sum p^2)"]
 
     def fmt(header, r):  # ratios to a peer with 3 decimals: the goal's 1.02 is close
         return [f"{x:.3f}" if h.startswith("ratio") and isinstance(x, float) else x for h, x in zip(header, r)]
@@ -196,8 +226,9 @@ def main(cases: list[str] | None = None, quick: bool = False, from_json: bool = 
         "The ruler's TV (its samples, sample by sample) split by the sample's distance to the cage boundary "
         "(unit frame), for LBC and for the default fit (the first row of the first table). 'Best single "
         "simplex': the TV density min_j sum_i |grad B_i(T_j)| over the kept simplices containing x, "
-        "integrated over the band; a field that picks one simplex everywhere pays it plus the jumps "
-        "between simplices. 'Simplices mixed': the mean over the band of 1 / sum_j p_j(x)^2.", "",
+        "integrated over the band. 'TV of picking it': the ruler's TV of the coordinates that take, at "
+        "every point, that one simplex's barycentrics (no mixing; the jumps where the choice changes are "
+        "counted). 'Simplices mixed': the mean over the band of 1 / sum_j p_j(x)^2.", "",
         *table(band_header, band_rows),
     ])
     header = ["cage", "TV budget", "simplices", "steps", "stopped by", "wall s", "ruler TV", "ratio to LBC",
