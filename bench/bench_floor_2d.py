@@ -14,7 +14,7 @@ the evidence rerunnable. For woody and gecko, in one process, one after the othe
   density of the best single simplex (min over the simplices containing x of sum_i |grad B_i|)
   in each band.
 
-Run: ``.venv/bin/python -m bench.bench_floor_2d [--cases woody] [--quick]`` (about 10 min on 2 cores).
+Run: ``.venv/bin/python -m bench.bench_floor_2d [--cases woody] [--quick]`` (10-12 min on 2 cores).
 """
 from __future__ import annotations
 
