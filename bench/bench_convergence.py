@@ -67,9 +67,9 @@ def levers(tc, dim: int) -> list[tuple[str, object]]:
     ]
 
 
-def timed_peers(cage, quick: bool, n_ruler: int, label: str | None = None) -> dict:
+def timed_peers(cage, quick: bool, n_ruler: int, label: str | None = None, keep: dict | None = None) -> dict:
     """{method: {'seconds': set-up time, **ruler energies}} of the classical peers of ``cage``
-    (bench_baselines' classical_peers, each on its own mesh)."""
+    (bench_baselines' classical_peers, each on its own mesh); ``keep`` receives {method: coordinates}."""
     from vbc.metrics import sampled_energies
 
     peers = {}
@@ -77,6 +77,8 @@ def timed_peers(cage, quick: bool, n_ruler: int, label: str | None = None) -> di
         t0 = time.perf_counter()
         co = make()
         sec = time.perf_counter() - t0
+        if keep is not None:
+            keep[meth] = co
         peers[meth] = {"seconds": sec, **sampled_energies(co, n=n_ruler)}
         if label:
             print(f"{label} {meth}: {sec:.1f} s {peers[meth]}", flush=True)

@@ -25,8 +25,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .bench_baselines import classical_peers
-from .bench_convergence import CASES
+from .bench_convergence import CASES, timed_peers
 from .common import BENCH, DATA, write_table
 
 BANDS = (0.0, 0.01, 0.05, 0.1, np.inf)
@@ -39,14 +38,10 @@ def ruler_density(coords, n: int, h: float = 2.5e-3, seed: int = 0, batch: int =
     """The ruler of :func:`vbc.metrics.sampled_energies` sample by sample: (X (n, 2) unit frame,
     boundary distance (n,), TV density (n,)) with vol * mean(density) = its ``sampled_tv`` (same
     samples, directions and seed; 2D cages, which a VBC field covers everywhere)."""
-    from vbc.geometry.sampling import sample_inside
-    from vbc.metrics import ABS_MEAN
+    from vbc.metrics import ABS_MEAN, ruler_samples
 
     cage = coords.cage
-    rng = np.random.default_rng(seed)
-    X, bd = sample_inside(cage, n, rng, min_boundary_dist=h, return_boundary_dist=True)
-    U = rng.normal(size=(n, cage.dim))
-    U /= np.linalg.norm(U, axis=1, keepdims=True)
+    X, U, bd = ruler_samples(cage, n, h, seed)
     out = []
     for s in range(0, n, batch):
         x, u = X[s:s + batch], U[s:s + batch]
@@ -100,9 +95,7 @@ def mixture_stats(model, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     xs = torch.as_tensor(X)
     with torch.no_grad():
         pairs = model.locator().pairs(xs, None, backend="torch")
-        logits = model.head.pair_logits(model.mlp(model.encoding(xs.float())), pairs.ptr, pairs.pt, pairs.sid,
-                                        backend="torch")
-        p, _ = mixture_weights(logits.double(), pairs.pt, len(X))
+        p, _ = mixture_weights(model._pair_logits(xs, pairs).double(), pairs.pt, len(X))
     pt, sid, p = pairs.pt.numpy(), pairs.sid.numpy(), p.numpy()
     eff = 1.0 / np.maximum(np.bincount(pt, p * p, minlength=len(X)), 1e-300)
     best = np.full(len(X), np.inf)
@@ -118,12 +111,8 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> tuple[l
     n_ruler = 5_000 if quick else 200_000
     cage = vbc.read_cage(DATA / cage_f)
     mesh_v = vbc.read_mesh(DATA / mesh_f).V[:, :2] if mesh_f and (DATA / mesh_f).exists() else None
-    peers, made = {}, {}
-    for meth, make in classical_peers(cage, quick, share_mesh=False).items():  # as bench_convergence
-        t0 = time.perf_counter()
-        made[meth] = make()
-        peers[meth] = {"seconds": time.perf_counter() - t0, **sampled_energies(made[meth], n=n_ruler)}
-        print(name, meth, peers[meth], flush=True)
+    made = {}
+    peers = timed_peers(cage, quick, n_ruler, label=name, keep=made)
     t_lbc, tv_lbc = peers["lbc"]["seconds"], peers["lbc"]["sampled_tv"]
     d_harm = peers["harmonic"]["sampled_dirichlet"]
     fast = get_preset("fast")
@@ -157,10 +146,10 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> tuple[l
             default_model = m
 
     dir_rows = []
-    for steps in ENERGY_STEPS[:2] if quick else ENERGY_STEPS:
+    for steps in (10,) if quick else ENERGY_STEPS:
         tc = replace(fast.train2d, warm_start="harmonic", warm_steps=5 if quick else WARM_STEPS,
                      warmup=min(fast.train2d.warmup, steps // 8))
-        m, sec = timed_fit("dirichlet", replace(fast, train2d=tc), steps=10 if quick else steps)
+        m, sec = timed_fit("dirichlet", replace(fast, train2d=tc), steps=steps)
         e = sampled_energies(m, n=n_ruler)["sampled_dirichlet"]
         dir_rows.append([name, m.report.warm_steps, m.report.steps_done, m.report.warm_seconds, sec, e, e / d_harm,
                          sec / t_lbc])

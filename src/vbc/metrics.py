@@ -128,6 +128,19 @@ def arap_energy(coords, V_deformed: np.ndarray, V_mesh: np.ndarray, F_mesh: np.n
     return mesh_arap_energy(X, Xd, ptr, nbr)
 
 
+def ruler_samples(cage, n: int = 200000, h: float = 2.5e-3, seed: int = 0):
+    """The samples of :func:`sampled_energies`: (X (n, d) unit frame, uniform in the cage at least
+    ``h`` from its boundary; U (n, d) one random unit direction each; each sample's distance to the
+    boundary (n,))."""
+    from .geometry.sampling import sample_inside
+
+    rng = np.random.default_rng(seed)
+    X, bd = sample_inside(cage, n, rng, min_boundary_dist=h, return_boundary_dist=True)
+    U = rng.normal(size=(n, cage.dim))
+    U /= np.linalg.norm(U, axis=1, keepdims=True)
+    return X, U, bd
+
+
 def sampled_energies(coords, n: int = 200000, h: float = 2.5e-3, seed: int = 0,
                      batch: int = 20000) -> dict:
     """TV and Dirichlet energy of ``coords`` by Monte Carlo, without a mesh (unit frame).
@@ -143,14 +156,9 @@ def sampled_energies(coords, n: int = 200000, h: float = 2.5e-3, seed: int = 0,
     -------
     dict with ``sampled_tv``, ``sampled_dirichlet``, ``sampled_n``, ``sampled_h``.
     """
-    from .geometry.sampling import sample_inside
-
     cage = coords.cage
     d = cage.dim
-    rng = np.random.default_rng(seed)
-    X = sample_inside(cage, n, rng, min_boundary_dist=h)
-    U = rng.normal(size=(n, d))
-    U /= np.linalg.norm(U, axis=1, keepdims=True)
+    X, U, _ = ruler_samples(cage, n, h, seed)
     abs_mean = ABS_MEAN[d]
     tv = dr = 0.0
     used = 0
