@@ -8,7 +8,8 @@ the evidence rerunnable. For woody and gecko, in one process, one after the othe
 - TV fits at larger budgets than the default: the default, the batch x4 (the estimator's noise
   quartered in variance), the preset 'quality' (a third of the batch, 3x the steps), M_p = 56;
 - Dirichlet fits started from harmonic coordinates (the warm start: 200 regression steps, then
-  100 ... 400 energy steps), the fastest route to the harmonic energy found;
+  100 ... 400 energy steps, at the default's rate and at twice it), the fastest route to the
+  harmonic energy found;
 - where the default TV fit's excess over LBC lies: the ruler's TV split by distance to the cage
   boundary, with the effective number of simplices the field mixes (1 / sum_j p_j^2) and the
   density of the best single simplex (min over the simplices containing x of sum_i |grad B_i|)
@@ -31,7 +32,8 @@ from .common import BENCH, DATA, write_table
 BANDS = (0.0, 0.01, 0.05, 0.1, np.inf)
 """Distance to the cage boundary (unit frame) of the excess table's bands."""
 WARM_STEPS = 200
-ENERGY_STEPS = (100, 200, 300, 400)
+ENERGY_RUNS = ((100, 1), (200, 1), (300, 1), (400, 1), (300, 2), (400, 2))
+"""(Dirichlet steps after the warm start, factor on the default's learning rate)."""
 
 
 def ruler_density(coords, n: int, h: float = 2.5e-3, seed: int = 0, batch: int = 20000):
@@ -146,13 +148,13 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> tuple[l
             default_model = m
 
     dir_rows = []
-    for steps in (10,) if quick else ENERGY_STEPS:
+    for steps, lr_factor in ((10, 1), (10, 2)) if quick else ENERGY_RUNS:
         tc = replace(fast.train2d, warm_start="harmonic", warm_steps=5 if quick else WARM_STEPS,
-                     warmup=min(fast.train2d.warmup, steps // 8))
+                     warmup=min(fast.train2d.warmup, steps // 8), lr=lr_factor * fast.train2d.lr)
         m, sec = timed_fit("dirichlet", replace(fast, train2d=tc), steps=steps)
         e = sampled_energies(m, n=n_ruler)["sampled_dirichlet"]
-        dir_rows.append([name, m.report.warm_steps, m.report.steps_done, m.report.warm_seconds, sec, e, e / d_harm,
-                         sec / t_lbc])
+        dir_rows.append([name, m.report.warm_steps, m.report.steps_done, tc.lr, m.report.warm_seconds, sec, e,
+                         e / d_harm, sec / t_lbc])
         print(dir_rows[-1], flush=True)
 
     # where the default fit's excess lies: the same ruler, sample by sample, for both
@@ -175,11 +177,15 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> tuple[l
 
 
 def main(cases: list[str] | None = None, quick: bool = False, from_json: bool = False) -> None:
+    from vbc.training import get_preset
+
     tv_rows, dir_rows, band_rows = [], [], []
     name_json = BENCH / f"bench_floor_2d{'_quick' if quick else ''}.json"
     if from_json:  # rewrite the tables of the last run (its figures unchanged)
         old = json.loads(name_json.read_text())
         tv_rows, dir_rows, band_rows = old.get("tv_rows", old["rows"]), old["dirichlet_rows"], old["band_rows"]
+        # runs before the rate column ran at the default's rate
+        dir_rows = [r if len(r) == 9 else r[:3] + [get_preset("fast").train2d.lr] + r[3:] for r in dir_rows]
     for name, cage_f, mesh_f in [] if from_json else CASES:
         if (cases and name not in cases) or not (DATA / cage_f).exists() or not cage_f.startswith("2d/"):
             continue
@@ -189,7 +195,7 @@ def main(cases: list[str] | None = None, quick: bool = False, from_json: bool = 
         band_rows += b
     from .common import _fmt
 
-    dir_header = ["cage", "warm-start steps", "energy steps", "warm start s", "wall s", "ruler Dirichlet",
+    dir_header = ["cage", "warm-start steps", "energy steps", "rate", "warm start s", "wall s", "ruler Dirichlet",
                   "ratio to harmonic", "time / LBC's"]
     band_header = ["cage", "distance to boundary", "share of area", "LBC's TV", "VBC's TV", "VBC - LBC",
                    "best single simplex's density", "TV of picking it (jumps too)", "simplices mixed (1 / sum p^2)"]
@@ -209,7 +215,8 @@ def main(cases: list[str] | None = None, quick: bool = False, from_json: bool = 
         + (" QUICK run (30 steps at most, 5k ruler points): not for quoting." if quick else ""),
         "", "## Dirichlet from the harmonic warm start", "",
         f"{WARM_STEPS} regression steps onto harmonic coordinates (their solve included), then a fixed number "
-        "of Dirichlet steps (cosine rate as the default, warm-up min(50, steps / 8)).", "",
+        "of Dirichlet steps (cosine rate as the default, warm-up min(50, steps / 8)) at the default's peak rate "
+        "and at twice it.", "",
         *table(dir_header, dir_rows),
         "", "## Where the default TV fit's excess lies", "",
         "The ruler's TV (its samples, sample by sample) split by the sample's distance to the cage boundary "
