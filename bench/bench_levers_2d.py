@@ -1,0 +1,263 @@
+"""2D levers that did not close the gap to the classical peers, measured side by side.
+
+Issue 15 §1 asks for VBC within 1.02x of LBC's TV (harmonic's Dirichlet) in less wall time than
+LBC needs; in 2D it is not met (bench/bench_floor_2d.md). This benchmark keeps the levers tried
+beyond those of bench_floor_2d rerunnable, on one cage at a time in one process, the peers as
+bench_convergence:
+
+TV, each with the default's plateau rule:
+- the default; central differences along both axes instead of one random direction (no
+  directional noise in |grad W|, twice the evaluations); twice the default's rate; the harmonic
+  warm start (200 regression steps); an entropy penalty on the mixture weights,
+  lam * mean_x (-sum_j p_j log p_j) on 500 of each batch's samples over the first 60% of the steps
+  (pushing each point toward one simplex, the one of lowest TV density being the target).
+Dirichlet, each from the harmonic warm start (200 regression steps):
+- twice the default's rate, 400 steps (bench_floor_2d's best); the same with harmonic coordinates
+  as a control variate (:class:`HarmonicControl`); the batch doubled, three times the rate, 200
+  steps; central differences along both axes, twice the rate, 200 steps.
+
+The control variate is not in the library: it lowers the variance of the batch's parameter
+gradient 2-7x, but its target is the exact Dirichlet energy while the fit and the ruler measure
+finite differences at h = 2.5e-3, which smooth the field's sharp transitions, and the two
+gradients differ near the optimum (this table: no gain).
+
+Run: ``.venv/bin/python -m bench.bench_levers_2d [--cases woody gecko] [--quick]`` (about 7 min per cage).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import time
+from contextlib import contextmanager
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+from .bench_convergence import CASES, timed_peers
+from .common import DATA, write_table
+
+fit_module = importlib.import_module("vbc.training.fit")  # the package's ``fit`` is the function
+
+
+def _interior_facets(T: np.ndarray):
+    """Interior facets of a simplicial mesh T (m, d+1): (facets (f, d) vertex ids, the simplices
+    (f, 2) on either side, the first one's vertex opposite the facet (f,))."""
+    m, dp1 = T.shape
+    F = np.concatenate([T[:, [c for c in range(dp1) if c != o]] for o in range(dp1)])
+    owner = np.tile(np.arange(m), dp1)
+    opp = np.concatenate([T[:, o] for o in range(dp1)])
+    _, inv, cnt = np.unique(np.sort(F, axis=1), axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    order = np.argsort(inv, kind="stable")
+    order = order[cnt[inv[order]] == 2]
+    first, second = order[0::2], order[1::2]
+    return F[first], np.stack([owner[first], owner[second]], 1), opp[first]
+
+
+class HarmonicControl:
+    """Harmonic coordinates H (P1, the default interior mesh) as a control variate of the
+    Dirichlet estimate. With f = W - H, zero on the boundary for every VBC field,
+
+        int |grad W|^2 = int |grad f|^2 + int |grad H|^2 + 2 sum_F int_F f . J_F
+
+    over the mesh's interior facets F, J_F (K,) the jump of H's normal derivative across F
+    (integrate grad f . grad H by parts on each simplex, where grad H is constant). The first term
+    is estimated on the batch, the second is known, the third is sampled on the facets with
+    probability |F| |J_F|: unbiased for the exact energy, and its variance falls with |f|.
+    2D and 3D; X (n, d) the fit's sample pool (unit frame)."""
+
+    def __init__(self, cage, X: torch.Tensor, seed: int = 0):
+        from vbc.baselines.harmonic import HarmonicCoordinates
+
+        hc = HarmonicCoordinates(cage)
+        mesh, Wm = hc.mesh, hc.W_mesh
+        vol, G = mesh._grad_data
+        grad = np.einsum("mcd,mck->mkd", G, Wm[mesh.T])  # (m, K, d)
+        idx, _, inside = mesh.locate(X.double().cpu().numpy(), return_inside=True)
+        self.grad = torch.as_tensor(grad, dtype=torch.float32)
+        self.simplex = torch.as_tensor(np.where(inside, idx, -1))
+        self.sq_mean = float(np.where(inside, (grad * grad).sum((1, 2))[idx], 0.0).mean())
+        F, S, opp = _interior_facets(mesh.T)
+        P = mesh.Vn[F]
+        E = P[:, 1:] - P[:, :1]
+        if mesh.dim == 2:
+            nrm = np.stack([E[:, 0, 1], -E[:, 0, 0]], 1)
+            size = np.linalg.norm(nrm, axis=1)
+        else:
+            nrm = np.cross(E[:, 0], E[:, 1])
+            size = np.linalg.norm(nrm, axis=1) / 2
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+        nrm *= -np.sign(np.einsum("fd,fd->f", nrm, mesh.Vn[opp] - P[:, 0]))[:, None]  # out of S[:, 0]
+        J = np.einsum("fkd,fd->fk", grad[S[:, 0]] - grad[S[:, 1]], nrm)
+        mass = size * np.linalg.norm(J, axis=1)
+        k = mass > 0
+        Jhat = J[k] / np.linalg.norm(J[k], axis=1, keepdims=True)
+        self.jump_mass = float(2 * mass[k].sum() / vol.sum())
+        self.cdf = torch.as_tensor(np.cumsum(mass[k]) / mass[k].sum())
+        self.corners = torch.as_tensor(P[k], dtype=torch.float32)
+        self.jhat = torch.as_tensor(Jhat, dtype=torch.float32)
+        self.hj = torch.as_tensor(np.einsum("fck,fk->fc", Wm[F[k]], Jhat), dtype=torch.float32)
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def energy(self, g, U: torch.Tensor, i: torch.Tensor, ev, m: int) -> torch.Tensor:
+        """The controlled estimate from the batch's finite-difference gradient g (FDGradient of W at
+        pool samples i along directions U (n, q, d)), ``ev(points) -> (W, valid)`` the fit's field,
+        and m facet points."""
+        from vbc.energies.smoothness import FDGradient, dirichlet
+
+        s = self.simplex[i]
+        C = self.grad[s.clamp_min(0)] * (s >= 0)[:, None, None]  # (n, K, d)
+        gf = FDGradient(G=g.G - torch.einsum("nkd,nqd->nkq", C, U), ok=g.ok, mode=g.mode, dim=g.dim)
+        f = torch.searchsorted(self.cdf, torch.rand(m, generator=self.gen, dtype=torch.float64))
+        f = f.clamp_max(len(self.cdf) - 1)
+        b = -torch.log(torch.rand(m, self.corners.shape[1], generator=self.gen).clamp_min(1e-12))
+        b = b / b.sum(1, keepdim=True)
+        Wy, ok = ev(torch.einsum("nc,ncd->nd", b, self.corners[f]))
+        jump = (Wy * self.jhat[f]).sum(1) - (b * self.hj[f]).sum(1)
+        return dirichlet(gf) + self.sq_mean + self.jump_mass * (jump * ok).sum() / ok.sum().clamp_min(1)
+
+
+@contextmanager
+def training_hook(hook):
+    """Within the block, the energy of each training batch (not of the checkpoints) is
+    ``hook(model, energy, x, tc, i, state, **energy_of_kwargs)``: i the batch's pool indices,
+    state a dict of this block ('step', 'pool', 'energy_of': the library's estimate)."""
+    F = fit_module
+    saved_energy, saved_batch = F.energy_of, F.SamplePool.batch
+    state = {"i": None, "step": 0, "pool": None, "energy_of": saved_energy}
+
+    def batch(self, b):
+        # SamplePool.batch's own draw, keeping the indices
+        i = torch.randint(0, len(self.X), (b,), generator=self.g).to(self.X.device)
+        state.update(i=i, pool=self, step=state["step"] + 1)
+        return self.X[i], self.near[i]
+
+    def energy_of(model, energy, x, tc, **kw):
+        i, state["i"] = state["i"], None
+        if i is None:  # a checkpoint
+            return saved_energy(model, energy, x, tc, **kw)
+        return hook(model, energy, x, tc, i, state, **kw)
+
+    F.SamplePool.batch, F.energy_of = batch, energy_of
+    try:
+        yield
+    finally:
+        F.SamplePool.batch, F.energy_of = saved_batch, saved_energy
+
+
+def control_hook(model, energy, x, tc, i, state, generator=None, near=None, **kw):
+    """The Dirichlet batch estimate with :class:`HarmonicControl` (set up at the first batch, in the
+    fit's time), tc.batch / 4 facet points per step."""
+    from vbc.energies.smoothness import fd_gradient, fd_offsets
+
+    if "control" not in state:
+        state["control"] = HarmonicControl(model.cage, state["pool"].X, seed=4)
+    same = torch.Generator()
+    same.set_state(generator.get_state())
+    U = fd_offsets(x, tc.h, tc.fd, same)  # the directions fd_gradient draws next
+
+    def ev(p):
+        return model.coords_mollified(p, tc.r, tc.delta)
+
+    g = fd_gradient(ev, x, tc.h, tc.fd, generator, centre=near)
+    return state["control"].energy(g, U, i, ev, max(1, tc.batch // 4))
+
+
+def entropy_hook(lam: float, frac: float, n: int = 500):
+    """The batch's energy plus lam * the mean entropy of the mixture weights at its first n
+    samples, during the first ``frac`` of the steps."""
+    from vbc.field.mixture import mixture_weights
+
+    def hook(model, energy, x, tc, i, state, **kw):
+        e = state["energy_of"](model, energy, x, tc, **kw)
+        if state["step"] > frac * tc.steps:
+            return e
+        xs = x[:n]
+        pairs = model.locator().pairs(xs, None, backend="torch")
+        p, _ = mixture_weights(model._pair_logits(xs, pairs), pairs.pt, len(xs))
+        ent = torch.zeros(len(xs)).index_add_(0, pairs.pt, -p * torch.log(p.clamp_min(1e-12)))
+        return e + lam * ent.mean()
+    return hook
+
+
+def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
+    import vbc
+    from vbc.metrics import sampled_energies
+    from vbc.training import get_preset
+
+    n_ruler = 5_000 if quick else 200_000
+    cage = vbc.read_cage(DATA / cage_f)
+    mesh_v = vbc.read_mesh(DATA / mesh_f).V[:, :2] if mesh_f and (DATA / mesh_f).exists() else None
+    peers = timed_peers(cage, quick, n_ruler, label=name)
+    fast = get_preset("fast")
+    base, lr = fast.train2d, fast.train2d.lr
+    small = dict(steps=30, min_steps=10, plateau_window=10, eval_every=10) if quick else {}
+    warm = dict(warm_start="harmonic", warm_steps=5 if quick else 200)
+    tv_runs = [
+        ("default", {}, None),
+        ("central differences along both axes", dict(fd="axes"), None),
+        ("twice the rate", dict(lr=2 * lr), None),
+        ("harmonic warm start (200 steps)", warm, None),
+        ("entropy penalty 0.3, first 60% of the steps", {}, entropy_hook(0.3, 0.6)),
+    ]
+    n_d = (10, 10) if quick else (400, 200)
+    dir_runs = [
+        ("twice the rate (bench_floor_2d's best)", dict(lr=2 * lr, steps=n_d[0]), None),
+        ("twice the rate, harmonic control variate", dict(lr=2 * lr, steps=n_d[0]), control_hook),
+        ("batch x2, three times the rate", dict(lr=3 * lr, batch=2 * base.batch, steps=n_d[1]), None),
+        ("both axes, twice the rate", dict(lr=2 * lr, fd="axes", steps=n_d[1]), None),
+    ]
+    rows = []
+    for energy, runs in (("tv", tv_runs), ("dirichlet", dir_runs)):
+        peer, key = ("lbc", "sampled_tv") if energy == "tv" else ("harmonic", "sampled_dirichlet")
+        for label, over, hook in runs:
+            over = {**over, **(warm if energy == "dirichlet" else {}), **small}
+            if "steps" in over and energy == "dirichlet":
+                over["warmup"] = min(base.warmup, over["steps"] // 8)
+            tc = replace(base, **over)
+            if energy == "dirichlet":
+                tc = replace(tc, stop="fixed")
+            t0 = time.perf_counter()
+            with training_hook(hook) if hook else _nothing():
+                m = vbc.fit(cage, mesh_vertices=mesh_v, energy=energy, preset=replace(fast, train2d=tc), seed=0)
+            sec = time.perf_counter() - t0
+            e = sampled_energies(m, n=n_ruler)[key]
+            rows.append([name, energy, label, m.report.steps_done, m.report.stopped_by, sec, e,
+                         e / peers[peer][key], sec / peers["lbc"]["seconds"]])
+            print(rows[-1], flush=True)
+    return rows
+
+
+@contextmanager
+def _nothing():
+    yield
+
+
+def main(cases: list[str] | None = None, quick: bool = False) -> None:
+    rows = []
+    for name, cage_f, mesh_f in CASES:
+        if (cases and name not in cases) or not (DATA / cage_f).exists() or not cage_f.startswith("2d/"):
+            continue
+        rows += run_cage(name, cage_f, mesh_f, quick)
+    header = ["cage", "energy", "lever", "steps", "stopped by", "wall s", "ruler energy", "ratio to peer",
+              "time / LBC's"]
+    fmt = [[f"{x:.3f}" if j == 7 else x for j, x in enumerate(r)] for r in rows]
+    notes = (
+        "Peers and ruler as bench/bench_convergence.md (LBC for TV, harmonic coordinates for Dirichlet, "
+        "each on its own mesh of h = 0.02; 200k ruler points, h = 2.5e-3). Wall s = simplices + warm start "
+        "+ fit, seed 0, one cage at a time in one process. TV runs stop by the default's plateau rule; "
+        "Dirichlet runs start from the harmonic warm start (200 regression steps, at the run's rate) and "
+        "run the fixed number of steps. Goal: ratio <= 1.02 with time / LBC's < 1."
+        + (" QUICK run (30 steps at most, 5k ruler points): not for quoting." if quick else ""))
+    write_table("bench_levers_2d_quick" if quick else "bench_levers_2d",
+                "2D levers measured side by side (TV and Dirichlet against the classical peers)",
+                header, fmt, notes, {"rows": rows})
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", nargs="*", help="only these 2D cages (woody gecko)")
+    ap.add_argument("--quick", action="store_true", help="a few steps, small ruler: checks the script")
+    a = ap.parse_args()
+    main(a.cases, a.quick)
