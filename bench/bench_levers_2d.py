@@ -10,18 +10,20 @@ TV, each with the default's plateau rule:
   directional noise in |grad W|, twice the evaluations); twice the default's rate; the harmonic
   warm start (200 regression steps); an entropy penalty on the mixture weights,
   lam * mean_x (-sum_j p_j log p_j) on 500 of each batch's samples over the first 60% of the steps
-  (pushing each point toward one simplex, the one of lowest TV density being the target).
+  (pushing each point toward one simplex, the one of lowest TV density being the target); the
+  hash grid's finest resolution halved and doubled; the MLP twice as wide.
 Dirichlet, each from the harmonic warm start (200 regression steps):
 - twice the default's rate, 400 steps (bench_floor_2d's best); the same with harmonic coordinates
   as a control variate (:class:`HarmonicControl`); the batch doubled, three times the rate, 200
-  steps; central differences along both axes, twice the rate, 200 steps.
+  steps; central differences along both axes, twice the rate, 200 steps, also with a final rate of
+  a tenth of the peak.
 
 The control variate is not in the library: it lowers the variance of the batch's parameter
 gradient 2-7x, but its target is the exact Dirichlet energy while the fit and the ruler measure
 finite differences at h = 2.5e-3, which smooth the field's sharp transitions, and the two
 gradients differ near the optimum (this table: no gain).
 
-Run: ``.venv/bin/python -m bench.bench_levers_2d [--cases woody gecko] [--quick]`` (about 7 min per cage).
+Run: ``.venv/bin/python -m bench.bench_levers_2d [--cases woody gecko] [--quick]`` (about 9 min per cage).
 """
 from __future__ import annotations
 
@@ -194,24 +196,31 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
     base, lr = fast.train2d, fast.train2d.lr
     small = dict(steps=30, min_steps=10, plateau_window=10, eval_every=10) if quick else {}
     warm = dict(warm_start="harmonic", warm_steps=5 if quick else 200)
-    tv_runs = [
-        ("default", {}, None),
-        ("central differences along both axes", dict(fd="axes"), None),
-        ("twice the rate", dict(lr=2 * lr), None),
-        ("harmonic warm start (200 steps)", warm, None),
-        ("entropy penalty 0.3, first 60% of the steps", {}, entropy_hook(0.3, 0.6)),
+    res = fast.field.max_resolution
+    tv_runs = [  # (label, fit settings, field settings, training hook)
+        ("default", {}, {}, None),
+        ("central differences along both axes", dict(fd="axes"), {}, None),
+        ("twice the rate", dict(lr=2 * lr), {}, None),
+        ("harmonic warm start (200 steps)", warm, {}, None),
+        ("entropy penalty 0.3, first 60% of the steps", {}, {}, entropy_hook(0.3, 0.6)),
+        (f"finest grid {res // 2} (default {res})", {}, dict(max_resolution=res // 2), None),
+        (f"finest grid {2 * res}", {}, dict(max_resolution=2 * res), None),
+        (f"MLP width {2 * fast.field.hidden} (default {fast.field.hidden})", {}, dict(hidden=2 * fast.field.hidden),
+         None),
     ]
     n_d = (10, 10) if quick else (400, 200)
     dir_runs = [
-        ("twice the rate (bench_floor_2d's best)", dict(lr=2 * lr, steps=n_d[0]), None),
-        ("twice the rate, harmonic control variate", dict(lr=2 * lr, steps=n_d[0]), control_hook),
-        ("batch x2, three times the rate", dict(lr=3 * lr, batch=2 * base.batch, steps=n_d[1]), None),
-        ("both axes, twice the rate", dict(lr=2 * lr, fd="axes", steps=n_d[1]), None),
+        ("twice the rate (bench_floor_2d's best)", dict(lr=2 * lr, steps=n_d[0]), {}, None),
+        ("twice the rate, harmonic control variate", dict(lr=2 * lr, steps=n_d[0]), {}, control_hook),
+        ("batch x2, three times the rate", dict(lr=3 * lr, batch=2 * base.batch, steps=n_d[1]), {}, None),
+        ("both axes, twice the rate", dict(lr=2 * lr, fd="axes", steps=n_d[1]), {}, None),
+        ("both axes, twice the rate, final rate 0.1 (default 0.01) of the peak",
+         dict(lr=2 * lr, fd="axes", steps=n_d[1], lr_final=0.1), {}, None),
     ]
     rows = []
     for energy, runs in (("tv", tv_runs), ("dirichlet", dir_runs)):
         peer, key = ("lbc", "sampled_tv") if energy == "tv" else ("harmonic", "sampled_dirichlet")
-        for label, over, hook in runs:
+        for label, over, field, hook in runs:
             over = {**over, **(warm if energy == "dirichlet" else {}), **small}
             if "steps" in over and energy == "dirichlet":
                 over["warmup"] = min(base.warmup, over["steps"] // 8)
@@ -220,7 +229,8 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
                 tc = replace(tc, stop="fixed")
             t0 = time.perf_counter()
             with training_hook(hook) if hook else _nothing():
-                m = vbc.fit(cage, mesh_vertices=mesh_v, energy=energy, preset=replace(fast, train2d=tc), seed=0)
+                ps = replace(fast, train2d=tc, field=replace(fast.field, **field))
+                m = vbc.fit(cage, mesh_vertices=mesh_v, energy=energy, preset=ps, seed=0)
             sec = time.perf_counter() - t0
             e = sampled_energies(m, n=n_ruler)[key]
             rows.append([name, energy, label, m.report.steps_done, m.report.stopped_by, sec, e,
