@@ -19,18 +19,22 @@ Dirichlet, each from the harmonic warm start (200 regression steps):
   a tenth of the peak.
 
 The control variate is not in the library: it lowers the variance of the batch's parameter
-gradient 2-7x, but its target is the exact Dirichlet energy while the fit and the ruler measure
+gradient (bench/bench_levers_2d_variance.md), but its target is the exact Dirichlet energy while the fit and the ruler measure
 finite differences at h = 2.5e-3, which smooth the field's sharp transitions, and the two
 gradients differ near the optimum (this table: no gain).
 
-Run: ``.venv/bin/python -m bench.bench_levers_2d [--cases woody gecko] [--quick]`` (about 9 min per cage).
+It also writes bench/bench_levers_2d_variance.md: the control variate's effect on the batch
+gradient (its variance and its mean, against the plain estimate's), at two models of a Dirichlet fit.
+
+Run: ``.venv/bin/python -m bench.bench_levers_2d [--cases woody gecko] [--quick] [--variance-only]``
+(about 9 min per cage; the variance table alone about 1 min per cage).
 """
 from __future__ import annotations
 
 import argparse
 import importlib
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import replace
 
 import numpy as np
@@ -228,7 +232,7 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
             if energy == "dirichlet":
                 tc = replace(tc, stop="fixed")
             t0 = time.perf_counter()
-            with training_hook(hook) if hook else _nothing():
+            with training_hook(hook) if hook else nullcontext():
                 ps = replace(fast, train2d=tc, field=replace(fast.field, **field))
                 m = vbc.fit(cage, mesh_vertices=mesh_v, energy=energy, preset=ps, seed=0)
             sec = time.perf_counter() - t0
@@ -239,17 +243,90 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
     return rows
 
 
-@contextmanager
-def _nothing():
-    yield
+def gradient_variance(name: str, cage_f: str, mesh_f: str | None, quick: bool, batches: int = 32) -> list:
+    """The control variate's effect on the batch estimate, at two models of a Dirichlet fit (the
+    harmonic warm start alone, and after 300 steps at twice the rate): over ``batches`` batches of
+    the fit's size, the plain and the controlled estimate's value (mean, sd) and parameter
+    gradient (|mean|^2, the mean squared deviation from it), and the cosine of the two mean gradients."""
+    import vbc
+    from vbc.energies.smoothness import fd_gradient, fd_offsets
+    from vbc.training import get_preset
 
-
-def main(cases: list[str] | None = None, quick: bool = False) -> None:
+    cage = vbc.read_cage(DATA / cage_f)
+    mesh_v = vbc.read_mesh(DATA / mesh_f).V[:, :2] if mesh_f and (DATA / mesh_f).exists() else None
+    fast = get_preset("fast")
     rows = []
+    for steps in (1, 5) if quick else (1, 300):
+        tc = replace(fast.train2d, warm_start="harmonic", warm_steps=5 if quick else 200, lr=2 * fast.train2d.lr,
+                     warmup=min(fast.train2d.warmup, steps // 8), stop="fixed")
+        m = vbc.fit(cage, mesh_vertices=mesh_v, energy="dirichlet", preset=replace(fast, train2d=tc), steps=steps,
+                    seed=0)
+        m.train()
+        pool = fit_module.SamplePool(m.cage, tc.r, max(20 * tc.batch, 100_000), 0, m.device, near=tc.h * (1 + 1e-6))
+        control = HarmonicControl(m.cage, pool.X, seed=4)
+        params = list(m.parameters())
+        g_idx, g_dir = torch.Generator().manual_seed(7), torch.Generator().manual_seed(8)
+
+        def ev(p):
+            return m.coords_mollified(p, tc.r, tc.delta)
+
+        out = {}
+        for mode in ("plain", "control"):
+            vals, grads = [], []
+            for _ in range(batches):
+                i = torch.randint(0, len(pool.X), (tc.batch,), generator=g_idx)
+                x, near = pool.X[i], pool.near[i]
+                if mode == "plain":
+                    e = fit_module.energy_of(m, "dirichlet", x, tc, generator=g_dir, near=near)
+                else:
+                    same = torch.Generator()
+                    same.set_state(g_dir.get_state())
+                    U = fd_offsets(x, tc.h, tc.fd, same)
+                    g = fd_gradient(ev, x, tc.h, tc.fd, g_dir, centre=near)
+                    e = control.energy(g, U, i, ev, max(1, tc.batch // 4))
+                gr = torch.autograd.grad(e, params, allow_unused=True)
+                grads.append(torch.cat([(t if t is not None else torch.zeros_like(p)).flatten()
+                                        for t, p in zip(gr, params)]))
+                vals.append(float(e))
+            G = torch.stack(grads)
+            mean = G.mean(0)
+            out[mode] = (mean, float((mean * mean).sum()), float(((G - mean) ** 2).sum(1).mean()),
+                         float(np.mean(vals)), float(np.std(vals)))
+        cos = float(out["plain"][0] @ out["control"][0] / (out["plain"][0].norm() * out["control"][0].norm()))
+        for mode in ("plain", "control"):
+            _, m2, var, v, sd = out[mode]
+            rows.append([name, steps, mode, v, sd, m2, var, cos])
+        print(rows[-2:], flush=True)
+    return rows
+
+
+def write_variance(rows: list, quick: bool) -> None:
+    header = ["cage", "energy steps after the warm start", "estimate", "batch value (mean)", "batch value (sd)",
+              "squared norm of the mean gradient", "mean squared deviation of a batch's gradient", "cosine of the two mean gradients"]
+    notes = (
+        "Each row: 32 batches of the fit's size (3,000 samples, one random direction each) at the same model, "
+        "seeded. 'plain': the fit's estimate (vbc.training.fit.energy_of); 'control': HarmonicControl's (this "
+        "module). The squared norm of the mean gradient includes 1/32 of the deviation column (the noise of the "
+        "mean). The plain estimate is the finite-difference energy (h = 2.5e-3) that the fit and the ruler "
+        "measure; the controlled one uses the exact energy of harmonic coordinates' P1 gradients, so the two "
+        "aim at slightly different functions."
+        + (" QUICK run: not for quoting." if quick else ""))
+    write_table("bench_levers_2d_variance_quick" if quick else "bench_levers_2d_variance",
+                "The harmonic control variate against the plain Dirichlet estimate (2D, batch gradients)",
+                header, rows, notes, {"rows": rows})
+
+
+def main(cases: list[str] | None = None, quick: bool = False, variance_only: bool = False) -> None:
+    rows, var_rows = [], []
     for name, cage_f, mesh_f in CASES:
         if (cases and name not in cases) or not (DATA / cage_f).exists() or not cage_f.startswith("2d/"):
             continue
-        rows += run_cage(name, cage_f, mesh_f, quick)
+        if not variance_only:
+            rows += run_cage(name, cage_f, mesh_f, quick)
+        var_rows += gradient_variance(name, cage_f, mesh_f, quick)
+    write_variance(var_rows, quick)
+    if variance_only:
+        return
     header = ["cage", "energy", "lever", "steps", "stopped by", "wall s", "ruler energy", "ratio to peer",
               "time / LBC's"]
     fmt = [[f"{x:.3f}" if j == 7 else x for j, x in enumerate(r)] for r in rows]
@@ -269,5 +346,6 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", nargs="*", help="only these 2D cages (woody gecko)")
     ap.add_argument("--quick", action="store_true", help="a few steps, small ruler: checks the script")
+    ap.add_argument("--variance-only", action="store_true", help="only the control variate's variance table")
     a = ap.parse_args()
-    main(a.cases, a.quick)
+    main(a.cases, a.quick, a.variance_only)
