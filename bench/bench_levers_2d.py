@@ -16,7 +16,8 @@ Dirichlet, each from the harmonic warm start (200 regression steps):
 - twice the default's rate, 400 steps (bench_floor_2d's best); the same with harmonic coordinates
   as a control variate (:class:`HarmonicControl`); the batch doubled, three times the rate, 200
   steps; central differences along both axes, twice the rate, 200 steps, also with a final rate of
-  a tenth of the peak.
+  a tenth of the peak, and with a warm start of 300 steps of 1,000 samples instead of 200 of the
+  fit's 3,000.
 
 The control variate is not in the library: it lowers the variance of the batch's parameter
 gradient (bench/bench_levers_2d_variance.md), but its target is the exact Dirichlet energy while the fit and the ruler measure
@@ -152,6 +153,22 @@ def training_hook(hook):
         F.SamplePool.batch, F.energy_of = saved_batch, saved_energy
 
 
+@contextmanager
+def warm_batch(batch: int):
+    """Within the block, the warm start regresses on batches of ``batch`` samples (the library's
+    warm start uses the fit's batch)."""
+    saved = fit_module.warm_start
+
+    def warm_start(model, tc, pool, seed, quiet=True):
+        return saved(model, replace(tc, batch=batch), pool, seed, quiet)
+
+    fit_module.warm_start = warm_start
+    try:
+        yield
+    finally:
+        fit_module.warm_start = saved
+
+
 def control_hook(model, energy, x, tc, i, state, generator=None, near=None, **kw):
     """The Dirichlet batch estimate with :class:`HarmonicControl` (set up at the first batch, in the
     fit's time), tc.batch / 4 facet points per step."""
@@ -201,7 +218,7 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
     small = dict(steps=30, min_steps=10, plateau_window=10, eval_every=10) if quick else {}
     warm = dict(warm_start="harmonic", warm_steps=5 if quick else 200)
     res = fast.field.max_resolution
-    tv_runs = [  # (label, fit settings, field settings, training hook)
+    tv_runs = [  # (label, fit settings, field settings, training hook or a context manager to run in)
         ("default", {}, {}, None),
         ("central differences along both axes", dict(fd="axes"), {}, None),
         ("twice the rate", dict(lr=2 * lr), {}, None),
@@ -220,19 +237,21 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
         ("both axes, twice the rate", dict(lr=2 * lr, fd="axes", steps=n_d[1]), {}, None),
         ("both axes, twice the rate, final rate 0.1 (default 0.01) of the peak",
          dict(lr=2 * lr, fd="axes", steps=n_d[1], lr_final=0.1), {}, None),
+        ("both axes, twice the rate, warm start of 300 steps of 1,000 samples",
+         dict(lr=2 * lr, fd="axes", steps=n_d[1], warm_steps=5 if quick else 300), {}, warm_batch(1000)),
     ]
     rows = []
     for energy, runs in (("tv", tv_runs), ("dirichlet", dir_runs)):
         peer, key = ("lbc", "sampled_tv") if energy == "tv" else ("harmonic", "sampled_dirichlet")
         for label, over, field, hook in runs:
-            over = {**over, **(warm if energy == "dirichlet" else {}), **small}
+            over = {**(warm if energy == "dirichlet" else {}), **over, **small}
             if "steps" in over and energy == "dirichlet":
                 over["warmup"] = min(base.warmup, over["steps"] // 8)
             tc = replace(base, **over)
             if energy == "dirichlet":
                 tc = replace(tc, stop="fixed")
             t0 = time.perf_counter()
-            with training_hook(hook) if hook else nullcontext():
+            with nullcontext() if hook is None else hook if hasattr(hook, "__enter__") else training_hook(hook):
                 ps = replace(fast, train2d=tc, field=replace(fast.field, **field))
                 m = vbc.fit(cage, mesh_vertices=mesh_v, energy=energy, preset=ps, seed=0)
             sec = time.perf_counter() - t0
@@ -334,8 +353,8 @@ def main(cases: list[str] | None = None, quick: bool = False, variance_only: boo
         "Peers and ruler as bench/bench_convergence.md (LBC for TV, harmonic coordinates for Dirichlet, "
         "each on its own mesh of h = 0.02; 200k ruler points, h = 2.5e-3). Wall s = simplices + warm start "
         "+ fit, seed 0, one cage at a time in one process. TV runs stop by the default's plateau rule; "
-        "Dirichlet runs start from the harmonic warm start (200 regression steps, at the run's rate) and "
-        "run the fixed number of steps. Goal: ratio <= 1.02 with time / LBC's < 1."
+        "Dirichlet runs start from the harmonic warm start (200 regression steps of the fit's batch unless "
+        "the lever says otherwise, at the run's rate) and run the fixed number of steps. Goal: ratio <= 1.02 with time / LBC's < 1."
         + (" QUICK run (30 steps at most, 5k ruler points): not for quoting." if quick else ""))
     write_table("bench_levers_2d_quick" if quick else "bench_levers_2d",
                 "2D levers measured side by side (TV and Dirichlet against the classical peers)",
