@@ -354,7 +354,8 @@ def main(cases: list[str] | None = None, quick: bool = False, variance_only: boo
         "each on its own mesh of h = 0.02; 200k ruler points, h = 2.5e-3). Wall s = simplices + warm start "
         "+ fit, seed 0, one cage at a time in one process. TV runs stop by the default's plateau rule; "
         "Dirichlet runs start from the harmonic warm start (200 regression steps of the fit's batch unless "
-        "the lever says otherwise, at the run's rate) and run the fixed number of steps. Goal: ratio <= 1.02 with time / LBC's < 1."
+        "the lever says otherwise, at the run's rate) and run the fixed number of steps. "
+        "Goal: ratio <= 1.02 with time / LBC's < 1."
         + (" QUICK run (30 steps at most, 5k ruler points): not for quoting." if quick else ""))
     write_table("bench_levers_2d_quick" if quick else "bench_levers_2d",
                 "2D levers measured side by side (TV and Dirichlet against the classical peers)",
