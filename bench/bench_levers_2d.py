@@ -19,10 +19,11 @@ Dirichlet, each from the harmonic warm start (200 regression steps):
   a tenth of the peak, and with a warm start of 300 steps of 1,000 samples instead of 200 of the
   fit's 3,000.
 
-The control variate is not in the library: it lowers the variance of the batch's parameter
-gradient (bench/bench_levers_2d_variance.md), but its target is the exact Dirichlet energy while the fit and the ruler measure
-finite differences at h = 2.5e-3, which smooth the field's sharp transitions, and the two
-gradients differ near the optimum (this table: no gain).
+The control variate is not in the library: it halves the variance of the batch's parameter
+gradient (bench/bench_levers_2d_variance.md), but its target is the exact Dirichlet energy, while
+the fit and the ruler measure finite differences at h = 2.5e-3, which smooth the field's sharp
+transitions; after 300 steps the controlled value is about 3% above the plain one, and the fit
+with it ends worse (this table).
 
 It also writes bench/bench_levers_2d_variance.md: the control variate's effect on the batch
 gradient (its variance and its mean, against the plain estimate's), at two models of a Dirichlet fit.
@@ -321,7 +322,8 @@ def gradient_variance(name: str, cage_f: str, mesh_f: str | None, quick: bool, b
 
 def write_variance(rows: list, quick: bool) -> None:
     header = ["cage", "energy steps after the warm start", "estimate", "batch value (mean)", "batch value (sd)",
-              "squared norm of the mean gradient", "mean squared deviation of a batch's gradient", "cosine of the two mean gradients"]
+              "squared norm of the mean gradient", "mean squared deviation of a batch's gradient",
+              "cosine of the two mean gradients"]
     notes = (
         "Each row: 32 batches of the fit's size (3,000 samples, one random direction each) at the same model, "
         "seeded. 'plain': the fit's estimate (vbc.training.fit.energy_of); 'control': HarmonicControl's (this "
