@@ -25,11 +25,14 @@ the fit and the ruler measure finite differences at h = 2.5e-3, which smooth the
 transitions; after 300 steps the controlled value is about 3% above the plain one, and the fit
 with it ends worse (this table).
 
-It also writes bench/bench_levers_2d_variance.md: the control variate's effect on the batch
-gradient (its variance and its mean, against the plain estimate's), at two models of a Dirichlet fit.
+It also writes bench/bench_levers_2d_recipe.md, the nearest Dirichlet recipes and LBC's set-up
+timed one after the other ``--repeats`` times (medians), and bench/bench_levers_2d_variance.md,
+the control variate's effect on the batch gradient (its variance and its mean, against the plain
+estimate's) at two models of a Dirichlet fit.
 
-Run: ``.venv/bin/python -m bench.bench_levers_2d [--cases woody gecko] [--quick] [--variance-only]``
-(about 9 min per cage; the variance table alone about 1 min per cage).
+Run: ``.venv/bin/python -m bench.bench_levers_2d [--cases woody gecko] [--quick] [--variance-only]
+[--recipes-only] [--repeats 5]``
+(about 12 min per cage; the variance table alone about 1 min per cage, the recipes alone about 4).
 """
 from __future__ import annotations
 
@@ -337,14 +340,89 @@ def write_variance(rows: list, quick: bool) -> None:
                 header, rows, notes, {"rows": rows})
 
 
-def main(cases: list[str] | None = None, quick: bool = False, variance_only: bool = False) -> None:
-    rows, var_rows = [], []
+RECIPES = (  # (label, fit settings over the default's, Dirichlet steps)
+    ("warm start 300 x 1,000 samples, 200 steps, both axes, 2x the rate", dict(lr_factor=2), 200),
+    ("warm start 300 x 1,000 samples, 170 steps, both axes, 3x the rate", dict(lr_factor=3), 170),
+)
+"""The nearest Dirichlet recipes, timed ``--repeats`` times against LBC."""
+
+
+def recipe_repeats(name: str, cage_f: str, mesh_f: str | None, repeats: int, quick: bool) -> list:
+    """Each recipe and LBC's set-up, one after the other ``repeats`` times in this process: the
+    medians of both times and of their per-repeat ratio, and the ruler's Dirichlet (the fits are
+    seeded, so every repeat gives the same model)."""
+    import statistics
+
+    import vbc
+    from vbc.metrics import sampled_energies
+    from vbc.training import get_preset
+
+    from .bench_baselines import classical_peers
+
+    n_ruler = 5_000 if quick else 200_000
+    cage = vbc.read_cage(DATA / cage_f)
+    mesh_v = vbc.read_mesh(DATA / mesh_f).V[:, :2] if mesh_f and (DATA / mesh_f).exists() else None
+    fast = get_preset("fast")
+    make = classical_peers(cage, quick, share_mesh=False)
+    d_harm = sampled_energies(make["harmonic"](), n=n_ruler)["sampled_dirichlet"]
+    rows = []
+    for label, over, steps in RECIPES:
+        steps = 10 if quick else steps
+        tc = replace(fast.train2d, warm_start="harmonic", warm_steps=5 if quick else 300, fd="axes",
+                     lr=over["lr_factor"] * fast.train2d.lr, warmup=min(fast.train2d.warmup, steps // 8))
+        t_lbc, t_vbc = [], []
+        for r in range(-1, repeats):  # r = -1: untimed warm-up (JIT, caches) of both
+            if r < 0 and rows:
+                continue
+            t0 = time.perf_counter()
+            make["lbc"]()
+            t_lbc.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            with warm_batch(1000):
+                m = vbc.fit(cage, mesh_vertices=mesh_v, energy="dirichlet", preset=replace(fast, train2d=tc),
+                            steps=steps, seed=0)
+            t_vbc.append(time.perf_counter() - t0)
+            if r < 0:
+                t_lbc, t_vbc = [], []
+        e = sampled_energies(m, n=n_ruler)["sampled_dirichlet"]
+        rows.append([name, label, repeats, statistics.median(t_lbc), statistics.median(t_vbc),
+                     statistics.median([v / l for v, l in zip(t_vbc, t_lbc)]), min(t_vbc) / max(t_lbc),
+                     max(t_vbc) / min(t_lbc), e / d_harm])
+        print(rows[-1], flush=True)
+    return rows
+
+
+def write_recipes(rows: list, quick: bool) -> None:
+    header = ["cage", "recipe", "repeats", "LBC s (median)", "VBC s (median)", "time / LBC's (median of the repeats)",
+              "best case", "worst case", "ratio to harmonic"]
+    fmt = [[f"{x:.3f}" if j == 8 else x for j, x in enumerate(r)] for r in rows]
+    notes = (
+        "One untimed warm-up of both first (JIT compilation, caches). Each repeat: LBC's set-up (meshing + solve, its own mesh of h = 0.02), then the recipe's fit (simplices, "
+        "harmonic warm start of 300 regression steps of 1,000 samples, the Dirichlet steps with central "
+        "differences along both axes), one after the other in one process. Best / worst case: the fastest VBC "
+        "over the slowest LBC, and the other way round. Ruler as bench/bench_convergence.md. Goal: ratio to "
+        "harmonic <= 1.02 with time / LBC's < 1."
+        + (" QUICK run: not for quoting." if quick else ""))
+    write_table("bench_levers_2d_recipe_quick" if quick else "bench_levers_2d_recipe",
+                "The nearest 2D Dirichlet recipes against LBC's time, repeated", header, fmt, notes, {"rows": rows})
+
+
+def main(cases: list[str] | None = None, quick: bool = False, variance_only: bool = False,
+         repeats: int = 5, recipes_only: bool = False) -> None:
+    rows, var_rows, rec_rows = [], [], []
     for name, cage_f, mesh_f in CASES:
         if (cases and name not in cases) or not (DATA / cage_f).exists() or not cage_f.startswith("2d/"):
+            continue
+        rec_rows += [] if variance_only else recipe_repeats(name, cage_f, mesh_f, 2 if quick else repeats, quick)
+        if recipes_only:
             continue
         if not variance_only:
             rows += run_cage(name, cage_f, mesh_f, quick)
         var_rows += gradient_variance(name, cage_f, mesh_f, quick)
+    if rec_rows:
+        write_recipes(rec_rows, quick)
+    if recipes_only:
+        return
     write_variance(var_rows, quick)
     if variance_only:
         return
@@ -369,5 +447,7 @@ if __name__ == "__main__":
     ap.add_argument("--cases", nargs="*", help="only these 2D cages (woody gecko)")
     ap.add_argument("--quick", action="store_true", help="a few steps, small ruler: checks the script")
     ap.add_argument("--variance-only", action="store_true", help="only the control variate's variance table")
+    ap.add_argument("--recipes-only", action="store_true", help="only the repeated recipe timings")
+    ap.add_argument("--repeats", type=int, default=5, help="repeats of each recipe against LBC (default 5)")
     a = ap.parse_args()
-    main(a.cases, a.quick, a.variance_only)
+    main(a.cases, a.quick, a.variance_only, a.repeats, a.recipes_only)
