@@ -343,6 +343,8 @@ def write_variance(rows: list, quick: bool) -> None:
 RECIPES = (  # (label, fit settings over the default's, Dirichlet steps)
     ("warm start 300 x 1,000 samples, 200 steps, both axes, 2x the rate", dict(lr_factor=2), 200),
     ("warm start 300 x 1,000 samples, 170 steps, both axes, 3x the rate", dict(lr_factor=3), 170),
+    ("warm start 300 x 1,000 samples, 130 steps of 8,000 samples, one random direction, 3x the rate",
+     dict(lr_factor=3, fd="random", batch=8000), 130),
 )
 """The nearest Dirichlet recipes, timed ``--repeats`` times against LBC."""
 
@@ -368,8 +370,9 @@ def recipe_repeats(name: str, cage_f: str, mesh_f: str | None, repeats: int, qui
     rows = []
     for label, over, steps in RECIPES:
         steps = 10 if quick else steps
-        tc = replace(fast.train2d, warm_start="harmonic", warm_steps=5 if quick else 300, fd="axes",
-                     lr=over["lr_factor"] * fast.train2d.lr, warmup=min(fast.train2d.warmup, steps // 8))
+        tc = replace(fast.train2d, warm_start="harmonic", warm_steps=5 if quick else 300, fd=over.get("fd", "axes"),
+                     batch=over.get("batch", fast.train2d.batch), lr=over["lr_factor"] * fast.train2d.lr,
+                     warmup=min(fast.train2d.warmup, steps // 8))
         t_lbc, t_vbc = [], []
         for r in range(-1, repeats):  # r = -1: untimed warm-up (JIT, caches) of both
             if r < 0 and rows:
@@ -398,8 +401,8 @@ def write_recipes(rows: list, quick: bool) -> None:
     fmt = [[f"{x:.3f}" if j == 8 else x for j, x in enumerate(r)] for r in rows]
     notes = (
         "One untimed warm-up of both first (JIT compilation, caches). Each repeat: LBC's set-up (meshing + solve, its own mesh of h = 0.02), then the recipe's fit (simplices, "
-        "harmonic warm start of 300 regression steps of 1,000 samples, the Dirichlet steps with central "
-        "differences along both axes), one after the other in one process. Best / worst case: the fastest VBC "
+        "harmonic warm start of 300 regression steps of 1,000 samples, the Dirichlet steps: central "
+        "differences along both axes on the default's 3,000 samples, or along one random direction per sample), one after the other in one process. Best / worst case: the fastest VBC "
         "over the slowest LBC, and the other way round. Ruler as bench/bench_convergence.md. Goal: ratio to "
         "harmonic <= 1.02 with time / LBC's < 1."
         + (" QUICK run: not for quoting." if quick else ""))
