@@ -32,7 +32,7 @@ estimate's) at two models of a Dirichlet fit.
 
 Run: ``.venv/bin/python -m bench.bench_levers_2d [--cases woody gecko] [--quick] [--variance-only]
 [--recipes-only] [--repeats 5]``
-(about 12 min per cage; the variance table alone about 1 min per cage, the recipes alone about 4).
+(about 17 min per cage; the variance table alone about 1 min per cage, the recipes alone about 7).
 """
 from __future__ import annotations
 
