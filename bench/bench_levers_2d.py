@@ -323,6 +323,15 @@ def gradient_variance(name: str, cage_f: str, mesh_f: str | None, quick: bool, b
     return rows
 
 
+def _write(stem: str, title: str, header: list, rows: list, notes: str, quick: bool, ratio_col: int | None = None,
+           quick_note: str = " QUICK run: not for quoting.") -> None:
+    """One of this module's tables: ``stem``.md / .json (``stem``_quick for a quick run, its notes
+    saying so); column ``ratio_col`` shown with 3 decimals in the .md, the JSON keeps the rows."""
+    fmt = rows if ratio_col is None else [[f"{x:.3f}" if j == ratio_col else x for j, x in enumerate(r)] for r in rows]
+    write_table(f"{stem}_quick" if quick else stem, title, header, fmt, notes + (quick_note if quick else ""),
+                {"rows": rows})
+
+
 def write_variance(rows: list, quick: bool) -> None:
     header = ["cage", "energy steps after the warm start", "estimate", "batch value (mean)", "batch value (sd)",
               "squared norm of the mean gradient", "mean squared deviation of a batch's gradient",
@@ -333,11 +342,9 @@ def write_variance(rows: list, quick: bool) -> None:
         "module). The squared norm of the mean gradient includes 1/32 of the deviation column (the noise of the "
         "mean). The plain estimate is the finite-difference energy (h = 2.5e-3) that the fit and the ruler "
         "measure; the controlled one uses the exact energy of harmonic coordinates' P1 gradients, so the two "
-        "aim at slightly different functions."
-        + (" QUICK run: not for quoting." if quick else ""))
-    write_table("bench_levers_2d_variance_quick" if quick else "bench_levers_2d_variance",
-                "The harmonic control variate against the plain Dirichlet estimate (2D, batch gradients)",
-                header, rows, notes, {"rows": rows})
+        "aim at slightly different functions.")
+    _write("bench_levers_2d_variance", "The harmonic control variate against the plain Dirichlet estimate (2D, "
+           "batch gradients)", header, rows, notes, quick)
 
 
 RECIPES = (  # (label, fit settings over the default's, Dirichlet steps)
@@ -398,16 +405,15 @@ def recipe_repeats(name: str, cage_f: str, mesh_f: str | None, repeats: int, qui
 def write_recipes(rows: list, quick: bool) -> None:
     header = ["cage", "recipe", "repeats", "LBC s (median)", "VBC s (median)", "time / LBC's (median of the repeats)",
               "best case", "worst case", "ratio to harmonic"]
-    fmt = [[f"{x:.3f}" if j == 8 else x for j, x in enumerate(r)] for r in rows]
     notes = (
-        "One untimed warm-up of both first (JIT compilation, caches). Each repeat: LBC's set-up (meshing + solve, its own mesh of h = 0.02), then the recipe's fit (simplices, "
-        "harmonic warm start of 300 regression steps of 1,000 samples, the Dirichlet steps: central "
-        "differences along both axes on the default's 3,000 samples, or along one random direction per sample), one after the other in one process. Best / worst case: the fastest VBC "
-        "over the slowest LBC, and the other way round. Ruler as bench/bench_convergence.md. Goal: ratio to "
-        "harmonic <= 1.02 with time / LBC's < 1."
-        + (" QUICK run: not for quoting." if quick else ""))
-    write_table("bench_levers_2d_recipe_quick" if quick else "bench_levers_2d_recipe",
-                "The nearest 2D Dirichlet recipes against LBC's time, repeated", header, fmt, notes, {"rows": rows})
+        "One untimed warm-up of both first (JIT compilation, caches). Each repeat: LBC's set-up (meshing + "
+        "solve, its own mesh of h = 0.02), then the recipe's fit (simplices, harmonic warm start of 300 "
+        "regression steps of 1,000 samples, the Dirichlet steps: central differences along both axes on the "
+        "default's 3,000 samples, or along one random direction per sample), one after the other in one "
+        "process. Best / worst case: the fastest VBC over the slowest LBC, and the other way round. Ruler as "
+        "bench/bench_convergence.md. Goal: ratio to harmonic <= 1.02 with time / LBC's < 1.")
+    _write("bench_levers_2d_recipe", "The nearest 2D Dirichlet recipes against LBC's time, repeated", header, rows,
+           notes, quick, ratio_col=8)
 
 
 def main(cases: list[str] | None = None, quick: bool = False, variance_only: bool = False,
@@ -431,18 +437,15 @@ def main(cases: list[str] | None = None, quick: bool = False, variance_only: boo
         return
     header = ["cage", "energy", "lever", "steps", "stopped by", "wall s", "ruler energy", "ratio to peer",
               "time / LBC's"]
-    fmt = [[f"{x:.3f}" if j == 7 else x for j, x in enumerate(r)] for r in rows]
     notes = (
         "Peers and ruler as bench/bench_convergence.md (LBC for TV, harmonic coordinates for Dirichlet, "
         "each on its own mesh of h = 0.02; 200k ruler points, h = 2.5e-3). Wall s = simplices + warm start "
         "+ fit, seed 0, one cage at a time in one process. TV runs stop by the default's plateau rule; "
         "Dirichlet runs start from the harmonic warm start (200 regression steps of the fit's batch unless "
         "the lever says otherwise, at the run's rate) and run the fixed number of steps. "
-        "Goal: ratio <= 1.02 with time / LBC's < 1."
-        + (" QUICK run (30 steps at most, 5k ruler points): not for quoting." if quick else ""))
-    write_table("bench_levers_2d_quick" if quick else "bench_levers_2d",
-                "2D levers measured side by side (TV and Dirichlet against the classical peers)",
-                header, fmt, notes, {"rows": rows})
+        "Goal: ratio <= 1.02 with time / LBC's < 1.")
+    _write("bench_levers_2d", "2D levers measured side by side (TV and Dirichlet against the classical peers)",
+           header, rows, notes, quick, 7, " QUICK run (30 steps at most, 5k ruler points): not for quoting.")
 
 
 if __name__ == "__main__":
