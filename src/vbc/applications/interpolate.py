@@ -69,6 +69,9 @@ def random_colors(K: int, seed: int = 0) -> np.ndarray:
     """K distinct, saturated RGB colors in [0, 1] (golden-ratio hues), shuffled with ``seed``."""
     import colorsys
 
+    from ..training.config import check_seed
+
+    check_seed(seed)
     rng = np.random.default_rng(seed)
     h = (np.arange(K) * 0.618033988749895 + rng.random()) % 1.0
     rng.shuffle(h)
@@ -90,6 +93,9 @@ def values_to_colors(F: np.ndarray, cmap: str = "viridis", vrange=None) -> np.nd
     if c == 1:
         from matplotlib import colormaps
 
+        if cmap not in colormaps:
+            raise VBCError(f"unknown colormap {cmap!r}; use a matplotlib colormap name such as viridis, magma "
+                           "or coolwarm (--cmap)")
         lo, hi = vrange if vrange is not None else (float(F.min()), float(F.max()))
         t = (F[:, 0] - lo) / (hi - lo) if hi > lo else np.zeros(len(F))
         return colormaps[cmap](np.clip(t, 0, 1))[:, :3]

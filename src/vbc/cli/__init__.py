@@ -70,6 +70,11 @@ def main(argv=None) -> int:
         return 130
     except BrokenPipeError:
         return 0
+    except OSError as e:  # a folder or file the command could not create (outputs are atomic)
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"vbc: error: {where}{e.strerror or e}; check the path, its permissions and the free disk space",
+              file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -97,6 +97,8 @@ def resolve_device(name: str):
         dev = torch.device(name)
     except RuntimeError:
         raise VBCError(f"unknown device {name!r}; use cpu, cuda or auto")
+    if dev.type not in ("cpu", "cuda") or (dev.type == "cpu" and dev.index not in (None, 0)):
+        raise VBCError(f"unsupported device {name!r}; use cpu, cuda, cuda:N or auto")
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise VBCError("--device cuda was asked for but no CUDA GPU is available; use --device cpu")
     return dev
@@ -117,7 +119,24 @@ def check_output_path(path, suffixes=None) -> Path:
         raise VBCError(f"{p}: is a directory; give a file path for the output")
     if not p.parent.is_dir():
         raise VBCError(f"{p.parent}: output directory does not exist; create it first")
+    check_writable_dir(p.parent)
     return p
+
+
+def check_writable_dir(folder) -> None:
+    """Raise :class:`VBCError` unless a file can be created in ``folder`` (tried with a temporary
+    file, removed at once: permissions alone miss read-only mounts and pseudo file systems)."""
+    import os
+    import tempfile
+
+    from ..errors import VBCError
+
+    try:
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".vbc-write-check.")
+    except OSError as e:
+        raise VBCError(f"{folder}: cannot write there ({e.strerror or e}); choose a writable folder") from None
+    os.close(fd)
+    os.unlink(tmp)
 
 
 @contextmanager

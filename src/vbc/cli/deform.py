@@ -246,7 +246,7 @@ def run_interpolate(args) -> int:
     from ..geometry.io import MESH_EXTS
 
     model, rest = _split_inputs(args, 1, "[MODEL | BINDING.npz] MESH (or --coords M --cage C MESH)")
-    out = check_output_path(args.out, (".ply", ".obj", ".off", ".stl", ".npy"))
+    out = check_output_path(args.out, (".ply", ".obj", ".off", ".npy"))  # STL has no vertex colors
     source = resolve_coordinates(model, args.coords, args.cage)
     V, F = _mesh_for(source, rest[0], args.outside)
     K = source.n_cage if hasattr(source, "n_cage") else source.cage.n_vertices

@@ -224,6 +224,8 @@ class Cage:
                 "use a deformation of the same cage (same vertex count and order)")
         if not np.isfinite(V_new).all():
             raise CageError("deformed cage has NaN or infinite coordinates")
+        if (why := scale_problem(V_new, extent=False)) is not None:
+            raise CageError(f"deformed cage: {why}")
         if self.n_merged:
             c = self.copies
             apart = np.abs(V_new - V_new[c]).max(1) * self.norm.scale > COPY_TOL
@@ -255,6 +257,24 @@ def _merge_note(n: int) -> str:
             "in the file, 0 to the others)")
 
 
+COORD_MAX = 1e30
+"""Largest coordinate magnitude accepted anywhere (float32 outputs and the squared distances of
+the kernels stay finite below it); a cage's extent must also be at least 1 / COORD_MAX."""
+
+
+def scale_problem(V: np.ndarray, extent: bool = True) -> str | None:
+    """Why the finite coordinates ``V`` (n, d) are out of the computable range (None: they are not):
+    a magnitude above :data:`COORD_MAX`, or, with ``extent``, a bounding box below 1 / COORD_MAX."""
+    big = float(np.abs(V).max(initial=0.0))
+    if big > COORD_MAX:
+        return f"coordinates up to {big:.3g} exceed {COORD_MAX:g}; rescale them (e.g. to other units)"
+    if extent and len(V):
+        ext = float((V.max(0) - V.min(0)).max())
+        if ext < 1 / COORD_MAX:
+            return f"the bounding box spans only {ext:.3g}; rescale the coordinates (e.g. to other units)"
+    return None
+
+
 def check_points(X, dim: int, what: str = "points") -> np.ndarray:
     """Validate an (n, dim) finite real array -> float64; accept (n, 3) with z = 0 for 2D.
 
@@ -275,6 +295,8 @@ def check_points(X, dim: int, what: str = "points") -> np.ndarray:
         raise VBCError(f"{what} have {X.shape[1]} coordinates but the cage is {dim}D")
     if not np.isfinite(X).all():
         raise VBCError(f"{what} contain NaN or infinite values; remove them")
+    if (why := scale_problem(X, extent=False)) is not None:
+        raise VBCError(f"{what}: {why}")
     return X
 
 
@@ -295,6 +317,8 @@ def make_cage(V, F=None, name: str = "cage", strict: bool = False) -> Cage:
         raise CageError(f"{name}: expected a (K, 2) or (K, 3) vertex array with K >= 3, got {V.shape}")
     if not np.isfinite(V).all():
         raise CageError(f"{name}: vertex coordinates contain NaN or infinity")
+    if (why := scale_problem(V)) is not None:
+        raise CageError(f"{name}: {why}")
     if F is None or (np.asarray(F).ndim == 1):
         loop = np.arange(V.shape[0]) if F is None else np.asarray(F, dtype=np.int64)
         if V.shape[1] == 3:
@@ -337,6 +361,8 @@ def make_polygons(V, loops, name: str = "cage", strict: bool = False) -> Cage:
         raise CageError(f"{name}: expected a (K, 2) vertex array with K >= 3, got {V.shape}")
     if not np.isfinite(V).all():
         raise CageError(f"{name}: vertex coordinates contain NaN or infinity")
+    if (why := scale_problem(V)) is not None:
+        raise CageError(f"{name}: {why}")
     K = V.shape[0]
     loops = [np.asarray(lp, dtype=np.int64) for lp in loops]
     if strict and len(loops) > 1:
@@ -626,6 +652,8 @@ def make_point_cloud_cage(V, name: str = "cage") -> Cage:
         raise CageError(f"{name}: a point-cloud cage needs at least 4 points (K, 3), got {V.shape}")
     if not np.isfinite(V).all():
         raise CageError(f"{name}: point coordinates contain NaN or infinity")
+    if (why := scale_problem(V)) is not None:
+        raise CageError(f"{name}: {why}")
     norm = Normalization.fit(V)
     Vn = norm.to_unit(V)
     copies = exact_copies(V)

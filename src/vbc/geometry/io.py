@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import os
+import re
 import tempfile
 import warnings
 from dataclasses import dataclass
@@ -27,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CageError, MeshError, VBCError, VBCWarning
-from .cage import (Cage, check_points, exact_copies, make_cage, make_point_cloud_cage, make_polygons,
+from .cage import (Cage, check_points, exact_copies, make_cage, make_point_cloud_cage, make_polygons, scale_problem,
                    with_domain_mesh)
 
 MESH_EXTS = (".obj", ".off", ".ply", ".stl")
@@ -125,7 +126,13 @@ def _parse_obj(p: Path):
             raise CageError(f"{p}: not a valid OBJ file (cannot parse line {ln.strip()[:60]!r})")
     if not V:
         raise CageError(f"{p}: no vertices found ('v x y z' lines)")
+    if any(0 in seq for seq in lines + faces):
+        raise CageError(f"{p}: a polyline or face uses vertex index 0; OBJ indices start at 1 (or count back from -1)")
     return np.asarray(V, dtype=np.float64), lines, faces
+
+
+_OBJ_ZERO_INDEX = re.compile(rb"^[ \t]*f[ \t](?:[^\n]*[ \t])?0(?:/[^\s]*)?(?=\s|$)", re.M)
+"""An OBJ face line with a vertex index 0 (trimesh would silently take it as another vertex)."""
 
 
 def _chain_segments(p: Path, segs: list) -> list[list[int]]:
@@ -160,7 +167,7 @@ def _chain_segments(p: Path, segs: list) -> list[list[int]]:
 
 
 def _obj_loops(p: Path, V: np.ndarray, lines, faces):
-    """The 2D cage of an OBJ: (V2 (k, 2) the vertices the loops use, in file order; loops).
+    """The 2D cage of an OBJ: (V2 (k, 2) its vertices in file order, each on a loop; loops).
 
     Loops are the ``l`` polylines (closed implicitly; a repeated first index is dropped), loops
     chained from two-vertex ``l`` segments, or, without ``l`` lines, the polygon ``f`` faces."""
@@ -176,9 +183,13 @@ def _obj_loops(p: Path, V: np.ndarray, lines, faces):
     seqs = [index(seq) for seq in (lines if lines else faces)]
     if np.abs(V[:, 2]).max() != 0:
         raise CageError(f"{p}: 2D cage vertices must have z = 0")
-    # every vertex a line or face refers to is a cage vertex (a W column), in file order;
+    # every vertex of the file is a cage vertex (a W column), in file order, as in 3D;
     # exact duplicates (unmerged exports) are chained through their first copy
     used = np.unique(np.concatenate(seqs))
+    if used.size < len(V):
+        stray = np.setdiff1d(np.arange(len(V)), used)[:10] + 1
+        raise CageError(f"{p}: vertices {stray.tolist()} (1-based) are on no polyline or face; remove them "
+                        "(each vertex of a cage file is a cage vertex, a column of W)")
     remap = -np.ones(len(V), np.int64)
     remap[used] = np.arange(used.size)
     V2 = V[used, :2]
@@ -396,6 +407,8 @@ def read_mesh(path, dim: int | None = None) -> Mesh:
         raise VBCError(f"dim={dim!r}: use 2, 3 or None")
     fmt = ext[1:].upper()
     kw = {"maintain_order": True, "skip_materials": True} if ext == ".obj" else {}
+    if ext == ".obj" and _OBJ_ZERO_INDEX.search(p.read_bytes()):
+        raise MeshError(f"{p}: a face uses vertex index 0; OBJ indices start at 1 (or count back from -1)")
     try:
         with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
             m = trimesh.load(str(p), file_type=ext[1:], process=False, force="mesh", **kw)
@@ -409,6 +422,8 @@ def read_mesh(path, dim: int | None = None) -> Mesh:
         raise MeshError(f"{p}: not a valid {fmt} mesh (faces refer to missing vertices)")
     if not np.isfinite(V).all():
         raise MeshError(f"{p}: vertex coordinates contain NaN or infinity")
+    if (why := scale_problem(V, extent=False)) is not None:
+        raise MeshError(f"{p}: {why}")
     if ext == ".stl":
         V, F = _weld_exact(V, F)
     if V.shape[1] == 2:
@@ -477,9 +492,10 @@ def read_deformed_cage(path, rest_cage: Cage) -> np.ndarray:
     """Read a pose of ``rest_cage``: (K, d) float64 vertices in the rest cage's order.
 
     Accepts ``.npy`` (K, d), ``.txt`` / ``.xyz`` (``x y [z]`` lines; a 2D loop written closed loses
-    its repeated last line), ``.obj`` (only ``v`` lines are needed; a 2D OBJ gives the vertices its
-    loop uses, as :func:`read_cage` does) and ``.off/.ply/.stl`` (a ``.ply`` may have no faces). A pose may self-intersect or flip, so only the
-    vertex count, dimension and finiteness are checked (:meth:`Cage.with_vertices`).
+    its repeated last line), ``.obj`` (only ``v`` lines are needed; a 2D OBJ with loops must have
+    every vertex on one, as :func:`read_cage` asks) and ``.off/.ply/.stl`` (a ``.ply`` may have no
+    faces). A pose may self-intersect or flip, so only the vertex count, dimension, finiteness and
+    magnitude are checked (:meth:`Cage.with_vertices`).
     """
     p = need_file(path)
     ext = p.suffix.lower()
@@ -516,7 +532,10 @@ def atomic_path(path):
         raise VBCError(f"{path}: is a directory; give a file path for the output")
     if path.parent and not path.parent.is_dir():
         raise VBCError(f"{path.parent}: output directory does not exist; create it first")
-    fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=f".{path.name}.", suffix=path.suffix)
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=f".{path.name}.", suffix=path.suffix)
+    except OSError as e:
+        raise VBCError(f"{path}: cannot write here ({e.strerror or e}); choose a writable folder") from None
     os.close(fd)
     try:
         yield Path(tmp)
@@ -524,9 +543,13 @@ def atomic_path(path):
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the file normal permissions
         os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
+    except BaseException as e:
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if isinstance(e, OSError) or type(e).__name__ == "SafetensorError":  # disk full, quota, I/O error
+            why = getattr(e, "strerror", None) or (str(e).splitlines() or [type(e).__name__])[0]
+            raise VBCError(f"{path}: writing failed ({why}); nothing was written, free disk space or choose "
+                           "another folder") from None
         raise
 
 

@@ -24,6 +24,9 @@ GB for the paper's 5 x 256 network with its finite-difference stencil."""
 
 MAX_SEED = 2 ** 32 - 1
 
+MAX_STEPS = 10_000_000
+"""Most optimizer steps of one run (days on a GPU at the presets' batches); a larger count is a typo."""
+
 
 def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
@@ -122,7 +125,7 @@ class TrainConfig(_Config):
     """Regression steps of the warm start."""
 
     def __post_init__(self):
-        check_int("steps", self.steps, 1)
+        check_int("steps", self.steps, 1, MAX_STEPS)
         check_batch(self.batch)
         check_positive("lr", self.lr)
         check_positive("delta", self.delta)
@@ -170,7 +173,7 @@ class ArapConfig(_Config):
     ``decay_every``."""
 
     def __post_init__(self):
-        check_int("steps", self.steps, 1)
+        check_int("steps", self.steps, 1, MAX_STEPS)
         check_batch(self.batch)
         check_positive("lr_rot", self.lr_rot)
         check_positive("lr_net", self.lr_net, flag="--lr")
@@ -218,7 +221,7 @@ class InverseConfig(_Config):
 
     def __post_init__(self):
         for name in ("steps", "global_steps", "cage_steps"):
-            check_int(name, getattr(self, name), 0)
+            check_int(name, getattr(self, name), 0, MAX_STEPS)
         check_batch(self.batch)
         check_int("lap_batch", self.lap_batch, 0, flag="--lap-batch")
         for name in ("lr_global", "lr_cage", "lr_net", "lr_decay"):

@@ -113,6 +113,9 @@ def heat_grid(cage, resolution: int, margin: float = 2e-4):
     extent : (x0, x1, y0, y1) of the image, for ``imshow``
     axes : (a, b) the world axes along the image's x and y
     """
+    from ..training.config import check_int
+
+    check_int("resolution", resolution, 2, 20_000, "--resolution")
     lo, hi = cage.V.min(0), cage.V.max(0)
     thin = int(np.argmin(hi - lo)) if cage.dim == 3 else None
     a, b = (k for k in range(cage.dim) if k != thin)

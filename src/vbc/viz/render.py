@@ -121,6 +121,9 @@ def decimate(V: np.ndarray, F: np.ndarray, max_faces: int) -> Decimation:
     faces on the same three clusters the first (with its orientation) is kept. Under budget, the
     identity clustering is returned.
     """
+    from ..training.config import check_int
+
+    check_int("max_faces", max_faces, 1, None, "--max-faces")
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     if len(F) <= max_faces:

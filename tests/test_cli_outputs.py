@@ -1,0 +1,166 @@
+"""Failures outside the input files: unwritable outputs, unsupported devices, flags checked
+only deep inside, coordinates beyond the computable range and OBJ index mistakes. Each gives
+one ``vbc: error`` line and exit code 2, and leaves no output file."""
+import os
+
+import numpy as np
+import pytest
+
+from vbc.demo import bundled
+from vbc.errors import VBCError
+
+from .conftest import error_line, run_cli
+
+CAGE = bundled("2d/gingerbread_cage.txt")
+MESH = bundled("2d/gingerbread_mesh.obj")
+SQUARE = "0 0\n1 0\n1 1\n0 1\n"
+
+
+def _points(tmp_path):
+    p = tmp_path / "p.txt"
+    p.write_text("150 150\n")
+    return p
+
+
+def _expect(argv, capsys, match):
+    rc, _, err = run_cli(argv, capsys)
+    assert rc == 2, err
+    assert match in error_line(err), err
+
+
+def test_disk_full_is_one_line_and_leaves_nothing(tmp_path, capsys, monkeypatch):
+    # a writer that fails mid-file (ENOSPC), as on a full disk
+    import vbc.geometry.io as io
+
+    def full(fh, A):
+        fh.write(b"partial")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(io.np, "save", full)
+    out = tmp_path / "c.npy"
+    _expect(["coords", "mvc", CAGE, _points(tmp_path), "-o", out], capsys, "No space left on device")
+    assert sorted(os.listdir(tmp_path)) == ["p.txt"]
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_unwritable_folder_is_refused_before_any_work(tmp_path, capsys):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        sq = tmp_path / "sq.txt"
+        sq.write_text(SQUARE)
+        _expect(["fit", sq, "--steps", "2", "-o", ro / "m.vbc"], capsys, "cannot write there")
+        assert os.listdir(ro) == []
+    finally:
+        ro.chmod(0o755)
+
+
+def test_write_check_catches_what_permissions_miss(tmp_path, monkeypatch):
+    # a read-only mount or a pseudo file system: the folder exists, creating a file fails
+    import tempfile
+
+    from vbc.cli.common import check_output_path
+
+    def refuse(*a, **k):
+        raise OSError(30, "Read-only file system")
+
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
+    with pytest.raises(VBCError, match="Read-only file system"):
+        check_output_path(tmp_path / "m.vbc", (".vbc",))
+
+
+def test_os_errors_outside_the_writers_are_one_line(capsys, monkeypatch):
+    # e.g. a batch's output folder or an animation's frame folder that cannot be created
+    from vbc import cli
+
+    def fail(args):
+        raise PermissionError(13, "Permission denied", "/somewhere/out")
+
+    monkeypatch.setattr(cli, "build_parser", lambda: _Parser(fail))
+    rc, _, err = run_cli(["x"], capsys)
+    assert rc == 2 and "/somewhere/out: Permission denied" in error_line(err)
+
+
+class _Parser:
+    def __init__(self, func):
+        self.func = func
+
+    def parse_args(self, argv):
+        import argparse
+
+        return argparse.Namespace(func=self.func)
+
+
+@pytest.mark.parametrize("device", ["mps", "meta", "xla", "cpu:1"])
+def test_unsupported_devices_are_refused(tmp_path, capsys, device):
+    sq = tmp_path / "sq.txt"
+    sq.write_text(SQUARE)
+    _expect(["fit", sq, "--steps", "2", f"--device={device}", "-o", tmp_path / "m.vbc"], capsys, "unsupported device")
+    assert not (tmp_path / "m.vbc").exists()
+
+
+@pytest.mark.parametrize("flags, match", [
+    (["--values", "random", "--seed", "-5"], "seed"),
+    (["--cmap", "nonsense"], "unknown colormap"),
+])
+def test_interpolate_flags(tmp_path, capsys, flags, match):
+    vals = tmp_path / "v.txt"
+    K = len(np.loadtxt(CAGE))
+    vals.write_text("\n".join(str(i) for i in range(K)) + "\n")
+    argv = ["interpolate", "--coords", "mvc", "--cage", CAGE, MESH, "-o", tmp_path / "i.ply"]
+    _expect(argv + (flags if "--values" in flags else ["--values", vals] + flags), capsys, match)
+    assert not (tmp_path / "i.ply").exists()
+
+
+@pytest.mark.parametrize("res", ["0", "-1", "1"])
+def test_plot_resolution_is_checked(tmp_path, capsys, res):
+    _expect(["plot", "coords", "--coords", "mvc", "--cage", CAGE, "--vertices", "0", "--resolution", res,
+             "-o", tmp_path / "c.png"], capsys, "--resolution")
+    assert not (tmp_path / "c.png").exists()
+
+
+@pytest.mark.parametrize("scale, match", [(1e-300, "spans only"), (1e-310, "spans only"), (1e300, "exceed")])
+def test_cages_beyond_the_computable_range(tmp_path, capsys, scale, match):
+    p = tmp_path / "c.txt"
+    np.savetxt(p, np.loadtxt(CAGE) / 300 * scale)
+    _expect(["simplices", "-q", p], capsys, match)
+
+
+def test_huge_deformed_cage_is_refused(tmp_path, capsys):
+    d = tmp_path / "d.txt"
+    np.savetxt(d, np.loadtxt(CAGE) * 1e300)
+    _expect(["deform", "--coords", "mvc", "--cage", CAGE, MESH, d, "-o", tmp_path / "o.obj"], capsys, "exceed")
+
+
+def test_obj_index_zero(tmp_path, capsys):
+    tet = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n"
+    p = tmp_path / "t.obj"
+    p.write_text(tet + "f 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 0\n")
+    _expect(["simplices", "-q", p], capsys, "OBJ indices start at 1")
+    p.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nl 0 1 2 3\n")
+    _expect(["simplices", "-q", p], capsys, "OBJ indices start at 1")
+
+
+def test_2d_obj_vertex_off_the_loop(tmp_path, capsys):
+    p = tmp_path / "c.obj"
+    p.write_text("v 0 0 0\nv 9 9 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nl 1 3 4 5 1\n")
+    _expect(["coords", "mvc", p, _points(tmp_path), "-o", tmp_path / "c.npy"], capsys, "vertices [2] (1-based)")
+
+
+def test_interpolate_to_stl_is_refused(tmp_path, capsys):
+    _expect(["interpolate", "--coords", "mvc", "--cage", CAGE, MESH, "--values", "random", "-o", tmp_path / "i.stl"],
+            capsys, "unknown output format")
+
+
+def test_decimation_budget_is_checked():
+    from vbc.viz.render import decimate
+
+    with pytest.raises(VBCError, match="--max-faces"):
+        decimate(np.zeros((3, 3)), np.array([[0, 1, 2]]), -5)
+
+
+def test_step_counts_have_a_ceiling(tmp_path, capsys):
+    sq = tmp_path / "sq.txt"
+    sq.write_text(SQUARE)
+    _expect(["fit", sq, "--steps", "99999999999999999999", "-o", tmp_path / "m.vbc"], capsys, "--steps")
