@@ -164,3 +164,8 @@ def test_step_counts_have_a_ceiling(tmp_path, capsys):
     sq = tmp_path / "sq.txt"
     sq.write_text(SQUARE)
     _expect(["fit", sq, "--steps", "99999999999999999999", "-o", tmp_path / "m.vbc"], capsys, "--steps")
+
+
+def test_empty_method_list_is_refused(tmp_path, capsys):
+    _expect(["plot", "coords", "--coords", ",", "--cage", CAGE, "--vertices", "0", "-o", tmp_path / "c.png"], capsys,
+            "names no method")

@@ -139,6 +139,8 @@ def parse_method_names(spec: str | Sequence[str] | None) -> list[str]:
                     raise VBCError(f"--coords {n}: needs a trained model file, not a name; "
                                    f"choose from {', '.join(method_names())}")
                 names.append(n)
+    if not names:
+        raise VBCError(f"--coords {','.join(items)!r} names no method; choose from {', '.join(method_names())}")
     return names
 
 
