@@ -211,6 +211,9 @@ def test_interrupted_step_resumes(assets, tmp_path, capsys):
     ('[[job]\nname = "a"\n', "not a valid TOML file"),
     ('title = "x"\n', "unknown top-level key 'title'"),
     ('', "no jobs"),
+    ('[[job]]\nname = "' + "n" * 101 + '"\ncage = "{cage}"\n', "name: required: 1-100"),
+    ('[[job]]\nname = "a"\ncage = "{cage}"\nnum_cpus = nan\n', "job 'a' (#1): num_cpus:"),
+    ('[[job]]\nname = "a"\ncage = "{cage}"\nsteps = 99999999999999\n', "job 'a' (#1): steps:"),
 ])
 def test_bad_jobs_file_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, body, where):
     jf = tmp_path / "jobs.toml"

@@ -45,7 +45,7 @@ class JobsFileError(VBCError):
 
 FIGURES = ("coords", "deformed")
 EXPORT_FORMATS = ("glb", "gltf", "usd", "usda", "usdc")
-NAME_RE = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9._-]*$")
+NAME_RE = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9._-]{0,99}$")  # a folder name: at most 100 characters
 
 
 @dataclass(frozen=True)
@@ -163,7 +163,7 @@ def _check_job(p: Path, i: int, t: dict) -> Job:
     if unknown:
         raise bad(unknown[0], f"unknown key; known keys: {', '.join(sorted(KEYS))}")
     if not isinstance(name, str) or not NAME_RE.match(name):
-        raise bad("name", "required: letters, digits, '.', '_' or '-' (it names the folder OUTDIR/<name>)")
+        raise bad("name", "required: 1-100 letters, digits, '.', '_' or '-' (it names the folder OUTDIR/<name>)")
 
     def typed(key, kind, default=None):
         v = t.get(key, default)
@@ -250,8 +250,8 @@ def _check_job(p: Path, i: int, t: dict) -> Job:
     if not re.match(r"^(cpu|auto|cuda(:\d+)?)$", device):
         raise bad("device", f"{device!r}: use cpu, cuda or auto")
     num_cpus = typed("num_cpus", "num", 1)
-    if num_cpus <= 0:
-        raise bad("num_cpus", f"must be positive, got {num_cpus!r}")
+    if not 0 < num_cpus <= 4096:  # also refuses nan
+        raise bad("num_cpus", f"must be a number in (0, 4096], got {num_cpus!r}")
     retries = typed("retries", "int", 3)
     if retries < 0:
         raise bad("retries", f"must be 0 or more, got {retries!r}")
