@@ -169,3 +169,10 @@ def test_step_counts_have_a_ceiling(tmp_path, capsys):
 def test_empty_method_list_is_refused(tmp_path, capsys):
     _expect(["plot", "coords", "--coords", ",", "--cage", CAGE, "--vertices", "0", "-o", tmp_path / "c.png"], capsys,
             "names no method")
+
+
+@pytest.mark.parametrize("fps", ["1e-300", "1e300", "nan"])
+def test_export_frame_rate_is_bounded(tmp_path, capsys, fps):
+    _expect(["export", "--coords", "mvc", "--cage", CAGE, MESH, "--keys", CAGE, CAGE, "--fps", fps,
+             "-o", tmp_path / "e.glb"], capsys, "--fps")
+    assert not (tmp_path / "e.glb").exists()

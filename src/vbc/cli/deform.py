@@ -275,8 +275,8 @@ def run_animate(args) -> int:
     from ..geometry.io import read_deformed_cage
     from ..viz.render import FrameRenderer, parse_view
 
-    if not 0 < args.fps <= 1000:  # NaN fails too
-        raise VBCError(f"--fps {args.fps}: give a frame rate in (0, 1000]")
+    if not 1e-3 <= args.fps <= 1000:  # NaN fails too; frame times stay finite in float32
+        raise VBCError(f"--fps {args.fps}: give a frame rate in [0.001, 1000]")
     model, rest = _split_inputs(args, 2, "[MODEL | BINDING.npz] MESH KEY1 [KEY2 ...]", at_least=True)
     if not args.out and not args.frames_dir:
         raise VBCError("nothing to write: give -o OUT.gif/.mp4/.usd/.pc2 and/or --frames-dir DIR")

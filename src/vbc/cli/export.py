@@ -58,8 +58,8 @@ def run_export(args) -> int:
         raise VBCError(f"--max-influences {args.max_influences}: keep at least 1 influence per vertex")
     if args.keys is None and (args.loop or args.from_rest):
         raise VBCError("--loop / --from-rest animate keyframes: add --keys CAGE1 [CAGE2 ...]")
-    if not np.isfinite(args.fps) or not 0 < args.fps <= 1000:
-        raise VBCError(f"--fps {args.fps}: give a frame rate in (0, 1000]")
+    if not 1e-3 <= args.fps <= 1000:  # NaN fails too; frame times stay finite in float32
+        raise VBCError(f"--fps {args.fps}: give a frame rate in [0.001, 1000]")
     source = resolve_coordinates(model, args.coords, args.cage)
     V, F = _mesh_for(source, rest[0], args.outside)
     cage = source.cage
