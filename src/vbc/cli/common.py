@@ -123,20 +123,21 @@ def check_output_path(path, suffixes=None) -> Path:
     return p
 
 
+def check_fps(fps: float) -> None:
+    """Raise :class:`VBCError` unless ``--fps`` is in [0.001, 1000] (NaN fails too; frame times
+    stay finite in float32)."""
+    from ..errors import VBCError
+
+    if not 1e-3 <= fps <= 1000:
+        raise VBCError(f"--fps {fps}: give a frame rate in [0.001, 1000]")
+
+
 def check_writable_dir(folder) -> None:
     """Raise :class:`VBCError` unless a file can be created in ``folder`` (tried with a temporary
     file, removed at once: permissions alone miss read-only mounts and pseudo file systems)."""
-    import os
-    import tempfile
+    from ..geometry.io import temp_file_in
 
-    from ..errors import VBCError
-
-    try:
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".vbc-write-check.")
-    except OSError as e:
-        raise VBCError(f"{folder}: cannot write there ({e.strerror or e}); choose a writable folder") from None
-    os.close(fd)
-    os.unlink(tmp)
+    temp_file_in(folder, ".vbc-write-check.").unlink()
 
 
 @contextmanager

@@ -11,7 +11,7 @@ import numpy as np
 
 from .. import registry
 from ..errors import VBCError
-from .common import Timer, add_output_flags, check_output_path, emit_json, progress
+from .common import Timer, add_output_flags, check_fps, check_output_path, emit_json, progress
 
 OUTSIDE_HINT = "move them inside the cage, or pass --outside allow to bind them anyway"
 
@@ -275,8 +275,7 @@ def run_animate(args) -> int:
     from ..geometry.io import read_deformed_cage
     from ..viz.render import FrameRenderer, parse_view
 
-    if not 1e-3 <= args.fps <= 1000:  # NaN fails too; frame times stay finite in float32
-        raise VBCError(f"--fps {args.fps}: give a frame rate in [0.001, 1000]")
+    check_fps(args.fps)
     model, rest = _split_inputs(args, 2, "[MODEL | BINDING.npz] MESH KEY1 [KEY2 ...]", at_least=True)
     if not args.out and not args.frames_dir:
         raise VBCError("nothing to write: give -o OUT.gif/.mp4/.usd/.pc2 and/or --frames-dir DIR")

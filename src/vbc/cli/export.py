@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import VBCError
-from .common import Timer, add_output_flags, check_output_path, emit_json
+from .common import Timer, add_output_flags, check_fps, check_output_path, emit_json
 from .deform import _add_source, _binding_for, _mesh_for, _split_inputs, resolve_coordinates
 
 
@@ -58,8 +58,7 @@ def run_export(args) -> int:
         raise VBCError(f"--max-influences {args.max_influences}: keep at least 1 influence per vertex")
     if args.keys is None and (args.loop or args.from_rest):
         raise VBCError("--loop / --from-rest animate keyframes: add --keys CAGE1 [CAGE2 ...]")
-    if not 1e-3 <= args.fps <= 1000:  # NaN fails too; frame times stay finite in float32
-        raise VBCError(f"--fps {args.fps}: give a frame rate in [0.001, 1000]")
+    check_fps(args.fps)
     source = resolve_coordinates(model, args.coords, args.cage)
     V, F = _mesh_for(source, rest[0], args.outside)
     cage = source.cage

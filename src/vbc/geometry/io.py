@@ -23,6 +23,7 @@ import re
 import tempfile
 import warnings
 from dataclasses import dataclass
+from io import BytesIO
 from pathlib import Path
 
 import numpy as np
@@ -407,11 +408,15 @@ def read_mesh(path, dim: int | None = None) -> Mesh:
         raise VBCError(f"dim={dim!r}: use 2, 3 or None")
     fmt = ext[1:].upper()
     kw = {"maintain_order": True, "skip_materials": True} if ext == ".obj" else {}
-    if ext == ".obj" and _OBJ_ZERO_INDEX.search(p.read_bytes()):
-        raise MeshError(f"{p}: a face uses vertex index 0; OBJ indices start at 1 (or count back from -1)")
+    source = str(p)
+    if ext == ".obj":  # read once: checked here, then parsed by trimesh from memory
+        data = p.read_bytes()
+        if _OBJ_ZERO_INDEX.search(data):
+            raise MeshError(f"{p}: a face uses vertex index 0; OBJ indices start at 1 (or count back from -1)")
+        source = BytesIO(data)
     try:
         with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
-            m = trimesh.load(str(p), file_type=ext[1:], process=False, force="mesh", **kw)
+            m = trimesh.load(source, file_type=ext[1:], process=False, force="mesh", **kw)
         V = np.asarray(getattr(m, "vertices", np.zeros((0, 3))), dtype=np.float64)
         F = np.asarray(getattr(m, "faces", np.zeros((0, 3))), dtype=np.int64)
     except Exception as e:  # trimesh raises many kinds on junk
@@ -524,6 +529,17 @@ def read_deformed_cage(path, rest_cage: Cage) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- writers
+def temp_file_in(folder, prefix: str, suffix: str = "") -> Path:
+    """A new empty file in ``folder`` (its descriptor closed); :class:`VBCError` if none can be
+    created there (read-only mount, pseudo file system, permissions)."""
+    try:
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=prefix, suffix=suffix)
+    except OSError as e:
+        raise VBCError(f"{folder}: cannot write there ({e.strerror or e}); choose a writable folder") from None
+    os.close(fd)
+    return Path(tmp)
+
+
 @contextlib.contextmanager
 def atomic_path(path):
     """Yield a temporary path beside ``path``; rename it into place only on success."""
@@ -532,13 +548,9 @@ def atomic_path(path):
         raise VBCError(f"{path}: is a directory; give a file path for the output")
     if path.parent and not path.parent.is_dir():
         raise VBCError(f"{path.parent}: output directory does not exist; create it first")
+    tmp = temp_file_in(path.parent or ".", f".{path.name}.", path.suffix)
     try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=f".{path.name}.", suffix=path.suffix)
-    except OSError as e:
-        raise VBCError(f"{path}: cannot write here ({e.strerror or e}); choose a writable folder") from None
-    os.close(fd)
-    try:
-        yield Path(tmp)
+        yield tmp
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the file normal permissions
