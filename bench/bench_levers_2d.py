@@ -380,21 +380,20 @@ def recipe_repeats(name: str, cage_f: str, mesh_f: str | None, repeats: int, qui
         tc = replace(fast.train2d, warm_start="harmonic", warm_steps=5 if quick else 300, fd=over.get("fd", "axes"),
                      batch=over.get("batch", fast.train2d.batch), lr=over["lr_factor"] * fast.train2d.lr,
                      warmup=min(fast.train2d.warmup, steps // 8))
-        t_lbc, t_vbc = [], []
-        for r in range(-1, repeats):  # r = -1: untimed warm-up (JIT, caches) of both
-            if r < 0 and rows:
-                continue
+        def lbc_then_recipe():
+            """(LBC's set-up s, the recipe's fit s, its model)."""
             t0 = time.perf_counter()
             make["lbc"]()
-            t_lbc.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
+            t1 = time.perf_counter()
             with warm_batch(1000):
                 m = vbc.fit(cage, mesh_vertices=mesh_v, energy="dirichlet", preset=replace(fast, train2d=tc),
                             steps=steps, seed=0)
-            t_vbc.append(time.perf_counter() - t0)
-            if r < 0:
-                t_lbc, t_vbc = [], []
-        e = sampled_energies(m, n=n_ruler)["sampled_dirichlet"]
+            return t1 - t0, time.perf_counter() - t1, m
+
+        if not rows:
+            lbc_then_recipe()  # untimed warm-up of both (JIT compilation, caches)
+        t_lbc, t_vbc, models = zip(*(lbc_then_recipe() for _ in range(repeats)))
+        e = sampled_energies(models[-1], n=n_ruler)["sampled_dirichlet"]
         rows.append([name, label, repeats, statistics.median(t_lbc), statistics.median(t_vbc),
                      statistics.median([v / l for v, l in zip(t_vbc, t_lbc)]), min(t_vbc) / max(t_lbc),
                      max(t_vbc) / min(t_lbc), e / d_harm])
