@@ -87,7 +87,6 @@ def timed_peers(cage, quick: bool, n_ruler: int, label: str | None = None, keep:
 
 def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
     """Everything measured on one cage, in this process, one after the other."""
-    import torch
 
     import vbc
     from vbc.field.model import VBCModel

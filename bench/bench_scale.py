@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
@@ -403,7 +402,7 @@ def write_report(data: dict, name: str) -> None:
     data["floors"] = floors
     (BENCH / f"{name}.json").write_text(json.dumps(data, indent=1, default=float))
     base = data["baseline"]
-    md = [f"# Cost against cage size (issue 15 §2)", "",
+    md = ["# Cost against cage size (issue 15 §2)", "",
           f"Machine: {data['machine']} (a 2-core VM shared with other engineers' jobs: load average "
           f"(1/5/15 min) {data['load_start']} at the start, {data.get('load_end', '?')} at the end; "
           "times are therefore pessimistic and noisy)",

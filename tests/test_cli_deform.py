@@ -8,7 +8,7 @@ from vbc import registry
 from vbc.demo import bundled
 from vbc.geometry import read_mesh
 
-from .conftest import cube_mesh, data_path, error_line, run_cli
+from .conftest import cube_mesh, error_line, run_cli
 from .deform_helpers import MeanValue2D, PiecewiseLinearCoords
 
 CAGE2 = bundled("2d/gingerbread_cage.txt")

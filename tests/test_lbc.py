@@ -1,5 +1,4 @@
 """Local barycentric coordinates: constraints to solver tolerance, lower TV than harmonic."""
-import numpy as np
 import pytest
 
 from vbc.baselines import HarmonicCoordinates, LocalBarycentricCoordinates, interior_mesh

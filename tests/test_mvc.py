@@ -7,7 +7,7 @@ from vbc.coordinates import evaluate
 from vbc.errors import OutsideError
 from vbc.geometry import make_cage
 
-from .conftest import L_SHAPE, SQUARE, check_coordinates, check_lagrange, cube_mesh, data_path
+from .conftest import L_SHAPE, SQUARE, check_coordinates, check_lagrange, data_path
 
 
 def _rejection(cage, n, rng):

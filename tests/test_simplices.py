@@ -6,7 +6,6 @@ import torch
 
 from vbc.geometry import make_cage, read_cage, read_mesh, sample_inside
 from vbc.simplices import build_virtual_simplices, interior_simplices
-from vbc.simplices.locate import SimplexLocator
 from vbc.simplices.prune import hole_probes
 
 from .conftest import data_path

@@ -243,7 +243,6 @@ def _load_values(spec, K, seed):
 
 def run_interpolate(args) -> int:
     from ..applications.interpolate import values_to_colors, write_values
-    from ..geometry.io import MESH_EXTS
 
     model, rest = _split_inputs(args, 1, "[MODEL | BINDING.npz] MESH (or --coords M --cage C MESH)")
     out = check_output_path(args.out, (".ply", ".obj", ".off", ".npy"))  # STL has no vertex colors
