@@ -135,14 +135,14 @@ def training_hook(hook):
     ``hook(model, energy, x, tc, i, state, **energy_of_kwargs)``: i the batch's pool indices,
     state a dict of this block ('step', 'pool', 'energy_of': the library's estimate)."""
     F = fit_module
-    saved_energy, saved_batch = F.energy_of, F.SamplePool.batch
+    saved_energy, saved_batch = F.energy_of, F.SamplePool.fixed_batch
     state = {"i": None, "step": 0, "pool": None, "energy_of": saved_energy}
 
     def batch(self, b):
-        # SamplePool.batch's own draw, keeping the indices
-        i = torch.randint(0, len(self.X), (b,), generator=self.g).to(self.X.device)
+        # SamplePool.fixed_batch's own draw, keeping the indices
+        i, c, epoch = saved_batch(self, b)
         state.update(i=i, pool=self, step=state["step"] + 1)
-        return self.X[i], self.near[i]
+        return i, c, epoch
 
     def energy_of(model, energy, x, tc, **kw):
         i, state["i"] = state["i"], None
@@ -150,11 +150,11 @@ def training_hook(hook):
             return saved_energy(model, energy, x, tc, **kw)
         return hook(model, energy, x, tc, i, state, **kw)
 
-    F.SamplePool.batch, F.energy_of = batch, energy_of
+    F.SamplePool.fixed_batch, F.energy_of = batch, energy_of
     try:
         yield
     finally:
-        F.SamplePool.batch, F.energy_of = saved_batch, saved_energy
+        F.SamplePool.fixed_batch, F.energy_of = saved_batch, saved_energy
 
 
 @contextmanager
@@ -163,8 +163,8 @@ def warm_batch(batch: int):
     warm start uses the fit's batch)."""
     saved = fit_module.warm_start
 
-    def warm_start(model, tc, pool, seed, quiet=True):
-        return saved(model, replace(tc, batch=batch), pool, seed, quiet)
+    def warm_start(model, tc, pool, seed, quiet=True, **kw):
+        return saved(model, replace(tc, batch=batch), pool, seed, quiet, **kw)
 
     fit_module.warm_start = warm_start
     try:
@@ -173,21 +173,24 @@ def warm_batch(batch: int):
         fit_module.warm_start = saved
 
 
-def control_hook(model, energy, x, tc, i, state, generator=None, near=None, **kw):
+def control_hook(model, energy, x, tc, i, state, generator=None, near=None, directions=None, **kw):
     """The Dirichlet batch estimate with :class:`HarmonicControl` (set up at the first batch, in the
     fit's time), tc.batch / 4 facet points per step."""
     from vbc.energies.smoothness import fd_gradient, fd_offsets
 
     if "control" not in state:
         state["control"] = HarmonicControl(model.cage, state["pool"].X, seed=4)
-    same = torch.Generator()
-    same.set_state(generator.get_state())
-    U = fd_offsets(x, tc.h, tc.fd, same)  # the directions fd_gradient draws next
+    if directions is None:
+        same = torch.Generator()
+        same.set_state(generator.get_state())
+        U = fd_offsets(x, tc.h, tc.fd, same)  # the directions fd_gradient draws next
+    else:
+        U = directions
 
     def ev(p):
         return model.coords_mollified(p, tc.r, tc.delta)
 
-    g = fd_gradient(ev, x, tc.h, tc.fd, generator, centre=near)
+    g = fd_gradient(ev, x, tc.h, tc.fd, generator, centre=near, directions=directions)
     return state["control"].energy(g, U, i, ev, max(1, tc.batch // 4))
 
 

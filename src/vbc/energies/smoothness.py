@@ -101,19 +101,26 @@ def fd_offsets(x: torch.Tensor, h: float, mode: str, generator: torch.Generator 
 
 
 def fd_gradient(eval_fn, x: torch.Tensor, h: float, mode: str = "axes",
-                generator: torch.Generator | None = None, centre: torch.Tensor | None = None):
+                generator: torch.Generator | None = None, centre: torch.Tensor | None = None,
+                directions: torch.Tensor | None = None):
     """Finite-difference gradient of W at samples x (n, d).
 
     ``eval_fn(points) -> (W (m, K), valid (m,))``. Central differences where both stencil points
     are valid (inside the cage), one-sided with the centre value where only one is. The centre is
     evaluated only at the samples that need it: those flagged in ``centre`` (n,) bool, in the same
     call as the stencil, and any other sample with a one-sided stencil in a second call. With the
-    random direction that is about 2 evaluations per sample instead of 3.
+    random direction that is about 2 evaluations per sample instead of 3. ``directions`` (n, 1, d)
+    unit vectors: mode 'random' with these directions instead of drawn ones.
 
     Returns an :class:`FDGradient`.
     """
     n, d = x.shape
-    U = fd_offsets(x, h, mode, generator)  # (n, q, d)
+    if directions is not None:
+        if mode != "random" or directions.shape != (n, 1, d):
+            raise ValueError(f"directions (n, 1, d) go with mode 'random', got {tuple(directions.shape)} and {mode!r}")
+        U = directions.to(x.dtype)
+    else:
+        U = fd_offsets(x, h, mode, generator)  # (n, q, d)
     q = U.shape[1]
     pre = centre.nonzero()[:, 0] if centre is not None else x.new_zeros(0, dtype=torch.long)
     pts = torch.cat([(x[:, None] + h * U).reshape(-1, d), (x[:, None] - h * U).reshape(-1, d), x[pre]])

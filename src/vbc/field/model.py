@@ -130,13 +130,20 @@ class VBCModel(nn.Module):
         pairs = self.locator().pairs(xn, None, snap, backend=self.backend).to(self.device)
         return self.coords_pairs(xn, pairs), pairs.counts > 0
 
-    def coords_mollified(self, xn: torch.Tensor, r: float, delta: float):
+    def pairs_mollified(self, xn: torch.Tensor, r: float) -> Pairs:
+        """The pairs :meth:`coords_mollified` mixes at xn: every simplex within r of each point."""
+        return self.locator(dilate=r).pairs(xn, r, backend=self.backend).to(self.device)
+
+    def coords_mollified(self, xn: torch.Tensor, r: float, delta: float, pairs: Pairs | None = None):
         """Training-time coordinates with each simplex indicator mollified (eq. 21-22).
 
-        Returns (W (n, K), valid (n,)) where ``valid`` marks points with positive total weight.
+        ``pairs``: :meth:`pairs_mollified` of xn and r, if already located (training keeps the
+        pairs of recurring batches). Returns (W (n, K), valid (n,)) where ``valid`` marks points
+        with positive total weight.
         """
         n = xn.shape[0]
-        pairs = self.locator(dilate=r).pairs(xn, r, backend=self.backend).to(self.device)
+        if pairs is None:
+            pairs = self.pairs_mollified(xn, r)
         return self._mix(self._pair_logits(xn, pairs), pairs, n, r, delta)
 
     def _logit_bound(self) -> float:

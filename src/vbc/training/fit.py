@@ -12,11 +12,11 @@ from ..energies.smoothness import ENERGIES, fd_gradient, smoothness_energy
 from ..errors import VBCError
 from ..field.model import VBCModel
 from ..geometry.cage import Cage
-from ..geometry.sampling import sample_inside
 from ..simplices.virtual import VirtualSimplices, build_virtual_simplices
 from .config import TrainConfig, check_seed
 from .optim import AdamLoop, PlateauRule, flush_denormal, warmup_cosine
 from .presets import Preset, get_preset
+from .samples import PAIR_MEMO_BYTES, FixedBatches, PairMemo, SamplePool
 
 
 @dataclass
@@ -50,35 +50,20 @@ class FitReport:
         return self.stopped_by == "interrupt"
 
 
-class SamplePool:
-    """Interior samples at least r from the boundary, drawn once, batched each step.
-
-    ``near`` marks the samples closer than that to the boundary (unit frame): only their finite-
-    difference stencils can leave the cage, so only they may need the centre value."""
-
-    def __init__(self, cage: Cage, r: float, n: int, seed: int, device, near: float = 0.0):
-        rng = np.random.default_rng(seed)
-        X, bdist = sample_inside(cage, n, rng, min_boundary_dist=r, return_boundary_dist=True)
-        self.X = torch.as_tensor(X, dtype=torch.float32, device=device)
-        self.near = torch.as_tensor(bdist < near, device=device)
-        self.g = torch.Generator(device="cpu").manual_seed(seed)
-
-    def batch(self, b: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """(x (b, d), near (b,) bool)."""
-        i = torch.randint(0, len(self.X), (b,), generator=self.g).to(self.X.device)
-        return self.X[i], self.near[i]
-
-
 def energy_of(model: VBCModel, energy: str, x: torch.Tensor, tc: TrainConfig, fd: str | None = None,
-              generator=None, near: torch.Tensor | None = None) -> torch.Tensor:
+              generator=None, near: torch.Tensor | None = None, memo: PairMemo | None = None,
+              key=None, directions: torch.Tensor | None = None) -> torch.Tensor:
     """Mollified finite-difference estimate of ``energy`` at samples x (unit frame); ``near``
-    (n,) bool marks samples whose centre is evaluated with the stencil (see fd_gradient)."""
+    (n,) bool marks samples whose centre is evaluated with the stencil, ``directions`` (n, 1, d)
+    are given random-mode directions (see fd_gradient). With ``memo``, the pairs of each stencil
+    evaluation are looked up under (key, call number)."""
     V = torch.as_tensor(model.cage.Vn, dtype=torch.float32, device=x.device)
+    calls = iter(range(1 << 30))
 
     def ev(p):
-        return model.coords_mollified(p, tc.r, tc.delta)
+        return model.coords_mollified(p, tc.r, tc.delta, pairs=_memo_pairs(model, tc, memo, (key, next(calls)), p))
 
-    g = fd_gradient(ev, x, tc.h, fd or tc.fd, generator, centre=near)
+    g = fd_gradient(ev, x, tc.h, fd or tc.fd, generator, centre=near, directions=directions)
     return smoothness_energy(energy, g, x, V)
 
 
@@ -94,6 +79,13 @@ def measure_energy(model: VBCModel, energy: str, tc: TrainConfig, n: int = 20000
     return float(sum(vals) / n * vol)
 
 
+def _memo_pairs(model: VBCModel, tc: TrainConfig, memo: PairMemo | None, key, p: torch.Tensor):
+    """The mollified pairs at p from ``memo`` (None without one: coords_mollified locates)."""
+    if memo is None:
+        return None
+    return memo.pairs(key, p, lambda q: model.pairs_mollified(q, tc.r))
+
+
 def check_energy(energy: str) -> None:
     """Raise VBCError unless ``energy`` names a smoothness energy."""
     if energy not in ENERGIES:
@@ -101,14 +93,18 @@ def check_energy(energy: str) -> None:
 
 
 def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: bool = True,
-          pool_size: int | None = None, callback=None) -> FitReport:
+          pool_size: int | None = None, callback=None, memo_bytes: int = PAIR_MEMO_BYTES) -> FitReport:
     """Optimize ``model`` in place with :class:`~vbc.training.optim.AdamLoop`.
 
-    The model kept is the checkpoint (every ``tc.eval_every`` steps, the start and the end) with
-    the lowest energy at fixed samples and directions (the first ``tc.batch`` samples of the pool,
-    the same at every checkpoint). Ctrl-C stops and keeps that model. ``callback(step, loss)`` is
-    called after every step. Seeded by ``seed`` through private generators; torch's global RNG and
-    denormal mode are left as they were.
+    Each step takes the next of the sample pool's fixed batches (a fresh order every epoch),
+    with stencil directions drawn once per batch; the located pairs of those stencils are kept
+    in a :class:`~vbc.training.samples.PairMemo` of at most ``memo_bytes`` (0: locate every
+    step; the steps are the same either way). The model kept is the checkpoint (every
+    ``tc.eval_every`` steps, the start and the end) with the lowest energy at fixed samples and
+    directions (the first ``tc.batch`` samples of the pool, the same at every checkpoint).
+    Ctrl-C stops and keeps that model. ``callback(step, loss)`` is called after every step.
+    Seeded by ``seed`` through private generators; torch's global RNG and denormal mode are left
+    as they were.
     """
     check_energy(energy)
     check_seed(seed)
@@ -117,20 +113,31 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
         # a stencil point can leave the cage only if its sample lies within h of the boundary
         pool = SamplePool(model.cage, tc.r, pool_size or max(20 * tc.batch, 100_000), seed, model.device,
                           near=tc.h * (1 + 1e-6))
-        gen = torch.Generator(device="cpu").manual_seed(seed + 1)
         n_check = min(tc.batch, len(pool.X))
+        memo = PairMemo(memo_bytes)
 
         def checkpoint_energy() -> float:
             fixed = torch.Generator(device="cpu").manual_seed(seed + 2)  # same directions every time
-            return float(energy_of(model, energy, pool.X[:n_check], tc, generator=fixed, near=pool.near[:n_check]))
+            return float(energy_of(model, energy, pool.X[:n_check], tc, generator=fixed, near=pool.near[:n_check],
+                                   memo=memo, key="checkpoint"))
+
+        frames = pool.frames(seed + 1) if tc.fd == "random" else None
 
         def loss(step: int) -> torch.Tensor:
-            x, near = pool.batch(tc.batch)
-            return energy_of(model, energy, x, tc, generator=gen, near=near)
+            # fixed batches; a random direction is row (epoch mod d) of the sample's own random
+            # frame, so the stencils recur every d epochs (the memo locates their pairs once) and
+            # each sample's d directions are orthogonal (one fixed direction per sample lets the
+            # field lower the estimate without lowering the energy: 3-4% higher ruler Dirichlet on
+            # woody)
+            i, c, epoch = pool.fixed_batch(tc.batch)
+            k = epoch % model.cage.dim
+            u = None if frames is None else frames[i, k:k + 1]
+            return energy_of(model, energy, pool.X[i], tc, near=pool.near[i], memo=memo, key=("fit", c, k),
+                             directions=u)
 
         warm = None
         if tc.warm_start != "none" and tc.warm_steps > 0:
-            warm = warm_start(model, tc, pool, seed, quiet)
+            warm = warm_start(model, tc, pool, seed, quiet, memo=memo)
             if warm.interrupted:
                 return FitReport(energy=energy, steps_done=0, best_step=0, best_loss=checkpoint_energy(),
                                  final_loss=math.nan, seconds=time.perf_counter() - t_start, stopped_by="interrupt",
@@ -148,11 +155,13 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
                      warm_steps=0 if warm is None else warm.steps_done, warm_seconds=ws)
 
 
-def warm_start(model: VBCModel, tc: TrainConfig, pool: SamplePool, seed: int, quiet: bool = True):
+def warm_start(model: VBCModel, tc: TrainConfig, pool: SamplePool, seed: int, quiet: bool = True,
+               memo: PairMemo | None = None):
     """Regress the field onto a classical solution (``tc.warm_start``: harmonic coordinates on
     the default interior mesh) at the pool's samples for ``tc.warm_steps`` Adam steps at rate
-    ``tc.lr`` (mean squared coordinate error; one mollified field evaluation per sample).
-    Returns the loop's :class:`~vbc.training.optim.LoopReport` (``seconds`` include the solve)."""
+    ``tc.lr`` (mean squared coordinate error; one mollified field evaluation per sample), on
+    fixed batches whose pairs ``memo`` keeps. Returns the loop's
+    :class:`~vbc.training.optim.LoopReport` (``seconds`` include the solve)."""
     from ..baselines.harmonic import HarmonicCoordinates
 
     t0 = time.perf_counter()
@@ -160,16 +169,20 @@ def warm_start(model: VBCModel, tc: TrainConfig, pool: SamplePool, seed: int, qu
     X = pool.X[:n]
     H = HarmonicCoordinates(model.cage)(model.cage.norm.from_unit(X.double().cpu().numpy()))
     H = torch.as_tensor(H, dtype=torch.float32, device=X.device)
-    gen = torch.Generator(device="cpu").manual_seed(seed + 3)
+    batches = FixedBatches(n, tc.batch, torch.Generator(device="cpu").manual_seed(seed + 3), X.device)
 
-    def mse(idx):
-        W, ok = model.coords_mollified(X[idx], tc.r, tc.delta)
+    def mse(idx, c):
+        W, ok = model.coords_mollified(X[idx], tc.r, tc.delta, pairs=_memo_pairs(model, tc, memo, ("warm", c), X[idx]))
         return (((W - H[idx]) ** 2).sum(1) * ok).sum() / ok.sum().clamp_min(1)
 
-    fixed = torch.arange(min(n, tc.batch), device=X.device)
-    loop = AdamLoop(model.parameters(), tc.lr, tc.warm_steps, lambda: float(mse(fixed)), tc.warm_steps,
+    def step_loss(step: int) -> torch.Tensor:
+        idx, c, _ = batches.next()
+        return mse(idx, c)
+
+    fixed = torch.arange(min(n, tc.batch), device=X.device)  # the first batch
+    loop = AdamLoop(model.parameters(), tc.lr, tc.warm_steps, lambda: float(mse(fixed, 0)), tc.warm_steps,
                     desc="warm start", quiet=quiet)
-    r = loop.run(lambda step: mse(torch.randint(0, n, (tc.batch,), generator=gen).to(X.device)))
+    r = loop.run(step_loss)
     r.seconds = time.perf_counter() - t0
     return r
 

@@ -1,0 +1,117 @@
+"""The samples a fit draws from: a pool of interior points drawn once, cut into fixed batches,
+and a memo of the point-simplex pairs of the point sets that recur.
+
+Locating the simplices around each stencil point is a fixed share of every training step (about
+a quarter of a 2D Dirichlet step on the CPU), yet the pairs depend only on the points, not on the
+field. A fit that cycles through fixed batches, each with its stencil directions drawn once,
+evaluates the same point sets every epoch, so their pairs are located once (within a memory
+budget) and looked up afterwards (bench/bench_pair_memo.md).
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..geometry.cage import Cage
+from ..geometry.sampling import sample_inside
+from ..simplices.locate import Pairs
+
+PAIR_MEMO_BYTES = 1 << 30
+"""Default memory a fit may keep located pairs in (on the fit's device)."""
+
+
+class SamplePool:
+    """Interior samples at least r from the boundary, drawn once, batched each step.
+
+    ``near`` marks the samples closer than that to the boundary (unit frame): only their finite-
+    difference stencils can leave the cage, so only they may need the centre value."""
+
+    def __init__(self, cage: Cage, r: float, n: int, seed: int, device, near: float = 0.0):
+        rng = np.random.default_rng(seed)
+        X, bdist = sample_inside(cage, n, rng, min_boundary_dist=r, return_boundary_dist=True)
+        self.X = torch.as_tensor(X, dtype=torch.float32, device=device)
+        self.near = torch.as_tensor(bdist < near, device=device)
+        self.g = torch.Generator(device="cpu").manual_seed(seed)
+        self._fixed: FixedBatches | None = None
+
+    def batch(self, b: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """b samples drawn with replacement: (x (b, d), near (b,) bool)."""
+        i = torch.randint(0, len(self.X), (b,), generator=self.g).to(self.X.device)
+        return self.X[i], self.near[i]
+
+    def fixed_batch(self, b: int) -> tuple[torch.Tensor, int, int]:
+        """The next of the pool's :class:`FixedBatches` of b samples: (indices (b,), its number,
+        the epoch)."""
+        if self._fixed is None or self._fixed.b != min(b, len(self.X)):
+            self._fixed = FixedBatches(len(self.X), b, self.g, self.X.device)
+        return self._fixed.next()
+
+    def frames(self, seed: int) -> torch.Tensor:
+        """(n, d, d): a uniformly random orthonormal frame per sample (rows), seeded by ``seed``."""
+        g = torch.Generator(device="cpu").manual_seed(seed)
+        n, d = self.X.shape
+        Q, R = torch.linalg.qr(torch.randn((n, d, d), generator=g, dtype=torch.float64))
+        Q = Q * torch.sign(torch.diagonal(R, dim1=-2, dim2=-1))[:, None, :]  # Haar: fix the signs
+        return Q.transpose(1, 2).to(self.X.device, self.X.dtype).contiguous()
+
+
+class FixedBatches:
+    """The indices 0..n-1 cut once into n // b batches of b (the last one takes the remainder
+    under b), visited in a fresh random order every epoch.
+
+    The pool's samples are independent and uniform, so each batch is a uniform random subset.
+    ``next()`` -> (indices (b,) long on ``device``, the batch's number c, the epoch)."""
+
+    def __init__(self, n: int, b: int, generator: torch.Generator, device="cpu"):
+        if n < 1 or b < 1:
+            raise ValueError(f"FixedBatches needs n >= 1 and b >= 1, got n={n}, b={b}")
+        self.b = b = min(b, n)
+        self.count = n // b
+        cuts = [c * b for c in range(self.count)] + [n]
+        self._idx = [torch.arange(cuts[c], cuts[c + 1], device=device) for c in range(self.count)]
+        self._g = generator
+        self._order: list[int] = []
+        self.epoch = -1
+
+    def next(self) -> tuple[torch.Tensor, int, int]:
+        if not self._order:
+            self._order = torch.randperm(self.count, generator=self._g).tolist()
+            self.epoch += 1
+        c = self._order.pop()
+        return self._idx[c], c, self.epoch
+
+
+def pairs_nbytes(pairs: Pairs) -> int:
+    return sum(t.element_size() * t.numel() for t in (pairs.ptr, pairs.pt, pairs.sid, pairs.bary, pairs.dist)
+               if t is not None)
+
+
+class PairMemo:
+    """Located pairs by key, each kept with its points: a lookup returns the kept pairs only if
+    the points are exactly the same (so a stale entry is never used), else locates anew and
+    keeps the result while the total stays within ``budget`` bytes.
+
+    ``pairs(key, points, locate)`` -> Pairs, where ``locate(points) -> Pairs``."""
+
+    def __init__(self, budget: int = PAIR_MEMO_BYTES):
+        self.budget = int(budget)
+        self.used = 0
+        self.hits = 0
+        self.misses = 0
+        self._kept: dict = {}
+
+    def pairs(self, key, points: torch.Tensor, locate) -> Pairs:
+        kept = self._kept.get(key)
+        if kept is not None and kept[0].shape == points.shape and torch.equal(kept[0], points):
+            self.hits += 1
+            return kept[1]
+        self.misses += 1
+        pairs = locate(points)
+        if kept is not None:
+            self.used -= kept[2]
+            del self._kept[key]
+        size = pairs_nbytes(pairs) + points.element_size() * points.numel()
+        if self.used + size <= self.budget:
+            self._kept[key] = (points.detach().clone(), pairs, size)
+            self.used += size
+        return pairs
