@@ -1,6 +1,8 @@
 """Training samples: fixed batches cover the pool every epoch, frames are orthonormal, the pair
 memo never returns pairs of other points and keeps to its budget, and a fit is the same with
 and without the memo."""
+import importlib
+
 import pytest
 import torch
 
@@ -114,3 +116,23 @@ def test_a_fit_is_the_same_with_and_without_the_pair_memo(fd):
     (r1, p1), (r0, p0) = out
     assert r1.best_loss == r0.best_loss and r1.final_loss == r0.final_loss
     assert all(torch.equal(a, b) for a, b in zip(p1, p0))
+
+
+@pytest.mark.parametrize("fd, kept", [("axes", 3), ("random", 6)])
+def test_the_memo_keeps_each_recurring_stencil_once(fd, kept, monkeypatch):
+    """3 batches, 4 epochs: axes stencils recur every epoch (3 kept), a 2D frame's rows every 2 (6)."""
+    F = importlib.import_module("vbc.training.fit")
+    made = []
+
+    class Recording(PairMemo):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            made.append(self)
+
+    monkeypatch.setattr(F, "PairMemo", Recording)
+    vs = build_virtual_simplices(make_cage(L_SHAPE), coverage_samples=1000)
+    train(VBCModel(vs, small_config(), seed=1), "dirichlet", TrainConfig(steps=12, batch=400, lr=1e-2, fd=fd),
+          seed=1, pool_size=1200)
+    (memo,) = made
+    assert len({key for key, _call in memo._kept if key[0] == "fit"}) == kept
+    assert memo.hits >= 12 - kept

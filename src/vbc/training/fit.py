@@ -130,7 +130,7 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
             # field lower the estimate without lowering the energy: 3-4% higher ruler Dirichlet on
             # woody)
             i, c, epoch = pool.fixed_batch(tc.batch)
-            k = epoch % model.cage.dim
+            k = 0 if frames is None else epoch % model.cage.dim  # axes: the same stencils every epoch
             u = None if frames is None else frames[i, k:k + 1]
             return energy_of(model, energy, pool.X[i], tc, near=pool.near[i], memo=memo, key=("fit", c, k),
                              directions=u)
