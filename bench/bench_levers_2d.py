@@ -354,7 +354,7 @@ RECIPES = (  # (label, fit settings over the default's, Dirichlet steps)
     ("warm start 300 x 1,000 samples, 200 steps, both axes, 2x the rate", dict(lr_factor=2), 200),
     ("warm start 300 x 1,000 samples, 170 steps, both axes, 3x the rate", dict(lr_factor=3), 170),
     ("warm start 300 x 1,000 samples, 130 steps of 8,000 samples, one random direction, 3x the rate",
-     dict(lr_factor=3, fd="random", batch=8000), 130),
+     dict(preset="warm"), 130),  # the library's preset 'warm' (these settings, made a preset)
 )
 """The nearest Dirichlet recipes, timed ``--repeats`` times against LBC."""
 
@@ -380,16 +380,20 @@ def recipe_repeats(name: str, cage_f: str, mesh_f: str | None, repeats: int, qui
     rows = []
     for label, over, steps in RECIPES:
         steps = 10 if quick else steps
-        tc = replace(fast.train2d, warm_start="harmonic", warm_steps=5 if quick else 300, fd=over.get("fd", "axes"),
-                     batch=over.get("batch", fast.train2d.batch), lr=over["lr_factor"] * fast.train2d.lr,
-                     warmup=min(fast.train2d.warmup, steps // 8))
+        if "preset" in over:
+            base = get_preset(over["preset"])
+            tc = replace(base.train2d, warm_steps=5) if quick else base.train2d
+        else:
+            base = fast
+            tc = replace(fast.train2d, warm_start="harmonic", warm_steps=5 if quick else 300, fd="axes",
+                         lr=over["lr_factor"] * fast.train2d.lr, warmup=min(fast.train2d.warmup, steps // 8))
         def lbc_then_recipe():
             """(LBC's set-up s, the recipe's fit s, its model)."""
             t0 = time.perf_counter()
             make["lbc"]()
             t1 = time.perf_counter()
             with warm_batch(1000):
-                m = vbc.fit(cage, mesh_vertices=mesh_v, energy="dirichlet", preset=replace(fast, train2d=tc),
+                m = vbc.fit(cage, mesh_vertices=mesh_v, energy="dirichlet", preset=replace(base, train2d=tc),
                             steps=steps, seed=0)
             return t1 - t0, time.perf_counter() - t1, m
 

@@ -123,6 +123,8 @@ class TrainConfig(_Config):
     per sample)."""
     warm_steps: int = 200
     """Regression steps of the warm start."""
+    warm_batch: int | None = None
+    """Samples per regression step of the warm start (None: ``batch``)."""
 
     def __post_init__(self):
         check_int("steps", self.steps, 1, MAX_STEPS)
@@ -148,6 +150,8 @@ class TrainConfig(_Config):
         if self.warm_start not in ("none", "harmonic"):
             raise VBCError(f"warm_start must be 'none' or 'harmonic', got {self.warm_start!r}")
         check_int("warm_steps", self.warm_steps, 0)
+        if self.warm_batch is not None:
+            check_int("warm_batch", self.warm_batch, 1, MAX_BATCH)
 
 
 @dataclass(frozen=True)

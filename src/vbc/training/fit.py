@@ -160,16 +160,17 @@ def warm_start(model: VBCModel, tc: TrainConfig, pool: SamplePool, seed: int, qu
     """Regress the field onto a classical solution (``tc.warm_start``: harmonic coordinates on
     the default interior mesh) at the pool's samples for ``tc.warm_steps`` Adam steps at rate
     ``tc.lr`` (mean squared coordinate error; one mollified field evaluation per sample), on
-    fixed batches whose pairs ``memo`` keeps. Returns the loop's
-    :class:`~vbc.training.optim.LoopReport` (``seconds`` include the solve)."""
+    fixed batches of ``tc.warm_batch`` (or ``tc.batch``) samples whose pairs ``memo`` keeps.
+    Returns the loop's :class:`~vbc.training.optim.LoopReport` (``seconds`` include the solve)."""
     from ..baselines.harmonic import HarmonicCoordinates
 
     t0 = time.perf_counter()
-    n = min(len(pool.X), max(20 * tc.batch, 20_000))
+    b = tc.warm_batch or tc.batch
+    n = min(len(pool.X), max(20 * b, 20_000))
     X = pool.X[:n]
     H = HarmonicCoordinates(model.cage)(model.cage.norm.from_unit(X.double().cpu().numpy()))
     H = torch.as_tensor(H, dtype=torch.float32, device=X.device)
-    batches = FixedBatches(n, tc.batch, torch.Generator(device="cpu").manual_seed(seed + 3), X.device)
+    batches = FixedBatches(n, b, torch.Generator(device="cpu").manual_seed(seed + 3), X.device)
 
     def mse(idx, c):
         W, ok = model.coords_mollified(X[idx], tc.r, tc.delta, pairs=_memo_pairs(model, tc, memo, ("warm", c), X[idx]))
@@ -179,7 +180,7 @@ def warm_start(model: VBCModel, tc: TrainConfig, pool: SamplePool, seed: int, qu
         idx, c, _ = batches.next()
         return mse(idx, c)
 
-    fixed = torch.arange(min(n, tc.batch), device=X.device)  # the first batch
+    fixed = torch.arange(min(n, b), device=X.device)  # the first batch
     loop = AdamLoop(model.parameters(), tc.lr, tc.warm_steps, lambda: float(mse(fixed, 0)), tc.warm_steps,
                     desc="warm start", quiet=quiet)
     r = loop.run(step_loss)

@@ -11,6 +11,12 @@ defaults from :data:`PRESETS`.
   vertex: about 3x the time of ``fast`` on the horse, for lower energies where the default's
   simplices limit the field (the armadillo: sampled TV 1.25x -> 0.998x LBC's, Dirichlet 1.66x
   -> 0.881x harmonic's; both pass 1.02x in less time than LBC needs; bench/bench_convergence.md).
+- ``warm``: in 2D, a harmonic warm start (300 regression steps of 1,000 samples) and then a fixed
+  130 steps of 8,000 samples at three times the ``fast`` rate. Made for the Dirichlet energy:
+  within 1.02x of harmonic coordinates' Dirichlet energy in less time than LBC's set-up (median of
+  five repeats, woody 1.015 in 0.97x, gecko 1.013 in 0.97x; bench/bench_levers_2d_recipe.md),
+  where ``fast`` ends lower (0.99-1.00x) in about 3x LBC's time. With TV it stops short of
+  ``fast``. In 3D it is ``fast`` (not measured there).
 - ``fast`` (the default), each choice measured with the ruler used for every method (vbc.metrics:
   P1 on a fine reference mesh; woody, 2000 steps; bench/fit_sweep.md, previous default TV 8.39):
 
@@ -86,6 +92,11 @@ _FAST_3D = TrainConfig(steps=1500, batch=2000, lr=5e-3, delta=1000.0, r=8e-4, h=
 _FAST_ARAP = ArapConfig(steps=3600, lr_net=3e-2, decay_every=450, refit_every=25)
 
 
+_WARM_2D = replace(_FAST_2D, warm_start="harmonic", warm_steps=300, warm_batch=1000, steps=130, batch=8000,
+                   lr=3 * _FAST_2D.lr, warmup=130 // 8, stop="fixed")
+"""The nearest 2D Dirichlet recipe of bench/bench_levers_2d_recipe.md, as a preset."""
+
+
 def _longer(tc: TrainConfig, batch: int) -> TrainConfig:
     """The batch/step trade-off of the 'quality' preset: a smaller batch, and the step counts of
     the stop rule (most steps, window, minimum, warm-up, checkpoint period) three times longer."""
@@ -100,6 +111,9 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
                                    "in 3D (bench/bench_convergence.md)",
            field=_FAST_FIELD, train2d=_longer(_FAST_2D, 1000), train3d=_longer(_FAST_3D, 700), arap=_FAST_ARAP,
            max_per_vertex3d=480),
+    Preset(name="warm", summary="2D: harmonic warm start, then 130 steps of 8,000 samples at 3x the rate, for "
+                                "Dirichlet (bench/bench_levers_2d_recipe.md); 3D: as fast",
+           field=_FAST_FIELD, train2d=_WARM_2D, train3d=_FAST_3D, arap=_FAST_ARAP),
     Preset(name="paper", summary="Table 1 of the paper and its 5 x 256 network",
            field=FieldConfig(levels=16, features=4, log2_table=19, hidden=256, layers=5, head="dense"),
            train2d=TrainConfig(steps=2000, batch=3000, lr=1e-3, delta=3000.0, r=5e-3),
