@@ -18,7 +18,7 @@ Two tables, one cage at a time in one process:
   (the library's rule).
 
 Run: ``.venv/bin/python -m bench.bench_pair_memo [--cases woody gecko horse] [--quick]
-[--repeats 3] [--timing-only]`` (about 25 min for the four cages).
+[--repeats 2] [--timing-only]`` (about 35 min for the four cages).
 """
 from __future__ import annotations
 
@@ -146,7 +146,7 @@ def directions(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
     return rows
 
 
-def main(cases: list[str] | None = None, quick: bool = False, repeats: int = 3, timing_only: bool = False) -> None:
+def main(cases: list[str] | None = None, quick: bool = False, repeats: int = 2, timing_only: bool = False) -> None:
     t_rows, d_rows = [], []
     for name, cage_f, mesh_f in CASES:
         if (cases and name not in cases) or not (DATA / cage_f).exists():
@@ -180,7 +180,7 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", nargs="*", help="only these cages (woody gecko horse armadillo)")
     ap.add_argument("--quick", action="store_true", help="40 steps, small ruler: checks the script")
-    ap.add_argument("--repeats", type=int, default=3, help="timed repeats of each fit (default 3)")
+    ap.add_argument("--repeats", type=int, default=2, help="timed repeats of each fit (default 2)")
     ap.add_argument("--timing-only", action="store_true", help="only the with / without table")
     a = ap.parse_args()
     main(a.cases, a.quick, a.repeats, a.timing_only)

@@ -1,11 +1,11 @@
 """The samples a fit draws from: a pool of interior points drawn once, cut into fixed batches,
 and a memo of the point-simplex pairs of the point sets that recur.
 
-Locating the simplices around each stencil point is a fixed share of every training step (about
-a quarter of a 2D Dirichlet step on the CPU), yet the pairs depend only on the points, not on the
-field. A fit that cycles through fixed batches, each with its stencil directions drawn once,
-evaluates the same point sets every epoch, so their pairs are located once (within a memory
-budget) and looked up afterwards (bench/bench_pair_memo.md).
+Locating the simplices around each stencil point is a fixed share of every training step, yet
+the pairs depend only on the points, not on the field. A fit that cycles through fixed batches,
+with directions that recur (see :func:`vbc.training.fit.train`), evaluates the same point sets
+again and again, so their pairs are located once (within a memory budget) and looked up
+afterwards: the default fit takes 0.84-0.96x the time (bench/bench_pair_memo.md).
 """
 from __future__ import annotations
 
