@@ -1,23 +1,24 @@
 """The fit's stop rule: the plateau rule stops on a flat energy and runs to the most steps on a falling
 one, ``--steps`` forces the count, the reason reaches the report, the model file and ``--json``; the
-warm-up + cosine schedule and the harmonic warm start."""
+warm-up + cosine schedule, the harmonic warm start and its batch, the preset 'warm'."""
 import json
 import math
 from dataclasses import replace
 
+import numpy as np
 import pytest
 import torch
 
 from vbc.demo import bundled
 from vbc.errors import VBCError
 from vbc.field.model import VBCModel, load_model
-from vbc.geometry import make_cage
+from vbc.geometry import make_cage, sample_inside
 from vbc.simplices import build_virtual_simplices
 from vbc.training import AdamLoop, TrainConfig, get_preset, train
 from vbc.training.fit import fit
 from vbc.training.optim import PlateauRule, warmup_cosine
 
-from .conftest import L_SHAPE, run_cli, small_config
+from .conftest import L_SHAPE, check_coordinates, run_cli, small_config
 
 
 def _loop(energy, steps=400, rule=PlateauRule(window=50, tol=0.01, min_steps=100), eval_every=10):
@@ -125,11 +126,45 @@ def test_harmonic_warm_start_brings_the_field_near_harmonic_coordinates(l_cage, 
     assert after < 0.9 * before  # the mixture cannot represent every function: closer, not equal
 
 
+def _fit_json(flags: list, out, capsys) -> tuple[int, dict]:
+    """``vbc fit`` of the bundled gingerbread cage with ``flags`` and --json: (exit code, report)."""
+    rc, stdout, _ = run_cli(["fit", bundled("2d/gingerbread_cage.txt"), *flags, "-o", out, "--json"], capsys)
+    return rc, json.loads(stdout)
+
+
+@pytest.mark.parametrize("bad", [0, -5, 10 ** 9, 2.5])
+def test_warm_batch_is_validated(bad):
+    with pytest.raises(VBCError, match="warm_batch"):
+        TrainConfig(warm_start="harmonic", warm_batch=bad)
+
+
+def test_the_warm_start_regresses_on_batches_of_warm_batch(l_simplices):
+    """warm_batch = batch is the same fit as no warm_batch; another size is another fit."""
+    base = TrainConfig(steps=3, batch=400, lr=1e-2, warm_start="harmonic", warm_steps=6)
+    runs = []
+    for wb in (None, 400, 150):
+        m = VBCModel(l_simplices, small_config(), seed=2)
+        rep = train(m, "dirichlet", replace(base, warm_batch=wb), seed=2)
+        assert rep.warm_steps == 6
+        runs.append([p.detach().clone() for p in m.parameters()])
+    assert all(torch.equal(a, b) for a, b in zip(runs[0], runs[1]))
+    assert not all(torch.equal(a, b) for a, b in zip(runs[0], runs[2]))
+
+
+def test_cli_fit_with_the_warm_preset(tmp_path, capsys):
+    model = tmp_path / "w.vbc"
+    rc, rep = _fit_json(["--preset", "warm", "--energy", "dirichlet"], model, capsys)
+    assert rc == 0 and rep["stopped_by"] == "steps" and rep["steps_done"] == 130
+    assert rep["warm_steps"] == 300
+    m = load_model(model)
+    assert m.meta["preset"] == "warm" and m.meta["train"]["warm_batch"] == 1000
+    X = sample_inside(m.cage, 300, np.random.default_rng(0), unit=False)
+    check_coordinates(m(X), m.cage.V, X)
+
+
 def test_cli_fit_json_and_text_carry_the_stop_reason(tmp_path, capsys):
     out = tmp_path / "m.vbc"
-    rc, stdout, _ = run_cli(["fit", bundled("2d/gingerbread_cage.txt"), "--steps", "4", "--batch", "300",
-                             "-o", out, "--json"], capsys)
-    res = json.loads(stdout)
+    rc, res = _fit_json(["--steps", "4", "--batch", "300"], out, capsys)
     assert rc == 0 and res["stopped_by"] == "steps" and res["steps_done"] == 4
     assert load_model(out).meta["stopped_by"] == "steps"
     rc, stdout, _ = run_cli(["fit", bundled("2d/gingerbread_cage.txt"), "--steps", "3", "--batch", "300",

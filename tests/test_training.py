@@ -185,38 +185,6 @@ def test_presets_are_a_table_looked_up_by_name(l_cage):
     assert m.meta["preset"] == "tiny" and m.meta["train"]["steps"] == 2 and m.report.steps_done == 2
 
 
-@pytest.mark.parametrize("bad", [0, -5, 10 ** 9, 2.5])
-def test_warm_batch_is_validated(bad):
-    with pytest.raises(VBCError, match="warm_batch"):
-        TrainConfig(warm_start="harmonic", warm_batch=bad)
-
-
-def test_the_warm_start_regresses_on_batches_of_warm_batch(l_simplices):
-    """warm_batch = batch is the same fit as no warm_batch; another size is another fit."""
-    base = TrainConfig(steps=3, batch=400, lr=1e-2, warm_start="harmonic", warm_steps=6)
-    runs = []
-    for wb in (None, 400, 150):
-        m = VBCModel(l_simplices, small_config(), seed=2)
-        rep = train(m, "dirichlet", replace(base, warm_batch=wb), seed=2)
-        assert rep.warm_steps == 6
-        runs.append([p.detach().clone() for p in m.parameters()])
-    assert all(torch.equal(a, b) for a, b in zip(runs[0], runs[1]))
-    assert not all(torch.equal(a, b) for a, b in zip(runs[0], runs[2]))
-
-
-def test_cli_fit_with_the_warm_preset(tmp_path, capsys):
-    model = tmp_path / "w.vbc"
-    rc, out, _ = run_cli(["fit", bundled("2d/gingerbread_cage.txt"), "--preset", "warm", "--energy", "dirichlet",
-                          "-o", model, "--json"], capsys)
-    rep = json.loads(out)
-    assert rc == 0 and rep["stopped_by"] == "steps" and rep["steps_done"] == 130
-    assert rep["warm_steps"] == 300
-    m = load_model(model)
-    assert m.meta["preset"] == "warm" and m.meta["train"]["warm_batch"] == 1000
-    X = sample_inside(m.cage, 300, np.random.default_rng(0), unit=False)
-    check_coordinates(m(X), m.cage.V, X)
-
-
 def test_cli_help_reads_its_defaults_from_the_preset_table(capsys, monkeypatch):
     import vbc.training.presets as presets
 
