@@ -96,8 +96,9 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
           pool_size: int | None = None, callback=None, memo_bytes: int = PAIR_MEMO_BYTES) -> FitReport:
     """Optimize ``model`` in place with :class:`~vbc.training.optim.AdamLoop`.
 
-    Each step takes the next of the sample pool's fixed batches (a fresh order every epoch),
-    with stencil directions drawn once per batch; the located pairs of those stencils are kept
+    Each step takes the next of the sample pool's fixed batches (a fresh order every epoch); a
+    random-mode direction is row (epoch mod d) of each sample's own random orthonormal frame, so
+    the stencils recur, and their located pairs are kept
     in a :class:`~vbc.training.samples.PairMemo` of at most ``memo_bytes`` (0: locate every
     step; the steps are the same either way). The model kept is the checkpoint (every
     ``tc.eval_every`` steps, the start and the end) with the lowest energy at fixed samples and

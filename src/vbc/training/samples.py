@@ -56,8 +56,8 @@ class SamplePool:
 
 
 class FixedBatches:
-    """The indices 0..n-1 cut once into n // b batches of b (the last one takes the remainder
-    under b), visited in a fresh random order every epoch.
+    """The indices 0..n-1 cut once into n // b batches of b (the last one also takes the
+    remainder, fewer than b), visited in a fresh random order every epoch.
 
     The pool's samples are independent and uniform, so each batch is a uniform random subset.
     ``next()`` -> (indices (b,) long on ``device``, the batch's number c, the epoch)."""
