@@ -15,8 +15,8 @@ defaults from :data:`PRESETS`.
   130 steps of 8,000 samples at three times the ``fast`` rate. Made for the Dirichlet energy:
   within 1.02x of harmonic coordinates' Dirichlet energy in less time than LBC's set-up (median of
   five repeats, woody 1.015 in 0.97x, gecko 1.013 in 0.97x; bench/bench_levers_2d_recipe.md),
-  where ``fast`` ends lower (0.99-1.00x) in about 3x LBC's time. With TV it stops short of
-  ``fast``. In 3D it is ``fast`` (not measured there).
+  where ``fast`` ends lower (0.99x) in 2.2-3.0x LBC's time (bench/bench_convergence.md). With
+  TV it stops short of ``fast``. In 3D it is ``fast`` (not measured there).
 - ``fast`` (the default), each choice measured with the ruler used for every method (vbc.metrics:
   P1 on a fine reference mesh; woody, 2000 steps; bench/fit_sweep.md, previous default TV 8.39):
 
