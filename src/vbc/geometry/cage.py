@@ -275,6 +275,15 @@ def scale_problem(V: np.ndarray, extent: bool = True) -> str | None:
     return None
 
 
+def check_cage_coordinates(V: np.ndarray, name: str, what: str = "vertex coordinates") -> None:
+    """Raise :class:`CageError` unless a cage's coordinates V (K, d) are finite and in the
+    computable range (:func:`scale_problem`)."""
+    if not np.isfinite(V).all():
+        raise CageError(f"{name}: {what} contain NaN or infinity")
+    if (why := scale_problem(V)) is not None:
+        raise CageError(f"{name}: {why}")
+
+
 def check_points(X, dim: int, what: str = "points") -> np.ndarray:
     """Validate an (n, dim) finite real array -> float64; accept (n, 3) with z = 0 for 2D.
 
@@ -315,10 +324,7 @@ def make_cage(V, F=None, name: str = "cage", strict: bool = False) -> Cage:
     V = np.asarray(V, dtype=np.float64)
     if V.ndim != 2 or V.shape[1] not in (2, 3) or V.shape[0] < 3:
         raise CageError(f"{name}: expected a (K, 2) or (K, 3) vertex array with K >= 3, got {V.shape}")
-    if not np.isfinite(V).all():
-        raise CageError(f"{name}: vertex coordinates contain NaN or infinity")
-    if (why := scale_problem(V)) is not None:
-        raise CageError(f"{name}: {why}")
+    check_cage_coordinates(V, name)
     if F is None or (np.asarray(F).ndim == 1):
         loop = np.arange(V.shape[0]) if F is None else np.asarray(F, dtype=np.int64)
         if V.shape[1] == 3:
@@ -359,10 +365,7 @@ def make_polygons(V, loops, name: str = "cage", strict: bool = False) -> Cage:
     V = np.asarray(V, dtype=np.float64)
     if V.ndim != 2 or V.shape[1] != 2 or V.shape[0] < 3:
         raise CageError(f"{name}: expected a (K, 2) vertex array with K >= 3, got {V.shape}")
-    if not np.isfinite(V).all():
-        raise CageError(f"{name}: vertex coordinates contain NaN or infinity")
-    if (why := scale_problem(V)) is not None:
-        raise CageError(f"{name}: {why}")
+    check_cage_coordinates(V, name)
     K = V.shape[0]
     loops = [np.asarray(lp, dtype=np.int64) for lp in loops]
     if strict and len(loops) > 1:
@@ -650,10 +653,7 @@ def make_point_cloud_cage(V, name: str = "cage") -> Cage:
     V = np.asarray(V, dtype=np.float64)
     if V.ndim != 2 or V.shape[1] != 3 or len(V) < 4:
         raise CageError(f"{name}: a point-cloud cage needs at least 4 points (K, 3), got {V.shape}")
-    if not np.isfinite(V).all():
-        raise CageError(f"{name}: point coordinates contain NaN or infinity")
-    if (why := scale_problem(V)) is not None:
-        raise CageError(f"{name}: {why}")
+    check_cage_coordinates(V, name, "point coordinates")
     norm = Normalization.fit(V)
     Vn = norm.to_unit(V)
     copies = exact_copies(V)

@@ -1,6 +1,7 @@
 """Fitting a VBC model: sample the interior, estimate the energy, Adam (paper Table 1)."""
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -58,7 +59,7 @@ def energy_of(model: VBCModel, energy: str, x: torch.Tensor, tc: TrainConfig, fd
     are given random-mode directions (see fd_gradient). With ``memo``, the pairs of each stencil
     evaluation are looked up under (key, call number)."""
     V = torch.as_tensor(model.cage.Vn, dtype=torch.float32, device=x.device)
-    calls = iter(range(1 << 30))
+    calls = itertools.count()
 
     def ev(p):
         return model.coords_mollified(p, tc.r, tc.delta, pairs=_memo_pairs(model, tc, memo, (key, next(calls)), p))
@@ -174,7 +175,8 @@ def warm_start(model: VBCModel, tc: TrainConfig, pool: SamplePool, seed: int, qu
     batches = FixedBatches(n, b, torch.Generator(device="cpu").manual_seed(seed + 3), X.device)
 
     def mse(idx, c):
-        W, ok = model.coords_mollified(X[idx], tc.r, tc.delta, pairs=_memo_pairs(model, tc, memo, ("warm", c), X[idx]))
+        x = X[idx]
+        W, ok = model.coords_mollified(x, tc.r, tc.delta, pairs=_memo_pairs(model, tc, memo, ("warm", c), x))
         return (((W - H[idx]) ** 2).sum(1) * ok).sum() / ok.sum().clamp_min(1)
 
     def step_loss(step: int) -> torch.Tensor:

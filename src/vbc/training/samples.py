@@ -21,7 +21,7 @@ PAIR_MEMO_BYTES = 1 << 30
 
 
 class SamplePool:
-    """Interior samples at least r from the boundary, drawn once, batched each step.
+    """Interior samples at least r from the boundary, drawn once, taken in fixed batches.
 
     ``near`` marks the samples closer than that to the boundary (unit frame): only their finite-
     difference stencils can leave the cage, so only they may need the centre value."""
@@ -33,11 +33,6 @@ class SamplePool:
         self.near = torch.as_tensor(bdist < near, device=device)
         self.g = torch.Generator(device="cpu").manual_seed(seed)
         self._fixed: FixedBatches | None = None
-
-    def batch(self, b: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """b samples drawn with replacement: (x (b, d), near (b,) bool)."""
-        i = torch.randint(0, len(self.X), (b,), generator=self.g).to(self.X.device)
-        return self.X[i], self.near[i]
 
     def fixed_batch(self, b: int) -> tuple[torch.Tensor, int, int]:
         """The next of the pool's :class:`FixedBatches` of b samples: (indices (b,), its number,
@@ -102,7 +97,7 @@ class PairMemo:
 
     def pairs(self, key, points: torch.Tensor, locate) -> Pairs:
         kept = self._kept.get(key)
-        if kept is not None and kept[0].shape == points.shape and torch.equal(kept[0], points):
+        if kept is not None and torch.equal(kept[0], points):  # False for another shape too
             self.hits += 1
             return kept[1]
         self.misses += 1
