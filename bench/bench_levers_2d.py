@@ -157,22 +157,6 @@ def training_hook(hook):
         F.SamplePool.fixed_batch, F.energy_of = saved_batch, saved_energy
 
 
-@contextmanager
-def warm_batch(batch: int):
-    """Within the block, the warm start regresses on batches of ``batch`` samples (the library's
-    warm start uses the fit's batch)."""
-    saved = fit_module.warm_start
-
-    def warm_start(model, tc, pool, seed, quiet=True, **kw):
-        return saved(model, replace(tc, batch=batch), pool, seed, quiet, **kw)
-
-    fit_module.warm_start = warm_start
-    try:
-        yield
-    finally:
-        fit_module.warm_start = saved
-
-
 def control_hook(model, energy, x, tc, i, state, generator=None, near=None, directions=None, **kw):
     """The Dirichlet batch estimate with :class:`HarmonicControl` (set up at the first batch, in the
     fit's time), tc.batch / 4 facet points per step."""
@@ -225,7 +209,7 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
     small = dict(steps=30, min_steps=10, plateau_window=10, eval_every=10) if quick else {}
     warm = dict(warm_start="harmonic", warm_steps=5 if quick else 200)
     res = fast.field.max_resolution
-    tv_runs = [  # (label, fit settings, field settings, training hook or a context manager to run in)
+    tv_runs = [  # (label, fit settings, field settings, training hook)
         ("default", {}, {}, None),
         ("central differences along both axes", dict(fd="axes"), {}, None),
         ("twice the rate", dict(lr=2 * lr), {}, None),
@@ -245,7 +229,7 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
         ("both axes, twice the rate, final rate 0.1 (default 0.01) of the peak",
          dict(lr=2 * lr, fd="axes", steps=n_d[1], lr_final=0.1), {}, None),
         ("both axes, twice the rate, warm start of 300 steps of 1,000 samples",
-         dict(lr=2 * lr, fd="axes", steps=n_d[1], warm_steps=5 if quick else 300), {}, warm_batch(1000)),
+         dict(lr=2 * lr, fd="axes", steps=n_d[1], warm_steps=5 if quick else 300, warm_batch=1000), {}, None),
     ]
     rows = []
     for energy, runs in (("tv", tv_runs), ("dirichlet", dir_runs)):
@@ -258,7 +242,7 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
             if energy == "dirichlet":
                 tc = replace(tc, stop="fixed")
             t0 = time.perf_counter()
-            with nullcontext() if hook is None else hook if hasattr(hook, "__enter__") else training_hook(hook):
+            with nullcontext() if hook is None else training_hook(hook):
                 ps = replace(fast, train2d=tc, field=replace(fast.field, **field))
                 m = vbc.fit(cage, mesh_vertices=mesh_v, energy=energy, preset=ps, seed=0)
             sec = time.perf_counter() - t0
@@ -385,16 +369,17 @@ def recipe_repeats(name: str, cage_f: str, mesh_f: str | None, repeats: int, qui
             tc = replace(base.train2d, warm_steps=5) if quick else base.train2d
         else:
             base = fast
-            tc = replace(fast.train2d, warm_start="harmonic", warm_steps=5 if quick else 300, fd="axes",
-                         lr=over["lr_factor"] * fast.train2d.lr, warmup=min(fast.train2d.warmup, steps // 8))
+            tc = replace(fast.train2d, warm_start="harmonic", warm_steps=5 if quick else 300, warm_batch=1000,
+                         fd="axes", lr=over["lr_factor"] * fast.train2d.lr,
+                         warmup=min(fast.train2d.warmup, steps // 8))
+
         def lbc_then_recipe():
             """(LBC's set-up s, the recipe's fit s, its model)."""
             t0 = time.perf_counter()
             make["lbc"]()
             t1 = time.perf_counter()
-            with warm_batch(1000):
-                m = vbc.fit(cage, mesh_vertices=mesh_v, energy="dirichlet", preset=replace(base, train2d=tc),
-                            steps=steps, seed=0)
+            m = vbc.fit(cage, mesh_vertices=mesh_v, energy="dirichlet", preset=replace(base, train2d=tc),
+                        steps=steps, seed=0)
             return t1 - t0, time.perf_counter() - t1, m
 
         if not rows:
