@@ -17,9 +17,13 @@ from .conftest import L_SHAPE, small_config
 
 
 @pytest.fixture(scope="module")
-def l_model():
-    vs = build_virtual_simplices(make_cage(L_SHAPE), coverage_samples=1000)
-    return VBCModel(vs, small_config(), seed=0)
+def l_simplices():
+    return build_virtual_simplices(make_cage(L_SHAPE), coverage_samples=1000)
+
+
+@pytest.fixture(scope="module")
+def l_model(l_simplices):
+    return VBCModel(l_simplices, small_config(), seed=0)
 
 
 @pytest.mark.parametrize("n, b", [(10, 3), (12, 4), (5, 9), (1, 1)])
@@ -105,12 +109,11 @@ def test_given_directions_are_the_random_mode_with_those_directions():
 
 
 @pytest.mark.parametrize("fd", ["random", "axes"])
-def test_a_fit_is_the_same_with_and_without_the_pair_memo(fd):
-    vs = build_virtual_simplices(make_cage(L_SHAPE), coverage_samples=1000)
+def test_a_fit_is_the_same_with_and_without_the_pair_memo(fd, l_simplices):
     tc = TrainConfig(steps=12, batch=400, lr=1e-2, fd=fd, eval_every=4)
     out = []
     for memo_bytes in (1 << 28, 0):
-        m = VBCModel(vs, small_config(), seed=1)
+        m = VBCModel(l_simplices, small_config(), seed=1)
         rep = train(m, "dirichlet", tc, seed=1, pool_size=1200, memo_bytes=memo_bytes)  # 3 batches, 4 epochs
         out.append((rep, [p.detach().clone() for p in m.parameters()]))
     (r1, p1), (r0, p0) = out
@@ -119,7 +122,7 @@ def test_a_fit_is_the_same_with_and_without_the_pair_memo(fd):
 
 
 @pytest.mark.parametrize("fd, kept", [("axes", 3), ("random", 6)])
-def test_the_memo_keeps_each_recurring_stencil_once(fd, kept, monkeypatch):
+def test_the_memo_keeps_each_recurring_stencil_once(fd, kept, monkeypatch, l_simplices):
     """3 batches, 4 epochs: axes stencils recur every epoch (3 kept), a 2D frame's rows every 2 (6)."""
     F = importlib.import_module("vbc.training.fit")
     made = []
@@ -130,8 +133,7 @@ def test_the_memo_keeps_each_recurring_stencil_once(fd, kept, monkeypatch):
             made.append(self)
 
     monkeypatch.setattr(F, "PairMemo", Recording)
-    vs = build_virtual_simplices(make_cage(L_SHAPE), coverage_samples=1000)
-    train(VBCModel(vs, small_config(), seed=1), "dirichlet", TrainConfig(steps=12, batch=400, lr=1e-2, fd=fd),
+    train(VBCModel(l_simplices, small_config(), seed=1), "dirichlet", TrainConfig(steps=12, batch=400, lr=1e-2, fd=fd),
           seed=1, pool_size=1200)
     (memo,) = made
     assert len({key for key, _call in memo._kept if key[0] == "fit"}) == kept
