@@ -28,11 +28,15 @@ with it ends worse (this table).
 It also writes bench/bench_levers_2d_recipe.md, the nearest Dirichlet recipes and LBC's set-up
 timed one after the other ``--repeats`` times (medians), and bench/bench_levers_2d_variance.md,
 the control variate's effect on the batch gradient (its variance and its mean, against the plain
-estimate's) at two models of a Dirichlet fit.
+estimate's) at two models of a Dirichlet fit, and bench/bench_levers_2d_solvers.md and
+bench/bench_levers_2d_precision.md, the issue's two other named levers: quasi-Newton steps
+(torch.optim.LBFGS, from an early Adam model, after the default fit, after the harmonic warm
+start) against the Adam fits, and one training step in lower precision against float32.
 
 Run: ``.venv/bin/python -m bench.bench_levers_2d [--cases woody gecko] [--quick] [--variance-only]
-[--recipes-only] [--repeats 5]``
-(about 17 min per cage; the variance table alone about 1 min per cage, the recipes alone about 7).
+[--recipes-only] [--solvers-only] [--repeats 5]``
+(about 20 min per cage; the variance table alone about 1 min per cage, the recipes alone about 7, the
+solvers and precision tables alone about 4).
 """
 from __future__ import annotations
 
@@ -334,6 +338,148 @@ def write_variance(rows: list, quick: bool) -> None:
            "batch gradients)", header, rows, notes, quick)
 
 
+def lbfgs_rounds(model, energy: str, tc, rounds: int, n: int = 20_000, iters: int = 10, history: int = 20,
+                 seed: int = 100) -> int:
+    """Quasi-Newton steps on ``model`` in place: torch.optim.LBFGS (strong Wolfe line search,
+    ``history`` curvature pairs kept across rounds), each round ``iters`` iterations on a fresh
+    set of n interior samples with central differences along both axes, so each round's
+    objective is deterministic (located pairs kept per round). Returns the energy evaluations."""
+    from vbc.training.samples import PairMemo
+
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.LBFGS(params, lr=1, max_iter=iters, history_size=history, line_search_fn="strong_wolfe")
+    memo, evals = PairMemo(), 0
+    model.train()
+    for k in range(rounds):
+        pool = fit_module.SamplePool(model.cage, tc.r, n, seed + k, model.device, near=tc.h * (1 + 1e-6))
+
+        def closure():
+            nonlocal evals
+            opt.zero_grad()
+            e = fit_module.energy_of(model, energy, pool.X, tc, fd="axes", near=pool.near, memo=memo, key=k)
+            e.backward()
+            evals += 1
+            return e
+
+        opt.step(closure)
+    model.eval()
+    return evals
+
+
+def solver_levers(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
+    """Quasi-Newton steps against the Adam fits they would replace or finish, one cage, one process."""
+    import vbc
+    from vbc.metrics import sampled_energies
+    from vbc.training import get_preset
+
+    n_ruler = 5_000 if quick else 200_000
+    cage = vbc.read_cage(DATA / cage_f)
+    mesh_v = vbc.read_mesh(DATA / mesh_f).V[:, :2] if mesh_f and (DATA / mesh_f).exists() else None
+    peers = timed_peers(cage, quick, n_ruler, label=name)
+    fast, warm = get_preset("fast"), get_preset("warm")
+    q = dict(n=2_000, iters=2) if quick else {}
+    runs = [  # (energy, label, preset, Adam steps (None: the preset's rule), L-BFGS rounds)
+        ("tv", "default (Adam, plateau rule)", fast, None, 0),
+        ("tv", "200 Adam steps, then L-BFGS 6 x 10 iterations", fast, 200, 6),
+        ("tv", "default, then L-BFGS 3 x 10 iterations", fast, None, 3),
+        ("dirichlet", "preset warm (harmonic warm start, 130 Adam steps)", warm, None, 0),
+        ("dirichlet", "preset warm's warm start, 1 Adam step, then L-BFGS 5 x 10 iterations", warm, 1, 5),
+    ]
+    rows = []
+    for energy, label, preset, steps, rounds in runs:
+        peer, key = ("lbc", "sampled_tv") if energy == "tv" else ("harmonic", "sampled_dirichlet")
+        if quick:
+            steps = min(steps or 10, 10)
+            preset = replace(preset, train2d=replace(preset.train2d, warm_steps=min(preset.train2d.warm_steps, 5)))
+        t0 = time.perf_counter()
+        m = vbc.fit(cage, mesh_vertices=mesh_v, energy=energy, preset=preset, steps=steps, seed=0)
+        evals = lbfgs_rounds(m, energy, preset.train2d, rounds, **q) if rounds else 0
+        sec = time.perf_counter() - t0
+        e = sampled_energies(m, n=n_ruler)[key]
+        rows.append([name, energy, label, m.report.steps_done, evals, sec, e, e / peers[peer][key],
+                     sec / peers["lbc"]["seconds"]])
+        print(rows[-1], flush=True)
+    return rows
+
+
+def precision_levers(name: str, cage_f: str, quick: bool, repeats: int = 7) -> list:
+    """One training step's estimate (the default's: batch 3,000, one random direction each, fixed
+    directions) and its parameter gradient under lower-precision arithmetic, against float32, at
+    the model after 300 default TV steps: the step's median time, the estimate's relative error,
+    the cosine of the gradients."""
+    import statistics
+
+    import vbc
+    from vbc.training import get_preset
+
+    cage = vbc.read_cage(DATA / cage_f)
+    fast = get_preset("fast")
+    tc = fast.train2d
+    m = vbc.fit(cage, energy="tv", preset=fast, steps=10 if quick else 300, seed=0)
+    m.train()
+    pool = fit_module.SamplePool(m.cage, tc.r, tc.batch, 7, m.device, near=tc.h * (1 + 1e-6))
+    params = [p for p in m.parameters() if p.requires_grad]
+    exact = m.coords_mollified
+
+    def rounded(dtype):
+        def coords(*a, **kw):
+            W, ok = exact(*a, **kw)
+            return W.to(dtype).float(), ok
+        return coords
+
+    variants = [  # (label, autocast dtype or None, coordinates rounded to)
+        ("float32 (the default)", None, None),
+        ("autocast bfloat16", torch.bfloat16, None),
+        ("autocast float16", torch.float16, None),
+        ("coordinates rounded to bfloat16 before the differences", None, torch.bfloat16),
+        ("coordinates rounded to float16 before the differences", None, torch.float16),
+    ]
+    rows, ref = [], None
+    for label, auto, rnd in variants:
+        m.coords_mollified = exact if rnd is None else rounded(rnd)
+        times = []
+        for _ in range(repeats):
+            g = torch.Generator().manual_seed(11)
+            t0 = time.perf_counter()
+            with torch.autocast("cpu", dtype=auto or torch.bfloat16, enabled=auto is not None):
+                e = fit_module.energy_of(m, "tv", pool.X, tc, generator=g, near=pool.near)
+            gr = torch.autograd.grad(e, params, allow_unused=True)
+            times.append(time.perf_counter() - t0)
+        flat = torch.cat([(t if t is not None else torch.zeros_like(p)).flatten() for t, p in zip(gr, params)])
+        t = statistics.median(times[1:])
+        if ref is None:
+            ref = (float(e), flat, t)
+        rows.append([name, label, t, t / ref[2], abs(float(e) - ref[0]) / ref[0],
+                     float(flat @ ref[1] / (flat.norm() * ref[1].norm()))])
+        print(rows[-1], flush=True)
+    del m.coords_mollified
+    return rows
+
+
+def write_solvers(rows: list, prec_rows: list, quick: bool) -> None:
+    header = ["cage", "energy", "run", "Adam steps", "L-BFGS energy evaluations", "wall s", "ruler energy",
+              "ratio to peer", "time / LBC's"]
+    notes = (
+        "Quasi-Newton steps (issue 15 §1 names them as a lever): torch.optim.LBFGS with a strong Wolfe line "
+        "search and 20 curvature pairs, each round 10 iterations on a fresh set of 20,000 interior samples with "
+        "central differences along both axes (a deterministic objective per round; a fixed set overfits: on "
+        "one set of 20,000 the set's own TV fell while the ruler's rose). Wall s = simplices + warm start + "
+        "Adam + L-BFGS, seed 0, one cage at a time in one process. Peers and ruler as "
+        "bench/bench_convergence.md. Goal: ratio <= 1.02 with time / LBC's < 1.")
+    _write("bench_levers_2d_solvers", "Quasi-Newton steps against Adam (2D)", header, rows, notes, quick, 7)
+    header = ["cage", "arithmetic", "step s (median)", "time / float32's", "relative error of the estimate",
+              "cosine to float32's gradient"]
+    notes = (
+        "One training step of the default TV fit (estimate + parameter gradient; 3,000 samples, one random "
+        "direction each, the same directions in every row) at the model after 300 default steps, seed 0; "
+        "median of 6 timed repeats after one untimed. Autocast lowers the MLP's matrix products (the "
+        "coordinates' mixture stays float32); this CPU has AVX2 but no bfloat16 or float16 matrix "
+        "instructions. The rounded rows keep float32 arithmetic and round the coordinates at the stencil "
+        "points (what storing them in 16 bits would do), timed like the others. CPU only: no GPU was lent.")
+    _write("bench_levers_2d_precision", "Lower precision in one training step (2D, CPU)", header, prec_rows, notes,
+           quick)
+
+
 RECIPES = (  # (label, fit settings over the default's, Dirichlet steps)
     ("warm start 300 x 1,000 samples, 200 steps, both axes, 2x the rate", dict(lr_factor=2), 200),
     ("warm start 300 x 1,000 samples, 170 steps, both axes, 3x the rate", dict(lr_factor=3), 170),
@@ -408,23 +554,30 @@ def write_recipes(rows: list, quick: bool) -> None:
 
 
 def main(cases: list[str] | None = None, quick: bool = False, variance_only: bool = False,
-         repeats: int = 5, recipes_only: bool = False) -> None:
-    rows, var_rows, rec_rows = [], [], []
+         repeats: int = 5, recipes_only: bool = False, solvers_only: bool = False) -> None:
+    """Every table, or only one of them (``variance_only``, ``recipes_only``, ``solvers_only``)."""
+    only = [k for k, on in (("variance", variance_only), ("recipes", recipes_only), ("solvers", solvers_only)) if on]
+    parts = set(only or ("recipes", "levers", "variance", "solvers"))
+    rows, var_rows, rec_rows, sol_rows, prec_rows = [], [], [], [], []
     for name, cage_f, mesh_f in CASES:
         if (cases and name not in cases) or not (DATA / cage_f).exists() or not cage_f.startswith("2d/"):
             continue
-        rec_rows += [] if variance_only else recipe_repeats(name, cage_f, mesh_f, 2 if quick else repeats, quick)
-        if recipes_only:
-            continue
-        if not variance_only:
+        if "recipes" in parts:
+            rec_rows += recipe_repeats(name, cage_f, mesh_f, 2 if quick else repeats, quick)
+        if "levers" in parts:
             rows += run_cage(name, cage_f, mesh_f, quick)
-        var_rows += gradient_variance(name, cage_f, mesh_f, quick)
+        if "variance" in parts:
+            var_rows += gradient_variance(name, cage_f, mesh_f, quick)
+        if "solvers" in parts:
+            sol_rows += solver_levers(name, cage_f, mesh_f, quick)
+            prec_rows += precision_levers(name, cage_f, quick)
     if rec_rows:
         write_recipes(rec_rows, quick)
-    if recipes_only:
-        return
-    write_variance(var_rows, quick)
-    if variance_only:
+    if var_rows:
+        write_variance(var_rows, quick)
+    if sol_rows:
+        write_solvers(sol_rows, prec_rows, quick)
+    if not rows:
         return
     header = ["cage", "energy", "lever", "steps", "stopped by", "wall s", "ruler energy", "ratio to peer",
               "time / LBC's"]
@@ -445,6 +598,8 @@ if __name__ == "__main__":
     ap.add_argument("--quick", action="store_true", help="a few steps, small ruler: checks the script")
     ap.add_argument("--variance-only", action="store_true", help="only the control variate's variance table")
     ap.add_argument("--recipes-only", action="store_true", help="only the repeated recipe timings")
+    ap.add_argument("--solvers-only", action="store_true",
+                    help="only the quasi-Newton and lower-precision tables")
     ap.add_argument("--repeats", type=int, default=5, help="repeats of each recipe against LBC (default 5)")
     a = ap.parse_args()
-    main(a.cases, a.quick, a.variance_only, a.repeats, a.recipes_only)
+    main(a.cases, a.quick, a.variance_only, a.repeats, a.recipes_only, a.solvers_only)
