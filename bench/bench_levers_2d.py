@@ -31,12 +31,14 @@ the control variate's effect on the batch gradient (its variance and its mean, a
 estimate's) at two models of a Dirichlet fit, and bench/bench_levers_2d_solvers.md and
 bench/bench_levers_2d_precision.md, the issue's two other named levers: quasi-Newton steps
 (torch.optim.LBFGS, from an early Adam model, after the default fit, after the harmonic warm
-start) against the Adam fits, and one training step in lower precision against float32.
+start) against the Adam fits, and one training step in lower precision against float32; and
+bench/bench_levers_2d_estimators.md: TV with stratified fixed batches (:class:`StratifiedBatches`)
+and with a smoothed TV annealed to TV.
 
 Run: ``.venv/bin/python -m bench.bench_levers_2d [--cases woody gecko] [--quick] [--variance-only]
 [--recipes-only] [--solvers-only] [--repeats 5]``
 (about 20 min per cage; the variance table alone about 1 min per cage, the recipes alone about 7, the
-solvers and precision tables alone about 4).
+solvers and precision tables alone about 4, the estimators alone about 4).
 """
 from __future__ import annotations
 
@@ -456,6 +458,128 @@ def precision_levers(name: str, cage_f: str, quick: bool, repeats: int = 7) -> l
     return rows
 
 
+def _morton_order(X: np.ndarray, bits: int = 10) -> np.ndarray:
+    """(n,) the order of points X (n, d) along a Morton (Z-order) curve over their bounding box."""
+    span = np.maximum(X.max(0) - X.min(0), 1e-12)
+    q = np.minimum(((X - X.min(0)) / span * (1 << bits)).astype(np.int64), (1 << bits) - 1)
+    d, code = X.shape[1], np.zeros(len(X), np.int64)
+    for b in range(bits):
+        for a in range(d):
+            code |= ((q[:, a] >> b) & 1) << (b * d + a)
+    return np.argsort(code, kind="stable")
+
+
+class StratifiedBatches(fit_module.FixedBatches):
+    """FixedBatches whose every batch holds one sample of each run of n // b consecutive samples
+    along a Morton curve (compact blocks of about b samples' share of the cage), so a batch covers
+    the cage evenly; fixed, as the library's, and visited in a fresh random order every epoch."""
+
+    def __init__(self, X: torch.Tensor, b: int, generator: torch.Generator, device="cpu"):
+        super().__init__(len(X), b, generator, device)
+        order = torch.as_tensor(_morton_order(X.cpu().numpy()))
+        whole = (len(X) // self.count) * self.count
+        blocks = order[:whole].reshape(-1, self.count)
+        cols = torch.gather(blocks, 1, torch.argsort(torch.rand(blocks.shape, generator=generator), dim=1))
+        self._idx = [cols[:, c].to(device) for c in range(self.count)]
+        self._idx[-1] = torch.cat([self._idx[-1], order[whole:].to(device)])
+
+
+@contextmanager
+def stratified_batches():
+    """Within the block, fits take :class:`StratifiedBatches` instead of the library's."""
+    Pool = fit_module.SamplePool
+    saved = Pool.fixed_batch
+
+    def fixed_batch(self, b):
+        if self._fixed is None or self._fixed.b != min(b, len(self.X)):
+            self._fixed = StratifiedBatches(self.X, b, self.g, self.X.device)
+        return self._fixed.next()
+
+    Pool.fixed_batch = fixed_batch
+    try:
+        yield
+    finally:
+        Pool.fixed_batch = saved
+
+
+@contextmanager
+def smoothed_tv(state: dict):
+    """Within the block, TV is sum_i (sqrt(|grad W_i|^2 + eps^2) - eps) with eps = state['eps']
+    (a Huber-like smoothing; 0 gives TV itself), for the fits and the checkpoints alike."""
+    import vbc.energies.smoothness as S
+
+    saved = S.total_variation
+
+    def tv(g):
+        e = state["eps"]
+        if e <= 0:
+            return saved(g)
+        if g.mode == "axes":
+            v = torch.sqrt((g.G * g.G).sum(-1) + e * e) - e
+        else:
+            v = (torch.sqrt(g.G[..., 0] ** 2 + e * e) - e) / S.ABS_MEAN[g.dim]
+        return S._mean(v.sum(1), g.ok)
+
+    S.total_variation = tv
+    try:
+        yield
+    finally:
+        S.total_variation = saved
+
+
+def estimator_levers(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
+    """TV with stratified batches (seeds 0 and 1, against the default's) and with smoothed TV
+    annealed to TV (against the same fixed steps), one cage, one process."""
+    import vbc
+    from vbc.metrics import sampled_energies
+
+    n_ruler = 5_000 if quick else 200_000
+    cage = vbc.read_cage(DATA / cage_f)
+    mesh_v = vbc.read_mesh(DATA / mesh_f).V[:, :2] if mesh_f and (DATA / mesh_f).exists() else None
+    peers = timed_peers(cage, quick, n_ruler, label=name)
+    n, eps0, frac = (20, 0.3, 0.6) if quick else (1000, 0.3, 0.6)
+    state = {"eps": 0.0}
+
+    def anneal(step, loss):
+        state["eps"] = max(0.0, eps0 * (1 - step / (frac * n)))
+
+    runs = [  # (label, seed, steps (None: the plateau rule), context, callback)
+        ("default (plateau rule)", 0, None, nullcontext, None),
+        ("stratified batches (plateau rule)", 0, None, stratified_batches, None),
+        ("default (plateau rule)", 1, None, nullcontext, None),
+        ("stratified batches (plateau rule)", 1, None, stratified_batches, None),
+        (f"default, {n} fixed steps", 0, n, nullcontext, None),
+        (f"smoothed TV, eps {eps0} annealed to 0 over the first {frac:.0%}, {n} fixed steps", 0, n,
+         lambda: smoothed_tv(state), anneal),
+    ]
+    rows = []
+    for label, seed, steps, ctx, cb in runs:
+        state["eps"] = eps0 if cb else 0.0
+        t0 = time.perf_counter()
+        with ctx():
+            m = vbc.fit(cage, mesh_vertices=mesh_v, energy="tv", preset="fast", steps=20 if quick else steps,
+                        seed=seed, callback=cb)
+        sec = time.perf_counter() - t0
+        e = sampled_energies(m, n=n_ruler)["sampled_tv"]
+        rows.append([name, label, seed, m.report.steps_done, m.report.stopped_by, sec, e, e / peers["lbc"]["sampled_tv"],
+                     sec / peers["lbc"]["seconds"]])
+        print(rows[-1], flush=True)
+    return rows
+
+
+def write_estimators(rows: list, quick: bool) -> None:
+    header = ["cage", "TV run", "seed", "steps", "stopped by", "wall s", "ruler TV", "ratio to LBC", "time / LBC's"]
+    notes = (
+        "Two estimator levers for 2D TV. Stratified batches: each fixed batch takes one sample from each run of "
+        "n / b consecutive pool samples along a Morton curve, so every batch covers the cage evenly (the "
+        "library's batches are uniform random subsets); the rest as the default. Smoothed TV: "
+        "sum_i sqrt(|grad W_i|^2 + eps^2) - eps (unit frame), eps falling linearly from 0.3 to 0 over the first "
+        "60% of a fixed 1,000 steps, against the default at the same 1,000 steps. Wall s = simplices + fit, one "
+        "cage at a time in one process. Peers and ruler as bench/bench_convergence.md. Goal: ratio <= 1.02 "
+        "with time / LBC's < 1.")
+    _write("bench_levers_2d_estimators", "Stratified batches and smoothed TV (2D)", header, rows, notes, quick, 7)
+
+
 def write_solvers(rows: list, prec_rows: list, quick: bool) -> None:
     header = ["cage", "energy", "run", "Adam steps", "L-BFGS energy evaluations", "wall s", "ruler energy",
               "ratio to peer", "time / LBC's"]
@@ -554,11 +678,14 @@ def write_recipes(rows: list, quick: bool) -> None:
 
 
 def main(cases: list[str] | None = None, quick: bool = False, variance_only: bool = False,
-         repeats: int = 5, recipes_only: bool = False, solvers_only: bool = False) -> None:
-    """Every table, or only one of them (``variance_only``, ``recipes_only``, ``solvers_only``)."""
-    only = [k for k, on in (("variance", variance_only), ("recipes", recipes_only), ("solvers", solvers_only)) if on]
-    parts = set(only or ("recipes", "levers", "variance", "solvers"))
-    rows, var_rows, rec_rows, sol_rows, prec_rows = [], [], [], [], []
+         repeats: int = 5, recipes_only: bool = False, solvers_only: bool = False,
+         estimators_only: bool = False) -> None:
+    """Every table, or only the ones asked for (``variance_only``, ``recipes_only``,
+    ``solvers_only``, ``estimators_only``)."""
+    only = [k for k, on in (("variance", variance_only), ("recipes", recipes_only), ("solvers", solvers_only),
+                            ("estimators", estimators_only)) if on]
+    parts = set(only or ("recipes", "levers", "variance", "solvers", "estimators"))
+    rows, var_rows, rec_rows, sol_rows, prec_rows, est_rows = [], [], [], [], [], []
     for name, cage_f, mesh_f in CASES:
         if (cases and name not in cases) or not (DATA / cage_f).exists() or not cage_f.startswith("2d/"):
             continue
@@ -571,12 +698,16 @@ def main(cases: list[str] | None = None, quick: bool = False, variance_only: boo
         if "solvers" in parts:
             sol_rows += solver_levers(name, cage_f, mesh_f, quick)
             prec_rows += precision_levers(name, cage_f, quick)
+        if "estimators" in parts:
+            est_rows += estimator_levers(name, cage_f, mesh_f, quick)
     if rec_rows:
         write_recipes(rec_rows, quick)
     if var_rows:
         write_variance(var_rows, quick)
     if sol_rows:
         write_solvers(sol_rows, prec_rows, quick)
+    if est_rows:
+        write_estimators(est_rows, quick)
     if not rows:
         return
     header = ["cage", "energy", "lever", "steps", "stopped by", "wall s", "ruler energy", "ratio to peer",
@@ -600,6 +731,8 @@ if __name__ == "__main__":
     ap.add_argument("--recipes-only", action="store_true", help="only the repeated recipe timings")
     ap.add_argument("--solvers-only", action="store_true",
                     help="only the quasi-Newton and lower-precision tables")
+    ap.add_argument("--estimators-only", action="store_true",
+                    help="only the stratified-batch and smoothed-TV table")
     ap.add_argument("--repeats", type=int, default=5, help="repeats of each recipe against LBC (default 5)")
     a = ap.parse_args()
-    main(a.cases, a.quick, a.variance_only, a.repeats, a.recipes_only, a.solvers_only)
+    main(a.cases, a.quick, a.variance_only, a.repeats, a.recipes_only, a.solvers_only, a.estimators_only)
