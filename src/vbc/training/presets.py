@@ -9,8 +9,8 @@ defaults from :data:`PRESETS`.
 - ``quality``: the ``fast`` field and stop rule with the batch/step trade-off (a third of the
   batch, three times the steps of every part of the rule) and, in 3D, M_p = 480 simplices per
   vertex: about 3x the time of ``fast`` on the horse, for lower energies where the default's
-  simplices limit the field (the armadillo: sampled TV 1.25x -> 0.998x LBC's, Dirichlet 1.66x
-  -> 0.881x harmonic's; both pass 1.02x in less time than LBC needs; bench/bench_convergence.md).
+  simplices limit the field (the armadillo: sampled TV 1.26x -> 1.007x LBC's, Dirichlet 1.68x
+  -> 0.918x harmonic's; both pass 1.02x in less time than LBC needs; bench/bench_convergence.md).
 - ``warm``: in 2D, a harmonic warm start (300 regression steps of 1,000 samples) and then a fixed
   130 steps of 8,000 samples at three times the ``fast`` rate. Made for the Dirichlet energy:
   within 1.02x of harmonic coordinates' Dirichlet energy in less time than LBC's set-up (median of
