@@ -201,15 +201,22 @@ def entropy_hook(lam: float, frac: float, n: int = 500):
     return hook
 
 
+def _case(name: str, cage_f: str, mesh_f: str | None, quick: bool, peers: bool = True):
+    """(cage, its 2D mesh's vertices or None, ruler points, the timed classical peers or None)."""
+    import vbc
+
+    n_ruler = 5_000 if quick else 200_000
+    cage = vbc.read_cage(DATA / cage_f)
+    mesh_v = vbc.read_mesh(DATA / mesh_f).V[:, :2] if mesh_f and (DATA / mesh_f).exists() else None
+    return cage, mesh_v, n_ruler, timed_peers(cage, quick, n_ruler, label=name) if peers else None
+
+
 def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
     import vbc
     from vbc.metrics import sampled_energies
     from vbc.training import get_preset
 
-    n_ruler = 5_000 if quick else 200_000
-    cage = vbc.read_cage(DATA / cage_f)
-    mesh_v = vbc.read_mesh(DATA / mesh_f).V[:, :2] if mesh_f and (DATA / mesh_f).exists() else None
-    peers = timed_peers(cage, quick, n_ruler, label=name)
+    cage, mesh_v, n_ruler, peers = _case(name, cage_f, mesh_f, quick)
     fast = get_preset("fast")
     base, lr = fast.train2d, fast.train2d.lr
     small = dict(steps=30, min_steps=10, plateau_window=10, eval_every=10) if quick else {}
@@ -268,8 +275,7 @@ def gradient_variance(name: str, cage_f: str, mesh_f: str | None, quick: bool, b
     from vbc.energies.smoothness import fd_gradient, fd_offsets
     from vbc.training import get_preset
 
-    cage = vbc.read_cage(DATA / cage_f)
-    mesh_v = vbc.read_mesh(DATA / mesh_f).V[:, :2] if mesh_f and (DATA / mesh_f).exists() else None
+    cage, mesh_v, _, _ = _case(name, cage_f, mesh_f, quick, peers=False)
     fast = get_preset("fast")
     rows = []
     for steps in (1, 5) if quick else (1, 300):
@@ -374,10 +380,7 @@ def solver_levers(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> li
     from vbc.metrics import sampled_energies
     from vbc.training import get_preset
 
-    n_ruler = 5_000 if quick else 200_000
-    cage = vbc.read_cage(DATA / cage_f)
-    mesh_v = vbc.read_mesh(DATA / mesh_f).V[:, :2] if mesh_f and (DATA / mesh_f).exists() else None
-    peers = timed_peers(cage, quick, n_ruler, label=name)
+    cage, mesh_v, n_ruler, peers = _case(name, cage_f, mesh_f, quick)
     fast, warm = get_preset("fast"), get_preset("warm")
     q = dict(n=2_000, iters=2) if quick else {}
     runs = [  # (energy, label, preset, Adam steps (None: the preset's rule), L-BFGS rounds)
@@ -533,10 +536,7 @@ def estimator_levers(name: str, cage_f: str, mesh_f: str | None, quick: bool) ->
     import vbc
     from vbc.metrics import sampled_energies
 
-    n_ruler = 5_000 if quick else 200_000
-    cage = vbc.read_cage(DATA / cage_f)
-    mesh_v = vbc.read_mesh(DATA / mesh_f).V[:, :2] if mesh_f and (DATA / mesh_f).exists() else None
-    peers = timed_peers(cage, quick, n_ruler, label=name)
+    cage, mesh_v, n_ruler, peers = _case(name, cage_f, mesh_f, quick)
     n, eps0, frac = (20, 0.3, 0.6) if quick else (1000, 0.3, 0.6)
     state = {"eps": 0.0}
 
@@ -625,9 +625,7 @@ def recipe_repeats(name: str, cage_f: str, mesh_f: str | None, repeats: int, qui
 
     from .bench_baselines import classical_peers
 
-    n_ruler = 5_000 if quick else 200_000
-    cage = vbc.read_cage(DATA / cage_f)
-    mesh_v = vbc.read_mesh(DATA / mesh_f).V[:, :2] if mesh_f and (DATA / mesh_f).exists() else None
+    cage, mesh_v, n_ruler, _ = _case(name, cage_f, mesh_f, quick, peers=False)
     fast = get_preset("fast")
     make = classical_peers(cage, quick, share_mesh=False)
     d_harm = sampled_energies(make["harmonic"](), n=n_ruler)["sampled_dirichlet"]

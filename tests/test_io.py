@@ -119,7 +119,7 @@ def test_garbage_mesh_file_is_not_a_valid_mesh(tmp_path, ext):
         read_cage(p)
 
 
-@pytest.mark.parametrize("body,msg", [("v 0 0 0\nv 1 0 0\n", "no triangles"), ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n", "not a valid OBJ mesh"),
+@pytest.mark.parametrize("body,msg", [("v 0 0 0\nv 1 0 0\n", "no triangles"), ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n", "refers to vertex 7, but the file has 3"),
                                       ("v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "NaN")])
 def test_bad_obj_mesh(tmp_path, body, msg):
     p = tmp_path / "m.obj"

@@ -3,16 +3,15 @@
 One reader per kind of input, each validating what it returns:
 
 * :func:`read_cage` -- a cage (validated by :func:`vbc.geometry.make_cage`);
-* :func:`read_mesh` -- a triangle mesh ``.obj/.off/.ply/.stl`` (trimesh, ``process=False``: vertex
-  count and order exactly as in the file);
+* :func:`read_mesh` -- a triangle mesh ``.obj/.off/.ply/.stl`` (OBJ parsed here, the others by
+  trimesh with ``process=False``: vertex count and order exactly as in the file);
 * :func:`read_interior_mesh` / :func:`check_interior_mesh` -- a mesh that must lie inside a cage;
 * :func:`read_points` -- query points (``.npy`` or text);
 * :func:`read_deformed_cage` -- a pose of a cage: only vertex count, dimension and finiteness are
   checked (a pose may self-intersect).
 
-2D cages (``.txt`` loops, ``.obj`` with one ``l`` polyline or one ``f`` face) are parsed here because
-trimesh turns OBJ polylines into Path objects that need optional extras. Every failure is a
-:class:`vbc.errors.VBCError` whose one-line message names the file.
+Every OBJ, 2D or 3D, cage or mesh, is parsed here (see :func:`_parse_obj` for why not by trimesh).
+Every failure is a :class:`vbc.errors.VBCError` whose one-line message names the file.
 """
 from __future__ import annotations
 
@@ -23,7 +22,6 @@ import re
 import tempfile
 import warnings
 from dataclasses import dataclass
-from io import BytesIO
 from pathlib import Path
 
 import numpy as np
@@ -78,7 +76,7 @@ def _load_txt(p: Path, what: str, hint: str) -> np.ndarray:
     try:
         with warnings.catch_warnings():  # numpy warns on an empty file; we raise instead
             warnings.simplefilter("ignore", UserWarning)
-            A = np.loadtxt(p, ndmin=2, comments="#")
+            A = np.loadtxt(p, ndmin=2, comments="#", encoding="utf-8-sig")  # a byte-order mark is not data
     except UnicodeDecodeError:
         raise VBCError(f"{p}: not a text file; {hint}")
     except ValueError as e:
@@ -101,17 +99,26 @@ def _drop_closing_vertex(V: np.ndarray, p: Path, expected: int | None = None) ->
     return V
 
 
-# --------------------------------------------------------------------------- 2D OBJ polygons
-def _parse_obj(p: Path):
-    """The ``v``, ``l`` and ``f`` lines of a text OBJ: V (n, 3) float64, lines, faces (1-based)."""
-    V, lines, faces = [], [], []
+# --------------------------------------------------------------------------- OBJ
+# OBJ is read here, not by trimesh: vbc promises one W column (row) per ``v`` line in file order,
+# and trimesh's loader splits and copies vertices per material or group, resolves negative
+# indices against the whole file instead of the vertices defined so far, and refuses tabs,
+# comments after data and a byte-order mark. Only ``v``, ``l`` and ``f`` matter; other lines
+# (vt, vn, o, g, s, usemtl, mtllib, ...) are skipped.
+def _parse_obj(p: Path, error=CageError):
+    """The ``v``, ``l`` and ``f`` lines of a text OBJ: V (n, 3) float64 (x y lines get z = 0;
+    a w or vertex colours after x y z are ignored), lines and faces as lists of 0-based vertex
+    indices (``a``, ``a/b``, ``a//c``, ``a/b/c``; negative ones count back from the last vertex
+    defined before the line). Raises ``error`` (one line naming the file) on what is not OBJ."""
     try:
-        text = p.read_text()
+        text = p.read_bytes().decode("utf-8-sig")
     except UnicodeDecodeError:
-        raise CageError(f"{p}: not a valid OBJ file (not text)")
-    for ln in text.splitlines():
-        t = ln.split()
-        if not t:
+        raise error(f"{p}: not a valid OBJ file (not text)")
+    text = re.sub(r"\\[ \t]*\r?\n", " ", text)  # a line ending in a backslash continues
+    V, lines, faces = [], [], []
+    for no, ln in enumerate(text.splitlines(), 1):
+        t = ln.split("#", 1)[0].split()
+        if not t or t[0] not in ("v", "l", "f"):
             continue
         try:
             if t[0] == "v":
@@ -119,21 +126,39 @@ def _parse_obj(p: Path):
                 if len(v) < 2:
                     raise ValueError
                 V.append(v + [0.0] * (3 - len(v)))
-            elif t[0] == "l":
-                lines.append([int(x.split("/")[0]) for x in t[1:]])
-            elif t[0] == "f":
-                faces.append([int(x.split("/")[0]) for x in t[1:]])
+                continue
+            seq = [int(x.split("/", 1)[0]) for x in t[1:]]
         except ValueError:
-            raise CageError(f"{p}: not a valid OBJ file (cannot parse line {ln.strip()[:60]!r})")
+            shown = ln.strip()
+            raise error(f"{p}: not a valid OBJ file (cannot parse line {no}: "
+                        f"{shown[:60] + ('...' if len(shown) > 60 else '')!r})")
+        if 0 in seq:
+            raise error(f"{p}: line {no}: a polyline or face uses vertex index 0; OBJ indices start at 1 "
+                        "(or count back from -1)")
+        seq = [i - 1 if i > 0 else len(V) + i for i in seq]
+        if min(seq, default=0) < 0:
+            raise error(f"{p}: line {no}: a negative index counts back past the first vertex "
+                        f"({len(V)} defined before that line)")
+        (lines if t[0] == "l" else faces).append(seq)
     if not V:
-        raise CageError(f"{p}: no vertices found ('v x y z' lines)")
-    if any(0 in seq for seq in lines + faces):
-        raise CageError(f"{p}: a polyline or face uses vertex index 0; OBJ indices start at 1 (or count back from -1)")
+        raise error(f"{p}: no vertices found ('v x y z' lines)")
     return np.asarray(V, dtype=np.float64), lines, faces
 
 
-_OBJ_ZERO_INDEX = re.compile(rb"^[ \t]*f[ \t](?:[^\n]*[ \t])?0(?:/[^\s]*)?(?=\s|$)", re.M)
-"""An OBJ face line with a vertex index 0 (trimesh would silently take it as another vertex)."""
+def _obj_triangles(p: Path, n: int, faces, error=MeshError) -> np.ndarray:
+    """(m, 3) int64 triangles of polygon ``faces`` (0-based) over n vertices: quads split
+    (a b c), (c d a), larger polygons fanned from their first vertex; faces of fewer than 3
+    vertices are skipped. Raises ``error`` if a face refers to a missing vertex."""
+    tris = []
+    for f in faces:
+        if len(f) == 4:
+            tris += [(f[0], f[1], f[2]), (f[2], f[3], f[0])]
+        else:
+            tris += [(f[0], f[k], f[k + 1]) for k in range(1, len(f) - 1)]
+    F = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+    if F.size and F.max() >= n:
+        raise error(f"{p}: a face refers to vertex {F.max() + 1}, but the file has {n} vertices")
+    return F
 
 
 def _chain_segments(p: Path, segs: list) -> list[list[int]]:
@@ -174,9 +199,9 @@ def _obj_loops(p: Path, V: np.ndarray, lines, faces):
     chained from two-vertex ``l`` segments, or, without ``l`` lines, the polygon ``f`` faces."""
     def index(seq):
         a = np.asarray(seq, dtype=np.int64)
-        a = np.where(a < 0, len(V) + a + 1, a) - 1
-        if a.size and (a.min() < 0 or a.max() >= len(V)):
-            raise CageError(f"{p}: a polyline or face refers to missing vertices")
+        if a.size and a.max() >= len(V):
+            raise CageError(f"{p}: a polyline or face refers to vertex {a.max() + 1}, but the file has "
+                            f"{len(V)} vertices")
         return a
 
     if not lines and not faces:
@@ -220,7 +245,7 @@ def _faces_share_vertices(faces) -> bool:
 def _read_txt_loops(p: Path) -> tuple[np.ndarray, list[np.ndarray]]:
     """A .txt cage: ``x y`` lines, loops separated by blank lines -> (V (K, 2), loops)."""
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError:
         raise VBCError(f"{p}: not a text file; {_CAGE_TXT_HINT}")
     blocks, cur = [], []
@@ -313,7 +338,8 @@ def read_cage(path, dim: int | None = None, strict: bool | None = None, domain: 
     if ext == ".obj" and dim != 3:
         V, lines, faces = _parse_obj(p)
         flat = np.abs(V[:, 2]).max() == 0
-        if dim == 2 or lines or (flat and faces and not _faces_share_vertices(faces)):
+        # 'l' lines make a 2D cage only in a flat file: a 3D cage may carry loose edges
+        if dim == 2 or (flat and (lines or (faces and not _faces_share_vertices(faces)))) or (lines and not faces):
             return make_polygons(*_obj_loops(p, V, lines, faces), name=name, strict=strict)
         if not faces:
             return make_point_cloud_cage(V, name=name)
@@ -382,6 +408,33 @@ def _weld_exact(V: np.ndarray, F: np.ndarray):
     return U[order], rank[inv.ravel()][F]
 
 
+def _check_off_counts(p: Path) -> None:
+    """Raise MeshError unless a text OFF file has exactly the vertex and face lines its header
+    counts (trimesh reads a face line as a vertex, or drops faces, when they differ). Binary
+    OFF is left to trimesh."""
+    try:
+        text = p.read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return
+    rows = [r.split() for r in (ln.split("#", 1)[0] for ln in text.splitlines()) if r.strip()]
+    if not rows:
+        raise MeshError(f"{p}: not a valid OFF mesh: the file is empty; an OFF mesh starts with 'OFF' and its counts")
+    head = rows[0]
+    if not head[0].upper().endswith("OFF"):
+        raise MeshError(f"{p}: not a valid OFF mesh (the first line is not an OFF header)")
+    if "BINARY" in (t.upper() for t in head[1:]) or head[0].startswith(("4", "n")):
+        return  # binary, or the dimension given (nOFF): left to trimesh
+    counts, body = (head[1:], rows[1:]) if len(head) > 1 else ((rows[1] if len(rows) > 1 else []), rows[2:])
+    try:
+        nv, nf = int(counts[0]), int(counts[1])
+    except (IndexError, ValueError):
+        raise MeshError(f"{p}: not a valid OFF mesh (no vertex and face counts after the header)")
+    if len(body) != nv + nf:
+        raise MeshError(f"{p}: not a valid OFF mesh: the header counts {nv} vertices and {nf} faces "
+                        f"({nv + nf} lines) but "
+                        f"{len(body)} lines follow; fix the counts or the data")
+
+
 def read_mesh(path, dim: int | None = None) -> Mesh:
     """Read a triangle mesh (``.obj/.off/.ply/.stl``) with its vertices in file order.
 
@@ -407,20 +460,21 @@ def read_mesh(path, dim: int | None = None) -> Mesh:
     if dim not in (None, 2, 3):
         raise VBCError(f"dim={dim!r}: use 2, 3 or None")
     fmt = ext[1:].upper()
-    kw = {"maintain_order": True, "skip_materials": True} if ext == ".obj" else {}
-    source = str(p)
-    if ext == ".obj":  # read once: checked here, then parsed by trimesh from memory
-        data = p.read_bytes()
-        if _OBJ_ZERO_INDEX.search(data):
-            raise MeshError(f"{p}: a face uses vertex index 0; OBJ indices start at 1 (or count back from -1)")
-        source = BytesIO(data)
-    try:
-        with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
-            m = trimesh.load(source, file_type=ext[1:], process=False, force="mesh", **kw)
-        V = np.asarray(getattr(m, "vertices", np.zeros((0, 3))), dtype=np.float64)
-        F = np.asarray(getattr(m, "faces", np.zeros((0, 3))), dtype=np.int64)
-    except Exception as e:  # trimesh raises many kinds on junk
-        raise MeshError(f"{p}: not a valid {fmt} mesh ({_reason(e)})")
+    if ext == ".obj":
+        V, _, faces = _parse_obj(p, MeshError)
+        F = _obj_triangles(p, len(V), faces)
+    else:
+        if ext == ".off":
+            _check_off_counts(p)
+        # a PLY's per-face texture coordinates must not split its vertices at the seams
+        kw = {"fix_texture": False} if ext == ".ply" else {}
+        try:
+            with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
+                m = trimesh.load(str(p), file_type=ext[1:], process=False, force="mesh", **kw)
+            V = np.asarray(getattr(m, "vertices", np.zeros((0, 3))), dtype=np.float64)
+            F = np.asarray(getattr(m, "faces", np.zeros((0, 3))), dtype=np.int64)
+        except Exception as e:  # trimesh raises many kinds on junk
+            raise MeshError(f"{p}: not a valid {fmt} mesh ({_reason(e)})")
     if len(V) == 0 or len(F) == 0 or V.ndim != 2 or F.ndim != 2 or F.shape[1] != 3:
         raise MeshError(f"{p}: not a valid {fmt} mesh (no triangles found); a mesh needs vertices and triangle faces")
     if F.min() < 0 or F.max() >= len(V):

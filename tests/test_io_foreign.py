@@ -1,0 +1,149 @@
+"""Cage and mesh files as other tools write them: the same vertices, in file order, as the plain
+file, or one clear error. (OBJ is parsed by vbc itself; see vbc.geometry.io.)"""
+import numpy as np
+import pytest
+
+from vbc.errors import CageError, MeshError
+from vbc.geometry import read_cage, read_mesh
+
+from .conftest import cube_mesh
+
+SQUARE_WITH_HOLE = np.array([[0, 0], [10, 0], [10, 10], [0, 10], [3, 3], [3, 7], [7, 7], [7, 3]], dtype=float)
+
+
+def _v_lines(V):
+    return "".join("v " + " ".join(repr(float(x)) for x in v) + "\n" for v in V)
+
+
+def _f_lines(F, fmt="{}"):
+    return "".join("f " + " ".join(fmt.format(i + 1) for i in f) + "\n" for f in F)
+
+
+def _cube_obj(tmp_path, name, body):
+    p = tmp_path / name
+    p.write_text(body)
+    return p
+
+
+def test_obj_with_materials_groups_and_uvs_keeps_the_files_vertices(tmp_path):
+    """trimesh splits and copies vertices per material; vbc keeps one vertex per 'v' line."""
+    V, F = cube_mesh()
+    body = ("# Blender 5.0\nmtllib cube.mtl\no Cube\n" + _v_lines(V) + "vt 0 0\nvt 1 0\nvt 1 1\nvn 0 0 1\ns off\n"
+            + "usemtl A\n" + _f_lines(F[:6], "{}/1/1") + "g other\nusemtl B\n" + _f_lines(F[6:], "{}//1"))
+    p = _cube_obj(tmp_path, "cube.obj", body)
+    m = read_mesh(p)
+    assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
+    c = read_cage(p)
+    assert c.n_vertices == 8 and np.array_equal(c.V, V)
+
+
+def test_obj_negative_indices_count_back_from_the_vertices_so_far(tmp_path):
+    V, F = cube_mesh()
+    # two cubes, each block's faces written with negative indices right after its vertices
+    p = _cube_obj(tmp_path, "two.obj", _v_lines(V) + _neg_faces(F) + _v_lines(V + 5) + _neg_faces(F))
+    m = read_mesh(p)
+    assert len(m.V) == 16
+    assert np.array_equal(m.F, np.concatenate([F, F + 8]))
+    # 2D: a square with a square hole, each loop closed with negative indices
+    p2 = tmp_path / "hole.obj"
+    p2.write_text(_v_lines(np.c_[SQUARE_WITH_HOLE[:4], np.zeros(4)]) + "l -4 -3 -2 -1 -4\n"
+                  + _v_lines(np.c_[SQUARE_WITH_HOLE[4:], np.zeros(4)]) + "l -4 -3 -2 -1 -4\n")
+    c = read_cage(p2)
+    assert c.n_vertices == 8 and np.array_equal(c.V, SQUARE_WITH_HOLE)
+    assert np.isclose(abs(c.volume()), 100 - 16)
+
+
+def _neg_faces(F):
+    return "".join("f " + " ".join(str(i - 8) for i in f) + "\n" for f in F)
+
+
+def test_negative_index_before_any_vertex_is_an_error(tmp_path):
+    p = _cube_obj(tmp_path, "m.obj", "v 0 0 0\nf -1 -2 -3\nv 1 0 0\nv 0 1 0\n")
+    with pytest.raises(MeshError, match="line 2: a negative index counts back past the first vertex"):
+        read_mesh(p)
+
+
+@pytest.mark.parametrize("style", ["bom", "crlf", "tabs", "comments", "continuation"])
+def test_obj_text_variants_read_as_the_plain_file(tmp_path, style):
+    V, F = cube_mesh()
+    plain = _v_lines(V) + _f_lines(F)
+    body = {
+        "bom": "\ufeff" + plain,
+        "crlf": plain.replace("\n", "\r\n"),
+        "tabs": plain.replace(" ", "\t"),
+        "comments": plain.replace("\n", "  # note\n"),
+        "continuation": plain.replace("f ", "f \\\n  "),
+    }[style]
+    p = tmp_path / "m.obj"
+    p.write_bytes(body.encode("utf-8"))
+    m = read_mesh(p)
+    assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
+    # the same variants of a 2D cage
+    loop = _v_lines(np.c_[SQUARE_WITH_HOLE[:4], np.zeros(4)]) + "l 1 2 3 4 1\n"
+    variant = {"bom": "\ufeff" + loop, "crlf": loop.replace("\n", "\r\n"), "tabs": loop.replace(" ", "\t"),
+               "comments": loop.replace("\n", " # c\n"), "continuation": loop.replace("l 1 2", "l 1 \\\n2")}[style]
+    q = tmp_path / "c.obj"
+    q.write_bytes(variant.encode("utf-8"))
+    assert np.array_equal(read_cage(q).V, SQUARE_WITH_HOLE[:4])
+
+
+def test_txt_cage_with_a_byte_order_mark(tmp_path):
+    p = tmp_path / "c.txt"
+    p.write_bytes(("\ufeff" + "".join(f"{x} {y}\n" for x, y in SQUARE_WITH_HOLE[:4])).encode("utf-8"))
+    assert np.array_equal(read_cage(p).V, SQUARE_WITH_HOLE[:4])
+
+
+def test_3d_cage_obj_with_a_loose_edge_stays_3d(tmp_path):
+    V, F = cube_mesh()
+    p = _cube_obj(tmp_path, "c.obj", _v_lines(V) + _f_lines(F) + "l 1 2\n")
+    c = read_cage(p)
+    assert c.dim == 3 and c.n_vertices == 8
+
+
+def test_quads_and_polygons_are_split_as_before(tmp_path):
+    p = _cube_obj(tmp_path, "q.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 2 0\nf 1 2 3 4\nf 1 2 3 4 5\n")
+    assert read_mesh(p).F.tolist() == [[0, 1, 2], [2, 3, 0], [0, 1, 2], [0, 2, 3], [0, 3, 4]]
+
+
+def test_ply_with_per_face_texture_coordinates_keeps_its_vertices(tmp_path):
+    V, F = cube_mesh()
+    head = ("ply\nformat ascii 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\n"
+            "element face 12\nproperty list uchar int vertex_indices\nproperty list uchar float texcoord\n"
+            "end_header\n")
+    rows = "".join(" ".join(map(str, v)) + "\n" for v in V)
+    faces = "".join(f"3 {a} {b} {c} 6 {k / 12} 0 {k / 12} 1 1 {k / 24}\n" for k, (a, b, c) in enumerate(F))
+    p = tmp_path / "c.ply"
+    p.write_text(head + rows + faces)
+    m = read_mesh(p)
+    assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
+    assert read_cage(p).n_vertices == 8
+
+
+@pytest.mark.parametrize("nv,nf,msg", [(9, 12, "counts 9 vertices and 12 faces"),
+                                       (8, 10, "counts 8 vertices and 10 faces"), (8, 13, "13 faces")])
+def test_off_whose_counts_do_not_match_its_lines(tmp_path, nv, nf, msg):
+    V, F = cube_mesh()
+    p = tmp_path / "c.off"
+    p.write_text(f"OFF\n{nv} {nf} 0\n" + "".join(" ".join(map(str, v)) + "\n" for v in V)
+                 + "".join(f"3 {a} {b} {c}\n" for a, b, c in F))
+    with pytest.raises(MeshError, match=msg):
+        read_mesh(p)
+    with pytest.raises((MeshError, CageError), match=msg):
+        read_cage(p)
+
+
+@pytest.mark.parametrize("text", ["", "# nothing\n\n"])
+def test_empty_off_says_so(tmp_path, text):
+    p = tmp_path / "e.off"
+    p.write_text(text)
+    with pytest.raises(MeshError, match="the file is empty"):
+        read_mesh(p)
+
+
+def test_off_with_merged_header_and_comments_reads(tmp_path):
+    V, F = cube_mesh()
+    p = tmp_path / "c.off"
+    p.write_text("# made by hand\nOFF 8 12 0\n" + "".join(" ".join(map(str, v)) + "  # v\n" for v in V)
+                 + "\n" + "".join(f"3 {a} {b} {c} 255 0 0\n" for a, b, c in F))
+    m = read_mesh(p)
+    assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
