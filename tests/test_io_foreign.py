@@ -147,3 +147,11 @@ def test_off_with_merged_header_and_comments_reads(tmp_path):
                  + "\n" + "".join(f"3 {a} {b} {c} 255 0 0\n" for a, b, c in F))
     m = read_mesh(p)
     assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
+
+
+def test_obj_with_latin1_comments_reads(tmp_path):
+    V, F = cube_mesh()
+    p = tmp_path / "m.obj"
+    p.write_bytes(("# Créé par un exporteur\no Würfel\n" + _v_lines(V) + _f_lines(F)).encode("latin-1"))
+    m = read_mesh(p)
+    assert np.array_equal(m.V, V) and np.array_equal(m.F, F)

@@ -110,10 +110,13 @@ def _parse_obj(p: Path, error=CageError):
     a w or vertex colours after x y z are ignored), lines and faces as lists of 0-based vertex
     indices (``a``, ``a/b``, ``a//c``, ``a/b/c``; negative ones count back from the last vertex
     defined before the line). Raises ``error`` (one line naming the file) on what is not OBJ."""
+    data = p.read_bytes()
     try:
-        text = p.read_bytes().decode("utf-8-sig")
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError:
-        raise error(f"{p}: not a valid OBJ file (not text)")
+        if b"\0" in data:
+            raise error(f"{p}: not a valid OBJ file (not text)")
+        text = data.decode("latin-1")  # an older exporter's comments or names; the numbers are ASCII
     text = re.sub(r"\\[ \t]*\r?\n", " ", text)  # a line ending in a backslash continues
     V, lines, faces = [], [], []
     for no, ln in enumerate(text.splitlines(), 1):
