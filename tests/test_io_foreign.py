@@ -155,3 +155,11 @@ def test_obj_with_latin1_comments_reads(tmp_path):
     p.write_bytes(("# Créé par un exporteur\no Würfel\n" + _v_lines(V) + _f_lines(F)).encode("latin-1"))
     m = read_mesh(p)
     assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
+
+
+def test_txt_cage_with_comma_separated_coordinates(tmp_path):
+    p = tmp_path / "c.txt"
+    p.write_text("# x, y\n" + "".join(f"{x}, {y}\n" for x, y in SQUARE_WITH_HOLE[:4]) + "\n"
+                 + "".join(f"{x},{y}\n" for x, y in SQUARE_WITH_HOLE[4:]))
+    c = read_cage(p)
+    assert np.array_equal(c.V, SQUARE_WITH_HOLE) and np.isclose(abs(c.volume()), 84)

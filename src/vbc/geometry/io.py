@@ -253,7 +253,7 @@ def _read_txt_loops(p: Path) -> tuple[np.ndarray, list[np.ndarray]]:
         raise VBCError(f"{p}: not a text file; {_CAGE_TXT_HINT}")
     blocks, cur = [], []
     for ln in text.splitlines():
-        body = ln.split("#", 1)[0].strip()
+        body = ln.split("#", 1)[0].replace(",", " ").strip()  # "x, y" as a spreadsheet writes it
         if body:
             cur.append(body)
         elif cur and not ln.lstrip().startswith("#"):
@@ -281,7 +281,8 @@ def _read_txt_loops(p: Path) -> tuple[np.ndarray, list[np.ndarray]]:
 
 
 # --------------------------------------------------------------------------- readers
-_CAGE_TXT_HINT = "a .txt cage has one 'x y' line per vertex, in loop order, loops separated by a blank line"
+_CAGE_TXT_HINT = ("a .txt cage has one 'x y' (or 'x, y') line per vertex, in loop order, loops separated by "
+                  "a blank line")
 
 
 CAGE_OPTIONS: contextvars.ContextVar = contextvars.ContextVar("vbc_cage_options", default={})
