@@ -148,9 +148,36 @@ def test_2d_obj_vertex_off_the_loop(tmp_path, capsys):
     _expect(["coords", "mvc", p, _points(tmp_path), "-o", tmp_path / "c.npy"], capsys, "vertices [2] (1-based)")
 
 
-def test_interpolate_to_stl_is_refused(tmp_path, capsys):
-    _expect(["interpolate", "--coords", "mvc", "--cage", CAGE, MESH, "--values", "random", "-o", tmp_path / "i.stl"],
+@pytest.mark.parametrize("ext", ["stl", "off"])
+def test_interpolate_to_a_format_without_colours_is_refused(tmp_path, capsys, ext):
+    out = tmp_path / f"i.{ext}"
+    _expect(["interpolate", "--coords", "mvc", "--cage", CAGE, MESH, "--values", "random", "-o", out],
             capsys, "unknown output format")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("what", ["coords", "tv"])
+def test_plot_size_too_narrow_for_the_colour_bar(tmp_path, capsys, what):
+    out = tmp_path / "x.png"
+    argv = (["plot", "coords", "--coords", "mvc", "--cage", CAGE, "--vertices", "0"] if what == "coords"
+            else ["plot", "tv", _tiny_model(tmp_path, capsys)])
+    _expect(argv + ["--size", "64x64", "-o", out], capsys, "too narrow")
+    assert not out.exists()
+
+
+def _tiny_model(tmp_path, capsys):
+    sq = tmp_path / "sq.txt"
+    sq.write_text(SQUARE)
+    model = tmp_path / "m.vbc"
+    rc, _, err = run_cli(["fit", sq, "--steps", "2", "-o", model, "--quiet"], capsys)
+    assert rc == 0, err
+    return model
+
+
+def test_plot_simplices_seed_is_checked(tmp_path, capsys):
+    out = tmp_path / "s.png"
+    _expect(["plot", "simplices", CAGE, "--seed", "-1", "-o", out], capsys, "seed must be an integer")
+    assert not out.exists()
 
 
 def test_decimation_budget_is_checked():

@@ -245,7 +245,7 @@ def run_interpolate(args) -> int:
     from ..applications.interpolate import values_to_colors, write_values
 
     model, rest = _split_inputs(args, 1, "[MODEL | BINDING.npz] MESH (or --coords M --cage C MESH)")
-    out = check_output_path(args.out, (".ply", ".obj", ".off", ".npy"))  # STL has no vertex colors
+    out = check_output_path(args.out, (".ply", ".obj", ".npy"))  # our STL and OFF writers keep no vertex colors
     source = resolve_coordinates(model, args.coords, args.cage)
     V, F = _mesh_for(source, rest[0], args.outside)
     K = source.n_cage if hasattr(source, "n_cage") else source.cage.n_vertices

@@ -182,6 +182,7 @@ def run_simplices(args) -> int:
     from ..errors import VBCError
     from ..geometry.io import read_cage, read_interior_mesh
     from ..simplices.virtual import build_virtual_simplices
+    from ..training.config import check_seed
     from ..viz.simplices import plot_simplices
 
     out_path = _png(args.output)
@@ -189,6 +190,7 @@ def run_simplices(args) -> int:
     mesh_v = read_interior_mesh(args.mesh, cage).V if args.mesh else None
     if args.vertex is not None and not 0 <= args.vertex < cage.n_vertices:
         raise VBCError(f"--vertex {args.vertex}: out of range; the cage has {cage.n_vertices} vertices")
+    check_seed(args.seed)
     with Timer() as t:
         vs = build_virtual_simplices(cage, mesh_v, seed=args.seed, progress=not (args.quiet or args.json))
         plot_simplices(vs, out_path, vertex=args.vertex)

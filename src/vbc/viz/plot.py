@@ -71,6 +71,9 @@ def _figure(size: tuple[int, int]):
 def _panel_axes(fig, n_cols, n_rows, right_px, size):
     """A grid of axes filling the figure minus a right strip of ``right_px`` pixels."""
     w, h = size
+    if (w - right_px) / n_cols < 32:
+        raise VBCError(f"--size {w}x{h}: too narrow for {n_cols} panel(s) beside the {right_px}-pixel colour bar; "
+                       f"use a width of at least {right_px + 32 * n_cols}")
     avail = 1.0 - right_px / w
     axes = np.empty((n_rows, n_cols), dtype=object)
     pw, ph = avail / n_cols, 1.0 / n_rows
