@@ -347,11 +347,13 @@ def read_cage(path, dim: int | None = None, strict: bool | None = None, domain: 
             return make_polygons(*_obj_loops(p, V, lines, faces), name=name, strict=strict)
         if not faces:
             return make_point_cloud_cage(V, name=name)
-    if ext == ".ply":
-        pts = _ply_points_without_faces(p)
-        if pts is not None:
-            return make_point_cloud_cage(pts, name=name)
-    mesh = read_mesh(p, dim=3 if dim == 3 else None)
+        mesh = _checked_mesh(p, ext, V, _obj_triangles(p, len(V), faces), None)  # parsed once
+    else:
+        if ext == ".ply":
+            pts = _ply_points_without_faces(p)
+            if pts is not None:
+                return make_point_cloud_cage(pts, name=name)
+        mesh = read_mesh(p, dim=3 if dim == 3 else None)
     if mesh.V.shape[1] == 2:
         raise CageError(f"{p}: this is a 2D triangle mesh, not a cage; give the polygon as an 'l' loop")
     if domain == "hull":
@@ -479,6 +481,12 @@ def read_mesh(path, dim: int | None = None) -> Mesh:
             F = np.asarray(getattr(m, "faces", np.zeros((0, 3))), dtype=np.int64)
         except Exception as e:  # trimesh raises many kinds on junk
             raise MeshError(f"{p}: not a valid {fmt} mesh ({_reason(e)})")
+    return _checked_mesh(p, ext, V, F, dim)
+
+
+def _checked_mesh(p: Path, ext: str, V: np.ndarray, F: np.ndarray, dim: int | None) -> Mesh:
+    """:func:`read_mesh`'s checks and conventions on the arrays read from ``p`` (of format ``ext``)."""
+    fmt = ext[1:].upper()
     if len(V) == 0 or len(F) == 0 or V.ndim != 2 or F.ndim != 2 or F.shape[1] != 3:
         raise MeshError(f"{p}: not a valid {fmt} mesh (no triangles found); a mesh needs vertices and triangle faces")
     if F.min() < 0 or F.max() >= len(V):
