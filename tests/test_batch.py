@@ -211,19 +211,37 @@ def test_interrupted_step_resumes(assets, tmp_path, capsys):
     ('[[job]\nname = "a"\n', "not a valid TOML file"),
     ('title = "x"\n', "unknown top-level key 'title'"),
     ('', "no jobs"),
-    ('[[job]]\nname = "' + "n" * 101 + '"\ncage = "{cage}"\n', "name: required: 1-100"),
+    ('[[job]]\nname = "' + "n" * 101 + '"\ncage = "{cage}"\n', "is not a folder name: use 1-100"),
     ('[[job]]\nname = "a"\ncage = "{cage}"\nnum_cpus = nan\n', "job 'a' (#1): num_cpus:"),
     ('[[job]]\nname = "a"\ncage = "{cage}"\nsteps = 99999999999999\n', "job 'a' (#1): steps:"),
+    ('[job]\nname = "a"\ncage = "{cage}"\n', "[job] is a single table; write each job as [[job]]"),
+    ('[[job]]\nname = "../evil"\ncage = "{cage}"\n', "name: '../evil' is not a folder name"),
+    ('[[job]]\nname = "a"\ncage = "{cage}"\nmesh = "{mesh}"\nfinetune = true\n',
+     "job 'a' (#1): finetune: true fine-tunes for every deform cage, and the job has none"),
+    ('[[job]]\nname = "a"\ncage = "{cage}"\nfigures = ["coords"]\nfigure_vertices = [0, 999]\n',
+     "job 'a' (#1): figure_vertices: vertex 999 is out of range; the cage has"),
+    ('[[job]]\nname = "a"\ncage = "{mesh}"\nfigures = ["coords"]\n', "job 'a' (#1): cage:"),
 ])
 def test_bad_jobs_file_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, body, where):
     jf = tmp_path / "jobs.toml"
-    jf.write_text(body.format(cage=G_CAGE))
+    jf.write_text(body.format(cage=G_CAGE, mesh=G_MESH))
     out = tmp_path / "out"
     rc, _, err = run_cli(["batch", jf, "-o", out], capsys)
     assert rc == 2
     line = error_line(err)
     assert where in line, line
     assert not out.exists()
+
+
+@pytest.mark.parametrize("key, value", [("steps", "-3"), ("batch", "0"), ("lr", "-1.0"), ("seed", "-1"),
+                                        ("finetune_steps", "0"), ("finetune_batch", "0")])
+def test_bad_setting_names_the_jobs_key_not_a_cli_flag(tmp_path, capsys, key, value):
+    jf = tmp_path / "jobs.toml"
+    jf.write_text(f'[[job]]\nname = "a"\ncage = "{G_CAGE}"\n{key} = {value}\n')
+    rc, _, err = run_cli(["batch", jf, "-o", tmp_path / "out"], capsys)
+    line = error_line(err)
+    assert rc == 2 and f"job 'a' (#1): {key}: must be " in line, line
+    assert "--" not in line.split(f"{key}:", 1)[1], line
 
 
 def test_bad_engine_flags(tmp_path, capsys):

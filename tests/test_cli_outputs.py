@@ -203,3 +203,48 @@ def test_export_frame_rate_is_bounded(tmp_path, capsys, fps):
     _expect(["export", "--coords", "mvc", "--cage", CAGE, MESH, "--keys", CAGE, CAGE, "--fps", fps,
              "-o", tmp_path / "e.glb"], capsys, "--fps")
     assert not (tmp_path / "e.glb").exists()
+
+
+@pytest.mark.parametrize("rows, match", [
+    ("300 0 0", "these span 0 .. 300"),   # beyond 0-255
+    ("-1 0.5 0.5", "these span -1 .. 1"),  # below 0
+    ("nan 0 0", "the values in v.txt contain NaN"),
+])
+def test_interpolate_colours_out_of_range_are_refused_not_clipped(tmp_path, capsys, rows, match):
+    K = len(np.loadtxt(CAGE))
+    vals = tmp_path / "v.txt"
+    vals.write_text(rows + "\n" + "1 1 1\n" * (K - 1))
+    out = tmp_path / "i.ply"
+    _expect(["interpolate", "--coords", "mvc", "--cage", CAGE, MESH, "--values", vals, "-o", out], capsys, match)
+    assert not out.exists()
+
+
+def test_interpolate_colour_scale_follows_the_cage_values():
+    from vbc.applications.interpolate import values_to_colors
+
+    # interpolated values all <= 1 from cage colours in 0-255 are dark, not full [0, 1] colours
+    C = values_to_colors(np.array([[0.5, 1.0, 0.25]]), vrange=(0.0, 255.0))
+    np.testing.assert_allclose(C, [[0.5 / 255, 1 / 255, 0.25 / 255]])
+    np.testing.assert_allclose(values_to_colors(np.array([[0.5, 1.0, 0.25]])), [[0.5, 1.0, 0.25]])
+
+
+def test_animate_values_without_a_video_are_refused(tmp_path, capsys):
+    out = tmp_path / "a.pc2"
+    _expect(["animate", "--coords", "mvc", "--cage", CAGE, MESH, CAGE, "--from-rest", "--values", "random",
+             "-o", out], capsys, "--values colours the rendered video")
+    assert not out.exists()
+
+
+def test_compare_names_its_own_flags(tmp_path, capsys):
+    sq = tmp_path / "sq.txt"
+    sq.write_text(SQUARE)
+    _expect(["compare", sq, "--methods", "foo", "--no-figure"], capsys, "--methods foo: unknown coordinate method")
+    _expect(["compare", sq, "--h", "0", "--no-figure"], capsys, "--h 0.0: out of range")
+    _expect(["compare", sq, "--ref-h", "0", "--no-figure"], capsys, "--ref-h 0.0: out of range")
+    _expect(["coords", "harmonic", sq, _points(tmp_path), "--h", "nan", "-o", tmp_path / "w.npy"], capsys,
+            "--h nan: out of range")
+
+
+def test_plot_coords_names_without_a_cage_ask_for_the_cage(tmp_path, capsys):
+    _expect(["plot", "coords", "--coords", "mvc", "--vertices", "0", "-o", tmp_path / "c.png"], capsys,
+            "--coords mvc: needs the cage; add --cage CAGE")

@@ -337,11 +337,17 @@ def _bad_cases(tmp_path, b):
         "key count": (src + [MESH], "out.glb", ["--keys", bundled("3d/bishop_cage.obj")], "vertices"),
         "fps": (src + [MESH], "out.glb", ["--keys", DEFORMED, DEFORMED, "--fps", "0"], "frame rate"),
         "loop without keys": (src + [MESH], "out.glb", ["--loop"], "--keys"),
+        "frames without keys": (src + [MESH], "out.glb", ["--frames", "10"], "--frames shape an animation"),
+        "fps and interp without keys": (src + [MESH], "out.glb", ["--fps", "30", "--interp", "catmull-rom"],
+                                        "--fps / --interp shape an animation of keyframes, and there is none"),
+        "frames with one key": (src + [MESH], "out.glb", ["--keys", DEFORMED, "--frames", "10"],
+                                "one key alone is a single pose"),
     }
 
 
 @pytest.mark.parametrize("case", ["vertex count", "unknown extension", "no extension", "zero influences",
-                                  "negative influences", "outside", "key count", "fps", "loop without keys"])
+                                  "negative influences", "outside", "key count", "fps", "loop without keys",
+                                  "frames without keys", "fps and interp without keys", "frames with one key"])
 def test_bad_input_one_line_exit_2_nothing_written(sphere, tmp_path, capsys, case):
     inputs, out, extra, msg = _bad_cases(tmp_path, sphere[3])[case]
     before = set(tmp_path.iterdir())

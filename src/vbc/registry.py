@@ -116,17 +116,19 @@ def method_names() -> list[str]:
     return sorted(n for n, m in METHODS.items() if m.build is not None)
 
 
-def get_method(name: str) -> Method:
+def get_method(name: str, flag: str = "--coords") -> Method:
     """The :class:`Method` called ``name`` (case-insensitive), or a :class:`VBCError` listing the
-    known names."""
+    known names (its message begins with ``flag``, the command-line option that gave the name)."""
     m = METHODS.get(str(name).strip().lower())
     if m is None:
-        raise VBCError(f"--coords {name}: unknown coordinate method; choose from {', '.join(method_names())}")
+        raise VBCError(f"{flag} {name}: unknown coordinate method; choose from {', '.join(method_names())}")
     return m
 
 
-def parse_method_names(spec: str | Sequence[str] | None) -> list[str]:
-    """``"mvc,harmonic"`` or ``["mvc", "lbc"]`` -> ``["mvc", "harmonic"]`` (checked, no repeats)."""
+def parse_method_names(spec: str | Sequence[str] | None, flag: str = "--coords") -> list[str]:
+    """``"mvc,harmonic"`` or ``["mvc", "lbc"]`` -> ``["mvc", "harmonic"]`` (checked, no repeats).
+
+    ``flag`` is the command-line option the names came from; error messages begin with it."""
     if not spec:
         return []
     items = [spec] if isinstance(spec, str) else list(spec)
@@ -135,32 +137,33 @@ def parse_method_names(spec: str | Sequence[str] | None) -> list[str]:
         for n in item.split(","):
             n = n.strip().lower()
             if n and n not in names:
-                if get_method(n).build is None:
-                    raise VBCError(f"--coords {n}: needs a trained model file, not a name; "
+                if get_method(n, flag).build is None:
+                    raise VBCError(f"{flag} {n}: needs a trained model file, not a name; "
                                    f"choose from {', '.join(method_names())}")
                 names.append(n)
     if not names:
-        raise VBCError(f"--coords {','.join(items)!r} names no method; choose from {', '.join(method_names())}")
+        raise VBCError(f"{flag} {','.join(items)!r} names no method; choose from {', '.join(method_names())}")
     return names
 
 
-def build_method(name: str, cage: Cage, **options) -> CoordinateFunction:
+def build_method(name: str, cage: Cage, flag: str = "--coords", **options) -> CoordinateFunction:
     """Build the method ``name`` for ``cage``.
 
     ``options`` (e.g. ``h=0.05``, ``mesh=InteriorMesh``) are passed if the method takes them and
-    they are not None; a method that does not take an option ignores it.
+    they are not None; a method that does not take an option ignores it. ``flag`` is the
+    command-line option that named the method; error messages begin with it.
     """
-    m = get_method(name)
+    m = get_method(name, flag)
     if m.build is None:
         raise VBCError(f"{name}: needs a trained model file (run 'vbc fit'); it cannot be built from a cage")
     if cage.dim not in m.dims:
-        raise VBCError(f"--coords {name}: supports {' and '.join(f'{d}D' for d in m.dims)} cages, "
+        raise VBCError(f"{flag} {name}: supports {' and '.join(f'{d}D' for d in m.dims)} cages, "
                        f"not this {cage.dim}D one")
     if cage.dim == 3 and cage.domain not in m.domains3d:
         ok = sorted(n for n, x in METHODS.items() if 3 in x.dims and cage.domain in x.domains3d)
         what = {"winding": "an open or unclean mesh", "hull": "a point cloud's convex hull",
                 "mesh": "the inside of a separate domain mesh"}.get(cage.domain, "this cage kind")
-        raise VBCError(f"--coords {name}: not defined on a {cage.domain!r} 3D domain ({what}); methods for "
+        raise VBCError(f"{flag} {name}: not defined on a {cage.domain!r} 3D domain ({what}); methods for "
                        f"this cage: {', '.join(ok)}")
     kw = {k: v for k, v in options.items() if k in m.options and v is not None}
     return m.build(cage, **kw)
@@ -209,6 +212,9 @@ def resolve_methods(models: Sequence = (), names: Sequence[str] = (), cage_path=
     if cage is None and cage_path is not None:
         cage = read_cage(cage_path)
     if cage is None:
+        if not loaded and names:
+            raise VBCError(f"--coords {','.join(names)}: needs the cage; add --cage CAGE (or pass a MODEL "
+                           "file, whose cage is used)")
         if not loaded:
             raise VBCError("no coordinates given; pass a MODEL file or --coords mvc|harmonic|lbc --cage CAGE")
         cage = loaded[0].cage

@@ -62,7 +62,7 @@ def read_values(path, K: int) -> np.ndarray:
         except (ValueError, OSError) as e:  # UnicodeDecodeError is a ValueError
             raise VBCError(f"{p}: cannot read values ({type(e).__name__}); use a (K, c) .npy file "
                            "or one text line per cage vertex")
-    return check_values(F, K, what=p.name)
+    return check_values(F, K, what=f"the values in {p.name}")
 
 
 def random_colors(K: int, seed: int = 0) -> np.ndarray:
@@ -81,15 +81,23 @@ def random_colors(K: int, seed: int = 0) -> np.ndarray:
 def values_to_colors(F: np.ndarray, cmap: str = "viridis", vrange=None) -> np.ndarray:
     """Map interpolated values (n, c) to RGB(A) colors in [0, 1].
 
-    c = 3 or 4: taken as colors (divided by 255 if they exceed 1); c = 1: a matplotlib colormap
-    over ``vrange`` (default: the data range). Other c: error.
+    c = 3 or 4: taken as colors, in [0, 1] or, if they exceed 1, in 0-255; ``vrange`` (the range of
+    the cage's values they were interpolated from; default the range of F) decides which. A color
+    outside both is an error, not clipped. c = 1: a matplotlib colormap over ``vrange`` (default:
+    the data range). Other c: error.
     """
     F = np.asarray(F, dtype=np.float64)
     if F.ndim == 1:
         F = F[:, None]
     c = F.shape[1]
     if c in (3, 4):
-        return np.clip(F / 255.0 if F.max(initial=0) > 1.0 + 1e-9 else F, 0, 1)
+        lo, hi = vrange if vrange is not None else (float(F.min(initial=0)), float(F.max(initial=0)))
+        scale = 255.0 if hi > 1.0 + 1e-9 else 1.0
+        tol = 1e-9 * scale  # interpolation's rounding; the rest is clipped below
+        if not (np.isfinite(lo) and np.isfinite(hi)) or lo < -tol or hi > scale + tol:
+            raise VBCError(f"colors must lie in [0, 1] or in 0-255, and these span {lo:g} .. {hi:g}; "
+                           "rescale them, give one scalar channel for a colormap, or write a .npy output")
+        return np.clip(F / scale, 0, 1)
     if c == 1:
         from matplotlib import colormaps
 

@@ -203,6 +203,19 @@ class InteriorMesh:
 
 
 # ---------------------------------------------------------------------- construction
+def check_mesh_h(h, flag: str | None = None) -> float:
+    """``h`` as a float if it is a usable target edge length (1e-4 <= h <= 1, unit-box units), else
+    a :class:`VBCError`; its message names ``flag`` (the command-line option) when given."""
+    try:
+        v = float(h)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not (np.isfinite(v) and 1e-4 <= v <= 1.0):
+        what = f"{flag} {h}" if flag else f"mesh resolution h={h}"
+        raise VBCError(f"{what}: out of range; give an edge length in [1e-4, 1] (unit-box units)")
+    return v
+
+
 def interior_mesh(cage: Cage, h: float | None = None, backend: str = "auto") -> InteriorMesh:
     """Mesh the interior of a cage.
 
@@ -231,10 +244,7 @@ def interior_mesh(cage: Cage, h: float | None = None, backend: str = "auto") -> 
     merged, keep = cage.merged()  # exact duplicates meshed once
     if h is None:
         h = 0.02 if d == 2 else 0.05
-    h = float(h)
-    if not (np.isfinite(h) and 1e-4 <= h <= 1.0):
-        raise VBCError(f"mesh resolution h={h} is out of range; give an edge length in (1e-4, 1] "
-                       "(unit-box units)")
+    h = check_mesh_h(h)
     if d == 2:
         if backend not in ("auto", "triangle"):
             raise VBCError(f"unknown 2D meshing backend {backend!r}; use 'triangle'")

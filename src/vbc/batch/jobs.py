@@ -136,6 +136,8 @@ def load_jobs(path) -> list[Job]:
     if "name" in defaults:
         raise JobsFileError(f"{p}: defaults: name: each job needs its own name")
     tables = data.get("job")
+    if isinstance(tables, dict):
+        raise JobsFileError(f"{p}: [job] is a single table; write each job as [[job]] (double brackets)")
     if not isinstance(tables, list) or not tables or not all(isinstance(t, dict) for t in tables):
         raise JobsFileError(f"{p}: no jobs; add at least one [[job]] table with name and cage")
     jobs, seen = [], {}
@@ -162,8 +164,17 @@ def _check_job(p: Path, i: int, t: dict) -> Job:
     unknown = sorted(set(t) - KEYS)
     if unknown:
         raise bad(unknown[0], f"unknown key; known keys: {', '.join(sorted(KEYS))}")
+    rule = "1-100 letters, digits, '.', '_' or '-', not starting with '.' (it names the folder OUTDIR/<name>)"
+    if name is None:
+        raise bad("name", f"required: {rule}")
     if not isinstance(name, str) or not NAME_RE.match(name):
-        raise bad("name", "required: 1-100 letters, digits, '.', '_' or '-' (it names the folder OUTDIR/<name>)")
+        raise bad("name", f"{name!r} is not a folder name: use {rule}")
+
+    def setting(key, e: VBCError):
+        # the settings classes' messages end with the vbc fit flag ("; change --steps"): here the
+        # fix is the JOBS key itself, which `bad` names
+        msg = re.sub(r"; change --[\w-]+$", "", str(e).splitlines()[0])
+        return bad(key, re.sub(r"^\w+ (must )", r"\1", msg))
 
     def typed(key, kind, default=None):
         v = t.get(key, default)
@@ -213,20 +224,23 @@ def _check_job(p: Path, i: int, t: dict) -> Job:
         try:
             TrainConfig().with_overrides(**{key: val})
         except VBCError as e:
-            raise bad(key, str(e).splitlines()[0])
+            raise setting(key, e)
     seed = typed("seed", "int", 0)
     try:
         check_seed(seed)
     except VBCError as e:
-        raise bad("seed", str(e).splitlines()[0])
+        raise setting("seed", e)
     fs, fb = typed("finetune_steps", "int"), typed("finetune_batch", "int")
     for key, arg, val in (("finetune_steps", "steps", fs), ("finetune_batch", "batch", fb)):
         try:
             ArapConfig().with_overrides(**{arg: val})
         except VBCError as e:
-            raise bad(key, str(e).splitlines()[0])
+            raise setting(key, e)
     deform = files("deform")
     ft = t.get("finetune", [])
+    if ft is True and not deform:
+        raise bad("finetune", "true fine-tunes for every deform cage, and the job has none: add "
+                              "deform = [...] or list the cages to fine-tune for")
     finetune = deform if ft is True else (() if ft is False else files("finetune"))
     if (deform or finetune) and mesh is None:
         raise bad("deform" if deform else "finetune", "needs a mesh: add mesh = \"...\" to the job")
@@ -246,6 +260,15 @@ def _check_job(p: Path, i: int, t: dict) -> Job:
     if not isinstance(fv, list) or not fv or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0
                                                       for x in fv):
         raise bad("figure_vertices", f"must be a non-empty list of cage vertex indices, got {fv!r}")
+    if "coords" in figures:  # the vertices drawn must be the cage's, known before anything runs
+        from ..geometry.io import read_cage
+
+        try:
+            K = read_cage(cage).n_vertices
+        except VBCError as e:
+            raise bad("cage", str(e).splitlines()[0])
+        if max(fv) >= K:
+            raise bad("figure_vertices", f"vertex {max(fv)} is out of range; the cage has {K} vertices (0..{K - 1})")
     device = typed("device", "str", "cpu")
     if not re.match(r"^(cpu|auto|cuda(:\d+)?)$", device):
         raise bad("device", f"{device!r}: use cpu, cuda or auto")

@@ -54,15 +54,18 @@ def register(sub) -> None:
 def run_coords(args) -> int:
     import numpy as np
 
+    from ..baselines.meshing import check_mesh_h
     from ..coordinates import evaluate
     from ..geometry.io import read_cage, read_points, save_npy
 
     check_output_path(args.output, (".npy",))
+    if args.h is not None:
+        check_mesh_h(args.h, "--h")
     cage = read_cage(args.cage)
     X = read_points(args.points, cage.dim)
     quiet = args.quiet or args.json
     with Timer() as t_setup, spinner(f"{args.method} set-up", quiet):
-        coords = registry.build_method(args.method, cage, h=args.h)
+        coords = registry.build_method(args.method, cage, flag="vbc coords", h=args.h)
     with Timer() as t_eval, spinner(f"{args.method} on {len(X)} points", quiet):
         W = evaluate(coords, X, outside=args.outside)
     n_out = int(np.isnan(W[:, 0]).sum()) if len(W) else 0
@@ -91,11 +94,15 @@ ROWS = [("min_W", "min W", "{:.3g}"), ("sum_err", "max |sum W - 1|", "{:.1e}"),
 
 
 def run_compare(args) -> int:
+    from ..baselines.meshing import check_mesh_h
     from ..errors import VBCError
     from ..geometry.io import read_cage, read_deformed_cage, read_interior_mesh
     from ..metrics import evaluate_metrics, reference_mesh
 
-    methods = registry.parse_method_names(args.methods)
+    methods = registry.parse_method_names(args.methods, flag="--methods")
+    for flag, h in (("--h", args.h), ("--ref-h", args.ref_h)):
+        if h is not None:
+            check_mesh_h(h, flag)
     if not methods and not args.model:
         raise VBCError("--methods is empty and no --model given; nothing to compare")
     figure = None
@@ -119,7 +126,7 @@ def run_compare(args) -> int:
     for name in methods:
         bar.set_description(name)
         with Timer() as t:  # methods on an interior mesh share the first one's
-            co = registry.build_method(name, cage, h=args.h, mesh=shared)
+            co = registry.build_method(name, cage, flag="--methods", h=args.h, mesh=shared)
             if shared is None and "mesh" in registry.get_method(name).options:
                 shared = co.mesh
         res = evaluate_metrics(co, ref, deformed, surface)

@@ -250,12 +250,12 @@ def run_interpolate(args) -> int:
     V, F = _mesh_for(source, rest[0], args.outside)
     K = source.n_cage if hasattr(source, "n_cage") else source.cage.n_vertices
     vals = _load_values(args.values, K, args.seed)
+    vr = (float(vals.min()), float(vals.max()))  # the cage's values decide the colour scale
     if out.suffix.lower() != ".npy":
-        values_to_colors(vals[:1], args.cmap)  # check the channel count before binding
+        values_to_colors(vals, args.cmap, vrange=vr)  # check channels and range before binding
     with Timer() as t:
         b = _binding_for(source, V, args)
         Fv = b.interpolate(vals)
-    vr = (float(vals.min()), float(vals.max())) if vals.shape[1] == 1 else None
     write_values(out, V, F, Fv, cmap=args.cmap, vrange=vr)
     res = {"out": str(out), "method": b.method, "n_vertices": len(V), "channels": int(vals.shape[1]),
            "min": Fv.min(0), "max": Fv.max(0), "seconds": t.seconds}
@@ -296,10 +296,19 @@ def run_animate(args) -> int:
             raise VBCError(f"{fdir.parent}: output directory does not exist; create it first")
     if args.size < 16:
         raise VBCError(f"--size {args.size}: too small; use at least 16 pixels")
+    if args.values and (cache or not args.out):
+        raise VBCError("--values colours the rendered video (-o .gif/.mp4); point caches and --frames-dir "
+                       "meshes carry no colours: drop --values or add -o OUT.gif")
     view = parse_view(args.view)
     source = resolve_coordinates(model, args.coords, args.cage)
     V, F = _mesh_for(source, rest[0], args.outside)
     cage = source.cage
+    vals = vr = None
+    if args.values:  # read and checked before binding and rendering
+        K = source.n_cage if hasattr(source, "n_cage") else cage.n_vertices
+        vals = _load_values(args.values, K, 0)
+        vr = (float(vals.min()), float(vals.max()))  # the cage's values decide the colour scale
+        values_to_colors(vals, vrange=vr)
     keys = [read_deformed_cage(k, cage) for k in rest[1:]]
     if args.from_rest:
         keys.insert(0, cage.V.copy())
@@ -324,9 +333,7 @@ def run_animate(args) -> int:
         res["out"] = str(args.out)
     elif args.out:
         colors = (0.78, 0.72, 0.62)
-        if args.values:
-            vals = _load_values(args.values, b.n_cage, 0)
-            vr = (float(vals.min()), float(vals.max())) if vals.shape[1] == 1 else None
+        if vals is not None:
             colors = values_to_colors(b.interpolate(vals), vrange=vr)
         with Timer() as tr:
             r = FrameRenderer(F, frames, cage_E=None if args.no_cage else cage.edges(),

@@ -31,10 +31,10 @@ def register(sub) -> None:
     p.add_argument("--keys", nargs="+", metavar="CAGE", default=None,
                    help="keyframe cages (rest cage's vertex order) animated as joint translations; "
                         "one key alone is a one-frame pose")
-    p.add_argument("--frames", type=int, default=48, metavar="N",
-                   help="frames of the animation (default 48; as in 'vbc animate')")
-    p.add_argument("--fps", type=float, default=24.0, help="frames per second (default 24)")
-    p.add_argument("--interp", choices=list(INTERPOLATIONS), default="linear",
+    p.add_argument("--frames", type=int, default=None, metavar="N",
+                   help="frames of the animation of two or more keys (default 48; as in 'vbc animate')")
+    p.add_argument("--fps", type=float, default=None, help="frames per second of the animation (default 24)")
+    p.add_argument("--interp", choices=list(INTERPOLATIONS), default=None,
                    help="inbetweening (default linear; catmull-rom is smooth through the keys)")
     p.add_argument("--loop", action="store_true", help="return to the first key at the end")
     p.add_argument("--from-rest", action="store_true", help="start from the rest cage (prepended as a key)")
@@ -58,7 +58,16 @@ def run_export(args) -> int:
         raise VBCError(f"--max-influences {args.max_influences}: keep at least 1 influence per vertex")
     if args.keys is None and (args.loop or args.from_rest):
         raise VBCError("--loop / --from-rest animate keyframes: add --keys CAGE1 [CAGE2 ...]")
-    check_fps(args.fps)
+    # flags that shape an animation do nothing without one: refuse them rather than ignore them
+    shaping = [f for f, v in (("--frames", args.frames), ("--fps", args.fps), ("--interp", args.interp))
+               if v is not None]
+    animated = args.keys is not None and (len(args.keys) > 1 or args.loop or args.from_rest)
+    if shaping and not animated:
+        raise VBCError(f"{' / '.join(shaping)} shape an animation of keyframes, and "
+                       + ("there is none: add --keys CAGE1 CAGE2 ..." if args.keys is None else
+                          "one key alone is a single pose: add more --keys, --loop or --from-rest"))
+    fps = 24.0 if args.fps is None else args.fps
+    check_fps(fps)
     source = resolve_coordinates(model, args.coords, args.cage)
     V, F = _mesh_for(source, rest[0], args.outside)
     cage = source.cage
@@ -69,11 +78,12 @@ def run_export(args) -> int:
         if len(seq) == 1 and not args.loop:
             frames = np.stack(seq)  # a single pose
         else:
-            frames = inbetween(np.stack(seq), args.frames, args.interp, loop=args.loop)
+            frames = inbetween(np.stack(seq), 48 if args.frames is None else args.frames,
+                               args.interp or "linear", loop=args.loop)
     with Timer() as tb:
         b = _binding_for(source, V, args)
     with Timer() as tw:
-        res = export_binding(out, b, F, frames=frames, fps=args.fps, max_influences=args.max_influences,
+        res = export_binding(out, b, F, frames=frames, fps=fps, max_influences=args.max_influences,
                              poses=keys, name=Path(rest[0]).stem)
     res.update(bind_seconds=tb.seconds if b is not source else 0.0, write_seconds=tw.seconds)
     if args.json:
@@ -81,7 +91,7 @@ def run_export(args) -> int:
     elif not args.quiet:
         print(f"exported {res['n_vertices']} vertices skinned to {res['n_joints']} joints ({b.method}): "
               f"up to {res['max_influences']} influences per vertex"
-              + (f", {res['frames']} frames at {args.fps:g} fps" if res["frames"] else ""))
+              + (f", {res['frames']} frames at {fps:g} fps" if res["frames"] else ""))
         if "capped" in res:
             c = res["capped"]
             if c["max"] is None:

@@ -553,7 +553,7 @@ def read_points(path, dim: int) -> np.ndarray:
         X = read_mesh(p, dim=dim).V
     else:
         X = _load_txt(p, "points", _POINTS_HINT)
-    X = check_points(X, dim, what=str(p))
+    X = check_points(X, dim, what=f"the points in {p}")
     if len(X) == 0:
         raise MeshError(f"{p}: no points found; {_POINTS_HINT}")
     return X
