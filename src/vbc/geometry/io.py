@@ -148,6 +148,13 @@ def _parse_obj(p: Path, error=CageError):
     return np.asarray(V, dtype=np.float64), lines, faces
 
 
+def _check_obj_indices(p: Path, a: np.ndarray, n: int, what: str, error) -> np.ndarray:
+    """``a`` (0-based OBJ indices) if every one names one of the file's n vertices, else ``error``."""
+    if a.size and a.max() >= n:
+        raise error(f"{p}: {what} refers to vertex {a.max() + 1}, but the file has {n} vertices")
+    return a
+
+
 def _obj_triangles(p: Path, n: int, faces, error=MeshError) -> np.ndarray:
     """(m, 3) int64 triangles of polygon ``faces`` (0-based) over n vertices: quads split
     (a b c), (c d a), larger polygons fanned from their first vertex; faces of fewer than 3
@@ -158,10 +165,7 @@ def _obj_triangles(p: Path, n: int, faces, error=MeshError) -> np.ndarray:
             tris += [(f[0], f[1], f[2]), (f[2], f[3], f[0])]
         else:
             tris += [(f[0], f[k], f[k + 1]) for k in range(1, len(f) - 1)]
-    F = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
-    if F.size and F.max() >= n:
-        raise error(f"{p}: a face refers to vertex {F.max() + 1}, but the file has {n} vertices")
-    return F
+    return _check_obj_indices(p, np.asarray(tris, dtype=np.int64).reshape(-1, 3), n, "a face", error)
 
 
 def _chain_segments(p: Path, segs: list) -> list[list[int]]:
@@ -200,16 +204,10 @@ def _obj_loops(p: Path, V: np.ndarray, lines, faces):
 
     Loops are the ``l`` polylines (closed implicitly; a repeated first index is dropped), loops
     chained from two-vertex ``l`` segments, or, without ``l`` lines, the polygon ``f`` faces."""
-    def index(seq):
-        a = np.asarray(seq, dtype=np.int64)
-        if a.size and a.max() >= len(V):
-            raise CageError(f"{p}: a polyline or face refers to vertex {a.max() + 1}, but the file has "
-                            f"{len(V)} vertices")
-        return a
-
     if not lines and not faces:
         raise CageError(f"{p}: a 2D cage OBJ needs 'l' polylines or polygon 'f' faces")
-    seqs = [index(seq) for seq in (lines if lines else faces)]
+    seqs = [_check_obj_indices(p, np.asarray(seq, dtype=np.int64), len(V), "a polyline or face", CageError)
+            for seq in (lines if lines else faces)]
     if np.abs(V[:, 2]).max() != 0:
         raise CageError(f"{p}: 2D cage vertices must have z = 0")
     # every vertex of the file is a cage vertex (a W column), in file order, as in 3D;
