@@ -162,7 +162,7 @@ def test_finetune_arap_interrupt_keeps_the_best_checkpoint(sphere):
             raise KeyboardInterrupt
 
     model, rep = finetune_arap(model, mesh.V, mesh.F, Vd, seed=0, callback=stop, **QUICK)
-    assert rep.interrupted and rep.steps_done == 12 and [s for s, _ in rep.history] == [0, 5, 10]
+    assert rep.interrupted and rep.steps_done == 12 and [s for s, _ in rep.history] == [0, 5, 10, 12]
     assert rep.energy_after == min(e for _, e in rep.history) == dict(rep.history)[rep.best_step]
     assert arap_energy(model, Vd, mesh.V, mesh.F) == pytest.approx(rep.energy_after, rel=1e-5)
 

@@ -248,3 +248,18 @@ def test_compare_names_its_own_flags(tmp_path, capsys):
 def test_plot_coords_names_without_a_cage_ask_for_the_cage(tmp_path, capsys):
     _expect(["plot", "coords", "--coords", "mvc", "--vertices", "0", "-o", tmp_path / "c.png"], capsys,
             "--coords mvc: needs the cage; add --cage CAGE")
+
+
+@pytest.mark.parametrize("height", ["0.0001", "0.0009"])
+def test_fit_on_a_cage_too_thin_for_its_samples_is_one_line(tmp_path, capsys, height):
+    sliver = tmp_path / "sliver.txt"
+    sliver.write_text(f"0 0\n1 0\n1 {height}\n0 {height}\n")
+    out = tmp_path / "m.vbc"
+    _expect(["fit", sliver, "--steps", "2", "-o", out], capsys, "too thin or degenerate, thicken the cage")
+    assert not out.exists()
+
+
+def test_fit_that_diverges_from_the_start_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "m.vbc"
+    _expect(["fit", CAGE, "--steps", "5", "--lr", "1e30", "-o", out], capsys, "training diverged")
+    assert not out.exists()

@@ -58,16 +58,32 @@ def test_loop_keeps_the_checkpoint_with_the_lowest_evaluation():
     assert float(p.detach()) == seen[expect] and rep.best_loss == pytest.approx(abs(seen[expect] - 1.0))
 
 
-def test_loop_interrupt_keeps_the_best_checkpoint_before_it():
+def test_loop_interrupt_checks_the_last_step_and_keeps_the_best():
     def stop(step, loss):
         if step == 7:
             raise KeyboardInterrupt
 
     p, rep, seen = _toy_loop(60, stop)
     assert rep.stopped_by == "interrupt" and rep.interrupted and rep.steps_done == 7
-    assert [s for s, _ in rep.history] == [0, 5]
-    assert rep.best_step == 5 and float(p.detach()) == seen[5]  # |p - 1| fell from 1 at step 0
-    assert rep.best_loss == pytest.approx(abs(seen[5] - 1.0))
+    assert [s for s, _ in rep.history] == [0, 5, 7]  # the steps since the last checkpoint count too
+    expect = min((0, 5, 7), key=lambda s: abs(seen[s] - 1.0))
+    assert expect > 0 and rep.best_step == expect and float(p.detach()) == seen[expect]
+    assert rep.best_loss == pytest.approx(abs(seen[expect] - 1.0))
+
+
+def test_loop_stops_on_non_finite_parameters_and_keeps_the_best_finite_ones():
+    p = torch.nn.Parameter(torch.zeros(()))
+    seen = {}
+
+    def loss(step):  # from step 8 the gradient is NaN, and so is p after Adam's step
+        return (p - 3.0) ** 2 if step < 8 else p * float("nan")
+
+    loop = AdamLoop([p], 0.1, 60, lambda: 0.0 if not torch.isfinite(p) else abs(float(p) - 1.0), 5,
+                    callback=lambda step, _: seen.setdefault(step, float(p.detach())))
+    rep = loop.run(loss)
+    assert rep.stopped_by == "diverged" and rep.steps_done == 10
+    assert [s for s, _ in rep.history] == [0, 5, 10] and rep.history[-1][1] == float("inf")
+    assert rep.best_step == 5 and float(p.detach()) == seen[5]  # an evaluate() of 0 for NaN is not believed
 
 
 @pytest.mark.parametrize("before", [False, True])
@@ -115,7 +131,7 @@ def test_training_is_seeded(l_simplices):
 
 
 def test_interrupted_fit_reports_the_loss_and_step_of_the_model_it_keeps(l_simplices):
-    """Ctrl-C at step 25 (checkpoints every 10): the model returned is the one of best_step, and
+    """Ctrl-C at step 25 (checkpoints every 10, and one at the interrupt): the model returned is the one of best_step, and
     best_loss is its checkpoint energy - the same as a fresh run of best_step steps reaches."""
     tc = TrainConfig(steps=40, batch=500, lr=1e-2, eval_every=10)
     m = VBCModel(l_simplices, small_config(), seed=0)
@@ -127,7 +143,7 @@ def test_interrupted_fit_reports_the_loss_and_step_of_the_model_it_keeps(l_simpl
             raise KeyboardInterrupt
 
     rep = train(m, "tv", tc, seed=0, callback=cb)
-    assert rep.interrupted and rep.steps_done == 25 and [s for s, _ in rep.history] == [0, 10, 20]
+    assert rep.interrupted and rep.steps_done == 25 and [s for s, _ in rep.history] == [0, 10, 20, 25]
     assert rep.best_loss == min(v for _, v in rep.history) == dict(rep.history)[rep.best_step]
     kept = states[rep.best_step]
     assert all(torch.equal(v, kept[k]) for k, v in m.state_dict().items())
@@ -238,7 +254,7 @@ def test_cli_fit_interrupted_saves_the_kept_model_and_exits_130(tmp_path, capsys
                             capsys)
     res = json.loads(stdout)
     assert rc == 130 and out.exists()
-    assert res["stopped_by"] == "interrupt" and res["steps_done"] == 7 and res["best_step"] in (0, 3, 6)
+    assert res["stopped_by"] == "interrupt" and res["steps_done"] == 7 and res["best_step"] in (0, 3, 6, 7)
     m = load_model(out)
     assert m.meta["steps_done"] == 7 and m.meta["best_step"] == res["best_step"] and math.isfinite(res["loss"])
 

@@ -132,6 +132,22 @@ def check_fps(fps: float) -> None:
         raise VBCError(f"--fps {fps}: give a frame rate in [0.001, 1000]")
 
 
+def check_diverged(rep, flag: str = "--lr") -> None:
+    """After a fit / fine-tuning whose loop stopped because its parameters became NaN or infinite
+    (``rep.stopped_by == "diverged"``): an error if no checkpoint improved on the start (nothing
+    is written), else one warning line (the best finite checkpoint is kept and saved)."""
+    from ..errors import VBCError
+
+    if getattr(rep, "stopped_by", None) != "diverged":
+        return
+    if rep.best_step == 0:
+        raise VBCError(f"training diverged: the parameters became NaN or infinite by step {rep.steps_done} "
+                       f"and no checkpoint improved on the start; lower {flag}")
+    print(f"vbc: warning: training diverged at step {rep.steps_done} (NaN or infinite parameters); kept "
+          f"the model of step {rep.best_step}, the best finite checkpoint; a lower {flag} may do better",
+          file=sys.stderr)
+
+
 def check_writable_dir(folder) -> None:
     """Raise :class:`VBCError` unless a file can be created in ``folder`` (tried with a temporary
     file, removed at once: permissions alone miss read-only mounts and pseudo file systems)."""

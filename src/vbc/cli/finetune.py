@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import VBCError
-from .common import Timer, add_output_flags, check_output_path, emit_json, resolve_device
+from .common import Timer, add_output_flags, check_diverged, check_output_path, emit_json, resolve_device
 
 MODEL_EXTS = (".vbc", ".safetensors")
 
@@ -109,6 +109,7 @@ def run_finetune(args) -> int:
     quiet = args.quiet or args.json
     with Timer() as t:
         model, rep = finetune_arap(model, mesh.V, mesh.F, Vd, seed=args.seed, quiet=quiet, **given)
+    check_diverged(rep)
     model.meta["finetune"].update(mesh=Path(args.mesh).name, deformed_cage_file=Path(args.deformed_cage).name,
                                   source_model=Path(args.model).name)
     model.save(args.output)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import Timer, add_output_flags, check_output_path, emit_json, resolve_device, spinner
+from .common import Timer, add_output_flags, check_diverged, check_output_path, emit_json, resolve_device, spinner
 
 
 def register(sub) -> None:
@@ -51,7 +51,8 @@ def register(sub) -> None:
 
 
 STOP_REASONS = {"steps": "the step count (--steps)", "plateau": "the plateau rule (the energy converged)",
-                "max_steps": "the most steps (the plateau rule did not fire)", "interrupt": "Ctrl-C (interrupted)"}
+                "max_steps": "the most steps (the plateau rule did not fire)", "interrupt": "Ctrl-C (interrupted)",
+                "diverged": "divergence (NaN or infinite parameters)"}
 
 
 def run_fit(args) -> int:
@@ -70,8 +71,9 @@ def run_fit(args) -> int:
         model = fit(cage, mesh_v, energy=args.energy, preset=args.preset, steps=args.steps, batch=args.batch,
                     lr=args.lr, seed=args.seed, device=dev, quiet=quiet, max_per_vertex=args.max_per_vertex)
     vs = model.vs
-    model.save(args.output)
     rep = model.report
+    check_diverged(rep)
+    model.save(args.output)
     out = {"cage": args.cage, "model": args.output, "dim": cage.dim, "cage_vertices": cage.n_vertices,
            "simplices": int(len(vs.simplices)), "energy": args.energy, "preset": args.preset,
            "steps_done": rep.steps_done, "best_step": rep.best_step, "loss": rep.best_loss,

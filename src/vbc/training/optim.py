@@ -5,7 +5,9 @@ then runs steps of a loss closure. **Best-state rule** (the same for every calle
 *checkpoints* - the start (step 0), every ``eval_every`` steps and the last step - the loop calls
 ``evaluate()``, a deterministic measure of the current parameters (the same samples, directions
 and formula at every checkpoint, never the noisy training batch); the parameters with the lowest
-value are the ones kept. Ctrl-C (KeyboardInterrupt) stops the loop and keeps them too, so the
+value are the ones kept; parameters that are not finite are never kept, and stop the loop.
+Ctrl-C (KeyboardInterrupt) stops the loop, checks the parameters of the last step taken as one more
+checkpoint, and keeps the best too, so the
 reported ``best_loss`` is always the value of the parameters actually returned, and ``best_step``
 the step they come from.
 
@@ -67,7 +69,9 @@ class LoopReport:
     """``evaluate()`` of the kept parameters."""
     stopped_by: str
     """'steps' (all steps ran), 'plateau' (the ``stop`` rule fired), 'max_steps' (a loop with a
-    ``stop`` rule ran all its steps without it firing) or 'interrupt' (Ctrl-C)."""
+    ``stop`` rule ran all its steps without it firing), 'interrupt' (Ctrl-C) or 'diverged' (the
+    parameters became NaN or infinite: the loop stopped at that checkpoint and kept the best
+    finite one)."""
     train_loss: float
     """Moving average of the training loss at the last step taken (nan if none)."""
     seconds: float
@@ -160,6 +164,10 @@ class AdamLoop:
         self.desc, self.quiet = desc, quiet
         self.after_step, self.callback, self.stop = after_step, callback, stop
 
+    @torch.no_grad()
+    def _finite(self) -> bool:
+        return all(bool(torch.isfinite(p).all()) for p in self.params)
+
     def _snapshot(self) -> list[torch.Tensor]:
         return [p.detach().clone() for p in self.params]
 
@@ -181,14 +189,18 @@ class AdamLoop:
         history, done, ema = [], 0, None
         stopped_by = "steps" if self.stop is None else "max_steps"
 
-        def checkpoint(step: int) -> None:
+        def checkpoint(step: int) -> bool:
+            """Evaluate and maybe keep the current parameters; False if they are not finite (then
+            they are never kept, whatever ``evaluate`` says of them)."""
             nonlocal best_loss, best_step, best_state
+            finite = self._finite()
             with torch.no_grad():
-                value = float(self.evaluate())
+                value = float(self.evaluate()) if finite else math.inf
             history.append((step, value))
-            if best_state is None or value < best_loss:
+            if best_state is None or (finite and value < best_loss):
                 best_loss, best_step, best_state = value, step, self._snapshot()
             bar.set_postfix(best=f"{best_loss:.4g}", refresh=False)
+            return finite
 
         try:
             checkpoint(0)
@@ -205,7 +217,9 @@ class AdamLoop:
                 ema = lv if ema is None else EMA_KEEP * ema + EMA_NEW * lv
                 plateau = False
                 if step % self.eval_every == 0 or step == self.steps:
-                    checkpoint(step)
+                    if not checkpoint(step):
+                        stopped_by = "diverged"
+                        break
                     plateau = step < self.steps and self.stop is not None and bool(self.stop(history))
                 if self.callback is not None:
                     self.callback(step, lv)
@@ -217,6 +231,11 @@ class AdamLoop:
                     break
         except KeyboardInterrupt:
             stopped_by = "interrupt"
+            if history and done > history[-1][0]:  # the steps since the last checkpoint count too
+                try:
+                    checkpoint(done)
+                except KeyboardInterrupt:  # a second Ctrl-C: keep what the checkpoints kept
+                    pass
         finally:
             bar.close()
         if best_state is not None:
