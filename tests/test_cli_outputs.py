@@ -263,3 +263,24 @@ def test_fit_that_diverges_from_the_start_writes_nothing(tmp_path, capsys):
     out = tmp_path / "m.vbc"
     _expect(["fit", CAGE, "--steps", "5", "--lr", "1e30", "-o", out], capsys, "training diverged")
     assert not out.exists()
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["fit", CAGE, "--seed", "abc", "-o", "m.vbc"], "vbc: error: fit: argument --seed: invalid int value"),
+    (["fit", CAGE, "--energy", "arap", "-o", "m.vbc"], "vbc: error: fit: argument --energy: invalid choice"),
+    (["eval", "m.vbc"], "vbc: error: eval: the following arguments are required"),
+    (["nope"], "vbc: error: argument COMMAND: invalid choice: 'nope'"),
+])
+def test_usage_errors_are_one_line_too(tmp_path, capsys, monkeypatch, argv, match):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        run_cli(argv, capsys)
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.count("\n") == 1 and match in error_line(err) and "--help" in err, err
+
+
+@pytest.mark.parametrize("flag", [["--domain", "hull"], ["--strict"]])
+def test_cage_flags_on_a_command_that_reads_no_cage_are_refused(tmp_path, capsys, flag):
+    _expect(["eval", "m.vbc", _points(tmp_path), "-o", tmp_path / "w.npy", *flag], capsys,
+            "set how a cage file is read, and this command reads none")
+    assert not (tmp_path / "w.npy").exists()

@@ -4,9 +4,20 @@ Variational Barycentric Coordinates (Dodik et al. 2023) plus the classical coord
 (mean value, harmonic, local barycentric) and the tools around them.
 """
 from .errors import VBCError
-from .geometry import Cage, Mesh, make_cage, read_cage, read_mesh, read_points
 
 __version__ = "0.1.0"
+
+_GEOMETRY = ("Cage", "Mesh", "make_cage", "read_cage", "read_mesh", "read_points")
+
+
+def __getattr__(name):
+    # the geometry names load on first use (PEP 562): ``vbc.geometry`` imports torch, and the
+    # command line should answer --help, usage errors and Ctrl-C before that takes seconds
+    if name in _GEOMETRY:
+        from . import geometry
+
+        return getattr(geometry, name)
+    raise AttributeError(f"module 'vbc' has no attribute {name!r}")
 
 
 def fit(cage, mesh_vertices=None, energy="tv", preset="fast", **kw):

@@ -11,10 +11,19 @@ from ..errors import VBCError
 COMMAND_MODULES = ["simplices", "model", "baselines", "deform", "finetune", "viz", "export", "batch"]
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is the one ``vbc: error: ...`` line (exit 2) every other error
+    is, pointing at ``--help`` instead of printing the usage block. Sub-parsers inherit the class."""
+
+    def error(self, message):
+        cmd = self.prog.split(" ", 1)[1] + ": " if " " in self.prog else ""
+        self.exit(2, f"vbc: error: {cmd}{message}; see '{self.prog} --help'\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
 
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="vbc", description="Generalized barycentric coordinates and cage-based deformation.")
     p.add_argument("--version", action="version", version=f"vbc {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
@@ -43,8 +52,12 @@ def _add_cage_flags(sub) -> None:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:  # the command modules import torch (seconds): Ctrl-C meanwhile is a clean interrupt too
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print("vbc: interrupted", file=sys.stderr)
+        return 130
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2
@@ -52,6 +65,12 @@ def main(argv=None) -> int:
 
     from ..geometry.io import cage_options
 
+    if (getattr(args, "strict", False) or getattr(args, "domain", None) is not None) \
+            and getattr(args, "cage", None) is None:
+        flags = " / ".join(f for f, on in (("--strict", args.strict), ("--domain", args.domain is not None)) if on)
+        print(f"vbc: error: {flags} set how a cage file is read, and this command reads none (a model file "
+              "carries the cage it was fitted on); drop the flag", file=sys.stderr)
+        return 2
     try:
         with warnings_as_lines(), cage_options(strict=getattr(args, "strict", False),
                                                domain=getattr(args, "domain", None)):
