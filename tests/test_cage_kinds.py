@@ -258,3 +258,20 @@ def test_decimated_armadillo_builds_fits_and_evaluates(rng):
     X = c.norm.from_unit(sample_inside(c, 3000, np.random.default_rng(0)))
     check_coordinates(m(X), c.V, X, tol=1e-12)
     check_lagrange(m(c.V), tol=1e-12)
+
+
+def test_overlapping_cubes_uncovered_parts_are_named_not_silent(tmp_path, capsys):
+    """Two cubes overlapping by half: simplices of cage vertices that cross the other cube's faces
+    are not interior, so part of the union is covered by none. The build says how much (a
+    warning), a fit whose --mesh has vertices there is refused, and eval says those points are
+    inside the cage rather than asking whether they are outside."""
+    V, F = cube_mesh()
+    cage = make_cage(np.r_[V, V + 0.5], np.r_[F, F + 8], name="overlap")
+    with pytest.warns(VBCWarning, match="interior samples lie in no virtual simplex"):
+        vs = build_virtual_simplices(cage, seed=0)
+    assert vs.stats.uncoverable_points > 0
+    X = np.array([[0.75, 0.75, 0.75], [0.7, 0.8, 0.75], [0.8, 0.7, 0.72]])
+    with pytest.raises(VBCError, match="3 of 3 mesh vertices lie in no virtual simplex"):
+        build_virtual_simplices(cage, X, seed=0)
+    with pytest.raises(VBCError, match=r"\(3 of the first 3 are inside the cage, where its faces cross"):
+        VBCModel(vs, small_config(), seed=0)(X)

@@ -70,8 +70,6 @@ def run(args) -> int:
                   f"--count-interior counts them all)")
         print(f"  candidates tested   {s.candidates_tested}   ({s.search_seconds:.2f} s to find the pruned set)")
         print(f"  used simplices      {s.used}   ({s.pruned} after pruning, +{s.coverage_added} for coverage)")
-        if s.uncoverable_points:
-            print(f"  warning: {s.uncoverable_points} points lie in no interior simplex")
         print(f"  time                {t.seconds:.2f} s")
         if args.plot:
             print(f"  plot                {args.plot}")

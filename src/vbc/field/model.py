@@ -208,7 +208,11 @@ class VBCModel(nn.Module):
                 from ..errors import OutsideError
 
                 bad = s + np.flatnonzero(~cov.cpu().numpy())
-                raise OutsideError(f"{bad.size} points lie in no virtual simplex (outside the cage?); "
+                inside = int(self.cage.contains(X[bad[:1000]]).sum())
+                why = "outside the cage?" if not inside else (
+                    f"{inside} of the first {min(bad.size, 1000)} are inside the cage, where its faces cross "
+                    "each other or leave openings and no simplex of cage vertices fits")
+                raise OutsideError(f"{bad.size} points lie in no virtual simplex ({why}); "
                                    f"first indices {bad[:10].tolist()}", bad)
             if out is None:
                 return W

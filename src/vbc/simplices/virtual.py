@@ -154,6 +154,17 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
             break
     if cage.domain == "mesh" and coverage > 0:
         _require_domain_covered(cage, kept, base)
+    if mesh_vertices is not None and len(mesh_vertices) and coverage > 0:
+        _require_mesh_covered(cage, kept, cage.norm.to_unit(mesh_vertices))
+    if impossible:
+        import warnings
+
+        from ..errors import VBCWarning
+
+        warnings.warn(VBCWarning(
+            f"{impossible} of {len(pts)} interior samples lie in no virtual simplex of cage vertices inside the "
+            "domain (where the cage's faces cross each other or leave openings); coordinates are undefined "
+            "there, and eval / bind refuse such points"), stacklevel=2)
     interior = interior_simplices(cage, tol=tol, min_height=min_height).interior if count_interior else None
     stats = SimplexStats(
         dim=d, cage_vertices=cage.n_vertices, possible=math.comb(cage.n_vertices, d + 1), interior=interior,
@@ -208,6 +219,20 @@ def _require_domain_covered(cage: Cage, kept: np.ndarray, samples: np.ndarray) -
         raise VBCError(f"the cage's vertices do not span this domain: {bad} of {len(samples)} samples of it "
                        f"({100 * bad / len(samples):.2g}%) lie in no simplex of cage vertices inside it; add cage "
                        "points where the domain reaches beyond them (e.g. the domain mesh's own vertices)")
+
+
+def _require_mesh_covered(cage: Cage, kept: np.ndarray, Xn: np.ndarray) -> None:
+    """Every vertex of the interior mesh given to the build must lie in a kept simplex (else no
+    coordinates exist there and binding the mesh fails later): refuse with one line."""
+    import torch
+
+    loc = SimplexLocator(cage.Vn[kept], dtype=torch.float64)
+    bad = np.flatnonzero(~loc.covered(torch.as_tensor(np.ascontiguousarray(Xn)), SNAP_TOL).numpy())
+    if bad.size:
+        x = cage.norm.from_unit(Xn[bad[:1]])[0]
+        raise VBCError(f"{bad.size} of {len(Xn)} mesh vertices lie in no virtual simplex of cage vertices inside "
+                       f"the domain (vertex {bad[0]} at {np.array2string(x, precision=4, separator=', ')}): the "
+                       "cage's faces cross each other or leave openings there; fix the cage there")
 
 
 def _bar_factory():
