@@ -224,3 +224,17 @@ def test_dropped_closing_vertex_is_one_warning_line(tmp_path, capsys):
     warn = [ln for ln in err.splitlines() if ln.startswith("vbc: warning:")]
     assert rc == 0 and len(warn) == 1 and "repeats the first" in warn[0] and "6 vertices kept" in warn[0]
     assert '"cage_vertices": 6' in out
+
+
+def test_mesh_outside_a_vbc_models_cage_is_not_told_to_use_outside_allow(tmp_path, capsys, far_mesh):
+    sq = tmp_path / "sq.txt"
+    sq.write_text("0 0\n1 0\n1 1\n0 1\n")
+    model = tmp_path / "m.vbc"
+    assert run_cli(["fit", sq, "--steps", "2", "-o", model, "-q"], capsys)[0] == 0
+    out = tmp_path / "b.npz"
+    rc, _, err = run_cli(["bind", model, far_mesh, "-o", out], capsys)
+    line = error_line(err)
+    assert rc == 2 and "lie outside the cage" in line and "--outside" not in line and "refit" in line
+    rc, _, err = run_cli(["bind", model, far_mesh, "-o", out, "--outside", "allow"], capsys)
+    assert rc == 2 and "a VBC model has no coordinates outside its cage" in error_line(err)
+    assert not out.exists()
