@@ -163,3 +163,16 @@ def test_txt_cage_with_comma_separated_coordinates(tmp_path):
                  + "".join(f"{x},{y}\n" for x, y in SQUARE_WITH_HOLE[4:]))
     c = read_cage(p)
     assert np.array_equal(c.V, SQUARE_WITH_HOLE) and np.isclose(abs(c.volume()), 84)
+
+
+def test_points_and_poses_with_comma_separated_coordinates(tmp_path):
+    from vbc.geometry.io import read_deformed_cage, read_points
+
+    p = tmp_path / "p.txt"
+    p.write_text("\ufeff# x, y\n1, 2\n3.5,4\n")
+    assert np.array_equal(read_points(p, 2), [[1, 2], [3.5, 4]])
+    (tmp_path / "c.txt").write_text("".join(f"{x} {y}\n" for x, y in SQUARE_WITH_HOLE[:4]))
+    c = read_cage(tmp_path / "c.txt")
+    pose = tmp_path / "pose.txt"
+    pose.write_text("".join(f"{x + 1}, {y}\n" for x, y in SQUARE_WITH_HOLE[:4]))
+    assert np.array_equal(read_deformed_cage(pose, c), SQUARE_WITH_HOLE[:4] + [1, 0])

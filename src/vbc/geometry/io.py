@@ -72,11 +72,13 @@ def load_npy(path, what: str = "array") -> np.ndarray:
 
 
 def _load_txt(p: Path, what: str, hint: str) -> np.ndarray:
-    """Whitespace-separated numbers, one row per line (``#`` comments) -> (n, c) float64."""
+    """Numbers separated by whitespace or commas (``x, y`` as a spreadsheet writes them), one row
+    per line (``#`` comments) -> (n, c) float64."""
     try:
+        text = p.read_text(encoding="utf-8-sig")  # a byte-order mark is not data
         with warnings.catch_warnings():  # numpy warns on an empty file; we raise instead
             warnings.simplefilter("ignore", UserWarning)
-            A = np.loadtxt(p, ndmin=2, comments="#", encoding="utf-8-sig")  # a byte-order mark is not data
+            A = np.loadtxt(text.replace(",", " ").splitlines(), ndmin=2, comments="#")
     except UnicodeDecodeError:
         raise VBCError(f"{p}: not a text file; {hint}")
     except ValueError as e:
