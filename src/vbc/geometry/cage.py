@@ -383,7 +383,8 @@ def make_polygons(V, loops, name: str = "cage", strict: bool = False) -> Cage:
         if lp.size < 3:
             raise CageError(f"{name}: loop {i + 1} has {lp.size} distinct vertices; a loop needs at least 3")
     if allv.size != np.unique(allv).size:
-        raise CageError(f"{name}: a vertex is used twice by the loops; each vertex lies on one loop, once")
+        raise CageError(f"{name}: a vertex is used twice by the loops (loops that touch, or a loop pinched at a "
+                        "vertex); each vertex lies on one loop, once: move one copy slightly or split the cage")
     keep = np.flatnonzero(copies == np.arange(K))
     if allv.size != keep.size:
         raise CageError(f"{name}: {keep.size - allv.size} vertices lie on no loop; remove them or add them to a loop")
@@ -392,7 +393,8 @@ def make_polygons(V, loops, name: str = "cage", strict: bool = False) -> Cage:
     if not _polygon_is_simple(Vn, np.concatenate(edges)):
         what = "the polygon intersects itself" if len(loops) == 1 else \
             "the loops intersect themselves or each other"
-        raise CageError(f"{name}: {what}; fix the cage so that its edges only meet at shared vertices")
+        raise CageError(f"{name}: {what}; fix the cage so that an edge meets others only at its own two "
+                        "end vertices (a vertex on another edge, or loops that touch, count as crossings)")
     areas = [_signed_area(Vn, E) for E in edges]
     for i, a in enumerate(areas):
         if abs(a) < 1e-12:

@@ -128,8 +128,9 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
     res = search.pruned(Mp)
     t_search = time.perf_counter() - t0
     if len(res.simplices) == 0:
-        raise VBCError("no virtual simplex fits inside this cage; it cannot be covered "
-                       "(for example a Schoenhardt-like polyhedron); refine the cage")
+        raise VBCError(f"no virtual simplex fits inside this cage: every simplex of its vertices is flatter than "
+                       f"{min_height:g} of the cage's size or leaves the cage (a very thin cage, or one like "
+                       "Schoenhardt's polyhedron); thicken or refine the cage")
     kept = res.simplices
     n_pruned = len(kept)
     rng = np.random.default_rng(seed)
