@@ -191,6 +191,10 @@ class VBCModel(nn.Module):
     @torch.no_grad()
     def __call__(self, X, batch: int = 65536) -> np.ndarray:  # type: ignore[override]
         """Coordinates (n, K) float64 at points X (n, d) in cage units (must be inside)."""
+        from ..training.config import check_int
+
+        check_int("batch", batch, 1, flag="the batch argument")
+        batch = int(batch)
         X = check_points(X, self.cage.dim)
         # float64 points: the CPU locator computes barycentrics in float64 (the constraints hold to
         # round-off at cage vertices); the network reads them in float32

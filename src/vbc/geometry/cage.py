@@ -318,32 +318,57 @@ def make_cage(V, F=None, name: str = "cage", strict: bool = False) -> Cage:
     V : (K, d) array
         Vertices. 2D: polygon vertices in loop order (F may be None). 3D: mesh vertices.
     F : (m, 3) int array, optional
-        3D triangles (required in 3D); 2D: ignored unless an explicit loop order is given as
-        (K,) int array.
+        3D triangles (required in 3D). 2D: an optional (K,) int array, the vertex indices in
+        boundary order (each once); the vertices, and so the columns of every W, keep V's order.
     """
-    V = np.asarray(V, dtype=np.float64)
+    V = _real_array(V, name, "vertices")
     if V.ndim != 2 or V.shape[1] not in (2, 3) or V.shape[0] < 3:
         raise CageError(f"{name}: expected a (K, 2) or (K, 3) vertex array with K >= 3, got {V.shape}")
     check_cage_coordinates(V, name)
     if F is None or (np.asarray(F).ndim == 1):
-        loop = np.arange(V.shape[0]) if F is None else np.asarray(F, dtype=np.int64)
+        loop = np.arange(V.shape[0]) if F is None else _index_array(F, name, "the loop")
         if V.shape[1] == 3:
             if np.abs(V[:, 2]).max() > 0 and F is None:
                 raise CageError(f"{name}: a 3D cage needs faces; a 2D cage needs z = 0")
             V = V[:, :2]
         return _make_polygon(V, loop, name, strict)
-    F = np.asarray(F, dtype=np.int64)
+    F = _index_array(F, name, "faces")
     if V.shape[1] == 2:
         raise CageError(f"{name}: a 2D cage is a polygon loop, not a face list")
     return _make_polyhedron(V, F, name, strict)
 
 
+def _real_array(V, name: str, what: str) -> np.ndarray:
+    """``V`` as a float64 array, refusing bool, complex, object and string data (not guessed)."""
+    try:
+        A = np.asarray(V)
+    except ValueError:  # ragged lists
+        raise CageError(f"{name}: the {what} are not a rectangular array of numbers")
+    if A.dtype.kind not in "iuf":
+        raise CageError(f"{name}: the {what} have dtype {A.dtype}; give real numbers")
+    return A.astype(np.float64, copy=False)
+
+
+def _index_array(F, name: str, what: str) -> np.ndarray:
+    """``F`` as an int64 array of whole numbers (floats that are whole are accepted)."""
+    try:
+        A = np.asarray(F)
+    except ValueError:
+        raise CageError(f"{name}: {what} are not a rectangular array of vertex indices")
+    if A.dtype.kind == "f" and A.size and np.isfinite(A).all() and (A == np.round(A)).all():
+        A = A.astype(np.int64)
+    if A.size and A.dtype.kind not in "iu":
+        raise CageError(f"{name}: {what} must be integer vertex indices, got dtype {A.dtype}")
+    return A.astype(np.int64, copy=False)
+
+
 def _make_polygon(V: np.ndarray, loop: np.ndarray, name: str, strict: bool = False) -> Cage:
-    """One polygon: vertex i of ``V`` sits at position ``loop[i]`` of the boundary."""
+    """One polygon whose boundary visits the vertices in the order ``loop`` (vertex indices); the
+    vertices keep their order in ``V``."""
     K = V.shape[0]
-    if loop.size != K or np.unique(loop).size != K:
-        raise CageError(f"{name}: the polygon loop must visit each of the {K} vertices exactly once")
-    return make_polygons(V[np.argsort(loop)], [np.arange(K)], name, strict)
+    if loop.size != K or not np.array_equal(np.sort(loop), np.arange(K)):
+        raise CageError(f"{name}: the polygon loop must list each of the {K} vertices (0..{K - 1}) exactly once")
+    return make_polygons(V, [loop], name, strict)
 
 
 def make_polygons(V, loops, name: str = "cage", strict: bool = False) -> Cage:
@@ -555,8 +580,8 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
     from ..errors import VBCWarning
 
     K = V.shape[0]
-    if F.ndim != 2 or F.shape[1] != 3:
-        raise CageError(f"{name}: a 3D cage must be a triangle mesh (faces with 3 vertices)")
+    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
+        raise CageError(f"{name}: a 3D cage must be a triangle mesh (an (m, 3) array of faces, m >= 1)")
     if F.min() < 0 or F.max() >= K:
         raise CageError(f"{name}: face indices out of range")
     norm, Vn, copies, merged = _normalize_and_merge(V, name, strict)

@@ -610,8 +610,13 @@ def temp_file_in(folder, prefix: str, suffix: str = "") -> Path:
 def atomic_path(path):
     """Yield a temporary path beside ``path``; rename it into place only on success."""
     path = Path(path)
+    if path.is_symlink():  # write through a link (to its target), as open() would; keep the link
+        path = Path(os.path.realpath(path))
     if path.is_dir():
         raise VBCError(f"{path}: is a directory; give a file path for the output")
+    if path.exists() and not path.is_file():  # a FIFO or device would be replaced by a plain file
+        raise VBCError(f"{path}: exists and is not a regular file (a device, pipe or socket); give a file path "
+                       "for the output")
     if path.parent and not path.parent.is_dir():
         raise VBCError(f"{path.parent}: output directory does not exist; create it first")
     tmp = temp_file_in(path.parent or ".", f".{path.name}.", path.suffix)
