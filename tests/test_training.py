@@ -318,3 +318,25 @@ def test_quality_preset_builds_its_simplex_budget_in_3d(tmp_path, capsys, cube_c
     rc, out, _ = run_cli(["fit", bundled("2d/gingerbread_cage.txt"), "--preset", "quality", "--steps", "1",
                           "--batch", "200", "-o", tmp_path / "q2.vbc", "--json"], capsys)
     assert rc == 0 and load_model(tmp_path / "q2.vbc").vs.stats.max_per_vertex == 28
+
+
+@pytest.mark.parametrize("mode", ["float64 default", "no_grad", "inference_mode"])
+def test_fit_and_call_under_the_callers_torch_settings(l_cage, mode):
+    """A caller's float64 default dtype, no_grad or inference_mode neither breaks a fit or a call
+    nor is changed by them."""
+    import contextlib
+
+    ctx = {"no_grad": torch.no_grad, "inference_mode": torch.inference_mode}.get(mode, contextlib.nullcontext)
+    before = torch.get_default_dtype()
+    if mode == "float64 default":
+        torch.set_default_dtype(torch.float64)
+    try:
+        with ctx():
+            m = vbc.fit(l_cage, steps=3, batch=200, seed=0)
+            W = m(np.array([[0.5, 0.5], [0.25, 0.75]]))
+            state = (torch.get_default_dtype(), torch.is_grad_enabled())
+        assert state == ((torch.float64 if mode == "float64 default" else before), mode == "float64 default")
+    finally:
+        torch.set_default_dtype(before)
+    assert all(p.dtype == torch.float32 for p in m.parameters())
+    assert np.allclose(W.sum(1), 1) and (W >= 0).all()

@@ -24,6 +24,7 @@ from .encoding import HashGridEncoding
 from .head import SimplexHead
 from .mixture import LOGIT_MAX, mixture_weights, mollifier
 from .mlp import MLP
+from .torch_state import with_torch_defaults
 
 FORMAT = "vbc-model"
 FORMAT_VERSION = 1
@@ -40,6 +41,7 @@ class VBCModel(nn.Module):
 
     name = "vbc"
 
+    @with_torch_defaults(grad=False)
     def __init__(self, vs: VirtualSimplices, config: FieldConfig | None = None, seed: int = 0,
                  meta: dict | None = None):
         super().__init__()
@@ -189,6 +191,7 @@ class VBCModel(nn.Module):
 
     # ------------------------------------------------------------------ public call
     @torch.no_grad()
+    @with_torch_defaults(grad=False)
     def __call__(self, X, batch: int = 65536) -> np.ndarray:  # type: ignore[override]
         """Coordinates (n, K) float64 at points X (n, d) in cage units (must be inside)."""
         from ..training.config import check_int
@@ -362,6 +365,7 @@ class VBCModel(nn.Module):
         return model.to(device)
 
 
+@with_torch_defaults(grad=False)
 def load_model(path, device="cpu") -> VBCModel:
     """Load a model saved by :meth:`VBCModel.save` / ``vbc fit``."""
     return VBCModel.load(path, device=device)

@@ -21,6 +21,7 @@ from .config import ArapConfig, check_seed
 from .mesh_field import MeshField, check_mesh
 from .optim import AdamLoop, flush_denormal
 from .presets import preset_of_model
+from ..field.torch_state import with_torch_defaults
 
 __all__ = ["ArapConfig", "ArapReport", "ARAPFinetuner", "finetune_arap"]
 
@@ -120,6 +121,7 @@ class ARAPFinetuner:
         return mesh_arap_energy(*self._deformed(), self.ptr, self.nbr)
 
 
+@with_torch_defaults
 def finetune_arap(model: VBCModel, mesh_V, mesh_F, deformed_cage, config: ArapConfig | None = None,
                   seed: int = 0, quiet: bool = True, callback=None, **overrides) -> tuple[VBCModel, ArapReport]:
     """Fine-tune ``model`` in place to minimize the ARAP energy of the deformation by one cage.

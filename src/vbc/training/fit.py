@@ -18,6 +18,7 @@ from .config import TrainConfig, check_seed
 from .optim import AdamLoop, PlateauRule, flush_denormal, warmup_cosine
 from .presets import Preset, get_preset
 from .samples import PAIR_MEMO_BYTES, FixedBatches, PairMemo, SamplePool
+from ..field.torch_state import with_torch_defaults
 
 
 @dataclass
@@ -93,6 +94,7 @@ def check_energy(energy: str) -> None:
         raise VBCError(f"unknown energy {energy!r}; use one of {', '.join(ENERGIES)}")
 
 
+@with_torch_defaults
 def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: bool = True,
           pool_size: int | None = None, callback=None, memo_bytes: int = PAIR_MEMO_BYTES) -> FitReport:
     """Optimize ``model`` in place with :class:`~vbc.training.optim.AdamLoop`.
@@ -191,6 +193,7 @@ def warm_start(model: VBCModel, tc: TrainConfig, pool: SamplePool, seed: int, qu
     return r
 
 
+@with_torch_defaults
 def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv", preset: str | Preset = "fast",
         steps: int | None = None, batch: int | None = None, lr: float | None = None, seed: int = 0,
         device="cpu", quiet: bool = True, simplices: VirtualSimplices | None = None,

@@ -23,6 +23,7 @@ from ..field.model import VBCModel
 from .config import InverseConfig, check_seed
 from .mesh_field import MeshField, check_mesh
 from .optim import AdamLoop, LoopReport, flush_denormal
+from ..field.torch_state import with_torch_defaults
 
 __all__ = ["InverseConfig", "InverseReport", "InverseProblem", "invert_deformation"]
 
@@ -169,6 +170,7 @@ class InverseProblem:
         return inverse_deformation_energy(phi, self.s_target[si], lap_s, lapT, self.area, self.lam)
 
 
+@with_torch_defaults
 def invert_deformation(model: VBCModel, mesh_V, mesh_F, target_V, cage_only: bool = False,
                        config: InverseConfig | None = None, seed: int = 0, quiet: bool = True, callback=None,
                        **overrides) -> tuple[VBCModel, np.ndarray, InverseReport]:
