@@ -154,6 +154,11 @@ def build_method(name: str, cage: Cage, flag: str = "--coords", **options) -> Co
     command-line option that named the method; error messages begin with it.
     """
     m = get_method(name, flag)
+    from .geometry.cage import Cage
+
+    if not isinstance(cage, Cage):
+        raise VBCError(f"build_method needs a Cage (vbc.read_cage(path) or vbc.make_cage(V, F)), "
+                       f"got {type(cage).__name__}")
     if m.build is None:
         raise VBCError(f"{name}: needs a trained model file (run 'vbc fit'); it cannot be built from a cage")
     if cage.dim not in m.dims:

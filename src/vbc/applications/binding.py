@@ -288,6 +288,14 @@ def bind(coords, X, outside: str = "error", tol: float = 1e-6, prune_tol: float 
     """
     import time
 
+    from ..training.config import check_int
+
+    if not callable(coords) or not isinstance(getattr(coords, "cage", None), Cage):
+        raise VBCError(f"bind needs a coordinate method (a model from vbc.load_model or registry.build_method), "
+                       f"got {type(coords).__name__}")
+    check_int("batch_size", batch_size, 1, flag="the batch_size argument")
+    if not (isinstance(prune_tol, (int, float)) and 0 <= prune_tol <= 1e-3):
+        raise VBCError(f"prune_tol must be a number in [0, 1e-3] (weights this small are dropped), got {prune_tol!r}")
     cage = coords.cage
     X = check_points(X, cage.dim, what="mesh vertices")
     if outside == "error":

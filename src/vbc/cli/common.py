@@ -86,22 +86,14 @@ def parse_int_list(s: str) -> list[int]:
 
 
 def resolve_device(name: str):
-    """'cpu', 'cuda', 'cuda:1' or 'auto' -> torch.device, with a clear error if unavailable."""
-    import torch
-
+    """'cpu', 'cuda', 'cuda:1' or 'auto' -> torch.device, with a clear error naming ``--device``."""
     from ..errors import VBCError
+    from ..field.torch_state import torch_device
 
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     try:
-        dev = torch.device(name)
-    except RuntimeError:
-        raise VBCError(f"unknown device {name!r}; use cpu, cuda or auto")
-    if dev.type not in ("cpu", "cuda") or (dev.type == "cpu" and dev.index not in (None, 0)):
-        raise VBCError(f"unsupported device {name!r}; use cpu, cuda, cuda:N or auto")
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise VBCError("--device cuda was asked for but no CUDA GPU is available; use --device cpu")
-    return dev
+        return torch_device(name)
+    except VBCError as e:
+        raise VBCError(f"--device {name}: {e}")
 
 
 def check_output_path(path, suffixes=None) -> Path:

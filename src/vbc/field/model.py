@@ -8,7 +8,6 @@ W(v_i) = e_i. The public call takes and returns user units; the field works in t
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -24,7 +23,7 @@ from .encoding import HashGridEncoding
 from .head import SimplexHead
 from .mixture import LOGIT_MAX, mixture_weights, mollifier
 from .mlp import MLP
-from .torch_state import with_torch_defaults
+from .torch_state import torch_device, with_torch_defaults
 
 FORMAT = "vbc-model"
 FORMAT_VERSION = 1
@@ -260,7 +259,9 @@ class VBCModel(nn.Module):
         Anything else is a :class:`ModelFileError` naming the problem."""
         from safetensors import SafetensorError, safe_open
 
-        p = Path(path)
+        from ..geometry.io import as_path
+
+        p = as_path(path)
         if not p.is_file():
             raise ModelFileError(f"{p}: no such model file")
 
@@ -362,7 +363,7 @@ class VBCModel(nn.Module):
             model.load_state_dict(params)
         except RuntimeError:
             raise bad("weights do not match the stored configuration")
-        return model.to(device)
+        return model.to(torch_device(device))
 
 
 @with_torch_defaults(grad=False)

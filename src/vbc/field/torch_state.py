@@ -39,3 +39,27 @@ def with_torch_defaults(fn=None, *, grad: bool = True):
         with torch_defaults(grad):
             return fn(*a, **kw)
     return wrapped
+
+
+def torch_device(device) -> torch.device:
+    """``"cpu"``, ``"cuda"``, ``"cuda:N"``, ``"auto"`` or a :class:`torch.device` -> a usable
+    torch.device, else a :class:`vbc.errors.VBCError` saying what to use (vbc runs on the CPU and
+    on CUDA GPUs only)."""
+    from ..errors import VBCError
+
+    if isinstance(device, str) and device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = device if isinstance(device, torch.device) else torch.device(str(device))
+    except (RuntimeError, TypeError, ValueError):
+        raise VBCError(f"unknown device {device!r}; use cpu, cuda, cuda:N or auto")
+    if not isinstance(device, (str, torch.device)) or dev.type not in ("cpu", "cuda") \
+            or (dev.type == "cpu" and dev.index not in (None, 0)):
+        raise VBCError(f"unsupported device {device!r}; use cpu, cuda, cuda:N or auto")
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise VBCError(f"device {device!r} was asked for but no CUDA GPU is available; use cpu")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise VBCError(f"device {device!r}: this machine has {torch.cuda.device_count()} CUDA GPU(s); "
+                           f"use cuda:0 .. cuda:{torch.cuda.device_count() - 1}")
+    return dev

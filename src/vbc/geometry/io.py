@@ -42,9 +42,16 @@ class Mesh:
 
 
 # --------------------------------------------------------------------------- files and arrays
+def as_path(path) -> Path:
+    """``path`` (str or os.PathLike) as a Path, else a :class:`VBCError` naming what was given."""
+    if not isinstance(path, (str, os.PathLike)) or isinstance(path, bytes):
+        raise VBCError(f"expected a file path (str or pathlib.Path), got {type(path).__name__} {path!r:.60}")
+    return Path(path)
+
+
 def need_file(path) -> Path:
     """``path`` as a Path, or a :class:`VBCError` if it is missing or a directory."""
-    p = Path(path)
+    p = as_path(path)
     if not p.exists():
         raise VBCError(f"{p}: no such file; check the path")
     if p.is_dir():

@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from ..errors import VBCError
-from ..geometry.cage import Cage
+from ..geometry.cage import Cage, check_points
 from ..geometry.sampling import sample_inside
 from .enumerate import corners_and_boundary, interior_simplices
 from .locate import CONTAIN_TOL, SNAP_TOL, SimplexLocator
@@ -109,6 +109,18 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
     samples jittered by their spacing) add simplices until a round finds no uncovered probe inside the domain:
     sampling alone left the armadillo with small holes deep inside.
     """
+    if not isinstance(cage, Cage):
+        raise VBCError(f"build_virtual_simplices needs a Cage (vbc.read_cage(path) or vbc.make_cage(V, F)), "
+                       f"got {type(cage).__name__}")
+    from ..training.config import check_int, check_seed
+
+    check_seed(seed)
+    if max_per_vertex is not None:
+        check_int("max_per_vertex", max_per_vertex, 1, flag="--max-per-vertex")
+    check_int("coverage", coverage, 0, flag="--coverage")
+    if mesh_vertices is not None:  # as points are checked; outside ones are named, not blamed on the cage
+        mesh_vertices = check_points(mesh_vertices, cage.dim, what="mesh vertices")
+        cage.require_inside(mesh_vertices)
     if cage.n_merged:  # exact duplicates: simplices of the distinct vertices, file indices
         merged, keep = cage.merged()
         vs = build_virtual_simplices(merged, mesh_vertices, max_per_vertex, coverage, coverage_samples, seed,

@@ -16,12 +16,13 @@ import torch
 
 from ..energies.arap import (arap_edge_energy, best_fit_rotations, mesh_arap_energy, mesh_edges,
                              rotation_matrices, rotation_params)
+from ..errors import VBCError
 from ..field.model import VBCModel
+from ..field.torch_state import with_torch_defaults
 from .config import ArapConfig, check_seed
 from .mesh_field import MeshField, check_mesh
 from .optim import AdamLoop, flush_denormal
 from .presets import preset_of_model
-from ..field.torch_state import with_torch_defaults
 
 __all__ = ["ArapConfig", "ArapReport", "ARAPFinetuner", "finetune_arap"]
 
@@ -152,6 +153,8 @@ def finetune_arap(model: VBCModel, mesh_V, mesh_F, deformed_cage, config: ArapCo
     (model, ArapReport) : the model holds the best checkpoint's state;
     ``model.meta['finetune']`` records what it was tuned for.
     """
+    if not isinstance(model, VBCModel):
+        raise VBCError(f"finetune_arap fine-tunes a VBC model (vbc.fit or vbc.load_model), got {type(model).__name__}")
     cfg = (config or preset_of_model(model.meta).arap).with_overrides(**overrides)
     check_seed(seed)
     with flush_denormal():

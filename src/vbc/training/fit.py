@@ -12,13 +12,13 @@ import torch
 from ..energies.smoothness import ENERGIES, fd_gradient, smoothness_energy
 from ..errors import VBCError
 from ..field.model import VBCModel
+from ..field.torch_state import torch_device, with_torch_defaults
 from ..geometry.cage import Cage
 from ..simplices.virtual import VirtualSimplices, build_virtual_simplices
 from .config import TrainConfig, check_seed
 from .optim import AdamLoop, PlateauRule, flush_denormal, warmup_cosine
 from .presets import Preset, get_preset
 from .samples import PAIR_MEMO_BYTES, FixedBatches, PairMemo, SamplePool
-from ..field.torch_state import with_torch_defaults
 
 
 @dataclass
@@ -225,13 +225,18 @@ def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv",
     -------
     VBCModel, with ``model.report`` (FitReport) attached: the model of the best checkpoint.
     """
+    if not isinstance(cage, Cage):
+        raise VBCError(f"fit needs a Cage (vbc.read_cage(path) or vbc.make_cage(V, F)), got {type(cage).__name__}")
     ps = get_preset(preset)
     tc = ps.train(cage.dim).with_overrides(steps=steps, batch=batch, lr=lr)
     if steps is not None:  # a given count is run exactly
         tc = tc.with_overrides(stop="fixed")
     check_seed(seed)
+    seed = int(seed)  # a numpy integer passes the check; torch's generators want an int
     check_energy(energy)
-    dev = torch.device(device)
+    if callback is not None and not callable(callback):
+        raise VBCError(f"callback must be a function (step, loss) -> None, got {type(callback).__name__}")
+    dev = torch_device(device)
     if max_per_vertex is None:
         max_per_vertex = ps.max_per_vertex(cage.dim)
     vs = simplices or build_virtual_simplices(cage, mesh_vertices, max_per_vertex=max_per_vertex, seed=seed,

@@ -18,12 +18,12 @@ import torch
 from ..energies.arap import rotation_matrices, rotation_params
 from ..energies.inverse import (LAMBDA, inverse_deformation_energy, sample_surface, surface_area,
                                 vertex_laplacian)
-from ..errors import MeshError
+from ..errors import MeshError, VBCError
 from ..field.model import VBCModel
+from ..field.torch_state import with_torch_defaults
 from .config import InverseConfig, check_seed
 from .mesh_field import MeshField, check_mesh
 from .optim import AdamLoop, LoopReport, flush_denormal
-from ..field.torch_state import with_torch_defaults
 
 __all__ = ["InverseConfig", "InverseReport", "InverseProblem", "invert_deformation"]
 
@@ -208,6 +208,8 @@ def invert_deformation(model: VBCModel, mesh_V, mesh_F, target_V, cage_only: boo
     -------
     (model, deformed_cage (K, d) user units, InverseReport)
     """
+    if not isinstance(model, VBCModel):
+        raise VBCError(f"invert_deformation needs a VBC model (vbc.fit or vbc.load_model), got {type(model).__name__}")
     cfg = (config or InverseConfig()).with_overrides(**overrides)
     check_seed(seed)
     with flush_denormal():

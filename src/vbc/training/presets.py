@@ -128,7 +128,7 @@ def get_preset(preset: str | Preset) -> Preset:
     """The preset named ``preset`` (a :class:`Preset` is returned as is)."""
     if isinstance(preset, Preset):
         return preset
-    if preset not in PRESETS:
+    if not isinstance(preset, str) or preset not in PRESETS:
         raise VBCError(f"unknown preset {preset!r}; use one of {', '.join(PRESETS)}")
     return PRESETS[preset]
 
