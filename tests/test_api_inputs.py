@@ -125,3 +125,70 @@ def test_atomic_writes_refuse_special_files_and_follow_links(tmp_path, square_mo
     square_model.save(link)
     assert link.is_symlink() and real.stat().st_size > 100
     assert vbc.load_model(link).K == 4
+
+
+def _binding():
+    cage = vbc.make_cage(SQUARE)
+    return bind(build_method("mvc", cage), np.array([[0.5, 0.5], [0.25, 0.75], [0.75, 0.25]]))
+
+
+@pytest.mark.parametrize("F, match", [([[0, 1, 99]], "refers to vertex 99"), ([[-1, 0, 1]], "refers to vertex -1"),
+                                      ([[0, 1, 2, 0]], r"\(m, 3\)"), (np.zeros((0, 3), int), r"\(m, 3\)"),
+                                      ([[0, 1, 2.5]], "integer vertex indices")])
+def test_export_checks_faces(tmp_path, F, match):
+    from vbc.applications.export import export_binding
+
+    with pytest.raises(VBCError, match=match):
+        export_binding(tmp_path / "s.gltf", _binding(), F)
+    assert not (tmp_path / "s.gltf").exists()
+
+
+@pytest.mark.parametrize("kw, match", [(dict(frames=np.full((2, 4, 2), np.nan)), "NaN"),
+                                       (dict(frames=np.zeros((0, 4, 2))), "no cages"),
+                                       (dict(poses=[np.zeros((3, 2))]), "has 3 vertices"),
+                                       (dict(fps="24"), "fps"), (dict(max_influences="x"), "max_influences")])
+def test_export_checks_frames_poses_and_settings(tmp_path, kw, match):
+    from vbc.applications.export import export_binding
+
+    with pytest.raises(VBCError, match=match):
+        export_binding(tmp_path / "s.gltf", _binding(), [[0, 1, 2]], **kw)
+    assert not (tmp_path / "s.gltf").exists()
+
+
+def test_point_cache_refuses_nothing_and_nan(tmp_path):
+    from vbc.applications.export import write_pc2
+
+    with pytest.raises(VBCError, match="no frames"):
+        write_pc2(tmp_path / "a.pc2", [])
+    with pytest.raises(VBCError, match="NaN"):
+        write_pc2(tmp_path / "a.pc2", [np.full((3, 3), np.nan)])
+    assert not (tmp_path / "a.pc2").exists()
+
+
+def test_inbetween_and_animate_check_every_frame():
+    from vbc.applications import animate_mesh, inbetween
+
+    keys = np.stack([np.array(SQUARE, float), np.array(SQUARE, float) * 2])
+    for n in (2.5, "5", 1):
+        with pytest.raises(VBCError, match="n_frames"):
+            inbetween(keys, n)
+    with pytest.raises(VBCError, match="dtype complex"):
+        inbetween(keys * 1j, 3)
+    with pytest.raises(VBCError, match="NaN"):
+        inbetween(np.where(keys == 2, np.nan, keys), 3)
+    frames = inbetween(keys, 3)
+    frames[2, 0, 0] = 1e35  # a later frame beyond the computable range is refused, not only frame 0
+    with pytest.raises(VBCError):
+        animate_mesh(_binding(), frames)
+
+
+@pytest.mark.parametrize("F, kw, match", [(np.array([0.0, np.nan]), {}, "NaN"),
+                                          (np.array([0.0, 1.0]), dict(vrange=(4, 0)), "lo <= hi"),
+                                          (np.array([0.0, 1.0]), dict(vrange=(np.nan, 1)), "finite"),
+                                          (np.zeros((2, 3, 1)), {}, "shape"), (np.zeros(0), {}, "shape"),
+                                          (np.array(["a", "b"]), {}, "dtype")])
+def test_values_to_colors_refuses_what_has_no_colour(F, kw, match):
+    from vbc.applications import values_to_colors
+
+    with pytest.raises(VBCError, match=match):
+        values_to_colors(F, **kw)

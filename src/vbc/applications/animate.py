@@ -43,14 +43,23 @@ def inbetween(keys, n_frames: int, method: str = "linear", loop: bool = False) -
     -------
     (n_frames, K, d) float64 numpy array
     """
-    P = np.asarray(keys, dtype=np.float64)
+    from ..training.config import check_int
+
+    try:
+        P = np.asarray(keys)
+    except ValueError:  # ragged
+        raise VBCError("keys must be an (m, K, d) array of cages with the same K and d")
+    if P.dtype.kind not in "iuf":
+        raise VBCError(f"keys have dtype {P.dtype}; give real cage coordinates")
+    P = P.astype(np.float64, copy=False)
     if P.ndim != 3:
         raise VBCError(f"keys must be an (m, K, d) array, got shape {P.shape}")
+    if not np.isfinite(P).all():
+        raise VBCError("keys contain NaN or infinite coordinates")
     m = P.shape[0]
     if m < 2 and not (loop and m >= 1):
         raise VBCError("animation needs at least two keyframe cages")
-    if n_frames < 2:
-        raise VBCError(f"--frames {n_frames}: an animation needs at least 2 frames")
+    check_int("n_frames", n_frames, 2, flag="--frames (an animation needs at least 2 frames)")
     if method not in INTERPOLATIONS:
         raise VBCError(f"interpolation {method!r}: use one of {', '.join(INTERPOLATIONS)}")
     if loop:
@@ -75,11 +84,9 @@ def inbetween(keys, n_frames: int, method: str = "linear", loop: bool = False) -
 
 def animate_mesh(binding, cages) -> np.ndarray:
     """(T, n, d) deformed mesh vertices for T cages (T, K, d)."""
-    cages = np.asarray(cages, dtype=np.float64)
-    for c in cages[:1]:
-        binding.check_cage(c)
-    if not np.isfinite(cages).all():
-        raise VBCError("inbetweened cages contain NaN or infinite coordinates")
+    cages = [binding.check_cage(c) for c in cages]  # every frame: count, dimension, dtype, finite, scale
+    if not cages:
+        raise VBCError("no cages to animate")
     return np.stack([binding.deform(c, check=False) for c in cages])
 
 

@@ -513,9 +513,12 @@ def write_pc2(path, frames, start_frame: float = 0.0, sample_rate: float = 1.0) 
     """
     from ..geometry.io import atomic_path
 
-    frames = np.stack([_as3d(V) for V in frames]).astype("<f4")
-    if not len(frames):
+    frames = list(frames)
+    if not frames:
         raise VBCError("no frames to write")
+    frames = np.stack([_as3d(V) for V in frames]).astype("<f4")
+    if not np.isfinite(frames).all():
+        raise VBCError("frames contain NaN or infinite coordinates; nothing was written")
     T, n, _ = frames.shape
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
@@ -554,7 +557,26 @@ def export_binding(path, binding, F, frames=None, fps: float = 24.0, max_influen
     ``capped`` (``cap``, ``max`` and ``mean`` relative errors or None without poses, ``per_pose``,
     ``dropped_weight``).
     """
+    from ..geometry.cage import check_points, check_triangles
+    from ..training.config import check_int
+
     path = check_export_path(path)  # before capping
+    F = check_triangles(F, binding.n_points, "export faces")
+    if max_influences is not None:
+        check_int("max_influences", max_influences, 1, flag="max_influences (--max-influences)")
+    if not (isinstance(fps, (int, float)) and not isinstance(fps, bool) and 1e-3 <= fps <= 1000):
+        raise VBCError(f"fps must be a frame rate in [0.001, 1000], got {fps!r}")
+    K, d = binding.n_cage, binding.cage_V.shape[1]
+    cages = [("frames", frames)] if frames is not None else []
+    cages += [("poses", [p]) for p in (poses or [])]
+    for what, seq in cages:
+        seq = list(seq) if not isinstance(seq, np.ndarray) else seq
+        if len(seq) == 0:
+            raise VBCError(f"{what}: no cages given; pass (T, K, d) cages or None")
+        for Vc in seq:
+            Vc = check_points(Vc, d, what=f"{what}: the vertices of a cage")
+            if len(Vc) != K:
+                raise VBCError(f"{what}: a cage has {len(Vc)} vertices, the binding's cage {K}")
     W = binding.W
     report = {"out": str(path), "method": binding.method, "n_vertices": binding.n_points,
               "n_joints": binding.n_cage, "influences_full": int(np.diff(W.indptr).max(initial=0))}

@@ -86,9 +86,24 @@ def values_to_colors(F: np.ndarray, cmap: str = "viridis", vrange=None) -> np.nd
     outside both is an error, not clipped. c = 1: a matplotlib colormap over ``vrange`` (default:
     the data range). Other c: error.
     """
-    F = np.asarray(F, dtype=np.float64)
+    F = np.asarray(F)
+    if F.dtype.kind not in "iuf":
+        raise VBCError(f"values have dtype {F.dtype}; give real numbers")
+    F = F.astype(np.float64, copy=False)
     if F.ndim == 1:
         F = F[:, None]
+    if F.ndim != 2 or len(F) == 0:
+        raise VBCError(f"values must be an (n,) or (n, c) array with n >= 1, got shape {F.shape}")
+    if not np.isfinite(F).all():
+        raise VBCError("values contain NaN or infinite entries; they have no colour")
+    if vrange is not None:
+        try:
+            lo, hi = (float(v) for v in vrange)
+        except (TypeError, ValueError):
+            raise VBCError(f"vrange must be two numbers (lo, hi), got {vrange!r}")
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
+            raise VBCError(f"vrange must be two finite numbers with lo <= hi, got {vrange!r}")
+        vrange = (lo, hi)
     c = F.shape[1]
     if c in (3, 4):
         lo, hi = vrange if vrange is not None else (float(F.min(initial=0)), float(F.max(initial=0)))

@@ -362,6 +362,18 @@ def _index_array(F, name: str, what: str) -> np.ndarray:
     return A.astype(np.int64, copy=False)
 
 
+def check_triangles(F, n: int, what: str = "faces") -> np.ndarray:
+    """(m, 3) int64 triangles of a mesh with n vertices, else a :class:`VBCError` saying what is
+    wrong (shape, non-integer indices, an index outside 0..n-1, no faces)."""
+    A = _index_array(F, what, "the faces")
+    if A.ndim != 2 or A.shape[1] != 3 or len(A) == 0:
+        raise VBCError(f"{what}: needs triangles, an (m, 3) array with m >= 1, got shape {A.shape}")
+    if A.min() < 0 or A.max() >= n:
+        bad = A.min() if A.min() < 0 else A.max()
+        raise VBCError(f"{what}: a face refers to vertex {bad}, but the mesh has {n} vertices (0..{n - 1})")
+    return A
+
+
 def _make_polygon(V: np.ndarray, loop: np.ndarray, name: str, strict: bool = False) -> Cage:
     """One polygon whose boundary visits the vertices in the order ``loop`` (vertex indices); the
     vertices keep their order in ``V``."""

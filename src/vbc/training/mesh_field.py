@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..errors import MeshError, OutsideError
+from ..errors import MeshError, OutsideError, VBCError
 from ..field.model import VBCModel
-from ..geometry.cage import check_points
+from ..geometry.cage import check_points, check_triangles
 from ..simplices.locate import Pairs
 
 
@@ -71,9 +71,8 @@ def check_mesh(model: VBCModel, V, F, what: str = "mesh") -> tuple[np.ndarray, n
     """Validated (V (n, d) float64, F (m, 3) int64) of a triangle mesh for ``model``'s cage (a 2D
     cage accepts z = 0 vertices); a VBCError says what is wrong."""
     V = check_points(V, model.cage.dim, f"{what}: vertices")
-    F = np.asarray(F, dtype=np.int64)
-    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
-        raise MeshError(f"{what}: needs triangles (m, 3), got shape {F.shape}")
-    if F.min() < 0 or F.max() >= len(V):
-        raise MeshError(f"{what}: faces refer to missing vertices")
+    try:
+        F = check_triangles(F, len(V), what)
+    except VBCError as e:
+        raise MeshError(str(e)) from None
     return V, F
