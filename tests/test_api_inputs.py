@@ -192,3 +192,30 @@ def test_values_to_colors_refuses_what_has_no_colour(F, kw, match):
 
     with pytest.raises(VBCError, match=match):
         values_to_colors(F, **kw)
+
+
+def test_small_settings_checks(square_model, tmp_path):
+    from vbc.applications import interpolate
+    from vbc.applications.binding import Binding
+    from vbc.coordinates import evaluate
+    from vbc.metrics import sampled_energies
+    from vbc.training import TrainConfig
+
+    with pytest.raises(VBCError, match="h must be at most 0.25"):
+        TrainConfig(h=10)
+    with pytest.raises(VBCError, match="has no setting foo"):
+        TrainConfig().with_overrides(foo=1)
+    for bad in ("x", float("nan"), -1):
+        with pytest.raises(VBCError, match="tol"):
+            evaluate(square_model, np.array([[0.5, 0.5]]), tol=bad)
+    for kw in (dict(n=0), dict(h=0), dict(h=-1), dict(batch=0), dict(seed=-1)):
+        with pytest.raises(VBCError):
+            sampled_energies(square_model, **kw)
+    for dim in ("3", None, 0, 4):
+        with pytest.raises(VBCError, match="dim must be 2 or 3"):
+            vbc.read_points(tmp_path / "p.txt", dim)
+    np.save(tmp_path / "x.npy", np.zeros(3))
+    with pytest.raises(VBCError, match="not a vbc binding file"):
+        Binding.load(tmp_path / "x.npy")
+    with pytest.raises(VBCError, match="W must be an"):
+        interpolate(np.zeros(4), np.ones(4))

@@ -31,6 +31,10 @@ def evaluate(coords: CoordinateFunction, X, outside: Literal["error", "nan"] = "
     ``outside="error"`` raises :class:`vbc.errors.OutsideError` naming the outside points (the
     message ends with ``hint``); ``outside="nan"`` returns NaN rows for them. Returns (n, K).
     """
+    if not (isinstance(tol, (int, float)) and not isinstance(tol, bool) and 0 <= tol <= 1e-2):
+        from .errors import VBCError
+
+        raise VBCError(f"tol must be a distance in [0, 0.01] of the cage's size, got {tol!r}")
     X = check_points(X, coords.cage.dim)
     if outside == "error":
         coords.cage.require_inside(X, tol, hint=hint)

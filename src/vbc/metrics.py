@@ -28,7 +28,7 @@ from .baselines.lbc import element_wtv_weights
 from .baselines.meshing import InteriorMesh, interior_mesh
 from .energies.arap import mesh_arap_energy, mesh_edges
 from .energies.smoothness import ABS_MEAN
-from .errors import OutsideError
+from .errors import OutsideError, VBCError
 from .geometry.cage import Cage
 
 LOCALITY_EPS = 1e-3
@@ -156,6 +156,14 @@ def sampled_energies(coords, n: int = 200000, h: float = 2.5e-3, seed: int = 0,
     -------
     dict with ``sampled_tv``, ``sampled_dirichlet``, ``sampled_n``, ``sampled_h``.
     """
+    from .training.config import check_int, check_positive, check_seed
+
+    check_int("n", n, 1, flag="the n argument")
+    check_int("batch", batch, 1, flag="the batch argument")
+    check_positive("h", h, flag="the h argument")
+    if h > 0.1:
+        raise VBCError(f"h must be a finite-difference step of at most 0.1 (unit frame), got {h!r}")
+    check_seed(seed)
     cage = coords.cage
     d = cage.dim
     X, U, _ = ruler_samples(cage, n, h, seed)

@@ -155,9 +155,14 @@ class Binding:
     @staticmethod
     def load(path) -> "Binding":
         """Read a binding written by :meth:`save`; refuse corrupt, foreign or newer files."""
-        p = Path(path)
+        from ..geometry.io import as_path
+
+        p = as_path(path)
         if not p.exists():
             raise VBCError(f"{p}: no such file; check the path")
+        with open(p, "rb") as fh:  # np.load gives a bare array for a .npy file, not an archive
+            if fh.read(6) == b"\x93NUMPY":
+                raise ModelFileError(f"{p}: not a vbc binding file (a .npy array); make one with 'vbc bind'")
         try:
             with np.load(p, allow_pickle=False) as z:
                 missing = [k for k in _ARRAYS if k not in z.files]

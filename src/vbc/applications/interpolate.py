@@ -42,6 +42,12 @@ def interpolate(W, values) -> np.ndarray:
     -------
     (n, c) float64 numpy array
     """
+    import scipy.sparse as sp
+
+    if not sp.issparse(W):
+        W = np.asarray(W)
+        if W.dtype.kind not in "iuf" or W.ndim != 2:
+            raise VBCError(f"W must be an (n, K) array of coordinates, got dtype {W.dtype} and shape {W.shape}")
     F = check_values(values, W.shape[1])
     return np.asarray(W @ F)
 

@@ -310,6 +310,13 @@ def cage_options(strict: bool = False, domain: str | None = None):
 POINT_CLOUD_EXTS = (".xyz", ".npy")
 
 
+def _check_dim(dim, allow_none: bool = False) -> None:
+    if (dim is None and allow_none) or (isinstance(dim, (int, np.integer)) and not isinstance(dim, bool)
+                                        and dim in (2, 3)):
+        return
+    raise VBCError(f"dim must be 2 or 3{' (or None)' if allow_none else ''}, got {dim!r}")
+
+
 def read_cage(path, dim: int | None = None, strict: bool | None = None, domain: str | None = None) -> Cage:
     """Read and validate a cage file.
 
@@ -326,6 +333,7 @@ def read_cage(path, dim: int | None = None, strict: bool | None = None, domain: 
     faces share no vertex is 2D unless ``dim`` = 3; ``dim`` forces a choice. ``strict`` and
     ``domain`` default to the enclosing :func:`cage_options`.
     """
+    _check_dim(dim, allow_none=True)
     opts = CAGE_OPTIONS.get()
     strict = opts.get("strict", False) if strict is None else strict
     domain = opts.get("domain") if domain is None else domain
@@ -552,6 +560,7 @@ def read_points(path, dim: int) -> np.ndarray:
 
     Refuses empty files, ``.npz``/object/structured/complex arrays, wrong shapes and NaN/inf.
     """
+    _check_dim(dim)
     p = need_file(path)
     ext = p.suffix.lower()
     if ext == ".npy":

@@ -71,7 +71,8 @@ class _Config:
         names = {f.name for f in fields(self)}
         unknown = sorted(set(given) - names)
         if unknown:
-            raise TypeError(f"{type(self).__name__} has no setting {', '.join(unknown)}")
+            raise VBCError(f"{type(self).__name__} has no setting {', '.join(unknown)}; known: "
+                           f"{', '.join(sorted(names))}")
         return replace(self, **given)
 
 
@@ -133,6 +134,9 @@ class TrainConfig(_Config):
         check_positive("delta", self.delta)
         check_positive("r", self.r, allow_zero=True)
         check_positive("h", self.h)
+        for name, v in (("h", self.h), ("r", self.r)):  # lengths in the unit frame (the cage spans 1)
+            if v > 0.25:
+                raise VBCError(f"{name} must be at most 0.25 of the cage's size (unit frame), got {v!r}")
         if self.fd not in ("axes", "random"):
             raise VBCError(f"fd must be 'axes' or 'random', got {self.fd!r}")
         check_positive("lr_decay", self.lr_decay)
