@@ -156,8 +156,10 @@ def test_local_batch_equals_single_commands_and_rerun_does_no_work(assets, tmp_p
     from vbc.geometry.io import read_mesh
 
     X = read_mesh(G_MESH).V[:, :2]
+    # the batch worker runs torch on num_cpus = 1 thread, this process on all: float32 sums in
+    # another order, which 5 Adam steps carry to ~1e-6 in W (seen 1.5e-6 once), so 1e-5 here
     np.testing.assert_allclose(evaluate(load_model(out / "ginger" / "finetuned_ginger_pose.vbc"), X),
-                               evaluate(load_model(tmp_path / "g" / "ft.vbc"), X), atol=1e-6)
+                               evaluate(load_model(tmp_path / "g" / "ft.vbc"), X), atol=1e-5)
 
     # a rerun does no work: every step skipped, no file rewritten
     before = mtimes(out)
