@@ -219,3 +219,21 @@ def test_small_settings_checks(square_model, tmp_path):
         Binding.load(tmp_path / "x.npy")
     with pytest.raises(VBCError, match="W must be an"):
         interpolate(np.zeros(4), np.ones(4))
+
+
+def test_energies_check_their_arrays(square_model):
+    from vbc.energies import smoothness_energy
+    from vbc.metrics import arap_energy, dirichlet_energy, reference_mesh
+
+    cage = square_model.cage
+    V = np.array([[0.2, 0.2], [0.8, 0.2], [0.5, 0.8]])
+    for F in ([[0, 1, 99]], [[0, 1, -1]], [[0, 1]]):
+        with pytest.raises(VBCError, match="F_mesh must be"):
+            arap_energy(square_model, cage.V, V, np.array(F))
+    with pytest.raises(VBCError, match="mesh vertices"):
+        arap_energy(square_model, cage.V, V[:, 0], np.array([[0, 1, 2]]))
+    ref = reference_mesh(cage, h=0.2)
+    with pytest.raises(VBCError, match="one row per mesh vertex"):
+        dirichlet_energy(ref, square_model(ref.V)[:-1])
+    with pytest.raises(VBCError, match="unknown energy"):
+        smoothness_energy("bogus", None, None, None)

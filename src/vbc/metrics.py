@@ -44,6 +44,9 @@ def reference_mesh(cage: Cage, h: float | None = None, backend: str = "auto") ->
 def _grad_norms(mesh: InteriorMesh, W: np.ndarray) -> np.ndarray:
     """(m, K) norms of the gradient of each coordinate on each simplex."""
     m, d = len(mesh.volumes), mesh.dim
+    if getattr(W, "ndim", 0) != 2 or W.shape[0] != mesh.gradient.shape[1]:
+        raise VBCError(f"W must be (n, K) with one row per mesh vertex (n = {mesh.gradient.shape[1]}), "
+                       f"got shape {getattr(W, 'shape', None)}")
     return np.linalg.norm((mesh.gradient @ W).reshape(m, d, -1), axis=1)
 
 
@@ -117,11 +120,20 @@ def arap_energy(coords, V_deformed: np.ndarray, V_mesh: np.ndarray, F_mesh: np.n
         best-fit rotations R_i, in the rest cage's unit frame
         (:func:`vbc.energies.arap.mesh_arap_energy`).
     """
+    from .geometry.cage import check_points
+
     cage = coords.cage
     Vd = cage.with_vertices(V_deformed)
-    V_mesh = np.asarray(V_mesh, dtype=np.float64)[:, : cage.dim]
+    V_mesh = check_points(V_mesh, cage.dim, what="mesh vertices")
+    F_mesh = np.asarray(F_mesh)
+    if F_mesh.ndim != 2 or F_mesh.shape[1] not in (3, 4) or F_mesh.dtype.kind not in "iu" or not len(F_mesh) \
+            or F_mesh.min() < 0 or F_mesh.max() >= len(V_mesh):
+        raise VBCError(f"F_mesh must be (m, 3) triangles or (m, 4) tetrahedra indexing the {len(V_mesh)} mesh "
+                       "vertices")
     if W is None:
         W = coords(V_mesh)
+    elif np.shape(W) != (len(V_mesh), cage.n_vertices):
+        raise VBCError(f"W must be ({len(V_mesh)}, {cage.n_vertices}), got shape {np.shape(W)}")
     X = cage.norm.to_unit(V_mesh)
     Xd = W @ cage.norm.to_unit(Vd)
     ptr, nbr = mesh_edges(F_mesh, len(X))

@@ -88,7 +88,9 @@ def smoothness_energy(name: str, g: FDGradient, x: torch.Tensor, V: torch.Tensor
         return weighted_total_variation(g, x, V)
     if name == "dirichlet":
         return dirichlet(g)
-    raise ValueError(f"unknown energy {name!r}; use one of {ENERGIES}")
+    from ..errors import VBCError
+
+    raise VBCError(f"unknown energy {name!r}; use one of {', '.join(ENERGIES)}")
 
 
 def fd_offsets(x: torch.Tensor, h: float, mode: str, generator: torch.Generator | None = None):
