@@ -22,6 +22,13 @@ from ..errors import VBCError
 INTERPOLATIONS = ("linear", "catmull-rom")
 
 
+def check_fps(fps, flag: str = "fps") -> None:
+    """Raise :class:`VBCError` unless ``fps`` is a number in [0.001, 1000] (NaN fails too; frame
+    times stay finite in float32); the message begins with ``flag``."""
+    if not (isinstance(fps, (int, float)) and not isinstance(fps, bool) and 1e-3 <= fps <= 1000):
+        raise VBCError(f"{flag} {fps!r}: give a frame rate in [0.001, 1000]")
+
+
 # --------------------------------------------------------------------------- inbetweening
 def inbetween(keys, n_frames: int, method: str = "linear", loop: bool = False) -> np.ndarray:
     """Inbetween keyframed cages.
@@ -43,15 +50,10 @@ def inbetween(keys, n_frames: int, method: str = "linear", loop: bool = False) -
     -------
     (n_frames, K, d) float64 numpy array
     """
+    from ..geometry.cage import real_array
     from ..training.config import check_int
 
-    try:
-        P = np.asarray(keys)
-    except ValueError:  # ragged
-        raise VBCError("keys must be an (m, K, d) array of cages with the same K and d")
-    if P.dtype.kind not in "iuf":
-        raise VBCError(f"keys have dtype {P.dtype}; give real cage coordinates")
-    P = P.astype(np.float64, copy=False)
+    P = real_array(keys, "keys")
     if P.ndim != 3:
         raise VBCError(f"keys must be an (m, K, d) array, got shape {P.shape}")
     if not np.isfinite(P).all():

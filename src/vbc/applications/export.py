@@ -557,26 +557,19 @@ def export_binding(path, binding, F, frames=None, fps: float = 24.0, max_influen
     ``capped`` (``cap``, ``max`` and ``mean`` relative errors or None without poses, ``per_pose``,
     ``dropped_weight``).
     """
-    from ..geometry.cage import check_points, check_triangles
+    from ..geometry.cage import check_triangles
     from ..training.config import check_int
+    from .animate import check_fps
 
     path = check_export_path(path)  # before capping
     F = check_triangles(F, binding.n_points, "export faces")
     if max_influences is not None:
         check_int("max_influences", max_influences, 1, flag="max_influences (--max-influences)")
-    if not (isinstance(fps, (int, float)) and not isinstance(fps, bool) and 1e-3 <= fps <= 1000):
-        raise VBCError(f"fps must be a frame rate in [0.001, 1000], got {fps!r}")
-    K, d = binding.n_cage, binding.cage_V.shape[1]
-    cages = [("frames", frames)] if frames is not None else []
-    cages += [("poses", [p]) for p in (poses or [])]
-    for what, seq in cages:
-        seq = list(seq) if not isinstance(seq, np.ndarray) else seq
-        if len(seq) == 0:
-            raise VBCError(f"{what}: no cages given; pass (T, K, d) cages or None")
-        for Vc in seq:
-            Vc = check_points(Vc, d, what=f"{what}: the vertices of a cage")
-            if len(Vc) != K:
-                raise VBCError(f"{what}: a cage has {len(Vc)} vertices, the binding's cage {K}")
+    check_fps(fps)
+    if frames is not None and len(frames) == 0:
+        raise VBCError("frames: no cages given; pass (T, K, d) cages or None")
+    for Vc in [*(() if frames is None else frames), *(poses or ())]:
+        binding.check_cage(Vc)  # count, dimension, dtype, finite, as every pose of the cage
     W = binding.W
     report = {"out": str(path), "method": binding.method, "n_vertices": binding.n_points,
               "n_joints": binding.n_cage, "influences_full": int(np.diff(W.indptr).max(initial=0))}

@@ -92,10 +92,9 @@ def values_to_colors(F: np.ndarray, cmap: str = "viridis", vrange=None) -> np.nd
     outside both is an error, not clipped. c = 1: a matplotlib colormap over ``vrange`` (default:
     the data range). Other c: error.
     """
-    F = np.asarray(F)
-    if F.dtype.kind not in "iuf":
-        raise VBCError(f"values have dtype {F.dtype}; give real numbers")
-    F = F.astype(np.float64, copy=False)
+    from ..geometry.cage import real_array
+
+    F = real_array(F, "values")
     if F.ndim == 1:
         F = F[:, None]
     if F.ndim != 2 or len(F) == 0:
@@ -115,7 +114,7 @@ def values_to_colors(F: np.ndarray, cmap: str = "viridis", vrange=None) -> np.nd
         lo, hi = vrange if vrange is not None else (float(F.min(initial=0)), float(F.max(initial=0)))
         scale = 255.0 if hi > 1.0 + 1e-9 else 1.0
         tol = 1e-9 * scale  # interpolation's rounding; the rest is clipped below
-        if not (np.isfinite(lo) and np.isfinite(hi)) or lo < -tol or hi > scale + tol:
+        if lo < -tol or hi > scale + tol:  # F and vrange are finite (checked above)
             raise VBCError(f"colors must lie in [0, 1] or in 0-255, and these span {lo:g} .. {hi:g}; "
                            "rescale them, give one scalar channel for a colormap, or write a .npy output")
         return np.clip(F / scale, 0, 1)

@@ -65,13 +65,13 @@ def main(argv=None) -> int:
 
     from ..geometry.io import cage_options
 
-    if (getattr(args, "strict", False) or getattr(args, "domain", None) is not None) \
-            and getattr(args, "cage", None) is None:
-        flags = " / ".join(f for f, on in (("--strict", args.strict), ("--domain", args.domain is not None)) if on)
-        print(f"vbc: error: {flags} set how a cage file is read, and this command reads none (a model file "
-              "carries the cage it was fitted on); drop the flag", file=sys.stderr)
-        return 2
     try:
+        if (getattr(args, "strict", False) or getattr(args, "domain", None) is not None) \
+                and getattr(args, "cage", None) is None:
+            flags = " / ".join(f for f, on in (("--strict", args.strict), ("--domain", args.domain is not None))
+                               if on)
+            raise VBCError(f"{flags} set how a cage file is read, and this command reads none (a model file "
+                           "carries the cage it was fitted on); drop the flag")
         with warnings_as_lines(), cage_options(strict=getattr(args, "strict", False),
                                                domain=getattr(args, "domain", None)):
             return int(args.func(args) or 0)

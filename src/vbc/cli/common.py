@@ -116,12 +116,10 @@ def check_output_path(path, suffixes=None) -> Path:
 
 
 def check_fps(fps: float) -> None:
-    """Raise :class:`VBCError` unless ``--fps`` is in [0.001, 1000] (NaN fails too; frame times
-    stay finite in float32)."""
-    from ..errors import VBCError
+    """``--fps`` checked as :func:`vbc.applications.animate.check_fps` checks it."""
+    from ..applications.animate import check_fps as check
 
-    if not 1e-3 <= fps <= 1000:
-        raise VBCError(f"--fps {fps}: give a frame rate in [0.001, 1000]")
+    check(fps, "--fps")
 
 
 def check_diverged(rep, flag: str = "--lr") -> None:

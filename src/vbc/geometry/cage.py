@@ -321,7 +321,7 @@ def make_cage(V, F=None, name: str = "cage", strict: bool = False) -> Cage:
         3D triangles (required in 3D). 2D: an optional (K,) int array, the vertex indices in
         boundary order (each once); the vertices, and so the columns of every W, keep V's order.
     """
-    V = _real_array(V, name, "vertices")
+    V = real_array(V, f"{name}: the vertices", CageError)
     if V.ndim != 2 or V.shape[1] not in (2, 3) or V.shape[0] < 3:
         raise CageError(f"{name}: expected a (K, 2) or (K, 3) vertex array with K >= 3, got {V.shape}")
     check_cage_coordinates(V, name)
@@ -338,14 +338,15 @@ def make_cage(V, F=None, name: str = "cage", strict: bool = False) -> Cage:
     return _make_polyhedron(V, F, name, strict)
 
 
-def _real_array(V, name: str, what: str) -> np.ndarray:
-    """``V`` as a float64 array, refusing bool, complex, object and string data (not guessed)."""
+def real_array(A, what: str, error=VBCError) -> np.ndarray:
+    """``A`` as a float64 array, refusing ragged lists and bool, complex, object and string data
+    (not guessed) with ``error`` naming ``what``."""
     try:
-        A = np.asarray(V)
+        A = np.asarray(A)
     except ValueError:  # ragged lists
-        raise CageError(f"{name}: the {what} are not a rectangular array of numbers")
+        raise error(f"{what} are not a rectangular array of numbers")
     if A.dtype.kind not in "iuf":
-        raise CageError(f"{name}: the {what} have dtype {A.dtype}; give real numbers")
+        raise error(f"{what} have dtype {A.dtype}; give real numbers")
     return A.astype(np.float64, copy=False)
 
 

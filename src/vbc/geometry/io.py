@@ -478,8 +478,7 @@ def read_mesh(path, dim: int | None = None) -> Mesh:
     ext = p.suffix.lower()
     if ext not in MESH_EXTS:
         raise MeshError(f"{p}: unknown mesh format {p.suffix!r}; use .obj, .off, .ply or .stl")
-    if dim not in (None, 2, 3):
-        raise VBCError(f"dim={dim!r}: use 2, 3 or None")
+    _check_dim(dim, allow_none=True)
     fmt = ext[1:].upper()
     if ext == ".obj":
         V, _, faces = _parse_obj(p, MeshError)

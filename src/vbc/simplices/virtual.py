@@ -121,17 +121,22 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
     if mesh_vertices is not None:  # as points are checked; outside ones are named, not blamed on the cage
         mesh_vertices = check_points(mesh_vertices, cage.dim, what="mesh vertices")
         cage.require_inside(mesh_vertices)
+    return _build(cage, mesh_vertices, max_per_vertex, coverage, coverage_samples, seed, tol, min_height,
+                  count_interior, progress)
+
+
+def _build(cage: Cage, mesh_vertices, max_per_vertex, coverage, coverage_samples, seed, tol, min_height,
+           count_interior, progress) -> VirtualSimplices:
+    """:func:`build_virtual_simplices` on arguments it has checked."""
     if cage.n_merged:  # exact duplicates: simplices of the distinct vertices, file indices
         merged, keep = cage.merged()
-        vs = build_virtual_simplices(merged, mesh_vertices, max_per_vertex, coverage, coverage_samples, seed,
-                                     tol, min_height, count_interior, progress)
+        vs = _build(merged, mesh_vertices, max_per_vertex, coverage, coverage_samples, seed, tol, min_height,
+                    count_interior, progress)
         return VirtualSimplices(cage=cage, simplices=keep[vs.simplices],  # keep increases: corners stay sorted
                                 stats=replace(vs.stats, cage_vertices=cage.n_vertices))
     t0 = time.perf_counter()
     d = cage.dim
     Mp = DEFAULT_MAX_PER_VERTEX[d] if max_per_vertex is None else int(max_per_vertex)
-    if Mp < 1 or coverage < 0:
-        raise VBCError("--max-per-vertex must be >= 1 and --coverage >= 0")
     check_memory(cage.n_vertices, d)
     bar = _bar_factory() if progress else None
     Vt, Ft = corners_and_boundary(cage)  # the cage's vertices, then any domain mesh's
@@ -221,13 +226,18 @@ def _cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, points: np.ndarr
     return allk, len(allk) - len(kept), outside + none
 
 
-def _require_domain_covered(cage: Cage, kept: np.ndarray, samples: np.ndarray) -> None:
-    """A separate domain mesh may reach where no simplex of cage vertices inside it goes (the
-    cage's points do not span it): no valid coordinates exist there, so refuse with one line."""
+def _uncovered(cage: Cage, kept: np.ndarray, Xn: np.ndarray) -> np.ndarray:
+    """Indices of the unit-frame points Xn (n, d) in no kept simplex (beyond the snap band)."""
     import torch
 
     loc = SimplexLocator(cage.Vn[kept], dtype=torch.float64)
-    bad = int((~loc.covered(torch.as_tensor(samples), SNAP_TOL).numpy()).sum())
+    return np.flatnonzero(~loc.covered(torch.as_tensor(np.ascontiguousarray(Xn)), SNAP_TOL).numpy())
+
+
+def _require_domain_covered(cage: Cage, kept: np.ndarray, samples: np.ndarray) -> None:
+    """A separate domain mesh may reach where no simplex of cage vertices inside it goes (the
+    cage's points do not span it): no valid coordinates exist there, so refuse with one line."""
+    bad = _uncovered(cage, kept, samples).size
     if bad:
         raise VBCError(f"the cage's vertices do not span this domain: {bad} of {len(samples)} samples of it "
                        f"({100 * bad / len(samples):.2g}%) lie in no simplex of cage vertices inside it; add cage "
@@ -237,10 +247,7 @@ def _require_domain_covered(cage: Cage, kept: np.ndarray, samples: np.ndarray) -
 def _require_mesh_covered(cage: Cage, kept: np.ndarray, Xn: np.ndarray) -> None:
     """Every vertex of the interior mesh given to the build must lie in a kept simplex (else no
     coordinates exist there and binding the mesh fails later): refuse with one line."""
-    import torch
-
-    loc = SimplexLocator(cage.Vn[kept], dtype=torch.float64)
-    bad = np.flatnonzero(~loc.covered(torch.as_tensor(np.ascontiguousarray(Xn)), SNAP_TOL).numpy())
+    bad = _uncovered(cage, kept, Xn)
     if bad.size:
         x = cage.norm.from_unit(Xn[bad[:1]])[0]
         raise VBCError(f"{bad.size} of {len(Xn)} mesh vertices lie in no virtual simplex of cage vertices inside "
