@@ -12,6 +12,15 @@ TORCH  ?= torch==2.13.0
 
 setup: $(STAMP)
 
+# Khronos' glTF-Validator (npm, Apache-2.0) for tests/test_gltf_validator.py: vbc's .glb / .gltf
+# files must pass it with no error or warning. Without npm (or the registry) that test is skipped.
+GLTFV := tools/gltf-validator/node_modules/.package-lock.json
+
+$(GLTFV): tools/gltf-validator/package-lock.json
+	command -v npm >/dev/null && cd tools/gltf-validator && \
+	  npm ci --no-audit --no-fund --fetch-timeout=60000 --fetch-retries=1 -q || \
+	  echo "warning: gltf-validator not installed; tests/test_gltf_validator.py will be skipped"
+
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	# headless Chromium + driver for the viewer's end-to-end test (Debian packages; needs root)
@@ -26,7 +35,7 @@ $(STAMP): pyproject.toml Makefile
 demo: $(STAMP)
 	$(BIN)/python -m vbc.demo --out demo_out
 
-test: $(STAMP)
+test: $(STAMP) $(GLTFV)
 	$(BIN)/python -m pytest tests
 	@$(MAKE) --no-print-directory test-blender
 
@@ -34,7 +43,7 @@ bench: $(STAMP)
 	$(BIN)/python -m bench.run_all
 
 clean:
-	rm -rf $(VENV) demo_out .pytest_cache
+	rm -rf $(VENV) demo_out .pytest_cache tools/gltf-validator/node_modules
 
 # ---- the GPU check (issue 15): the GPU machine has Python 3.12 + CUDA torch and no network.
 # `make gpu-wheels` (here, with network) fills .whl/ (ignored) with the x86-64 CPython 3.12 wheels

@@ -377,13 +377,12 @@ def test_binding_file_exports_the_same_skin(sphere, tmp_path, capsys):
 
 
 @needs_gltf
-@pytest.mark.filterwarnings("ignore::vbc.errors.VBCWarning")  # concave: negative MVC weights
 def test_2d_binding_exports_in_the_plane(tmp_path):
     from vbc.applications.export import export_binding
 
     cage = read_cage(bundled("2d/gingerbread_cage.txt"))
     mesh = read_mesh(bundled("2d/gingerbread_mesh.obj"))
-    b = bind(registry.build_method("mvc", cage), mesh.V)
+    b = bind(registry.build_method("harmonic", cage), mesh.V)  # non-negative (MVC is not, in this cage)
     P = cage.V + 0.1 * np.sin(3 * cage.V[:, ::-1])
     res = export_binding(tmp_path / "g.glb", b, mesh.F, frames=P[None])
     shown = _gltf_lbs(tmp_path / "g.glb", 0)[0]
@@ -391,13 +390,113 @@ def test_2d_binding_exports_in_the_plane(tmp_path):
     assert _rel(shown[:, :2], b.deform(P), mesh.V) < TOL
 
 
+BISHOP = bundled("3d/bishop_cage.obj"), bundled("3d/bishop_mesh.obj"), bundled("3d/bishop_cage_deformed.obj")
+
+
+@pytest.mark.parametrize("ext", [".glb", ".gltf"])
+def test_gltf_refuses_negative_weights_without_writing(tmp_path, capsys, ext):
+    """glTF forbids negative skin weights (Khronos' validator reports each one as an error): MVC in the
+    concave bishop cage is refused with one line naming the ways out, and nothing is written."""
+    cage, mesh, _ = BISHOP
+    rc, _, err = run_cli(["export", "--coords", "mvc", "--cage", cage, mesh, "-o", tmp_path / f"b{ext}"], capsys)
+    line = error_line(err)
+    assert rc == 2 and "negative weights" in line and "glTF forbids" in line and "--negative clamp" in line
+    assert ".usd" in line and not any(tmp_path.iterdir())
+    # --negative keep is refused for glTF before any binding
+    rc, _, err = run_cli(["export", "--coords", "mvc", "--cage", cage, mesh, "-o", tmp_path / f"b{ext}",
+                          "--negative", "keep"], capsys)
+    assert rc == 2 and "glTF forbids" in error_line(err) and "binding" not in err and not any(tmp_path.iterdir())
+
+
 @needs_gltf
-def test_negative_weights_are_kept_with_a_warning(tmp_path, capsys):
-    cage = bundled("3d/bishop_cage.obj")  # concave: MVC has negative weights
-    rc, so, err = run_cli(["export", "--coords", "mvc", "--cage", cage, bundled("3d/bishop_mesh.obj"), "-o",
-                           tmp_path / "b.glb", "--json"], capsys)
+@pytest.mark.parametrize("cap", [None, 4])
+def test_negative_clamp_writes_non_negative_weights_and_reports_their_error(tmp_path, capsys, cap):
+    """--negative clamp: the file's weights are W with negatives set to 0, renormalized (then capped),
+    and the reported error on the key is |(W_file - W)(V' - V)| / bbox diagonal, computed here."""
+    cage_f, mesh_f, key = BISHOP
+    cage, mesh = read_cage(cage_f), read_mesh(mesh_f)
+    Vd = read_deformed_cage(key, cage)
+    W = bind(registry.build_method("mvc", cage), mesh.V).W.toarray()
+    extra = [] if cap is None else ["--max-influences", str(cap)]
+    rc, so, err = run_cli(["export", "--coords", "mvc", "--cage", cage_f, mesh_f, "-o", tmp_path / "b.glb",
+                           "--keys", key, "--negative", "clamp", "--json", *extra], capsys)
+    assert rc == 0, err
+    res = json.loads(so)
+    Wc = np.where(W < 0, 0.0, W)
+    Wc /= Wc.sum(1, keepdims=True)
+    if cap is not None:
+        Wc = cap_influences(Wc, cap).toarray()
+    shown, _, _, _ = _gltf_lbs(tmp_path / "b.glb", 0)
+    diag = np.linalg.norm(np.ptp(mesh.V, axis=0))
+    e = np.linalg.norm(shown - (mesh.V + Wc @ (Vd - cage.V)), axis=1).max() / diag
+    assert e < TOL
+    assert res["negative_weights"] == 0 and res["clamped"]["weights"] == int((W < -1e-5).sum())
+    assert res["clamped"]["min"] == pytest.approx(W.min())
+    err_w = np.linalg.norm((Wc - W) @ (Vd - cage.V), axis=1) / diag
+    got = res["capped"] if cap is not None else res["clamped"]
+    np.testing.assert_allclose([got["max"], got["mean"]], [err_w.max(), err_w.mean()], rtol=1e-9)
+
+
+@needs_usd
+def test_usd_keeps_negative_weights_with_a_warning(tmp_path, capsys):
+    """USD allows negative weights: they are written as they are (usd-core's skinning reproduces the
+    exact cage deformation), with one warning line."""
+    cage_f, mesh_f, key = BISHOP
+    rc, so, err = run_cli(["export", "--coords", "mvc", "--cage", cage_f, mesh_f, "-o", tmp_path / "b.usdc",
+                           "--keys", key, "--json"], capsys)
     assert rc == 0, err
     assert json.loads(so)["negative_weights"] > 0
-    assert any(ln.startswith("vbc: warning:") and "negative skin weights" in ln for ln in err.splitlines())
-    _, _, acc, n_sets = _gltf_lbs(tmp_path / "b.glb")
-    assert n_sets == 7  # 28 joints, all influences
+    assert any(ln.startswith("vbc: warning:") and "negative skin weights kept" in ln for ln in err.splitlines())
+    cage, mesh = read_cage(cage_f), read_mesh(mesh_f)
+    b = bind(registry.build_method("mvc", cage), mesh.V)
+    _, _, _, (S,) = _usd_skinned(tmp_path / "b.usdc", [0])
+    assert _rel(S, b.deform(read_deformed_cage(key, cage)), mesh.V) < TOL
+
+
+def test_round_off_negatives_are_zeroed_in_gltf_and_the_writer_refuses_real_ones(tmp_path):
+    """Weights in [-1e-5, 0) (LBC's ADMM leaves a few 1e-6) are set to 0 in glTF without a word; a
+    SkinnedMesh with negative weights handed to the glTF writer directly is refused."""
+    import scipy.sparse as sp
+
+    from vbc.applications.export import SkinnedMesh, skin_weights, write_gltf
+    from vbc.errors import VBCError
+
+    X = np.array([[0.2, 0.2, 0.2], [0.5, 0.1, 0.1]])
+    V = np.vstack([np.zeros(3), np.eye(3)])  # a tetrahedron
+    W = np.array([[0.4, 0.2, 0.2 + 3e-6, 0.2 - 3e-6], [0.4, 0.5, 0.1 + 2e-6, -2e-6]])
+    Wf, rep = skin_weights(W, X, V, ".glb")
+    assert rep == {} and Wf.min() >= 0 and np.allclose(Wf.sum(1), 1, atol=1e-15)
+    assert np.abs(Wf.toarray() - W).max() < 1e-5
+    Wu, _ = skin_weights(W, X, V, ".usda")
+    assert Wu.min() == -2e-6  # USD keeps them
+    bad = np.array([[1.1, -0.1, 0, 0], [1.0, 0, 0, 0]])
+    with pytest.raises(VBCError, match="glTF forbids"):
+        skin_weights(bad, X, V, ".gltf")
+    with pytest.raises(VBCError, match="glTF forbids"):
+        write_gltf(tmp_path / "x.glb", SkinnedMesh(V=X, F=np.array([[0, 1, 1]]), W=sp.csr_matrix(bad), cage_V=V))
+    assert not any(tmp_path.iterdir())
+    with pytest.raises(VBCError, match="negative 'nope'"):
+        skin_weights(W, X, V, ".glb", negative="nope")
+    with pytest.raises(VBCError, match="no positive weight"):
+        skin_weights(np.array([[1.0, 0, 0, 0], [0, 0, 0, -1.0]]), X, V, ".glb", negative="clamp")
+
+
+@needs_usd
+def test_usd_files_state_their_units_and_pass_usds_own_validators(tmp_path, capsys):
+    """metersPerUnit (1: the file's units are meters, as in glTF) and upAxis Y, so usd-core's
+    registered validators (UsdValidation) report no error on a skinned file or a point cache."""
+    from pxr import Usd, UsdGeom, UsdValidation
+
+    skinned, _ = _export(tmp_path, capsys, "s.usda", "--keys", DEFORMED, CAGE, "--frames", "3")
+    rc, _, err = run_cli(["animate", "--coords", "mvc", "--cage", CAGE, MESH, DEFORMED, "--from-rest", "--frames", "3",
+                          "-o", tmp_path / "p.usdc", "--quiet"], capsys)
+    assert rc == 0, err
+    reg = UsdValidation.ValidationRegistry()
+    ctx = UsdValidation.ValidationContext(reg.GetOrLoadValidatorsByName([m.name for m in reg.GetAllValidatorMetadata()]))
+    for path in (skinned, tmp_path / "p.usdc"):
+        stage = Usd.Stage.Open(str(path))
+        assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0 and UsdGeom.GetStageUpAxis(stage) == "Y"
+        errors = [e for e in ctx.Validate(stage) if e.GetType() == UsdValidation.ValidationErrorType.Error]
+        assert not errors, [e.GetMessage() for e in errors]
+
+

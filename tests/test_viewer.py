@@ -375,18 +375,27 @@ def _post_raw(srv, path, obj):
     return _request(srv, "POST", path, body=json.dumps(obj).encode(), headers={"Content-Type": "application/json"})
 
 
+def clamped(W):
+    """W with its negative weights set to 0 and each row renormalized (written out here)."""
+    out = np.where(W < 0, 0.0, W)
+    return out / out.sum(1, keepdims=True)
+
+
 @pytest.mark.parametrize("cap", [4, 8, None])
 def test_export_glb_download_is_the_capped_binding_with_the_posted_pose_and_reports_its_error(server2d, scene2d,
                                                                                             cap):
-    """POST /api/export.glb: the .glb (read by a reader written here) holds the mesh in file order, the
-    top-``cap`` weights of W renormalized (all of them for null), one joint per cage vertex at its rest
+    """POST /api/export.glb with "negative": "clamp": the .glb (read by a reader written here) holds the
+    mesh in file order, W with its negative weights (MVC in the concave gingerbread) set to 0, the
+    top-``cap`` weights kept, renormalized (all of them for null), one joint per cage vertex at its rest
     position, the posted cage as the one-frame joint translations; the header reports the error of
-    the cap on that pose, |(W_cap - W)(P - V)| / bbox diagonal, computed here from scratch."""
+    the changes on that pose, |(W_file - W)(P - V)| / bbox diagonal, computed here from scratch."""
     rng = np.random.default_rng(7)
     name = next(iter(scene2d.weights))
     W, V = scene2d.weights[name], scene2d.cage.V
+    assert W.min() < -1e-3  # the clamping is exercised
     P = V + rng.normal(scale=0.05 * np.ptp(V), size=V.shape)
-    st, hd, body = _post_raw(server2d, "/api/export.glb", {"method": name, "max_influences": cap, "cage": P.tolist()})
+    st, hd, body = _post_raw(server2d, "/api/export.glb", {"method": name, "max_influences": cap, "cage": P.tolist(),
+                                                           "negative": "clamp"})
     assert st == 200 and hd["Content-Type"] == "model/gltf-binary"
     assert hd["Content-Disposition"] == f'attachment; filename="mesh-{name}-{cap or "all"}.glb"'
     doc, acc = read_glb(body)
@@ -395,11 +404,11 @@ def test_export_glb_download_is_the_capped_binding_with_the_posted_pose_and_repo
     np.testing.assert_array_equal(acc(attrs["POSITION"])[:, 2], 0)
     np.testing.assert_array_equal(acc(doc["meshes"][0]["primitives"][0]["indices"]), scene2d.mesh.F.ravel())
     Wf = glb_skin_weights(body, len(V))
-    expect = W if cap is None else top_n(W, cap)
+    expect = clamped(W) if cap is None else top_n(clamped(W), cap)
     np.testing.assert_allclose(Wf, expect, rtol=0, atol=1e-7)
+    assert Wf.min() >= 0
     assert ((Wf != 0).sum(1) <= (cap or len(V))).all()
-    assert len([k for k in attrs if k.startswith("JOINTS_")]) == -(-int((W != 0).sum(1).max() if cap is None
-                                                                         else cap) // 4)
+    assert len([k for k in attrs if k.startswith("JOINTS_")]) == -(-int((expect != 0).sum(1).max()) // 4)
     joints = doc["skins"][0]["joints"]
     np.testing.assert_allclose([doc["nodes"][j]["translation"][:2] for j in joints], V, rtol=2.0**-23)
     (anim,) = doc["animations"]
@@ -410,12 +419,25 @@ def test_export_glb_download_is_the_capped_binding_with_the_posted_pose_and_repo
     assert report["method"] == name and report["max_influences"] == cap and report["posed"] is True
     diag = np.linalg.norm(np.ptp(scene2d.mesh.V, axis=0))
     e = np.linalg.norm((expect - W) @ (P - V), axis=1) / diag
+    ec = np.linalg.norm((clamped(W) - W) @ (P - V), axis=1) / diag
+    assert report["clamped"]["weights"] == int((W < -1e-5).sum())
+    np.testing.assert_allclose([report["clamped"]["max"], report["clamped"]["mean"]], [ec.max(), ec.mean()],
+                               rtol=1e-9)
     if cap is None:
-        assert "error" not in report and e.max() == 0
+        assert "error" not in report
     else:
         np.testing.assert_allclose([report["error"]["max"], report["error"]["mean"]], [e.max(), e.mean()],
                                    rtol=1e-9)
-        assert report["error"]["max"] > 0 if (W != 0).sum(1).max() > cap else True
+
+
+def test_export_glb_refuses_negative_weights_unless_clamped(server2d, scene2d):
+    """glTF forbids negative skin weights: without "negative": "clamp" the export is a 400 whose one
+    line says how many there are and which box to tick."""
+    name = next(iter(scene2d.weights))
+    st, hd, b = _post_raw(server2d, "/api/export.glb", {"method": name, "max_influences": 4})
+    msg = json.loads(b)["error"]
+    assert st == 400 and "negative weights" in msg and "glTF forbids" in msg and "tick 'clamp negative" in msg
+    assert "\n" not in msg
 
 
 def test_export_glb_without_a_pose_has_no_animation_and_is_named_by_the_mesh(scene2d, tmp_path):
@@ -450,6 +472,8 @@ BAD_EXPORTS = {
     "cage too few": ({"method": "mvc-double", "max_influences": 4, "cage": [[0, 0], [1, 1]]}, "2 vertices"),
     "cage not numbers": ({"method": "mvc-double", "cage": [["a", 0]]}, "'cage'"),
     "cage beyond float": ({"method": "mvc-double", "cage": [[10**400, 0]]}, "float range"),
+    "negative keep": ({"method": "mvc-double", "negative": "keep"}, "'negative'"),
+    "negative not text": ({"method": "mvc-double", "negative": 1}, "'negative'"),
 }
 
 
@@ -461,7 +485,8 @@ def test_a_bad_export_request_gets_400_with_one_line_and_the_server_goes_on(serv
     assert st == 400 and hd["Content-Type"] == "application/json" and word in msg, msg
     assert "\n" not in msg and len(msg) < 300, msg
     assert "Traceback" not in capfd.readouterr().err
-    st, hd, body = _post_raw(server2d, "/api/export.glb", {"method": "mvc-double", "max_influences": 4})
+    st, hd, body = _post_raw(server2d, "/api/export.glb", {"method": "mvc-double", "max_influences": 4,
+                                                           "negative": "clamp"})
     assert st == 200 and body[:4] == b"glTF"
 
 
@@ -469,7 +494,7 @@ def test_export_glb_needs_the_token_off_loopback(scene2d):
     from vbc.viz.viewer import ViewerServer
 
     with ViewerServer(scene2d, port=0, require_token=True) as srv:
-        body = json.dumps({"method": "mvc-double", "max_influences": 4}).encode()
+        body = json.dumps({"method": "mvc-double", "max_influences": 4, "negative": "clamp"}).encode()
         assert _request(srv, "POST", "/api/export.glb", body=body)[0] == 403
         st, _, glb = _request(srv, "POST", "/api/export.glb", body=body,
                               headers={"Authorization": f"token {srv.token}"})
@@ -509,7 +534,8 @@ def test_view_command_prints_address_serves_and_stops_on_ctrl_c(tmp_path):
         st, _, body = _get(url + "api/health")
         assert st == 200 and json.loads(body)["ok"]
         req = urllib.request.Request(url + "api/export.glb", method="POST",
-                                     data=json.dumps({"method": "mvc-double", "max_influences": 8}).encode())
+                                     data=json.dumps({"method": "mvc-double", "max_influences": 8,
+                                                      "negative": "clamp"}).encode())
         with urllib.request.urlopen(req, timeout=10) as r:
             assert r.headers["Content-Disposition"] == 'attachment; filename="gingerbread_mesh-mvc-double-8.glb"'
             assert r.read(4) == b"glTF"

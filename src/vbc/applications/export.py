@@ -12,6 +12,9 @@ posing joint j at v'_j gives ``sum_j W_ij v'_j`` (linear blend skinning of pure 
 * USD (``.usd`` / ``.usda`` / ``.usdc``, needs ``usd-core``): ``SkelRoot`` > ``Skeleton`` (rest and
   bind transforms) + ``Mesh`` with ``primvars:skel:jointIndices`` / ``jointWeights`` (elementSize =
   the largest influence count) + ``SkelAnimation`` with time-sampled joint translations.
+* glTF forbids negative skin weights (MVC has them in concave cages): :func:`skin_weights` refuses
+  them for glTF unless asked to clamp them (:func:`clamp_negative`: 0 and renormalized, its cost
+  measured like capping's); USD keeps them. Every file gets ``metersPerUnit`` / glTF's meters.
 * :func:`cap_influences` keeps the N largest weights per vertex (engines take 4) and renormalizes;
   :func:`capped_error` measures what that costs on given poses. The file keeps the exact rest
   vertices, so a capped skin shows ``x + W_cap (V' - V)``: exact at rest, off by
@@ -149,6 +152,113 @@ def capped_error(W, W_capped, X, cage_V, poses, per_vertex: bool = False) -> dic
     if per_vertex:
         out["vertex"] = np.array(errs).reshape(len(per), W.shape[0])
     return out
+
+
+# Weights above -NEGATIVE_TOL are solver round-off, not a coordinate's sign: LBC's ADMM leaves
+# negatives of a few 1e-6 (the bishop: -4e-6), MVC in a concave cage gives -1e-3 to -0.1.
+NEGATIVE_TOL = 1e-5
+NEGATIVE_MODES = ("error", "clamp", "keep")
+
+
+def negative_weights(W, tol: float = NEGATIVE_TOL) -> dict:
+    """How many weights of W lie below ``-tol``: ``{"weights", "vertices", "min"}`` (min over all of W)."""
+    W = sparse_weights(W)
+    bad = W.data < -tol
+    rows = np.repeat(np.arange(W.shape[0]), np.diff(W.indptr))
+    return {"weights": int(bad.sum()), "vertices": int(len(np.unique(rows[bad]))),
+            "min": float(W.data.min(initial=0.0))}
+
+
+def clamp_negative(W) -> sp.csr_matrix:
+    """W with every negative weight set to 0 and each row renormalized to sum 1.
+
+    Parameters
+    ----------
+    W : (n, K) array or sparse matrix, rows summing to 1.
+
+    Returns
+    -------
+    (n, K) scipy.sparse.csr_matrix, float64, non-negative, rows summing to 1. Clamping loses linear
+    precision (``W V = x``) where it changes a row; :func:`capped_error` measures what that costs.
+
+    Raises
+    ------
+    VBCError if a row has no positive weight.
+    """
+    W = sparse_weights(W).copy()  # sparse_weights may return the caller's own CSR matrix
+    W.data[W.data < 0] = 0.0
+    W.eliminate_zeros()
+    tot = np.asarray(W.sum(axis=1)).ravel()
+    if (tot <= 0).any():
+        raise VBCError(f"mesh vertex {int(np.flatnonzero(tot <= 0)[0])} has no positive weight to keep "
+                       "after clamping; use coordinates that are non-negative there (a vbc model)")
+    return sparse_weights(sp.diags(1.0 / tot) @ W)
+
+
+def skin_weights(W, X, cage_V, fmt: str, negative: str | None = None, max_influences: int | None = None,
+                 poses=(), method: str = "these coordinates",
+                 clamp_hint: str = "pass --negative clamp") -> tuple[sp.csr_matrix, dict]:
+    """The weights a skinned file of format ``fmt`` stores for the coordinates W, and what they cost.
+
+    glTF forbids negative skin weights (its validator reports each one as an error); USD allows them.
+
+    Parameters
+    ----------
+    W : (n, K) coordinates; X : (n, d) rest mesh vertices; cage_V : (K, d) rest cage.
+    fmt : a file extension (``.glb``, ``.gltf``, ``.usd``, ``.usda``, ``.usdc``).
+    negative : {"error", "clamp", "keep"}, optional
+        Weights below ``-NEGATIVE_TOL`` (MVC in a concave cage): refuse them (the default for glTF),
+        set them to 0 and renormalize (:func:`clamp_negative`), or keep them (the default for USD;
+        refused for glTF). Weights in ``[-NEGATIVE_TOL, 0)`` are set to 0 for glTF in every mode.
+    max_influences : int, optional
+        Keep this many weights per vertex (:func:`cap_influences`, after clamping).
+    poses : sequence of (K, d) cages the changes' deformation error is measured on.
+    method : the coordinates' name, for messages; clamp_hint : how the caller asks to clamp.
+
+    Returns
+    -------
+    (W_file, report): W_file (n, K) CSR; ``report`` has ``clamped`` when negative weights were set to
+    0 (``vertices``, ``weights``, ``min``, and ``max`` / ``mean`` errors on ``poses`` or None without
+    them) and ``capped`` when capped (``cap``, ``max``, ``mean``, ``per_pose``, ``dropped_weight``;
+    measured against W, so it includes the clamping).
+    """
+    from ..training.config import check_int
+
+    gltf = str(fmt).lower() in GLTF_EXTS
+    negative = negative or ("error" if gltf else "keep")
+    if negative not in NEGATIVE_MODES:
+        raise VBCError(f"negative {str(negative)[:40]!r}: use one of {', '.join(NEGATIVE_MODES)}")
+    if negative == "keep" and gltf:
+        raise VBCError("negative 'keep' (--negative keep) would write negative skin weights, which glTF "
+                       "forbids: keep them in a .usd / .usdc file, or use error or clamp")
+    if max_influences is not None:
+        check_int("max_influences", max_influences, 1, flag="max_influences (--max-influences)")
+    W = sparse_weights(W)
+    P = [np.asarray(p, dtype=np.float64) for p in poses]
+    report: dict = {}
+    neg = negative_weights(W)
+    Wf = W
+    if neg["weights"]:
+        what = (f"{method}: {neg['weights']} negative weights at {neg['vertices']} mesh vertices "
+                f"(min {neg['min']:.3g})")
+        if negative == "error":
+            raise VBCError(f"{what}; glTF forbids negative skin weights: export .usd / .usdc (which keeps "
+                           "them), use coordinates that are non-negative (a vbc model, harmonic), or "
+                           f"{clamp_hint} (sets them to 0 and renormalizes; inexact when posed)")
+        if negative == "clamp":
+            Wf = clamp_negative(W)
+            err = capped_error(W, Wf, X, cage_V, P)
+            report["clamped"] = {**neg, "max": err["max"] if P else None, "mean": err["mean"] if P else None}
+    if gltf and (Wf.data < 0).any():
+        Wf = clamp_negative(Wf)  # round-off negatives only (above -NEGATIVE_TOL)
+    if max_influences is not None:
+        Wc = cap_influences(Wf, max_influences)
+        err = capped_error(W, Wc, X, cage_V, P)
+        report["capped"] = {"cap": int(max_influences), "max": err["max"] if P else None,
+                            "mean": err["mean"] if P else None, "per_pose": err["per_pose"],
+                            "dropped_weight": err["dropped_weight"]}
+        Wf = Wc
+    return Wf, report
 
 
 def skinned_points(W, X, cage_V, P) -> np.ndarray:
@@ -314,6 +424,9 @@ def gltf_document(sm: SkinnedMesh) -> tuple[dict, bytes]:
     from .. import __version__
 
     K = sm.W.shape[1]
+    if (sm.W.data < 0).any():
+        raise VBCError(f"{int((sm.W.data < 0).sum())} negative skin weights: glTF forbids them; pass the "
+                       "weights through vbc.applications.export.skin_weights (or clamp_negative) first")
     if K > 65535:
         raise VBCError(f"a {K}-vertex cage has more joints than glTF's 16-bit joint indices allow (65535)")
     buf = _GltfBuffer()
@@ -380,13 +493,13 @@ def glb_bytes(sm: SkinnedMesh) -> bytes:
 
 
 def warn_negative_weights(name: str, sm: SkinnedMesh, stacklevel: int = 3) -> None:
-    """One VBCWarning if ``sm`` has negative skin weights (kept: engines with float weights apply them)."""
+    """One VBCWarning if ``sm`` has negative skin weights (USD keeps them; some importers do not)."""
     if (sm.W.data < 0).any():
         import warnings
 
-        warnings.warn(f"{name}: {int((sm.W.data < 0).sum())} negative skin weights (these coordinates "
-                      "are not non-negative); engines with float weights apply them, glTF validators "
-                      "flag them", VBCWarning, stacklevel=stacklevel)
+        warnings.warn(f"{name}: {int((sm.W.data < 0).sum())} negative skin weights kept (these coordinates "
+                      "are not non-negative); engines with float weights apply them, importers whose "
+                      "weights hold 0..1 (Blender's vertex groups) clamp them", VBCWarning, stacklevel=stacklevel)
 
 
 def write_gltf(path, sm: SkinnedMesh) -> None:
@@ -394,7 +507,6 @@ def write_gltf(path, sm: SkinnedMesh) -> None:
     from ..geometry.io import atomic_path
 
     path = Path(path)
-    warn_negative_weights(path.name, sm)
     with atomic_path(path) as tmp:
         if path.suffix.lower() == ".gltf":
             doc, data = gltf_document(sm)
@@ -437,6 +549,9 @@ def _usd_mesh(stage, UsdGeom, Vt, prim_path, V, F):
 def _new_stage(Usd, UsdGeom, fps: float | None = None, n_frames: int = 0):
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    # the file's units are taken as meters, as glTF does; without the metadata USD's validator
+    # reports an error and readers assume centimeters
+    UsdGeom.SetStageMetersPerUnit(stage, UsdGeom.LinearUnits.meters)
     if fps is not None and n_frames:
         stage.SetTimeCodesPerSecond(float(fps))
         stage.SetFramesPerSecond(float(fps))
@@ -450,6 +565,7 @@ def write_usd_skel(path, sm: SkinnedMesh) -> None:
     bind = translation by v_j), Mesh (jointIndices / jointWeights, elementSize = the largest
     influence count) and, with frames, Animation (translations at time codes 0..T-1)."""
     Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt = import_pxr()
+    warn_negative_weights(Path(path).name, sm)
     K = sm.W.shape[1]
     T = 0 if sm.frames is None else len(sm.frames)
     stage = _new_stage(Usd, UsdGeom, sm.fps, T)
@@ -529,7 +645,7 @@ def write_pc2(path, frames, start_frame: float = 0.0, sample_rate: float = 1.0) 
 
 # --------------------------------------------------------------------------- one call
 def export_binding(path, binding, F, frames=None, fps: float = 24.0, max_influences: int | None = None,
-                   poses=None, name: str = "mesh") -> dict:
+                   poses=None, name: str = "mesh", negative: str | None = None) -> dict:
     """Write a bound mesh as a skinned mesh and report what was written.
 
     Parameters
@@ -549,22 +665,20 @@ def export_binding(path, binding, F, frames=None, fps: float = 24.0, max_influen
     poses : sequence of (K, d) arrays, optional
         Cages the capped error is measured on (the keyframes); without them only the dropped
         weight is reported.
+    negative : {"error", "clamp", "keep"}, optional
+        Negative weights: see :func:`skin_weights` (glTF refuses them unless clamped; USD keeps them).
 
     Returns
     -------
     dict with ``out``, ``n_vertices``, ``n_joints``, ``max_influences`` (largest count written),
-    ``weight_sets`` (glTF sets of 4), ``frames``, ``negative_weights`` and, when capped,
-    ``capped`` (``cap``, ``max`` and ``mean`` relative errors or None without poses, ``per_pose``,
-    ``dropped_weight``).
+    ``weight_sets`` (glTF sets of 4), ``frames``, ``negative_weights`` (written), and, when clamped
+    or capped, ``clamped`` / ``capped`` (:func:`skin_weights`).
     """
     from ..geometry.cage import check_triangles
-    from ..training.config import check_int
     from .animate import check_fps
 
     path = check_export_path(path)  # before capping
     F = check_triangles(F, binding.n_points, "export faces")
-    if max_influences is not None:
-        check_int("max_influences", max_influences, 1, flag="max_influences (--max-influences)")
     check_fps(fps)
     if frames is not None and len(frames) == 0:
         raise VBCError("frames: no cages given; pass (T, K, d) cages or None")
@@ -573,15 +687,12 @@ def export_binding(path, binding, F, frames=None, fps: float = 24.0, max_influen
     W = binding.W
     report = {"out": str(path), "method": binding.method, "n_vertices": binding.n_points,
               "n_joints": binding.n_cage, "influences_full": int(np.diff(W.indptr).max(initial=0))}
-    if max_influences is not None:
-        Wc = cap_influences(W, max_influences)
-        P = [np.asarray(p, dtype=np.float64) for p in (poses or [])]
-        err = capped_error(W, Wc, binding.X, binding.cage_V, P)
-        report["capped"] = {"cap": int(max_influences), "max": err["max"] if P else None,
-                            "mean": err["mean"] if P else None, "per_pose": err["per_pose"],
-                            "dropped_weight": err["dropped_weight"]}
-        W = Wc
+    W, changes = skin_weights(W, binding.X, binding.cage_V, path.suffix, negative=negative,
+                              max_influences=max_influences, poses=poses or (), method=binding.method)
+    report.update(changes)
     meta = {"method": binding.method, "max_influences": None if max_influences is None else int(max_influences)}
+    if "clamped" in changes:
+        meta["negative_weights"] = "clamped"
     sm = SkinnedMesh(V=binding.X, F=F, W=W, cage_V=binding.cage_V, frames=frames, fps=fps, name=name, meta=meta)
     write_skinned(path, sm)
     report.update(max_influences=sm.max_influences,

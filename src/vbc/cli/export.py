@@ -41,6 +41,10 @@ def register(sub) -> None:
     p.add_argument("--max-influences", type=int, default=None, metavar="N",
                    help="keep the N largest weights per vertex (engines use 4), renormalized, and "
                         "report the deformation error this costs on each key (--keys)")
+    p.add_argument("--negative", choices=["error", "clamp", "keep"], default=None,
+                   help="negative weights (mean value coordinates in a concave cage): error (the "
+                        "default for glTF, which forbids them), clamp (set them to 0 and renormalize; "
+                        "reports the deformation error on each key) or keep (the default for USD)")
     _add_source(p)
     add_output_flags(p)
     p.set_defaults(func=run_export)
@@ -48,7 +52,7 @@ def register(sub) -> None:
 
 def run_export(args) -> int:
     from ..applications.animate import inbetween
-    from ..applications.export import EXPORT_EXTS, check_export_path, export_binding
+    from ..applications.export import EXPORT_EXTS, GLTF_EXTS, check_export_path, export_binding
     from ..geometry.io import read_deformed_cage
 
     model, rest = _split_inputs(args, 1, "[MODEL | BINDING.npz] MESH (or --coords M --cage C MESH)")
@@ -66,6 +70,9 @@ def run_export(args) -> int:
         raise VBCError(f"{' / '.join(shaping)} shape an animation of keyframes, and "
                        + ("there is none: add --keys CAGE1 CAGE2 ..." if args.keys is None else
                           "one key alone is a single pose: add more --keys, --loop or --from-rest"))
+    if args.negative == "keep" and out.suffix.lower() in GLTF_EXTS:
+        raise VBCError("--negative keep writes negative skin weights, which glTF forbids: write .usd / "
+                       ".usdc to keep them, or use --negative clamp")
     fps = 24.0 if args.fps is None else args.fps
     check_fps(fps)
     source = resolve_coordinates(model, args.coords, args.cage)
@@ -84,7 +91,7 @@ def run_export(args) -> int:
         b = _binding_for(source, V, args)
     with Timer() as tw:
         res = export_binding(out, b, F, frames=frames, fps=fps, max_influences=args.max_influences,
-                             poses=keys, name=Path(rest[0]).stem)
+                             poses=keys, name=Path(rest[0]).stem, negative=args.negative)
     res.update(bind_seconds=tb.seconds if b is not source else 0.0, write_seconds=tw.seconds)
     if args.json:
         emit_json(res)
@@ -92,6 +99,13 @@ def run_export(args) -> int:
         print(f"exported {res['n_vertices']} vertices skinned to {res['n_joints']} joints ({b.method}): "
               f"up to {res['max_influences']} influences per vertex"
               + (f", {res['frames']} frames at {fps:g} fps" if res["frames"] else ""))
+        if "clamped" in res:
+            c = res["clamped"]
+            print(f"  --negative clamp: {c['weights']} negative weights (min {c['min']:.3g}) at {c['vertices']} "
+                  "vertices set to 0"
+                  + (f"; deformation error max {c['max']:.3e}, mean {c['mean']:.3e} of the bbox diagonal on "
+                     f"{len(keys)} key(s)" if c["max"] is not None else
+                     " (give --keys to measure the deformation error; the rest pose is exact)"))
         if "capped" in res:
             c = res["capped"]
             if c["max"] is None:

@@ -53,7 +53,8 @@ LOOPBACK_NAMES = {"127.0.0.1", "localhost", "::1", "[::1]"}
 TOKEN_BYTES = 32  # secrets.token_urlsafe: 43 characters
 MAX_BODY_BASE, MAX_BODY_PER_NUMBER = 4096, 64  # a deform body: bytes + bytes per cage coordinate
 DEFORM_BODY = '{"method": NAME, "cage": [[x, y(, z)], ...]}'
-EXPORT_BODY = '{"method": NAME, "max_influences": N or null (all), "cage": [[x, y(, z)], ...] (optional pose)}'
+EXPORT_BODY = ('{"method": NAME, "max_influences": N or null (all), "cage": [[x, y(, z)], ...] (optional pose), '
+               '"negative": "error" or "clamp" (optional)}')
 GLB_TYPE = "model/gltf-binary"
 
 
@@ -88,7 +89,8 @@ class Scene:
         Vc = self.cage.with_vertices(np.asarray(cage_V, dtype=np.float64))
         return self.weights[method] @ Vc
 
-    def export_glb(self, method: str, max_influences: int | None = None, cage_V=None) -> tuple[bytes, dict]:
+    def export_glb(self, method: str, max_influences: int | None = None, cage_V=None,
+                   negative: str = "error") -> tuple[bytes, dict]:
         """The binding of ``method`` as a skinned .glb, written by :func:`vbc.applications.export.glb_bytes`.
 
         Parameters
@@ -100,32 +102,39 @@ class Scene:
         cage_V : (K, d) array, optional
             A cage pose (the page's current cage) stored as a one-frame joint animation; the capped
             error is measured on it.
+        negative : {"error", "clamp"}
+            Negative weights (glTF forbids them): refuse, or set them to 0 and renormalize
+            (:func:`~vbc.applications.export.skin_weights`).
 
         Returns
         -------
         (glb bytes, report): ``report`` has ``method``, ``max_influences`` (the cap asked for or None),
         ``influences`` (the largest count written), ``n_vertices``, ``n_joints``, ``posed`` and, when
         capped, ``dropped_weight`` (mean, max) and, with a pose, ``error`` (max, mean relative to the
-        mesh's bounding-box diagonal: :func:`~vbc.applications.export.capped_error`).
+        mesh's bounding-box diagonal: :func:`~vbc.applications.export.capped_error`; it includes the
+        clamping), and, when clamped, ``clamped`` (vertices, weights, min; max, mean on the pose).
         """
-        from ..applications.export import SkinnedMesh, cap_influences, capped_error, glb_bytes, sparse_weights
+        from ..applications.export import SkinnedMesh, glb_bytes, skin_weights
 
         if method not in self.weights:
             raise VBCError(f"unknown method {method[:80]!r}; the viewer has {', '.join(self.weights)}")
         if max_influences is not None and (isinstance(max_influences, bool) or not isinstance(max_influences, int)
                                            or max_influences < 1):
             raise VBCError(f"max_influences {max_influences!r}: give a whole number >= 1, or null for all weights")
-        W = sparse_weights(self.weights[method])
+        if negative not in ("error", "clamp"):
+            raise VBCError(f"negative {str(negative)[:40]!r}: use \"error\" or \"clamp\" (glTF forbids negative weights)")
         P = None if cage_V is None else self.cage.with_vertices(np.asarray(cage_V, dtype=np.float64))
+        W, changes = skin_weights(self.weights[method], self.mesh.V, self.cage.V, ".glb", negative=negative,
+                                  max_influences=max_influences, poses=[] if P is None else [P], method=method,
+                                  clamp_hint="tick 'clamp negative weights'")
         report = {"method": method, "max_influences": max_influences, "n_vertices": int(W.shape[0]),
                   "n_joints": int(W.shape[1]), "posed": P is not None}
-        if max_influences is not None:
-            Wc = cap_influences(W, max_influences)
-            err = capped_error(W, Wc, self.mesh.V, self.cage.V, [] if P is None else [P])
-            report["dropped_weight"] = err["dropped_weight"]
+        if "capped" in changes:
+            report["dropped_weight"] = changes["capped"]["dropped_weight"]
             if P is not None:
-                report["error"] = {"max": err["max"], "mean": err["mean"]}
-            W = Wc
+                report["error"] = {"max": changes["capped"]["max"], "mean": changes["capped"]["mean"]}
+        if "clamped" in changes:
+            report["clamped"] = changes["clamped"]
         sm = SkinnedMesh(V=self.mesh.V, F=self.mesh.F, W=W, cage_V=self.cage.V,
                          frames=None if P is None else P[None], name=self.name,
                          meta={"method": method, "max_influences": max_influences})
@@ -256,12 +265,13 @@ def parse_deform_request(body: bytes) -> tuple[str, list]:
     return req["method"], _check_cage_list(req.get("cage"), DEFORM_BODY)
 
 
-def parse_export_request(body: bytes) -> tuple[str, int | None, list | None]:
-    """``(method, max_influences, cage)`` from the JSON body of ``POST /api/export.glb``.
+def parse_export_request(body: bytes) -> tuple[str, int | None, list | None, str]:
+    """``(method, max_influences, cage, negative)`` from the JSON body of ``POST /api/export.glb``.
 
-    ``{"method": str, "max_influences": int >= 1 | null | "all", "cage": [[x, y(, z)], ...]}``; the
-    cage (a pose) is optional. VBCError (one line) if malformed; the cage's shape and values are
-    checked by :meth:`Scene.export_glb`.
+    ``{"method": str, "max_influences": int >= 1 | null | "all", "cage": [[x, y(, z)], ...],
+    "negative": "error" | "clamp"}``; the cage (a pose) and ``negative`` (default "error") are
+    optional. VBCError (one line) if malformed; the cage's shape and values are checked by
+    :meth:`Scene.export_glb`.
     """
     req = _json_object(body, EXPORT_BODY)
     cap = req.get("max_influences")
@@ -270,8 +280,11 @@ def parse_export_request(body: bytes) -> tuple[str, int | None, list | None]:
     if cap is not None and (isinstance(cap, bool) or not isinstance(cap, int) or cap < 1):
         raise VBCError(f"'max_influences' {str(cap)[:40]}: give a whole number >= 1, or null / \"all\" for every "
                        f"weight; send {EXPORT_BODY}")
+    negative = req.get("negative", "error")
+    if negative not in ("error", "clamp"):
+        raise VBCError(f"'negative' {str(negative)[:40]}: give \"error\" or \"clamp\"; send {EXPORT_BODY}")
     cage = req.get("cage")
-    return req["method"], cap, None if cage is None else _check_cage_list(cage, EXPORT_BODY)
+    return req["method"], cap, None if cage is None else _check_cage_list(cage, EXPORT_BODY), negative
 
 
 class _Handler(BaseHTTPRequestHandler):
@@ -392,8 +405,8 @@ class _Handler(BaseHTTPRequestHandler):
             if path == "/api/deform":
                 V = scene.deform(*parse_deform_request(body))
             else:
-                method, cap, cage = parse_export_request(body)
-                glb, report = scene.export_glb(method, cap, cage)
+                method, cap, cage, negative = parse_export_request(body)
+                glb, report = scene.export_glb(method, cap, cage, negative)
         except VBCError as e:
             return self._bad_request(str(e).splitlines()[0])
         if path == "/api/deform":

@@ -268,10 +268,11 @@ async function main() {
   });
 
   // ---------- download: the server writes the binding as a skinned .glb (vbc's exporter) ----------
-  // POST api/export.glb {method, max_influences: N | null, cage?}: the .glb bytes, and in the
-  // X-VBC-Export header what the cap costs on the posted cage.
-  async function exportGlb(cap, withPose) {
-    const body = { method: S.methods[cur].name, max_influences: cap === 'all' || cap == null ? null : Number(cap) };
+  // POST api/export.glb {method, max_influences: N | null, cage?, negative?}: the .glb bytes, and in
+  // the X-VBC-Export header what the cap (and clamping negative weights) costs on the posted cage.
+  async function exportGlb(cap, withPose, clampNeg) {
+    const body = { method: S.methods[cur].name, max_influences: cap === 'all' || cap == null ? null : Number(cap),
+      negative: clampNeg ? 'clamp' : 'error' };
     if (withPose) body.cage = cage.map((p) => p.slice(0, dim));
     const res = await fetch('api/export.glb', { method: 'POST', credentials: 'same-origin',
       headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(body) });
@@ -288,12 +289,14 @@ async function main() {
     if (r.error) s += `\ncap error on this pose: max ${r.error.max.toExponential(2)}, mean ` +
       `${r.error.mean.toExponential(2)} of the bbox diagonal`;
     else if (r.dropped_weight) s += `\nweight dropped per vertex: mean ${r.dropped_weight.mean.toExponential(2)}`;
+    if (r.clamped) s += `\n${r.clamped.weights} negative weights at ${r.clamped.vertices} vertices set to 0` +
+      (r.clamped.max != null ? ` (error on this pose: max ${r.clamped.max.toExponential(2)})` : '');
     return s;
   }
   $('download').addEventListener('click', async () => {
     $('exportInfo').textContent = 'exporting...';
     try {
-      const out = await exportGlb($('cap').value, $('withPose').checked);
+      const out = await exportGlb($('cap').value, $('withPose').checked, $('clampNeg').checked);
       const url = URL.createObjectURL(new Blob([out.bytes], { type: 'model/gltf-binary' }));
       const a = document.createElement('a');
       a.href = url; a.download = out.filename;
