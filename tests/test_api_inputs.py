@@ -227,8 +227,9 @@ def test_energies_check_their_arrays(square_model):
 
     cage = square_model.cage
     V = np.array([[0.2, 0.2], [0.8, 0.2], [0.5, 0.8]])
-    for F in ([[0, 1, 99]], [[0, 1, -1]], [[0, 1]]):
-        with pytest.raises(VBCError, match="F_mesh must be"):
+    for F, match in (([[0, 1, 99]], "refers to vertex 99"), ([[0, 1, -1]], "refers to vertex -1"),
+                     ([[0, 1]], "needs triangles.*or tetrahedra"), ([[0.5, 1, 2]], "integer vertex indices")):
+        with pytest.raises(VBCError, match=match):
             arap_energy(square_model, cage.V, V, np.array(F))
     with pytest.raises(VBCError, match="mesh vertices"):
         arap_energy(square_model, cage.V, V[:, 0], np.array([[0, 1, 2]]))
@@ -237,3 +238,53 @@ def test_energies_check_their_arrays(square_model):
         dirichlet_energy(ref, square_model(ref.V)[:-1])
     with pytest.raises(VBCError, match="unknown energy"):
         smoothness_energy("bogus", None, None, None)
+
+
+def _square_binding():
+    from vbc.applications import Binding
+
+    X = np.array([[0.5, 0.5], [0.2, 0.3]])
+    W = build_method("mvc", vbc.make_cage(SQUARE))(X)
+    return Binding, dict(W=W, X=X, cage_V=np.array(SQUARE, float), cage_F=[[0, 1], [1, 2], [2, 3], [3, 0]],
+                         method="mvc")
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"W": np.full((2, 4), np.nan)}, "NaN or infinite weights"),
+    ({"W": [["a", "b", "c", "d"]] * 2}, "not an \\(n, K\\) matrix"),
+    ({"X": np.array([0.5, 0.5])}, "points X: need a finite"),
+    ({"X": np.array([[np.nan, 0.5], [0.2, 0.3]])}, "with NaN or inf"),
+    ({"X": np.ones((2, 2), bool)}, "dtype bool"),
+    ({"cage_V": np.ones((4, 5))}, "cage vertices: need a finite"),
+    ({"cage_F": [[0, 1], [1, 9]]}, "indices in 0..3"),
+    ({"cage_F": [[0, 1, 2]]}, "an \\(m, 2\\) array"),
+    ({"cage_F": [[0.5, 1]]}, "integer vertex indices"),
+])
+def test_a_hand_built_binding_is_checked(change, match):
+    Binding, kw = _square_binding()
+    with pytest.raises(VBCError, match=match):
+        Binding(**{**kw, **change})
+
+
+def test_binding_deform_without_checks_still_checks_the_cage_shape():
+    """check=False skips the finiteness tests, not the shape the kernels index by (a wrong K read
+    memory past the cage array)."""
+    Binding, kw = _square_binding()
+    b = Binding(**kw)
+    P = np.array(SQUARE, float) * 2
+    assert np.allclose(b.deform(P, check=False), 2 * kw["X"])
+    for bad in (P[:3], P[:, :1], np.vstack([P, P])):
+        with pytest.raises(VBCError, match="the binding's cage is \\(4, 2\\)"):
+            b.deform(bad, check=False)
+
+
+def test_make_cage_3d_faces_are_checked_and_a_loop_never_drops_z():
+    from vbc.errors import CageError
+
+    V = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]
+    for F, match in (([[0, 1, 9]], "refers to vertex 9, but the cage has 4"), ([[0, 1]], "needs triangles"),
+                     ([[0, 1, 2.5]], "integer vertex indices"), ([0, 1, 2, 3], "needs \\(m, 3\\) faces")):
+        with pytest.raises(CageError, match=match):
+            vbc.make_cage(V, F=F)
+    flat = vbc.make_cage([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], F=[0, 1, 2, 3])  # z = 0: a polygon
+    assert flat.dim == 2

@@ -56,12 +56,17 @@ def element_dirichlet(mesh: InteriorMesh, W: np.ndarray) -> np.ndarray:
 
 
 def dirichlet_energy(mesh: InteriorMesh, W: np.ndarray) -> float:
-    """sum_i int |grad W_i|^2 of the P1 interpolant of W (n, K) on ``mesh``."""
+    """sum_i int |grad W_i|^2 of the P1 interpolant of W (n, c) on ``mesh``.
+
+    W holds one column per function at the n mesh vertices: the K coordinates of a method, or any
+    other c functions (one column, a subset of coordinates), so its width is not checked against K.
+    """
     return float(element_dirichlet(mesh, W).sum())
 
 
 def total_variation(mesh: InteriorMesh, W: np.ndarray) -> float:
-    """sum_i int |grad W_i| of the P1 interpolant of W (n, K) on ``mesh``."""
+    """sum_i int |grad W_i| of the P1 interpolant of W (n, c) on ``mesh`` (any c functions, as
+    :func:`dirichlet_energy`)."""
     return float((mesh.volumes[:, None] * _grad_norms(mesh, W)).sum())
 
 
@@ -120,16 +125,12 @@ def arap_energy(coords, V_deformed: np.ndarray, V_mesh: np.ndarray, F_mesh: np.n
         best-fit rotations R_i, in the rest cage's unit frame
         (:func:`vbc.energies.arap.mesh_arap_energy`).
     """
-    from .geometry.cage import check_points
+    from .geometry.cage import check_points, check_triangles
 
     cage = coords.cage
     Vd = cage.with_vertices(V_deformed)
     V_mesh = check_points(V_mesh, cage.dim, what="mesh vertices")
-    F_mesh = np.asarray(F_mesh)
-    if F_mesh.ndim != 2 or F_mesh.shape[1] not in (3, 4) or F_mesh.dtype.kind not in "iu" or not len(F_mesh) \
-            or F_mesh.min() < 0 or F_mesh.max() >= len(V_mesh):
-        raise VBCError(f"F_mesh must be (m, 3) triangles or (m, 4) tetrahedra indexing the {len(V_mesh)} mesh "
-                       "vertices")
+    F_mesh = check_triangles(F_mesh, len(V_mesh), "F_mesh", sizes=(3, 4))
     if W is None:
         W = coords(V_mesh)
     elif np.shape(W) != (len(V_mesh), cage.n_vertices):

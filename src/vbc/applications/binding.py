@@ -62,17 +62,33 @@ class Binding:
     _dense: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        W = sp.csr_matrix(self.W, dtype=np.float64)
+        from ..geometry.cage import _index_array, real_array
+
+        try:
+            W = sp.csr_matrix(self.W, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise VBCError(f"binding W: not an (n, K) matrix of real numbers ({str(e)[:80]})") from None
         W.sum_duplicates()
         W.sort_indices()
+        if not np.isfinite(W.data).all():
+            raise VBCError("binding W has NaN or infinite weights")
         self.W = W
-        self.X = np.ascontiguousarray(self.X, dtype=np.float64)
-        self.cage_V = np.ascontiguousarray(self.cage_V, dtype=np.float64)
-        self.cage_F = np.ascontiguousarray(self.cage_F, dtype=np.int64)
+        self.X = np.ascontiguousarray(real_array(self.X, "binding points X"))
+        self.cage_V = np.ascontiguousarray(real_array(self.cage_V, "binding cage vertices"))
+        for name, A in (("points X", self.X), ("cage vertices", self.cage_V)):
+            if A.ndim != 2 or A.shape[1] not in (2, 3) or not np.isfinite(A).all():
+                raise VBCError(f"binding {name}: need a finite (n, 2) or (n, 3) array, got shape {A.shape}"
+                               + ("" if A.ndim != 2 or A.shape[1] not in (2, 3) else " with NaN or inf"))
         n, K = self.W.shape
         if self.X.shape[0] != n or self.cage_V.shape[0] != K or self.X.shape[1] != self.cage_V.shape[1]:
             raise VBCError(f"inconsistent binding: W {self.W.shape}, points {self.X.shape}, "
                            f"cage {self.cage_V.shape}")
+        F = np.ascontiguousarray(_index_array(self.cage_F, "binding", "cage faces"))
+        if F.ndim != 2 or F.shape[1] != self.dim or (F.size and (F.min() < 0 or F.max() >= K)):
+            raise VBCError(f"binding cage faces: need an (m, {self.dim}) array of indices in 0..{K - 1} "
+                           f"({'edges' if self.dim == 2 else 'triangles'}), got shape {F.shape}"
+                           + (f", indices {F.min()}..{F.max()}" if F.ndim == 2 and F.size else ""))
+        self.cage_F = F
 
     # ----------------------------------------------------------------- properties
     @property
@@ -111,8 +127,8 @@ class Binding:
         V_cage : (K, d) array
             Deformed cage vertices, same count and order as the rest cage.
         check : bool
-            Validate ``V_cage`` (count, dimension, finite). Skip only in tight loops over cages
-            already checked.
+            Validate ``V_cage`` (finite; merged duplicate vertices moved together). Skip only in
+            tight loops over cages already checked; its shape (K, d) is checked either way.
 
         Returns
         -------
@@ -120,6 +136,8 @@ class Binding:
         """
         V = self.check_cage(V_cage) if check else np.asarray(V_cage, dtype=np.float64)
         V = np.ascontiguousarray(V, dtype=np.float64)
+        if V.shape != (self.n_cage, self.dim):  # the kernels index V by W's columns
+            raise VBCError(f"deformed cage: shape {V.shape}, the binding's cage is ({self.n_cage}, {self.dim})")
         out = np.empty((self.n_points, V.shape[1]))
         if self.density > DENSE_FRACTION:
             if self._dense is None:

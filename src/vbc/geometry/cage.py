@@ -328,8 +328,8 @@ def make_cage(V, F=None, name: str = "cage", strict: bool = False) -> Cage:
     if F is None or (np.asarray(F).ndim == 1):
         loop = np.arange(V.shape[0]) if F is None else _index_array(F, name, "the loop")
         if V.shape[1] == 3:
-            if np.abs(V[:, 2]).max() > 0 and F is None:
-                raise CageError(f"{name}: a 3D cage needs faces; a 2D cage needs z = 0")
+            if np.abs(V[:, 2]).max() > 0:  # z would be dropped: refuse rather than flatten
+                raise CageError(f"{name}: a 3D cage needs (m, 3) faces; a 2D cage (a loop) needs z = 0")
             V = V[:, :2]
         return _make_polygon(V, loop, name, strict)
     F = _index_array(F, name, "faces")
@@ -363,15 +363,18 @@ def _index_array(F, name: str, what: str) -> np.ndarray:
     return A.astype(np.int64, copy=False)
 
 
-def check_triangles(F, n: int, what: str = "faces") -> np.ndarray:
-    """(m, 3) int64 triangles of a mesh with n vertices, else a :class:`VBCError` saying what is
-    wrong (shape, non-integer indices, an index outside 0..n-1, no faces)."""
+def check_triangles(F, n: int, what: str = "faces", sizes: tuple[int, ...] = (3,), error=VBCError,
+                    of: str = "the mesh") -> np.ndarray:
+    """(m, 3) int64 triangles of a mesh with n vertices, else ``error`` (a :class:`VBCError`) saying
+    what is wrong (shape, non-integer indices, an index outside 0..n-1, no faces). ``sizes=(3, 4)``
+    also takes (m, 4) tetrahedra; ``of`` names what has the vertices, for the message."""
     A = _index_array(F, what, "the faces")
-    if A.ndim != 2 or A.shape[1] != 3 or len(A) == 0:
-        raise VBCError(f"{what}: needs triangles, an (m, 3) array with m >= 1, got shape {A.shape}")
+    if A.ndim != 2 or A.shape[1] not in sizes or len(A) == 0:
+        kinds = " or ".join({3: "triangles, an (m, 3) array", 4: "tetrahedra, an (m, 4) array"}[k] for k in sizes)
+        raise error(f"{what}: needs {kinds} with m >= 1, got shape {A.shape}")
     if A.min() < 0 or A.max() >= n:
         bad = A.min() if A.min() < 0 else A.max()
-        raise VBCError(f"{what}: a face refers to vertex {bad}, but the mesh has {n} vertices (0..{n - 1})")
+        raise error(f"{what}: a face refers to vertex {bad}, but {of} has {n} vertices (0..{n - 1})")
     return A
 
 
@@ -593,10 +596,8 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
     from ..errors import VBCWarning
 
     K = V.shape[0]
-    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
-        raise CageError(f"{name}: a 3D cage must be a triangle mesh (an (m, 3) array of faces, m >= 1)")
-    if F.min() < 0 or F.max() >= K:
-        raise CageError(f"{name}: face indices out of range")
+    F = check_triangles(F, K, f"{name}: a 3D cage is a triangle mesh, and its faces", error=CageError,
+                        of="the cage")
     norm, Vn, copies, merged = _normalize_and_merge(V, name, strict)
     F = copies[F]  # faces through first copies: an unmerged export becomes the mesh it shows
     used = np.zeros(K, bool)
