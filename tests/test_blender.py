@@ -3,6 +3,7 @@
 Run with ``.venv-blender/bin/python -m pytest tests/test_blender.py`` (``make test-blender`` builds
 that environment once). Each test starts from an empty factory scene, registers the add-on, binds
 with its operator, poses the cage, evaluates the depsgraph and compares with vbc's own W @ V'.
+The last tests import ``vbc export`` files with Blender's own glTF and USD importers instead.
 """
 from __future__ import annotations
 
@@ -359,3 +360,78 @@ print('installed', bpy.utils.user_resource('EXTENSIONS'))
                        env=env, cwd=tmp_path)
     assert p.returncode == 0, p.stderr[-2000:]
     assert (tmp_path / "user" / "extensions" / "user_default" / "vbc_cage_deform" / "__init__.py").is_file()
+
+
+# --------------------------------------------------------------------------- vbc export read by Blender
+MAIN_PYTHON = ROOT / ".venv" / "bin" / "python"  # has usd-core; the Blender env writes glTF only
+
+
+def _export_with(python, tmp_path, out, *flags, shape="sphere"):
+    cmd = [str(python), "-m", "vbc", "export", "--coords", "mvc", "--cage", str(DATA3 / f"{shape}_cage.obj"),
+           str(DATA3 / f"{shape}_mesh.obj"), "-o", str(tmp_path / out), "--keys",
+           str(DATA3 / f"{shape}_cage_deformed.obj"), "--quiet", *flags]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return tmp_path / out
+
+
+def _imported_posed(path, n_vertices=642, n_joints=14):
+    """Import ``path`` with Blender's own glTF or USD importer and return the skinned mesh's world
+    vertices at frame 1 (the file's one posed key), in the file's Y-up frame."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if path.suffix in (".glb", ".gltf"):
+        assert bpy.ops.import_scene.gltf(filepath=str(path)) == {"FINISHED"}
+    else:
+        assert bpy.ops.wm.usd_import(filepath=str(path)) == {"FINISHED"}
+    (mesh,) = [o for o in bpy.context.scene.objects if o.type == "MESH" and len(o.data.vertices) == n_vertices]
+    assert [m.type for m in mesh.modifiers] == ["ARMATURE"] and len(mesh.vertex_groups) == n_joints
+    bpy.context.scene.frame_set(1)
+    P = rig.world_coords(mesh, evaluated=True, depsgraph=bpy.context.evaluated_depsgraph_get())
+    return np.stack([P[:, 0], P[:, 2], -P[:, 1]], 1)  # Blender is Z up: (x, y, z)_file = (x, z, -y)
+
+
+@pytest.mark.parametrize("out, flags", [("s.glb", []), ("s.gltf", []), ("s4.glb", ["--max-influences", "4"]),
+                                        ("s.usdc", []), ("s.usda", ["--max-influences", "4"])])
+def test_blenders_importers_pose_vbc_exports_like_the_cage(tmp_path, out, flags):
+    """``vbc export`` files read by Blender's own glTF and USD importers: an armature, one vertex group
+    per cage vertex, and at the posed key the mesh is W V' (capped: X + W_4 (V' - V)) to 1e-5."""
+    from vbc.applications.export import cap_influences, skinned_points
+    from vbc.applications import read_deformed_cage
+
+    if out.endswith((".usdc", ".usda")):
+        _need_usd_writer()
+        path = _export_with(MAIN_PYTHON, tmp_path, out, *flags)
+    else:
+        path = _export_with(sys.executable, tmp_path, out, *flags)
+    c, m = read_mesh(DATA3 / "sphere_cage.obj"), read_mesh(DATA3 / "sphere_mesh.obj")
+    cage = make_cage(c.V, c.F)
+    Vd = read_deformed_cage(DATA3 / "sphere_cage_deformed.obj", cage)
+    W = bind(build_method("mvc", cage), m.V).W
+    expect = W @ Vd if not flags else skinned_points(cap_influences(W, 4), m.V, c.V, Vd)
+    shown = _imported_posed(path)
+    assert rel_err(shown, expect, c.V) < TOL
+    assert rel_err(shown, m.V, c.V) > 0.1  # it did move
+
+
+def _need_usd_writer():
+    if not MAIN_PYTHON.exists() or subprocess.run([str(MAIN_PYTHON), "-c", "import pxr"]).returncode:
+        pytest.skip("writing USD needs .venv with usd-core (make setup)")
+
+
+def test_blenders_usd_importer_clamps_negative_weights_as_the_export_warns(tmp_path):
+    """USD keeps MVC's negative weights (the concave bishop), and vbc export warns that importers whose
+    weights hold 0..1 clamp them: Blender's USD importer shows clamp_negative(W)'s deformation, not
+    W V' (the same as a --negative clamp export)."""
+    from vbc.applications import read_deformed_cage
+    from vbc.applications.export import clamp_negative, skinned_points
+
+    _need_usd_writer()
+    path = _export_with(MAIN_PYTHON, tmp_path, "b.usdc", shape="bishop")
+    c, m = read_mesh(DATA3 / "bishop_cage.obj"), read_mesh(DATA3 / "bishop_mesh.obj")
+    cage = make_cage(c.V, c.F)
+    Vd = read_deformed_cage(DATA3 / "bishop_cage_deformed.obj", cage)
+    W = bind(build_method("mvc", cage), m.V).W
+    assert W.min() < -1e-3
+    shown = _imported_posed(path, len(m.V), len(c.V))
+    assert rel_err(shown, skinned_points(clamp_negative(W), m.V, c.V, Vd), c.V) < TOL
+    assert rel_err(shown, W @ Vd, c.V) > 100 * TOL
