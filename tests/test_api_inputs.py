@@ -288,3 +288,22 @@ def test_make_cage_3d_faces_are_checked_and_a_loop_never_drops_z():
             vbc.make_cage(V, F=F)
     flat = vbc.make_cage([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], F=[0, 1, 2, 3])  # z = 0: a polygon
     assert flat.dim == 2
+
+
+@pytest.mark.parametrize("ext, kw, match", [
+    (".off", {"colors": np.ones((3, 3))}, "keeps no vertex colors"),
+    (".stl", {"colors": np.ones((3, 3))}, "keeps no vertex colors"),
+    (".ply", {"colors": np.full((3, 3), 2.0)}, "in \\[0, 1\\]"),
+    (".obj", {"colors": np.ones((2, 3))}, "one per vertex"),
+    (".ply", {"colors": np.full((3, 3), np.nan)}, "finite"),
+    (".obj", {"V": np.full((3, 3), np.nan)}, "NaN or inf"),
+    (".obj", {"F": [[0, 1, 5]]}, "refers to vertex 5"),
+    (".ply", {"F": [[0, 1]]}, "needs triangles"),
+])
+def test_write_mesh_checks_vertices_faces_and_colors(tmp_path, ext, kw, match):
+    from vbc.geometry import write_mesh
+
+    args = {"V": np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]]), "F": [[0, 1, 2]], **kw}
+    with pytest.raises(VBCError, match=match):
+        write_mesh(tmp_path / f"m{ext}", **args)
+    assert not any(tmp_path.iterdir())

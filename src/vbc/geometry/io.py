@@ -664,17 +664,28 @@ def write_mesh(path, V: np.ndarray, F: np.ndarray, colors: np.ndarray | None = N
     :func:`read_mesh` gets the vertices back bit for bit (STL is float32 by format).
     ``colors`` (n, 3|4) in [0, 1] become vertex colors (PLY, and OBJ as ``v x y z r g b``).
     """
+    from .cage import check_triangles, real_array
+
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in MESH_EXTS:
         raise VBCError(f"{path}: unknown output format {path.suffix!r}; use .obj, .off, .ply or .stl")
-    V = np.asarray(V, dtype=np.float64)
+    V = real_array(V, f"{path.name}: the vertices")
+    if V.ndim != 2 or V.shape[1] not in (2, 3) or not np.isfinite(V).all():
+        raise VBCError(f"{path.name}: the vertices must be a finite (n, 2) or (n, 3) array, got shape {V.shape}"
+                       + (" with NaN or inf" if V.ndim == 2 and V.shape[1] in (2, 3) else "") + "; nothing was written")
     if V.shape[1] == 2:
         V = np.concatenate([V, np.zeros((len(V), 1))], axis=1)
-    F = np.asarray(F, dtype=np.int64)
+    F = check_triangles(F, len(V), f"{path.name}: faces")
     c = None
     if colors is not None:
-        c = np.clip(np.asarray(colors, dtype=np.float64), 0, 1)
+        if ext not in (".obj", ".ply"):  # OFF and STL as written here keep no vertex colors
+            raise VBCError(f"{path.name}: {ext} keeps no vertex colors; write .ply or .obj")
+        c = real_array(colors, f"{path.name}: the colors")
+        if c.shape not in ((len(V), 3), (len(V), 4)) or not np.isfinite(c).all() or c.min() < 0 or c.max() > 1:
+            raise VBCError(f"{path.name}: colors must be a finite ({len(V)}, 3) or ({len(V)}, 4) array in [0, 1] "
+                           f"(one per vertex), got shape {c.shape}"
+                           + (f", range {c.min():.3g}..{c.max():.3g}" if c.size and np.isfinite(c).all() else ""))
         if c.shape[1] == 3:
             c = np.concatenate([c, np.ones((len(c), 1))], axis=1)
     with atomic_path(path) as tmp:
