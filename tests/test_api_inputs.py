@@ -307,3 +307,16 @@ def test_write_mesh_checks_vertices_faces_and_colors(tmp_path, ext, kw, match):
     with pytest.raises(VBCError, match=match):
         write_mesh(tmp_path / f"m{ext}", **args)
     assert not any(tmp_path.iterdir())
+
+
+def test_bind_outside_allow_needs_a_method_defined_outside(square_model):
+    """A VBC model has coordinates only in its simplices (registry: Method.outside is False), so
+    outside='allow' is refused up front; MVC binds the outside point."""
+    from vbc.registry import defined_outside
+
+    X = np.array([[0.5, 0.5], [2.0, 2.0]])
+    assert not defined_outside(square_model) and defined_outside(build_method("mvc", square_model.cage))
+    with pytest.raises(VBCError, match="no coordinates outside its cage"):
+        bind(square_model, X, outside="allow")
+    b = bind(build_method("mvc", square_model.cage), X, outside="allow")
+    assert np.allclose(b.W @ square_model.cage.V, X)

@@ -49,6 +49,9 @@ class Method:
         Keyword options ``build`` takes (e.g. ``h``, ``mesh``); other options are not passed.
     summary : str
         One line for help texts.
+    outside : bool
+        Defined outside the cage too (``bind(..., outside="allow")`` gives it meaning): true for
+        the classical methods; false for VBC, whose coordinates exist only in its simplices.
     """
 
     name: str
@@ -59,6 +62,7 @@ class Method:
     summary: str = ""
     domains3d: tuple[str, ...] = ("closed-mesh", "winding", "hull")
     """3D cage kinds (``Cage.domain``) the method is defined on."""
+    outside: bool = True
 
 
 def _mvc(cage, **kw):
@@ -98,7 +102,7 @@ METHODS: dict[str, Method] = {
                        summary="harmonic coordinates (Laplace equation on an interior mesh)"),
     "lbc": Method("lbc", build=_lbc, options=("h", "mesh"), domains3d=("closed-mesh", "winding", "hull"),
                   summary="local barycentric coordinates (minimal total variation on an interior mesh)"),
-    "vbc": Method("vbc", load=_vbc, domains3d=("closed-mesh", "winding", "hull", "mesh"),
+    "vbc": Method("vbc", load=_vbc, domains3d=("closed-mesh", "winding", "hull", "mesh"), outside=False,
                   summary="variational barycentric coordinates: a model file from 'vbc fit'"),
 }
 
@@ -123,6 +127,13 @@ def get_method(name: str, flag: str = "--coords") -> Method:
     if m is None:
         raise VBCError(f"{flag} {name}: unknown coordinate method; choose from {', '.join(method_names())}")
     return m
+
+
+def defined_outside(coords) -> bool:
+    """Whether ``coords`` (a CoordinateFunction) has coordinates outside its cage: its method's
+    :attr:`Method.outside`, by its ``name``; True for a method not in the table."""
+    m = METHODS.get(str(getattr(coords, "name", "")).strip().lower())
+    return True if m is None else m.outside
 
 
 def parse_method_names(spec: str | Sequence[str] | None, flag: str = "--coords") -> list[str]:

@@ -67,11 +67,14 @@ def _mesh_for(source, mesh_path, outside: str = "error"):
     from ..geometry.io import read_interior_mesh, read_mesh
 
     if not isinstance(source, Binding):
-        vbc = getattr(source, "name", None) == "vbc"  # its coordinates exist only in its simplices
-        if vbc and outside == "allow":
+        from ..registry import defined_outside
+
+        inside_only = not defined_outside(source)  # VBC: its coordinates exist only in its simplices
+        if inside_only and outside == "allow":
             raise VBCError("--outside allow binds vertices outside the cage with a method defined there "
                            "(--coords mvc, harmonic or lbc); a VBC model has no coordinates outside its cage")
-        hint = "move them inside the cage, or refit on a cage that encloses the whole mesh" if vbc else OUTSIDE_HINT
+        hint = ("move them inside the cage, or refit on a cage that encloses the whole mesh" if inside_only
+                else OUTSIDE_HINT)
         m = read_interior_mesh(mesh_path, source.cage, outside=outside, hint=hint)
         return m.V, m.F
     mesh = read_mesh(mesh_path, dim=source.dim)
