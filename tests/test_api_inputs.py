@@ -309,14 +309,15 @@ def test_write_mesh_checks_vertices_faces_and_colors(tmp_path, ext, kw, match):
     assert not any(tmp_path.iterdir())
 
 
-def test_bind_outside_allow_needs_a_method_defined_outside(square_model):
-    """A VBC model has coordinates only in its simplices (registry: Method.outside is False), so
-    outside='allow' is refused up front; MVC binds the outside point."""
+def test_registry_says_which_methods_are_defined_outside_the_cage(square_model):
+    """A VBC model has coordinates only in its simplices (Method.outside is False): outside='allow'
+    gives it no meaning, and a point outside is still refused by the model itself."""
+    from vbc.errors import OutsideError
     from vbc.registry import defined_outside
 
     X = np.array([[0.5, 0.5], [2.0, 2.0]])
     assert not defined_outside(square_model) and defined_outside(build_method("mvc", square_model.cage))
-    with pytest.raises(VBCError, match="no coordinates outside its cage"):
+    with pytest.raises(OutsideError):
         bind(square_model, X, outside="allow")
     b = bind(build_method("mvc", square_model.cage), X, outside="allow")
     assert np.allclose(b.W @ square_model.cage.V, X)

@@ -325,13 +325,6 @@ def bind(coords, X, outside: str = "error", tol: float = 1e-6, prune_tol: float 
         cage.require_inside(X, tol, hint=OUTSIDE_HINT)
     elif outside != "allow":
         raise VBCError(f"outside={outside!r}: use 'error' or 'allow'")
-    else:
-        from ..registry import defined_outside
-
-        if not defined_outside(coords):
-            raise VBCError(f"outside='allow' binds points outside the cage with a method defined there (mvc, "
-                           f"harmonic, lbc); {getattr(coords, 'name', 'this method')} has no coordinates outside "
-                           "its cage")
     t0 = time.perf_counter()
     blocks = []
     for s in range(0, len(X), batch_size):

@@ -152,7 +152,7 @@ def load_jobs(path) -> list[Job]:
 
 def _check_job(p: Path, i: int, t: dict) -> Job:
     from ..energies.smoothness import ENERGIES
-    from ..training.config import ArapConfig, TrainConfig, check_seed
+    from ..training.config import ArapConfig, SettingError, TrainConfig, check_seed
     from ..training.presets import PRESETS
 
     name = t.get("name")
@@ -171,10 +171,9 @@ def _check_job(p: Path, i: int, t: dict) -> Job:
         raise bad("name", f"{name!r} is not a folder name: use {rule}")
 
     def setting(key, e: VBCError):
-        # the settings classes' messages end with the vbc fit flag ("; change --steps"): here the
-        # fix is the JOBS key itself, which `bad` names
-        msg = re.sub(r"; change --[\w-]+$", "", str(e).splitlines()[0])
-        return bad(key, re.sub(r"^\w+ (must )", r"\1", msg))
+        # a SettingError names the vbc fit flag to change; here the fix is the JOBS key itself,
+        # which `bad` names, so only its problem is said
+        return bad(key, e.problem if isinstance(e, SettingError) else str(e).splitlines()[0])
 
     def typed(key, kind, default=None):
         v = t.get(key, default)

@@ -32,21 +32,37 @@ def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
+class SettingError(VBCError):
+    """A setting out of its range: ``f"{name} {problem}; change {flag}"``.
+
+    ``problem`` says how (``"must be an integer in 1..10,000,000, got -3"``) and ``flag`` is the
+    command-line flag that sets it, so a caller with its own names for settings (a JOBS file's
+    keys) can say the problem in them.
+    """
+
+    def __init__(self, name: str, problem: str, flag: str):
+        self.name, self.problem, self.flag = name, problem, flag
+        super().__init__(f"{name} {problem}; change {flag}")
+
+    def __reduce__(self):  # pickles (Ray workers) with its own three arguments
+        return type(self), (self.name, self.problem, self.flag)
+
+
 def check_int(name: str, value, lo: int, hi: int | None = None, flag: str | None = None) -> None:
-    """Raise VBCError unless ``value`` is an integer in [lo, hi]."""
+    """Raise SettingError unless ``value`` is an integer in [lo, hi]."""
     ok = isinstance(value, numbers.Integral) and not isinstance(value, bool) and value >= lo and (hi is None or value <= hi)
     if not ok:
         rng = f">= {lo}" if hi is None else f"in {lo}..{hi:,}"
-        raise VBCError(f"{name} must be an integer {rng}, got {value!r}; change {flag or _flag(name)}")
+        raise SettingError(name, f"must be an integer {rng}, got {value!r}", flag or _flag(name))
 
 
 def check_positive(name: str, value, flag: str | None = None, allow_zero: bool = False) -> None:
-    """Raise VBCError unless ``value`` is a finite number > 0 (>= 0 with ``allow_zero``)."""
+    """Raise SettingError unless ``value`` is a finite number > 0 (>= 0 with ``allow_zero``)."""
     ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) \
         and (value >= 0 if allow_zero else value > 0)
     if not ok:
-        raise VBCError(f"{name} must be a finite number {'>= 0' if allow_zero else '> 0'}, got {value!r}; "
-                       f"change {flag or _flag(name)}")
+        raise SettingError(name, f"must be a finite number {'>= 0' if allow_zero else '> 0'}, got {value!r}",
+                           flag or _flag(name))
 
 
 def check_seed(seed) -> None:
