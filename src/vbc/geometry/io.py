@@ -676,7 +676,8 @@ def write_mesh(path, V: np.ndarray, F: np.ndarray, colors: np.ndarray | None = N
                        + (" with NaN or inf" if V.ndim == 2 and V.shape[1] in (2, 3) else "") + "; nothing was written")
     if V.shape[1] == 2:
         V = np.concatenate([V, np.zeros((len(V), 1))], axis=1)
-    F = check_triangles(F, len(V), f"{path.name}: faces")
+    # no faces is a point set, which OBJ, OFF and PLY hold (read_mesh refuses it as a mesh)
+    F = np.zeros((0, 3), np.int64) if np.size(F) == 0 else check_triangles(F, len(V), f"{path.name}: faces")
     c = None
     if colors is not None:
         if ext not in (".obj", ".ply"):  # OFF and STL as written here keep no vertex colors
