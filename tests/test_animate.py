@@ -1,4 +1,6 @@
 """Animation: inbetweening, headless frames of a bound mesh, GIF/MP4 and frame folders."""
+import os
+
 import numpy as np
 import pytest
 
@@ -149,10 +151,31 @@ def test_frames_dir_is_written_atomically_and_replaced(tmp_path, rng):
     names = write_frames_dir(out, frames, F)
     assert [p.name for p in names] == ["frame_0000.obj", "frame_0001.obj", "frame_0002.obj"]
     assert np.allclose(read_mesh(out / "frame_0002.obj").V, V * 3)
-    (out / "stale.txt").write_text("old")
-    write_frames_dir(out, frames[:2], F)
+    os.chmod(out, 0o750)
+    write_frames_dir(out, frames[:2] * 5, F)  # an earlier run's frames are replaced, the extra one removed
     assert sorted(p.name for p in out.iterdir()) == ["frame_0000.obj", "frame_0001.obj"]
+    assert np.allclose(read_mesh(out / "frame_0001.obj").V, V * 10)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["frames"]  # no temp folders left
+    assert (out.stat().st_mode & 0o777) == 0o750  # the same folder, not a new one
+
+
+def test_frames_dir_never_touches_other_files(tmp_path):
+    """A folder holding anything but frame files is refused before a frame is written (it used to be
+    replaced, deleting the caller's files); so is a folder that cannot be written."""
+    V, F = cube_mesh()
+    out = tmp_path / "mine"
+    (out / "sub").mkdir(parents=True)
+    (out / "notes.txt").write_text("precious")
+    (out / "frame_0000.obj").write_text("an earlier frame")
+    with pytest.raises(VBCError, match="holds other files \\(notes.txt, sub\\)"):
+        write_frames_dir(out, np.stack([V, V]), F)
+    assert sorted(p.name for p in out.iterdir()) == ["frame_0000.obj", "notes.txt", "sub"]
+    assert (out / "frame_0000.obj").read_text() == "an earlier frame"
+    if os.geteuid() != 0:  # root writes anywhere
+        ro = tmp_path / "ro"
+        ro.mkdir(mode=0o555)
+        with pytest.raises(VBCError, match="not writable"):
+            write_frames_dir(ro / "frames", np.stack([V]), F)
 
 
 def test_frames_dir_failure_leaves_nothing(tmp_path):

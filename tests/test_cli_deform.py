@@ -173,6 +173,17 @@ def test_animate_writes_gif_and_frames(tmp_path, capsys):
     assert np.allclose(read_mesh(objs[-1]).V, read_mesh(MESH2).V * 0.7 + [10, 0], atol=1e-6)
 
 
+def test_animate_frames_dir_with_other_files_is_refused_before_binding(tmp_path, capsys):
+    k1 = _affine_cage_txt(tmp_path, np.eye(2) * 0.9, np.zeros(2), "k1.txt")
+    fdir = tmp_path / "mine"
+    fdir.mkdir()
+    (fdir / "notes.txt").write_text("precious")
+    rc, _, err = run_cli(["animate", "--coords", "mvc2d", "--cage", CAGE2, MESH2, k1, "--from-rest", "--frames", 3,
+                          "--frames-dir", fdir], capsys)
+    assert rc == 2 and "holds other files (notes.txt)" in error_line(err) and "binding" not in err
+    assert [p.name for p in fdir.iterdir()] == ["notes.txt"] and (fdir / "notes.txt").read_text() == "precious"
+
+
 def test_animate_3d_real_cages_with_binding(tmp_path, capsys):
     """3D: bind once to a file, animate a twist of the cube cage from the binding."""
     from vbc.geometry import write_mesh

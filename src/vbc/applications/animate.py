@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -177,40 +178,72 @@ def write_video(path, images, fps: float = 24.0) -> None:
                 raise VBCError(f"ffmpeg failed writing {path}: {err.splitlines()[-1] if err else 'unknown error'}")
 
 
-def write_frames_dir(path, frames, F, pattern: str = "frame_{:04d}.obj", progress=None) -> list[Path]:
-    """Write one mesh per frame into the folder ``path``, atomically (temp folder, then rename).
+FRAME_RE = re.compile(r"^frame_\d{4,}\.(obj|off|ply|stl)$")
+"""Names of the frame files :func:`write_frames_dir` writes (and the only ones it replaces)."""
 
-    An existing folder at ``path`` is replaced only once every frame is written.
+
+def check_frames_dir(path) -> Path:
+    """``path`` as a Path if :func:`write_frames_dir` may write there, else a VBCError saying why.
+
+    A new folder (its parent must exist and be writable), or an existing writable folder holding
+    nothing but frame files (``frame_NNNN.obj`` ...) of an earlier run. A folder holding anything
+    else is refused: frames are never written over, or beside, the caller's own files.
     """
-    from ..geometry.io import write_mesh
-
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise VBCError(f"{path}: exists and is not a folder; give a folder path for --frames-dir")
-    parent = path.parent
-    if not parent.exists():
-        raise VBCError(f"{parent}: output directory does not exist; create it first")
-    tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{path.name}."))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700; give the folder the usual permissions
+    if not path.exists():
+        parent = path.resolve().parent
+        if not parent.is_dir():
+            raise VBCError(f"{path.parent}: output directory does not exist; create it first")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise VBCError(f"{path.parent}: the folder is not writable, so --frames-dir {path} cannot be made there")
+        return path
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise VBCError(f"{path}: the folder is not writable; give another --frames-dir")
+    other = sorted(e.name for e in os.scandir(path) if not (FRAME_RE.match(e.name) and e.is_file()))
+    if other:
+        shown = ", ".join(other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
+        raise VBCError(f"{path}: the folder holds other files ({shown}); give a new or empty folder for "
+                       "--frames-dir (vbc replaces only its own frame_NNNN files)")
+    return path
+
+
+def write_frames_dir(path, frames, F, pattern: str = "frame_{:04d}.obj", progress=None) -> list[Path]:
+    """Write one mesh per frame into the folder ``path`` (:func:`check_frames_dir` says where).
+
+    A new folder is written as a temp folder beside it and renamed into place. In a folder of an
+    earlier run's frames, the new frames are written into a temp folder inside it first, then moved
+    over the old ones, and old frames beyond the new count are removed: a failure while writing
+    leaves the old frames as they were, and no other file is ever touched.
+    """
+    from ..geometry.io import write_mesh
+
+    path = check_frames_dir(path)
+    names = [pattern.format(i) for i in range(len(frames))]
+    if not all(FRAME_RE.match(n) for n in names):
+        raise VBCError(f"pattern {pattern!r}: frame files must be named frame_NNNN.obj / .off / .ply / .stl")
+    existing = path.is_dir()
+    tmp = Path(tempfile.mkdtemp(dir=path if existing else path.resolve().parent, prefix=f".{path.name}."))
+    if not existing:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700; give the folder the usual permissions
     try:
-        names = []
-        for i, V in enumerate(frames):
-            name = pattern.format(i)
+        for name, V in zip(names, frames):
             write_mesh(tmp / name, V, F)
-            names.append(path / name)
             if progress is not None:
                 progress(1)
-        old = None
-        if path.exists():
-            old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{path.name}.old."))
-            os.rmdir(old)
-            os.replace(path, old)
-        os.replace(tmp, path)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-        return names
+        if not existing:
+            os.replace(tmp, path)
+        else:
+            old = [e.name for e in os.scandir(path) if FRAME_RE.match(e.name) and e.name not in names]
+            for name in names:
+                os.replace(tmp / name, path / name)
+            os.rmdir(tmp)
+            for name in old:
+                os.unlink(path / name)
+        return [path / n for n in names]
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

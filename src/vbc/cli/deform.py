@@ -277,7 +277,8 @@ def run_interpolate(args) -> int:
 
 def run_animate(args) -> int:
     from ..applications.animate import (CACHE_EXTS, VIDEO_EXTS, animate_mesh, check_video_path, inbetween,
-                                        write_frames_dir, write_point_cache, write_video)
+                                        check_frames_dir, write_frames_dir, write_point_cache,
+                                        write_video)
     from ..applications.interpolate import values_to_colors
     from ..geometry.io import read_deformed_cage
     from ..viz.render import FrameRenderer, parse_view
@@ -297,11 +298,7 @@ def run_animate(args) -> int:
         else:
             check_video_path(args.out)  # and ffmpeg for .mp4
     if args.frames_dir:
-        fdir = Path(args.frames_dir)
-        if fdir.exists() and not fdir.is_dir():
-            raise VBCError(f"{fdir}: exists and is not a folder; give a folder path for --frames-dir")
-        if not fdir.resolve().parent.is_dir():
-            raise VBCError(f"{fdir.parent}: output directory does not exist; create it first")
+        check_frames_dir(args.frames_dir)  # before binding: new, or only an earlier run's frames
     if args.size < 16:
         raise VBCError(f"--size {args.size}: too small; use at least 16 pixels")
     if args.values and (cache or not args.out):
