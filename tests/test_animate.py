@@ -188,3 +188,17 @@ def test_frames_dir_failure_leaves_nothing(tmp_path):
     with pytest.raises(RuntimeError):
         write_frames_dir(tmp_path / "frames", bad, F, progress=boom)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("fps", [0.001, 0.0015, 60, 1000])
+def test_gif_refuses_frame_rates_it_cannot_hold(tmp_path, fps):
+    """A GIF's frame delay is 20 ms to 655.35 s (1/100 s units; browsers show shorter ones as 100 ms):
+    frame rates outside it are refused in one line, not a Pillow traceback or a silent 50 fps."""
+    ims = [np.zeros((8, 8, 3), np.uint8)] * 2
+    with pytest.raises(VBCError, match="a GIF holds .* frames per second"):
+        write_video(tmp_path / "a.gif", ims, fps=fps)
+    assert not any(tmp_path.iterdir())
+    write_video(tmp_path / "b.gif", [np.zeros((8, 8, 3), np.uint8), np.ones((8, 8, 3), np.uint8)],
+                fps=0.002)  # a 500 s frame is fine
+    with pytest.raises(VBCError, match="2 equal frames in a row"):  # merged by Pillow into one of 1,000 s
+        write_video(tmp_path / "c.gif", ims, fps=0.002)

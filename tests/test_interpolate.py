@@ -85,3 +85,26 @@ def test_write_colored_ply_and_obj(tmp_path, ginger):
     assert len(first_v.split()) == 7  # v x y z r g b
     write_values(tmp_path / "raw.npy", mesh.V, mesh.F, cols)
     assert np.array_equal(np.load(tmp_path / "raw.npy"), cols)
+
+
+def test_values_without_channels_are_refused_in_one_line(tmp_path, capsys):
+    from .conftest import error_line, run_cli
+
+    np.save(tmp_path / "v.npy", np.zeros((20, 0)))
+    for out in ("o.ply", "o.npy"):
+        rc, _, err = run_cli(["interpolate", "--coords", "mvc", "--cage", bundled("2d/gingerbread_cage.txt"),
+                              bundled("2d/gingerbread_mesh.obj"), "--values", tmp_path / "v.npy", "-o",
+                              tmp_path / out], capsys)
+        assert rc == 2 and "no channels" in error_line(err) and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["v.npy"]
+
+
+def test_scalar_values_near_the_float64_limit_get_a_colormap_without_overflow():
+    import warnings
+
+    v = np.array([1.7e308, -1.7e308, 0.0, 1.7e308])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow / invalid-value warnings
+        c = values_to_colors(v)
+    assert np.isfinite(c).all() and np.allclose(c[0], c[3]) and not np.allclose(c[0], c[1])
+    assert np.allclose(values_to_colors(v / 1e300), c)  # the same colours at a sane scale

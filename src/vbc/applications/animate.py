@@ -117,11 +117,20 @@ def write_point_cache(path, frames, F, fps: float = 24.0) -> None:
         write_usd_points(path, frames, F, fps=fps)
 
 
-def check_video_path(path) -> Path:
-    """``path`` as a Path if it names a .gif/.mp4 in an existing folder (and ffmpeg exists for MP4)."""
+GIF_FPS = (1 / 655.35, 50.0)
+"""Frame rates a GIF holds: its frame delays are 1/100 s units up to 655.35 s, and browsers show
+delays under 20 ms as 100 ms."""
+
+
+def check_video_path(path, fps: float | None = None) -> Path:
+    """``path`` as a Path if it names a .gif/.mp4 in an existing folder (and ffmpeg exists for MP4),
+    and, with ``fps``, if a GIF holds that frame rate (:data:`GIF_FPS`)."""
     path = Path(path)
     if path.suffix.lower() not in VIDEO_EXTS:
         raise VBCError(f"{path}: unknown animation format {path.suffix!r}; use .gif or .mp4")
+    if fps is not None and path.suffix.lower() == ".gif" and not GIF_FPS[0] <= fps <= GIF_FPS[1]:
+        raise VBCError(f"--fps {fps:g}: a GIF holds {GIF_FPS[0]:.4f} to {GIF_FPS[1]:g} frames per second "
+                       "(frame delays of 20 ms to 655 s); change --fps or write .mp4")
     if not path.parent.exists():
         raise VBCError(f"{path.parent}: output directory does not exist; create it first")
     if path.suffix.lower() == ".mp4":
@@ -149,7 +158,8 @@ def write_video(path, images, fps: float = 24.0) -> None:
 
     from ..geometry.io import atomic_path
 
-    path = check_video_path(path)
+    check_fps(fps)
+    path = check_video_path(path, fps)
     images = [np.ascontiguousarray(im[..., :3], dtype=np.uint8) for im in images]
     if not images:
         raise VBCError("no frames to write")
@@ -157,9 +167,18 @@ def write_video(path, images, fps: float = 24.0) -> None:
         if path.suffix.lower() == ".gif":
             from PIL import Image
 
+            delay = int(round(1000 / fps))
+            run = longest = 1  # Pillow merges equal consecutive frames, adding up their delays
+            for a, b in zip(images, images[1:]):
+                run = run + 1 if np.array_equal(a, b) else 1
+                longest = max(longest, run)
+            if longest * delay > 655_350:
+                raise VBCError(f"--fps {fps:g}: {longest} equal frames in a row become one GIF frame of "
+                               f"{longest * delay / 1000:g} s, and a GIF frame lasts at most 655 s; raise "
+                               "--fps or write .mp4")
             ims = [Image.fromarray(im) for im in images]
             ims[0].save(tmp, format="GIF", save_all=True, append_images=ims[1:],
-                        duration=max(20, int(round(1000 / fps))), loop=0, optimize=False)
+                        duration=delay, loop=0, optimize=False)
         else:
             h, w = images[0].shape[:2]
             h2, w2 = h - h % 2, w - w % 2  # yuv420p needs even sizes

@@ -23,6 +23,8 @@ def check_values(values, K: int, what: str = "values") -> np.ndarray:
     if F.ndim != 2 or F.shape[0] != K:
         raise VBCError(f"{what} have shape {F.shape} but the cage has {K} vertices; "
                        f"give one row per cage vertex ({K} x c)")
+    if F.shape[1] == 0:
+        raise VBCError(f"{what} have shape {F.shape}: no channels; give {K} x c values with c >= 1")
     if not np.isfinite(F).all():
         raise VBCError(f"{what} contain NaN or infinite values; remove them")
     return F
@@ -125,7 +127,8 @@ def values_to_colors(F: np.ndarray, cmap: str = "viridis", vrange=None) -> np.nd
             raise VBCError(f"unknown colormap {cmap!r}; use a matplotlib colormap name such as viridis, magma "
                            "or coolwarm (--cmap)")
         lo, hi = vrange if vrange is not None else (float(F.min()), float(F.max()))
-        t = (F[:, 0] - lo) / (hi - lo) if hi > lo else np.zeros(len(F))
+        sc = max(abs(lo), abs(hi)) or 1.0  # scaled first: hi - lo overflows near the float64 limit
+        t = (F[:, 0] / sc - lo / sc) / (hi / sc - lo / sc) if hi > lo else np.zeros(len(F))
         return colormaps[cmap](np.clip(t, 0, 1))[:, :3]
     raise VBCError(f"values have {c} channels; a mesh carries colors (3 or 4 channels) or one scalar "
                    "mapped to a colormap; write other attributes to a .npy output instead")

@@ -296,7 +296,7 @@ def run_animate(args) -> int:
 
                 import_pxr()  # usd-core present, before binding
         else:
-            check_video_path(args.out)  # and ffmpeg for .mp4
+            check_video_path(args.out, args.fps)  # and ffmpeg for .mp4, and the fps a GIF holds
     if args.frames_dir:
         check_frames_dir(args.frames_dir)  # before binding: new, or only an earlier run's frames
     if args.size < 16:
