@@ -779,3 +779,62 @@ def test_e2e_3d_mouse_drag_keeps_the_vertex_under_the_cursor_in_the_view_plane_a
         mesh2 = np.array(drv.execute_script("return window.vbcViewer.meshPositions()"))
         np.testing.assert_allclose(mesh2, W @ cage2, rtol=0, atol=1e-12)
         assert np.abs(mesh2 - mesh.V).max() > 0.01  # the mesh really moved
+
+
+def _raw(host, port, data: bytes) -> tuple[bytes, dict, bytes]:
+    """Send raw bytes, read until the server closes: (status line, headers, body)."""
+    import socket
+
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
+        s.settimeout(10)
+        s.connect((host, port))
+        s.sendall(data)
+        out = b""
+        while chunk := s.recv(65536):
+            out += chunk
+    head, _, body = out.partition(b"\r\n\r\n")
+    lines = head.split(b"\r\n")
+    hd = dict(ln.decode("latin-1").split(": ", 1) for ln in lines[1:] if b": " in ln)
+    return lines[0], hd, body
+
+
+PROTOCOL_ERRORS = {
+    "request line junk": (b"GARBAGE\r\n\r\n", 400, "Bad request syntax"),
+    "unknown method": (b"PUT / HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n", 405, "use GET, HEAD or POST"),
+    "DELETE": (b"DELETE /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n", 405, "use GET, HEAD or POST"),
+    "HTTP/9.9": (b"GET / HTTP/9.9\r\n\r\n", 505, "HTTP version"),
+    "URL too long": (b"GET /" + b"a" * 70000 + b" HTTP/1.1\r\n\r\n", 414, "Too Long"),
+    "too many headers": (b"GET / HTTP/1.1\r\n" + b"X-A: b\r\n" * 150 + b"\r\n", 431, "header"),
+    "Content-Length not ASCII": ("POST /api/deform HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: \xb2\r\n\r\n"
+                                 .encode("latin-1"), 400, "Content-Length"),
+}
+
+
+@pytest.mark.parametrize("what", list(PROTOCOL_ERRORS))
+def test_protocol_errors_get_one_json_line_and_the_server_goes_on(server2d, what):
+    """Python's own error pages are HTML; the viewer answers them as it answers bad bodies: a status
+    and one JSON line (an unknown method: 405 with Allow)."""
+    data, status, word = PROTOCOL_ERRORS[what]
+    line, hd, body = _raw("127.0.0.1", server2d.port, data)
+    assert line.split()[1] == str(status).encode(), line
+    msg = json.loads(body)["error"]
+    assert hd["Content-Type"] == "application/json" and word.lower() in msg.lower() and "\n" not in msg
+    if status == 405:
+        assert hd["Allow"] == "GET, HEAD, POST"
+    assert _get(server2d.url + "api/health")[0] == 200
+
+
+def test_viewer_serves_ipv6_loopback_and_names_a_bad_host(scene2d):
+    from vbc.errors import VBCError
+    from vbc.viz.viewer import ViewerServer
+
+    try:
+        srv = ViewerServer(scene2d, host="::1", port=0)
+    except VBCError as e:  # a machine without IPv6
+        pytest.skip(str(e))
+    with srv:
+        assert srv.token is None and srv.url.startswith("http://[::1]:")
+        line, _, body = _raw("::1", srv.port, b"GET /api/health HTTP/1.1\r\nHost: [::1]\r\nConnection: close\r\n\r\n")
+        assert line.split()[1] == b"200" and json.loads(body)["ok"]
+    with pytest.raises(VBCError, match="--host no.such.host.invalid: not an address of this machine"):
+        ViewerServer(scene2d, host="no.such.host.invalid", port=0)

@@ -20,6 +20,7 @@ gets 400 and a one-line JSON ``{"error": ...}``; the server goes on serving.
 """
 from __future__ import annotations
 
+import errno
 import hmac
 import ipaddress
 import json
@@ -379,6 +380,26 @@ class _Handler(BaseHTTPRequestHandler):
     def _bad_request(self, message: str) -> None:
         self._json(HTTPStatus.BAD_REQUEST, {"error": message})
 
+    def send_error(self, code, message=None, explain=None):
+        """Protocol-level errors (a malformed request line, an unknown method, a too long URL or
+        header, an unsupported HTTP version) as one JSON line too; Python's default is an HTML page.
+        An unknown method is a 405 naming the methods served."""
+        self.close_connection = True
+        if getattr(self, "request_version", None) in (None, "HTTP/0.9"):
+            self.request_version = "HTTP/1.0"  # a status line even for a request line we could not read
+        headers: tuple = ()
+        if code == HTTPStatus.NOT_IMPLEMENTED:  # BaseHTTPRequestHandler's answer to an unknown method
+            code = HTTPStatus.METHOD_NOT_ALLOWED
+            message = f"method {str(self.command)[:40]!r} is not served; use GET, HEAD or POST"
+            headers = (("Allow", "GET, HEAD, POST"),)
+        try:
+            phrase = HTTPStatus(code).phrase
+        except ValueError:
+            phrase = "error"
+        line = " ".join(str(message or phrase).split())[:300]
+        self._send(int(code), json.dumps({"error": line}, separators=(",", ":")).encode(), "application/json",
+                   headers)
+
     def do_POST(self):
         why = self._refusal()
         if why:
@@ -392,7 +413,7 @@ class _Handler(BaseHTTPRequestHandler):
         scene = self.server.scene
         limit = MAX_BODY_BASE + MAX_BODY_PER_NUMBER * scene.cage.V.size
         length = (self.headers.get("Content-Length") or "").strip()
-        if not (length.isdigit() and 0 < int(length) <= limit):
+        if not (length.isascii() and length.isdigit() and 0 < int(length) <= limit):  # "²".isdigit()
             self.close_connection = True
             return self._bad_request(f"Content-Length {length or 'missing'}: send a JSON body of 1 to "
                                      f"{limit} bytes, {shape}")
@@ -423,6 +444,8 @@ class _Server(ThreadingHTTPServer):
     daemon_threads = True
 
     def __init__(self, address, scene: Scene, token: str | None, verbose: bool):
+        if ":" in address[0]:  # an IPv6 address (::1, ::)
+            self.address_family = socket.AF_INET6
         super().__init__(address, _Handler)
         self.scene, self.token, self.verbose = scene, token, verbose
         self.bound_host = address[0].lower()
@@ -465,14 +488,19 @@ class ViewerServer:
 
     def __init__(self, scene: Scene, host: str = "127.0.0.1", port: int = 8765, verbose: bool = False,
                  require_token: bool | None = None):
+        host = host.strip().strip("[]")  # "[::1]" as in a URL: the address itself
         if require_token is None:
             require_token = not is_loopback(host)
         self.token = secrets.token_urlsafe(TOKEN_BYTES) if require_token else None
         try:
             self.httpd = _Server((host, port), scene, self.token, verbose)
+        except socket.gaierror as e:
+            raise VBCError(f"--host {host}: not an address of this machine ({e.strerror or e}); give an IPv4 "
+                           "or IPv6 address or name, e.g. 127.0.0.1 (default), ::1 or 0.0.0.0") from None
         except OSError as e:
-            raise VBCError(f"cannot listen on {host}:{port} ({e.strerror or e}); pick another --port "
-                           "(0 = any free port)")
+            fix = ("pick another --port (0 = any free port)" if e.errno in (errno.EADDRINUSE, errno.EACCES)
+                   else "give an address of this machine as --host (127.0.0.1, ::1, 0.0.0.0)")
+            raise VBCError(f"cannot listen on {host}:{port} ({e.strerror or e}); {fix}") from None
         self.host = host
         self.port = int(self.httpd.server_address[1])
         self._thread: threading.Thread | None = None
@@ -482,7 +510,7 @@ class ViewerServer:
     def url(self) -> str:
         """The page's address, with ``?token=`` when one is required; a wildcard host (0.0.0.0, ::)
         is written as this machine's name."""
-        h = socket.gethostname() if self.host in ("", "0.0.0.0") else self.host
+        h = socket.gethostname() if self.host in ("", "0.0.0.0", "::") else self.host
         h = f"[{h}]" if ":" in h else h
         return f"http://{h}:{self.port}/" + ("" if self.token is None else f"?token={self.token}")
 
