@@ -16,9 +16,9 @@ MESH = bundled("2d/gingerbread_mesh.obj")
 SQUARE = "0 0\n1 0\n1 1\n0 1\n"
 
 
-def _points(tmp_path):
-    p = tmp_path / "p.txt"
-    p.write_text("150 150\n")
+def _points(tmp_path, dim=2):
+    p = tmp_path / ("p.txt" if dim == 2 else "p3.txt")
+    p.write_text("150 150\n" if dim == 2 else "0 0 0\n")
     return p
 
 
@@ -243,6 +243,11 @@ def test_compare_names_its_own_flags(tmp_path, capsys):
     _expect(["compare", sq, "--ref-h", "0", "--no-figure"], capsys, "--ref-h 0.0: out of range")
     _expect(["coords", "harmonic", sq, _points(tmp_path), "--h", "nan", "-o", tmp_path / "w.npy"], capsys,
             "--h nan: out of range")
+    # finer than a workstation can mesh: 2D from 5e-4, 3D from 0.01 (it used to run out of memory)
+    _expect(["compare", sq, "--methods", "mvc", "--ref-h", "1e-4", "--no-figure"], capsys,
+            "--ref-h 0.0001: out of range; give an edge length in [0.0005, 1]")
+    _expect(["coords", "harmonic", bundled("3d/sphere_cage.obj"), _points(tmp_path, 3), "--h", "0.005", "-o",
+             tmp_path / "w.npy"], capsys, "--h 0.005: out of range; give an edge length in [0.01, 1]")
 
 
 def test_plot_coords_names_without_a_cage_ask_for_the_cage(tmp_path, capsys):
@@ -284,3 +289,37 @@ def test_cage_flags_on_a_command_that_reads_no_cage_are_refused(tmp_path, capsys
     _expect(["eval", "m.vbc", _points(tmp_path), "-o", tmp_path / "w.npy", *flag], capsys,
             "set how a cage file is read, and this command reads none")
     assert not (tmp_path / "w.npy").exists()
+
+
+def test_sizes_beyond_the_machine_are_refused_up_front(tmp_path, capsys):
+    """Sizes that used to run out of memory or time (a 100,000-pixel video, 10^8 frames, a 20,000-pixel
+    heat map) are refused before any work, naming the flag."""
+    bishop = [bundled(f"3d/bishop_{s}.obj") for s in ("cage", "mesh", "cage_deformed")]
+    src = ["--coords", "mvc", "--cage", bishop[0], bishop[1], bishop[2], "--from-rest"]
+    _expect(["animate", *src, "--size", "100000", "-o", tmp_path / "a.gif"], capsys,
+            "--size 100000: give 16 to 4096 pixels")
+    _expect(["animate", *src, "--frames", "20000", "--size", "1024", "-o", tmp_path / "a.gif"], capsys,
+            "the rendered video would take 58.6 GiB")
+    _expect(["animate", *src, "--frames", "30000", "--frames-dir", tmp_path / "fr"], capsys,
+            "--frames 30000: the deformed meshes (8,157 vertices each) would take 5.5 GiB; use at most")
+    _expect(["animate", *src, "--frames", "100000000", "--frames-dir", tmp_path / "fr"], capsys, "--frames")
+    _expect(["export", "--coords", "mvc", "--cage", bishop[0], bishop[1], "--keys", bishop[2], "--from-rest",
+             "--frames", "100000000", "--negative", "clamp", "-o", tmp_path / "a.glb"], capsys,
+            "must be an integer in 2..100,000")
+    _expect(["plot", "coords", "--coords", "mvc", "--cage", CAGE, "--vertices", "0", "--resolution", "20000",
+             "-o", tmp_path / "c.png"], capsys, "resolution must be an integer in 2..4,096")
+    assert not any(tmp_path.iterdir())
+
+
+def test_out_of_memory_names_only_this_commands_size_flags(tmp_path, capsys, monkeypatch):
+    import vbc.registry
+
+    def too_big(*a, **k):
+        raise MemoryError("Unable to allocate 93.1 GiB for an array with shape (100000, 125000)")
+
+    monkeypatch.setattr(vbc.registry, "build_method", too_big)
+    rc, _, err = run_cli(["coords", "harmonic", CAGE, _points(tmp_path), "--h", "0.01", "-o", tmp_path / "w.npy"],
+                         capsys)
+    line = error_line(err)
+    assert rc == 2 and line.startswith("vbc: error: out of memory (Unable to allocate 93.1 GiB")
+    assert line.endswith("use a smaller cage (decimate it) or mesh, or lower --h") and "--batch" not in line

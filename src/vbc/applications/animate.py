@@ -30,6 +30,21 @@ def check_fps(fps, flag: str = "fps") -> None:
         raise VBCError(f"{flag} {fps!r}: give a frame rate in [0.001, 1000]")
 
 
+MAX_FRAMES = 100_000
+"""Most frames of one animation (69 minutes at 24 fps); a larger count is a typo."""
+MAX_FRAMES_BYTES = 4 << 30
+"""Most memory the deformed meshes of one animation may take (float64): beyond, fewer frames."""
+
+
+def check_frames_memory(n_frames: int, n_vertices: int, dim: int, flag: str = "--frames") -> None:
+    """VBCError if ``n_frames`` deformed meshes of ``n_vertices`` would exceed :data:`MAX_FRAMES_BYTES`."""
+    need = int(n_frames) * int(n_vertices) * int(dim) * 8
+    if need > MAX_FRAMES_BYTES:
+        most = max(2, MAX_FRAMES_BYTES // max(1, n_vertices * dim * 8))
+        raise VBCError(f"{flag} {n_frames}: the deformed meshes ({n_vertices:,} vertices each) would take "
+                       f"{need / 2**30:.1f} GiB; use at most {most:,} frames or a smaller mesh")
+
+
 # --------------------------------------------------------------------------- inbetweening
 def inbetween(keys, n_frames: int, method: str = "linear", loop: bool = False) -> np.ndarray:
     """Inbetween keyframed cages.
@@ -62,7 +77,7 @@ def inbetween(keys, n_frames: int, method: str = "linear", loop: bool = False) -
     m = P.shape[0]
     if m < 2 and not (loop and m >= 1):
         raise VBCError("animation needs at least two keyframe cages")
-    check_int("n_frames", n_frames, 2, flag="--frames (an animation needs at least 2 frames)")
+    check_int("n_frames", n_frames, 2, MAX_FRAMES, flag="--frames (an animation needs at least 2 frames)")
     if method not in INTERPOLATIONS:
         raise VBCError(f"interpolation {method!r}: use one of {', '.join(INTERPOLATIONS)}")
     if loop:

@@ -203,16 +203,25 @@ class InteriorMesh:
 
 
 # ---------------------------------------------------------------------- construction
-def check_mesh_h(h, flag: str | None = None) -> float:
-    """``h`` as a float if it is a usable target edge length (1e-4 <= h <= 1, unit-box units), else
-    a :class:`VBCError`; its message names ``flag`` (the command-line option) when given."""
+MIN_MESH_H = {2: 5e-4, 3: 1e-2}
+"""Finest edge length per dimension: a unit box meshed at it has about 4.6 million triangles /
+8.5 million tetrahedra. Measured on 2 cores: a 2D harmonic solve at h = 1e-3 took 32 s and 2.5 GB
+(the gingerbread); a 3D one at h = 0.02 did not finish in 250 s (the sphere)."""
+
+
+def check_mesh_h(h, flag: str | None = None, dim: int | None = None) -> float:
+    """``h`` as a float if it is a usable target edge length (unit-box units), else a
+    :class:`VBCError`; its message names ``flag`` (the command-line option) when given. The range is
+    [MIN_MESH_H[dim], 1], or [5e-4, 1] before the dimension is known."""
     try:
         v = float(h)
     except (TypeError, ValueError):
         v = float("nan")
-    if not (np.isfinite(v) and 1e-4 <= v <= 1.0):
+    lo = MIN_MESH_H.get(dim, min(MIN_MESH_H.values()))
+    if not (np.isfinite(v) and lo <= v <= 1.0):
         what = f"{flag} {h}" if flag else f"mesh resolution h={h}"
-        raise VBCError(f"{what}: out of range; give an edge length in [1e-4, 1] (unit-box units)")
+        size = f" in {dim}D (finer meshes need more memory and time than a workstation has)" if dim else ""
+        raise VBCError(f"{what}: out of range; give an edge length in [{lo:g}, 1] (unit-box units){size}")
     return v
 
 
@@ -244,7 +253,7 @@ def interior_mesh(cage: Cage, h: float | None = None, backend: str = "auto") -> 
     merged, keep = cage.merged()  # exact duplicates meshed once
     if h is None:
         h = 0.02 if d == 2 else 0.05
-    h = check_mesh_h(h)
+    h = check_mesh_h(h, dim=d)
     if d == 2:
         if backend not in ("auto", "triangle"):
             raise VBCError(f"unknown 2D meshing backend {backend!r}; use 'triangle'")

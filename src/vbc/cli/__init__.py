@@ -81,8 +81,11 @@ def main(argv=None) -> int:
         return 2
     except MemoryError as e:  # numpy says how much it wanted; nothing was written (atomic outputs)
         need = str(e).splitlines()[0] if str(e) else "more memory than is free"
-        print(f"vbc: error: out of memory ({need}); use a smaller cage (decimate it), mesh or --batch",
-              file=sys.stderr)
+        # the size flags this command has (and was given), so the hint names only real ones
+        sizes = [f"--{k.replace('_', '-')}" for k in ("batch", "frames", "size", "resolution", "samples", "h",
+                                                      "ref_h") if getattr(args, k, None) is not None]
+        print(f"vbc: error: out of memory ({need}); use a smaller cage (decimate it) or mesh"
+              + (f", or lower {' / '.join(sizes)}" if sizes else ""), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("vbc: interrupted", file=sys.stderr)

@@ -62,6 +62,8 @@ def run_coords(args) -> int:
     if args.h is not None:
         check_mesh_h(args.h, "--h")
     cage = read_cage(args.cage)
+    if args.h is not None:
+        check_mesh_h(args.h, "--h", cage.dim)
     X = read_points(args.points, cage.dim)
     quiet = args.quiet or args.json
     with Timer() as t_setup, spinner(f"{args.method} set-up", quiet):
@@ -109,6 +111,9 @@ def run_compare(args) -> int:
     if not args.no_figure:
         figure = str(check_output_path(args.figure or f"{Path(args.cage).stem}_compare.png", (".png",)))
     cage = read_cage(args.cage)
+    for flag, h in (("--h", args.h), ("--ref-h", args.ref_h)):
+        if h is not None:
+            check_mesh_h(h, flag, cage.dim)
     deformed = surface = None
     if args.deformed:
         deformed = read_deformed_cage(args.deformed, cage)

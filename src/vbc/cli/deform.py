@@ -59,6 +59,9 @@ def resolve_coordinates(model_or_binding=None, coords_name=None, cage_path=None)
     return registry.load_method(p)
 
 
+MAX_VIDEO_SIZE = 4096  # pixels along a side of an animation frame (50 MB a frame)
+
+
 def _mesh_for(source, mesh_path, outside: str = "error"):
     """Read the interior mesh: (V (n, d), F). Checked against a binding (same vertices), else as an
     interior mesh of the cage (vertices inside unless ``outside="allow"``)."""
@@ -171,7 +174,7 @@ def register(sub) -> None:
                         "points) or .pc2 (Blender's Mesh Cache modifier)")
     p.add_argument("--frames-dir", metavar="DIR", help="also write one OBJ per frame into DIR")
     p.add_argument("--fps", type=float, default=24.0)
-    p.add_argument("--size", type=int, default=480, help="image size in pixels (default 480)")
+    p.add_argument("--size", type=int, default=480, help=f"image size in pixels (default 480, at most {MAX_VIDEO_SIZE})")
     p.add_argument("--max-faces", type=int, default=6000,
                    help="3D: decimate bigger meshes to about this many faces for drawing (default 6000)")
     p.add_argument("--view", default="-35,20", metavar="AZIM,ELEV",
@@ -277,8 +280,8 @@ def run_interpolate(args) -> int:
 
 def run_animate(args) -> int:
     from ..applications.animate import (CACHE_EXTS, VIDEO_EXTS, animate_mesh, check_video_path, inbetween,
-                                        check_frames_dir, write_frames_dir, write_point_cache,
-                                        write_video)
+                                        MAX_FRAMES_BYTES, check_frames_dir, check_frames_memory,
+                                        write_frames_dir, write_point_cache, write_video)
     from ..applications.interpolate import values_to_colors
     from ..geometry.io import read_deformed_cage
     from ..viz.render import FrameRenderer, parse_view
@@ -299,14 +302,18 @@ def run_animate(args) -> int:
             check_video_path(args.out, args.fps)  # and ffmpeg for .mp4, and the fps a GIF holds
     if args.frames_dir:
         check_frames_dir(args.frames_dir)  # before binding: new, or only an earlier run's frames
-    if args.size < 16:
-        raise VBCError(f"--size {args.size}: too small; use at least 16 pixels")
+    if not 16 <= args.size <= MAX_VIDEO_SIZE:
+        raise VBCError(f"--size {args.size}: give 16 to {MAX_VIDEO_SIZE} pixels")
+    if args.out and not cache and args.frames * args.size ** 2 * 3 > MAX_FRAMES_BYTES:  # rendered frames
+        raise VBCError(f"--frames {args.frames} --size {args.size}: the rendered video would take "
+                       f"{args.frames * args.size ** 2 * 3 / 2**30:.1f} GiB; use fewer --frames or a smaller --size")
     if args.values and (cache or not args.out):
         raise VBCError("--values colours the rendered video (-o .gif/.mp4); point caches and --frames-dir "
                        "meshes carry no colours: drop --values or add -o OUT.gif")
     view = parse_view(args.view)
     source = resolve_coordinates(model, args.coords, args.cage)
     V, F = _mesh_for(source, rest[0], args.outside)
+    check_frames_memory(args.frames, len(V), V.shape[1])
     cage = source.cage
     vals = vr = None
     if args.values:  # read and checked before binding and rendering

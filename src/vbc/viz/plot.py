@@ -32,6 +32,10 @@ TV_CMAP = "magma"  # TV density: sequential, from 0
 HIGHLIGHT = "lime"  # ring around the plotted cage vertex
 
 
+MAX_RESOLUTION = 4096
+"""Most heat-map pixels along a side: 3,000 took 66 s and 1.5 GB on 2 cores (``plot tv``)."""
+
+
 def default_size(n_cols: int, n_rows: int, colorbar: bool) -> tuple[int, int]:
     """Figure size in pixels used when none is given: 300 px panels (+ 80 px colour bar)."""
     return n_cols * PANEL_PX + (COLORBAR_PX if colorbar else 0), n_rows * PANEL_PX
@@ -118,7 +122,7 @@ def heat_grid(cage, resolution: int, margin: float = 2e-4):
     """
     from ..training.config import check_int
 
-    check_int("resolution", resolution, 2, 20_000, "--resolution")
+    check_int("resolution", resolution, 2, MAX_RESOLUTION, "--resolution")
     lo, hi = cage.V.min(0), cage.V.max(0)
     thin = int(np.argmin(hi - lo)) if cage.dim == 3 else None
     a, b = (k for k in range(cage.dim) if k != thin)
