@@ -19,7 +19,8 @@ def test_coords_writes_n_by_k_float32(tmp_path, capsys, square_file, method):
     pts = tmp_path / "p.npy"
     np.save(pts, np.array([[5.0, 5.0], [2.0, 3.0], [0.0, 0.0]]))
     out = tmp_path / "W.npy"
-    rc, _, _ = run_cli(["coords", method, str(square_file), str(pts), "-o", str(out), "--h", "0.2", "-q"], capsys)
+    h = [] if method == "mvc" else ["--h", "0.2"]  # mvc has no mesh: --h is refused there
+    rc, _, _ = run_cli(["coords", method, str(square_file), str(pts), "-o", str(out), *h, "-q"], capsys)
     assert rc == 0
     W = np.load(out)
     assert W.shape == (3, 4) and W.dtype == np.float32

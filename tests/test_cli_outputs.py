@@ -323,3 +323,58 @@ def test_out_of_memory_names_only_this_commands_size_flags(tmp_path, capsys, mon
     line = error_line(err)
     assert rc == 2 and line.startswith("vbc: error: out of memory (Unable to allocate 93.1 GiB")
     assert line.endswith("use a smaller cage (decimate it) or mesh, or lower --h") and "--batch" not in line
+
+
+def test_flags_that_would_do_nothing_are_refused(tmp_path, capsys):
+    sq = tmp_path / "sq.txt"
+    sq.write_text(SQUARE)
+    png = tmp_path / "x.png"
+    _expect(["plot", "simplices", CAGE, "--view", "10,10", "-o", png], capsys,
+            "--view 10,10: sets the camera of 3D figures, and this cage is 2D")
+    _expect(["plot", "coords", "--coords", "mvc", "--cage", CAGE, "--vertices", "0", "--view", "0,0", "-o", png],
+            capsys, "this cage is 2D")
+    _expect(["simplices", sq, "--view", "0,0"], capsys, "--view 0,0: sets the camera of the --plot figure")
+    _expect(["compare", sq, "--methods", "mvc", "--figure", png, "--no-figure"], capsys,
+            "--figure shapes the figure that --no-figure leaves out")
+    _expect(["compare", sq, "--methods", "mvc", "--vertices", "0", "--no-figure"], capsys,
+            "--vertices shapes the figure")
+    _expect(["compare", sq, "--methods", "mvc", "--h", "0.1", "--no-figure"], capsys,
+            "--h sets the interior mesh of harmonic and lbc, and none of --methods mvc has one")
+    _expect(["coords", "mvc", sq, _points(tmp_path), "--h", "0.1", "-o", tmp_path / "w.npy"], capsys,
+            "--h sets the interior mesh of harmonic and lbc, and mvc has none")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.txt", "sq.txt"]
+
+
+def test_plot_simplices_takes_a_3d_view(tmp_path, capsys):
+    from PIL import Image
+
+    outs = []
+    for view in ("-35,20", "90,0"):
+        out = tmp_path / f"s{view.replace(',', '_')}.png"
+        rc, _, err = run_cli(["plot", "simplices", bundled("3d/sphere_cage.obj"), f"--view={view}", "-o", out,
+                              "-q"], capsys)
+        assert rc == 0, err
+        outs.append(np.asarray(Image.open(out)))
+    assert outs[0].shape == outs[1].shape and (outs[0] != outs[1]).any()  # the camera moved
+
+
+def test_bad_vertices_and_pipe_outputs_are_refused_before_any_method_is_built(tmp_path, capsys, monkeypatch):
+    import vbc.registry
+
+    def never(*a, **k):
+        raise AssertionError("a method was built before the arguments were checked")
+
+    monkeypatch.setattr(vbc.registry, "build_method", never)
+    _expect(["compare", CAGE, "--methods", "mvc", "--vertices", "0,25", "--figure", tmp_path / "c.png"], capsys,
+            "--vertices: indices must be in 0..19")
+    fifo = tmp_path / "w.npy"
+    os.mkfifo(fifo)
+    _expect(["coords", "mvc", CAGE, _points(tmp_path), "-o", fifo], capsys, "is not a regular file")
+
+
+def test_a_file_after_an_option_gets_a_hint(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        run_cli(["view", "m.vbc", "--quiet", "mesh.obj"], capsys)
+    line = error_line(capsys.readouterr().err)
+    assert e.value.code == 2 and "unrecognized arguments: mesh.obj" in line
+    assert "give every file before the options" in line

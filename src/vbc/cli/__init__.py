@@ -17,6 +17,9 @@ class OneLineParser(argparse.ArgumentParser):
 
     def error(self, message):
         cmd = self.prog.split(" ", 1)[1] + ": " if " " in self.prog else ""
+        extra = message.partition("unrecognized arguments: ")[2].split()
+        if any(not a.startswith("-") for a in extra):  # a file after an option that ended the file list
+            message += " (give every file before the options, e.g. 'vbc view MODEL MESH --quiet')"
         self.exit(2, f"vbc: error: {cmd}{message}; see '{self.prog} --help'\n")
 
 

@@ -56,11 +56,14 @@ def run_coords(args) -> int:
 
     from ..baselines.meshing import check_mesh_h
     from ..coordinates import evaluate
+    from ..errors import VBCError
     from ..geometry.io import read_cage, read_points, save_npy
 
     check_output_path(args.output, (".npy",))
     if args.h is not None:
         check_mesh_h(args.h, "--h")
+        if "h" not in registry.get_method(args.method, flag="vbc coords").options:
+            raise VBCError(f"--h sets the interior mesh of {_h_methods()}, and {args.method} has none; drop it")
     cage = read_cage(args.cage)
     if args.h is not None:
         check_mesh_h(args.h, "--h", cage.dim)
@@ -95,6 +98,12 @@ ROWS = [("min_W", "min W", "{:.3g}"), ("sum_err", "max |sum W - 1|", "{:.1e}"),
         ("setup_seconds", "set-up time (s)", "{:.2f}"), ("eval_seconds", "evaluation time (s)", "{:.3f}")]
 
 
+def _h_methods() -> str:
+    """The methods that take ``--h`` (an interior mesh), for messages."""
+    names = [n for n in registry.method_names() if "h" in registry.METHODS[n].options]
+    return " and ".join([", ".join(names[:-1]), names[-1]] if len(names) > 1 else names)
+
+
 def run_compare(args) -> int:
     from ..baselines.meshing import check_mesh_h
     from ..errors import VBCError
@@ -107,6 +116,12 @@ def run_compare(args) -> int:
             check_mesh_h(h, flag)
     if not methods and not args.model:
         raise VBCError("--methods is empty and no --model given; nothing to compare")
+    if args.h is not None and not any("h" in registry.get_method(m).options for m in methods):
+        raise VBCError(f"--h sets the interior mesh of {_h_methods()}, and none of --methods "
+                       f"{','.join(methods) or '(none)'} has one; drop it")
+    if args.no_figure and (args.figure or args.vertices is not None):
+        raise VBCError(f"{'--figure' if args.figure else '--vertices'} shapes the figure that --no-figure "
+                       "leaves out; give one of them")
     figure = None
     if not args.no_figure:
         figure = str(check_output_path(args.figure or f"{Path(args.cage).stem}_compare.png", (".png",)))
@@ -114,6 +129,12 @@ def run_compare(args) -> int:
     for flag, h in (("--h", args.h), ("--ref-h", args.ref_h)):
         if h is not None:
             check_mesh_h(h, flag, cage.dim)
+    verts = args.vertices  # checked before any method is computed
+    if verts is None:
+        K = cage.n_vertices
+        verts = sorted({0, K // 3, (2 * K) // 3})
+    if any(v < 0 or v >= cage.n_vertices for v in verts):
+        raise VBCError(f"--vertices: indices must be in 0..{cage.n_vertices - 1}")
     deformed = surface = None
     if args.deformed:
         deformed = read_deformed_cage(args.deformed, cage)
@@ -155,12 +176,6 @@ def run_compare(args) -> int:
         coords_list.append(co)
         bar.update(1)
     bar.close()
-    verts = args.vertices
-    if verts is None:
-        K = cage.n_vertices
-        verts = sorted({0, K // 3, (2 * K) // 3})
-    if any(v < 0 or v >= cage.n_vertices for v in verts):
-        raise VBCError(f"--vertices: indices must be in 0..{cage.n_vertices - 1}")
     if figure:
         with spinner("figure", quiet):
             plot_coordinate_functions(cage, coords_list, list(results), verts, figure)

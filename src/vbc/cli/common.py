@@ -16,6 +16,24 @@ def add_output_flags(p, json_flag: bool = True) -> None:
         p.add_argument("--json", action="store_true", help="print one JSON object with the figures")
 
 
+def add_view_flag(p) -> None:
+    """``--view AZIM,ELEV``: the camera of a 3D figure or animation (None = the default view)."""
+    p.add_argument("--view", default=None, metavar="AZIM,ELEV",
+                   help="3D camera in degrees: azimuth about the up (y) axis, then elevation (default -35,20); "
+                        "3D cages only")
+
+
+def view_for(args, dim: int):
+    """The (azim, elev) of ``args.view`` for a ``dim``-D cage; a VBCError if it was given for 2D,
+    where it would do nothing."""
+    from ..errors import VBCError
+    from ..viz.render import parse_view
+
+    if getattr(args, "view", None) is not None and dim == 2:
+        raise VBCError(f"--view {args.view}: sets the camera of 3D figures, and this cage is 2D; drop it")
+    return parse_view(getattr(args, "view", None))
+
+
 def progress(total: int, desc: str, quiet: bool):
     """A tqdm bar on stderr (disabled by --quiet)."""
     from tqdm.auto import tqdm
@@ -99,7 +117,7 @@ def resolve_device(name: str):
 def check_output_path(path, suffixes=None) -> Path:
     """Check an output path before any work is done (so a command never fails after minutes of
     training): ``path`` ends in one of ``suffixes`` (case-insensitive; None: any), is not a
-    directory, and its folder exists. Returns it as a Path; raises :class:`VBCError` otherwise."""
+    directory, pipe or device, and its folder exists and can be written. Returns it as a Path; raises :class:`VBCError` otherwise."""
     from ..errors import VBCError
 
     p = Path(path)
@@ -107,11 +125,9 @@ def check_output_path(path, suffixes=None) -> Path:
         s = list(suffixes)
         use = s[0] if len(s) == 1 else ", ".join(s[:-1]) + " or " + s[-1]
         raise VBCError(f"{p}: unknown output format {p.suffix or '(none)'!r}; use {use}")
-    if p.is_dir():
-        raise VBCError(f"{p}: is a directory; give a file path for the output")
-    if not p.parent.is_dir():
-        raise VBCError(f"{p.parent}: output directory does not exist; create it first")
-    check_writable_dir(p.parent)
+    from ..geometry.io import output_target
+
+    check_writable_dir(output_target(p).parent)  # not a directory, pipe or device; its folder exists
     return p
 
 

@@ -11,7 +11,8 @@ import numpy as np
 
 from .. import registry
 from ..errors import VBCError
-from .common import Timer, add_output_flags, check_fps, check_output_path, emit_json, progress
+from .common import (Timer, add_output_flags, add_view_flag, check_fps, check_output_path, emit_json, progress,
+                     view_for)
 
 OUTSIDE_HINT = "move them inside the cage, or pass --outside allow to bind them anyway"
 
@@ -177,9 +178,7 @@ def register(sub) -> None:
     p.add_argument("--size", type=int, default=480, help=f"image size in pixels (default 480, at most {MAX_VIDEO_SIZE})")
     p.add_argument("--max-faces", type=int, default=6000,
                    help="3D: decimate bigger meshes to about this many faces for drawing (default 6000)")
-    p.add_argument("--view", default="-35,20", metavar="AZIM,ELEV",
-                   help="3D camera in degrees: azimuth about the up (y) axis, then elevation "
-                        "(default %(default)s)")
+    add_view_flag(p)
     p.add_argument("--no-cage", action="store_true", help="do not draw the cage")
     p.add_argument("--values", metavar="VALUES", help="color the mesh with interpolated values (see interpolate)")
     _add_source(p)
@@ -310,8 +309,9 @@ def run_animate(args) -> int:
     if args.values and (cache or not args.out):
         raise VBCError("--values colours the rendered video (-o .gif/.mp4); point caches and --frames-dir "
                        "meshes carry no colours: drop --values or add -o OUT.gif")
-    view = parse_view(args.view)
+    parse_view(args.view)  # its syntax, before any work
     source = resolve_coordinates(model, args.coords, args.cage)
+    view = view_for(args, source.cage.dim)
     V, F = _mesh_for(source, rest[0], args.outside)
     check_frames_memory(args.frames, len(V), V.shape[1])
     cage = source.cage

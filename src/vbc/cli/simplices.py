@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import VBCError
-from .common import Timer, add_output_flags, check_output_path, emit_json
+from .common import Timer, add_output_flags, add_view_flag, check_output_path, emit_json, view_for
 
 
 def register(sub) -> None:
@@ -24,6 +24,7 @@ def register(sub) -> None:
                         "(O(K^(d+1)) candidates: small cages only; the kept set does not depend on it)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--plot", metavar="PNG", help="draw the cage and its kept simplices")
+    add_view_flag(p)
     add_output_flags(p)
     p.set_defaults(func=run)
 
@@ -39,7 +40,11 @@ def run(args) -> int:
         raise VBCError(f"--samples {args.samples}: give 0 (no coverage samples) or more")
     if args.plot:
         check_output_path(args.plot, (".png",))
+    elif args.view is not None:
+        raise VBCError(f"--view {args.view}: sets the camera of the --plot figure, and there is none; add "
+                       "--plot OUT.png or drop it")
     cage = read_cage(args.cage)
+    view = view_for(args, cage.dim)
     mesh_v = read_interior_mesh(args.mesh, cage).V if args.mesh else None
     with Timer() as t:
         vs = build_virtual_simplices(cage, mesh_v, max_per_vertex=args.max_per_vertex,
@@ -54,7 +59,7 @@ def run(args) -> int:
     if args.plot:
         from ..viz.simplices import plot_simplices
 
-        plot_simplices(vs, args.plot)
+        plot_simplices(vs, args.plot, view=view)
         out["plot"] = args.plot
     if args.json:
         emit_json(out)

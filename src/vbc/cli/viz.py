@@ -4,7 +4,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import Timer, add_output_flags, check_output_path, emit_json, parse_int_list, spinner
+from ..viz.render import parse_view
+from .common import (Timer, add_output_flags, add_view_flag, check_output_path, emit_json, parse_int_list,
+                     spinner, view_for)
 
 METHODS_HELP = "classical coordinates, comma-separated: mvc, harmonic, lbc"
 
@@ -51,9 +53,7 @@ def register(sub) -> None:
     c.add_argument("--vertices", required=True, metavar="I,J,...", help="cage vertex indices, e.g. 0,5,9")
     c.add_argument("--resolution", type=int, default=200, help="2D heat-map pixels along the long side")
     c.add_argument("--size", metavar="WxH", help="image size in pixels (default 300 px per panel + 80)")
-    c.add_argument("--view", default="-35,20", metavar="AZIM,ELEV",
-                   help="3D camera in degrees: azimuth about the up (y) axis, then elevation "
-                        "(default %(default)s)")
+    add_view_flag(c)
     c.add_argument("--max-faces", type=int, default=20000, help="3D: decimate bigger meshes for drawing")
     c.add_argument("-o", "--output", required=True, metavar="OUT.png")
     add_output_flags(c)
@@ -67,9 +67,7 @@ def register(sub) -> None:
     d.add_argument("--deformed", required=True, metavar="CAGE2",
                    help="deformed cage (same vertex count and order as the rest cage)")
     d.add_argument("--size", metavar="WxH", help="image size in pixels (default 300 px per panel)")
-    d.add_argument("--view", default="-35,20", metavar="AZIM,ELEV",
-                   help="3D camera in degrees: azimuth about the up (y) axis, then elevation "
-                        "(default %(default)s)")
+    add_view_flag(d)
     d.add_argument("--max-faces", type=int, default=20000, help="3D: decimate bigger meshes for drawing")
     d.add_argument("-o", "--output", required=True, metavar="OUT.png")
     add_output_flags(d)
@@ -81,6 +79,7 @@ def register(sub) -> None:
     s.add_argument("--mesh", help="interior mesh whose vertices must be covered")
     s.add_argument("--vertex", type=int, help="only the simplices incident to this cage vertex")
     s.add_argument("--seed", type=int, default=0)
+    add_view_flag(s)
     s.add_argument("-o", "--output", required=True, metavar="OUT.png")
     add_output_flags(s)
     s.set_defaults(func=run_simplices)
@@ -133,14 +132,14 @@ def _report(args, out: dict, t) -> None:
 def run_coords(args) -> int:
     from ..geometry.io import read_interior_mesh
     from ..viz.plot import plot_coords
-    from ..viz.render import parse_view
 
     out_path = _png(args.output)
+    parse_view(args.view)  # its syntax, before any work
     cage, methods = _methods(args, args.models)
     mesh = read_interior_mesh(args.mesh, cage) if args.mesh else None
     with Timer() as t, spinner("plot coords", args.quiet or args.json):
         out = plot_coords(methods, parse_int_list(args.vertices), out_path, mesh=mesh,
-                          size=_size(args.size), resolution=args.resolution, view=parse_view(args.view),
+                          size=_size(args.size), resolution=args.resolution, view=view_for(args, cage.dim),
                           max_faces=args.max_faces)
     out["output"] = out_path
     _report(args, out, t)
@@ -150,15 +149,15 @@ def run_coords(args) -> int:
 def run_deformed(args) -> int:
     from ..geometry.io import read_deformed_cage, read_interior_mesh
     from ..viz.plot import plot_deformed
-    from ..viz.render import parse_view
 
     out_path = _png(args.output)
+    parse_view(args.view)  # its syntax, before any work
     cage, methods = _methods(args, args.models)
     mesh = read_interior_mesh(args.mesh, cage)
     target = read_deformed_cage(args.deformed, cage)
     with Timer() as t, spinner("plot deformed", args.quiet or args.json):
         out = plot_deformed(methods, mesh, target, out_path, size=_size(args.size),
-                            view=parse_view(args.view), max_faces=args.max_faces)
+                            view=view_for(args, cage.dim), max_faces=args.max_faces)
     out["output"] = out_path
     _report(args, out, t)
     return 0
@@ -187,13 +186,14 @@ def run_simplices(args) -> int:
 
     out_path = _png(args.output)
     cage = read_cage(args.cage)
+    view = view_for(args, cage.dim)
     mesh_v = read_interior_mesh(args.mesh, cage).V if args.mesh else None
     if args.vertex is not None and not 0 <= args.vertex < cage.n_vertices:
         raise VBCError(f"--vertex {args.vertex}: out of range; the cage has {cage.n_vertices} vertices")
     check_seed(args.seed)
     with Timer() as t:
         vs = build_virtual_simplices(cage, mesh_v, seed=args.seed, progress=not (args.quiet or args.json))
-        plot_simplices(vs, out_path, vertex=args.vertex)
+        plot_simplices(vs, out_path, vertex=args.vertex, view=view)
     out = {"output": out_path, "simplices": int(len(vs.simplices)), "seconds": t.seconds}
     if args.json:
         emit_json(out)

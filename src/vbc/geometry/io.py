@@ -621,19 +621,28 @@ def temp_file_in(folder, prefix: str, suffix: str = "") -> Path:
     return Path(tmp)
 
 
-@contextlib.contextmanager
-def atomic_path(path):
-    """Yield a temporary path beside ``path``; rename it into place only on success."""
+def output_target(path) -> Path:
+    """The file an output to ``path`` replaces: ``path``, or a symlink's target (written through, as
+    open() would; the link is kept). VBCError if it is a directory, a device, pipe or socket (which a
+    plain file would replace), or its folder does not exist."""
     path = Path(path)
-    if path.is_symlink():  # write through a link (to its target), as open() would; keep the link
+    if path.is_symlink():
         path = Path(os.path.realpath(path))
     if path.is_dir():
         raise VBCError(f"{path}: is a directory; give a file path for the output")
-    if path.exists() and not path.is_file():  # a FIFO or device would be replaced by a plain file
+    if path.exists() and not path.is_file():
         raise VBCError(f"{path}: exists and is not a regular file (a device, pipe or socket); give a file path "
                        "for the output")
     if path.parent and not path.parent.is_dir():
         raise VBCError(f"{path.parent}: output directory does not exist; create it first")
+    return path
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """Yield a temporary path beside ``path`` (:func:`output_target`); rename it into place only on
+    success."""
+    path = output_target(path)
     tmp = temp_file_in(path.parent or ".", f".{path.name}.", path.suffix)
     try:
         yield tmp
