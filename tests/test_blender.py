@@ -267,6 +267,7 @@ def animated_sphere_scene():
         kb.value = v
         kb.keyframe_insert("value", frame=f)
     W = bind(build_method("mvc", make_cage(c.V, c.F)), m.V).W.toarray()
+    bpy.context.scene.frame_set(1)  # the cage at rest (key value 0) when it is bound
     return cage, mesh, W
 
 
@@ -435,3 +436,146 @@ def test_blenders_usd_importer_clamps_negative_weights_as_the_export_warns(tmp_p
     shown = _imported_posed(path, len(m.V), len(c.V))
     assert rel_err(shown, skinned_points(clamp_negative(W), m.V, c.V, Vd), c.V) < TOL
     assert rel_err(shown, W @ Vd, c.V) > 100 * TOL
+
+
+# --------------------------------------------------------------------------- odd scenes (the add-on probe)
+def _no_rig_anywhere(mesh):
+    assert not [o for o in bpy.data.objects if o.type == "ARMATURE"] and not bpy.data.armatures
+    assert not [vg for vg in mesh.vertex_groups if vg.name.startswith(rig.PREFIX)] and not mesh.modifiers
+
+
+def _refusal(what):
+    """(scene setup, expected message) for binds that must be refused before the scene changes."""
+    cage, mesh, c, X = sphere_scene(np.eye(4), np.eye(4))
+    if what == "empty mesh":
+        mesh = make_object("Empty", np.zeros((0, 3)))
+        return mesh, "has no vertices"
+    if what == "cage in edit mode":
+        bpy.context.view_layer.objects.active = cage
+        bpy.ops.object.mode_set(mode="EDIT")
+        return mesh, "is in edit mode"
+    if what == "cage modifier":
+        cage.modifiers.new("Subdivision", "SUBSURF")
+        return mesh, r"has modifiers \(Subdivision\)"
+    if what == "shared mesh data":
+        other = bpy.data.objects.new("Instance", mesh.data)
+        bpy.context.scene.collection.objects.link(other)
+        return mesh, "make it single-user"
+    if what == "parented mesh":
+        mesh.parent = cage
+        return mesh, r"has a parent \(Cage\)"
+    if what == "posed cage":
+        cage.shape_key_add(name="Basis", from_mix=False)
+        kb = cage.shape_key_add(name="pose", from_mix=False)
+        kb.data.foreach_set("co", read_mesh(DATA3 / "sphere_cage_deformed.obj").V.ravel())
+        kb.value = 1.0
+        return mesh, "is posed"
+    raise KeyError(what)
+
+
+@pytest.mark.parametrize("what", ["empty mesh", "cage in edit mode", "cage modifier", "shared mesh data",
+                                  "parented mesh", "posed cage"])
+def test_binds_that_would_fail_or_deform_wrongly_are_refused_first(scene, what):
+    """Each used to give a traceback with a half-built rig, or a mesh that moved at rest / moved
+    twice: now one line, and the scene as it was."""
+    mesh, match = _refusal(what)
+    with pytest.raises(RuntimeError, match=match):
+        bind_active(mesh, cage="Cage", method="MVC")
+    if bpy.data.objects["Cage"].mode == "EDIT":
+        bpy.context.view_layer.objects.active = bpy.data.objects["Cage"]
+        bpy.ops.object.mode_set(mode="OBJECT")
+    _no_rig_anywhere(mesh)
+    assert not [vg for vg in bpy.data.objects["Cage"].vertex_groups if vg.name.startswith(rig.PREFIX)]
+
+
+def test_rig_goes_to_a_shown_collection_and_a_duplicate_does_not_break_the_original(scene):
+    cage, mesh, c, X = sphere_scene(np.eye(4), np.eye(4))
+    hidden = bpy.data.collections.new("A_excluded")
+    bpy.context.scene.collection.children.link(hidden)
+    bpy.context.view_layer.layer_collection.children["A_excluded"].exclude = True
+    bpy.context.scene.collection.objects.unlink(mesh)
+    hidden.objects.link(mesh)
+    shown = bpy.data.collections.new("B_shown")
+    bpy.context.scene.collection.children.link(shown)
+    shown.objects.link(mesh)
+    user = mesh.vertex_groups.new(name="vbc_mask")  # a user's own group with the prefix
+    bind_active(mesh, cage="Cage", method="MVC")
+    assert mesh.get("vbc_armature") in shown.objects and "vbc_mask" in mesh.vertex_groups
+    copy = mesh.copy()
+    copy.data = mesh.data.copy()
+    shown.objects.link(copy)
+    bpy.context.view_layer.objects.active = copy
+    assert bpy.ops.object.vbc_unbind() == {"FINISHED"}
+    Vd = read_mesh(DATA3 / "sphere_cage_deformed.obj").V
+    pose_cage(cage, Vd)
+    W = bind(build_method("mvc", make_cage(c.V, c.F)), X).W.toarray()
+    assert rel_err(evaluated_world(mesh), W @ Vd, c.V) < TOL  # the original still has its armature
+    assert user.name in mesh.vertex_groups
+    bpy.context.view_layer.objects.active = mesh
+    bpy.ops.object.vbc_unbind()
+    assert "vbc_mask" in mesh.vertex_groups and not [o for o in bpy.data.objects if o.type == "ARMATURE"]
+
+
+def test_nested_cages_keep_their_own_groups(scene):
+    """The mesh bound to an inner cage, the inner cage bound to an outer one: the cage's one-vertex
+    groups (vbc_cage_NNNN) and its own binding weights (vbc_NNNN) no longer share names."""
+    c, m = read_mesh(DATA3 / "sphere_cage.obj"), read_mesh(DATA3 / "sphere_mesh.obj")
+    Vo, Fo = box(-3.0, 3.0)
+    outer = make_object("Outer", Vo, Fo)
+    inner = make_object("Cage", c.V, c.F)
+    mesh = make_object("Mesh", m.V, m.F)
+    bind_active(mesh, cage="Cage", method="MVC")
+    bind_active(inner, cage="Outer", method="MVC")
+    assert rel_err(evaluated_world(mesh), m.V, c.V) < TOL  # nothing moves at rest
+    P = Vo * np.array([1.2, 0.9, 1.0]) + np.array([0.3, 0.0, 0.0])
+    pose_cage(outer, P)
+    Wi = bind(build_method("mvc", make_cage(Vo, Fo)), c.V).W.toarray()
+    inner_posed = Wi @ P
+    assert rel_err(evaluated_world(inner), inner_posed, c.V) < TOL
+    Wm = bind(build_method("mvc", make_cage(c.V, c.F)), m.V).W.toarray()
+    assert rel_err(evaluated_world(mesh), Wm @ inner_posed, c.V) < TOL
+
+
+def test_rebake_samples_the_live_rig_without_the_meshs_own_keys(scene, tmp_path):
+    """A second bake after the cage's animation changed bakes the new motion (it re-sampled the
+    first bake); the mesh's own shape keys are not counted twice; negative frames are frames; the
+    first bake's keyframes go (Blender 5's layered actions)."""
+    cage, mesh, W = animated_sphere_scene()
+    bind_active(mesh, cage="Cage", method="MVC")
+    mesh.shape_key_add(name="Basis", from_mix=False)
+    bulge = mesh.shape_key_add(name="bulge", from_mix=False)
+    co = np.empty(3 * len(mesh.data.vertices))
+    bulge.data.foreach_get("co", co)
+    bulge.data.foreach_set("co", co * 1.02)
+    bulge.value = 0.5
+    assert bpy.ops.object.vbc_bake(mode="SHAPE_KEYS", frame_start=2, frame_end=6) == {"FINISHED"}
+    kb = cage.data.shape_keys.key_blocks["pose"]
+    kb.keyframe_insert("value", frame=-3)  # the animation changes: value 0 now also at frame -3
+    kb.value = 1.0
+    kb.keyframe_insert("value", frame=-1)
+    assert bpy.ops.object.vbc_bake(mode="SHAPE_KEYS", frame_start=-3, frame_end=1) == {"FINISHED"}
+    keys = [k.name for k in mesh.data.shape_keys.key_blocks if k.name.startswith(rig.KEY_PREFIX)]
+    assert len(keys) == 5
+    X = rig.world_coords(mesh)
+    own = co.reshape(-1, 3) * 0.02 * 0.5  # the bulge key's share
+    for f in (-3, -1, 1):
+        bpy.context.scene.frame_set(f)
+        Vc = evaluated_world(cage)
+        expect = X + own + W @ Vc - W @ read_mesh(DATA3 / "sphere_cage.obj").V
+        assert rel_err(evaluated_world(mesh), expect, Vc) < TOL, f
+
+
+def test_bake_with_the_cage_gone_is_refused(scene):
+    cage, mesh, W = animated_sphere_scene()
+    bind_active(mesh, cage="Cage", method="MVC")
+    bpy.data.objects.remove(cage, do_unlink=True)
+    bpy.context.view_layer.objects.active = mesh
+    with pytest.raises(RuntimeError, match="cage the rig follows is gone"):
+        bpy.ops.object.vbc_bake(mode="SHAPE_KEYS", frame_start=1, frame_end=2)
+
+
+def test_a_folder_as_the_subprocess_python_is_one_line(scene, tmp_path):
+    cage, mesh, c, X = sphere_scene(np.eye(4), np.eye(4))
+    with pytest.raises(RuntimeError, match="is not an executable Python"):
+        bind_active(mesh, cage="Cage", method="MVC", backend="SUBPROCESS", python=str(tmp_path))
+    _no_rig_anywhere(mesh)

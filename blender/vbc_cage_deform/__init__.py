@@ -22,6 +22,7 @@ bl_info = {
 }
 
 import bpy
+import numpy as np
 from bpy.props import EnumProperty, IntProperty, PointerProperty, StringProperty
 
 from . import compute
@@ -39,6 +40,10 @@ BACKEND_ITEMS = [
 NEGATIVE_ITEMS = [
     ("ERROR", "Refuse", "Refuse negative weights (vertex groups hold 0..1)"),
     ("CLAMP", "Clamp", "Set negative weights to 0 and renormalize (inexact)"),
+]
+OUTSIDE_ITEMS = [
+    ("ERROR", "Refuse", "Refuse mesh vertices outside the cage"),
+    ("ALLOW", "Allow", "Bind vertices outside the cage too (mean value and harmonic are defined there)"),
 ]
 
 
@@ -65,6 +70,37 @@ class VBC_AddonPreferences(bpy.types.AddonPreferences):
                                 else "vbc is not importable here: binding uses the Python above"))
 
 
+REPRODUCTION_WARN = 1e-3  # |W V - X| relative to the cage size: more is a visible change at rest
+
+
+def _bind_refusal(context, mesh_obj, cage) -> str | None:
+    """Why binding ``mesh_obj`` to ``cage`` would fail or deform it wrongly, or None. Checked before
+    anything in the scene changes."""
+    from . import rig
+
+    if len(mesh_obj.data.vertices) == 0:
+        return f"{mesh_obj.name} has no vertices; select the mesh to bind"
+    if cage.mode == "EDIT":
+        return f"the cage {cage.name} is in edit mode; leave edit mode (Tab) and bind again"
+    mods = [m.name for m in cage.modifiers if m.show_viewport]
+    if mods:
+        return (f"the cage {cage.name} has modifiers ({', '.join(mods[:3])}); the rig follows the modified "
+                "cage, the weights its own vertices: apply or disable them")
+    if mesh_obj.data.users > 1:
+        return (f"{mesh_obj.name}'s mesh data is shared by {mesh_obj.data.users} users, and the weights live "
+                "on it; make it single-user (Object > Relations > Make Single User)")
+    if mesh_obj.parent is not None:
+        return (f"{mesh_obj.name} has a parent ({mesh_obj.parent.name}); the rig already moves it with the "
+                "cage, so a moving parent would move it twice: clear the parent (Alt+P, Keep Transform)")
+    rest = rig.world_coords(cage)
+    posed = rig.world_coords(cage, evaluated=True, depsgraph=context.evaluated_depsgraph_get())
+    ext = float(np.ptp(rest, axis=0).max()) or 1.0
+    if posed.shape != rest.shape or np.abs(posed - rest).max() > 1e-6 * ext:
+        return (f"the cage {cage.name} is posed (shape keys, hooks or animation move its vertices); bind "
+                "with the cage at rest, then pose it")
+    return None
+
+
 class VBC_Settings(bpy.types.PropertyGroup):
     cage: PointerProperty(name="Cage", type=bpy.types.Object, poll=_is_mesh,
                           description="Closed triangle-mesh cage object the mesh deforms with")
@@ -72,6 +108,8 @@ class VBC_Settings(bpy.types.PropertyGroup):
     model_path: StringProperty(name="Model", subtype="FILE_PATH", description="vbc model file (vbc fit)")
     max_influences: IntProperty(name="Max influences", default=0, min=0,
                                 description="Keep this many largest weights per vertex (0: all non-zero)")
+    outside: EnumProperty(name="Outside vertices", items=OUTSIDE_ITEMS)
+    negative: EnumProperty(name="Negative weights", items=NEGATIVE_ITEMS)
     bake_mode: EnumProperty(name="Bake to", items=[("SHAPE_KEYS", "Shape keys", "One shape key per frame"),
                                                    ("PC2", "Point cache", "A PC2 file + Mesh Cache modifier")])
     cache_path: StringProperty(name="Cache file", subtype="FILE_PATH", default="//vbc_cache.pc2")
@@ -88,7 +126,7 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
     method: EnumProperty(name="Method", items=METHOD_ITEMS, default="MVC")
     model_path: StringProperty(name="Model", subtype="FILE_PATH")
     max_influences: IntProperty(name="Max influences", default=0, min=0)
-    outside: EnumProperty(name="Outside vertices", items=[("ERROR", "Refuse", ""), ("ALLOW", "Allow", "")])
+    outside: EnumProperty(name="Outside vertices", items=OUTSIDE_ITEMS)
     negative: EnumProperty(name="Negative weights", items=NEGATIVE_ITEMS)
     backend: EnumProperty(name="Route", items=BACKEND_ITEMS)
     python: StringProperty(name="Python", description="Python with vbc (empty: the preferences')")
@@ -99,8 +137,6 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
         return obj is not None and obj.type == "MESH"
 
     def execute(self, context):
-        import numpy as np
-
         from . import rig
 
         mesh_obj = context.active_object
@@ -112,7 +148,11 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
         if cage == mesh_obj:
             self.report({"ERROR"}, "the cage and the mesh are the same object; select the mesh, pick the cage")
             return {"CANCELLED"}
-        if mesh_obj.mode != "OBJECT" or cage.mode != "OBJECT":
+        why = _bind_refusal(context, mesh_obj, cage)
+        if why:
+            self.report({"ERROR"}, why)
+            return {"CANCELLED"}
+        if mesh_obj.mode != "OBJECT":
             bpy.ops.object.mode_set(mode="OBJECT")
         prefs = _prefs(context)
         python = self.python or (prefs.python if prefs is not None else "")
@@ -128,9 +168,19 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
         except compute.BindError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
-        rig.build_rig(context, mesh_obj, cage, indptr, indices, np.asarray(data), info)
-        self.report({"INFO"}, f"bound {info['n_points']} vertices to {info['n_cage']} cage vertices "
-                              f"({info['method']}, {info['seconds']:.2f} s)")
+        try:
+            rig.build_rig(context, mesh_obj, cage, indptr, indices, np.asarray(data), info)
+        except RuntimeError as e:  # nothing of the new rig is left (build_rig removes it)
+            self.report({"ERROR"}, f"could not build the rig: {str(e).splitlines()[0]}")
+            return {"CANCELLED"}
+        msg = (f"bound {info['n_points']} vertices to {info['n_cage']} cage vertices "
+               f"({info['method']}, {info['seconds']:.2f} s)")
+        if info.get("reproduction_error", 0.0) > REPRODUCTION_WARN:
+            self.report({"WARNING"}, f"{msg}; the weights reproduce the mesh only to "
+                                     f"{info['reproduction_error']:.2g} of the cage size (Max influences "
+                                     f"{self.max_influences}, or clamped weights): raise Max influences")
+        else:
+            self.report({"INFO"}, msg)
         return {"FINISHED"}
 
     def invoke(self, context, event):
@@ -159,6 +209,9 @@ class OBJECT_OT_vbc_unbind(bpy.types.Operator):
         return {"FINISHED"}
 
 
+SCENE_RANGE = -1048575  # below Blender's first frame (-1048574): "the scene's frame range"
+
+
 class OBJECT_OT_vbc_bake(bpy.types.Operator):
     """Bake the cage deformation of the active mesh for a frame range (shape keys or PC2 cache)"""
 
@@ -167,8 +220,10 @@ class OBJECT_OT_vbc_bake(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     mode: EnumProperty(name="Bake to", items=[("SHAPE_KEYS", "Shape keys", ""), ("PC2", "Point cache", "")])
-    frame_start: IntProperty(name="Start", default=-1, description="-1: the scene's start frame")
-    frame_end: IntProperty(name="End", default=-1, description="-1: the scene's end frame")
+    frame_start: IntProperty(name="Start", default=SCENE_RANGE,
+                             description=f"{SCENE_RANGE} (the default): the scene's start frame")
+    frame_end: IntProperty(name="End", default=SCENE_RANGE,
+                           description=f"{SCENE_RANGE} (the default): the scene's end frame")
     filepath: StringProperty(name="Cache file", subtype="FILE_PATH", default="//vbc_cache.pc2")
 
     @classmethod
@@ -182,11 +237,13 @@ class OBJECT_OT_vbc_bake(bpy.types.Operator):
 
         obj = context.active_object
         s = context.scene
-        a = self.frame_start if self.frame_start >= 0 else s.frame_start
-        b = self.frame_end if self.frame_end >= 0 else s.frame_end
+        a = self.frame_start if self.frame_start != SCENE_RANGE else s.frame_start  # negative frames are frames
+        b = self.frame_end if self.frame_end != SCENE_RANGE else s.frame_end
         if b < a:
             self.report({"ERROR"}, f"frame range {a}..{b} is empty; give end >= start")
             return {"CANCELLED"}
+        if obj.mode != "OBJECT":  # shape keys added in edit mode are lost on leaving it
+            bpy.ops.object.mode_set(mode="OBJECT")
         try:
             if self.mode == "SHAPE_KEYS":
                 n = rig.bake_shape_keys(context, obj, a, b)
@@ -219,11 +276,15 @@ class VIEW3D_PT_vbc_cage_deform(bpy.types.Panel):
         if s.method == "MODEL":
             col.prop(s, "model_path")
         col.prop(s, "max_influences")
+        col.prop(s, "outside")
+        col.prop(s, "negative")
         op = col.operator(OBJECT_OT_vbc_bind.bl_idname)
         op.cage = s.cage.name if s.cage else ""
         op.method = s.method
         op.model_path = s.model_path
         op.max_influences = s.max_influences
+        op.outside = s.outside
+        op.negative = s.negative
         if obj is not None and obj.get("vbc_armature"):
             box = col.box()
             box.label(text=f"bound to {obj.get('vbc_cage')} ({obj.get('vbc_method')})")

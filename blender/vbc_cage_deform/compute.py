@@ -31,6 +31,20 @@ class BindError(ValueError):
     """Bad input for binding; the message is one line saying what to do."""
 
 
+# vbc's messages name its command-line flags; in Blender the same choices are the panel's
+BLENDER_HINTS = (("bind with outside='allow' (--outside allow) to bind them anyway",
+                  "set Outside vertices to Allow to bind them anyway"),
+                 ("outside='allow' (--outside allow)", "Outside vertices: Allow"),
+                 ("(--coords mvc, harmonic or lbc)", "(Mean value or Harmonic)"))
+
+
+def blender_hint(msg: str) -> str:
+    """A vbc error message with its command-line advice said in the panel's words."""
+    for cli, ui in BLENDER_HINTS:
+        msg = msg.replace(cli, ui)
+    return msg
+
+
 def _apply(T, P):
     return P @ T[:3, :3].T + T[:3, 3]
 
@@ -127,7 +141,7 @@ def compute_in_process(X, cage_V, cage_F, method, model_path="", frames=None, ou
             raise BindError(f"method {method!r}: use one of {', '.join(METHODS)}")
         b = bind(coords, Xf, outside=outside)
     except VBCError as e:
-        raise BindError(str(e).splitlines()[0]) from None
+        raise BindError(blender_hint(str(e).splitlines()[0])) from None
     W = b.W
     indptr, indices, data = W.indptr.astype(np.int64), W.indices.astype(np.int64), W.data.astype(np.float64)
     neg = data < -NEGATIVE_TOL
@@ -136,7 +150,7 @@ def compute_in_process(X, cage_V, cage_F, method, model_path="", frames=None, ou
         if negative != "clamp":
             raise BindError(f"{method}: negative weights at {n_bad} mesh vertices (min {data.min():.3g}; "
                             "the cage is concave); Blender's vertex groups hold 0..1: use harmonic or a "
-                            "vbc model, or clamp negative weights")
+                            "vbc model, or set Negative weights to Clamp")
         data = np.where(neg, 0.0, data)
     data = np.clip(data, 0.0, None)
     keep = data > 0
@@ -193,6 +207,9 @@ def compute_weights(X, cage_V, cage_F, method, model_path="", frames=None, outsi
                                text=True, timeout=timeout)
         except FileNotFoundError:
             raise BindError(f"Python {python!r} not found; set the add-on's 'Python with vbc' path") from None
+        except OSError as e:  # a folder, or a file that is not executable
+            raise BindError(f"{python!r} is not an executable Python ({e.strerror or e}); point the add-on's "
+                            "'Python with vbc' at its bin/python") from None
         except subprocess.TimeoutExpired:
             raise BindError(f"binding ran past {timeout} s in {python}") from None
         if p.returncode != 0 or not os.path.exists(res):

@@ -11,19 +11,26 @@ cage's vertices drives the mesh.
 from __future__ import annotations
 
 import os
+import re
 
 import bpy
 import numpy as np
 from mathutils import Matrix
 
-PREFIX = "vbc_"           # cage and mesh vertex groups, bone names: vbc_0000, vbc_0001, ...
+PREFIX = "vbc_"           # mesh vertex groups and bone names: vbc_0000, vbc_0001, ...
+CAGE_PREFIX = "vbc_cage_"  # the cage's one-vertex groups (a cage may itself be bound to an outer cage)
 MODIFIER = "vbc cage"     # the Armature modifier on the mesh
 CACHE_MODIFIER = "vbc cache"
 KEY_PREFIX = "vbc_frame_"
+GROUP_RE = re.compile(r"^vbc_\d{4,}$")  # only these are the rig's: a user's "vbc_mask" is kept
 
 
 def group_name(j: int) -> str:
     return f"{PREFIX}{j:04d}"
+
+
+def cage_group_name(j: int) -> str:
+    return f"{CAGE_PREFIX}{j:04d}"
 
 
 def world_coords(obj, evaluated: bool = False, depsgraph=None) -> np.ndarray:
@@ -63,24 +70,40 @@ def cage_frames(cage) -> dict:
     return {"world": np.eye(4), "local": M, "local Y-up": M @ Y_UP}
 
 
+def rig_armature(mesh_obj):
+    """The armature of ``mesh_obj``'s vbc rig: its own modifier's object (a renamed rig too), else
+    the one its ``vbc_armature`` property names; None if neither exists."""
+    mod = mesh_obj.modifiers.get(MODIFIER)
+    if mod is not None and mod.object is not None:
+        return mod.object
+    name = mesh_obj.get("vbc_armature")
+    return bpy.data.objects.get(name) if name else None
+
+
+def _armature_users(arm, but):
+    return [o for o in bpy.data.objects if o is not but and o.type == "MESH"
+            and any(m.type == "ARMATURE" and m.object == arm for m in o.modifiers)]
+
+
 def unbind(mesh_obj) -> bool:
     """Remove the rig made by :func:`build_rig` (modifier, armature, vbc vertex groups); True if
-    there was one."""
-    arm_name = mesh_obj.get("vbc_armature")
+    there was one. The armature is kept while another object deforms with it (a duplicate of the
+    bound mesh shares it)."""
+    arm = rig_armature(mesh_obj)
     found = False
     for mod in list(mesh_obj.modifiers):
         if mod.name in (MODIFIER, CACHE_MODIFIER):
             mesh_obj.modifiers.remove(mod)
             found = True
-    if arm_name and arm_name in bpy.data.objects:
-        arm = bpy.data.objects[arm_name]
-        data = arm.data
-        bpy.data.objects.remove(arm, do_unlink=True)
-        if data is not None and data.users == 0:
-            bpy.data.armatures.remove(data)
+    if arm is not None and arm.type == "ARMATURE":
         found = True
+        if not _armature_users(arm, mesh_obj):
+            data = arm.data
+            bpy.data.objects.remove(arm, do_unlink=True)
+            if data is not None and data.users == 0:
+                bpy.data.armatures.remove(data)
     for vg in list(mesh_obj.vertex_groups):
-        if vg.name.startswith(PREFIX):
+        if GROUP_RE.match(vg.name):
             mesh_obj.vertex_groups.remove(vg)
     for k in ("vbc_armature", "vbc_cage", "vbc_method", "vbc_info"):
         if k in mesh_obj:
@@ -90,16 +113,35 @@ def unbind(mesh_obj) -> bool:
 
 def _ensure_cage_groups(cage, K: int) -> None:
     for j in range(K):
-        name = group_name(j)
+        name = cage_group_name(j)
         vg = cage.vertex_groups.get(name) or cage.vertex_groups.new(name=name)
         vg.remove(list(range(len(cage.data.vertices))))
         vg.add([j], 1.0, "REPLACE")
 
 
+def _visible_collection(context, obj):
+    """A collection of ``obj`` that the view layer shows (not excluded), else the scene's own."""
+    def walk(lc):
+        yield lc
+        for c in lc.children:
+            yield from walk(c)
+
+    shown = {lc.collection for lc in walk(context.view_layer.layer_collection) if not lc.exclude}
+    return next((c for c in obj.users_collection if c in shown), context.scene.collection)
+
+
 def build_rig(context, mesh_obj, cage, indptr, indices, data, info: dict):
     """Armature (one bone per cage vertex), vertex groups = W, Armature modifier; returns the
-    armature object."""
+    armature object. A failure part way removes what was built (the mesh is then unbound)."""
     unbind(mesh_obj)
+    try:
+        return _build_rig(context, mesh_obj, cage, indptr, indices, data, info)
+    except BaseException:
+        unbind(mesh_obj)
+        raise
+
+
+def _build_rig(context, mesh_obj, cage, indptr, indices, data, info: dict):
     Vc = world_coords(cage)
     K = len(Vc)
     ext = float(np.ptp(Vc, axis=0).max()) or 1.0
@@ -108,8 +150,8 @@ def build_rig(context, mesh_obj, cage, indptr, indices, data, info: dict):
     arm_data = bpy.data.armatures.new(f"vbc rig {mesh_obj.name}")
     arm_data.display_type = "STICK"
     arm = bpy.data.objects.new(f"vbc rig {mesh_obj.name}", arm_data)
-    colls = mesh_obj.users_collection or (context.scene.collection,)
-    colls[0].objects.link(arm)
+    _visible_collection(context, mesh_obj).objects.link(arm)
+    mesh_obj["vbc_armature"] = arm.name  # from here on unbind() finds (and removes) it
     arm.matrix_world = Matrix.Identity(4)
     arm.show_in_front = True
 
@@ -133,7 +175,7 @@ def build_rig(context, mesh_obj, cage, indptr, indices, data, info: dict):
         c = pb.constraints.new("COPY_LOCATION")
         c.name = "vbc follow cage vertex"
         c.target = cage
-        c.subtarget = pb.name  # the cage group of the same name
+        c.subtarget = CAGE_PREFIX + pb.name[len(PREFIX):]  # the cage's group of this vertex
         c.target_space = "WORLD"
         c.owner_space = "WORLD"
         pb.lock_rotation = (True, True, True)
@@ -170,20 +212,38 @@ def build_rig(context, mesh_obj, cage, indptr, indices, data, info: dict):
 
 # --------------------------------------------------------------------------- bakes
 def _sample(context, mesh_obj, frame_start: int, frame_end: int) -> np.ndarray:
-    """(frames, n, 3) object-space positions of the mesh after the vbc modifier (later modifiers
-    off while sampling)."""
+    """(frames, n, 3) object-space positions of the mesh after the vbc modifier.
+
+    While sampling, the rig's modifier is on (an earlier bake switched it off), an earlier cache
+    and later modifiers are off, and every shape key is muted: the rig moves each vertex by the
+    same displacement whatever its rest position, so a key baked from the basis, played on top of
+    the mesh's own keys, shows the rig applied to them (unmuted, they would count twice).
+    """
     mods = list(mesh_obj.modifiers)
     names = [m.name for m in mods]
     if MODIFIER not in names:
         raise ValueError(f"{mesh_obj.name} is not bound to a cage (no '{MODIFIER}' modifier); bind it first")
-    later = [m for m in mods[names.index(MODIFIER) + 1:] if m.show_viewport]
+    rig_mod = mesh_obj.modifiers[MODIFIER]
+    arm = rig_mod.object
+    if arm is None or arm.type != "ARMATURE":
+        raise ValueError(f"{mesh_obj.name}: the rig's armature is gone; bind the mesh again")
+    if any(c.target is None for pb in arm.pose.bones for c in pb.constraints if c.type == "COPY_LOCATION"):
+        raise ValueError(f"{mesh_obj.name}: the cage the rig follows is gone; bind the mesh again")
+    off = [m for m in mods[names.index(MODIFIER) + 1:] if m.show_viewport]
+    off += [m for m in mods if m.name == CACHE_MODIFIER and m.show_viewport and m not in off]
+    keys = mesh_obj.data.shape_keys
+    unmuted = [kb for kb in keys.key_blocks if not kb.mute] if keys is not None else []
+    rig_was = rig_mod.show_viewport
     scene = context.scene
     frame0 = scene.frame_current
     n = len(mesh_obj.data.vertices)
     out = np.empty((frame_end - frame_start + 1, n, 3))
     try:
-        for m in later:
+        for m in off:
             m.show_viewport = False
+        for kb in unmuted:
+            kb.mute = True
+        rig_mod.show_viewport = True
         for k, f in enumerate(range(frame_start, frame_end + 1)):
             scene.frame_set(f)
             ev = mesh_obj.evaluated_get(context.evaluated_depsgraph_get())
@@ -198,10 +258,23 @@ def _sample(context, mesh_obj, frame_start: int, frame_end: int) -> np.ndarray:
                 ev.to_mesh_clear()
             out[k] = co.reshape(n, 3)
     finally:
-        for m in later:
+        for m in off:
             m.show_viewport = True
+        for kb in unmuted:
+            kb.mute = False
+        rig_mod.show_viewport = rig_was
         scene.frame_set(frame0)
     return out
+
+
+def _fcurves(action) -> list:
+    """``(collection, fcurve)`` pairs of an action: ``action.fcurves`` before Blender 5, the
+    layered actions' channel bags (layers -> strips -> channelbags) from Blender 5 on."""
+    try:
+        return [(action.fcurves, fc) for fc in action.fcurves]
+    except AttributeError:
+        return [(bag.fcurves, fc) for layer in action.layers for strip in layer.strips
+                for bag in strip.channelbags for fc in bag.fcurves]
 
 
 def _disable_rig(mesh_obj) -> None:
@@ -221,16 +294,10 @@ def bake_shape_keys(context, mesh_obj, frame_start: int, frame_end: int) -> int:
     for kb in list(keys.key_blocks):
         if kb.name.startswith(KEY_PREFIX):
             mesh_obj.shape_key_remove(kb)
-    if keys.animation_data and keys.animation_data.action:
-        act = keys.animation_data.action
-        try:
-            fcurves = act.fcurves
-        except AttributeError:  # layered actions (Blender 5)
-            fcurves = None
-        if fcurves is not None:
-            for fc in list(fcurves):
-                if KEY_PREFIX in fc.data_path:
-                    fcurves.remove(fc)
+    if keys.animation_data and keys.animation_data.action:  # an earlier bake's keyframes
+        for coll, fc in _fcurves(keys.animation_data.action):
+            if KEY_PREFIX in fc.data_path:
+                coll.remove(fc)
     for k, f in enumerate(range(frame_start, frame_end + 1)):
         kb = mesh_obj.shape_key_add(name=f"{KEY_PREFIX}{f:04d}", from_mix=False)
         kb.data.foreach_set("co", P[k].ravel())
@@ -248,16 +315,7 @@ def _set_linear(id_data) -> None:
     ad = id_data.animation_data
     if not ad or not ad.action:
         return
-    act = ad.action
-    curves = []
-    try:
-        curves = list(act.fcurves)
-    except AttributeError:  # Blender 5: layered actions (layers -> strips -> channelbags)
-        for layer in act.layers:
-            for strip in layer.strips:
-                for bag in strip.channelbags:
-                    curves.extend(bag.fcurves)
-    for fc in curves:
+    for _, fc in _fcurves(ad.action):
         for kp in fc.keyframe_points:
             kp.interpolation = "LINEAR"
 
@@ -267,13 +325,20 @@ def write_pc2(path: str, P: np.ndarray, frame_start: float, sample_rate: float =
     P = np.ascontiguousarray(P, "<f4")
     head = (b"POINTCACHE2\0" + np.array([1, P.shape[1]], "<i4").tobytes()
             + np.array([frame_start, sample_rate], "<f4").tobytes() + np.array([P.shape[0]], "<i4").tobytes())
+    if os.path.isdir(path):
+        raise ValueError(f"{path}: is a folder; give a .pc2 file path")
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     tmp = os.path.join(d, f".{os.path.basename(path)}.part")
-    with open(tmp, "wb") as fh:
-        fh.write(head)
-        fh.write(P.tobytes())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(head)
+            fh.write(P.tobytes())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 
 def bake_point_cache(context, mesh_obj, frame_start: int, frame_end: int, path: str):
