@@ -514,6 +514,7 @@ def test_rig_goes_to_a_shown_collection_and_a_duplicate_does_not_break_the_origi
     bpy.context.view_layer.objects.active = mesh
     bpy.ops.object.vbc_unbind()
     assert "vbc_mask" in mesh.vertex_groups and not [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    assert not [vg for vg in cage.vertex_groups if vg.name.startswith(rig.CAGE_PREFIX)]  # gone with the last rig
 
 
 def test_nested_cages_keep_their_own_groups(scene):
@@ -579,3 +580,14 @@ def test_a_folder_as_the_subprocess_python_is_one_line(scene, tmp_path):
     with pytest.raises(RuntimeError, match="is not an executable Python"):
         bind_active(mesh, cage="Cage", method="MVC", backend="SUBPROCESS", python=str(tmp_path))
     _no_rig_anywhere(mesh)
+
+
+def test_vbcs_warnings_reach_the_operator_and_an_unsaved_relative_model_path_is_named(scene, capfd):
+    V, F = box()
+    make_object("Cage", V, F[:-2])  # one side open: accepted as a winding-number domain, with a warning
+    mesh = make_object("Mesh", np.array([[0.1, 0.2, -0.3], [0.0, 0.0, 0.0], [-0.4, 0.1, 0.2]]))
+    bind_active(mesh, cage="Cage", method="HARMONIC")
+    out = capfd.readouterr()
+    assert "open mesh" in out.out + out.err and "Warning" in out.out + out.err
+    with pytest.raises(RuntimeError, match="not saved yet"):
+        bind_active(mesh, cage="Cage", method="MODEL", model_path="//cage.vbc")

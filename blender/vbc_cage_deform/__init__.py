@@ -157,6 +157,10 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
         prefs = _prefs(context)
         python = self.python or (prefs.python if prefs is not None else "")
         model = bpy.path.abspath(self.model_path) if self.model_path else ""
+        if self.model_path.startswith("//") and not bpy.data.filepath:  # relative to an unsaved .blend
+            self.report({"ERROR"}, f"model {self.model_path}: relative to the .blend file, which is not saved yet; "
+                                   "save it first or give an absolute path")
+            return {"CANCELLED"}
         try:
             X = rig.world_coords(mesh_obj)  # rest shape: the mesh data, before any modifier
             cage_V, cage_F = rig.world_coords(cage), rig.triangles(cage)
@@ -175,6 +179,8 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
             return {"CANCELLED"}
         msg = (f"bound {info['n_points']} vertices to {info['n_cage']} cage vertices "
                f"({info['method']}, {info['seconds']:.2f} s)")
+        for note in info.get("warnings", []):  # vbc's own warnings (an open cage, merged vertices, ...)
+            self.report({"WARNING"}, note)
         if info.get("reproduction_error", 0.0) > REPRODUCTION_WARN:
             self.report({"WARNING"}, f"{msg}; the weights reproduce the mesh only to "
                                      f"{info['reproduction_error']:.2g} of the cage size (Max influences "

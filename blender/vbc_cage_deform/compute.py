@@ -109,10 +109,17 @@ def compute_in_process(X, cage_V, cage_F, method, model_path="", frames=None, ou
     from vbc.geometry.cage import make_cage
     from vbc import registry
 
+    import warnings
+
+    from vbc.errors import VBCWarning
+
     t0 = time.perf_counter()
     X = np.asarray(X, np.float64)
     cage_V = np.asarray(cage_V, np.float64)
     frames = frames or {"world": np.eye(4)}
+    caught = warnings.catch_warnings(record=True)  # vbc's warnings become the operator's
+    seen = caught.__enter__()
+    warnings.simplefilter("always", VBCWarning)
     try:
         if method == "model":
             if not model_path:
@@ -142,6 +149,9 @@ def compute_in_process(X, cage_V, cage_F, method, model_path="", frames=None, ou
         b = bind(coords, Xf, outside=outside)
     except VBCError as e:
         raise BindError(blender_hint(str(e).splitlines()[0])) from None
+    finally:
+        caught.__exit__(None, None, None)
+    notes = [blender_hint(str(w.message).splitlines()[0]) for w in seen if issubclass(w.category, VBCWarning)]
     W = b.W
     indptr, indices, data = W.indptr.astype(np.int64), W.indices.astype(np.int64), W.data.astype(np.float64)
     neg = data < -NEGATIVE_TOL
@@ -167,7 +177,8 @@ def compute_in_process(X, cage_V, cage_F, method, model_path="", frames=None, ou
     info = {"method": method if method != "model" else f"vbc model {os.path.basename(model_path)}",
             "frame": frame, "n_points": int(len(X)), "n_cage": int(len(cage_V)), "nnz": int(len(data)),
             "max_influences": int(np.diff(indptr).max()), "reproduction_error": rep,
-            "clamped_vertices": int(n_bad) if neg.any() else 0, "seconds": time.perf_counter() - t0}
+            "clamped_vertices": int(n_bad) if neg.any() else 0, "seconds": time.perf_counter() - t0,
+            "warnings": list(dict.fromkeys(notes))}
     return indptr, indices, data, info
 
 

@@ -23,6 +23,7 @@ MODIFIER = "vbc cage"     # the Armature modifier on the mesh
 CACHE_MODIFIER = "vbc cache"
 KEY_PREFIX = "vbc_frame_"
 GROUP_RE = re.compile(r"^vbc_\d{4,}$")  # only these are the rig's: a user's "vbc_mask" is kept
+CAGE_GROUP_RE = re.compile(r"^vbc_cage_\d{4,}$")
 
 
 def group_name(j: int) -> str:
@@ -80,6 +81,12 @@ def rig_armature(mesh_obj):
     return bpy.data.objects.get(name) if name else None
 
 
+def _followers(cage) -> list:
+    """Armatures whose bones follow ``cage``'s vertices."""
+    return [o for o in bpy.data.objects if o.type == "ARMATURE" and any(
+        c.type == "COPY_LOCATION" and c.target == cage for pb in o.pose.bones for c in pb.constraints)]
+
+
 def _armature_users(arm, but):
     return [o for o in bpy.data.objects if o is not but and o.type == "MESH"
             and any(m.type == "ARMATURE" and m.object == arm for m in o.modifiers)]
@@ -90,6 +97,10 @@ def unbind(mesh_obj) -> bool:
     there was one. The armature is kept while another object deforms with it (a duplicate of the
     bound mesh shares it)."""
     arm = rig_armature(mesh_obj)
+    cages = set()
+    if arm is not None and arm.type == "ARMATURE":
+        cages = {c.target for pb in arm.pose.bones for c in pb.constraints
+                 if c.type == "COPY_LOCATION" and c.target is not None}
     found = False
     for mod in list(mesh_obj.modifiers):
         if mod.name in (MODIFIER, CACHE_MODIFIER):
@@ -105,6 +116,11 @@ def unbind(mesh_obj) -> bool:
     for vg in list(mesh_obj.vertex_groups):
         if GROUP_RE.match(vg.name):
             mesh_obj.vertex_groups.remove(vg)
+    for cage in cages:  # its one-vertex groups go with the last rig that follows it
+        if cage.name in bpy.data.objects and not _followers(cage):
+            for vg in list(cage.vertex_groups):
+                if CAGE_GROUP_RE.match(vg.name):
+                    cage.vertex_groups.remove(vg)
     for k in ("vbc_armature", "vbc_cage", "vbc_method", "vbc_info"):
         if k in mesh_obj:
             del mesh_obj[k]
