@@ -349,13 +349,13 @@ def test_plot_simplices_takes_a_3d_view(tmp_path, capsys):
     from PIL import Image
 
     outs = []
-    for view in ("-35,20", "90,0"):
-        out = tmp_path / f"s{view.replace(',', '_')}.png"
-        rc, _, err = run_cli(["plot", "simplices", bundled("3d/sphere_cage.obj"), f"--view={view}", "-o", out,
-                              "-q"], capsys)
+    for view in (["--view=-35,20"], ["--view", "90,0"], ["--view", "-35,20"]):  # a negative azimuth alone too
+        out = tmp_path / f"s{len(outs)}.png"
+        rc, _, err = run_cli(["plot", "simplices", bundled("3d/sphere_cage.obj"), *view, "-o", out, "-q"], capsys)
         assert rc == 0, err
         outs.append(np.asarray(Image.open(out)))
     assert outs[0].shape == outs[1].shape and (outs[0] != outs[1]).any()  # the camera moved
+    assert (outs[0] == outs[2]).all()
 
 
 def test_bad_vertices_and_pipe_outputs_are_refused_before_any_method_is_built(tmp_path, capsys, monkeypatch):

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 from ..errors import VBCError
@@ -54,7 +55,20 @@ def _add_cage_flags(sub) -> None:
                             "VBC only)")
 
 
+def _glue_negative_values(argv: list[str]) -> list[str]:
+    """``--view -35,20`` as ``--view=-35,20``: argparse takes a value that starts with '-' (and is
+    not a plain negative number) for an option, so a negative azimuth needed the '=' form."""
+    out: list[str] = []
+    for a in argv:
+        if out and out[-1] == "--view" and re.match(r"^-\d", a):
+            out[-1] = f"--view={a}"
+        else:
+            out.append(a)
+    return out
+
+
 def main(argv=None) -> int:
+    argv = _glue_negative_values([str(a) for a in (sys.argv[1:] if argv is None else argv)])
     try:  # the command modules import torch (seconds): Ctrl-C meanwhile is a clean interrupt too
         parser = build_parser()
         args = parser.parse_args(argv)
