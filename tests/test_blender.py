@@ -591,3 +591,42 @@ def test_vbcs_warnings_reach_the_operator_and_an_unsaved_relative_model_path_is_
     assert "open mesh" in out.out + out.err and "Warning" in out.out + out.err
     with pytest.raises(RuntimeError, match="not saved yet"):
         bind_active(mesh, cage="Cage", method="MODEL", model_path="//cage.vbc")
+
+
+@pytest.mark.parametrize("ext", [".pc2", ".usdc"])
+def test_blender_plays_vbc_animate_point_caches(tmp_path, ext):
+    """``vbc animate -o .pc2`` played by Blender's Mesh Cache modifier on the rest mesh, and
+    ``-o .usdc`` imported by its USD importer (a Mesh Sequence Cache): each frame is W V'_t."""
+    from vbc.applications import inbetween, read_deformed_cage
+
+    if ext == ".usdc":
+        _need_usd_writer()
+    python = MAIN_PYTHON if ext == ".usdc" else sys.executable
+    out = tmp_path / f"a{ext}"
+    cmd = [str(python), "-m", "vbc", "animate", "--coords", "mvc", "--cage", str(DATA3 / "sphere_cage.obj"),
+           str(DATA3 / "sphere_mesh.obj"), str(DATA3 / "sphere_cage_deformed.obj"), "--from-rest", "--frames", "4",
+           "-o", str(out), "-q"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    c, m = read_mesh(DATA3 / "sphere_cage.obj"), read_mesh(DATA3 / "sphere_mesh.obj")
+    cage = make_cage(c.V, c.F)
+    W = bind(build_method("mvc", cage), m.V).W
+    expect = [W @ P for P in inbetween(np.stack([c.V, read_deformed_cage(DATA3 / "sphere_cage_deformed.obj", cage)]),
+                                       4, "linear")]
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if ext == ".pc2":
+        obj = make_object("Mesh", m.V, m.F)
+        mod = obj.modifiers.new("cache", "MESH_CACHE")
+        mod.cache_format, mod.filepath, mod.frame_start = "PC2", str(out), 0
+        mod.forward_axis, mod.up_axis = "POS_Y", "POS_Z"  # the file's axes as they are
+    else:
+        assert bpy.ops.wm.usd_import(filepath=str(out)) == {"FINISHED"}
+        (obj,) = [o for o in bpy.context.scene.objects if o.type == "MESH"]
+        assert [md.type for md in obj.modifiers] == ["MESH_SEQUENCE_CACHE"]
+    for f in range(4):
+        bpy.context.scene.frame_set(f)
+        P = evaluated_world(obj)
+        if ext == ".usdc":
+            P = np.stack([P[:, 0], P[:, 2], -P[:, 1]], 1)  # Blender is Z up
+        assert rel_err(P, expect[f], c.V) < TOL, f
+    assert rel_err(expect[3], m.V, c.V) > 0.1
