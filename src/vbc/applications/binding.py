@@ -62,7 +62,7 @@ class Binding:
     _dense: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        from ..geometry.cage import _index_array, real_array
+        from ..geometry.cage import _index_array, vertex_array
 
         try:
             W = sp.csr_matrix(self.W, dtype=np.float64)
@@ -73,12 +73,8 @@ class Binding:
         if not np.isfinite(W.data).all():
             raise VBCError("binding W has NaN or infinite weights")
         self.W = W
-        self.X = np.ascontiguousarray(real_array(self.X, "binding points X"))
-        self.cage_V = np.ascontiguousarray(real_array(self.cage_V, "binding cage vertices"))
-        for name, A in (("points X", self.X), ("cage vertices", self.cage_V)):
-            if A.ndim != 2 or A.shape[1] not in (2, 3) or not np.isfinite(A).all():
-                raise VBCError(f"binding {name}: need a finite (n, 2) or (n, 3) array, got shape {A.shape}"
-                               + ("" if A.ndim != 2 or A.shape[1] not in (2, 3) else " with NaN or inf"))
+        self.X = np.ascontiguousarray(vertex_array(self.X, "binding points X"))
+        self.cage_V = np.ascontiguousarray(vertex_array(self.cage_V, "binding cage vertices"))
         n, K = self.W.shape
         if self.X.shape[0] != n or self.cage_V.shape[0] != K or self.X.shape[1] != self.cage_V.shape[1]:
             raise VBCError(f"inconsistent binding: W {self.W.shape}, points {self.X.shape}, "

@@ -195,6 +195,20 @@ def clamp_negative(W) -> sp.csr_matrix:
     return sparse_weights(sp.diags(1.0 / tot) @ W)
 
 
+def negative_mode(fmt: str, negative: str | None = None) -> str:
+    """The negative-weights mode for a file of format ``fmt`` (an extension): ``negative``, or by
+    default "error" for glTF and "keep" for USD; a VBCError for an unknown mode and for "keep" with
+    glTF, which forbids negative skin weights."""
+    gltf = str(fmt).lower() in GLTF_EXTS
+    negative = negative or ("error" if gltf else "keep")
+    if negative not in NEGATIVE_MODES:
+        raise VBCError(f"negative {str(negative)[:40]!r}: use one of {', '.join(NEGATIVE_MODES)}")
+    if negative == "keep" and gltf:
+        raise VBCError("negative 'keep' (--negative keep) would write negative skin weights, which glTF "
+                       "forbids: keep them in a .usd / .usdc file, or use error or clamp")
+    return negative
+
+
 def skin_weights(W, X, cage_V, fmt: str, negative: str | None = None, max_influences: int | None = None,
                  poses=(), method: str = "these coordinates",
                  clamp_hint: str = "pass --negative clamp") -> tuple[sp.csr_matrix, dict]:
@@ -225,12 +239,7 @@ def skin_weights(W, X, cage_V, fmt: str, negative: str | None = None, max_influe
     from ..training.config import check_int
 
     gltf = str(fmt).lower() in GLTF_EXTS
-    negative = negative or ("error" if gltf else "keep")
-    if negative not in NEGATIVE_MODES:
-        raise VBCError(f"negative {str(negative)[:40]!r}: use one of {', '.join(NEGATIVE_MODES)}")
-    if negative == "keep" and gltf:
-        raise VBCError("negative 'keep' (--negative keep) would write negative skin weights, which glTF "
-                       "forbids: keep them in a .usd / .usdc file, or use error or clamp")
+    negative = negative_mode(fmt, negative)
     if max_influences is not None:
         check_int("max_influences", max_influences, 1, flag="max_influences (--max-influences)")
     W = sparse_weights(W)

@@ -52,7 +52,7 @@ def register(sub) -> None:
 
 def run_export(args) -> int:
     from ..applications.animate import inbetween
-    from ..applications.export import EXPORT_EXTS, GLTF_EXTS, check_export_path, export_binding
+    from ..applications.export import EXPORT_EXTS, check_export_path, export_binding, negative_mode
     from ..geometry.io import read_deformed_cage
 
     model, rest = _split_inputs(args, 1, "[MODEL | BINDING.npz] MESH (or --coords M --cage C MESH)")
@@ -70,9 +70,7 @@ def run_export(args) -> int:
         raise VBCError(f"{' / '.join(shaping)} shape an animation of keyframes, and "
                        + ("there is none: add --keys CAGE1 CAGE2 ..." if args.keys is None else
                           "one key alone is a single pose: add more --keys, --loop or --from-rest"))
-    if args.negative == "keep" and out.suffix.lower() in GLTF_EXTS:
-        raise VBCError("--negative keep writes negative skin weights, which glTF forbids: write .usd / "
-                       ".usdc to keep them, or use --negative clamp")
+    negative_mode(out.suffix, args.negative)  # before binding: "keep" is no mode for glTF
     fps = 24.0 if args.fps is None else args.fps
     check_fps(fps)
     source = resolve_coordinates(model, args.coords, args.cage)

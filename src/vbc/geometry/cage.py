@@ -350,6 +350,17 @@ def real_array(A, what: str, error=VBCError) -> np.ndarray:
     return A.astype(np.float64, copy=False)
 
 
+def vertex_array(A, what: str) -> np.ndarray:
+    """``A`` as a finite (n, 2) or (n, 3) float64 array (:func:`real_array`), else a VBCError
+    naming ``what``."""
+    A = real_array(A, what)
+    if A.ndim != 2 or A.shape[1] not in (2, 3):
+        raise VBCError(f"{what}: need a finite (n, 2) or (n, 3) array, got shape {A.shape}")
+    if not np.isfinite(A).all():
+        raise VBCError(f"{what}: need a finite (n, 2) or (n, 3) array, got shape {A.shape} with NaN or inf")
+    return A
+
+
 def _index_array(F, name: str, what: str) -> np.ndarray:
     """``F`` as an int64 array of whole numbers (floats that are whole are accepted)."""
     try:

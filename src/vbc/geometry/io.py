@@ -673,16 +673,13 @@ def write_mesh(path, V: np.ndarray, F: np.ndarray, colors: np.ndarray | None = N
     :func:`read_mesh` gets the vertices back bit for bit (STL is float32 by format).
     ``colors`` (n, 3|4) in [0, 1] become vertex colors (PLY, and OBJ as ``v x y z r g b``).
     """
-    from .cage import check_triangles, real_array
+    from .cage import check_triangles, real_array, vertex_array
 
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in MESH_EXTS:
         raise VBCError(f"{path}: unknown output format {path.suffix!r}; use .obj, .off, .ply or .stl")
-    V = real_array(V, f"{path.name}: the vertices")
-    if V.ndim != 2 or V.shape[1] not in (2, 3) or not np.isfinite(V).all():
-        raise VBCError(f"{path.name}: the vertices must be a finite (n, 2) or (n, 3) array, got shape {V.shape}"
-                       + (" with NaN or inf" if V.ndim == 2 and V.shape[1] in (2, 3) else "") + "; nothing was written")
+    V = vertex_array(V, f"{path.name}: the vertices")
     if V.shape[1] == 2:
         V = np.concatenate([V, np.zeros((len(V), 1))], axis=1)
     # no faces is a point set, which OBJ, OFF and PLY hold (read_mesh refuses it as a mesh)

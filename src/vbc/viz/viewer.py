@@ -350,8 +350,8 @@ class _Handler(BaseHTTPRequestHandler):
         if self.command != "HEAD":
             self.wfile.write(body)
 
-    def _json(self, status: int, obj) -> None:
-        self._send(status, json.dumps(obj, separators=(",", ":")).encode(), "application/json")
+    def _json(self, status: int, obj, headers: Sequence[tuple[str, str]] = ()) -> None:
+        self._send(status, json.dumps(obj, separators=(",", ":")).encode(), "application/json", headers)
 
     def do_GET(self):
         why = self._refusal()
@@ -397,8 +397,7 @@ class _Handler(BaseHTTPRequestHandler):
         except ValueError:
             phrase = "error"
         line = " ".join(str(message or phrase).split())[:300]
-        self._send(int(code), json.dumps({"error": line}, separators=(",", ":")).encode(), "application/json",
-                   headers)
+        self._json(int(code), {"error": line}, headers)
 
     def do_POST(self):
         why = self._refusal()
