@@ -148,6 +148,10 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
         if cage == mesh_obj:
             self.report({"ERROR"}, "the cage and the mesh are the same object; select the mesh, pick the cage")
             return {"CANCELLED"}
+        if self.method == "MODEL" and self.model_path.startswith("//") and not bpy.data.filepath:  # unsaved .blend
+            self.report({"ERROR"}, f"model {self.model_path}: relative to the .blend file, which is not saved yet; "
+                                   "save it first or give an absolute path")
+            return {"CANCELLED"}
         why = _bind_refusal(context, mesh_obj, cage)
         if why:
             self.report({"ERROR"}, why)
@@ -157,10 +161,6 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
         prefs = _prefs(context)
         python = self.python or (prefs.python if prefs is not None else "")
         model = bpy.path.abspath(self.model_path) if self.model_path else ""
-        if self.model_path.startswith("//") and not bpy.data.filepath:  # relative to an unsaved .blend
-            self.report({"ERROR"}, f"model {self.model_path}: relative to the .blend file, which is not saved yet; "
-                                   "save it first or give an absolute path")
-            return {"CANCELLED"}
         try:
             X = rig.world_coords(mesh_obj)  # rest shape: the mesh data, before any modifier
             cage_V, cage_F = rig.world_coords(cage), rig.triangles(cage)
