@@ -575,6 +575,17 @@ def test_bake_with_the_cage_gone_is_refused(scene):
         bpy.ops.object.vbc_bake(mode="SHAPE_KEYS", frame_start=1, frame_end=2)
 
 
+@pytest.mark.parametrize("op", ["vbc_bind", "vbc_unbind", "vbc_bake"])
+def test_operators_say_why_they_cannot_run_without_an_active_mesh(scene, op):
+    empty = bpy.data.objects.new("Empty", None)
+    bpy.context.scene.collection.objects.link(empty)
+    bpy.context.view_layer.objects.active = empty
+    with pytest.raises(RuntimeError, match="active object Empty is a empty, not a mesh"):
+        getattr(bpy.ops.object, op)()
+    bpy.context.view_layer.objects.active = None
+    with pytest.raises(RuntimeError, match="no object is active"):
+        getattr(bpy.ops.object, op)()
+
 def test_a_folder_as_the_subprocess_python_is_one_line(scene, tmp_path):
     cage, mesh, c, X = sphere_scene(np.eye(4), np.eye(4))
     with pytest.raises(RuntimeError, match="is not an executable Python"):

@@ -101,6 +101,19 @@ def _bind_refusal(context, mesh_obj, cage) -> str | None:
     return None
 
 
+def _active_mesh_poll(cls, context) -> bool:
+    """Operator poll: the active object is a mesh; otherwise say so in the tooltip and error."""
+    obj = context.active_object
+    if obj is None:
+        cls.poll_message_set("Select the mesh to deform (no object is active)")
+        return False
+    if obj.type != "MESH":
+        cls.poll_message_set(f"The active object {obj.name} is a {obj.type.lower()}, not a mesh; "
+                             "select the mesh to deform")
+        return False
+    return True
+
+
 class VBC_Settings(bpy.types.PropertyGroup):
     cage: PointerProperty(name="Cage", type=bpy.types.Object, poll=_is_mesh,
                           description="Closed triangle-mesh cage object the mesh deforms with")
@@ -133,8 +146,7 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        return obj is not None and obj.type == "MESH"
+        return _active_mesh_poll(cls, context)
 
     def execute(self, context):
         from . import rig
@@ -205,7 +217,7 @@ class OBJECT_OT_vbc_unbind(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.active_object is not None and context.active_object.type == "MESH"
+        return _active_mesh_poll(cls, context)
 
     def execute(self, context):
         from . import rig
@@ -234,7 +246,7 @@ class OBJECT_OT_vbc_bake(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.active_object is not None and context.active_object.type == "MESH"
+        return _active_mesh_poll(cls, context)
 
     def execute(self, context):
         import os
