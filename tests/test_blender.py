@@ -456,7 +456,7 @@ def _refusal(what):
         return mesh, "is in edit mode"
     if what == "cage modifier":
         cage.modifiers.new("Subdivision", "SUBSURF")
-        return mesh, r"has modifiers \(Subdivision\)"
+        return mesh, r"modifiers \(Subdivision\) change its vertex count"
     if what == "shared mesh data":
         other = bpy.data.objects.new("Instance", mesh.data)
         bpy.context.scene.collection.objects.link(other)
@@ -464,17 +464,11 @@ def _refusal(what):
     if what == "parented mesh":
         mesh.parent = cage
         return mesh, r"has a parent \(Cage\)"
-    if what == "posed cage":
-        cage.shape_key_add(name="Basis", from_mix=False)
-        kb = cage.shape_key_add(name="pose", from_mix=False)
-        kb.data.foreach_set("co", read_mesh(DATA3 / "sphere_cage_deformed.obj").V.ravel())
-        kb.value = 1.0
-        return mesh, "is posed"
     raise KeyError(what)
 
 
 @pytest.mark.parametrize("what", ["empty mesh", "cage in edit mode", "cage modifier", "shared mesh data",
-                                  "parented mesh", "posed cage"])
+                                  "parented mesh"])
 def test_binds_that_would_fail_or_deform_wrongly_are_refused_first(scene, what):
     """Each used to give a traceback with a half-built rig, or a mesh that moved at rest / moved
     twice: now one line, and the scene as it was."""
@@ -487,6 +481,65 @@ def test_binds_that_would_fail_or_deform_wrongly_are_refused_first(scene, what):
     _no_rig_anywhere(mesh)
     assert not [vg for vg in bpy.data.objects["Cage"].vertex_groups if vg.name.startswith(rig.PREFIX)]
 
+
+
+def posed_sphere_scene():
+    """The sphere scene with its cage posed by a shape key (value 1): (cage, mesh, key, cage file,
+    mesh vertices, posed cage vertices); the pose stretches the cage unevenly and shifts it."""
+    cage, mesh, c, X = sphere_scene(np.eye(4), np.eye(4))
+    cage.shape_key_add(name="Basis", from_mix=False)
+    kb = cage.shape_key_add(name="pose", from_mix=False)
+    Vd = c.V * np.array([1.3, 1.15, 1.2]) + np.array([0.03, 0.0, -0.02]) * np.ptp(c.V, axis=0).max()
+    kb.data.foreach_set("co", Vd.ravel())  # the mesh stays inside
+    kb.value = 1.0
+    return cage, mesh, kb, c, X, Vd
+
+
+def test_a_posed_cage_binds_as_shown_or_at_rest(scene, tmp_path):
+    """As shown (the default, as Mesh Deform binds): the mesh keeps its shape and follows the cage
+    from its pose. Rest: the weights are the rest cage's and the pose moves the mesh at once. A
+    model (fit on the rest cage) binds only at rest."""
+    cage, mesh, kb, c, X, Vd = posed_sphere_scene()
+    assert bind_active(mesh, cage="Cage", method="MVC") == {"FINISHED"}
+    W_shown = bind(build_method("mvc", make_cage(Vd, c.F)), X).W.toarray()
+    assert np.abs(vertex_group_weights(mesh, len(c.V)) - W_shown).max() < 1e-6
+    assert rel_err(evaluated_world(mesh), X, c.V) < TOL
+    kb.value = 0.0  # the cage back at rest
+    assert rel_err(evaluated_world(mesh), W_shown @ c.V, c.V) < TOL
+    assert rel_err(evaluated_world(mesh), X, c.V) > 0.02
+
+    kb.value = 1.0
+    assert bind_active(mesh, cage="Cage", method="MVC", cage_shape="REST") == {"FINISHED"}
+    W_rest = bind(build_method("mvc", make_cage(c.V, c.F)), X).W.toarray()
+    assert np.abs(vertex_group_weights(mesh, len(c.V)) - W_rest).max() < 1e-6
+    assert rel_err(evaluated_world(mesh), W_rest @ Vd, c.V) < TOL
+
+    from vbc.training.fit import fit
+
+    model = fit(make_cage(c.V, c.F), X[::8], steps=2, batch=128)
+    path = tmp_path / "sphere.vbc"
+    model.save(path)
+    with pytest.raises(RuntimeError, match="set Cage shape to Rest"):
+        bind_active(mesh, cage="Cage", method="MODEL", model_path=str(path))
+    assert bind_active(mesh, cage="Cage", method="MODEL", model_path=str(path), cage_shape="REST") == {"FINISHED"}
+    Wm = np.asarray(model(X), float)
+    assert rel_err(evaluated_world(mesh), Wm @ Vd, c.V) < TOL
+
+
+def test_a_cage_moved_by_a_deforming_modifier_drives_the_mesh(scene):
+    """A modifier that only moves the cage's vertices (here Simple Deform's twist) is followed: the
+    mesh is W @ the modified cage. It used to be refused with every modifier."""
+    cage, mesh, c, X = sphere_scene(np.eye(4), np.eye(4))
+    twist = cage.modifiers.new("Twist", "SIMPLE_DEFORM")
+    twist.deform_method = "TWIST"
+    twist.angle = 0.0
+    assert bind_active(mesh, cage="Cage", method="MVC") == {"FINISHED"}
+    assert rel_err(evaluated_world(mesh), X, c.V) < TOL
+    twist.angle = 0.8
+    V_twisted = evaluated_world(cage)
+    assert rel_err(V_twisted, c.V, c.V) > 0.05
+    W = bind(build_method("mvc", make_cage(c.V, c.F)), X).W.toarray()
+    assert rel_err(evaluated_world(mesh), W @ V_twisted, c.V) < TOL
 
 def test_rig_goes_to_a_shown_collection_and_a_duplicate_does_not_break_the_original(scene):
     cage, mesh, c, X = sphere_scene(np.eye(4), np.eye(4))

@@ -41,6 +41,12 @@ NEGATIVE_ITEMS = [
     ("ERROR", "Refuse", "Refuse negative weights (vertex groups hold 0..1)"),
     ("CLAMP", "Clamp", "Set negative weights to 0 and renormalize (inexact)"),
 ]
+CAGE_SHAPE_ITEMS = [
+    ("SHOWN", "As shown", "Bind to the cage as it looks now (shape keys, hooks, deforming modifiers, this "
+                          "frame's animation): the mesh keeps its shape, and moves as the cage moves from there "
+                          "(as Blender's Mesh Deform binds)"),
+    ("REST", "Rest", "Bind to the cage's own mesh data: a pose the cage has now moves the mesh at once"),
+]
 OUTSIDE_ITEMS = [
     ("ERROR", "Refuse", "Refuse mesh vertices outside the cage"),
     ("ALLOW", "Allow", "Bind vertices outside the cage too (mean value and harmonic are defined there)"),
@@ -73,32 +79,42 @@ class VBC_AddonPreferences(bpy.types.AddonPreferences):
 REPRODUCTION_WARN = 1e-3  # |W V - X| relative to the cage size: more is a visible change at rest
 
 
-def _bind_refusal(context, mesh_obj, cage) -> str | None:
+def _bind_refusal(context, mesh_obj, cage, method: str = "MVC", cage_shape: str = "SHOWN") -> str | None:
     """Why binding ``mesh_obj`` to ``cage`` would fail or deform it wrongly, or None. Checked before
     anything in the scene changes."""
-    from . import rig
-
     if len(mesh_obj.data.vertices) == 0:
         return f"{mesh_obj.name} has no vertices; select the mesh to bind"
     if cage.mode == "EDIT":
         return f"the cage {cage.name} is in edit mode; leave edit mode (Tab) and bind again"
-    mods = [m.name for m in cage.modifiers if m.show_viewport]
-    if mods:
-        return (f"the cage {cage.name} has modifiers ({', '.join(mods[:3])}); the rig follows the modified "
-                "cage, the weights its own vertices: apply or disable them")
     if mesh_obj.data.users > 1:
         return (f"{mesh_obj.name}'s mesh data is shared by {mesh_obj.data.users} users, and the weights live "
                 "on it; make it single-user (Object > Relations > Make Single User)")
     if mesh_obj.parent is not None:
         return (f"{mesh_obj.name} has a parent ({mesh_obj.parent.name}); the rig already moves it with the "
                 "cage, so a moving parent would move it twice: clear the parent (Alt+P, Keep Transform)")
-    rest = rig.world_coords(cage)
-    posed = rig.world_coords(cage, evaluated=True, depsgraph=context.evaluated_depsgraph_get())
-    ext = float(np.ptp(rest, axis=0).max()) or 1.0
-    if posed.shape != rest.shape or np.abs(posed - rest).max() > 1e-6 * ext:
-        return (f"the cage {cage.name} is posed (shape keys, hooks or animation move its vertices); bind "
-                "with the cage at rest, then pose it")
+    rest, shown = cage_positions(context, cage)
+    if shown is None:
+        mods = [m.name for m in cage.modifiers if m.show_viewport]
+        return (f"the cage {cage.name}'s modifiers ({', '.join(mods[:3])}) change its vertex count, and each bone "
+                "follows one cage vertex: apply or disable them (modifiers that only move vertices are fine)")
+    if method == "MODEL" and cage_shape == "SHOWN" and shown is not rest:
+        return (f"the cage {cage.name} is posed now (shape keys, hooks, modifiers or animation move its vertices) "
+                "and a model holds the coordinates of its cage at rest: set Cage shape to Rest, or bind at rest")
     return None
+
+
+def cage_positions(context, cage) -> tuple[np.ndarray, np.ndarray | None]:
+    """(rest, shown): the cage's (K, 3) world positions from its mesh data, and as evaluated now
+    (``rest`` itself when they agree to 1e-6 of its size; None when the evaluated cage has another
+    vertex count)."""
+    from . import rig
+
+    rest = rig.world_coords(cage)
+    shown = rig.world_coords(cage, evaluated=True, depsgraph=context.evaluated_depsgraph_get())
+    if shown.shape != rest.shape:
+        return rest, None
+    ext = float(np.ptp(rest, axis=0).max()) or 1.0
+    return rest, (rest if np.abs(shown - rest).max() <= 1e-6 * ext else shown)
 
 
 def _active_mesh_poll(cls, context) -> bool:
@@ -123,6 +139,7 @@ class VBC_Settings(bpy.types.PropertyGroup):
                                 description="Keep this many largest weights per vertex (0: all non-zero)")
     outside: EnumProperty(name="Outside vertices", items=OUTSIDE_ITEMS)
     negative: EnumProperty(name="Negative weights", items=NEGATIVE_ITEMS)
+    cage_shape: EnumProperty(name="Cage shape", items=CAGE_SHAPE_ITEMS)
     bake_mode: EnumProperty(name="Bake to", items=[("SHAPE_KEYS", "Shape keys", "One shape key per frame"),
                                                    ("PC2", "Point cache", "A PC2 file + Mesh Cache modifier")])
     cache_path: StringProperty(name="Cache file", subtype="FILE_PATH", default="//vbc_cache.pc2")
@@ -141,6 +158,7 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
     max_influences: IntProperty(name="Max influences", default=0, min=0)
     outside: EnumProperty(name="Outside vertices", items=OUTSIDE_ITEMS)
     negative: EnumProperty(name="Negative weights", items=NEGATIVE_ITEMS)
+    cage_shape: EnumProperty(name="Cage shape", items=CAGE_SHAPE_ITEMS)
     backend: EnumProperty(name="Route", items=BACKEND_ITEMS)
     python: StringProperty(name="Python", description="Python with vbc (empty: the preferences')")
 
@@ -164,7 +182,7 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
             self.report({"ERROR"}, f"model {self.model_path}: relative to the .blend file, which is not saved yet; "
                                    "save it first or give an absolute path")
             return {"CANCELLED"}
-        why = _bind_refusal(context, mesh_obj, cage)
+        why = _bind_refusal(context, mesh_obj, cage, self.method, self.cage_shape)
         if why:
             self.report({"ERROR"}, why)
             return {"CANCELLED"}
@@ -175,7 +193,8 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
         model = bpy.path.abspath(self.model_path) if self.model_path else ""
         try:
             X = rig.world_coords(mesh_obj)  # rest shape: the mesh data, before any modifier
-            cage_V, cage_F = rig.world_coords(cage), rig.triangles(cage)
+            rest, shown = cage_positions(context, cage)
+            cage_V, cage_F = (shown if self.cage_shape == "SHOWN" else rest), rig.triangles(cage)
             indptr, indices, data, info = compute.compute_weights(
                 X, cage_V, cage_F, self.method.lower() if self.method != "MODEL" else "model",
                 model_path=model, frames=rig.cage_frames(cage), outside=self.outside.lower(),
@@ -185,7 +204,7 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         try:
-            rig.build_rig(context, mesh_obj, cage, indptr, indices, np.asarray(data), info)
+            rig.build_rig(context, mesh_obj, cage, indptr, indices, np.asarray(data), info, cage_V)
         except RuntimeError as e:  # nothing of the new rig is left (build_rig removes it)
             self.report({"ERROR"}, f"could not build the rig: {str(e).splitlines()[0]}")
             return {"CANCELLED"}
@@ -296,6 +315,7 @@ class VIEW3D_PT_vbc_cage_deform(bpy.types.Panel):
         col.prop(s, "max_influences")
         col.prop(s, "outside")
         col.prop(s, "negative")
+        col.prop(s, "cage_shape")
         op = col.operator(OBJECT_OT_vbc_bind.bl_idname)
         op.cage = s.cage.name if s.cage else ""
         op.method = s.method
@@ -303,6 +323,7 @@ class VIEW3D_PT_vbc_cage_deform(bpy.types.Panel):
         op.max_influences = s.max_influences
         op.outside = s.outside
         op.negative = s.negative
+        op.cage_shape = s.cage_shape
         if obj is not None and obj.get("vbc_armature"):
             box = col.box()
             box.label(text=f"bound to {obj.get('vbc_cage')} ({obj.get('vbc_method')})")

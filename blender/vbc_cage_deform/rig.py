@@ -1,7 +1,8 @@
 """The live rig and the bakes, in plain Blender data (no vbc at playback).
 
 Coordinates reproduce linear functions, so one translation-only bone per cage vertex j, its head at
-the vertex's rest position v_j, with the coordinates as vertex-group weights, deforms the mesh like
+the position v_j the coordinates were computed for (the cage's mesh data, or the cage as shown when
+it was bound), with the coordinates as vertex-group weights, deforms the mesh like
 the cage: the Armature modifier moves vertex i by sum_j W_ij (v'_j - v_j), which is
 sum_j W_ij v'_j - x_i since sum_j W_ij v_j = x_i and sum_j W_ij = 1. Bone j follows its cage vertex
 through a Copy Location constraint (world space to world space) whose target is the cage object with
@@ -146,19 +147,21 @@ def _visible_collection(context, obj):
     return next((c for c in obj.users_collection if c in shown), context.scene.collection)
 
 
-def build_rig(context, mesh_obj, cage, indptr, indices, data, info: dict):
-    """Armature (one bone per cage vertex), vertex groups = W, Armature modifier; returns the
-    armature object. A failure part way removes what was built (the mesh is then unbound)."""
+def build_rig(context, mesh_obj, cage, indptr, indices, data, info: dict, cage_V=None):
+    """Armature (one bone per cage vertex, its head at ``cage_V[j]``: the (K, 3) world positions
+    the weights were computed for; default the cage's mesh data), vertex groups = W, Armature
+    modifier; returns the armature object. A failure part way removes what was built (the mesh is
+    then unbound)."""
     unbind(mesh_obj)
     try:
-        return _build_rig(context, mesh_obj, cage, indptr, indices, data, info)
+        return _build_rig(context, mesh_obj, cage, indptr, indices, data, info, cage_V)
     except BaseException:
         unbind(mesh_obj)
         raise
 
 
-def _build_rig(context, mesh_obj, cage, indptr, indices, data, info: dict):
-    Vc = world_coords(cage)
+def _build_rig(context, mesh_obj, cage, indptr, indices, data, info: dict, cage_V=None):
+    Vc = world_coords(cage) if cage_V is None else np.asarray(cage_V, float)
     K = len(Vc)
     ext = float(np.ptp(Vc, axis=0).max()) or 1.0
     _ensure_cage_groups(cage, K)
