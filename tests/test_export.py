@@ -357,6 +357,17 @@ def test_bad_input_one_line_exit_2_nothing_written(sphere, tmp_path, capsys, cas
     assert set(tmp_path.iterdir()) == before  # nothing written, no temporary left
 
 
+
+def test_an_animation_too_big_for_memory_is_one_line_before_binding(tmp_path, capsys, monkeypatch):
+    import vbc.applications.animate as animate
+
+    monkeypatch.setattr(animate, "MAX_FRAMES_BYTES", 14 * 3 * 8 * 100)  # 100 frames of the sphere cage
+    rc, _, err = run_cli(["export", "--coords", "mvc", "--cage", CAGE, MESH, "--keys", DEFORMED, "--from-rest",
+                          "--frames", "101", "-o", tmp_path / "a.glb"], capsys)
+    assert rc == 2 and not list(tmp_path.iterdir())
+    assert "--frames 101: the animated cages (14 vertices each)" in error_line(err)
+    assert "use at most 100 frames or a smaller cage" in error_line(err)
+
 def test_animate_bad_cache_extension(tmp_path, capsys):
     rc, _, err = run_cli(["animate", "--coords", "mvc", "--cage", CAGE, MESH, DEFORMED, "--from-rest",
                           "-o", tmp_path / "a.abc"], capsys)

@@ -36,13 +36,15 @@ MAX_FRAMES_BYTES = 4 << 30
 """Most memory the deformed meshes of one animation may take (float64): beyond, fewer frames."""
 
 
-def check_frames_memory(n_frames: int, n_vertices: int, dim: int, flag: str = "--frames") -> None:
-    """VBCError if ``n_frames`` deformed meshes of ``n_vertices`` would exceed :data:`MAX_FRAMES_BYTES`."""
+def check_frames_memory(n_frames: int, n_vertices: int, dim: int, flag: str = "--frames",
+                        what: str = "the deformed meshes", smaller: str = "a smaller mesh") -> None:
+    """VBCError if ``n_frames`` shapes of ``n_vertices`` points (deformed meshes; for an export the
+    animated cages) would exceed :data:`MAX_FRAMES_BYTES` as float64."""
     need = int(n_frames) * int(n_vertices) * int(dim) * 8
     if need > MAX_FRAMES_BYTES:
         most = max(2, MAX_FRAMES_BYTES // max(1, n_vertices * dim * 8))
-        raise VBCError(f"{flag} {n_frames}: the deformed meshes ({n_vertices:,} vertices each) would take "
-                       f"{need / 2**30:.1f} GiB; use at most {most:,} frames or a smaller mesh")
+        raise VBCError(f"{flag} {n_frames}: {what} ({n_vertices:,} vertices each) would take "
+                       f"{need / 2**30:.1f} GiB; use at most {most:,} frames or {smaller}")
 
 
 # --------------------------------------------------------------------------- inbetweening
