@@ -118,8 +118,9 @@ def _metric_rows(cmp: dict) -> tuple[list[str], list[list[str]]]:
 
 
 def _report(out: Path, s2: dict, cmp2: dict, cmp3: dict, log, total: float) -> None:
+    counted = "" if s2.get("interior") is None else f"{s2['interior']} interior "  # --count-interior only
     figs = [("gingerbread_simplices.png", f"The {s2['used']} virtual triangles kept for the 2D cage "
-                                          f"({s2['interior']} interior of {s2['possible']} possible)."),
+                                          f"({counted}of {s2['possible']} possible)."),
             ("gingerbread_tv.png", "TV energy density of the random initialization and of the trained "
                                    "field (paper Fig. 7)."),
             ("gingerbread_coords.png", "Coordinate functions of three cage vertices: VBC (TV) beside "
