@@ -275,3 +275,51 @@ def test_overlapping_cubes_uncovered_parts_are_named_not_silent(tmp_path, capsys
         build_virtual_simplices(cage, X, seed=0)
     with pytest.raises(VBCError, match=r"\(3 of the first 3 are inside the cage, where its faces cross"):
         VBCModel(vs, small_config(), seed=0)(X)
+
+
+def _two_cubes(flip_second: bool = False, inner: bool = False):
+    """Two unit cubes: side by side (x + 3), or the second a cube of half the size inside the
+    first (a cavity when it faces in). ``flip_second``: its faces turned inside out."""
+    V, F = cube_mesh()
+    V2 = V * 0.5 + 0.25 if inner else V + [3.0, 0.0, 0.0]
+    F2 = F[:, ::-1] if flip_second else F
+    return np.r_[V, V2], np.r_[F, F2 + 8]
+
+
+def test_each_part_of_a_3d_cage_faces_the_way_its_nesting_says():
+    """A part that is inside out is turned (with one warning; --strict refuses), whatever its
+    size against the others: disjoint parts face out, a part inside another faces in (a cavity),
+    as 2D loops nest. The total signed volume used to decide one flip for all of them."""
+    centres = [[0.5, 0.5, 0.5], [3.5, 0.5, 0.5]]
+    with pytest.warns(VBCWarning, match="turned 1 of its 2 parts that faced the wrong way"):
+        cage = make_cage(*_two_cubes(flip_second=True), name="pair")
+    assert cage.domain == "closed-mesh" and cage.contains(centres).all()
+    assert np.isclose(cage.volume(), 2.0)
+    with pytest.raises(CageError, match=r"1 of its 2 parts face inward.*\(--strict\)"):
+        make_cage(*_two_cubes(flip_second=True), name="pair", strict=True)
+    V, F = _two_cubes(inner=True)  # both parts face out: the inner one becomes the cavity
+    with pytest.warns(VBCWarning, match="turned 1 of its 2 parts"):
+        hollow = make_cage(V, F, name="hollow")
+    assert not hollow.contains([[0.5, 0.5, 0.5]])[0] and hollow.contains([[0.1, 0.1, 0.1]])[0]
+    assert np.isclose(hollow.volume(), 1.0 - 0.125)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # already the right way: no warning
+        assert np.isclose(make_cage(*_two_cubes(inner=True, flip_second=True)).volume(), 0.875)
+
+
+@pytest.mark.parametrize("method", ["harmonic", "lbc"])
+def test_harmonic_and_lbc_leave_a_cavity_out_and_hold_its_vertices(method, rng):
+    """TetGen meshes every region the facets bound; the cavity's tetrahedra are dropped, so the
+    inner shell's vertices are boundary vertices with their own Lagrange values (they had weight 0
+    everywhere, so moving the inner shell deformed nothing)."""
+    V, F = _two_cubes(inner=True, flip_second=True)
+    cage = make_cage(V, F, name="hollow")
+    co = build_method(method, cage, h=0.25)
+    W = co(cage.V)
+    assert np.abs(W - np.eye(16)).max() < 1e-5
+    X = sample_inside(cage, 300, rng)
+    # harmonic: no 3D discrete maximum principle (test_harmonic's UNCLEAN_NEG); LBC: its solver's tolerance
+    check_coordinates(co(X), cage.V, X, tol=1e-8, nonneg_tol=0.02 if method == "harmonic" else 1e-5)
+    assert co.mesh.conforming  # for a closed cage: the mesh's volume is the cage's, the cavity left out

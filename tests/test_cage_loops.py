@@ -109,3 +109,22 @@ def test_cli_simplices_json_and_rest_deformation_reproduces_a_mesh(tmp_path, cap
     from vbc.geometry import read_mesh
 
     assert rc == 0 and np.abs(read_mesh(outp, dim=2).V - read_mesh(mesh, dim=2).V).max() < 1e-12
+
+
+def test_loops_closer_than_the_simplex_tolerance_are_refused_with_one_line(tmp_path, capsys):
+    """Two squares 1e-8 apart (unit frame) passed the crossing test and then got no simplices, or
+    left two thirds of a third part uncovered: now the gap is named."""
+    sq = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    gap = 2e-8 * 12  # the unit frame divides by the longest side (12 here)
+    loops = [sq * 2 - [2, 0], sq * 2 + [gap, 0], sq * 2 + [9, 0]]
+    path = tmp_path / "close.txt"
+    path.write_text("\n\n".join("\n".join(f"{x:.12g} {y:.12g}" for x, y in lp) for lp in loops) + "\n")
+    with pytest.raises(CageError, match=r"edges [1-4]-[1-4] and [5-8]-[5-8] \(vertex numbers, 1-based\) come "
+                                        r"within 1\.\de-08"):
+        read_cage(path)
+    rc, _, err = run_cli(["simplices", path], capsys)
+    assert rc == 2 and "move them apart" in error_line(err)
+    far = tmp_path / "apart.txt"  # 1e-6 apart: accepted
+    far.write_text("\n\n".join("\n".join(f"{x:.12g} {y:.12g}" for x, y in lp)
+                               for lp in (sq - [1, 0], sq + [1e-6, 0])) + "\n")
+    assert read_cage(far).n_vertices == 8

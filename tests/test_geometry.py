@@ -176,3 +176,11 @@ def test_fast_winding_is_exact_where_the_inside_test_depends_on_it():
     assert ((w >= 0.5) == (e >= 0.5)).all()
     near = np.abs(w - 0.5) <= pr.FAST_WINDING_MARGIN
     assert near.any() and np.array_equal(w[near], e[near]) and np.abs(w - e).max() < 0.01
+
+
+def test_an_unused_3d_cage_vertex_is_named_from_1_as_in_the_file():
+    from .conftest import cube_mesh
+
+    V, F = cube_mesh()
+    with pytest.raises(CageError, match=r"vertices \[9\] \(1-based\) are not used by any face"):
+        make_cage(np.r_[V, [[5.0, 5.0, 5.0]]], F)

@@ -115,3 +115,17 @@ def test_rejects_bad_points(square_cage):
         mean_value_coordinates(square_cage, [[np.nan, 0.5]])
     with pytest.raises(VBCError):
         mean_value_coordinates(square_cage, np.zeros((3, 3)) + [0, 0, 1])
+
+
+def test_the_api_refuses_3d_cages_that_are_not_clean_and_closed():
+    """The registry refused them; the class itself used to return weights that missed x by 0.3 of
+    the cage on an open cube."""
+    from vbc.errors import VBCError
+
+    from .conftest import cube_mesh
+
+    V, F = cube_mesh()
+    with pytest.warns(Warning):
+        open_cube = make_cage(V, F[2:], name="open")
+    with pytest.raises(VBCError, match="need a clean closed 3D cage, not a 'winding' one"):
+        MeanValueCoordinates(open_cube)

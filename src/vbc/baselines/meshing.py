@@ -365,7 +365,22 @@ def _tetrahedralize_tetgen(cage: Cage, h: float):
     except RuntimeError as e:
         raise VBCError(f"TetGen failed to tetrahedralize the cage ({e}); check that it is a closed, "
                        "non-self-intersecting surface or use backend='delaunay'") from None
-    return np.asarray(out[0], np.float64), np.asarray(out[1], np.int64)
+    Vt, T = np.asarray(out[0], np.float64), np.asarray(out[1], np.int64)
+    from ..geometry.cage import mesh_report
+
+    if mesh_report(cage.F, cage.n_vertices)["components"] > 1:
+        # TetGen fills every region the facets bound, cavities too (a shell inside a shell): keep
+        # the tetrahedra inside the cage (the facets are kept, so each lies wholly on one side)
+        from ..geometry.predicates import inside_winding_3d
+
+        inside = inside_winding_3d(Vt[T].mean(axis=1), cage.Vn, cage.F) >= 0.5
+        if not inside.all():
+            T = T[inside]
+            used = np.unique(T)
+            remap = np.full(len(Vt), -1, np.int64)
+            remap[used] = np.arange(len(used))
+            Vt, T = Vt[used], remap[T]
+    return Vt, T
 
 
 def _tetrahedralize_delaunay(cage: Cage, h: float):

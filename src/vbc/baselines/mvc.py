@@ -17,6 +17,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from ..errors import VBCError
 from ..geometry.cage import Cage, check_points
 
 _EPS_VERTEX = 1e-12
@@ -202,6 +203,12 @@ class MeanValueCoordinates:
     name = "mvc"
 
     def __init__(self, cage: Cage):
+        if cage.dim == 3 and cage.domain != "closed-mesh":
+            # Ju et al.'s formula integrates over a closed, consistently oriented surface: on an
+            # open mesh, a soup or a point cloud's hull its weights do not reproduce x
+            raise VBCError(f"mean value coordinates need a clean closed 3D cage, not a {cage.domain!r} one "
+                           "(an open or unclean mesh, a point cloud or a domain mesh); use harmonic or lbc, "
+                           "or close the cage")
         self.cage = cage
         self._Vn = np.ascontiguousarray(cage.Vn)
         self._F = np.ascontiguousarray(cage.F, dtype=np.int64)

@@ -447,6 +447,13 @@ def make_polygons(V, loops, name: str = "cage", strict: bool = False) -> Cage:
             "the loops intersect themselves or each other"
         raise CageError(f"{name}: {what}; fix the cage so that an edge meets others only at its own two "
                         "end vertices (a vertex on another edge, or loops that touch, count as crossings)")
+    E = np.concatenate(edges)
+    near = _closest_edge_pair(Vn, E)
+    if near is not None and near[2] < EDGE_GAP:
+        (a, b), (c, d), gap = E[near[0]] + 1, E[near[1]] + 1, near[2]
+        raise CageError(f"{name}: edges {a}-{b} and {c}-{d} (vertex numbers, 1-based) come within {gap:.1e} of the "
+                        f"cage's size of each other, under the {EDGE_GAP:g} the virtual simplices can resolve; move "
+                        "them apart (a thin gap or wall is a crossing at that scale)")
     areas = [_signed_area(Vn, E) for E in edges]
     for i, a in enumerate(areas):
         if abs(a) < 1e-12:
@@ -539,43 +546,81 @@ def domain_summary(cage: Cage) -> dict:
             "components": len(loops) - holes, "holes": holes, "merged": cage.n_merged}
 
 
+EDGE_GAP = 1e-7
+"""Least distance (unit frame) between two 2D cage edges that share no vertex: the tolerance of
+the inside and simplex tests (``Cage.contains_unit``), below which loops count as touching."""
+
+
+def _point_segment_distance(P: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances (n,) from points P (n, 2) to segments a b (n, 2) each."""
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", P - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0.0, 1.0)
+    return np.linalg.norm(P - (a + t[:, None] * ab), axis=1)
+
+
+def _closest_edge_pair(Vn: np.ndarray, E: np.ndarray):
+    """(i, j, distance) of the two closest edges of E (m, 2) that share no vertex (they do not cross:
+    :func:`_polygon_is_simple` ran first, so the distance is at an end point), or None."""
+    best = None
+    A, B = Vn[E[:, 0]], Vn[E[:, 1]]
+    for i in range(len(E) - 1):
+        j = np.arange(i + 1, len(E))
+        apart = ~np.isin(E[j], E[i]).any(axis=1)
+        if not apart.any():
+            continue
+        j = j[apart]
+        a, b = np.broadcast_to(A[i], (len(j), 2)), np.broadcast_to(B[i], (len(j), 2))
+        d = np.minimum.reduce([_point_segment_distance(A[j], a, b), _point_segment_distance(B[j], a, b),
+                               _point_segment_distance(a, A[j], B[j]), _point_segment_distance(b, A[j], B[j])])
+        k = int(np.argmin(d))
+        if best is None or d[k] < best[2]:
+            best = (i, int(j[k]), float(d[k]))
+    return best
+
+
 def _polygon_is_simple(Vn: np.ndarray, E: np.ndarray) -> bool:
+    """No two edges of E (m, 2) that share no vertex intersect or touch (:func:`_segments_touch`),
+    and no two adjacent edges fold back onto each other (K > 3). One edge against all later ones
+    at a time, in numpy."""
     K = E.shape[0]
-    for i in range(K):
-        a, b = Vn[E[i, 0]], Vn[E[i, 1]]
-        for j in range(i + 1, K):
-            c, d = Vn[E[j, 0]], Vn[E[j, 1]]
-            shared = len({E[i, 0], E[i, 1]} & {E[j, 0], E[j, 1]})
-            if shared == 0:
-                if _segments_touch(a, b, c, d):
+    A, B = Vn[E[:, 0]], Vn[E[:, 1]]
+    for i in range(K - 1):
+        j = np.arange(i + 1, K)
+        hit = np.isin(E[j], E[i])
+        shared = hit.sum(axis=1)
+        apart = j[shared == 0]
+        if len(apart) and _segments_touch(A[i], B[i], A[apart], B[apart]).any():
+            return False
+        if K > 3:
+            for jj in j[shared == 1]:  # adjacent edges (at most two): must not fold back onto each other
+                sv = E[i, 1] if E[i, 1] in (E[jj, 0], E[jj, 1]) else E[i, 0]
+                p = A[i] if E[i, 0] != sv else B[i]
+                q = A[jj] if E[jj, 0] != sv else B[jj]
+                u, v = p - Vn[sv], q - Vn[sv]
+                cr = u[0] * v[1] - u[1] * v[0]
+                if abs(cr) < 1e-12 * np.linalg.norm(u) * np.linalg.norm(v) and u @ v > 0:
                     return False
-            else:  # adjacent edges: must not fold back onto each other
-                if K > 3:
-                    s = E[i, 1] if E[i, 1] in (E[j, 0], E[j, 1]) else E[i, 0]
-                    p = a if E[i, 0] != s else b
-                    q = c if E[j, 0] != s else d
-                    u, v = p - Vn[s], q - Vn[s]
-                    cr = u[0] * v[1] - u[1] * v[0]
-                    if abs(cr) < 1e-12 * np.linalg.norm(u) * np.linalg.norm(v) and u @ v > 0:
-                        return False
     return True
 
 
-def _segments_touch(a, b, c, d, eps=1e-12) -> bool:
-    """Closed segments ab, cd intersect (including touching)."""
+def _segments_touch(a, b, c, d, eps=1e-12) -> np.ndarray:
+    """Closed segments ab and cd intersect (including touching): a, b (2,) against c, d (n, 2) or
+    (2,); (n,) bools (a 0-d array for one pair)."""
+    c, d = np.asarray(c, float), np.asarray(d, float)
+
     def orient(p, q, r):
-        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0])
 
     def on_seg(p, q, r):
-        return min(p[0], q[0]) - eps <= r[0] <= max(p[0], q[0]) + eps and \
-            min(p[1], q[1]) - eps <= r[1] <= max(p[1], q[1]) + eps
+        return ((np.minimum(p[..., 0], q[..., 0]) - eps <= r[..., 0]) & (r[..., 0] <= np.maximum(p[..., 0], q[..., 0]) + eps)
+                & (np.minimum(p[..., 1], q[..., 1]) - eps <= r[..., 1])
+                & (r[..., 1] <= np.maximum(p[..., 1], q[..., 1]) + eps))
 
     o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
-    if ((o1 > eps and o2 < -eps) or (o1 < -eps and o2 > eps)) and \
-            ((o3 > eps and o4 < -eps) or (o3 < -eps and o4 > eps)):
-        return True
-    return (abs(o1) <= eps and on_seg(a, b, c)) or (abs(o2) <= eps and on_seg(a, b, d)) or \
-        (abs(o3) <= eps and on_seg(c, d, a)) or (abs(o4) <= eps and on_seg(c, d, b))
+    cross = ((((o1 > eps) & (o2 < -eps)) | ((o1 < -eps) & (o2 > eps)))
+             & (((o3 > eps) & (o4 < -eps)) | ((o3 < -eps) & (o4 > eps))))
+    return cross | ((np.abs(o1) <= eps) & on_seg(a, b, c)) | ((np.abs(o2) <= eps) & on_seg(a, b, d)) | \
+        ((np.abs(o3) <= eps) & on_seg(c, d, a)) | ((np.abs(o4) <= eps) & on_seg(c, d, b))
 
 
 def mesh_report(F: np.ndarray, K: int) -> dict:
@@ -615,7 +660,8 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
     used[F.ravel()] = True
     used = used[copies]
     if not used.all():
-        raise CageError(f"{name}: vertices {np.flatnonzero(~used)[:10].tolist()} are not used by any face; remove them")
+        raise CageError(f"{name}: vertices {(np.flatnonzero(~used)[:10] + 1).tolist()} (1-based) are not used by any "
+                        "face; remove them")
     _require_distinct(Vn, name, "vertices", "merge them", np.flatnonzero(copies == np.arange(K)))
     a, b, c = Vn[F[:, 0]], Vn[F[:, 1]], Vn[F[:, 2]]
     area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
@@ -652,11 +698,19 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
                           "self-intersections"))
     if strict and found:
         raise CageError(f"{name}: {found[0][0]} (--strict)")
+    if rep["components"] > 1:
+        F, flipped = _orient_components(Vn, F)
+        if flipped and not found:
+            if strict:
+                raise CageError(f"{name}: {flipped} of its {rep['components']} parts face inward (a part not "
+                                "inside another faces out, a part inside one faces in); reorient them (--strict)")
+            warnings.warn(f"{name}: turned {flipped} of its {rep['components']} parts that faced the wrong way "
+                          "(a part not inside another faces out, a cavity in)", VBCWarning, stacklevel=2)
     a, b, c = Vn[F[:, 0]], Vn[F[:, 1]], Vn[F[:, 2]]
     vol = np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0
     if abs(vol) < 1e-12 and not found:
         raise CageError(f"{name}: the mesh encloses no volume")
-    if vol < 0:
+    if vol < 0 and rep["components"] == 1:
         F = F[:, ::-1].copy()
     note = [_merge_note(merged)] if merged else []
     if not found:
@@ -685,6 +739,53 @@ def _require_some_inside(Vn: np.ndarray, F: np.ndarray, name: str) -> None:
     if (hi - lo).min() <= 1e-9 * (hi - lo).max() or not (pr.inside_winding_3d(X, Vn, F) >= 0.5).any():
         raise CageError(f"{name}: the mesh encloses nothing (its winding number is below 1/2 everywhere, an empty "
                         "domain); close it, or give its points with --domain hull")
+
+
+def _orient_components(Vn: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
+    """(faces, how many parts were flipped): each connected part of F (m, 3) turned so that it
+    faces out when it lies inside an even number of the other closed parts (0: a part of its own)
+    and in when odd (a cavity, or an island in a cavity), as 2D loops nest. A part's side is the
+    sign of the volume it encloses, taken about its own centroid (the same for a closed part
+    wherever it sits); "inside" is |winding number| >= 1/2 at all of its vertices, which does not
+    depend on how the other part faces (parts that overlap do not nest). Parts that enclose no
+    volume (a fin) are left as they are."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    m = len(F)
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    und, inv, cnt = np.unique(np.sort(E, axis=1), axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    face = np.tile(np.arange(m), 3)
+    A = sp.coo_matrix((np.ones(len(E)), (face, inv)), shape=(m, len(und))).tocsr()
+    n, lab = connected_components(A @ A.T, directed=False)  # faces sharing an edge
+    parts = [np.flatnonzero(lab == i) for i in range(n)]
+    closed = [bool((cnt[inv.reshape(3, m)[:, f]] == 2).all()) for f in parts]
+    vol = []
+    for f in parts:
+        T = F[f]
+        c = Vn[np.unique(T)].mean(0)
+        a, b, d = Vn[T[:, 0]] - c, Vn[T[:, 1]] - c, Vn[T[:, 2]] - c
+        vol.append(float(np.einsum("ij,ij->i", a, np.cross(b, d)).sum() / 6.0))
+    solid = [i for i in range(n) if abs(vol[i]) >= 1e-12]
+    verts = [np.unique(F[parts[i]]) for i in solid]
+    P = Vn[np.concatenate(verts)]
+    owner = np.repeat(np.arange(len(solid)), [len(v) for v in verts])
+    depth = np.zeros(len(solid), int)
+    for k, j in enumerate(solid):
+        if closed[j]:  # part i lies inside part j when all its vertices do (overlapping parts do not nest)
+            out = np.abs(pr.winding_number_3d(P, Vn, F[parts[j]])) < 0.5
+            outside_any = np.zeros(len(solid), bool)
+            np.logical_or.at(outside_any, owner, out)
+            outside_any[k] = True
+            depth += ~outside_any
+    F = F.copy()
+    flipped = 0
+    for k, i in enumerate(solid):
+        if (vol[i] > 0) != (depth[k] % 2 == 0):
+            F[parts[i]] = F[parts[i]][:, ::-1]
+            flipped += 1
+    return F, flipped
 
 
 def _orient_consistently(V: np.ndarray, F: np.ndarray) -> np.ndarray:
