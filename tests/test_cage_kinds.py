@@ -323,3 +323,14 @@ def test_harmonic_and_lbc_leave_a_cavity_out_and_hold_its_vertices(method, rng):
     # harmonic: no 3D discrete maximum principle (test_harmonic's UNCLEAN_NEG); LBC: its solver's tolerance
     check_coordinates(co(X), cage.V, X, tol=1e-8, nonneg_tol=0.02 if method == "harmonic" else 1e-5)
     assert co.mesh.conforming  # for a closed cage: the mesh's volume is the cage's, the cavity left out
+
+
+def test_an_open_cages_volume_does_not_depend_on_where_it_sits():
+    """The signed volume of an open cube's faces is taken about the origin: moved by two sizes it
+    was 0, and the sampler then drew 1,000x the points it needed."""
+    V, F = cube_mesh()
+    vols = []
+    for shift in ([0, 0, 0], [2, 0, 0], [-40, 7, 3]):
+        with pytest.warns(VBCWarning, match="open mesh"):
+            vols.append(make_cage(V + shift, F[2:], name="open").volume())
+    assert np.allclose(vols, vols[0]) and abs(vols[0] - 1.0) < 0.02

@@ -187,14 +187,30 @@ class Cage:
         return inside
 
     def volume(self) -> float:
-        """Area (2D) / volume (3D) of the domain in user units (an unclean boundary: the signed
-        volume its faces enclose)."""
+        """Area (2D) / volume (3D) of the domain in user units (an unclean boundary: the share of
+        seeded box samples of winding number >= 1/2, :meth:`_winding_volume`)."""
         if self.dim == 2:
             a, b = self.V[self.F[:, 0]], self.V[self.F[:, 1]]
             return 0.5 * float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
+        if self.winding_domain:
+            return self._winding_volume
         V, F = self.boundary
         a, b, c = (V[F[:, i]] for i in range(3))
         return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+    @cached_property
+    def _winding_volume(self) -> float:
+        """Volume (user units) of a winding-number domain, from EMPTY_DOMAIN_SAMPLES seeded samples
+        of the faces' box (a relative error of about 1% where the domain fills half its box). The
+        signed volume an open or unclean boundary's faces enclose depends on where the cage sits
+        (an open cube moved by two sizes gave 0), and it scales the sampling and the energies."""
+        V, F = self.boundary
+        Vn = self.norm.to_unit(V)
+        used = Vn[np.unique(F)]
+        lo, hi = used.min(0), used.max(0)
+        X = lo + (hi - lo) * np.random.default_rng(0).random((EMPTY_DOMAIN_SAMPLES, 3))
+        share = float((pr.inside_winding_3d(X, Vn, F) >= 0.5).mean())
+        return share * float(np.prod(hi - lo)) / self.norm.scale ** 3
 
     def edges(self) -> np.ndarray:
         """(e, 2) unique undirected boundary edges."""
