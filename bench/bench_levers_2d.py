@@ -33,12 +33,13 @@ bench/bench_levers_2d_precision.md, the issue's two other named levers: quasi-Ne
 (torch.optim.LBFGS, from an early Adam model, after the default fit, after the harmonic warm
 start) against the Adam fits, and one training step in lower precision against float32; and
 bench/bench_levers_2d_estimators.md: TV with stratified fixed batches (:class:`StratifiedBatches`)
-and with a smoothed TV annealed to TV.
+and with a smoothed TV annealed to TV; and bench/bench_levers_2d_averaging.md: the default TV fit's
+parameters averaged over its steps (:func:`parameter_averages`).
 
 Run: ``.venv/bin/python -m bench.bench_levers_2d [--cases woody gecko] [--quick] [--variance-only]
-[--recipes-only] [--solvers-only] [--repeats 5]``
+[--recipes-only] [--solvers-only] [--estimators-only] [--averaging-only] [--repeats 5]``
 (about 20 min per cage; the variance table alone about 1 min per cage, the recipes alone about 7, the
-solvers and precision tables alone about 4, the estimators alone about 4).
+solvers and precision tables alone about 4, the estimators alone about 4, the averages alone about 3).
 """
 from __future__ import annotations
 
@@ -322,11 +323,13 @@ def gradient_variance(name: str, cage_f: str, mesh_f: str | None, quick: bool, b
     return rows
 
 
-def _write(stem: str, title: str, header: list, rows: list, notes: str, quick: bool, ratio_col: int | None = None,
+def _write(stem: str, title: str, header: list, rows: list, notes: str, quick: bool, ratio_col: int | dict | None = None,
            quick_note: str = " QUICK run: not for quoting.") -> None:
     """One of this module's tables: ``stem``.md / .json (``stem``_quick for a quick run, its notes
-    saying so); column ``ratio_col`` shown with 3 decimals in the .md, the JSON keeps the rows."""
-    fmt = rows if ratio_col is None else [[f"{x:.3f}" if j == ratio_col else x for j, x in enumerate(r)] for r in rows]
+    saying so); column ``ratio_col`` shown with 3 decimals in the .md (a dict: {column: format}),
+    the JSON keeps the rows."""
+    cols = {} if ratio_col is None else ratio_col if isinstance(ratio_col, dict) else {ratio_col: ".3f"}
+    fmt = [[format(x, cols[j]) if j in cols else x for j, x in enumerate(r)] for r in rows]
     write_table(f"{stem}_quick" if quick else stem, title, header, fmt, notes + (quick_note if quick else ""),
                 {"rows": rows})
 
@@ -567,6 +570,103 @@ def estimator_levers(name: str, cage_f: str, mesh_f: str | None, quick: bool) ->
     return rows
 
 
+AVERAGES = (  # (label, EMA decay or None for the uniform mean, first step averaged)
+    ("EMA 0.98 from step 600", 0.98, 600),
+    ("EMA 0.99 from step 400", 0.99, 400),
+    ("EMA 0.995 from step 400", 0.995, 400),
+    ("uniform mean from step 700", None, 700),
+)
+"""Parameter averages kept beside the default TV fit (:func:`parameter_averages`)."""
+
+
+@contextmanager
+def parameter_averages(state: dict, averages=AVERAGES, scale: float = 1.0):
+    """Within the block, every :class:`~vbc.training.optim.AdamLoop` also keeps averages of its
+    parameters over the steps (each ``averages`` entry: an exponential moving average of the given
+    decay, or the uniform mean, from its first step, ``scale`` times it); after the loop,
+    ``state['averages']`` is {label: parameter list or None} and ``state['params']`` the loop's
+    parameters (holding the kept best state)."""
+    from vbc.training import optim
+
+    saved = optim.AdamLoop.run
+
+    def run(self, loss_fn):
+        avg = {label: None for label, _, _ in averages}
+        count = dict.fromkeys(avg, 0)
+
+        def loss_and_average(step):
+            with torch.no_grad():  # the parameters after step - 1
+                cur = [p.detach() for p in self.params]
+                for label, decay, first in averages:
+                    if step - 1 < first * scale:
+                        continue
+                    count[label] += 1
+                    if avg[label] is None:
+                        avg[label] = [c.clone() for c in cur]
+                    else:
+                        torch._foreach_lerp_(avg[label], cur, (1 - decay) if decay else 1.0 / count[label])
+            return loss_fn(step)
+
+        report = saved(self, loss_and_average)
+        state.update(averages=avg, params=self.params)
+        return report
+
+    optim.AdamLoop.run = run
+    try:
+        yield
+    finally:
+        optim.AdamLoop.run = saved
+
+
+def averaging_levers(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
+    """The default TV fit (seeds 0 and 1) and, from the same run, its parameters averaged over the
+    steps (:data:`AVERAGES`): the ruler's TV of each, against LBC's."""
+    import vbc
+    from vbc.metrics import sampled_energies
+
+    cage, mesh_v, n_ruler, peers = _case(name, cage_f, mesh_f, quick)
+    rows = []
+    for seed in (0, 1):
+        state = {}
+        t0 = time.perf_counter()
+        with parameter_averages(state, scale=0.01 if quick else 1.0):
+            m = vbc.fit(cage, mesh_vertices=mesh_v, energy="tv", preset="fast", seed=seed,
+                        steps=30 if quick else None)
+        sec = time.perf_counter() - t0
+        kept_tv = sampled_energies(m, n=n_ruler)["sampled_tv"]
+        kept = [p.detach().clone() for p in state["params"]]
+        runs = [("default (the kept best state)", kept)] + list(state["averages"].items())
+        for label, params in runs:
+            if params is None:
+                continue
+            with torch.no_grad():
+                for p, a in zip(state["params"], params):
+                    p.copy_(a)
+            e = kept_tv if params is kept else sampled_energies(m, n=n_ruler)["sampled_tv"]
+            rows.append([name, label, seed, m.report.steps_done, m.report.stopped_by, sec, e, e / kept_tv,
+                         e / peers["lbc"]["sampled_tv"], sec / peers["lbc"]["seconds"]])
+            print(rows[-1], flush=True)
+        with torch.no_grad():
+            for p, a in zip(state["params"], kept):
+                p.copy_(a)
+    return rows
+
+
+def write_averaging(rows: list, quick: bool) -> None:
+    header = ["cage", "TV run", "seed", "steps", "stopped by", "wall s", "ruler TV", "ratio to the kept state",
+              "ratio to LBC", "time / LBC's"]
+    notes = (
+        "Parameter averaging (a lever of the 'better estimators' kind: averaging the iterates averages out "
+        "the batches' noise, as a larger batch would). One default TV fit per seed (plateau rule); beside it, "
+        "in the same run, averages of all its parameters (hash table and MLP) over its steps: exponential "
+        "moving averages and a uniform mean, each from the step named. The kept state is the default's "
+        "(the best checkpoint). Wall s is the fit's (simplices + fit, the averaging included), one cage at "
+        "a time in one process. Peers and ruler as bench/bench_convergence.md. Goal: ratio to LBC <= 1.02 "
+        "with time / LBC's < 1.")
+    _write("bench_levers_2d_averaging", "Parameter averaging in the default TV fit (2D)", header, rows, notes,
+           quick, {7: ".4f", 8: ".3f"})
+
+
 def write_estimators(rows: list, quick: bool) -> None:
     header = ["cage", "TV run", "seed", "steps", "stopped by", "wall s", "ruler TV", "ratio to LBC", "time / LBC's"]
     notes = (
@@ -677,13 +777,13 @@ def write_recipes(rows: list, quick: bool) -> None:
 
 def main(cases: list[str] | None = None, quick: bool = False, variance_only: bool = False,
          repeats: int = 5, recipes_only: bool = False, solvers_only: bool = False,
-         estimators_only: bool = False) -> None:
+         estimators_only: bool = False, averaging_only: bool = False) -> None:
     """Every table, or only the ones asked for (``variance_only``, ``recipes_only``,
-    ``solvers_only``, ``estimators_only``)."""
+    ``solvers_only``, ``estimators_only``, ``averaging_only``)."""
     only = [k for k, on in (("variance", variance_only), ("recipes", recipes_only), ("solvers", solvers_only),
-                            ("estimators", estimators_only)) if on]
-    parts = set(only or ("recipes", "levers", "variance", "solvers", "estimators"))
-    rows, var_rows, rec_rows, sol_rows, prec_rows, est_rows = [], [], [], [], [], []
+                            ("estimators", estimators_only), ("averaging", averaging_only)) if on]
+    parts = set(only or ("recipes", "levers", "variance", "solvers", "estimators", "averaging"))
+    rows, var_rows, rec_rows, sol_rows, prec_rows, est_rows, avg_rows = [], [], [], [], [], [], []
     for name, cage_f, mesh_f in CASES:
         if (cases and name not in cases) or not (DATA / cage_f).exists() or not cage_f.startswith("2d/"):
             continue
@@ -698,6 +798,8 @@ def main(cases: list[str] | None = None, quick: bool = False, variance_only: boo
             prec_rows += precision_levers(name, cage_f, quick)
         if "estimators" in parts:
             est_rows += estimator_levers(name, cage_f, mesh_f, quick)
+        if "averaging" in parts:
+            avg_rows += averaging_levers(name, cage_f, mesh_f, quick)
     if rec_rows:
         write_recipes(rec_rows, quick)
     if var_rows:
@@ -706,6 +808,8 @@ def main(cases: list[str] | None = None, quick: bool = False, variance_only: boo
         write_solvers(sol_rows, prec_rows, quick)
     if est_rows:
         write_estimators(est_rows, quick)
+    if avg_rows:
+        write_averaging(avg_rows, quick)
     if not rows:
         return
     header = ["cage", "energy", "lever", "steps", "stopped by", "wall s", "ruler energy", "ratio to peer",
@@ -731,6 +835,9 @@ if __name__ == "__main__":
                     help="only the quasi-Newton and lower-precision tables")
     ap.add_argument("--estimators-only", action="store_true",
                     help="only the stratified-batch and smoothed-TV table")
+    ap.add_argument("--averaging-only", action="store_true",
+                    help="only the parameter-averaging table (about 3 min per cage)")
     ap.add_argument("--repeats", type=int, default=5, help="repeats of each recipe against LBC (default 5)")
     a = ap.parse_args()
-    main(a.cases, a.quick, a.variance_only, a.repeats, a.recipes_only, a.solvers_only, a.estimators_only)
+    main(a.cases, a.quick, a.variance_only, a.repeats, a.recipes_only, a.solvers_only, a.estimators_only,
+         a.averaging_only)
