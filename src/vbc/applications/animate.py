@@ -36,6 +36,13 @@ MAX_FRAMES_BYTES = 4 << 30
 """Most memory the deformed meshes of one animation may take (float64): beyond, fewer frames."""
 
 
+def check_frame_count(n_frames) -> None:
+    """VBCError unless ``n_frames`` is an integer in 2..:data:`MAX_FRAMES`."""
+    from ..training.config import check_int
+
+    check_int("n_frames", n_frames, 2, MAX_FRAMES, flag="--frames (an animation needs at least 2 frames)")
+
+
 def check_frames_memory(n_frames: int, n_vertices: int, dim: int, flag: str = "--frames",
                         what: str = "the deformed meshes", smaller: str = "a smaller mesh") -> None:
     """VBCError if ``n_frames`` shapes of ``n_vertices`` points (deformed meshes; for an export the
@@ -69,7 +76,6 @@ def inbetween(keys, n_frames: int, method: str = "linear", loop: bool = False) -
     (n_frames, K, d) float64 numpy array
     """
     from ..geometry.cage import real_array
-    from ..training.config import check_int
 
     P = real_array(keys, "keys")
     if P.ndim != 3:
@@ -79,7 +85,7 @@ def inbetween(keys, n_frames: int, method: str = "linear", loop: bool = False) -
     m = P.shape[0]
     if m < 2 and not (loop and m >= 1):
         raise VBCError("animation needs at least two keyframe cages")
-    check_int("n_frames", n_frames, 2, MAX_FRAMES, flag="--frames (an animation needs at least 2 frames)")
+    check_frame_count(n_frames)
     if method not in INTERPOLATIONS:
         raise VBCError(f"interpolation {method!r}: use one of {', '.join(INTERPOLATIONS)}")
     if loop:

@@ -51,7 +51,7 @@ def register(sub) -> None:
 
 
 def run_export(args) -> int:
-    from ..applications.animate import check_frames_memory, inbetween
+    from ..applications.animate import check_frame_count, check_frames_memory, inbetween
     from ..applications.export import EXPORT_EXTS, check_export_path, export_binding, negative_mode
     from ..geometry.io import read_deformed_cage
 
@@ -84,6 +84,7 @@ def run_export(args) -> int:
             frames = np.stack(seq)  # a single pose
         else:
             n_frames = 48 if args.frames is None else args.frames
+            check_frame_count(n_frames)
             check_frames_memory(n_frames, len(cage.V), 3, what="the animated cages",
                                 smaller="a smaller cage")
             frames = inbetween(np.stack(seq), n_frames, args.interp or "linear", loop=args.loop)
