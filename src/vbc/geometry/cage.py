@@ -205,12 +205,7 @@ class Cage:
         signed volume an open or unclean boundary's faces enclose depends on where the cage sits
         (an open cube moved by two sizes gave 0), and it scales the sampling and the energies."""
         V, F = self.boundary
-        Vn = self.norm.to_unit(V)
-        used = Vn[np.unique(F)]
-        lo, hi = used.min(0), used.max(0)
-        X = lo + (hi - lo) * np.random.default_rng(0).random((EMPTY_DOMAIN_SAMPLES, 3))
-        share = float((pr.inside_winding_3d(X, Vn, F) >= 0.5).mean())
-        return share * float(np.prod(hi - lo)) / self.norm.scale ** 3
+        return _winding_volume_unit(self.norm.to_unit(V), F) / self.norm.scale ** 3
 
     def edges(self) -> np.ndarray:
         """(e, 2) unique undirected boundary edges."""
@@ -733,12 +728,14 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
         if note:
             warnings.warn(f"{name}: {note[0]}", VBCWarning, stacklevel=2)
         return Cage(V=V.copy(), F=np.ascontiguousarray(F), norm=norm)
-    _require_some_inside(Vn, F, name)
+    vol_unit = _require_some_inside(Vn, F, name)
     if rep["components"] > 1:
         found.append(("", f"{rep['components']} components"))
     warnings.warn(f"{name}: " + ", ".join(note + [f[1] for f in found]) + "; inside = winding number >= 0.5 "
                   "(--strict refuses such cages)", VBCWarning, stacklevel=2)
-    return Cage(V=V.copy(), F=np.ascontiguousarray(F), norm=norm, domain="winding")
+    cage = Cage(V=V.copy(), F=np.ascontiguousarray(F), norm=norm, domain="winding")
+    cage.__dict__["_winding_volume"] = vol_unit / norm.scale ** 3  # the cached_property, from the same samples
+    return cage
 
 
 EMPTY_DOMAIN_SAMPLES = 20_000
@@ -746,15 +743,26 @@ EMPTY_DOMAIN_SAMPLES = 20_000
 0.05% of its box is missed with probability e^-10."""
 
 
-def _require_some_inside(Vn: np.ndarray, F: np.ndarray, name: str) -> None:
-    """An unclean mesh whose winding number is below 1/2 everywhere (a flat or open surface that
-    encloses nothing) has an empty domain: :class:`CageError`."""
+def _winding_volume_unit(Vn: np.ndarray, F: np.ndarray) -> float:
+    """Unit-frame volume of the region of winding number >= 1/2 of triangles F over Vn: the share
+    of EMPTY_DOMAIN_SAMPLES seeded samples of the faces' box (0.0 for a flat box)."""
     used = Vn[np.unique(F)]
     lo, hi = used.min(0), used.max(0)
+    if (hi - lo).min() <= 1e-9 * (hi - lo).max():
+        return 0.0
     X = lo + (hi - lo) * np.random.default_rng(0).random((EMPTY_DOMAIN_SAMPLES, 3))
-    if (hi - lo).min() <= 1e-9 * (hi - lo).max() or not (pr.inside_winding_3d(X, Vn, F) >= 0.5).any():
+    return float((pr.inside_winding_3d(X, Vn, F) >= 0.5).mean()) * float(np.prod(hi - lo))
+
+
+def _require_some_inside(Vn: np.ndarray, F: np.ndarray, name: str) -> float:
+    """An unclean mesh whose winding number is below 1/2 everywhere (a flat or open surface that
+    encloses nothing) has an empty domain: :class:`CageError`. Returns the domain's unit-frame
+    volume (:func:`_winding_volume_unit`)."""
+    vol = _winding_volume_unit(Vn, F)
+    if vol <= 0.0:
         raise CageError(f"{name}: the mesh encloses nothing (its winding number is below 1/2 everywhere, an empty "
                         "domain); close it, or give its points with --domain hull")
+    return vol
 
 
 def _orient_components(Vn: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
