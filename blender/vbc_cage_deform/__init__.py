@@ -79,9 +79,9 @@ class VBC_AddonPreferences(bpy.types.AddonPreferences):
 REPRODUCTION_WARN = 1e-3  # |W V - X| relative to the cage size: more is a visible change at rest
 
 
-def _bind_refusal(context, mesh_obj, cage, method: str = "MVC", cage_shape: str = "SHOWN") -> str | None:
+def _bind_refusal(context, mesh_obj, cage, method: str, cage_shape: str, positions: tuple) -> str | None:
     """Why binding ``mesh_obj`` to ``cage`` would fail or deform it wrongly, or None. Checked before
-    anything in the scene changes."""
+    anything in the scene changes; ``positions`` is :func:`cage_positions` of the cage."""
     if len(mesh_obj.data.vertices) == 0:
         return f"{mesh_obj.name} has no vertices; select the mesh to bind"
     if cage.mode == "EDIT":
@@ -92,7 +92,7 @@ def _bind_refusal(context, mesh_obj, cage, method: str = "MVC", cage_shape: str 
     if mesh_obj.parent is not None:
         return (f"{mesh_obj.name} has a parent ({mesh_obj.parent.name}); the rig already moves it with the "
                 "cage, so a moving parent would move it twice: clear the parent (Alt+P, Keep Transform)")
-    rest, shown = cage_positions(context, cage)
+    rest, shown = positions
     if shown is None:
         mods = [m.name for m in cage.modifiers if m.show_viewport]
         return (f"the cage {cage.name}'s modifiers ({', '.join(mods[:3])}) change its vertex count, and each bone "
@@ -182,7 +182,8 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
             self.report({"ERROR"}, f"model {self.model_path}: relative to the .blend file, which is not saved yet; "
                                    "save it first or give an absolute path")
             return {"CANCELLED"}
-        why = _bind_refusal(context, mesh_obj, cage, self.method, self.cage_shape)
+        rest, shown = positions = cage_positions(context, cage)
+        why = _bind_refusal(context, mesh_obj, cage, self.method, self.cage_shape, positions)
         if why:
             self.report({"ERROR"}, why)
             return {"CANCELLED"}
@@ -193,7 +194,6 @@ class OBJECT_OT_vbc_bind(bpy.types.Operator):
         model = bpy.path.abspath(self.model_path) if self.model_path else ""
         try:
             X = rig.world_coords(mesh_obj)  # rest shape: the mesh data, before any modifier
-            rest, shown = cage_positions(context, cage)
             cage_V, cage_F = (shown if self.cage_shape == "SHOWN" else rest), rig.triangles(cage)
             indptr, indices, data, info = compute.compute_weights(
                 X, cage_V, cage_F, self.method.lower() if self.method != "MODEL" else "model",
