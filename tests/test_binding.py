@@ -154,6 +154,31 @@ def test_points_outside_the_cage_are_refused(rng):
         bind(coords, np.vstack([X, [[100.0, 100.0]]]))
 
 
+class _RefusesFarPoints:
+    """Coordinates that, as a model does, name the points they refuse by their index in the call."""
+
+    def __init__(self, coords):
+        self.coords, self.cage, self.name = coords, coords.cage, "refuses-far"
+
+    def __call__(self, X):
+        bad = np.flatnonzero(X[:, 0] > 3.0)
+        if bad.size:
+            raise OutsideError(f"{bad.size} points lie in no virtual simplex; first indices {bad[:10].tolist()}", bad)
+        return self.coords(X)
+
+
+def test_a_refused_point_is_named_by_its_index_in_the_mesh_not_in_its_batch(rng):
+    coords, X = _case("pl-hexagon", rng)
+    X = X[X[:, 0] <= 3.0][:50]
+    X[[33, 37]] = [3.5, 1.0]  # inside the hexagon; the method refuses them
+    with pytest.raises(OutsideError, match=r"among points 30-39: 2 points .* first indices \[33, 37\]") as e:
+        bind(_RefusesFarPoints(coords), X, batch_size=10)
+    assert e.value.indices.tolist() == [33, 37]
+    with pytest.raises(OutsideError, match=r"among points 28-34: 1 points .* first indices \[33\]$") as e:
+        bind(_RefusesFarPoints(coords), X, batch_size=7)
+    assert e.value.indices.tolist() == [33]
+
+
 def test_save_load_roundtrip(tmp_path, rng):
     coords, X = _case("mvc2d-gingerbread", rng)
     b = bind(coords, X)

@@ -277,6 +277,23 @@ def test_overlapping_cubes_uncovered_parts_are_named_not_silent(tmp_path, capsys
         VBCModel(vs, small_config(), seed=0)(X)
 
 
+def test_a_gap_in_a_clean_cages_simplices_is_named_as_a_gap_with_the_fix_not_blamed_on_the_faces():
+    """A clean closed cage's faces neither cross nor leave openings: a point inside it that no
+    kept simplex holds lies in a gap the coverage samples missed, and the fix is --mesh."""
+    from dataclasses import replace
+
+    V, F = cube_mesh()
+    cage = make_cage(V, F, name="cube")
+    vs = build_virtual_simplices(cage, seed=0)
+    X = np.array([[0.5, 0.5, 0.5]])
+    centre = cage.norm.to_unit(X)[0]  # keep the two simplices farthest from it: a gap there
+    far = np.linalg.norm(cage.Vn[vs.simplices].mean(1) - centre, axis=1).argsort()[-2:]
+    gap = replace(vs, simplices=vs.simplices[far])
+    with pytest.raises(VBCError, match=r"\(1 of the first 1 are inside the cage, in a gap between the model's "
+                                       r"virtual simplices .* \(vbc fit --mesh MESH\)"):
+        VBCModel(gap, small_config(), seed=0)(X)
+
+
 def _two_cubes(flip_second: bool = False, inner: bool = False):
     """Two unit cubes: side by side (x + 3), or the second a cube of half the size inside the
     first (a cavity when it faces in). ``flip_second``: its faces turned inside out."""

@@ -325,6 +325,35 @@ def test_out_of_memory_names_only_this_commands_size_flags(tmp_path, capsys, mon
     assert line.endswith("use a smaller cage (decimate it) or mesh, or lower --h") and "--batch" not in line
 
 
+def test_a_failed_torch_allocation_is_one_line_out_of_memory_and_other_runtime_errors_are_not(
+        tmp_path, capsys, monkeypatch):
+    import vbc.registry
+
+    def too_big(*a, **k):  # the message torch's CPU allocator raises (a RuntimeError, not MemoryError)
+        raise RuntimeError("[enforce fail at alloc_cpu.cpp:118] data. DefaultCPUAllocator: can't allocate memory: "
+                           "you tried to allocate 8053063680 bytes. Error code 12 (Cannot allocate memory)")
+
+    monkeypatch.setattr(vbc.registry, "build_method", too_big)
+    args = ["coords", "harmonic", CAGE, _points(tmp_path), "--h", "0.01", "-o", tmp_path / "w.npy"]
+    rc, _, err = run_cli(args, capsys)
+    assert rc == 2 and error_line(err).startswith("vbc: error: out of memory (tried to allocate 7.5 GiB); ")
+
+    def cuda_too_big(*a, **k):
+        raise RuntimeError("CUDA out of memory. Tried to allocate 2.00 GiB (GPU 0; 79.1 GiB total capacity)")
+
+    monkeypatch.setattr(vbc.registry, "build_method", cuda_too_big)
+    rc, _, err = run_cli(args, capsys)
+    assert rc == 2 and error_line(err).startswith("vbc: error: out of memory (tried to allocate 2.00 GiB); ")
+
+    def a_bug(*a, **k):
+        raise RuntimeError("mat1 and mat2 shapes cannot be multiplied")
+
+    monkeypatch.setattr(vbc.registry, "build_method", a_bug)
+    with pytest.raises(RuntimeError, match="shapes"):  # not dressed up as a user error
+        run_cli(args, capsys)
+    assert not (tmp_path / "w.npy").exists()
+
+
 def test_flags_that_would_do_nothing_are_refused(tmp_path, capsys):
     sq = tmp_path / "sq.txt"
     sq.write_text(SQUARE)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from ..chunked import chunked
 from ..errors import VBCError
 from ..geometry.cage import Cage, check_points
 
@@ -73,6 +74,9 @@ def _mvc2d_kernel(X, V, E, out):
             tot += out[p, k]
         for k in range(K):
             out[p, k] /= tot
+
+
+_mvc2d_kernel = chunked(_mvc2d_kernel, (0, 3), lambda X, V, F, out: F.shape[0])  # Ctrl-C between slices
 
 
 @nb.njit(cache=True)
@@ -182,6 +186,9 @@ def _mvc3d_kernel(X, V, F, out):
             tot += out[p, k]
         for k in range(K):
             out[p, k] /= tot
+
+
+_mvc3d_kernel = chunked(_mvc3d_kernel, (0, 3), lambda X, V, F, out: F.shape[0])  # Ctrl-C between slices
 
 
 class MeanValueCoordinates:

@@ -97,13 +97,12 @@ def main(argv=None) -> int:
         print(f"vbc: error: {msg}", file=sys.stderr)
         return 2
     except MemoryError as e:  # numpy says how much it wanted; nothing was written (atomic outputs)
-        need = str(e).splitlines()[0] if str(e) else "more memory than is free"
-        # the size flags this command has (and was given), so the hint names only real ones
-        sizes = [f"--{k.replace('_', '-')}" for k in ("batch", "frames", "size", "resolution", "samples", "h",
-                                                      "ref_h") if getattr(args, k, None) is not None]
-        print(f"vbc: error: out of memory ({need}); use a smaller cage (decimate it) or mesh"
-              + (f", or lower {' / '.join(sizes)}" if sizes else ""), file=sys.stderr)
-        return 2
+        return _out_of_memory(args, str(e).splitlines()[0] if str(e) else "more memory than is free")
+    except RuntimeError as e:  # torch's allocators fail with a RuntimeError (CPU) or its subclass (CUDA)
+        need = _torch_allocation_failure(e)
+        if need is None:
+            raise
+        return _out_of_memory(args, need)
     except KeyboardInterrupt:
         print("vbc: interrupted", file=sys.stderr)
         return 130
@@ -114,6 +113,32 @@ def main(argv=None) -> int:
         print(f"vbc: error: {where}{e.strerror or e}; check the path, its permissions and the free disk space",
               file=sys.stderr)
         return 2
+
+
+def _out_of_memory(args, need: str) -> int:
+    """Print the one-line out-of-memory error (``need``: what the allocator asked for); exit code 2."""
+    # the size flags this command has (and was given), so the hint names only real ones
+    sizes = [f"--{k.replace('_', '-')}" for k in ("batch", "frames", "size", "resolution", "samples", "h",
+                                                  "ref_h") if getattr(args, k, None) is not None]
+    print(f"vbc: error: out of memory ({need}); use a smaller cage (decimate it) or mesh"
+          + (f", or lower {' / '.join(sizes)}" if sizes else ""), file=sys.stderr)
+    return 2
+
+
+def _torch_allocation_failure(e: RuntimeError) -> str | None:
+    """What a failed torch allocation asked for ("tried to allocate 7.5 GiB"), or None when ``e``
+    is another error. CPU: "DefaultCPUAllocator: can't allocate memory: you tried to allocate N
+    bytes"; CUDA: torch.OutOfMemoryError, "CUDA out of memory. Tried to allocate 2.00 GiB"."""
+    import re
+
+    text = str(e)
+    if "can't allocate memory" not in text and "out of memory" not in text.lower():
+        return None
+    m = re.search(r"tried to allocate (\d+) bytes", text)
+    if m:
+        return f"tried to allocate {int(m.group(1)) / 2**30:.1f} GiB"
+    m = re.search(r"[Tt]ried to allocate ([\d.]+ [KMGT]i?B)", text)
+    return f"tried to allocate {m.group(1)}" if m else "more memory than is free"
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -215,9 +215,15 @@ class VBCModel(nn.Module):
 
                 bad = s + np.flatnonzero(~cov.cpu().numpy())
                 inside = int(self.cage.contains(X[bad[:1000]]).sum())
-                why = "outside the cage?" if not inside else (
-                    f"{inside} of the first {min(bad.size, 1000)} are inside the cage, where its faces cross "
-                    "each other or leave openings and no simplex of cage vertices fits")
+                if not inside:
+                    why = "outside the cage?"
+                elif self.cage.winding_domain:
+                    why = (f"{inside} of the first {min(bad.size, 1000)} are inside the cage, where its faces "
+                           "cross each other or leave openings and no simplex of cage vertices fits")
+                else:  # a clean cage: a gap the build's coverage samples missed
+                    why = (f"{inside} of the first {min(bad.size, 1000)} are inside the cage, in a gap between "
+                           "the model's virtual simplices that the coverage samples missed; fit with this mesh "
+                           "(vbc fit --mesh MESH) so that every one of its vertices is covered")
                 raise OutsideError(f"{bad.size} points lie in no virtual simplex ({why}); "
                                    f"first indices {bad[:10].tolist()}", bad)
             if out is None:

@@ -16,6 +16,8 @@ import math
 import numba as nb
 import numpy as np
 
+from ..chunked import chunked
+
 _JIT = dict(cache=True)
 
 
@@ -204,7 +206,7 @@ def winding_number_point_3d(p, V, F):
 
 
 @nb.njit(parallel=True, cache=True)
-def winding_number_2d(P, V, E):
+def _winding_number_2d(P, V, E):
     """Winding numbers (n,) of points P (n,2) w.r.t. the closed polylines with edges E (m,2)."""
     out = np.zeros(P.shape[0])
     for i in nb.prange(P.shape[0]):
@@ -212,8 +214,11 @@ def winding_number_2d(P, V, E):
     return out
 
 
+winding_number_2d = chunked(_winding_number_2d, (0,), lambda P, V, F: F.shape[0])
+
+
 @nb.njit(parallel=True, cache=True)
-def winding_number_3d(P, V, F):
+def _winding_number_3d(P, V, F):
     """Generalized winding numbers (n,) of points P (n,3) w.r.t. triangles F (m,3)."""
     out = np.zeros(P.shape[0])
     for i in nb.prange(P.shape[0]):
@@ -221,8 +226,11 @@ def winding_number_3d(P, V, F):
     return out
 
 
+winding_number_3d = chunked(_winding_number_3d, (0,), lambda P, V, F: F.shape[0])
+
+
 @nb.njit(parallel=True, cache=True)
-def boundary_distance_2d(P, V, E):
+def _boundary_distance_2d(P, V, E):
     """Distance (n,) from points P (n,2) to the polyline edges E (m,2)."""
     n = P.shape[0]
     out = np.empty(n)
@@ -234,8 +242,11 @@ def boundary_distance_2d(P, V, E):
     return out
 
 
+boundary_distance_2d = chunked(_boundary_distance_2d, (0,), lambda P, V, F: F.shape[0])
+
+
 @nb.njit(parallel=True, cache=True)
-def boundary_distance_3d(P, V, F):
+def _boundary_distance_3d(P, V, F):
     """Distance (n,) from points P (n,3) to the triangle mesh (V, F)."""
     n = P.shape[0]
     out = np.empty(n)
@@ -245,6 +256,9 @@ def boundary_distance_3d(P, V, F):
             best = min(best, point_triangle_dist(P[i], V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]))
         out[i] = best
     return out
+
+
+boundary_distance_3d = chunked(_boundary_distance_3d, (0,), lambda P, V, F: F.shape[0])
 
 
 FAST_WINDING_MIN = 2000

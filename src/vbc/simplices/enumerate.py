@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from ..chunked import chunked
 from ..geometry import predicates as pr
 from ..geometry.cage import Cage
 
@@ -104,6 +105,9 @@ def _classify_triangles_2d(V, E, cand, tol, min_height, order, xs, check_cross):
         if pr.winding_number_point_2d((a[0] + b[0] + d[0]) / 3.0, (a[1] + b[1] + d[1]) / 3.0, V, E) < 0.5:
             status[c] = 4
     return status
+
+
+_classify_triangles_2d = chunked(_classify_triangles_2d, (2,), lambda V, E, cand, tol, min_height, order, xs, check_cross: E.shape[0])  # Ctrl-C between slices
 
 
 def _combinations(K: int, r: int) -> np.ndarray:
@@ -192,6 +196,9 @@ def _valid_edges(V, F, cand, tol, nc):
     return ok
 
 
+_valid_edges = chunked(_valid_edges, (2,), lambda V, F, cand, tol, nc: nc + F.shape[0])  # Ctrl-C between slices
+
+
 @nb.njit(parallel=True, **_J)
 def _far_outside(X, w, V, F, tol):
     """(n,) bool: point X[i] with winding number w[i] is outside and farther than tol from the
@@ -212,6 +219,9 @@ def _far_outside(X, w, V, F, tol):
                 break
         out[i] = far
     return out
+
+
+_far_outside = chunked(_far_outside, (0, 1), lambda X, w, V, F, tol: F.shape[0])  # Ctrl-C between slices
 
 
 def _clearly_outside(X: np.ndarray, V: np.ndarray, F: np.ndarray, tol: float) -> np.ndarray:
@@ -278,6 +288,9 @@ def _valid_triangles(V, F, cand, tol, min_height, nc):
         if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
             ok[c] = False
     return ok
+
+
+_valid_triangles = chunked(_valid_triangles, (2,), lambda V, F, cand, tol, min_height, nc: nc + F.shape[0])  # Ctrl-C between slices
 
 
 def valid_triangles(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float, min_height: float,
@@ -377,6 +390,9 @@ def _classify_tets(V, F, cand, tol, min_height, nc):
         if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
             status[c] = 3
     return status
+
+
+_classify_tets = chunked(_classify_tets, (2,), lambda V, F, cand, tol, min_height, nc: nc + F.shape[0])  # Ctrl-C between slices
 
 
 def classify_tets(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float, min_height: float,

@@ -354,7 +354,7 @@ class SimplexSearch:
         width = 256
         bar = self.progress(total=K, desc="simplices: search") if self.progress else None
         while r0 < m and not sat.all():
-            counts = _count_candidates(self.P, r0, min(m, r0 + width), self.rank, self.valid, sat, d)
+            counts = self._by_edge_slices(_count_candidates, r0, min(m, r0 + width), sat)
             w = len(counts)
             r1 = r0 + max(1, int(np.searchsorted(np.cumsum(counts), self.CHUNK_CANDIDATES, side="right")))
             while r1 < r0 + w and self.PL[r1] == self.PL[r1 - 1]:
@@ -367,19 +367,16 @@ class SimplexSearch:
             cand = np.empty((int(counts.sum()), d + 1), np.int64)
             if len(cand):
                 offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-                _fill_candidates(self.P, r0, r1, self.rank, self.valid, sat, d, offsets, cand)
-                ok = self.classify(cand, memo=False, lattice=False)
-                inner = cand[ok]
-                if len(inner):
-                    Lk = np.repeat(self.PL[r0:r1], counts)[ok]
-                    order = np.lexsort(tuple(inner[:, c] for c in range(d, -1, -1)) + (Lk,))
-                    inner = np.ascontiguousarray(inner[order])
-                    keep = self._greedy_checked(inner, taken, Mp)
-                    found += len(inner)
-                    kept.append(inner[keep])
-                    sat = taken >= Mp
-                    if bar is not None:
-                        bar.update(int(sat.sum()) - bar.n)
+                self._by_edge_slices(_fill_candidates, r0, r1, sat, offsets, cand)
+                Lk = np.repeat(self.PL[r0:r1], counts)
+                order = np.lexsort(tuple(cand[:, c] for c in range(d, -1, -1)) + (Lk,))
+                cand = np.ascontiguousarray(cand[order])
+                keep, n_interior = self._greedy_checked(cand, taken, Mp)
+                found += n_interior
+                kept.append(cand[keep])
+                sat = taken >= Mp
+                if bar is not None:
+                    bar.update(int(sat.sum()) - bar.n)
             r0 = r1
         if bar is not None:
             bar.update(int(sat.sum()) - bar.n)
@@ -389,30 +386,69 @@ class SimplexSearch:
                             interior_found=found, unsaturated=int((~sat).sum()),
                             seconds=time.perf_counter() - t0)
 
-    def _greedy_checked(self, inner: np.ndarray, taken: np.ndarray, Mp: int) -> np.ndarray:
-        """Greedy pruning of ``inner`` (key order), updating ``taken``. On a winding domain the
-        lattice test runs only on the candidates the greedy would keep: those that fail are
-        dropped and the greedy reruns, until every kept one has passed (the same result as testing
-        them all first, at a fraction of the winding numbers)."""
-        keep = np.zeros(len(inner), bool)
-        if not self.winding:
-            greedy_keep(inner, taken, Mp, keep)
-            return keep
-        alive = np.ones(len(inner), bool)
-        passed = np.zeros(len(inner), bool)
+    def _by_edge_slices(self, kernel, r0: int, r1: int, sat: np.ndarray, offsets=None, out=None):
+        """``kernel`` (:func:`_count_candidates` or :func:`_fill_candidates`) over the edges
+        P[r0:r1], a slice at a time: an edge costs up to K^2 steps in 3D, and Ctrl-C is seen only
+        between calls (see :mod:`vbc.chunked`)."""
+        from ..chunked import WORK_PER_CALL, adaptive_slices
+
+        first = max(1, int(WORK_PER_CALL // (self.K * (self.K if self.dim == 3 else 1))))
+        parts = []
+        for a, b in adaptive_slices(r1 - r0, first):
+            if offsets is None:
+                parts.append(kernel(self.P, r0 + a, r0 + b, self.rank, self.valid, sat, self.dim))
+            else:
+                kernel(self.P, r0 + a, r0 + b, self.rank, self.valid, sat, self.dim, offsets[a:b], out)
+        if offsets is None:
+            return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+        return None
+
+    LAZY_ROUNDS = 8
+    """Rounds of :meth:`_greedy_checked` that classify only what the greedy would keep; then the
+    rest of the candidates that could still be kept are classified at once."""
+
+    def _greedy_checked(self, cand: np.ndarray, taken: np.ndarray, Mp: int) -> tuple[np.ndarray, int]:
+        """Greedy pruning of the candidates ``cand`` (key order), updating ``taken``; returns the
+        mask of the kept ones (all interior) and how many interior ones were classified.
+
+        Only the candidates the greedy would keep are classified: those that are not interior are
+        dropped and the greedy reruns, until every kept one has passed. This is the greedy over the
+        interior candidates alone, since a candidate the greedy skips changes no count. Near a
+        vertex that is far from the others (a sparse part of the cage beside a dense one), one
+        longest edge is shared by 10^5 candidates of which the vertex needs its last few; they
+        used to be classified all (minutes). On a winding domain the lattice test is part of
+        the classification."""
+        n = len(cand)
+        alive = np.ones(n, bool)
+        passed = np.zeros(n, bool)
         start = taken.copy()
-        while True:
+        found = 0
+        for rnd in range(self.LAZY_ROUNDS + 2):
             taken[:] = start
             idx = np.flatnonzero(alive)
             k = np.zeros(idx.size, bool)
-            greedy_keep(np.ascontiguousarray(inner[idx]), taken, Mp, k)
+            greedy_keep(np.ascontiguousarray(cand[idx]), taken, Mp, k)
             todo = idx[k & ~passed[idx]]
             if todo.size == 0:
+                keep = np.zeros(n, bool)
                 keep[idx[k]] = True
-                return keep
-            good = lattice_inside(self.V, self.F, inner[todo])
+                return keep, found
+            if rnd >= self.LAZY_ROUNDS:  # many rounds of failures: every candidate that may be kept
+                unsat = ~(start >= Mp)
+                todo = idx[~passed[idx] & unsat[cand[idx]].any(1)]
+            good = self._interior(cand[todo])
+            found += int(good.sum())
             passed[todo[good]] = True
             alive[todo[~good]] = False
+        raise AssertionError("unreachable: the last round classified every candidate that may be kept")
+
+    def _interior(self, S: np.ndarray) -> np.ndarray:
+        """(n,) bool: candidates S (n, d+1) are interior (exact, with a winding domain's lattice test)."""
+        ok = self.classify(np.ascontiguousarray(S), memo=False, lattice=False)
+        if self.winding and ok.any():
+            idx = np.flatnonzero(ok)
+            ok[idx[~lattice_inside(self.V, self.F, S[idx])]] = False
+        return ok
 
     # ------------------------------------------------------------------ coverage
     def cover(self, X: np.ndarray, per_point: int, batch: int = 256, progress=None) -> tuple[list[np.ndarray], int]:
@@ -430,8 +466,12 @@ class SimplexSearch:
         added: list[np.ndarray] = []
         impossible = 0
         todo = np.arange(len(X))
+        # batches grow from a few points per thread: in a round cage the first few points' big
+        # simplices cover most of the rest, which a full first batch would search for in vain
+        size = min(batch, 4 * nb.get_num_threads())
         while todo.size:
-            B, todo = todo[:batch], todo[batch:]
+            B, todo = todo[:size], todo[size:]
+            size = min(batch, 2 * size)
             picks, none = self._cover_batch(X[B], per_point)
             impossible += none
             if progress is not None:
@@ -444,7 +484,7 @@ class SimplexSearch:
                     todo = todo[~cov]
         return added, impossible
 
-    def _cover_batch(self, X: np.ndarray, Mc: int, T: int = 32):
+    def _cover_batch(self, X: np.ndarray, Mc: int, T: int = 8):
         n, d = X.shape
         dist = np.linalg.norm(X[:, None, :] - self.Vc[None], axis=2)
         near = np.ascontiguousarray(np.argsort(dist, axis=1, kind="stable"))
@@ -454,16 +494,22 @@ class SimplexSearch:
         active = np.arange(n)
         none = 0
         while active.size:
-            out, total, vpos_now = _containing(np.ascontiguousarray(X[active]), near[active],
-                                               vpos[active], offset[active], T, self.Vc, self.valid,
-                                               self.length, self.tri_state, d, SEARCH_TOL)
+            out, total, vpos_now = _containing_by_slices(np.ascontiguousarray(X[active]), near[active],
+                                                         vpos[active], offset[active], T, self.Vc, self.valid,
+                                                         self.length, self.tri_state, d, SEARCH_TOL)
             vpos[active] = vpos_now
-            flat = out.reshape(-1, d + 1)
-            live = flat[:, 0] >= 0
-            inter = np.zeros(len(flat), bool)
-            if live.any():
-                inter[live] = self.classify(np.ascontiguousarray(flat[live]))
-            inter = inter.reshape(len(active), T)
+            # classify each point's first candidates, and the rest only where too few of those
+            # are interior (in a convex part every candidate is: the first M_c are all it takes)
+            live = out[:, :, 0] >= 0
+            inter = np.zeros(live.shape, bool)
+            wanted = np.array([Mc - sum(len(g) for g in got[p]) for p in active], np.int64)
+            for cols in (slice(0, Mc), slice(Mc, T)):
+                rows = np.flatnonzero((inter.sum(1) < wanted) & live[:, cols].any(1))
+                if rows.size:
+                    m = live[rows, cols]
+                    res = np.zeros(m.shape, bool)
+                    res[m] = self.classify(np.ascontiguousarray(out[rows, cols][m]))
+                    inter[rows, cols] = res
             nxt = []
             for r, p in enumerate(active):
                 if vpos[p] >= self.K:  # every vertex tried: no interior simplex contains it
@@ -509,96 +555,113 @@ def _containing(X, near, vpos, offset, T, V, valid, length, tri_state, dim, slac
     (-1 padded). Returns out (n, T, d+1), a count that exceeds offset + T when more candidates may
     follow, and the vertex position (K when no vertex has any).
 
-    The vertex's neighbours are taken nearest first, 32, 64, ... at a time: a candidate with a
-    corner beyond the first m has a longest edge at least the m-th neighbour's distance, so the
-    candidates found below that distance are complete and in order (most points need 32)."""
+    Only the first offset + T of a vertex's candidates are kept (:func:`_candidates_around`): a
+    point deep in a round cage lies in millions of candidates at its vertex, and needs the
+    shortest few."""
     n = X.shape[0]
     K = V.shape[0]
     out = np.full((n, T, dim + 1), -1, np.int64)
     total = np.zeros(n, np.int64)
     vp = vpos.copy()
     for q in nb.prange(n):
+        need = offset[q] + T
         while vp[q] < K:
             v = near[q, vp[q]]
             N = np.flatnonzero(valid[v])
             N = N[np.argsort(length[v, N], kind="mergesort")]
-            m = min(32, N.shape[0])
-            found = False
-            while True:
-                bound = length[v, N[m]] if m < N.shape[0] else np.inf
-                S, Lk = _candidates_around(X[q], v, N[:m], V, valid, length, tri_state, dim, slack)
-                sel = Lk < bound
-                S, Lk = S[sel], Lk[sel]
-                if S.shape[0] >= offset[q] + T or m == N.shape[0]:
-                    break
-                m = min(2 * m, N.shape[0])
+            S, Lk, more = _candidates_around(X[q], v, N, V, valid, length, tri_state, dim, slack, need)
             if S.shape[0] > 0:
-                order = np.argsort(Lk, kind="mergesort")
-                Lk = Lk[order]
-                S = _tie_sort(S[order], Lk)  # ties: lexicographic corners
-                total[q] = S.shape[0] if m == N.shape[0] else offset[q] + T + 1
+                total[q] = need + 1 if more else S.shape[0]
                 for t in range(T):
                     if offset[q] + t >= S.shape[0]:
                         break
                     out[q, t] = S[offset[q] + t]
-                found = True
-            if found:
                 break
             vp[q] += 1
     return out, total, vp
 
 
-@nb.njit(**_J)
-def _lex_less(a, b):
-    for k in range(a.shape[0]):
-        if a[k] != b[k]:
-            return a[k] < b[k]
-    return False
+def _containing_by_slices(X, near, vpos, offset, *rest):
+    """:func:`_containing`, a few points per thread at first: a point deep in a round cage takes
+    about 0.2 s (K = 450), and Ctrl-C is seen only between calls (see :mod:`vbc.chunked`)."""
+    from ..chunked import adaptive_slices
+
+    parts = [_containing(X[a:b], near[a:b], vpos[a:b], offset[a:b], *rest)
+             for a, b in adaptive_slices(len(X), 4 * nb.get_num_threads())]
+    return tuple(np.concatenate(p) for p in zip(*parts)) if parts else _containing(X, near, vpos, offset, *rest)
 
 
 @nb.njit(**_J)
-def _tie_sort(S, Lk):
-    """Within runs of equal Lk, order rows of S lexicographically (insertion sort; runs are short)."""
-    n = S.shape[0]
-    S = S.copy()
-    i = 0
-    while i < n:
-        j = i + 1
-        while j < n and Lk[j] == Lk[i]:
-            j += 1
-        for a in range(i + 1, j):
-            row = S[a].copy()
-            b = a - 1
-            while b >= i and _lex_less(row, S[b]):
-                S[b + 1] = S[b]
-                b -= 1
-            S[b + 1] = row
-        i = j
-    return S
+def _worse(L1, k1, L2, k2):
+    """(L1, k1) comes after (L2, k2) in (longest edge, corner key) order."""
+    return L1 > L2 or (L1 == L2 and k1 > k2)
 
 
 @nb.njit(**_J)
-def _candidates_around(p, v, N, V, valid, length, tri_state, dim, slack):
-    """Sorted-corner candidates with corner v and the others among neighbours N that contain p
-    (barycentrics >= -slack), with valid edges and faces not known to be invalid; and their
-    longest edge lengths."""
+def _offer(HL, HK, HS, size, L, key, row):
+    """Offer a candidate to the max-heap (HL, HK, HS)[:size] of the best ``len(HL)`` candidates
+    by (longest edge, corner key); returns the new size."""
+    cap = HL.shape[0]
+    if size == cap:
+        if not _worse(HL[0], HK[0], L, key):
+            return size
+        i = 0  # replace the worst (the root) and sift it down
+        while True:
+            c = 2 * i + 1
+            if c >= cap:
+                break
+            if c + 1 < cap and _worse(HL[c + 1], HK[c + 1], HL[c], HK[c]):
+                c += 1
+            if not _worse(HL[c], HK[c], L, key):
+                break
+            HL[i], HK[i], HS[i] = HL[c], HK[c], HS[c]
+            i = c
+        HL[i], HK[i], HS[i] = L, key, row
+        return size
+    i = size  # append and sift up
+    while i > 0:
+        par = (i - 1) // 2
+        if not _worse(L, key, HL[par], HK[par]):
+            break
+        HL[i], HK[i], HS[i] = HL[par], HK[par], HS[par]
+        i = par
+    HL[i], HK[i], HS[i] = L, key, row
+    return size + 1
+
+
+@nb.njit(**_J)
+def _candidates_around(p, v, N, V, valid, length, tri_state, dim, slack, need):
+    """The first ``need`` candidates, by (longest edge, corners), with corner v and the others
+    among neighbours N (sorted by distance to v) that contain p (barycentrics >= -slack), with
+    valid edges and faces not known to be invalid.
+
+    Returns their sorted corners (s, d+1) in that order, their longest edges, and whether others
+    were passed over. The loops go by the corner farthest from v, outermost: a candidate's
+    longest edge is at least that corner's distance, so once ``need`` are found, the first corner
+    farther than the worst of them ends the search. A point near its vertex stops after a few
+    neighbours; one deep in a round cage after most (each new corner adds its pairs)."""
+    K = V.shape[0]
     nN = N.shape[0]
     d = p - V[v]
     U = np.empty((nN, dim))
     for x in range(nN):
         U[x] = V[N[x]] - V[v]
-    cap = 64
-    S = np.empty((cap, dim + 1), np.int64)
-    Lk = np.empty(cap)
-    cnt = 0
+    HL = np.empty(need)
+    HK = np.empty(need, np.int64)
+    HS = np.empty((need, dim + 1), np.int64)
+    size = 0
+    more = False
     if dim == 2:
         cr = np.empty(nN)
         for x in range(nN):
             cr[x] = U[x, 0] * d[1] - U[x, 1] * d[0]  # cross(u_a, d)
-        for x in range(nN):
-            a = N[x]
-            for y in range(x + 1, nN):
-                b = N[y]
+        for y in range(nN):  # b = N[y]: the corner farther from v
+            b = N[y]
+            if size == need and length[v, b] > HL[0]:
+                more = True
+                break
+            for x in range(y):
+                a = N[x]
                 if not valid[a, b]:
                     continue
                 det = U[x, 0] * U[y, 1] - U[x, 1] * U[y, 0]
@@ -608,38 +671,45 @@ def _candidates_around(p, v, N, V, valid, length, tri_state, dim, slack):
                 alpha = -cr[y] / det  # weight of a
                 if alpha < -slack or beta < -slack or alpha + beta > 1 + slack:
                     continue
-                if cnt == cap:
-                    S, Lk, cap = _grow(S, Lk, cap)
+                L = max(length[v, b], length[a, b])  # |v a| <= |v b|
                 tri = np.array([v, a, b])
                 tri.sort()
-                S[cnt] = tri
-                Lk[cnt] = max(length[v, a], max(length[v, b], length[a, b]))
-                cnt += 1
-        return S[:cnt], Lk[:cnt]
-    D = np.empty((nN, nN))  # det(u_a, u_b, d)
-    for x in range(nN):
-        for y in range(nN):
-            D[x, y] = (U[x, 1] * U[y, 2] - U[x, 2] * U[y, 1]) * d[0] + \
-                      (U[x, 2] * U[y, 0] - U[x, 0] * U[y, 2]) * d[1] + \
-                      (U[x, 0] * U[y, 1] - U[x, 1] * U[y, 0]) * d[2]
-    for x in range(nN):
-        a = N[x]
-        for y in range(x + 1, nN):
-            b = N[y]
-            if not valid[a, b]:
+                key = (tri[0] * K + tri[1]) * K + tri[2]
+                if size == need:
+                    more = True
+                size = _offer(HL, HK, HS, size, L, key, tri)
+        return _heap_sorted(HL, HK, HS, size, more)
+    # D[x, y] = det(u_a, u_b, d) and Nv[x, y] = valid[a, b] for x < y, filled one new corner z at
+    # a time; Dt / Nv's lower half hold the same by rows, so that the inner loop reads along rows
+    D = np.empty((nN, nN))
+    Dt = np.empty((nN, nN))
+    Nv = np.zeros((nN, nN), np.bool_)
+    for z in range(nN):  # c = N[z]: the corner farthest from v
+        c = N[z]
+        if size == need and length[v, c] > HL[0]:
+            more = True
+            break
+        for x in range(z):
+            D[x, z] = Dt[z, x] = (U[x, 1] * U[z, 2] - U[x, 2] * U[z, 1]) * d[0] + \
+                (U[x, 2] * U[z, 0] - U[x, 0] * U[z, 2]) * d[1] + \
+                (U[x, 0] * U[z, 1] - U[x, 1] * U[z, 0]) * d[2]
+            Nv[x, z] = Nv[z, x] = valid[N[x], c]
+        for x in range(z):
+            a = N[x]
+            if not Nv[z, x] or (size == need and length[a, c] > HL[0]):
                 continue
-            g = D[x, y]
-            for z in range(y + 1, nN):
-                c = N[z]
+            e = -Dt[z, x]
+            for y in range(x + 1, z):
+                if not Nv[x, y] or not Nv[z, y]:
+                    continue
                 # weights (Cramer): w_a = D[y,z]/det, w_b = -D[x,z]/det, w_c = D[x,y]/det
-                h = D[y, z]
-                e = -D[x, z]
+                g = D[x, y]
+                h = Dt[z, y]
                 pos = g > 1e-12 or h > 1e-12 or e > 1e-12
                 neg = g < -1e-12 or h < -1e-12 or e < -1e-12
                 if pos and neg:  # the weights' signs disagree: p is outside the cone at v
                     continue
-                if not valid[a, c] or not valid[b, c]:
-                    continue
+                b = N[y]
                 det = U[x, 0] * (U[y, 1] * U[z, 2] - U[y, 2] * U[z, 1]) - \
                     U[x, 1] * (U[y, 0] * U[z, 2] - U[y, 2] * U[z, 0]) + \
                     U[x, 2] * (U[y, 0] * U[z, 1] - U[y, 1] * U[z, 0])
@@ -656,22 +726,20 @@ def _candidates_around(p, v, N, V, valid, length, tri_state, dim, slack):
                             tri_state[_tri_index(tet[0], tet[1], tet[3])] == 2 or \
                             tri_state[_tri_index(tet[0], tet[1], tet[2])] == 2:
                         continue
-                if cnt == cap:
-                    S, Lk, cap = _grow(S, Lk, cap)
-                S[cnt] = tet
-                Lk[cnt] = max(max(length[v, a], length[v, b]), max(length[v, c], max(
-                    length[a, b], max(length[a, c], length[b, c]))))
-                cnt += 1
-    return S[:cnt], Lk[:cnt]
+                L = max(length[v, c], max(length[a, b], max(length[a, c], length[b, c])))  # |v a|, |v b| <= |v c|
+                key = ((tet[0] * K + tet[1]) * K + tet[2]) * K + tet[3]
+                if size == need:
+                    more = True
+                size = _offer(HL, HK, HS, size, L, key, tet)
+    return _heap_sorted(HL, HK, HS, size, more)
 
 
 @nb.njit(**_J)
-def _grow(S, Lk, cap):
-    S2 = np.empty((2 * cap, S.shape[1]), np.int64)
-    L2 = np.empty(2 * cap)
-    S2[:cap] = S
-    L2[:cap] = Lk
-    return S2, L2, 2 * cap
+def _heap_sorted(HL, HK, HS, size, more):
+    """The heap's candidates in (longest edge, corner key) order: (S, Lk, more)."""
+    o = np.argsort(HK[:size])
+    o = o[np.argsort(HL[:size][o], kind="mergesort")]  # stable: ties keep the key order
+    return HS[:size][o].copy(), HL[:size][o].copy(), more
 
 
 def memory_needed(K: int, dim: int) -> int:
