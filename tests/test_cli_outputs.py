@@ -354,6 +354,29 @@ def test_a_failed_torch_allocation_is_one_line_out_of_memory_and_other_runtime_e
     assert not (tmp_path / "w.npy").exists()
 
 
+def test_ctrl_c_inside_a_numba_kernel_is_an_interruption_not_a_traceback(tmp_path, capsys, monkeypatch):
+    import vbc.registry
+
+    def interrupted_kernel(*a, **k):  # what numba's dispatcher raises when Ctrl-C arrives during a call
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as e:
+            raise SystemError("CPUDispatcher(<function _containing>) returned a result with an exception set") from e
+
+    monkeypatch.setattr(vbc.registry, "build_method", interrupted_kernel)
+    args = ["coords", "harmonic", CAGE, _points(tmp_path), "--h", "0.01", "-o", tmp_path / "w.npy"]
+    rc, _, err = run_cli(args, capsys)
+    assert rc == 130 and err.strip().endswith("vbc: interrupted") and "Traceback" not in err
+    assert not (tmp_path / "w.npy").exists()
+
+    def other(*a, **k):
+        raise SystemError("a real bug")
+
+    monkeypatch.setattr(vbc.registry, "build_method", other)
+    with pytest.raises(SystemError, match="a real bug"):
+        run_cli(args, capsys)
+
+
 def test_flags_that_would_do_nothing_are_refused(tmp_path, capsys):
     sq = tmp_path / "sq.txt"
     sq.write_text(SQUARE)

@@ -71,6 +71,25 @@ def test_loop_interrupt_checks_the_last_step_and_keeps_the_best():
     assert rep.best_loss == pytest.approx(abs(seen[expect] - 1.0))
 
 
+def test_loop_keeps_the_best_when_ctrl_c_lands_inside_a_numba_kernel():
+    def stop(step, loss):  # numba's dispatcher raises this when Ctrl-C arrives during a kernel
+        if step == 7:
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt as e:
+                raise SystemError("CPUDispatcher(<function mix_forward>) returned a result with an exception set") from e
+
+    p, rep, seen = _toy_loop(60, stop)
+    assert rep.stopped_by == "interrupt" and rep.steps_done == 7 and rep.best_step in (0, 5, 7)
+
+    def bug(step, loss):
+        if step == 7:
+            raise SystemError("a real bug")
+
+    with pytest.raises(SystemError, match="a real bug"):
+        _toy_loop(60, bug)
+
+
 def test_loop_stops_on_non_finite_parameters_and_keeps_the_best_finite_ones():
     p = torch.nn.Parameter(torch.zeros(()))
     seen = {}

@@ -39,3 +39,16 @@ class OutsideError(VBCError):
 
 class ModelFileError(VBCError):
     """A model or binding file is corrupt, foreign or from a newer version."""
+
+
+def is_interrupt(e: BaseException) -> bool:
+    """``e`` is a KeyboardInterrupt, or was raised from one: numba's dispatcher turns a Ctrl-C
+    that arrives while a compiled kernel runs into "SystemError: ... returned a result with an
+    exception set", with the KeyboardInterrupt as its context."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False

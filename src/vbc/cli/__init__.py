@@ -75,6 +75,13 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("vbc: interrupted", file=sys.stderr)
         return 130
+    except SystemError as e:  # Ctrl-C during a numba call: "... returned a result with an exception set"
+        from ..errors import is_interrupt
+
+        if not is_interrupt(e):
+            raise
+        print("vbc: interrupted", file=sys.stderr)
+        return 130
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2
@@ -104,6 +111,13 @@ def main(argv=None) -> int:
             raise
         return _out_of_memory(args, need)
     except KeyboardInterrupt:
+        print("vbc: interrupted", file=sys.stderr)
+        return 130
+    except SystemError as e:  # Ctrl-C during a numba call: "... returned a result with an exception set"
+        from ..errors import is_interrupt
+
+        if not is_interrupt(e):
+            raise
         print("vbc: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:

@@ -582,12 +582,12 @@ def _containing(X, near, vpos, offset, T, V, valid, length, tri_state, dim, slac
 
 
 def _containing_by_slices(X, near, vpos, offset, *rest):
-    """:func:`_containing`, a few points per thread at first: a point deep in a round cage takes
-    about 0.2 s (K = 450), and Ctrl-C is seen only between calls (see :mod:`vbc.chunked`)."""
-    from ..chunked import adaptive_slices
-
-    parts = [_containing(X[a:b], near[a:b], vpos[a:b], offset[a:b], *rest)
-             for a, b in adaptive_slices(len(X), 4 * nb.get_num_threads())]
+    """:func:`_containing`, a few points per thread at a time: a point deep in a round cage takes
+    about 0.2 s (K = 450) and one near its vertex microseconds, so the slices stay this small
+    (no timing could size them), and Ctrl-C is seen between calls (see :mod:`vbc.chunked`)."""
+    per = 4 * nb.get_num_threads()
+    parts = [_containing(X[a:a + per], near[a:a + per], vpos[a:a + per], offset[a:a + per], *rest)
+             for a in range(0, len(X), per)]
     return tuple(np.concatenate(p) for p in zip(*parts)) if parts else _containing(X, near, vpos, offset, *rest)
 
 

@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 
 import torch
 
+from ..errors import is_interrupt
+
 EMA_KEEP, EMA_NEW = 0.95, 0.05
 """Smoothing of the displayed / reported training loss: ema = 0.95 ema + 0.05 loss."""
 
@@ -229,13 +231,16 @@ class AdamLoop:
                 if plateau:
                     stopped_by = "plateau"
                     break
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, SystemError) as e:  # SystemError: Ctrl-C inside a numba kernel
+            if not is_interrupt(e):
+                raise
             stopped_by = "interrupt"
             if history and done > history[-1][0]:  # the steps since the last checkpoint count too
                 try:
                     checkpoint(done)
-                except KeyboardInterrupt:  # a second Ctrl-C: keep what the checkpoints kept
-                    pass
+                except (KeyboardInterrupt, SystemError) as e2:  # a second Ctrl-C: keep what the checkpoints kept
+                    if not is_interrupt(e2):
+                        raise
         finally:
             bar.close()
         if best_state is not None:
