@@ -1,0 +1,92 @@
+"""Round and clustered cages: the simplex build where every vertex pair is an edge (issue 15, §2).
+
+bench_scale's cages are decimated real meshes. A round or convex cage is harder for the search:
+every vertex pair is a valid edge, and a point deep inside lies in millions of candidates at its
+closest vertex. Clustered vertices are harder for the walk: one vertex far from a dense cluster
+shares each long edge with 10^5 candidates. Cages (seeded, made here):
+
+- 3D sphere: an icosphere (5 subdivisions) decimated with fast-simplification to about K vertices;
+- 3D cap cluster: K points on the unit sphere, 90% of them in a 10-degree cap, and their convex hull;
+- 2D circle: K points evenly on a circle;
+- 2D arc cluster: K points on a circle, 90% of them in a 5-degree arc.
+
+Per cage, in one fresh subprocess (numba's kernels loaded first by building a small cage): the
+build's time (the search for the pruned set and all of it), peak RSS, the kept simplices and
+the interior samples left uncovered; a build still running after ``TIMEOUT`` s is stopped.
+
+``python -m bench.bench_hard_cages``
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from bench.common import BENCH, machine
+
+CAGES = [("3D sphere", 450), ("3D cap cluster", 450), ("2D circle", 1000), ("2D arc cluster", 1000)]
+TIMEOUT = 600
+"""Seconds per build (its subprocess is stopped then, and the table says so)."""
+
+CHILD = r"""
+import json, resource, sys, time
+import numpy as np
+import vbc
+from vbc.simplices import build_virtual_simplices
+
+def make(kind, K):
+    if kind == "3D sphere":
+        import fast_simplification as fs, trimesh
+        s = trimesh.creation.icosphere(5)
+        v, f = fs.simplify(s.vertices, s.faces, target_reduction=1 - K / len(s.vertices))
+        return vbc.make_cage(v, f)
+    if kind == "3D cap cluster":
+        import trimesh
+        rng = np.random.default_rng(0)
+        P = rng.standard_normal((K, 3)); P /= np.linalg.norm(P, axis=1, keepdims=True)
+        m = int(0.9 * K)
+        th = np.arccos(1 - rng.random(m) * (1 - np.cos(np.deg2rad(10)))); ph = rng.random(m) * 2 * np.pi
+        P[:m] = np.c_[np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)]
+        h = trimesh.convex.convex_hull(P)
+        return vbc.make_cage(h.vertices, h.faces)
+    m = int(0.9 * K) if kind == "2D arc cluster" else 0
+    a = np.linspace(0, 2 * np.pi, K, endpoint=False) if not m else np.r_[
+        np.linspace(0, np.deg2rad(5), m, endpoint=False), np.linspace(np.deg2rad(5), 2 * np.pi, K - m, endpoint=False)]
+    return vbc.make_cage(np.c_[np.cos(a), np.sin(a)])
+
+kind, K = sys.argv[1], int(sys.argv[2])
+build_virtual_simplices(make(kind.split()[0] + " circle" if kind.startswith("2D") else "3D sphere", 40), seed=0)  # warm-up
+cage = make(kind, K)
+t = time.perf_counter()
+vs = build_virtual_simplices(cage, seed=0)
+s = vs.stats
+print(json.dumps(dict(cage=kind, K=cage.n_vertices, build_s=time.perf_counter() - t, search_s=s.search_seconds,
+                      kept=s.used, uncovered=s.uncoverable_points,
+                      rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)))
+"""
+
+
+def main() -> None:
+    rows = []
+    for kind, K in CAGES:
+        try:
+            out = subprocess.run([sys.executable, "-c", CHILD, kind, str(K)], capture_output=True, text=True,
+                                 check=True, timeout=TIMEOUT)
+            rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        except subprocess.TimeoutExpired:
+            rows.append(dict(cage=kind, K=K, build_s=None))
+        print(rows[-1], flush=True)
+    lines = ["# Simplex build on round and clustered cages", "",
+             f"Machine: {machine()}. One build per cage (`python -m bench.bench_hard_cages`); seeded cages, "
+             "see the module docstring. Floors (issue 15): 3D K = 450 in <= 60 s and <= 4 GB, 2D K = 1,000 in <= 30 s.",
+             "", "| cage | K | build (s) | of it, search (s) | peak RSS (MB) | kept simplices | uncovered samples |",
+             "|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['cage']} | {r['K']} | {r['build_s']:.1f} | {r['search_s']:.1f} | {r['rss_mb']:.0f} | {r['kept']} | "
+              f"{r['uncovered']} |" if r["build_s"] is not None else
+              f"| {r['cage']} | {r['K']} | not done in {TIMEOUT} s | | | | |" for r in rows]
+    (BENCH / "bench_hard_cages.md").write_text("\n".join(lines) + "\n")
+    (BENCH / "bench_hard_cages.json").write_text(json.dumps(rows, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
