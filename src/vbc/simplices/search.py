@@ -484,7 +484,10 @@ class SimplexSearch:
                     todo = todo[~cov]
         return added, impossible
 
-    def _cover_batch(self, X: np.ndarray, Mc: int, T: int = 8):
+    def _cover_batch(self, X: np.ndarray, Mc: int, T: int = 8, T_max: int = 512):
+        """See :meth:`cover`. A point's candidates are listed ``T`` at a time, and the page doubles
+        (up to ``T_max``) on every round in which some point needs more: where most candidates
+        are not interior, each page is a fresh search of the vertex's candidates up to its end."""
         n, d = X.shape
         dist = np.linalg.norm(X[:, None, :] - self.Vc[None], axis=2)
         near = np.ascontiguousarray(np.argsort(dist, axis=1, kind="stable"))
@@ -530,6 +533,7 @@ class SimplexSearch:
                     offset[p] = 0
                     nxt.append(p)
             active = np.array(nxt, np.int64)
+            T = min(T_max, 2 * T)
         # as if one point after the other: a point that the simplices taken for the points before
         # it already cover takes none of its own
         own = [np.concatenate(g) if g else np.zeros((0, d + 1), np.int64) for g in got]
