@@ -72,16 +72,8 @@ def main(argv=None) -> int:
     try:  # the command modules import torch (seconds): Ctrl-C meanwhile is a clean interrupt too
         parser = build_parser()
         args = parser.parse_args(argv)
-    except KeyboardInterrupt:
-        print("vbc: interrupted", file=sys.stderr)
-        return 130
-    except SystemError as e:  # Ctrl-C during a numba call: "... returned a result with an exception set"
-        from ..errors import is_interrupt
-
-        if not is_interrupt(e):
-            raise
-        print("vbc: interrupted", file=sys.stderr)
-        return 130
+    except (KeyboardInterrupt, SystemError) as e:  # SystemError: Ctrl-C during a numba call
+        return _interrupted(e)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2
@@ -110,16 +102,8 @@ def main(argv=None) -> int:
         if need is None:
             raise
         return _out_of_memory(args, need)
-    except KeyboardInterrupt:
-        print("vbc: interrupted", file=sys.stderr)
-        return 130
-    except SystemError as e:  # Ctrl-C during a numba call: "... returned a result with an exception set"
-        from ..errors import is_interrupt
-
-        if not is_interrupt(e):
-            raise
-        print("vbc: interrupted", file=sys.stderr)
-        return 130
+    except (KeyboardInterrupt, SystemError) as e:  # SystemError: Ctrl-C during a numba call
+        return _interrupted(e)
     except BrokenPipeError:
         return 0
     except OSError as e:  # a folder or file the command could not create (outputs are atomic)
@@ -127,6 +111,18 @@ def main(argv=None) -> int:
         print(f"vbc: error: {where}{e.strerror or e}; check the path, its permissions and the free disk space",
               file=sys.stderr)
         return 2
+
+
+def _interrupted(e: BaseException) -> int:
+    """Exit code 130 after "vbc: interrupted" for a Ctrl-C, also one that numba's dispatcher turned
+    into a SystemError ("... returned a result with an exception set"); any other ``e`` is re-raised.
+    Call it only from the ``except`` clause that caught ``e``."""
+    from ..errors import is_interrupt
+
+    if not is_interrupt(e):
+        raise  # noqa: PLE0704 - re-raises the exception being handled by the caller's except clause
+    print("vbc: interrupted", file=sys.stderr)
+    return 130
 
 
 def _out_of_memory(args, need: str) -> int:
