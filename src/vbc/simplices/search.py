@@ -11,14 +11,14 @@ not finish. The kept set grows only linearly in K, so this module searches for i
    every simplex built on it.
 2. Valid edges are visited by increasing length (the order of the simplices' longest edges). The
    candidates whose longest edge is the current edge are built from shorter valid edges (a
-   simplex is generated exactly once, by its longest edge), and only those with a corner that has
-   not yet found its M_p are classified, exactly, by the same kernels as the full enumeration
-   (3D: through a memo of triangle tests). The search ends once every vertex has its M_p or the
+   simplex is generated exactly once, by its longest edge) if a corner has not yet found its M_p,
+   and of those only the ones the greedy would keep are classified, exactly, by the same kernels
+   as the full enumeration (3D: through a memo of triangle tests; see :meth:`SimplexSearch._greedy_checked`). The search ends once every vertex has its M_p or the
    edges run out; a vertex that never finds M_p (few interior simplices touch it) is finished
    by the same walk, which keeps only candidates that touch it.
 3. The result is exactly ``min_longest_edge(interior_simplices(cage))`` (a test checks it).
 
-Coverage (:func:`cover_points`) follows the same idea: for a point that no kept simplex covers,
+Coverage (:meth:`SimplexSearch.cover`) follows the same idea: for a point that no kept simplex covers,
 the simplices incident to its closest cage vertex that contain it are listed by increasing
 longest edge and classified in that order until M_c interior ones are found (the next closest
 vertex if none is interior), as Algorithm 1 asks, without a list of every interior simplex.
