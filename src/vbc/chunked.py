@@ -36,10 +36,11 @@ def adaptive_slices(n: int, first: int) -> Iterator[tuple[int, int]]:
         start = stop
 
 
-def chunked(kernel: Callable, split: Sequence[int], cost: Callable[..., float]) -> Callable:
+def chunked(kernel: Callable, split: Sequence[int], cost: Callable[..., float], grow: bool = True) -> Callable:
     """``kernel`` with its arguments at positions ``split`` (arrays of the same length n, one row
     per item) cut into :func:`adaptive_slices`, the first of ``WORK_PER_CALL / cost(*args)``
-    items (``cost``: steps per item).
+    items (``cost``: steps per item); with ``grow=False`` every slice is that long (items whose
+    cost varies by orders of magnitude, which a slice's time cannot predict).
 
     The kernel returns one array per item row, a tuple of such arrays, or None (it writes into a
     split argument: a slice of a C-contiguous array along axis 0 is a view, so the writes land)."""
@@ -51,7 +52,8 @@ def chunked(kernel: Callable, split: Sequence[int], cost: Callable[..., float]) 
         if n <= first:
             return kernel(*args)
         parts = []
-        for a, b in adaptive_slices(n, first):
+        bounds = adaptive_slices(n, first) if grow else ((a, min(n, a + first)) for a in range(0, n, first))
+        for a, b in bounds:
             sliced = list(args)
             for i in split:
                 sliced[i] = args[i][a:b]

@@ -13,7 +13,8 @@ not finish. The kept set grows only linearly in K, so this module searches for i
    candidates whose longest edge is the current edge are built from shorter valid edges (a
    simplex is generated exactly once, by its longest edge) if a corner has not yet found its M_p,
    and of those only the ones the greedy would keep are classified, exactly, by the same kernels
-   as the full enumeration (3D: through a memo of triangle tests; see :meth:`SimplexSearch._greedy_checked`). The search ends once every vertex has its M_p or the
+   as the full enumeration (3D: through a memo of triangle tests; see
+   :meth:`SimplexSearch._greedy_checked`). The search ends once every vertex has its M_p or the
    edges run out; a vertex that never finds M_p (few interior simplices touch it) is finished
    by the same walk, which keeps only candidates that touch it.
 3. The result is exactly ``min_longest_edge(interior_simplices(cage))`` (a test checks it).
@@ -32,6 +33,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from ..chunked import WORK_PER_CALL, adaptive_slices, chunked
 from ..errors import VBCError
 from ..geometry import predicates as pr
 from ..geometry.barycentric import simplex_barycentric
@@ -298,11 +300,10 @@ class SimplexSearch:
             k = k * self.K + S[:, c]
         return k
 
-    def classify(self, S: np.ndarray, memo: bool = True, lattice: bool = True) -> np.ndarray:
-        """(n,) bool: sorted candidates S (n, d+1) are interior (exact). With ``memo`` results are
-        kept for later calls (coverage lists the same candidates again; the walk never does).
-        ``lattice=False`` skips a winding domain's lattice test (the walk runs it only on the
-        candidates pruning would keep)."""
+    def classify(self, S: np.ndarray, memo: bool = True) -> np.ndarray:
+        """(n,) bool: sorted candidates S (n, d+1) are interior (exact; on a winding domain with
+        the lattice test). With ``memo`` results are kept for later calls (coverage lists the same
+        candidates again; the walk never does)."""
         if len(S) == 0:
             return np.zeros(0, bool)
         keys = self._key(S) if memo else None
@@ -328,7 +329,7 @@ class SimplexSearch:
                 if idx.size:
                     st[idx] = classify_tets(self.V, self.F, np.ascontiguousarray(T[idx]), self.tol,
                                             self.min_height, self.K)
-                    if self.winding and lattice:
+                    if self.winding:
                         inner = idx[st[idx] == 0]
                         if inner.size:
                             bad = ~lattice_inside(self.V, self.F, T[inner])
@@ -390,8 +391,6 @@ class SimplexSearch:
         """``kernel`` (:func:`_count_candidates` or :func:`_fill_candidates`) over the edges
         P[r0:r1], a slice at a time: an edge costs up to K^2 steps in 3D, and Ctrl-C is seen only
         between calls (see :mod:`vbc.chunked`)."""
-        from ..chunked import WORK_PER_CALL, adaptive_slices
-
         first = max(1, int(WORK_PER_CALL // (self.K * (self.K if self.dim == 3 else 1))))
         parts = []
         for a, b in adaptive_slices(r1 - r0, first):
@@ -434,21 +433,12 @@ class SimplexSearch:
                 keep[idx[k]] = True
                 return keep, found
             if rnd >= self.LAZY_ROUNDS:  # many rounds of failures: every candidate that may be kept
-                unsat = ~(start >= Mp)
-                todo = idx[~passed[idx] & unsat[cand[idx]].any(1)]
-            good = self._interior(cand[todo])
+                todo = idx[~passed[idx] & (start < Mp)[cand[idx]].any(1)]
+            good = self.classify(cand[todo], memo=False)
             found += int(good.sum())
             passed[todo[good]] = True
             alive[todo[~good]] = False
         raise AssertionError("unreachable: the last round classified every candidate that may be kept")
-
-    def _interior(self, S: np.ndarray) -> np.ndarray:
-        """(n,) bool: candidates S (n, d+1) are interior (exact, with a winding domain's lattice test)."""
-        ok = self.classify(np.ascontiguousarray(S), memo=False, lattice=False)
-        if self.winding and ok.any():
-            idx = np.flatnonzero(ok)
-            ok[idx[~lattice_inside(self.V, self.F, S[idx])]] = False
-        return ok
 
     # ------------------------------------------------------------------ coverage
     def cover(self, X: np.ndarray, per_point: int, batch: int = 256, progress=None) -> tuple[list[np.ndarray], int]:
@@ -585,14 +575,11 @@ def _containing(X, near, vpos, offset, T, V, valid, length, tri_state, dim, slac
     return out, total, vp
 
 
-def _containing_by_slices(X, near, vpos, offset, *rest):
-    """:func:`_containing`, a few points per thread at a time: a point deep in a round cage takes
-    about 0.2 s (K = 450) and one near its vertex microseconds, so the slices stay this small
-    (no timing could size them), and Ctrl-C is seen between calls (see :mod:`vbc.chunked`)."""
-    per = 4 * nb.get_num_threads()
-    parts = [_containing(X[a:a + per], near[a:a + per], vpos[a:a + per], offset[a:a + per], *rest)
-             for a in range(0, len(X), per)]
-    return tuple(np.concatenate(p) for p in zip(*parts)) if parts else _containing(X, near, vpos, offset, *rest)
+_containing_by_slices = chunked(_containing, (0, 1, 2, 3),
+                                lambda *args: WORK_PER_CALL / (4 * nb.get_num_threads()), grow=False)
+""":func:`_containing`, 4 points per thread at a time: a point deep in a round cage takes about
+0.2 s (K = 450) and one near its vertex microseconds, so no timing could size the slices, and
+Ctrl-C is seen between calls (see :mod:`vbc.chunked`)."""
 
 
 @nb.njit(**_J)
