@@ -6,7 +6,10 @@ Each row times two ways of doing one thing, side by side in one process (medians
 - point location on woody (9,000 training points, pairs within r): the unrolled barycentric
   kernel vs the same loop over a run-time dimension;
 - LeakyReLU forward + backward on (9000, 64): ``F.leaky_relu`` vs ``max(x, 0.01 x)``;
-- one Adam step on the default hash table (8 x 2^15 x 2): ``fused=True`` vs the plain loop.
+- one Adam step on the default hash table (8 x 2^15 x 2): ``fused=True`` vs the plain loop;
+- the boundary distance of 100,000 interior samples (what a fit's sample pool needs):
+  ``vbc.geometry.predicates.boundary_distance_3d`` (nearest-vertex bound, triangles culled by
+  their bounding boxes) vs the minimum over every triangle, on the horse and the armadillo.
 
 Run: ``.venv/bin/python -m bench.bench_kernels`` (under a minute).
 """
@@ -16,7 +19,8 @@ import numba as nb
 import numpy as np
 import torch
 
-from vbc.simplices.locate import _cell_of
+from vbc.geometry.predicates import point_triangle_dist
+from vbc.simplices.locate import cell_of
 
 from .common import DATA, median_time, write_table
 
@@ -51,7 +55,7 @@ def _count_loop(X, lo, cell, res, ptr, items, A, o, ginv, dist, out):
     """The location count pass with loops over a run-time dimension (the previous kernel)."""
     n, d = X.shape
     for i in nb.prange(n):
-        cid = _cell_of(X, i, lo, cell, res)
+        cid = cell_of(X, i, lo, cell, res)
         m = 0
         b = np.empty(4)
         for q in range(ptr[cid], ptr[cid + 1]):
@@ -86,14 +90,45 @@ def _location_rows() -> list:
     n, d = X.shape
     ptr = np.zeros(n + 1, np.int64)
     e1, e2, e3 = np.zeros(1, np.int64), np.zeros((1, d + 1), np.float32), np.zeros(1, np.float32)
-    t_new = median_time(lambda: _pairs_kernel(X, lo, loc.cell, loc.res, ptr_c, items, A, o, gi, r, 1e-6, True,
-                                              ptr, e1, e1, e2, e3), repeat=15, warmup=2)
+    best, no_mark = np.zeros(n), np.zeros(0, np.uint8)  # best: unused when dist >= 0; no marks
+    t_new = median_time(lambda: _pairs_kernel(X, lo, loc.cell, loc.res, ptr_c, items, A, o, gi, r, best, True,
+                                              ptr, e1, e1, e2, e3, no_mark, e1), repeat=15, warmup=2)
     out = np.zeros(n + 1, np.int64)
     t_old = median_time(lambda: _count_loop(X, lo, loc.cell, loc.res, ptr_c, items, A, o, gi, r, out),
                         repeat=15, warmup=2)
     assert np.array_equal(out[1:], ptr[1:])
     return [["location count pass, woody, 9,000 points", f"{1e3 * t_new:.2f} ms", f"{1e3 * t_old:.2f} ms",
              t_old / t_new, "unrolled vs loops over d"]]
+
+
+@nb.njit(parallel=True)
+def _distance_every_face(P, V, F):
+    """The boundary distance as the minimum over every face (the previous kernel)."""
+    out = np.empty(P.shape[0])
+    for i in nb.prange(P.shape[0]):
+        best = 1e300
+        for f in range(F.shape[0]):
+            best = min(best, point_triangle_dist(P[i], V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]))
+        out[i] = best
+    return out
+
+
+def _boundary_distance_rows() -> list:
+    from vbc.geometry import read_cage, sample_inside
+    from vbc.geometry.predicates import boundary_distance_3d as boundary_distance
+
+    rows = []
+    for name in ("3d/horse_cage.obj", "3d/armadillo_cage.obj"):
+        cage = read_cage(DATA / name)
+        V, F = cage.boundary_unit
+        X = sample_inside(cage, 100_000, np.random.default_rng(0))
+        assert np.array_equal(boundary_distance(X, V, F), _distance_every_face(X, V, F))
+        t_new = median_time(lambda: boundary_distance(X, V, F), repeat=5, warmup=1)
+        t_old = median_time(lambda: _distance_every_face(X, V, F), repeat=5, warmup=1)
+        rows.append([f"boundary distance, {name.split('/')[1].split('_')[0]} ({len(F)} faces), 100,000 points",
+                     f"{1e3 * t_new:.0f} ms", f"{1e3 * t_old:.0f} ms", t_old / t_new,
+                     "culled vs every triangle (equal values)"])
+    return rows
 
 
 def _torch_rows() -> list:
@@ -119,7 +154,7 @@ def _torch_rows() -> list:
 
 def main(quick: bool = False) -> None:
     torch.set_flush_denormal(True)
-    rows = _softplus_rows() + _location_rows() + _torch_rows()
+    rows = _softplus_rows() + _location_rows() + _torch_rows() + _boundary_distance_rows()
     write_table("bench_kernels", "CPU kernel choices (microbenchmarks)",
                 ["what", "chosen", "alternative", "alternative / chosen", "note"], rows,
                 notes="Medians of repeated runs in one process; see bench/bench_kernels.py for each case.")

@@ -184,3 +184,20 @@ def test_an_unused_3d_cage_vertex_is_named_from_1_as_in_the_file():
     V, F = cube_mesh()
     with pytest.raises(CageError, match=r"vertices \[9\] \(1-based\) are not used by any face"):
         make_cage(np.r_[V, [[5.0, 5.0, 5.0]]], F)
+
+
+@pytest.mark.parametrize("name,d", [("2d/woody_cage.txt", 2), ("3d/armadillo_cage.obj", 3)])
+def test_boundary_distance_equals_the_minimum_over_every_face(name, d):
+    from vbc.geometry import predicates as pr
+
+    cage = read_cage(data_path(name))
+    V, F = cage.boundary_unit
+    rng = np.random.default_rng(1)
+    lo, hi = V.min(0) - 0.3, V.max(0) + 0.3
+    X = np.r_[lo + (hi - lo) * rng.random((150, d)), V[:20], 0.5 * (V[F[:20, 0]] + V[F[:20, 1]])]
+    V_extra = np.r_[V, [lo - 5.0]]  # a vertex on no face must not bound anything
+    one = pr.point_segment_dist_2d if d == 2 else pr.point_triangle_dist
+    brute = np.array([min(one(x, *(V[i] for i in f)) for f in F) for x in X])
+    got = (pr.boundary_distance_2d if d == 2 else pr.boundary_distance_3d)(X, V_extra, F)
+    assert np.array_equal(got, brute)
+    assert np.all(got[150:] < 1e-12)  # vertices and edge midpoints lie on the boundary

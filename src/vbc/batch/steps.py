@@ -23,7 +23,7 @@ from contextlib import redirect_stdout
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import VBCError
+from ..errors import VBCError, is_interrupt
 from .jobs import Job
 
 STATE_FILE = ".batch-state.json"
@@ -181,7 +181,9 @@ def run_command(argv: list[str]) -> dict:
             rc = int(args.func(args) or 0)
         except VBCError as e:
             raise StepFailed(str(e).splitlines()[0] if str(e) else type(e).__name__)
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, SystemError) as e:  # SystemError: Ctrl-C inside a numba kernel
+            if not is_interrupt(e):
+                raise
             raise Interrupted()
     if rc == 130:
         raise Interrupted()

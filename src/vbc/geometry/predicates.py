@@ -243,22 +243,62 @@ def _boundary_distance_2d(P, V, E):
 
 
 boundary_distance_2d = chunked(_boundary_distance_2d, (0,), lambda P, V, F: F.shape[0])
+"""Distance (n,) from points P (n,2) to the polyline edges E (m,2), the minimum over every edge
+(a bounding-box cull costs as much as the point-segment distance it would skip)."""
 
 
 @nb.njit(parallel=True, cache=True)
-def _boundary_distance_3d(P, V, F):
-    """Distance (n,) from points P (n,3) to the triangle mesh (V, F)."""
+def _boundary_distance_3d(P, bound2, V, F, lo, hi):
+    """Distance (n,) from points P (n,3) to the triangles F (m,3), computing it only for the
+    triangles whose bounding box [lo, hi] (m,3) comes within the smaller of ``bound2`` (n,), a
+    squared upper bound, and the best squared distance found so far."""
     n = P.shape[0]
     out = np.empty(n)
     for i in nb.prange(n):
         best = 1e300
+        b2 = bound2[i]
         for f in range(F.shape[0]):
-            best = min(best, point_triangle_dist(P[i], V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]))
+            box = 0.0
+            for k in range(3):
+                x = P[i, k]
+                if x < lo[f, k]:
+                    box += (lo[f, k] - x) ** 2
+                elif x > hi[f, k]:
+                    box += (x - hi[f, k]) ** 2
+            if box > b2:
+                continue
+            dist = point_triangle_dist(P[i], V[F[f, 0]], V[F[f, 1]], V[F[f, 2]])
+            if dist < best:
+                best = dist
+                b2 = min(b2, dist * dist * (1.0 + 1e-9))
         out[i] = best
     return out
 
 
-boundary_distance_3d = chunked(_boundary_distance_3d, (0,), lambda P, V, F: F.shape[0])
+_boundary_distance_3d_slices = chunked(_boundary_distance_3d, (0, 1), lambda P, b, V, F, lo, hi: F.shape[0] / 8)
+
+
+def boundary_distance_3d(P: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Distance (n,) from points P (n, 3) to the triangle mesh (V, F): the minimum over every
+    triangle, found 7-9x faster on the shipped cages (bench/bench_kernels.md).
+
+    Why by hand: scipy has no point-to-mesh distance, trimesh's needs rtree and is slow in bulk,
+    and libigl is an optional copyleft extra. The nearest vertex on a face (a k-d tree) bounds
+    each point's distance from above, so only the triangles whose bounding box comes within that
+    bound (or within the best distance found so far) get the exact point-triangle distance."""
+    from scipy.spatial import cKDTree
+
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    if len(P) == 0 or len(F) == 0:
+        return np.full(len(P), 1e300)
+    used = np.unique(F)  # a vertex on no face bounds nothing
+    near, _ = cKDTree(V[used]).query(P)
+    bound2 = np.ascontiguousarray(near * near * (1.0 + 1e-9) + 1e-300)
+    corners = V[F]
+    return _boundary_distance_3d_slices(P, bound2, V, F, np.ascontiguousarray(corners.min(1)),
+                                        np.ascontiguousarray(corners.max(1)))
 
 
 FAST_WINDING_MIN = 2000
