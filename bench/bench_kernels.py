@@ -9,7 +9,9 @@ Each row times two ways of doing one thing, side by side in one process (medians
 - one Adam step on the default hash table (8 x 2^15 x 2): ``fused=True`` vs the plain loop;
 - the boundary distance of 100,000 interior samples (what a fit's sample pool needs):
   ``vbc.geometry.predicates.boundary_distance_3d`` (nearest-vertex bound, triangles culled by
-  their bounding boxes) vs the minimum over every triangle, on the horse and the armadillo.
+  their bounding boxes) vs the minimum over every triangle, on the horse and the armadillo;
+- reading the horse and armadillo meshes (OBJ): numpy's loadtxt for the common layout vs the
+  line-by-line loop (which still reads every other layout).
 
 Run: ``.venv/bin/python -m bench.bench_kernels`` (under a minute).
 """
@@ -131,6 +133,26 @@ def _boundary_distance_rows() -> list:
     return rows
 
 
+def _obj_rows() -> list:
+    from vbc.geometry import io
+
+    rows = []
+    for name in ("3d/horse_mesh.obj", "3d/armadillo_mesh.obj"):
+        t_bulk = median_time(lambda: io.read_mesh(DATA / name), repeat=5, warmup=1)
+        bulk = io._parse_obj_bulk
+        io._parse_obj_bulk = lambda text: None
+        try:
+            m = io.read_mesh(DATA / name)
+            t_loop = median_time(lambda: io.read_mesh(DATA / name), repeat=5, warmup=1)
+        finally:
+            io._parse_obj_bulk = bulk
+        fast = io.read_mesh(DATA / name)
+        assert np.array_equal(fast.V, m.V) and np.array_equal(fast.F, m.F)
+        rows.append([f"read_mesh, {name.split('/')[1]} ({len(m.V):,} vertices)", f"{1e3 * t_bulk:.0f} ms",
+                     f"{1e3 * t_loop:.0f} ms", t_loop / t_bulk, "loadtxt vs line loop (equal arrays)"])
+    return rows
+
+
 def _torch_rows() -> list:
     x = torch.randn(9000, 64, requires_grad=True)
 
@@ -154,7 +176,7 @@ def _torch_rows() -> list:
 
 def main(quick: bool = False) -> None:
     torch.set_flush_denormal(True)
-    rows = _softplus_rows() + _location_rows() + _torch_rows() + _boundary_distance_rows()
+    rows = _softplus_rows() + _location_rows() + _torch_rows() + _boundary_distance_rows() + _obj_rows()
     write_table("bench_kernels", "CPU kernel choices (microbenchmarks)",
                 ["what", "chosen", "alternative", "alternative / chosen", "note"], rows,
                 notes="Medians of repeated runs in one process; see bench/bench_kernels.py for each case.")

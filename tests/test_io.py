@@ -221,3 +221,58 @@ def test_deformed_3d_cage_may_self_intersect_and_carry_vertices_only(tmp_path):
     q = tmp_path / "v_only.obj"
     q.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in V2))
     assert np.array_equal(read_deformed_cage(q, cube), V2)
+
+
+OBJ_BODIES = [
+    "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 3 4\nf 1 4 2\nf 2 4 3\n",
+    "# header\nv 0 0 0 1\nv 1 0 0 0.5 0.2 0.1\nv 0 1 0\nvt 0 0\nvn 0 0 1\nf 1/1/1 2/1/1 3/1/1\n",
+    "v 0 0 0\r\nv 1 0 0\r\nv 1 1 0\r\nv 0 1 0\r\ng quad\r\nusemtl m\r\nf 1//1 2//1 3//1 4//1\r\n",
+    "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv -1 0.5 0\nf 1 2 3 4 5\n",
+    "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4 2\n",      # mixed corners: the line loop
+    "v 0 0 0\nv 1 0 0\nv 1 1 0\nf -3 -2 -1\n",                     # relative indices: the line loop
+    "v 0 0 0 # a comment\nv 1 0 0\nv 1 1 0\nf 1 2 3 # another\n",  # comments on data lines
+    "  v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n",                      # an indented line
+    "v 0 0\nv 1 0\nv 1 1\nl 1 2 3 1\n",                           # 2D: x y lines and a polyline
+    "v\t0\t0\t0\nv\t1\t0\t0\nv\t1\t1\t0\nf\t1\t2\t3\n",             # tabs
+    "v 1e-3 2.5E+2 -0\nv 1_0 0 0\nv 1 1 0\nf 1 2 3\n",             # exponents, an underscore
+]
+
+
+@pytest.mark.parametrize("body", OBJ_BODIES)
+def test_bulk_obj_parse_equals_the_line_loop(tmp_path, monkeypatch, body):
+    from vbc.geometry import io
+
+    p = tmp_path / "m.obj"
+    p.write_bytes(body.encode())
+    fast = io._parse_obj(p, MeshError)
+    fast_tris = io._obj_triangles(p, len(fast[0]), io._parse_obj(p, MeshError, array_faces=True)[2])
+    monkeypatch.setattr(io, "_parse_obj_bulk", lambda text: None)
+    slow = io._parse_obj(p, MeshError)
+    assert np.array_equal(fast[0], slow[0]) and fast[1] == slow[1] and fast[2] == slow[2]
+    assert np.array_equal(fast_tris, io._obj_triangles(p, len(slow[0]), slow[2]))  # quads split, polygons fanned
+
+
+@pytest.mark.parametrize("body,msg", [("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\nf 1 2 9\n", "refers to vertex 9"),
+                                      ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 0 1 2\n", "index 0"),
+                                      ("v 0 0 0\nv 1 0 x\nv 1 1 0\nf 1 2 3\n", "cannot parse line 2"),
+                                      ("v 0 0 0\nv \nv 1 1 0\nf 1 2 3\n", "cannot parse line 2")])
+def test_bulk_obj_parse_leaves_errors_to_the_line_loop(tmp_path, body, msg):
+    p = tmp_path / "m.obj"
+    p.write_text(body)
+    with pytest.raises(MeshError, match=msg):
+        read_mesh(p)
+
+
+def test_bulk_obj_parse_equals_the_line_loop_on_real_meshes(monkeypatch):
+    from vbc.geometry import io
+
+    from .conftest import DATA
+
+    files = sorted(DATA.glob("*/*.obj"))
+    if not files:
+        pytest.skip("no shared data")
+    fast = {f: read_mesh(f) for f in files if "mesh" in f.name}
+    monkeypatch.setattr(io, "_parse_obj_bulk", lambda text: None)
+    for f, m in fast.items():
+        slow = read_mesh(f)
+        assert np.array_equal(m.V, slow.V) and np.array_equal(m.F, slow.F), f

@@ -44,31 +44,11 @@ def progress(total: int, desc: str, quiet: bool):
 
 @contextmanager
 def spinner(desc: str, quiet: bool):
-    """A bar for a single long step without sub-steps: shows elapsed time on stderr."""
-    import threading
+    """A status line for a single long step without sub-steps: its name and elapsed time on stderr."""
+    from ..progress import Progress
 
-    from tqdm.auto import tqdm
-
-    if quiet:
+    with Progress(not quiet, after=0.0).phase(desc):
         yield
-        return
-    bar = tqdm(total=None, desc=desc, file=sys.stderr, leave=False, bar_format="{desc} {elapsed}")
-    stop = threading.Event()
-
-    def tick():
-        while not stop.wait(0.25):
-            bar.refresh()
-
-    th = threading.Thread(target=tick, daemon=True)
-    if sys.stderr.isatty():  # a log file gets the start and end lines only
-        th.start()
-    try:
-        yield
-    finally:
-        stop.set()
-        if th.is_alive():
-            th.join()
-        bar.close()
 
 
 def _default(o):

@@ -199,7 +199,10 @@ def run_bind(args) -> int:
     with Timer() as t:
         b = _binding_for(source, V, args)
     b.meta["mesh"] = Path(rest[0]).name
-    b.save(out)
+    from ..progress import Progress
+
+    with Progress(not (args.quiet or args.json)).phase(f"writing {out}"):  # compressed: seconds for big meshes
+        b.save(out)
     res = {"binding": str(out), "method": b.method, "dim": b.dim, "n_points": b.n_points,
            "n_cage": b.n_cage, "nnz": int(b.W.nnz), "density": b.density,
            "reproduction_error": b.meta.get("reproduction_error"), "seconds": t.seconds}

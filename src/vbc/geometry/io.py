@@ -114,11 +114,12 @@ def _drop_closing_vertex(V: np.ndarray, p: Path, expected: int | None = None) ->
 # indices against the whole file instead of the vertices defined so far, and refuses tabs,
 # comments after data and a byte-order mark. Only ``v``, ``l`` and ``f`` matter; other lines
 # (vt, vn, o, g, s, usemtl, mtllib, ...) are skipped.
-def _parse_obj(p: Path, error=CageError):
+def _parse_obj(p: Path, error=CageError, array_faces: bool = False):
     """The ``v``, ``l`` and ``f`` lines of a text OBJ: V (n, 3) float64 (x y lines get z = 0;
     a w or vertex colours after x y z are ignored), lines and faces as lists of 0-based vertex
     indices (``a``, ``a/b``, ``a//c``, ``a/b/c``; negative ones count back from the last vertex
-    defined before the line). Raises ``error`` (one line naming the file) on what is not OBJ."""
+    defined before the line). Raises ``error`` (one line naming the file) on what is not OBJ.
+    ``array_faces``: faces may come as one (m, k) int64 array (when every face has k corners)."""
     data = p.read_bytes()
     try:
         text = data.decode("utf-8-sig")
@@ -127,6 +128,10 @@ def _parse_obj(p: Path, error=CageError):
             raise error(f"{p}: not a valid OBJ file (not text)")
         text = data.decode("latin-1")  # an older exporter's comments or names; the numbers are ASCII
     text = re.sub(r"\\[ \t]*\r?\n", " ", text)  # a line ending in a backslash continues
+    bulk = _parse_obj_bulk(text)
+    if bulk is not None:
+        V, faces = bulk
+        return V, [], faces if array_faces else faces.tolist()
     V, lines, faces = [], [], []
     for no, ln in enumerate(text.splitlines(), 1):
         t = ln.split("#", 1)[0].split()
@@ -157,6 +162,43 @@ def _parse_obj(p: Path, error=CageError):
     return np.asarray(V, dtype=np.float64), lines, faces
 
 
+_SEP = (" ", "\t")
+
+
+def _parse_obj_bulk(text: str):
+    """What :func:`_parse_obj` returns, for the OBJ most exporters write, parsed by numpy's
+    loadtxt instead of a Python loop over the lines (several times faster on big meshes): ``v x y
+    z ...`` and ``f`` lines of positive indices (``a``, ``a/b``, ``a//c``, ``a/b/c``), every face
+    with the same number of corners, no comment on a ``v``/``f`` line, no ``l`` line and no
+    indented line. None for any other file, or on any doubt: the line loop reads it then (and
+    names what is wrong). Returns (V (n, 3), faces (m, k) int64, 0-based)."""
+    rows = text.splitlines()
+    if any(r[:1] in _SEP or r in ("v", "f", "l") or (r[:1] == "l" and r[1:2] in _SEP) for r in rows):
+        return None
+    vl = [r[2:] for r in rows if r[:1] == "v" and r[1:2] in _SEP]
+    fl = [r[2:] for r in rows if r[:1] == "f" and r[1:2] in _SEP]
+    if not vl or any("#" in r or not r.strip() for r in vl) or any("#" in r or not r.strip() for r in fl):
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # e.g. "input contained no data": take the line loop
+            V = np.loadtxt(vl, dtype=np.float64, usecols=(0, 1, 2), comments=None, ndmin=2)
+            faces = np.zeros((0, 3), np.int64)
+            if fl:
+                ftext = "\n".join(fl)
+                if "/" in ftext:
+                    ftext = re.sub(r"(?<=\d)/\S*", "", ftext)  # a/b/c -> a
+                F = np.loadtxt(ftext.splitlines(), dtype=np.int64, comments=None, ndmin=2)
+                if F.shape[0] != len(fl) or F.min() < 1:
+                    return None  # negative (relative) or zero indices: the line loop resolves or names them
+                faces = F - 1
+    except (ValueError, TypeError, OverflowError, Warning):
+        return None
+    if V.shape != (len(vl), 3):
+        return None
+    return V, faces
+
+
 def _check_obj_indices(p: Path, a: np.ndarray, n: int, what: str, error) -> np.ndarray:
     """``a`` (0-based OBJ indices) if every one names one of the file's n vertices, else ``error``."""
     if a.size and a.max() >= n:
@@ -168,6 +210,12 @@ def _obj_triangles(p: Path, n: int, faces, error=MeshError) -> np.ndarray:
     """(m, 3) int64 triangles of polygon ``faces`` (0-based) over n vertices: quads split
     (a b c), (c d a), larger polygons fanned from their first vertex; faces of fewer than 3
     vertices are skipped. Raises ``error`` if a face refers to a missing vertex."""
+    if isinstance(faces, np.ndarray):  # (m, k): every face has k corners
+        k = faces.shape[1]
+        tris = np.zeros((0, 3), np.int64) if k < 3 else \
+            np.concatenate([faces[:, [0, 1, 2]], faces[:, [2, 3, 0]]]).reshape(2, -1, 3).transpose(1, 0, 2) \
+            if k == 4 else np.stack([faces[:, [0, j, j + 1]] for j in range(1, k - 1)], axis=1)
+        return _check_obj_indices(p, np.ascontiguousarray(tris.reshape(-1, 3)), n, "a face", error)
     tris = []
     for f in faces:
         if len(f) == 4:
@@ -481,7 +529,7 @@ def read_mesh(path, dim: int | None = None) -> Mesh:
     _check_dim(dim, allow_none=True)
     fmt = ext[1:].upper()
     if ext == ".obj":
-        V, _, faces = _parse_obj(p, MeshError)
+        V, _, faces = _parse_obj(p, MeshError, array_faces=True)
         F = _obj_triangles(p, len(V), faces)
     else:
         if ext == ".off":

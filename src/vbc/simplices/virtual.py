@@ -10,6 +10,7 @@ import numpy as np
 from ..errors import VBCError
 from ..geometry.cage import Cage, check_points
 from ..geometry.sampling import sample_inside
+from ..progress import Progress
 from .enumerate import corners_and_boundary, interior_simplices
 from .locate import CONTAIN_TOL, SNAP_TOL, SimplexLocator
 from .prune import hole_probes
@@ -84,7 +85,7 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
                             max_per_vertex: int | None = None, coverage: int = DEFAULT_COVERAGE,
                             coverage_samples: int | None = None, seed: int = 0,
                             tol: float = 1e-7, min_height: float = 1e-5, count_interior: bool = False,
-                            progress: bool = False) -> VirtualSimplices:
+                            progress: bool | Progress = False) -> VirtualSimplices:
     """Find the pruned interior simplices (min longest edge), then ensure coverage (Algorithm 1).
 
     Parameters
@@ -100,8 +101,8 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
     count_interior : bool
         Also enumerate every interior simplex, for the count of the paper's Table 2 (O(K^(d+1))
         candidates: small cages only). The kept set does not depend on it.
-    progress : bool
-        Progress bars on stderr for the phases that take over 2 s.
+    progress : bool or :class:`~vbc.progress.Progress`
+        Progress on stderr once the build has run 2 s (or the given job's progress: from its start).
 
     The pruned set is found by :class:`~vbc.simplices.search.SimplexSearch` without enumerating
     every interior simplex (it equals pruning the full enumeration). After the samples of
@@ -138,7 +139,7 @@ def _build(cage: Cage, mesh_vertices, max_per_vertex, coverage, coverage_samples
     d = cage.dim
     Mp = DEFAULT_MAX_PER_VERTEX[d] if max_per_vertex is None else int(max_per_vertex)
     check_memory(cage.n_vertices, d)
-    bar = _bar_factory() if progress else None
+    bar = progress if isinstance(progress, Progress) else Progress(bool(progress))
     Vt, Ft = corners_and_boundary(cage)  # the cage's vertices, then any domain mesh's
     search = SimplexSearch(Vt, Ft, winding=cage.winding_domain, tol=tol, min_height=min_height,
                            progress=bar, n_corners=cage.n_vertices)
@@ -152,7 +153,8 @@ def _build(cage: Cage, mesh_vertices, max_per_vertex, coverage, coverage_samples
     n_pruned = len(kept)
     rng = np.random.default_rng(seed)
     ns = DEFAULT_COVERAGE_SAMPLES[d] if coverage_samples is None else int(coverage_samples)
-    base = sample_inside(cage, max(ns, DEFAULT_COVERAGE_SAMPLES[d]), rng)  # also the probes' seed points
+    with bar.phase("simplices: coverage samples"):
+        base = sample_inside(cage, max(ns, DEFAULT_COVERAGE_SAMPLES[d]), rng)  # also the probes' seed points
     pts = [base[:ns]]
     if mesh_vertices is not None and len(mesh_vertices):
         pts.append(cage.norm.to_unit(mesh_vertices))
@@ -164,16 +166,19 @@ def _build(cage: Cage, mesh_vertices, max_per_vertex, coverage, coverage_samples
     n_probe = max(HOLE_VOLUME_SAMPLES[d], HOLE_PROBES_PER_VERTEX[d] * cage.n_vertices)
     faces = None if cage.domain == "mesh" else cage.F  # faces on the boundary need no probes
     for r in range(HOLE_ROUNDS if coverage > 0 else 0):
-        jitter = base[rng.integers(0, len(base), n_probe)] + h * rng.standard_normal((n_probe, d))
-        probes = np.concatenate([hole_probes(cage.Vn, kept, rng, HOLE_PROBES_PER_FACE, cage_faces=faces), jitter])
+        with bar.phase(f"simplices: holes {r + 1} (probes)"):
+            jitter = base[rng.integers(0, len(base), n_probe)] + h * rng.standard_normal((n_probe, d))
+            probes = np.concatenate([hole_probes(cage.Vn, kept, rng, HOLE_PROBES_PER_FACE, cage_faces=faces),
+                                     jitter])
         kept, more, _ = _cover(search, cage, kept, probes, coverage, bar, f"simplices: holes {r + 1}")
         added += more
         if more == 0:
             break
-    if cage.domain == "mesh" and coverage > 0:
-        _require_domain_covered(cage, kept, base)
-    if mesh_vertices is not None and len(mesh_vertices) and coverage > 0:
-        _require_mesh_covered(cage, kept, cage.norm.to_unit(mesh_vertices))
+    with bar.phase("simplices: coverage check"):
+        if cage.domain == "mesh" and coverage > 0:
+            _require_domain_covered(cage, kept, base)
+        if mesh_vertices is not None and len(mesh_vertices) and coverage > 0:
+            _require_mesh_covered(cage, kept, cage.norm.to_unit(mesh_vertices))
     if impossible:
         import warnings
 
@@ -183,7 +188,10 @@ def _build(cage: Cage, mesh_vertices, max_per_vertex, coverage, coverage_samples
             f"{impossible} of {len(pts)} interior samples lie in no virtual simplex of cage vertices inside the "
             "domain (where the cage's faces cross each other or leave openings); coordinates are undefined "
             "there, and eval / bind refuse such points"), stacklevel=2)
-    interior = interior_simplices(cage, tol=tol, min_height=min_height).interior if count_interior else None
+    interior = None
+    if count_interior:
+        with bar.phase("simplices: every interior simplex (--count-interior)"):
+            interior = interior_simplices(cage, tol=tol, min_height=min_height).interior
     stats = SimplexStats(
         dim=d, cage_vertices=cage.n_vertices, possible=math.comb(cage.n_vertices, d + 1), interior=interior,
         used=len(kept), pruned=n_pruned, coverage_added=added, uncoverable_points=impossible,
@@ -194,7 +202,7 @@ def _build(cage: Cage, mesh_vertices, max_per_vertex, coverage, coverage_samples
 
 
 def _cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, points: np.ndarray, per_point: int,
-           bar, desc: str):
+           bar: Progress, desc: str):
     """Add simplices so that every point (unit frame) inside the domain lies in a kept one.
 
     Returns (kept (s, d+1) in lexicographic order, number added, number of points in the domain
@@ -204,22 +212,22 @@ def _cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, points: np.ndarr
         return kept, 0, 0
     import torch
 
-    loc = SimplexLocator(cage.Vn[kept], dtype=torch.float64)
-    X = np.ascontiguousarray(points, dtype=np.float64)
-    # covered = inside a kept simplex up to round-off (not merely within the snap band, where
-    # W V = x would hold only to the band's width)
-    unc = np.flatnonzero(~loc.covered(torch.as_tensor(X), CONTAIN_TOL).numpy())
-    if unc.size == 0:
-        return kept, 0, 0
-    inside = cage.winding_number_unit(X[unc]) > 0.5
-    # outside the domain: fine when within the snap band of a kept simplex (on the boundary up to
-    # rounding; inference takes the nearest simplices there), else in no interior simplex
-    out = unc[~inside]
-    outside = int((~loc.covered(torch.as_tensor(X[out]), SNAP_TOL).numpy()).sum()) if out.size else 0
-    pbar = bar(total=int(inside.sum()), desc=desc) if bar else None
+    with bar.phase(f"{desc} (locating {len(points):,} points)"):
+        loc = SimplexLocator(cage.Vn[kept], dtype=torch.float64)
+        X = np.ascontiguousarray(points, dtype=np.float64)
+        # covered = inside a kept simplex up to round-off (not merely within the snap band, where
+        # W V = x would hold only to the band's width)
+        unc = np.flatnonzero(~loc.covered(torch.as_tensor(X), CONTAIN_TOL).numpy())
+        if unc.size == 0:
+            return kept, 0, 0
+        inside = cage.winding_number_unit(X[unc]) > 0.5
+        # outside the domain: fine when within the snap band of a kept simplex (on the boundary up
+        # to rounding; inference takes the nearest simplices there), else in no interior simplex
+        out = unc[~inside]
+        outside = int((~loc.covered(torch.as_tensor(X[out]), SNAP_TOL).numpy()).sum()) if out.size else 0
+    pbar = bar(total=int(inside.sum()), desc=desc)
     new, none = search.cover(X[unc[inside]], per_point, progress=pbar)
-    if pbar is not None:
-        pbar.close()
+    pbar.close()
     if not new:
         return kept, 0, outside + none
     allk = np.unique(np.concatenate([kept] + new), axis=0)
@@ -253,13 +261,3 @@ def _require_mesh_covered(cage: Cage, kept: np.ndarray, Xn: np.ndarray) -> None:
         raise VBCError(f"{bad.size} of {len(Xn)} mesh vertices lie in no virtual simplex of cage vertices inside "
                        f"the domain (vertex {bad[0]} at {np.array2string(x, precision=4, separator=', ')}): the "
                        "cage's faces cross each other or leave openings there; fix the cage there")
-
-
-def _bar_factory():
-    """tqdm bars on stderr that appear only for phases longer than 2 s."""
-    import sys
-    from functools import partial
-
-    from tqdm.auto import tqdm
-
-    return partial(tqdm, file=sys.stderr, delay=2.0, leave=False, dynamic_ncols=True)

@@ -14,6 +14,7 @@ from ..errors import VBCError
 from ..field.model import VBCModel
 from ..field.torch_state import torch_device, with_torch_defaults
 from ..geometry.cage import Cage
+from ..progress import Progress
 from ..simplices.virtual import VirtualSimplices, build_virtual_simplices
 from .config import TrainConfig, check_seed
 from .optim import AdamLoop, PlateauRule, flush_denormal, warmup_cosine
@@ -96,7 +97,8 @@ def check_energy(energy: str) -> None:
 
 @with_torch_defaults
 def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: bool = True,
-          pool_size: int | None = None, callback=None, memo_bytes: int = PAIR_MEMO_BYTES) -> FitReport:
+          pool_size: int | None = None, callback=None, memo_bytes: int = PAIR_MEMO_BYTES,
+          progress: Progress | None = None) -> FitReport:
     """Optimize ``model`` in place with :class:`~vbc.training.optim.AdamLoop`.
 
     Each step takes the next of the sample pool's fixed batches (a fresh order every epoch); a
@@ -108,15 +110,18 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
     directions (the first ``tc.batch`` samples of the pool, the same at every checkpoint).
     Ctrl-C stops and keeps that model. ``callback(step, loss)`` is called after every step.
     Seeded by ``seed`` through private generators; torch's global RNG and denormal mode are left
-    as they were.
+    as they were. ``progress``: the job whose progress the set-up's status lines join (default:
+    one of this fit's own, shown after 2 s unless ``quiet``).
     """
     check_energy(energy)
     check_seed(seed)
     t_start = time.perf_counter()
+    bar = progress or Progress(not quiet)
     with flush_denormal():
         # a stencil point can leave the cage only if its sample lies within h of the boundary
-        pool = SamplePool(model.cage, tc.r, pool_size or max(20 * tc.batch, 100_000), seed, model.device,
-                          near=tc.h * (1 + 1e-6))
+        with bar.phase("fit: sample pool"):
+            pool = SamplePool(model.cage, tc.r, pool_size or max(20 * tc.batch, 100_000), seed, model.device,
+                              near=tc.h * (1 + 1e-6))
         n_check = min(tc.batch, len(pool.X))
         memo = PairMemo(memo_bytes)
 
@@ -141,16 +146,17 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
 
         warm = None
         if tc.warm_start != "none" and tc.warm_steps > 0:
-            warm = warm_start(model, tc, pool, seed, quiet, memo=memo)
+            warm = warm_start(model, tc, pool, seed, quiet, memo=memo, progress=bar)
             if warm.interrupted:
                 return FitReport(energy=energy, steps_done=0, best_step=0, best_loss=checkpoint_energy(),
                                  final_loss=math.nan, seconds=time.perf_counter() - t_start, stopped_by="interrupt",
                                  warm_steps=warm.steps_done, warm_seconds=warm.seconds)
         schedule = warmup_cosine(tc.steps, tc.warmup, tc.lr_final) if tc.schedule == "cosine" else None
         stop = PlateauRule(tc.plateau_window, tc.plateau_tol, tc.min_steps) if tc.stop == "plateau" else None
-        loop = AdamLoop(model.parameters(), tc.lr, tc.steps, checkpoint_energy, tc.eval_every,
-                        lr_decay=tc.lr_decay, decay_every=tc.lr_decay_every, desc=f"fit {energy}", quiet=quiet,
-                        callback=callback, schedule=schedule, stop=stop)
+        with bar.phase("fit: optimizer"):  # torch's Adam imports torch._dynamo the first time (1-2 s)
+            loop = AdamLoop(model.parameters(), tc.lr, tc.steps, checkpoint_energy, tc.eval_every,
+                            lr_decay=tc.lr_decay, decay_every=tc.lr_decay_every, desc=f"fit {energy}", quiet=quiet,
+                            callback=callback, schedule=schedule, stop=stop)
         r = loop.run(loss)
     ws = 0.0 if warm is None else warm.seconds
     return FitReport(energy=energy, steps_done=r.steps_done, best_step=r.best_step, best_loss=r.best_loss,
@@ -160,7 +166,7 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
 
 
 def warm_start(model: VBCModel, tc: TrainConfig, pool: SamplePool, seed: int, quiet: bool = True,
-               memo: PairMemo | None = None):
+               memo: PairMemo | None = None, progress: Progress | None = None):
     """Regress the field onto a classical solution (``tc.warm_start``: harmonic coordinates on
     the default interior mesh) at the pool's samples for ``tc.warm_steps`` Adam steps at rate
     ``tc.lr`` (mean squared coordinate error; one mollified field evaluation per sample), on
@@ -172,7 +178,9 @@ def warm_start(model: VBCModel, tc: TrainConfig, pool: SamplePool, seed: int, qu
     b = tc.warm_batch or tc.batch
     n = min(len(pool.X), max(20 * b, 20_000))
     X = pool.X[:n]
-    H = HarmonicCoordinates(model.cage)(model.cage.norm.from_unit(X.double().cpu().numpy()))
+    bar = progress or Progress(not quiet)
+    with bar.phase("warm start: harmonic coordinates"):
+        H = HarmonicCoordinates(model.cage)(model.cage.norm.from_unit(X.double().cpu().numpy()))
     H = torch.as_tensor(H, dtype=torch.float32, device=X.device)
     batches = FixedBatches(n, b, torch.Generator(device="cpu").manual_seed(seed + 3), X.device)
 
@@ -186,8 +194,9 @@ def warm_start(model: VBCModel, tc: TrainConfig, pool: SamplePool, seed: int, qu
         return mse(idx, c)
 
     fixed = torch.arange(min(n, b), device=X.device)  # the first batch
-    loop = AdamLoop(model.parameters(), tc.lr, tc.warm_steps, lambda: float(mse(fixed, 0)), tc.warm_steps,
-                    desc="warm start", quiet=quiet)
+    with bar.phase("warm start: optimizer"):  # torch's first Adam imports torch._dynamo (1-2 s)
+        loop = AdamLoop(model.parameters(), tc.lr, tc.warm_steps, lambda: float(mse(fixed, 0)), tc.warm_steps,
+                        desc="warm start", quiet=quiet)
     r = loop.run(step_loss)
     r.seconds = time.perf_counter() - t0
     return r
@@ -239,11 +248,12 @@ def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv",
     dev = torch_device(device)
     if max_per_vertex is None:
         max_per_vertex = ps.max_per_vertex(cage.dim)
+    bar = Progress(not quiet)  # one job: nothing shows in its first 2 s, every phase after them
     vs = simplices or build_virtual_simplices(cage, mesh_vertices, max_per_vertex=max_per_vertex, seed=seed,
-                                              progress=not quiet)
+                                              progress=bar)
     model = VBCModel(vs, ps.field, seed=seed, meta={"energy": energy, "preset": ps.name, "train": tc.as_dict(),
                                                      "seed": seed}).to(dev)
-    model.report = train(model, energy, tc, seed=seed, quiet=quiet, callback=callback)
+    model.report = train(model, energy, tc, seed=seed, quiet=quiet, callback=callback, progress=bar)
     model.meta.update(steps_done=model.report.steps_done, best_step=model.report.best_step,
                       train_seconds=model.report.seconds, stopped_by=model.report.stopped_by)
     model.eval()
