@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from vbc.geometry import make_cage, read_cage, read_mesh, sample_inside
+from vbc.geometry import make_cage, read_cage, read_mesh, sample_inside, simplex_barycentric
 from vbc.simplices import build_virtual_simplices, interior_simplices
 from vbc.simplices.prune import hole_probes
 
@@ -330,3 +330,45 @@ def test_a_cage_too_big_for_memory_exits_2_with_one_line(tmp_path, capsys, monke
     monkeypatch.setattr(virtual, "check_memory", no_memory)
     rc, _, err = run_cli(["simplices", data_path("2d/woody_cage.txt")], capsys)
     assert rc == 2 and "out of memory (Unable to allocate 9 GiB)" in error_line(err)
+
+
+def _probes_beyond_half(d):
+    """Simplex s and a simplex t that covers only half of the face of s opposite corner 0 from
+    beyond: the gap probes of that face lie over the other half, just beyond it."""
+    if d == 2:
+        V = np.array([[0.0, 0.0], [1.0, -1.0], [1.0, 1.0], [1.0, 0.0], [2.0, -1.0]])
+        kept = np.array([[0, 1, 2], [1, 3, 4]])  # t spans the face's half y < 0, beyond x = 1
+    else:
+        V = np.array([[0.0, 0.0, 0.0], [1.0, -1.0, -1.0], [1.0, 1.0, -1.0], [1.0, 0.0, 1.0],
+                      [1.0, 1.0, 0.0], [2.0, 0.0, -1.0]])
+        kept = np.array([[0, 1, 2, 3], [1, 2, 4, 5]])  # t spans the face's part below (1,2,4)
+    return V, kept
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_gap_probes_lie_beyond_the_uncovered_part_of_a_face(d):
+    from vbc.simplices.gaps import PROBE_DEPTH, gap_probes
+
+    V, kept = _probes_beyond_half(d)
+    P, owner = gap_probes(V, kept, np.array([[0, 0]]), np.random.default_rng(0))
+    assert len(P) > 0 and (owner == 0).all()
+    B = simplex_barycentric(P, np.repeat(V[kept[:1]], len(P), 0))
+    assert np.allclose(B[:, 0], -PROBE_DEPTH)  # just beyond the face opposite corner 0
+    T = simplex_barycentric(P, np.repeat(V[kept[1:]], len(P), 0))
+    assert (T.min(1) < -1e-9).all()  # none where t covers
+    if d == 2:
+        assert (P[:, 1] > 0).all()
+    if d == 2:  # a face whose whole beyond t covers: nothing to probe
+        P2, _ = gap_probes(V, np.r_[kept, [[1, 3, 0]]], np.array([[2, 2]]), np.random.default_rng(0))
+        assert len(P2) == 0
+
+
+def test_twinned_faces_are_faces_shared_across():
+    from vbc.simplices.virtual import _twinned_faces
+
+    V = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0],
+                  [0.1, 0.1, 0.5]])
+    kept = np.array([[0, 1, 2, 3], [0, 1, 2, 4], [0, 1, 2, 5]])  # 3 and 5 on one side of (0,1,2), 4 on the other
+    tw = _twinned_faces(V, kept)
+    assert tw[0, 3] and tw[1, 3] and tw[2, 3]
+    assert not tw[0, :3].any()

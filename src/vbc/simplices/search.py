@@ -441,10 +441,12 @@ class SimplexSearch:
         raise AssertionError("unreachable: the last round classified every candidate that may be kept")
 
     # ------------------------------------------------------------------ coverage
-    def cover(self, X: np.ndarray, per_point: int, batch: int = 256, progress=None) -> tuple[list[np.ndarray], int]:
+    def cover(self, X: np.ndarray, per_point: int, batch: int = 256, progress=None,
+              max_vertices: int | None = None) -> tuple[list[np.ndarray], int]:
         """For each point of X (n, d) (unit frame; callers pass only uncovered points), the up to
         ``per_point`` interior simplices with the shortest longest edge among those containing it
-        and incident to its closest cage vertex (the next closest if none is interior).
+        and incident to its closest cage vertex (the next closest if none is interior; at most
+        ``max_vertices`` of them, then the point counts as one no interior simplex covers).
 
         Returns (list of (m, d+1) simplices to add, number of points no interior simplex covers).
         Points are handled in batches; a point covered by what earlier batches added is skipped.
@@ -462,7 +464,7 @@ class SimplexSearch:
         while todo.size:
             B, todo = todo[:size], todo[size:]
             size = min(batch, 2 * size)
-            picks, none = self._cover_batch(X[B], per_point)
+            picks, none = self._cover_batch(X[B], per_point, max_vertices=max_vertices)
             impossible += none
             if progress is not None:
                 progress.update(len(X) - len(todo) - progress.n)
@@ -474,7 +476,7 @@ class SimplexSearch:
                     todo = todo[~cov]
         return added, impossible
 
-    def _cover_batch(self, X: np.ndarray, Mc: int, T: int = 8, T_max: int = 512):
+    def _cover_batch(self, X: np.ndarray, Mc: int, T: int = 8, T_max: int = 512, max_vertices: int | None = None):
         """See :meth:`cover`. A point's candidates are listed ``T`` at a time, and the page doubles
         (up to ``T_max``) on every round in which some point needs more: where most candidates
         are not interior, each page is a fresh search of the vertex's candidates up to its end."""
@@ -486,6 +488,7 @@ class SimplexSearch:
         got: list[list[np.ndarray]] = [[] for _ in range(n)]
         active = np.arange(n)
         none = 0
+        last = self.K if max_vertices is None else min(self.K, max_vertices)
         while active.size:
             out, total, vpos_now = _containing_by_slices(np.ascontiguousarray(X[active]), near[active],
                                                          vpos[active], offset[active], T, self.Vc, self.valid,
@@ -505,7 +508,7 @@ class SimplexSearch:
                     inter[rows, cols] = res
             nxt = []
             for r, p in enumerate(active):
-                if vpos[p] >= self.K:  # every vertex tried: no interior simplex contains it
+                if vpos[p] >= last:  # every vertex tried: no interior simplex contains it
                     none += 1
                     continue
                 have = sum(len(g) for g in got[p])

@@ -13,6 +13,7 @@ from ..geometry.sampling import sample_inside
 from ..progress import Progress
 from .enumerate import corners_and_boundary, interior_simplices
 from .locate import CONTAIN_TOL, SNAP_TOL, SimplexLocator
+from .gaps import gap_probes
 from .prune import hole_probes
 from .search import SimplexSearch, check_memory
 
@@ -25,6 +26,12 @@ HOLE_PROBES_PER_VERTEX = {2: 200, 3: 1000}
 """... and at least this many per cage vertex (bigger cages have more, smaller holes)."""
 HOLE_PROBES_PER_FACE = 4
 HOLE_ROUNDS = 4
+GAP_ROUNDS = 4
+"""Rounds of exact gap probes after the random ones (:mod:`vbc.simplices.gaps`)."""
+HOLE_SEARCH_VERTICES = 8
+"""A hole probe is searched for at its nearest this many cage vertices (then given up: probes
+just beyond faces near the boundary can lie where no interior simplex goes, and a search over
+every vertex for each would take minutes)."""
 SEARCH_METHOD = ("search by increasing longest edge, exact test of each candidate with an unsaturated "
                  "corner (vbc.simplices.search)")
 
@@ -108,7 +115,11 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
     every interior simplex (it equals pruning the full enumeration). After the samples of
     Algorithm 1, rounds of hole probes (points just outside every kept simplex face, and the interior
     samples jittered by their spacing) add simplices until a round finds no uncovered probe inside the domain:
-    sampling alone left the armadillo with small holes deep inside.
+    sampling alone left the armadillo with small holes deep inside. Then rounds of exact gap probes
+    (:mod:`vbc.simplices.gaps`: every face of a kept simplex minus what the others cover beyond
+    it) cover what random probes pass over: gaps flat against a face, up to 17 in 1,000,000
+    interior points of a sphere, a torus or a 1,000-vertex polygon, none after them
+    (bench/bench_coverage.md).
     """
     if not isinstance(cage, Cage):
         raise VBCError(f"build_virtual_simplices needs a Cage (vbc.read_cage(path) or vbc.make_cage(V, F)), "
@@ -164,13 +175,26 @@ def _build(cage: Cage, mesh_vertices, max_per_vertex, coverage, coverage_samples
     # domain; few land outside, so few need the inside test)
     h = (abs(cage.volume()) * cage.norm.scale ** d / len(base)) ** (1.0 / d)
     n_probe = max(HOLE_VOLUME_SAMPLES[d], HOLE_PROBES_PER_VERTEX[d] * cage.n_vertices)
+    # faces of kept simplices known to have nothing uncovered beyond them inside the domain (adding
+    # simplices only covers more, so such a face needs no second look), and the cage's faces, which
+    # have the outside beyond them
+    done: set = set()
+    on_cage = set() if cage.domain == "mesh" else {tuple(f) for f in np.sort(cage.F, axis=1)}
     faces = None if cage.domain == "mesh" else cage.F  # faces on the boundary need no probes
-    for r in range(HOLE_ROUNDS if coverage > 0 else 0):
+    for r in range(HOLE_ROUNDS if coverage > 0 else 0):  # random probes: cheap, most holes
         with bar.phase(f"simplices: holes {r + 1} (probes)"):
             jitter = base[rng.integers(0, len(base), n_probe)] + h * rng.standard_normal((n_probe, d))
             probes = np.concatenate([hole_probes(cage.Vn, kept, rng, HOLE_PROBES_PER_FACE, cage_faces=faces),
                                      jitter])
         kept, more, _ = _cover(search, cage, kept, probes, coverage, bar, f"simplices: holes {r + 1}")
+        added += more
+        if more == 0:
+            break
+    for r in range(GAP_ROUNDS if coverage > 0 else 0):  # then every face's exact gaps: the rest
+        with bar.phase(f"simplices: gaps {r + 1} (faces)"):
+            gaps, done = _gap_round(cage, kept, rng, done, on_cage)
+        kept, more, _ = _cover(search, cage, kept, gaps, coverage, bar, f"simplices: gaps {r + 1}",
+                               max_vertices=HOLE_SEARCH_VERTICES)
         added += more
         if more == 0:
             break
@@ -202,7 +226,7 @@ def _build(cage: Cage, mesh_vertices, max_per_vertex, coverage, coverage_samples
 
 
 def _cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, points: np.ndarray, per_point: int,
-           bar: Progress, desc: str):
+           bar: Progress, desc: str, max_vertices: int | None = None):
     """Add simplices so that every point (unit frame) inside the domain lies in a kept one.
 
     Returns (kept (s, d+1) in lexicographic order, number added, number of points in the domain
@@ -226,12 +250,57 @@ def _cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, points: np.ndarr
         out = unc[~inside]
         outside = int((~loc.covered(torch.as_tensor(X[out]), SNAP_TOL).numpy()).sum()) if out.size else 0
     pbar = bar(total=int(inside.sum()), desc=desc)
-    new, none = search.cover(X[unc[inside]], per_point, progress=pbar)
+    new, none = search.cover(X[unc[inside]], per_point, progress=pbar, max_vertices=max_vertices)
     pbar.close()
     if not new:
         return kept, 0, outside + none
     allk = np.unique(np.concatenate([kept] + new), axis=0)
     return allk, len(allk) - len(kept), outside + none
+
+
+def _gap_round(cage: Cage, kept: np.ndarray, rng: np.random.Generator, done: set,
+               on_cage: set) -> tuple[np.ndarray, set]:
+    """Probes (p, d) inside the domain just beyond the uncovered parts of the kept simplices'
+    faces (:func:`vbc.simplices.gaps.gap_probes`), checking only the faces that are neither
+    ``on_cage`` (sorted vertex tuples) nor ``done`` ((sorted vertex tuple, the vertex opposite):
+    the side matters); returns them and ``done`` with the checked faces that have no such part."""
+    d = cage.dim
+    twinned = _twinned_faces(cage.Vn, kept)
+    faces, keys = [], []
+    for i in range(d + 1):
+        for s, (f, o) in enumerate(zip(np.sort(np.delete(kept, i, axis=1), axis=1).tolist(), kept[:, i].tolist())):
+            if twinned[s, i]:
+                continue
+            f = tuple(f)
+            if f not in on_cage and (f, o) not in done:
+                faces.append((s, i))
+                keys.append((f, o))
+    faces = np.array(faces, dtype=np.int64).reshape(-1, 2)
+    P, owner = gap_probes(cage.Vn, kept, faces, rng)  # one per face with a gap (checked again next round)
+    inside = cage.winding_number_unit(P) > 0.5 if len(P) else np.zeros(0, bool)
+    gappy = np.zeros(len(faces), bool)
+    gappy[owner[inside]] = True
+    done = done | {k for k, g in zip(keys, gappy) if not g}
+    return P[inside], done
+
+
+def _twinned_faces(Vn: np.ndarray, kept: np.ndarray) -> np.ndarray:
+    """(s, d+1) bool: the face of kept simplex s opposite corner i is also a face of a kept simplex
+    on its other side, which covers everything just beyond it (most faces in a big kept set)."""
+    s, d1 = kept.shape
+    K = int(kept.max()) + 1
+    key = np.zeros((s, d1), np.int64)
+    side = np.zeros((s, d1), np.int8)
+    for i in range(d1):
+        F = np.sort(np.delete(kept, i, axis=1), axis=1)
+        for j in range(d1 - 1):
+            key[:, i] = key[:, i] * K + F[:, j]
+        E = Vn[F[:, 1:]] - Vn[F[:, :1]]  # (s, d, d) edges from the first corner
+        M = np.concatenate([E, (Vn[kept[:, i]] - Vn[F[:, 0]])[:, None]], axis=1)  # the opposite corner last
+        side[:, i] = np.sign(np.linalg.det(M)).astype(np.int8)
+    k, sd = key.ravel(), side.ravel()
+    both = np.intersect1d(k[sd > 0], k[sd < 0])
+    return np.isin(k, both).reshape(s, d1)
 
 
 def _uncovered(cage: Cage, kept: np.ndarray, Xn: np.ndarray) -> np.ndarray:

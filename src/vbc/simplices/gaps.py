@@ -1,0 +1,458 @@
+"""Gaps between the kept simplices, found from their faces instead of by chance.
+
+The union U of the kept simplices must cover the domain. A gap (a part of the domain outside U)
+is bounded by faces of kept simplices, and beyond such a face, where the gap is, no other kept
+simplex goes. So for every face f of every kept simplex s, this module takes the plane of f and
+subtracts from f the cross-section of every other kept simplex that reaches beyond f (to the side
+away from s): what is left of f are exactly the places where nothing covers the points just
+beyond f. A point just beyond the largest piece left is a probe the coverage step then covers
+(or, if it lies outside the domain, skips: faces on the domain's boundary have nothing beyond
+them), and the build checks that face again in its next round.
+
+Random probes just outside the faces (:func:`vbc.simplices.prune.hole_probes`, which the build
+still runs first: they are cheap and find most holes) pass over gaps that lie flat against a
+face: after them, 1 to 17 in 1,000,000 interior points of the armadillo, a 451-vertex sphere, a
+576-vertex torus and 441- and 1,000-vertex decimated cages lay in no kept simplex, and none after
+the gap rounds (bench/bench_coverage.md). This check is exact up to
+round-off: pieces smaller than ``MIN_PIECE`` of their face count as covered, and a face whose
+pieces outgrow the fixed buffers gets a probe at a random point of it instead.
+
+Why by hand: this is polygon clipping (a convex polygon minus convex polygons, in the plane of
+each of 10^4-10^5 faces, against the few hundred simplices near it), which needs to run compiled;
+no maintained Python library clips polygons in bulk from numba (shapely's GEOS calls are per
+polygon and would take minutes here).
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from .locate import SNAP_TOL, SimplexLocator
+
+PROBE_DEPTH = 2 * SNAP_TOL
+"""Barycentric depth of a gap probe beyond its face: a gap thinner than the snap band is harmless
+(inference takes the nearest simplices there)."""
+MIN_PIECE = 1e-9
+"""Pieces of a face with less than this share of its area (or width) count as covered (round-off
+along shared edges)."""
+PLANE_TOL = 1e-12
+"""Distance (unit frame) within which a corner counts as on a face's plane."""
+MAXP = 128
+"""Uncovered pieces one face may have while it is being clipped (more: random probes instead)."""
+MAX_SECTIONS = 4096
+"""Cross-sections of other simplices one face may meet (more: random probes instead)."""
+MAXV = 16
+"""Corners one piece may have."""
+
+
+@nb.njit(cache=True, inline="always")
+def _area(P, n):
+    a = 0.0
+    for k in range(n):
+        j = (k + 1) % n
+        a += P[k, 0] * P[j, 1] - P[j, 0] * P[k, 1]
+    return 0.5 * a
+
+
+@nb.njit(cache=True, inline="always")
+def _perimeter(P, n):
+    s = 0.0
+    for k in range(n):
+        j = (k + 1) % n
+        s += math.hypot(P[j, 0] - P[k, 0], P[j, 1] - P[k, 1])
+    return s
+
+
+@nb.njit(cache=True)
+def _clip_half(P, n, ax, ay, bx, by, keep_left, out):
+    """Clip the convex polygon P[:n] (CCW) to the left (or right) of the line a -> b; write the
+    result to out and return its corner count (0: empty; -1: more than MAXV corners)."""
+    m = 0
+    for k in range(n):
+        j = (k + 1) % n
+        sk = (bx - ax) * (P[k, 1] - ay) - (by - ay) * (P[k, 0] - ax)
+        sj = (bx - ax) * (P[j, 1] - ay) - (by - ay) * (P[j, 0] - ax)
+        if not keep_left:
+            sk, sj = -sk, -sj
+        if sk >= 0:
+            if m >= MAXV:
+                return -1
+            out[m, 0] = P[k, 0]
+            out[m, 1] = P[k, 1]
+            m += 1
+        if (sk >= 0) != (sj >= 0):
+            t = sk / (sk - sj)
+            if m >= MAXV:
+                return -1
+            out[m, 0] = P[k, 0] + t * (P[j, 0] - P[k, 0])
+            out[m, 1] = P[k, 1] + t * (P[j, 1] - P[k, 1])
+            m += 1
+    return m
+
+
+@nb.njit(cache=True)
+def _section_3d(V, t, a, n, u, w, Q, d, pts, ang, tmp):
+    """Cross-section (CCW in the face's (u, w) coordinates) of tetrahedron t with the plane through
+    a with normal n, if t reaches beyond the plane (to +n); its corner count (0: none). d (4,),
+    pts (6, 3), ang (6,), tmp (6, 2): scratch."""
+    hi = -1e300
+    lo = 1e300
+    for k in range(4):
+        x = V[t[k]]
+        d[k] = (x[0] - a[0]) * n[0] + (x[1] - a[1]) * n[1] + (x[2] - a[2]) * n[2]
+        hi = max(hi, d[k])
+        lo = min(lo, d[k])
+    if hi <= PLANE_TOL or lo > PLANE_TOL:
+        return 0
+    m = 0
+    for k in range(4):
+        if abs(d[k]) <= PLANE_TOL:
+            pts[m] = V[t[k]]
+            m += 1
+    for k in range(4):
+        for j in range(k + 1, 4):
+            if (d[k] < -PLANE_TOL and d[j] > PLANE_TOL) or (d[k] > PLANE_TOL and d[j] < -PLANE_TOL):
+                s = d[k] / (d[k] - d[j])
+                pts[m] = V[t[k]] + s * (V[t[j]] - V[t[k]])
+                m += 1
+    if m < 3:
+        return 0
+    # 2D coordinates, ordered by angle around their mean (at most 4 points of a convex section)
+    cx = 0.0
+    cy = 0.0
+    for k in range(m):
+        y = pts[k] - a
+        Q[k, 0] = y[0] * u[0] + y[1] * u[1] + y[2] * u[2]
+        Q[k, 1] = y[0] * w[0] + y[1] * w[1] + y[2] * w[2]
+        cx += Q[k, 0]
+        cy += Q[k, 1]
+    cx /= m
+    cy /= m
+    for k in range(m):
+        ang[k] = math.atan2(Q[k, 1] - cy, Q[k, 0] - cx)
+        tmp[k, 0] = Q[k, 0]
+        tmp[k, 1] = Q[k, 1]
+    for k in range(m):  # insertion order by angle (m <= 6)
+        r = 0
+        for j in range(m):
+            if ang[j] < ang[k] or (ang[j] == ang[k] and j < k):
+                r += 1
+        Q[r, 0] = tmp[k, 0]
+        Q[r, 1] = tmp[k, 1]
+    return m
+
+
+@nb.njit(cache=True)
+def _face_gaps_3d(V, S, lo, cell, res, ptr, items, blo, bhi, s, i, stamp, mark, pieces, cnt, buf, Q, secs, nsec,
+                  sarea, scratch, out):
+    """A probe (into out (3,); returns 1, or 0 if there is none, -1 if the buffers overflowed)
+    just beyond the largest part of the face of simplex s opposite its corner i that no other
+    simplex covers beyond."""
+    f = np.empty(3, np.int64)
+    m = 0
+    for k in range(4):
+        if k != i:
+            f[m] = S[s, k]
+            m += 1
+    a = V[f[0]]
+    b = V[f[1]]
+    c = V[f[2]]
+    e1 = b - a
+    e2 = c - a
+    n = np.array([e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]])
+    nn = math.sqrt(n[0] ** 2 + n[1] ** 2 + n[2] ** 2)
+    if nn == 0.0:
+        return 0
+    n /= nn
+    opp = V[S[s, i]] - a
+    if opp[0] * n[0] + opp[1] * n[1] + opp[2] * n[2] > 0:
+        n = -n  # n points away from s
+    L = math.sqrt(e1[0] ** 2 + e1[1] ** 2 + e1[2] ** 2)
+    u = e1 / L
+    w = np.array([n[1] * u[2] - n[2] * u[1], n[2] * u[0] - n[0] * u[2], n[0] * u[1] - n[1] * u[0]])
+    # the face in (u, w), CCW
+    cnt[0] = 3
+    pieces[0, 0, 0] = 0.0
+    pieces[0, 0, 1] = 0.0
+    pieces[0, 1, 0] = L
+    pieces[0, 1, 1] = 0.0
+    pieces[0, 2, 0] = e2[0] * u[0] + e2[1] * u[1] + e2[2] * u[2]
+    pieces[0, 2, 1] = e2[0] * w[0] + e2[1] * w[1] + e2[2] * w[2]
+    if _area(pieces[0], 3) < 0:
+        for k in range(2):
+            pieces[0, 1, k], pieces[0, 2, k] = pieces[0, 2, k], pieces[0, 1, k]
+    area_f = abs(_area(pieces[0], 3))
+    min_area = MIN_PIECE * area_f
+    min_width = MIN_PIECE * math.sqrt(area_f)
+    npc = 1
+    # the sections of the simplices in the grid cells the face's bounding box meets, largest first
+    d = 3
+    c0 = np.empty(d, np.int64)
+    c1 = np.empty(d, np.int64)
+    for k in range(d):
+        x0 = min(a[k], min(b[k], c[k]))
+        x1 = max(a[k], max(b[k], c[k]))
+        c0[k] = min(max(int(np.floor((x0 - lo[k]) / cell)), 0), res - 1)
+        c1[k] = min(max(int(np.floor((x1 - lo[k]) / cell)), 0), res - 1)
+    f0 = np.empty(3)
+    f1 = np.empty(3)
+    for k in range(3):
+        f0[k] = min(a[k], min(b[k], c[k]))
+        f1[k] = max(a[k], max(b[k], c[k]))
+    d4, pts, ang, tmp = scratch
+    ns = 0
+    for z in range(c0[2], c1[2] + 1):
+        for y in range(c0[1], c1[1] + 1):
+            for x in range(c0[0], c1[0] + 1):
+                cid = x + res * (y + res * z)
+                for q in range(ptr[cid], ptr[cid + 1]):
+                    t = items[q]
+                    if t == s or stamp[t] == mark:
+                        continue
+                    stamp[t] = mark
+                    if blo[t, 0] > f1[0] or blo[t, 1] > f1[1] or blo[t, 2] > f1[2] or \
+                            bhi[t, 0] < f0[0] or bhi[t, 1] < f0[1] or bhi[t, 2] < f0[2]:
+                        continue
+                    nq = _section_3d(V, S[t], a, n, u, w, Q, d4, pts, ang, tmp)
+                    if nq < 3:
+                        continue
+                    if ns >= secs.shape[0]:
+                        return -1
+                    secs[ns, :nq] = Q[:nq]
+                    nsec[ns] = nq
+                    sarea[ns] = -_area(Q, nq)
+                    ns += 1
+    order = np.argsort(sarea[:ns])
+    for oi in range(ns):
+        sq = order[oi]
+        nq = nsec[sq]
+        Qs = secs[sq]
+        qx0 = Qs[:nq, 0].min()
+        qx1 = Qs[:nq, 0].max()
+        qy0 = Qs[:nq, 1].min()
+        qy1 = Qs[:nq, 1].max()
+        # subtract the section from every piece it overlaps
+        nn2 = 0
+        for p in range(npc):
+            ncur = cnt[p]
+            px0 = pieces[p, :ncur, 0].min()
+            px1 = pieces[p, :ncur, 0].max()
+            py0 = pieces[p, :ncur, 1].min()
+            py1 = pieces[p, :ncur, 1].max()
+            if px0 >= qx1 or qx0 >= px1 or py0 >= qy1 or qy0 >= py1:
+                if nn2 >= MAXP:
+                    return -1
+                buf[2 + nn2, :ncur] = pieces[p, :ncur]
+                cnt[MAXP + nn2] = ncur
+                nn2 += 1
+                continue
+            cur = pieces[p].copy()
+            for e in range(nq):
+                g = (e + 1) % nq
+                k_out = _clip_half(cur, ncur, Qs[e, 0], Qs[e, 1], Qs[g, 0], Qs[g, 1], False, buf[0])
+                if k_out < 0:
+                    return -1
+                if k_out >= 3:
+                    ar = _area(buf[0], k_out)
+                    if ar > min_area and ar > min_width * _perimeter(buf[0], k_out) * 0.5:
+                        if nn2 >= MAXP:
+                            return -1
+                        buf[2 + nn2, :k_out] = buf[0, :k_out]
+                        cnt[MAXP + nn2] = k_out
+                        nn2 += 1
+                k_in = _clip_half(cur, ncur, Qs[e, 0], Qs[e, 1], Qs[g, 0], Qs[g, 1], True, buf[1])
+                if k_in < 0:
+                    return -1
+                if k_in < 3:
+                    break
+                cur[:k_in] = buf[1, :k_in]
+                ncur = k_in
+        for p in range(nn2):
+            pieces[p, :cnt[MAXP + p]] = buf[2 + p, :cnt[MAXP + p]]
+            cnt[p] = cnt[MAXP + p]
+        npc = nn2
+        if npc == 0:
+            return 0
+    # the probe: just beyond the centroid of the largest piece left, in barycentrics of the face
+    best = 0
+    for p in range(1, npc):
+        if abs(_area(pieces[p], cnt[p])) > abs(_area(pieces[best], cnt[best])):
+            best = p
+    k = cnt[best]
+    gx = 0.0
+    gy = 0.0
+    for j in range(k):
+        gx += pieces[best, j, 0]
+        gy += pieces[best, j, 1]
+    gx /= k
+    gy /= k
+    cxw = e2[0] * u[0] + e2[1] * u[1] + e2[2] * u[2]
+    cyw = e2[0] * w[0] + e2[1] * w[1] + e2[2] * w[2]
+    lc = gy / cyw  # (gx, gy) = lb (L, 0) + lc (cxw, cyw)
+    lb = (gx - lc * cxw) / L
+    la = 1.0 - lb - lc
+    for k2 in range(3):
+        out[k2] = (1 + PROBE_DEPTH) * (la * a[k2] + lb * b[k2] + lc * c[k2]) - PROBE_DEPTH * V[S[s, i], k2]
+    return 1
+
+
+@nb.njit(parallel=True, cache=True)
+def _gaps_3d(V, S, faces, lo, cell, res, ptr, items, blo, bhi, nthreads, out, counts):
+    """For each (simplex, corner) in faces (m, 2): its gap probe into out (m, 3) and their count
+    (0 or 1; -1: not resolved) into counts (m,)."""
+    m = faces.shape[0]
+    for th in nb.prange(nthreads):
+        stamp = np.full(S.shape[0], -1, np.int64)
+        pieces = np.empty((MAXP, MAXV, 2))
+        cnt = np.zeros(2 * MAXP, np.int64)
+        buf = np.empty((MAXP + 2, MAXV, 2))
+        Q = np.empty((6, 2))
+        secs = np.empty((MAX_SECTIONS, 6, 2))
+        nsec = np.empty(MAX_SECTIONS, np.int64)
+        sarea = np.empty(MAX_SECTIONS)
+        scratch = (np.empty(4), np.empty((6, 3)), np.empty(6), np.empty((6, 2)))
+        for f in range(th, m, nthreads):
+            counts[f] = _face_gaps_3d(V, S, lo, cell, res, ptr, items, blo, bhi, faces[f, 0], faces[f, 1], stamp, f,
+                                      pieces, cnt, buf, Q, secs, nsec, sarea, scratch, out[f])
+
+
+@nb.njit(parallel=True, cache=True)
+def _gaps_2d(V, S, faces, lo, cell, res, ptr, items, blo, bhi, nthreads, out, counts):
+    """2D: for each (triangle, corner) in faces, a probe beyond the longest part of the edge
+    opposite that corner which no other triangle covers beyond (the edge minus the intervals
+    where other triangles cross its line); counts as in :func:`_gaps_3d`."""
+    m = faces.shape[0]
+    for th in nb.prange(nthreads):
+        stamp = np.full(S.shape[0], -1, np.int64)
+        iv = np.empty((MAXP, 2))
+        nv = np.empty((MAXP, 2))
+        for f in range(th, m, nthreads):
+            s, i = faces[f, 0], faces[f, 1]
+            e0 = S[s, (i + 1) % 3]
+            e1 = S[s, (i + 2) % 3]
+            a = V[e0]
+            b = V[e1]
+            dx = b[0] - a[0]
+            dy = b[1] - a[1]
+            L = math.hypot(dx, dy)
+            counts[f] = 0
+            if L == 0.0:
+                continue
+            ux, uy = dx / L, dy / L
+            nx, ny = -uy, ux
+            oc = V[S[s, i]]
+            if (oc[0] - a[0]) * nx + (oc[1] - a[1]) * ny > 0:
+                nx, ny = -nx, -ny
+            npc = 1
+            iv[0, 0] = 0.0
+            iv[0, 1] = L
+            c0 = np.empty(2, np.int64)
+            c1 = np.empty(2, np.int64)
+            for k in range(2):
+                x0 = min(a[k], b[k])
+                x1 = max(a[k], b[k])
+                c0[k] = min(max(int(np.floor((x0 - lo[k]) / cell)), 0), res - 1)
+                c1[k] = min(max(int(np.floor((x1 - lo[k]) / cell)), 0), res - 1)
+            bad = False
+            for y in range(c0[1], c1[1] + 1):
+                for x in range(c0[0], c1[0] + 1):
+                    cid = x + res * y
+                    for q in range(ptr[cid], ptr[cid + 1]):
+                        t = items[q]
+                        if t == s or stamp[t] == f or npc == 0 or bad:
+                            continue
+                        stamp[t] = f
+                        dd = np.empty(3)
+                        hi = -1e300
+                        lw = 1e300
+                        for k in range(3):
+                            p = V[S[t, k]]
+                            dd[k] = (p[0] - a[0]) * nx + (p[1] - a[1]) * ny
+                            hi = max(hi, dd[k])
+                            lw = min(lw, dd[k])
+                        if hi <= PLANE_TOL or lw > PLANE_TOL:
+                            continue
+                        t0 = 1e300
+                        t1 = -1e300
+                        for k in range(3):
+                            p = V[S[t, k]]
+                            if abs(dd[k]) <= PLANE_TOL:
+                                z = (p[0] - a[0]) * ux + (p[1] - a[1]) * uy
+                                t0 = min(t0, z)
+                                t1 = max(t1, z)
+                            for j in range(k + 1, 3):
+                                if (dd[k] < -PLANE_TOL and dd[j] > PLANE_TOL) or \
+                                        (dd[k] > PLANE_TOL and dd[j] < -PLANE_TOL):
+                                    r = dd[k] / (dd[k] - dd[j])
+                                    q2 = V[S[t, j]]
+                                    zx = p[0] + r * (q2[0] - p[0]) - a[0]
+                                    zy = p[1] + r * (q2[1] - p[1]) - a[1]
+                                    z = zx * ux + zy * uy
+                                    t0 = min(t0, z)
+                                    t1 = max(t1, z)
+                        if t1 - t0 <= 0:
+                            continue
+                        m2 = 0
+                        for p2 in range(npc):
+                            l0, l1 = iv[p2, 0], iv[p2, 1]
+                            for lo2, hi2 in ((l0, min(l1, t0)), (max(l0, t1), l1)):
+                                if hi2 - lo2 > MIN_PIECE * L:
+                                    if m2 >= MAXP:
+                                        bad = True
+                                        break
+                                    nv[m2, 0] = lo2
+                                    nv[m2, 1] = hi2
+                                    m2 += 1
+                        iv[:m2] = nv[:m2]
+                        npc = m2
+            if bad:
+                counts[f] = -1
+                continue
+            if npc == 0:
+                continue
+            best = 0
+            for p2 in range(1, npc):
+                if iv[p2, 1] - iv[p2, 0] > iv[best, 1] - iv[best, 0]:
+                    best = p2
+            lb = 0.5 * (iv[best, 0] + iv[best, 1]) / L  # the midpoint of the longest piece left
+            for k in range(2):
+                out[f, k] = (1 + PROBE_DEPTH) * ((1 - lb) * a[k] + lb * b[k]) - PROBE_DEPTH * oc[k]
+            counts[f] = 1
+
+
+def gap_probes(Vn: np.ndarray, kept: np.ndarray, faces: np.ndarray, rng: np.random.Generator,
+               locator: SimplexLocator | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """A probe just beyond each of the given faces of the kept simplices (s, d+1) that has a part
+    no other kept simplex covers beyond (see the module docstring): at the centroid of its largest
+    such part.
+
+    ``faces`` (m, 2): rows (simplex index into ``kept``, corner): the face opposite that corner.
+    ``locator``: the kept simplices' locator, if one is at hand (its grid lists the simplices
+    near each face). Returns (probes (p, d) unit frame, owner (p,): the row of ``faces`` each
+    comes from); a face whose clipping outgrows the fixed buffers gets a random probe instead."""
+    import torch
+
+    from .prune import hole_probes
+
+    d = Vn.shape[1]
+    kept = np.ascontiguousarray(kept, dtype=np.int64)
+    faces = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 2)
+    if len(kept) == 0 or len(faces) == 0:
+        return np.zeros((0, d)), np.zeros(0, np.int64)
+    loc = locator or SimplexLocator(Vn[kept], dtype=torch.float64)
+    lo, ptr, items, _, _ = loc.cpu_tables()
+    out = np.zeros((len(faces), d))
+    counts = np.zeros(len(faces), np.int64)
+    nthreads = max(1, nb.get_num_threads()) * 4
+    kernel = _gaps_3d if d == 3 else _gaps_2d
+    C = Vn[kept]
+    kernel(np.ascontiguousarray(Vn, dtype=np.float64), kept, faces, np.ascontiguousarray(lo, dtype=np.float64),
+           float(loc.cell), int(loc.res), ptr, items, np.ascontiguousarray(C.min(1)), np.ascontiguousarray(C.max(1)),
+           nthreads, out, counts)
+    unresolved = np.flatnonzero(counts < 0)
+    for f in unresolved:  # a random point just outside that face
+        out[f] = hole_probes(Vn, kept[faces[f, :1]], rng, 1)[faces[f, 1]]
+    owner = np.flatnonzero(counts != 0)
+    return out[owner], owner
