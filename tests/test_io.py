@@ -120,7 +120,12 @@ def test_garbage_mesh_file_is_not_a_valid_mesh(tmp_path, ext):
 
 
 @pytest.mark.parametrize("body,msg", [("v 0 0 0\nv 1 0 0\n", "no triangles"), ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n", "refers to vertex 7, but the file has 3"),
-                                      ("v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "NaN")])
+                                      ("v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "NaN"),
+                                      # what the bulk parse leaves to the line loop, which names it
+                                      ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\nf 1 2 9\n", "refers to vertex 9"),
+                                      ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 0 1 2\n", "index 0"),
+                                      ("v 0 0 0\nv 1 0 x\nv 1 1 0\nf 1 2 3\n", "cannot parse line 2"),
+                                      ("v 0 0 0\nv \nv 1 1 0\nf 1 2 3\n", "cannot parse line 2")])
 def test_bad_obj_mesh(tmp_path, body, msg):
     p = tmp_path / "m.obj"
     p.write_text(body)
@@ -250,17 +255,6 @@ def test_bulk_obj_parse_equals_the_line_loop(tmp_path, monkeypatch, body):
     slow = io._parse_obj(p, MeshError)
     assert np.array_equal(fast[0], slow[0]) and fast[1] == slow[1] and fast[2] == slow[2]
     assert np.array_equal(fast_tris, io._obj_triangles(p, len(slow[0]), slow[2]))  # quads split, polygons fanned
-
-
-@pytest.mark.parametrize("body,msg", [("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\nf 1 2 9\n", "refers to vertex 9"),
-                                      ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 0 1 2\n", "index 0"),
-                                      ("v 0 0 0\nv 1 0 x\nv 1 1 0\nf 1 2 3\n", "cannot parse line 2"),
-                                      ("v 0 0 0\nv \nv 1 1 0\nf 1 2 3\n", "cannot parse line 2")])
-def test_bulk_obj_parse_leaves_errors_to_the_line_loop(tmp_path, body, msg):
-    p = tmp_path / "m.obj"
-    p.write_text(body)
-    with pytest.raises(MeshError, match=msg):
-        read_mesh(p)
 
 
 def test_bulk_obj_parse_equals_the_line_loop_on_real_meshes(monkeypatch):
