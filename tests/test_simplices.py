@@ -350,8 +350,8 @@ def test_gap_probes_lie_beyond_the_uncovered_part_of_a_face(d):
     from vbc.simplices.gaps import PROBE_DEPTH, gap_probes
 
     V, kept = _probes_beyond_half(d)
-    P, owner = gap_probes(V, kept, np.array([[0, 0]]), np.random.default_rng(0))
-    assert len(P) > 0 and (owner == 0).all()
+    P, owner, complete = gap_probes(V, kept, np.array([[0, 0]]), np.random.default_rng(0))
+    assert len(P) > 0 and (owner == 0).all() and complete.all()
     B = simplex_barycentric(P, np.repeat(V[kept[:1]], len(P), 0))
     assert np.allclose(B[:, 0], -PROBE_DEPTH)  # just beyond the face opposite corner 0
     T = simplex_barycentric(P, np.repeat(V[kept[1:]], len(P), 0))
@@ -359,7 +359,7 @@ def test_gap_probes_lie_beyond_the_uncovered_part_of_a_face(d):
     if d == 2:
         assert (P[:, 1] > 0).all()
     if d == 2:  # a face whose whole beyond t covers: nothing to probe
-        P2, _ = gap_probes(V, np.r_[kept, [[1, 3, 0]]], np.array([[2, 2]]), np.random.default_rng(0))
+        P2, _, _ = gap_probes(V, np.r_[kept, [[1, 3, 0]]], np.array([[2, 2]]), np.random.default_rng(0))
         assert len(P2) == 0
 
 

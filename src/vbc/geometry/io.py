@@ -172,6 +172,8 @@ def _parse_obj_bulk(text: str):
     with the same number of corners, no comment on a ``v``/``f`` line, no ``l`` line and no
     indented line. None for any other file, or on any doubt: the line loop reads it then (and
     names what is wrong). Returns (V (n, 3), faces (m, k) int64, 0-based)."""
+    if not text.isascii():  # other whitespace (a no-break space) separates tokens in the line loop
+        return None
     rows = text.splitlines()
     if any(r[:1] in _SEP or r in ("v", "f", "l") or (r[:1] == "l" and r[1:2] in _SEP) for r in rows):
         return None

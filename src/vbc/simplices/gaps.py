@@ -41,6 +41,8 @@ PLANE_TOL = 1e-12
 """Distance (unit frame) within which a corner counts as on a face's plane."""
 MAXP = 128
 """Uncovered pieces one face may have while it is being clipped (more: random probes instead)."""
+MAX_OUT = 8
+"""Probes one face emits (one per piece left; a face with more pieces is checked again)."""
 MAX_SECTIONS = 4096
 """Cross-sections of other simplices one face may meet (more: random probes instead)."""
 MAXV = 16
@@ -82,7 +84,7 @@ def _clip_half(P, n, ax, ay, bx, by, keep_left, out):
             out[m, 0] = P[k, 0]
             out[m, 1] = P[k, 1]
             m += 1
-        if (sk >= 0) != (sj >= 0):
+        if (sk > 0 and sj < 0) or (sk < 0 and sj > 0):  # a corner on the line is kept once, above
             t = sk / (sk - sj)
             if m >= MAXV:
                 return -1
@@ -147,9 +149,9 @@ def _section_3d(V, t, a, n, u, w, Q, d, pts, ang, tmp):
 @nb.njit(cache=True)
 def _face_gaps_3d(V, S, lo, cell, res, ptr, items, blo, bhi, s, i, stamp, mark, pieces, cnt, buf, Q, secs, nsec,
                   sarea, scratch, out):
-    """A probe (into out (3,); returns 1, or 0 if there is none, -1 if the buffers overflowed)
-    just beyond the largest part of the face of simplex s opposite its corner i that no other
-    simplex covers beyond."""
+    """Probes (into out (MAX_OUT, 3)) just beyond the parts of the face of simplex s opposite its
+    corner i that no other simplex covers beyond, one per part; returns the number of parts (the
+    first MAX_OUT get a probe; -1: the buffers overflowed)."""
     f = np.empty(3, np.int64)
     m = 0
     for k in range(4):
@@ -275,33 +277,26 @@ def _face_gaps_3d(V, S, lo, cell, res, ptr, items, blo, bhi, s, i, stamp, mark, 
         npc = nn2
         if npc == 0:
             return 0
-    # the probe: just beyond the centroid of the largest piece left, in barycentrics of the face
-    best = 0
-    for p in range(1, npc):
-        if abs(_area(pieces[p], cnt[p])) > abs(_area(pieces[best], cnt[best])):
-            best = p
-    k = cnt[best]
-    gx = 0.0
-    gy = 0.0
-    for j in range(k):
-        gx += pieces[best, j, 0]
-        gy += pieces[best, j, 1]
-    gx /= k
-    gy /= k
-    cxw = e2[0] * u[0] + e2[1] * u[1] + e2[2] * u[2]
-    cyw = e2[0] * w[0] + e2[1] * w[1] + e2[2] * w[2]
-    lc = gy / cyw  # (gx, gy) = lb (L, 0) + lc (cxw, cyw)
-    lb = (gx - lc * cxw) / L
-    la = 1.0 - lb - lc
-    for k2 in range(3):
-        out[k2] = (1 + PROBE_DEPTH) * (la * a[k2] + lb * b[k2] + lc * c[k2]) - PROBE_DEPTH * V[S[s, i], k2]
-    return 1
+    # a probe just beyond the centroid of each piece left (the first MAX_OUT), along the normal
+    h = -(opp[0] * n[0] + opp[1] * n[1] + opp[2] * n[2])  # the height of s over the face
+    for p in range(min(npc, MAX_OUT)):
+        k = cnt[p]
+        gx = 0.0
+        gy = 0.0
+        for j in range(k):
+            gx += pieces[p, j, 0]
+            gy += pieces[p, j, 1]
+        gx /= k
+        gy /= k
+        for k2 in range(3):
+            out[p, k2] = a[k2] + gx * u[k2] + gy * w[k2] + PROBE_DEPTH * h * n[k2]
+    return npc
 
 
 @nb.njit(parallel=True, cache=True)
 def _gaps_3d(V, S, faces, lo, cell, res, ptr, items, blo, bhi, nthreads, out, counts):
-    """For each (simplex, corner) in faces (m, 2): its gap probe into out (m, 3) and their count
-    (0 or 1; -1: not resolved) into counts (m,)."""
+    """For each (simplex, corner) in faces (m, 2): its gap probes into out (m, MAX_OUT, 3) and the
+    number of uncovered parts into counts (m,) (-1: not resolved)."""
     m = faces.shape[0]
     for th in nb.prange(nthreads):
         stamp = np.full(S.shape[0], -1, np.int64)
@@ -320,9 +315,9 @@ def _gaps_3d(V, S, faces, lo, cell, res, ptr, items, blo, bhi, nthreads, out, co
 
 @nb.njit(parallel=True, cache=True)
 def _gaps_2d(V, S, faces, lo, cell, res, ptr, items, blo, bhi, nthreads, out, counts):
-    """2D: for each (triangle, corner) in faces, a probe beyond the longest part of the edge
-    opposite that corner which no other triangle covers beyond (the edge minus the intervals
-    where other triangles cross its line); counts as in :func:`_gaps_3d`."""
+    """2D: for each (triangle, corner) in faces, probes beyond the parts of the edge opposite that
+    corner which no other triangle covers beyond (the edge minus the intervals where other
+    triangles cross its line); out and counts as in :func:`_gaps_3d`."""
     m = faces.shape[0]
     for th in nb.prange(nthreads):
         stamp = np.full(S.shape[0], -1, np.int64)
@@ -410,28 +405,25 @@ def _gaps_2d(V, S, faces, lo, cell, res, ptr, items, blo, bhi, nthreads, out, co
             if bad:
                 counts[f] = -1
                 continue
-            if npc == 0:
-                continue
-            best = 0
-            for p2 in range(1, npc):
-                if iv[p2, 1] - iv[p2, 0] > iv[best, 1] - iv[best, 0]:
-                    best = p2
-            lb = 0.5 * (iv[best, 0] + iv[best, 1]) / L  # the midpoint of the longest piece left
-            for k in range(2):
-                out[f, k] = (1 + PROBE_DEPTH) * ((1 - lb) * a[k] + lb * b[k]) - PROBE_DEPTH * oc[k]
-            counts[f] = 1
+            h = -((oc[0] - a[0]) * nx + (oc[1] - a[1]) * ny)  # the height of the triangle over the edge
+            for p2 in range(min(npc, MAX_OUT)):  # the midpoint of each piece left, along the normal
+                z = 0.5 * (iv[p2, 0] + iv[p2, 1])
+                out[f, p2, 0] = a[0] + z * ux + PROBE_DEPTH * h * nx
+                out[f, p2, 1] = a[1] + z * uy + PROBE_DEPTH * h * ny
+            counts[f] = npc
 
 
 def gap_probes(Vn: np.ndarray, kept: np.ndarray, faces: np.ndarray, rng: np.random.Generator,
-               locator: SimplexLocator | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """A probe just beyond each of the given faces of the kept simplices (s, d+1) that has a part
-    no other kept simplex covers beyond (see the module docstring): at the centroid of its largest
-    such part.
+               locator: SimplexLocator | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Probes just beyond the parts of the given faces of the kept simplices (s, d+1) that no
+    other kept simplex covers beyond (see the module docstring), one at the centroid of each part.
 
     ``faces`` (m, 2): rows (simplex index into ``kept``, corner): the face opposite that corner.
     ``locator``: the kept simplices' locator, if one is at hand (its grid lists the simplices
     near each face). Returns (probes (p, d) unit frame, owner (p,): the row of ``faces`` each
-    comes from); a face whose clipping outgrows the fixed buffers gets a random probe instead."""
+    comes from, complete (m,) bool: every uncovered part of that face has a probe). A face with
+    more than ``MAX_OUT`` parts, or whose clipping outgrows the fixed buffers, is not complete (the
+    latter gets a probe at a random point of it)."""
     import torch
 
     from .prune import hole_probes
@@ -440,10 +432,10 @@ def gap_probes(Vn: np.ndarray, kept: np.ndarray, faces: np.ndarray, rng: np.rand
     kept = np.ascontiguousarray(kept, dtype=np.int64)
     faces = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 2)
     if len(kept) == 0 or len(faces) == 0:
-        return np.zeros((0, d)), np.zeros(0, np.int64)
+        return np.zeros((0, d)), np.zeros(0, np.int64), np.ones(len(faces), bool)
     loc = locator or SimplexLocator(Vn[kept], dtype=torch.float64)
     lo, ptr, items, _, _ = loc.cpu_tables()
-    out = np.zeros((len(faces), d))
+    out = np.zeros((len(faces), MAX_OUT, d))
     counts = np.zeros(len(faces), np.int64)
     nthreads = max(1, nb.get_num_threads()) * 4
     kernel = _gaps_3d if d == 3 else _gaps_2d
@@ -451,8 +443,9 @@ def gap_probes(Vn: np.ndarray, kept: np.ndarray, faces: np.ndarray, rng: np.rand
     kernel(np.ascontiguousarray(Vn, dtype=np.float64), kept, faces, np.ascontiguousarray(lo, dtype=np.float64),
            float(loc.cell), int(loc.res), ptr, items, np.ascontiguousarray(C.min(1)), np.ascontiguousarray(C.max(1)),
            nthreads, out, counts)
-    unresolved = np.flatnonzero(counts < 0)
-    for f in unresolved:  # a random point just outside that face
-        out[f] = hole_probes(Vn, kept[faces[f, :1]], rng, 1)[faces[f, 1]]
-    owner = np.flatnonzero(counts != 0)
-    return out[owner], owner
+    for f in np.flatnonzero(counts < 0):  # a random point just outside that face
+        out[f, 0] = hole_probes(Vn, kept[faces[f, :1]], rng, 1)[faces[f, 1]]
+    n_out = np.where(counts < 0, 1, np.minimum(counts, MAX_OUT))
+    owner = np.repeat(np.arange(len(faces)), n_out)
+    probes = out[owner, np.arange(len(owner)) - np.repeat(np.cumsum(n_out) - n_out, n_out)]
+    return probes, owner, (counts >= 0) & (counts <= MAX_OUT)

@@ -492,7 +492,7 @@ class SimplexSearch:
         while active.size:
             out, total, vpos_now = _containing_by_slices(np.ascontiguousarray(X[active]), near[active],
                                                          vpos[active], offset[active], T, self.Vc, self.valid,
-                                                         self.length, self.tri_state, d, SEARCH_TOL)
+                                                         self.length, self.tri_state, d, SEARCH_TOL, last)
             vpos[active] = vpos_now
             # classify each point's first candidates, and the rest only where too few of those
             # are interior (in a convex part every candidate is: the first M_c are all it takes)
@@ -545,12 +545,12 @@ class SimplexSearch:
 
 
 @nb.njit(parallel=True, **_J)
-def _containing(X, near, vpos, offset, T, V, valid, length, tri_state, dim, slack):
+def _containing(X, near, vpos, offset, T, V, valid, length, tri_state, dim, slack, last):
     """Per point: from its vpos-th nearest vertex on, the first vertex with at least one candidate
     (valid edges, faces not known invalid, containing the point within ``slack``); that vertex's
     candidates sorted by (longest edge, corners), entries [offset, offset + T) written to out
     (-1 padded). Returns out (n, T, d+1), a count that exceeds offset + T when more candidates may
-    follow, and the vertex position (K when no vertex has any).
+    follow, and the vertex position (``last`` when none of the first ``last`` vertices has any).
 
     Only the first offset + T of a vertex's candidates are kept (:func:`_candidates_around`): a
     point deep in a round cage lies in millions of candidates at its vertex, and needs the
@@ -562,7 +562,7 @@ def _containing(X, near, vpos, offset, T, V, valid, length, tri_state, dim, slac
     vp = vpos.copy()
     for q in nb.prange(n):
         need = offset[q] + T
-        while vp[q] < K:
+        while vp[q] < min(K, last):
             v = near[q, vp[q]]
             N = np.flatnonzero(valid[v])
             N = N[np.argsort(length[v, N], kind="mergesort")]

@@ -276,12 +276,13 @@ def _gap_round(cage: Cage, kept: np.ndarray, rng: np.random.Generator, done: set
                 faces.append((s, i))
                 keys.append((f, o))
     faces = np.array(faces, dtype=np.int64).reshape(-1, 2)
-    P, owner = gap_probes(cage.Vn, kept, faces, rng)  # one per face with a gap (checked again next round)
+    P, owner, complete = gap_probes(cage.Vn, kept, faces, rng)
     inside = cage.winding_number_unit(P) > 0.5 if len(P) else np.zeros(0, bool)
-    gappy = np.zeros(len(faces), bool)
-    gappy[owner[inside]] = True
+    gappy = ~complete  # checked again next round unless every part of it was probed ...
+    gappy[owner[inside]] = True  # ... and lies outside the domain
     done = done | {k for k, g in zip(keys, gappy) if not g}
-    return P[inside], done
+    _, first = np.unique(owner[inside], return_index=True)  # one probe per face: its simplices cover the rest
+    return P[inside][first], done
 
 
 def _twinned_faces(Vn: np.ndarray, kept: np.ndarray) -> np.ndarray:
