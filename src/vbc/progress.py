@@ -69,7 +69,3 @@ class Progress:
             if th.is_alive():
                 th.join()
             bar.close()
-
-
-NO_PROGRESS = Progress(enabled=False)
-"""A :class:`Progress` that shows nothing."""

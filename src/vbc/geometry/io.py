@@ -214,9 +214,12 @@ def _obj_triangles(p: Path, n: int, faces, error=MeshError) -> np.ndarray:
     vertices are skipped. Raises ``error`` if a face refers to a missing vertex."""
     if isinstance(faces, np.ndarray):  # (m, k): every face has k corners
         k = faces.shape[1]
-        tris = np.zeros((0, 3), np.int64) if k < 3 else \
-            np.concatenate([faces[:, [0, 1, 2]], faces[:, [2, 3, 0]]]).reshape(2, -1, 3).transpose(1, 0, 2) \
-            if k == 4 else np.stack([faces[:, [0, j, j + 1]] for j in range(1, k - 1)], axis=1)
+        if k < 3:
+            tris = np.zeros((0, 3), np.int64)
+        elif k == 4:  # (a b c), (c d a) per quad, in face order
+            tris = np.stack([faces[:, [0, 1, 2]], faces[:, [2, 3, 0]]], axis=1)
+        else:  # fanned from the first corner, in face order
+            tris = np.stack([faces[:, [0, j, j + 1]] for j in range(1, k - 1)], axis=1)
         return _check_obj_indices(p, np.ascontiguousarray(tris.reshape(-1, 3)), n, "a face", error)
     tris = []
     for f in faces:

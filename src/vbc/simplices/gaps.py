@@ -67,6 +67,14 @@ def _perimeter(P, n):
     return s
 
 
+@nb.njit(cache=True, inline="always")
+def _cell_range(f0, f1, lo, cell, res, c0, c1):
+    """Per axis, the first and last grid cell (c0, c1) that the box [f0, f1] meets (clamped)."""
+    for k in range(f0.shape[0]):
+        c0[k] = min(max(int(np.floor((f0[k] - lo[k]) / cell)), 0), res - 1)
+        c1[k] = min(max(int(np.floor((f1[k] - lo[k]) / cell)), 0), res - 1)
+
+
 @nb.njit(cache=True)
 def _clip_half(P, n, ax, ay, bx, by, keep_left, out):
     """Clip the convex polygon P[:n] (CCW) to the left (or right) of the line a -> b; write the
@@ -190,19 +198,14 @@ def _face_gaps_3d(V, S, lo, cell, res, ptr, items, blo, bhi, s, i, stamp, mark, 
     min_width = MIN_PIECE * math.sqrt(area_f)
     npc = 1
     # the sections of the simplices in the grid cells the face's bounding box meets, largest first
-    d = 3
-    c0 = np.empty(d, np.int64)
-    c1 = np.empty(d, np.int64)
-    for k in range(d):
-        x0 = min(a[k], min(b[k], c[k]))
-        x1 = max(a[k], max(b[k], c[k]))
-        c0[k] = min(max(int(np.floor((x0 - lo[k]) / cell)), 0), res - 1)
-        c1[k] = min(max(int(np.floor((x1 - lo[k]) / cell)), 0), res - 1)
     f0 = np.empty(3)
     f1 = np.empty(3)
     for k in range(3):
         f0[k] = min(a[k], min(b[k], c[k]))
         f1[k] = max(a[k], max(b[k], c[k]))
+    c0 = np.empty(3, np.int64)
+    c1 = np.empty(3, np.int64)
+    _cell_range(f0, f1, lo, cell, res, c0, c1)
     d4, pts, ang, tmp = scratch
     ns = 0
     for z in range(c0[2], c1[2] + 1):
@@ -345,11 +348,7 @@ def _gaps_2d(V, S, faces, lo, cell, res, ptr, items, blo, bhi, nthreads, out, co
             iv[0, 1] = L
             c0 = np.empty(2, np.int64)
             c1 = np.empty(2, np.int64)
-            for k in range(2):
-                x0 = min(a[k], b[k])
-                x1 = max(a[k], b[k])
-                c0[k] = min(max(int(np.floor((x0 - lo[k]) / cell)), 0), res - 1)
-                c1[k] = min(max(int(np.floor((x1 - lo[k]) / cell)), 0), res - 1)
+            _cell_range(np.minimum(a, b), np.maximum(a, b), lo, cell, res, c0, c1)
             bad = False
             for y in range(c0[1], c1[1] + 1):
                 for x in range(c0[0], c1[0] + 1):
