@@ -12,7 +12,9 @@ shares each long edge with 10^5 candidates. Cages (seeded, made here):
 
 Per cage, in one fresh subprocess (numba's kernels loaded first by building a small cage): the
 build's time (the search for the pruned set and all of it), peak RSS, the kept simplices and
-the interior samples left uncovered; a build still running after ``TIMEOUT`` s is stopped.
+the interior samples left uncovered; a build still running after ``TIMEOUT`` s is stopped. The 3D
+cages are then fit with the default preset (TV, its stopping rule), as the floor asks of a
+450-vertex cage (<= 5 min), within ``FIT_TIMEOUT`` s more.
 
 ``python -m bench.bench_hard_cages``
 """
@@ -27,6 +29,8 @@ from bench.common import BENCH, machine
 CAGES = [("3D sphere", 450), ("3D cap cluster", 450), ("2D circle", 1000), ("2D arc cluster", 1000)]
 TIMEOUT = 600
 """Seconds per build (its subprocess is stopped then, and the table says so)."""
+FIT_TIMEOUT = 600
+"""Seconds more for a 3D cage's fit."""
 
 CHILD = r"""
 import json, resource, sys, time
@@ -62,30 +66,58 @@ vs = build_virtual_simplices(cage, seed=0)
 s = vs.stats
 print(json.dumps(dict(cage=kind, K=cage.n_vertices, build_s=time.perf_counter() - t, search_s=s.search_seconds,
                       kept=s.used, uncovered=s.uncoverable_points,
-                      rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)))
+                      rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)), flush=True)
+if cage.dim == 3:
+    from vbc.field.model import VBCModel
+    from vbc.training import DEFAULT_PRESET, get_preset, train
+    ps = get_preset(DEFAULT_PRESET)
+    t = time.perf_counter()
+    rep = train(VBCModel(vs, ps.field, seed=0), "tv", ps.train(3), seed=0, quiet=True)
+    print(json.dumps(dict(fit_s=time.perf_counter() - t, fit_steps=rep.steps_done, stopped_by=rep.stopped_by)))
 """
 
 
 def main() -> None:
     rows = []
     for kind, K in CAGES:
+        limit = TIMEOUT + (FIT_TIMEOUT if kind.startswith("3D") else 0)
         try:
             out = subprocess.run([sys.executable, "-c", CHILD, kind, str(K)], capture_output=True, text=True,
-                                 check=True, timeout=TIMEOUT)
-            rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
-        except subprocess.TimeoutExpired:
+                                 check=True, timeout=limit).stdout
+        except subprocess.TimeoutExpired as e:  # the build's line, if it finished before the fit's time ran out
+            out = e.stdout.decode() if isinstance(e.stdout, bytes) else (e.stdout or "")
+        lines = [json.loads(ln) for ln in out.strip().splitlines() if ln.startswith("{")]
+        if lines and "build_s" in lines[0] and lines[0]["build_s"] <= TIMEOUT:
+            rows.append({**lines[0], **(lines[1] if len(lines) > 1 else dict(fit_s=None) if kind.startswith("3D") else {})})
+        else:
             rows.append(dict(cage=kind, K=K, build_s=None))
         print(rows[-1], flush=True)
+    _write(rows)
+
+
+def _write(rows: list[dict]) -> None:
+    """The table and its JSON (``python -c "from bench.bench_hard_cages import *; ..."`` re-renders)."""
     lines = ["# Simplex build on round and clustered cages", "",
              f"Machine: {machine()}. One build per cage (`python -m bench.bench_hard_cages`); seeded cages, "
-             "see the module docstring. Floors (issue 15): 3D K = 450 in <= 60 s and <= 4 GB, 2D K = 1,000 in <= 30 s.",
-             "", "| cage | K | build (s) | of it, search (s) | peak RSS (MB) | kept simplices | uncovered samples |",
-             "|---|---|---|---|---|---|---|"]
+             "see the module docstring. Floors (issue 15): 3D K = 450 in <= 60 s and <= 4 GB, and a fit in <= 5 min "
+             "with the default preset; 2D K = 1,000 in <= 30 s.",
+             "", "| cage | K | build (s) | of it, search (s) | peak RSS (MB) | kept simplices | uncovered samples | "
+             "fit, default preset (s) | fit steps |",
+             "|---|---|---|---|---|---|---|---|---|"]
     lines += [f"| {r['cage']} | {r['K']} | {r['build_s']:.1f} | {r['search_s']:.1f} | {r['rss_mb']:.0f} | {r['kept']} | "
-              f"{r['uncovered']} |" if r["build_s"] is not None else
-              f"| {r['cage']} | {r['K']} | not done in {TIMEOUT} s | | | | |" for r in rows]
+              f"{r['uncovered']} | {_fit(r)} |" if r["build_s"] is not None else
+              f"| {r['cage']} | {r['K']} | not done in {TIMEOUT} s | | | | | | |" for r in rows]
     (BENCH / "bench_hard_cages.md").write_text("\n".join(lines) + "\n")
     (BENCH / "bench_hard_cages.json").write_text(json.dumps(rows, indent=1) + "\n")
+
+
+def _fit(r: dict) -> str:
+    """The fit's two cells: 2D cages are not fit here; a fit past its time says so."""
+    if "fit_s" not in r:
+        return "(2D: not fit here) |"
+    if r["fit_s"] is None:
+        return f"not done in {FIT_TIMEOUT} s |"
+    return f"{r['fit_s']:.0f} | {r['fit_steps']} ({r['stopped_by']})"
 
 
 if __name__ == "__main__":

@@ -178,6 +178,23 @@ def test_fast_winding_is_exact_where_the_inside_test_depends_on_it():
     assert near.any() and np.array_equal(w[near], e[near]) and np.abs(w - e).max() < 0.01
 
 
+def test_fast_winding_is_exact_just_off_the_faces():
+    """libigl's tree sums in single precision: points 3e-9 to 1e-8 off a face (either side) read
+    as the wrong side there; the inside test recomputes them exactly."""
+    pytest.importorskip("igl")
+    import trimesh
+
+    from vbc.geometry import predicates as pr
+
+    s = trimesh.creation.icosphere(3)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
+    C, N = V[F].mean(1), np.asarray(s.face_normals)
+    X = np.concatenate([C + 1e-8 * N, C - 1e-8 * N, C + 3e-9 * N, C - 3e-9 * N])
+    assert len(X) * len(F) >= pr.FAST_WINDING_MIN * 1000  # the fast path runs
+    w = pr.inside_winding_3d(X, V, F)
+    assert ((w >= 0.5) == np.repeat([False, True, False, True], len(F))).all()
+
+
 def test_an_unused_3d_cage_vertex_is_named_from_1_as_in_the_file():
     from .conftest import cube_mesh
 

@@ -305,6 +305,10 @@ FAST_WINDING_MIN = 2000
 """Below this many points x faces / 1000, the exact brute force is as fast as libigl's tree."""
 FAST_WINDING_MARGIN = 0.25
 """Points whose approximate winding number is within this of 1/2 are recomputed exactly."""
+FAST_WINDING_NEAR = 1e-5
+"""... and so are the points closer than this (times the mesh's largest coordinate) to a triangle:
+libigl's tree sums in single precision, so a point 3e-8 outside a face of a unit-size mesh can read
+0.9998 instead of 0 (found on a convex cage: the point was searched as a hole for 20 s)."""
 
 
 def inside_winding_3d(P: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -314,7 +318,9 @@ def inside_winding_3d(P: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray
     With libigl installed (the optional ``igl`` extra, MPL-2.0) and enough work, libigl's fast
     winding number (Barill et al. 2018, a Barnes-Hut tree over the triangles) gives every value,
     and the points within ``FAST_WINDING_MARGIN`` of 1/2 get the exact sum (the tree's error, under
-    0.01 in the tests, cannot flip them). Without libigl: the exact brute force
+    0.01 in the tests, cannot flip them), as do the points within ``FAST_WINDING_NEAR`` of the
+    surface (libigl's exact distance tree finds them), where the tree's single precision can flip
+    a point just outside a face to 1. Without libigl: the exact brute force
     (:func:`winding_number_3d`) everywhere."""
     P = np.ascontiguousarray(P, dtype=np.float64)
     if len(P) * len(F) < FAST_WINDING_MIN * 1000 or len(P) == 0:
@@ -323,12 +329,17 @@ def inside_winding_3d(P: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray
         import igl
     except ImportError:
         return winding_number_3d(P, V, F)
+    Vd, Fi = np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int64)
     try:
-        w = np.asarray(igl.fast_winding_number(np.ascontiguousarray(V, dtype=np.float64),
-                                               np.ascontiguousarray(F, dtype=np.int64), P), dtype=np.float64)
-    except (TypeError, ValueError, RuntimeError):  # an igl build with another signature
+        w = np.asarray(igl.fast_winding_number(Vd, Fi, P), dtype=np.float64)
+        near = ~(np.abs(w - 0.5) > FAST_WINDING_MARGIN)  # NaN counts as near
+        sure = np.flatnonzero(~near)
+        if sure.size:
+            d2 = np.asarray(igl.point_mesh_squared_distance(np.ascontiguousarray(P[sure]), Vd, Fi)[0])
+            reach = FAST_WINDING_NEAR * max(float(np.abs(Vd[np.unique(Fi)]).max()), 1e-300)
+            near[sure[~(d2 > reach * reach)]] = True
+    except (TypeError, ValueError, RuntimeError, AttributeError):  # an igl build with other signatures
         return winding_number_3d(P, V, F)
-    near = ~(np.abs(w - 0.5) > FAST_WINDING_MARGIN)  # NaN counts as near
     if near.any():
         w[near] = winding_number_3d(np.ascontiguousarray(P[near]), V, F)
     return w
