@@ -260,17 +260,56 @@ def test_decimated_armadillo_builds_fits_and_evaluates(rng):
     check_lagrange(m(c.V), tol=1e-12)
 
 
-def test_overlapping_cubes_uncovered_parts_are_named_not_silent(tmp_path, capsys):
-    """Two cubes overlapping by half: simplices of cage vertices that cross the other cube's faces
-    are not interior, so part of the union is covered by none. The build says how much (a
-    warning), a fit whose --mesh has vertices there is refused, and eval says those points are
-    inside the cage rather than asking whether they are outside."""
+def _soups():
+    """Closed parts that overlap, as artists build cages: their union is the domain, and the faces
+    of one part inside another are no boundary."""
+    import trimesh
+
     V, F = cube_mesh()
-    cage = make_cage(np.r_[V, V + 0.5], np.r_[F, F + 8], name="overlap")
+    R = trimesh.transformations.rotation_matrix(0.6, [1, 1, 0])[:3, :3]
+    return {"cubes overlapping by half": (np.r_[V, V + 0.5], np.r_[F, F + 8]),
+            "a tilted cube through a cube": (np.r_[V, (V - 0.5) @ R.T * 0.8 + [0.9, 0.6, 0.7]], np.r_[F, F + 8]),
+            "a cross of two bars (concave notches)": (np.r_[V * [3, 1, 1] - [1, 0, 0], V * [1, 3, 1] - [0, 1, 0]],
+                                                      np.r_[F, F + 8]),
+            "two overlapping cubes and a third apart": (np.r_[V, V + 0.5, V + [3.0, 0, 0]], np.r_[F, F + 8, F + 16])}
+
+
+@pytest.mark.parametrize("case", list(_soups()))
+def test_overlapping_parts_are_covered_by_simplices_inside_their_union(case, rng):
+    """Simplices may cross the faces inside another part (61% of the first case lay in no simplex
+    when every crossing was refused), never the union's boundary: every kept simplex lies where
+    the winding number is >= 1/2 (dense samples), and every interior sample is covered."""
+    V, F = _soups()[case]
+    with pytest.warns(VBCWarning, match="inside = winding number >= 0.5"):
+        c = make_cage(V, F, name=case)
+    vs = build_virtual_simplices(c, seed=0)
+    assert vs.stats.uncoverable_points == 0
+    assert c.winding_number_unit(simplex_samples(vs.corners_unit, 64, rng)).min() > 0.5 - 1e-9
+    X = c.norm.from_unit(sample_inside(c, 20000, np.random.default_rng(0)))
+    assert bool(vs.locator().covered(torch.as_tensor(c.norm.to_unit(X))).all())
+    m = VBCModel(vs, small_config())
+    check_coordinates(m(X[:2000]), c.V, X[:2000], tol=1e-12)
+    check_lagrange(m(c.V), tol=1e-12)
+
+
+def test_points_no_simplex_reaches_near_an_opening_are_named_not_silent():
+    """An icosphere with one face missing: near the opening the winding number is >= 1/2 where no
+    simplex of cage vertices lies inside. The build says how much (a warning), a build whose
+    --mesh has vertices there is refused, and eval says those points are inside the cage rather
+    than asking whether they are outside."""
+    import trimesh
+
+    from vbc.simplices.virtual import _uncovered
+
+    s = trimesh.creation.icosphere(1)
+    with pytest.warns(VBCWarning, match="winding number"):
+        cage = make_cage(s.vertices, s.faces[1:], name="opening")
     with pytest.warns(VBCWarning, match="interior samples lie in no virtual simplex"):
         vs = build_virtual_simplices(cage, seed=0)
     assert vs.stats.uncoverable_points > 0
-    X = np.array([[0.75, 0.75, 0.75], [0.7, 0.8, 0.75], [0.8, 0.7, 0.72]])
+    Xn = sample_inside(cage, 20000, np.random.default_rng(0))
+    X = cage.norm.from_unit(Xn[_uncovered(cage, vs.simplices, Xn)[:3]])
+    assert len(X) == 3
     with pytest.raises(VBCError, match="3 of 3 mesh vertices lie in no virtual simplex"):
         build_virtual_simplices(cage, X, seed=0)
     with pytest.raises(VBCError, match=r"\(3 of the first 3 are inside the cage, where its faces cross"):

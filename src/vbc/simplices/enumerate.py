@@ -9,6 +9,10 @@ A candidate simplex (triangle in 2D, tetrahedron in 3D, corners = cage vertices)
    a cage edge is caught, because the faces at that edge enter its interior);
 4. its centroid lies inside the cage (so, with 3., the whole simplex does).
 
+On a winding-number domain (a soup) a face inside the domain is no boundary: 3. then allows a
+crossing with the domain on both sides of the face (:mod:`vbc.simplices.crossings`), and a
+lattice test (:func:`lattice_inside`) stands in for 4. at openings.
+
 In 3D the candidates are not all tested: a tetrahedron can only be interior when its six edges
 and four faces lie in the closed cage, so edges, then triangles, then tetrahedra are filtered by
 necessary conditions (an edge or triangle that strictly crosses the cage surface, has a sample
@@ -168,7 +172,7 @@ def _valid_edges(V, F, cand, tol, nc):
     P, Ed, N, lo, hi = _face_data(V, F)
     n = cand.shape[0]
     K = nc  # the other-vertex test runs over the cage vertices V[:nc] (the rest bound a domain mesh)
-    ok = np.ones(n, np.bool_)
+    st = np.zeros(n, np.int8)  # 0 passes, 1 another vertex on it, 2 crosses the surface
     for c in nb.prange(n):
         i, j = cand[c, 0], cand[c, 1]
         a, b = V[i], V[j]
@@ -181,9 +185,9 @@ def _valid_edges(V, F, cand, tol, nc):
             if t > 0 and t < 1:
                 r = a + t * ab - V[v]
                 if math.sqrt(pr.dot3(r, r)) <= tol:
-                    ok[c] = False
+                    st[c] = 1
                     break
-        if not ok[c]:
+        if st[c]:
             continue
         Q = np.empty((2, 3))
         Q[0] = a
@@ -192,8 +196,8 @@ def _valid_edges(V, F, cand, tol, nc):
         EQ[0] = ab
         NQ = np.zeros((1, 3))
         if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
-            ok[c] = False
-    return ok
+            st[c] = 2
+    return st
 
 
 _valid_edges = chunked(_valid_edges, (2,), lambda V, F, cand, tol, nc: nc + F.shape[0])  # Ctrl-C between slices
@@ -234,14 +238,17 @@ def _clearly_outside(X: np.ndarray, V: np.ndarray, F: np.ndarray, tol: float) ->
 
 
 def valid_edges(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float,
-                n_corners: int | None = None) -> np.ndarray:
+                n_corners: int | None = None, winding: bool = False) -> np.ndarray:
     """(n,) bool per vertex pair cand (n, 2): no other cage vertex on it, no strict crossing of the
     surface, and none of its points at 1/4, 1/2, 3/4 clearly outside. Necessary for the pair to be
     an edge of an interior tetrahedron.
 
     ``n_corners``: V[:n_corners] are the cage vertices (all of V by default); a separate domain
-    mesh appends its vertices after them, and F then indexes those (``--domain MESH``)."""
-    ok = _valid_edges(V, F, cand, tol, V.shape[0] if n_corners is None else int(n_corners))
+    mesh appends its vertices after them, and F then indexes those (``--domain MESH``).
+    ``winding``: a winding-number domain, where crossing a face with the domain on both sides
+    is allowed (:mod:`vbc.simplices.crossings`)."""
+    st = _valid_edges(V, F, cand, tol, V.shape[0] if n_corners is None else int(n_corners))
+    ok = _allow_crossings(V, F, cand, tol, st, winding)
     idx = np.flatnonzero(ok)
     if idx.size:
         a, b = V[cand[idx, 0]], V[cand[idx, 1]]
@@ -250,12 +257,25 @@ def valid_edges(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float,
     return ok
 
 
+def _allow_crossings(V, F, cand, tol, st, winding) -> np.ndarray:
+    """(n,) bool from a filter's status (0 passes, 2 crosses the surface): on a winding domain,
+    crossings with the domain on both sides pass too."""
+    ok = st == 0
+    if winding:
+        cross = np.flatnonzero(st == 2)
+        if cross.size:
+            from .crossings import inside_across
+
+            ok[cross[inside_across(V, F, np.asarray(cand)[cross], tol)]] = True
+    return ok
+
+
 @nb.njit(parallel=True, **_J)
 def _valid_triangles(V, F, cand, tol, min_height, nc):
     P, Ed, N, lo, hi = _face_data(V, F)
     n = cand.shape[0]
     K = nc
-    ok = np.ones(n, np.bool_)
+    st = np.zeros(n, np.int8)  # 0 passes, 1 degenerate or another vertex on it, 2 crosses the surface
     for c in nb.prange(n):
         i, j, k = cand[c, 0], cand[c, 1], cand[c, 2]
         Q = np.empty((3, 3))
@@ -271,34 +291,35 @@ def _valid_triangles(V, F, cand, tol, min_height, nc):
         for e in range(3):
             lmax = max(lmax, math.sqrt(pr.dot3(EQ[e], EQ[e])))
         if area2 / lmax <= min_height:
-            ok[c] = False
+            st[c] = 1
             continue
         for v in range(K):
             if v == i or v == j or v == k:
                 continue
             if pr.point_triangle_dist(V[v], Q[0], Q[1], Q[2]) <= tol:
-                ok[c] = False
+                st[c] = 1
                 break
-        if not ok[c]:
+        if st[c]:
             continue
         NQ = np.empty((4, 3))
         NQ[0] = nq
         for e in range(3):
             NQ[1 + e] = pr.cross3(nq, EQ[e])
         if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
-            ok[c] = False
-    return ok
+            st[c] = 2
+    return st
 
 
 _valid_triangles = chunked(_valid_triangles, (2,), lambda V, F, cand, tol, min_height, nc: nc + F.shape[0])  # Ctrl-C between slices
 
 
 def valid_triangles(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float, min_height: float,
-                    n_corners: int | None = None) -> np.ndarray:
+                    n_corners: int | None = None, winding: bool = False) -> np.ndarray:
     """(n,) bool per triple cand (n, 3): not degenerate, no other cage vertex on it, no strict
     crossing of the surface, centroid not clearly outside. Necessary for a face of an interior
-    tetrahedron. ``n_corners``: as :func:`valid_edges`."""
-    ok = _valid_triangles(V, F, cand, tol, min_height, V.shape[0] if n_corners is None else int(n_corners))
+    tetrahedron. ``n_corners``, ``winding``: as :func:`valid_edges`."""
+    st = _valid_triangles(V, F, cand, tol, min_height, V.shape[0] if n_corners is None else int(n_corners))
+    ok = _allow_crossings(V, F, cand, tol, st, winding)
     idx = np.flatnonzero(ok)
     if idx.size:
         ok[idx[_clearly_outside(V[cand[idx]].mean(1), V, F, tol)]] = False
@@ -396,13 +417,20 @@ _classify_tets = chunked(_classify_tets, (2,), lambda V, F, cand, tol, min_heigh
 
 
 def classify_tets(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float, min_height: float,
-                  n_corners: int | None = None) -> np.ndarray:
+                  n_corners: int | None = None, winding: bool = False) -> np.ndarray:
     """Status per candidate tetrahedron (n, 4): 0 interior, 1 degenerate, 2 holds a cage vertex,
     3 crosses the surface, 4 centroid outside (winding numbers in bulk, exact near 1/2).
     ``n_corners``: as :func:`valid_edges` (a domain mesh's own vertices need no test of their own:
-    one strictly inside a tetrahedron makes its faces cross it)."""
+    one strictly inside a tetrahedron makes its faces cross it). ``winding``: as
+    :func:`valid_edges` (a crossing with the domain on both sides is no 3)."""
     status = _classify_tets(V, F, np.ascontiguousarray(cand), tol, min_height,
                             V.shape[0] if n_corners is None else int(n_corners))
+    if winding:
+        cross = np.flatnonzero(status == 3)
+        if cross.size:
+            from .crossings import inside_across
+
+            status[cross[inside_across(V, F, np.asarray(cand)[cross], tol)]] = 0
     idx = np.flatnonzero(status == 0)
     if idx.size:
         w = pr.inside_winding_3d(np.ascontiguousarray(V[cand[idx]].mean(1)), V, F)
@@ -468,14 +496,14 @@ def interior_simplices(cage: Cage, tol: float = 1e-7, min_height: float = 1e-5) 
         method = "all candidates tested exactly"
     else:
         edges = _combinations(K, 2)
-        e_ok = valid_edges(V, F, edges, tol, K)
+        e_ok = valid_edges(V, F, edges, tol, K, winding=cage.winding_domain)
         ok_pair = np.zeros((K, K), bool)
         ok_pair[edges[e_ok, 0], edges[e_ok, 1]] = True
         tri = _combinations(K, 3)
         tri = tri[ok_pair[tri[:, 0], tri[:, 1]] & ok_pair[tri[:, 0], tri[:, 2]] & ok_pair[tri[:, 1], tri[:, 2]]]
-        t_ok = valid_triangles(V, F, np.ascontiguousarray(tri), tol, min_height, K)
+        t_ok = valid_triangles(V, F, np.ascontiguousarray(tri), tol, min_height, K, winding=cage.winding_domain)
         cand = _tets_from_triangles(tri, t_ok, K)
-        status = classify_tets(V, F, cand, tol, min_height, K)
+        status = classify_tets(V, F, cand, tol, min_height, K, winding=cage.winding_domain)
         method = ("exact test of every tetrahedron whose edges and faces pass necessary "
                   "conditions (hierarchical edge -> triangle -> tetrahedron filter)")
     keep = status == 0

@@ -273,7 +273,7 @@ class SimplexSearch:
         self.length[pairs[:, 0], pairs[:, 1]] = L
         self.length[pairs[:, 1], pairs[:, 0]] = L
         test = (lambda c: _valid_edges_2d(self.V, self.F, c, self.tol)) if self.dim == 2 else \
-            (lambda c: valid_edges(self.V, self.F, c, self.tol, self.K))
+            (lambda c: valid_edges(self.V, self.F, c, self.tol, self.K, winding=self.winding))
         n_chunks = max(1, min(50, len(pairs) // 20000))
         bar = progress(total=len(pairs), desc="simplices: edges") if progress else None
         ok = np.zeros(len(pairs), bool)
@@ -321,14 +321,14 @@ class SimplexSearch:
                 unknown = np.unique(fi[state == 0])
                 if unknown.size:
                     tri = np.ascontiguousarray(_decode_triangles(unknown))
-                    okt = valid_triangles(self.V, self.F, tri, self.tol, self.min_height, self.K)
+                    okt = valid_triangles(self.V, self.F, tri, self.tol, self.min_height, self.K, winding=self.winding)
                     self.tri_state[unknown] = np.where(okt, 1, 2)
                     state = self.tri_state[fi]
                 faces_ok = (state == 1).all(1)
                 idx = np.flatnonzero(faces_ok)
                 if idx.size:
                     st[idx] = classify_tets(self.V, self.F, np.ascontiguousarray(T[idx]), self.tol,
-                                            self.min_height, self.K)
+                                            self.min_height, self.K, winding=self.winding)
                     if self.winding:
                         inner = idx[st[idx] == 0]
                         if inner.size:

@@ -186,7 +186,8 @@ def _build(cage: Cage, mesh_vertices, max_per_vertex, coverage, coverage_samples
             jitter = base[rng.integers(0, len(base), n_probe)] + h * rng.standard_normal((n_probe, d))
             probes = np.concatenate([hole_probes(cage.Vn, kept, rng, HOLE_PROBES_PER_FACE, cage_faces=faces),
                                      jitter])
-        kept, more, _ = _cover(search, cage, kept, probes, coverage, bar, f"simplices: holes {r + 1}")
+        kept, more, _ = _cover(search, cage, kept, probes, coverage, bar, f"simplices: holes {r + 1}",
+                               max_vertices=HOLE_SEARCH_VERTICES)
         added += more
         if more == 0:
             break

@@ -1,0 +1,219 @@
+"""Simplices that cross faces of a winding-number domain and still lie inside it (3D soups).
+
+A cage of overlapping closed parts (a body box and a limb box, a torus through a sphere) bounds
+the region of winding number >= 1/2, their union: the faces of one part inside another are no
+boundary, and a simplex may cross them. Rejecting every simplex that crosses a face, as a clean
+cage allows, had left 61% of two overlapping boxes and 4% of a torus through a sphere in no
+interior simplex (``vbc eval`` refused those points).
+
+For each face that strictly overlaps a candidate (the same separating-axis test as
+:mod:`vbc.simplices.enumerate`), a witness point of their intersection is found: the mean of
+the points where the candidate's edges pierce the face, the face's edges pierce the candidate's
+triangles, and the face's corners lie inside the candidate. The crossing is harmless when the
+domain is on both sides of the face there: neither point ``STEP`` off the face on either side of
+the witness, within the candidate (along an edge, in a triangle's plane), is clearly outside
+(winding number < 1/2, exact sums, and farther than the contact tolerance from the surface: a
+candidate's edge may run along another face or edge of the closed domain, where the winding
+number reads 1/2 or 1/4). A crossing with no
+witness (a degenerate, coplanar contact) counts as leaving the domain. The lattice test of
+:func:`~vbc.simplices.enumerate.lattice_inside` still runs on every kept tetrahedron, for
+openings, where the winding number falls below 1/2 away from any face.
+
+No library tests a simplex against a triangle soup this way (libigl, trimesh and CGAL offer the
+intersection tests, not the domain's side of each crossing), so the kernel is written here.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from ..geometry import predicates as pr
+from .enumerate import _face_data
+
+_J = dict(cache=True)
+
+ENABLED = True
+"""False: every crossing is refused, as on a clean cage (the rule before; bench_soups compares)."""
+STEP = 1e-6
+"""Unit frame: how far off the face, on each side of a witness, the domain is tested (at least
+10x the contact tolerance, so that a point beyond a boundary face is clearly outside)."""
+SLICE = 20000
+"""Candidates per kernel call (Ctrl-C is seen between calls)."""
+
+
+@nb.njit(**_J)
+def _pierce(a, b, p0, p1, p2, out):
+    """Where segment ab crosses the plane of triangle p0 p1 p2 inside the triangle (ab not in the
+    plane): the point into ``out`` and True, else False."""
+    n = pr.cross3(p1 - p0, p2 - p0)
+    nn = math.sqrt(pr.dot3(n, n))
+    if nn == 0.0:
+        return False
+    da = pr.dot3(n, a - p0) / nn
+    db = pr.dot3(n, b - p0) / nn
+    if (da > 0 and db > 0) or (da < 0 and db < 0) or da == db:
+        return False
+    x = a + (da / (da - db)) * (b - a)
+    s = -1e-12 * nn * nn
+    if pr.dot3(pr.cross3(p1 - x, p2 - x), n) < s or pr.dot3(pr.cross3(p2 - x, p0 - x), n) < s or \
+            pr.dot3(pr.cross3(p0 - x, p1 - x), n) < s:
+        return False
+    out[:] = x
+    return True
+
+
+@nb.njit(**_J)
+def _witness(Q, T, out):
+    """A point of convex hull(Q) (m = 2, 3 or 4 points) meeting triangle T (3, 3): into ``out``;
+    False when none of the piercings is found (a contact in a common plane)."""
+    m = Q.shape[0]
+    acc = np.zeros(3)
+    x = np.empty(3)
+    cnt = 0
+    for i in range(m):  # the candidate's edges through the face
+        for j in range(i + 1, m):
+            if _pierce(Q[i], Q[j], T[0], T[1], T[2], x):
+                acc += x
+                cnt += 1
+    if m >= 3:  # the face's edges through the candidate's triangles
+        for a in range(m):
+            for b in range(a + 1, m):
+                for c in range(b + 1, m):
+                    for e in range(3):
+                        if _pierce(T[e], T[(e + 1) % 3], Q[a], Q[b], Q[c], x):
+                            acc += x
+                            cnt += 1
+    if m == 4:  # the face's corners inside the tetrahedron
+        for k in range(3):
+            s0 = _orient(Q[1], Q[2], Q[3], T[k])
+            s1 = _orient(Q[0], Q[3], Q[2], T[k])
+            s2 = _orient(Q[0], Q[1], Q[3], T[k])
+            s3 = _orient(Q[0], Q[2], Q[1], T[k])
+            if (s0 > 0 and s1 > 0 and s2 > 0 and s3 > 0) or (s0 < 0 and s1 < 0 and s2 < 0 and s3 < 0):
+                acc += T[k]
+                cnt += 1
+    if cnt == 0:
+        return False
+    out[:] = acc / cnt
+    return True
+
+
+@nb.njit(**_J)
+def _side_step(Q, nf):
+    """The step across the face (normal nf) that stays in the candidate's span: nf projected onto
+    the line of an edge or the plane of a triangle, scaled so that it moves 1 off the face's plane
+    (at most 10 along itself, for a candidate that meets the face at a grazing angle)."""
+    n = nf / max(math.sqrt(pr.dot3(nf, nf)), 1e-300)
+    m = Q.shape[0]
+    if m == 2:
+        e = Q[1] - Q[0]
+        u = e * (pr.dot3(e, n) / max(pr.dot3(e, e), 1e-300))
+    elif m == 3:
+        q = pr.cross3(Q[1] - Q[0], Q[2] - Q[0])
+        u = n - q * (pr.dot3(q, n) / max(pr.dot3(q, q), 1e-300))
+    else:
+        u = n.copy()
+    ln = math.sqrt(pr.dot3(u, u))
+    if ln == 0.0:
+        return u
+    u = u / ln
+    return u / max(pr.dot3(u, n), 0.1)
+
+
+@nb.njit(**_J)
+def _orient(a, b, c, p):
+    return pr.dot3(pr.cross3(b - a, c - a), p - a)
+
+
+@nb.njit(parallel=True, **_J)
+def _crossings(V, F, cand, tol, offsets, W, Nw, found):
+    """Per candidate (n, m) of vertex indices: the faces that strictly overlap it, counted (an
+    empty ``offsets``) or, from ``offsets[c]`` on, their witness points W, steps Nw across the face
+    within the candidate's span (:func:`_side_step`) and whether a witness was found."""
+    P, Ed, N, lo, hi = _face_data(V, F)
+    n, m = cand.shape
+    counts = np.zeros(n, np.int64)
+    fill = offsets.shape[0] > 0
+    for c in nb.prange(n):
+        Q = np.empty((m, 3))
+        for k in range(m):
+            Q[k] = V[cand[c, k]]
+        ne = m * (m - 1) // 2
+        EQ = np.empty((ne, 3))
+        e = 0
+        for i in range(m):
+            for j in range(i + 1, m):
+                EQ[e] = Q[j] - Q[i]
+                e += 1
+        if m == 2:
+            NQ = np.zeros((1, 3))
+        elif m == 3:
+            NQ = np.empty((4, 3))
+            nq = pr.cross3(Q[1] - Q[0], Q[2] - Q[0])
+            NQ[0] = nq
+            NQ[1] = pr.cross3(nq, Q[1] - Q[0])
+            NQ[2] = pr.cross3(nq, Q[2] - Q[1])
+            NQ[3] = pr.cross3(nq, Q[0] - Q[2])
+        else:
+            NQ = np.empty((4, 3))
+            NQ[0] = pr.cross3(Q[2] - Q[1], Q[3] - Q[1])
+            NQ[1] = pr.cross3(Q[3] - Q[0], Q[2] - Q[0])
+            NQ[2] = pr.cross3(Q[1] - Q[0], Q[3] - Q[0])
+            NQ[3] = pr.cross3(Q[2] - Q[0], Q[1] - Q[0])
+        qlo = np.empty(3)
+        qhi = np.empty(3)
+        for k in range(3):
+            qlo[k] = Q[:, k].min()
+            qhi[k] = Q[:, k].max()
+        normals = np.empty((NQ.shape[0] + 4, 3))
+        normals[: NQ.shape[0]] = NQ
+        pos = offsets[c] if fill else 0
+        x = np.empty(3)
+        for f in range(P.shape[0]):
+            sep = False
+            for k in range(3):
+                if lo[f, k] > qhi[k] - tol or hi[f, k] < qlo[k] + tol:
+                    sep = True
+            if sep:
+                continue
+            normals[NQ.shape[0]:] = N[f]
+            if not pr.convex_overlap_strict(Q, EQ, P[f], Ed[f], normals, tol):
+                continue
+            if fill:
+                found[pos] = _witness(Q, P[f], x)
+                W[pos] = x
+                Nw[pos] = _side_step(Q, N[f, 0])
+                pos += 1
+            counts[c] += 1
+    return counts
+
+
+def inside_across(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float) -> np.ndarray:
+    """(n,) bool per candidate cand (n, m) (edges, triangles or tetrahedra of V's vertices, unit
+    frame) that strictly overlaps faces of F: the domain (winding number >= 1/2) lies on both
+    sides of every such face at its witness point (see the module docstring)."""
+    from .enumerate import _clearly_outside
+
+    if not ENABLED:
+        return np.zeros(len(cand), bool)
+    cand = np.ascontiguousarray(cand, dtype=np.int64)
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    out = np.zeros(len(cand), bool)
+    none = np.zeros(0, np.int64)
+    for a in range(0, len(cand), SLICE):
+        C = cand[a:a + SLICE]
+        counts = _crossings(V, F, C, tol, none, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.bool_))
+        offsets = np.concatenate([[0], np.cumsum(counts)])
+        total = int(offsets[-1])
+        W, Nw, found = np.zeros((total, 3)), np.zeros((total, 3)), np.zeros(total, np.bool_)
+        _crossings(V, F, C, tol, offsets[:-1].copy(), W, Nw, found)
+        h = max(STEP, 10 * tol)
+        beyond = _clearly_outside(np.concatenate([W + h * Nw, W - h * Nw]), V, F, tol)
+        good = found & ~beyond[:total] & ~beyond[total:]
+        bad = np.zeros(len(C), np.int64)
+        np.add.at(bad, np.repeat(np.arange(len(C)), counts), ~good)
+        out[a:a + SLICE] = (counts > 0) & (bad == 0)
+    return out
