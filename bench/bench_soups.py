@@ -47,6 +47,7 @@ def main() -> None:
 
     import vbc.simplices.crossings as CR
     from tests.conftest import simplex_samples
+    from vbc.errors import VBCError
     from vbc.geometry import sample_inside
     from vbc.simplices import build_virtual_simplices
     from vbc.simplices.locate import SNAP_TOL, SimplexLocator
@@ -63,7 +64,11 @@ def main() -> None:
         for allowed in (False, True):
             CR.ENABLED = allowed
             t = time.perf_counter()
-            vs = build_virtual_simplices(cage, seed=0)
+            try:
+                vs = build_virtual_simplices(cage, seed=0)
+            except VBCError:  # every simplex crosses a face of the other part
+                row += ["refused: no simplex fits", 0, "all", "100.00%", ""]
+                continue
             dt = time.perf_counter() - t
             loc = SimplexLocator(cage.Vn[vs.simplices], dtype=torch.float64)
             unc = int((~loc.covered(torch.as_tensor(X), SNAP_TOL).numpy()).sum())

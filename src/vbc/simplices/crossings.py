@@ -3,8 +3,8 @@
 A cage of overlapping closed parts (a body box and a limb box, a torus through a sphere) bounds
 the region of winding number >= 1/2, their union: the faces of one part inside another are no
 boundary, and a simplex may cross them. Rejecting every simplex that crosses a face, as a clean
-cage allows, had left 61% of two overlapping boxes and 4% of a torus through a sphere in no
-interior simplex (``vbc eval`` refused those points).
+cage allows, had left 13-63% of overlapping boxes and 2.2% of a torus through a sphere in no
+interior simplex (``vbc eval`` refused those points; bench/bench_soups.md).
 
 For each face that strictly overlaps a candidate (the same separating-axis test as
 :mod:`vbc.simplices.enumerate`), a witness point of their intersection is found: the mean of
