@@ -30,7 +30,7 @@ import numba as nb
 import numpy as np
 
 from ..geometry import predicates as pr
-from .enumerate import _face_data
+from .enumerate import _face_data, faces_overlapping
 
 _J = dict(cache=True)
 
@@ -162,31 +162,17 @@ def _crossings(V, F, cand, tol, offsets, W, Nw, found):
             NQ[1] = pr.cross3(Q[3] - Q[0], Q[2] - Q[0])
             NQ[2] = pr.cross3(Q[1] - Q[0], Q[3] - Q[0])
             NQ[3] = pr.cross3(Q[2] - Q[0], Q[1] - Q[0])
-        qlo = np.empty(3)
-        qhi = np.empty(3)
-        for k in range(3):
-            qlo[k] = Q[:, k].min()
-            qhi[k] = Q[:, k].max()
-        normals = np.empty((NQ.shape[0] + 4, 3))
-        normals[: NQ.shape[0]] = NQ
-        pos = offsets[c] if fill else 0
-        x = np.empty(3)
-        for f in range(P.shape[0]):
-            sep = False
-            for k in range(3):
-                if lo[f, k] > qhi[k] - tol or hi[f, k] < qlo[k] + tol:
-                    sep = True
-            if sep:
-                continue
-            normals[NQ.shape[0]:] = N[f]
-            if not pr.convex_overlap_strict(Q, EQ, P[f], Ed[f], normals, tol):
-                continue
-            if fill:
+        hit = np.empty(P.shape[0], np.int64)
+        nk = faces_overlapping(Q, EQ, NQ, P, Ed, N, lo, hi, tol, hit)
+        counts[c] = nk
+        if fill:
+            x = np.empty(3)
+            for t in range(nk):
+                f = hit[t]
+                pos = offsets[c] + t
                 found[pos] = _witness(Q, P[f], x)
                 W[pos] = x
                 Nw[pos] = _side_step(Q, N[f, 0])
-                pos += 1
-            counts[c] += 1
     return counts
 
 

@@ -147,6 +147,14 @@ def _face_data(V, F):
 @nb.njit(**_J)
 def _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
     """True if some cage face strictly overlaps the convex set spanned by points Q."""
+    return faces_overlapping(Q, EQ, NQ, P, Ed, N, lo, hi, tol, np.empty(0, np.int64)) > 0
+
+
+@nb.njit(**_J)
+def faces_overlapping(Q, EQ, NQ, P, Ed, N, lo, hi, tol, out):
+    """The cage faces (:func:`_face_data`) that strictly overlap the convex set spanned by points
+    Q (edges EQ, axes NQ): their indices written to ``out`` and their count returned (an empty
+    ``out``: 1 at the first, 0 if none)."""
     qlo = np.empty(3)
     qhi = np.empty(3)
     for k in range(3):
@@ -154,6 +162,7 @@ def _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
         qhi[k] = Q[:, k].max()
     normals = np.empty((NQ.shape[0] + 4, 3))
     normals[: NQ.shape[0]] = NQ
+    cnt = 0
     for f in range(P.shape[0]):
         sep = False
         for k in range(3):
@@ -163,8 +172,11 @@ def _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
             continue
         normals[NQ.shape[0]:] = N[f]
         if pr.convex_overlap_strict(Q, EQ, P[f], Ed[f], normals, tol):
-            return True
-    return False
+            if out.shape[0] == 0:
+                return 1
+            out[cnt] = f
+            cnt += 1
+    return cnt
 
 
 @nb.njit(parallel=True, **_J)
