@@ -2,9 +2,9 @@
 (every crossing, as on a clean cage: the rule before) and allowed where the domain lies on both
 sides (:mod:`vbc.simplices.crossings`).
 
-Cages (made here, seeded): the four of ``tests/test_cage_kinds.py::_soups`` (two cubes
+Cages (made here, seeded): the five of ``tests/test_cage_kinds.py::_soups`` (two cubes
 overlapping by half, a tilted cube through a cube, a cross of two bars, two overlapping cubes and
-a third apart), two unit boxes offset by (0.5, 0.3, 0.2), and a torus (24 x 8 sections) through
+a third apart, two cubes glued face to face), two unit boxes offset by (0.5, 0.3, 0.2), and a torus (24 x 8 sections) through
 a sphere (icosphere, 2 subdivisions, radius 0.8). Per cage and rule, one build in one process
 (kernels loaded first): its time, the kept simplices, the interior samples the build reports in
 no interior simplex, the share of 200,000 uniform interior points (seed 7) in no kept simplex,

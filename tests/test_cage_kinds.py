@@ -230,11 +230,15 @@ ARMADILLO = {"large": "armadillo_nonmanifold.obj", "small": "armadillo_nonmanifo
 
 
 def test_decimated_armadillo_is_a_winding_cage_with_non_manifold_edges():
+    """Its 2 non-manifold edges are where the decimation folded a face onto its reverse: the pair
+    cancels (the winding number is the same without it), which leaves a closed manifold."""
     from pathlib import Path
 
-    with pytest.warns(VBCWarning, match="2 non-manifold edges") as rec:
+    with pytest.warns(VBCWarning, match="2 pairs of opposite faces cancelled") as rec:
         c = read_cage(Path(__file__).parent / "data" / ARMADILLO["large"])
-    assert len(rec) == 1 and c.domain == "winding" and c.n_vertices == 197
+    assert len(rec) == 1 and c.domain == "winding" and c.n_vertices == 197 and len(c.F) == 386
+    with pytest.warns(VBCWarning, match="1 non-manifold edges"):
+        read_cage(Path(__file__).parent / "data" / ARMADILLO["small"])
     with pytest.raises(CageError, match="--strict"):
         read_cage(Path(__file__).parent / "data" / ARMADILLO["large"], strict=True)
 
@@ -271,7 +275,8 @@ def _soups():
             "a tilted cube through a cube": (np.r_[V, (V - 0.5) @ R.T * 0.8 + [0.9, 0.6, 0.7]], np.r_[F, F + 8]),
             "a cross of two bars (concave notches)": (np.r_[V * [3, 1, 1] - [1, 0, 0], V * [1, 3, 1] - [0, 1, 0]],
                                                       np.r_[F, F + 8]),
-            "two overlapping cubes and a third apart": (np.r_[V, V + 0.5, V + [3.0, 0, 0]], np.r_[F, F + 8, F + 16])}
+            "two overlapping cubes and a third apart": (np.r_[V, V + 0.5, V + [3.0, 0, 0]], np.r_[F, F + 8, F + 16]),
+            "two cubes glued face to face": (np.r_[V, V + [1.0, 0, 0]], np.r_[F, F + 8])}
 
 
 @pytest.mark.parametrize("case", list(_soups()))
@@ -289,7 +294,25 @@ def test_overlapping_parts_are_covered_by_simplices_inside_their_union(case, rng
     assert bool(vs.locator().covered(torch.as_tensor(c.norm.to_unit(X))).all())
     m = VBCModel(vs, small_config())
     check_coordinates(m(X[:2000]), c.V, X[:2000], tol=1e-12)
-    check_lagrange(m(c.V), tol=1e-12)
+    first = np.sort(np.unique(c.V, axis=0, return_index=True)[1])  # glued parts share vertices: first copies
+    W = m(c.V[first])
+    W = W.numpy() if hasattr(W, "numpy") else np.asarray(W)
+    assert np.abs(W - np.eye(len(c.V))[first]).max() <= 1e-12
+
+
+def test_a_face_and_its_reverse_cancel_and_same_way_copies_count_once():
+    """Two cubes glued face to face (their shared vertices merge): the shared square appears once
+    each way, which cancels in the winding number; keeping one of the pair had made it 0.83
+    inside one cube and 1.17 inside the other."""
+    V, F = cube_mesh()
+    with pytest.warns(VBCWarning, match=r"2 pairs of opposite faces cancelled \(parts glued face to face, or a fold\)"):
+        c = make_cage(np.r_[V, V + [1.0, 0, 0]], np.r_[F, F + 8])
+    assert len(c.F) == 20
+    w = c.winding_number_unit(c.norm.to_unit(np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5], [1.0, 0.3, 0.6]])))
+    assert np.allclose(w, 1.0, atol=1e-9)
+    with pytest.warns(VBCWarning, match=r"2 duplicate faces dropped, 1 pair of opposite faces cancelled"):
+        c = make_cage(V, np.r_[F, F[:1], F[:1, ::-1], F[1:2, ::-1]])
+    assert len(c.F) == 11  # face 0 once, face 1 gone (an open box)
 
 
 def test_points_no_simplex_reaches_near_an_opening_are_named_not_silent():

@@ -654,6 +654,35 @@ def mesh_report(F: np.ndarray, K: int) -> dict:
     return {"components": int(comps), "holes": int(loops)}
 
 
+def _drop_repeated_faces(F: np.ndarray) -> tuple[np.ndarray, tuple[int, str] | None]:
+    """Faces F (m, 3) with each set of repeats of one vertex triple reduced to what it adds to the
+    winding number: copies facing the same way count once, and a face and its reverse cancel (two
+    parts glued face to face: keeping one of the pair made the winding number 0.83 inside one
+    part and 1.17 inside the other). Returns the faces (in file order) and, when some repeat,
+    (how many triples, the warning's words)."""
+    key = np.sort(F, axis=1)
+    uniq, inv, fcnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    if not (fcnt > 1).any():
+        return F, None
+    lo = np.argmin(F, axis=1)  # +1: F is a rotation of its sorted triple, -1: of the reverse
+    nxt, prv = F[np.arange(len(F)), (lo + 1) % 3], F[np.arange(len(F)), (lo + 2) % 3]
+    side = np.where(nxt < prv, 1, -1)
+    net = np.bincount(inv.ravel(), weights=side, minlength=len(uniq))
+    keep = np.zeros(len(F), bool)
+    seen = np.zeros(len(uniq), bool)
+    for i in range(len(F)):  # the first copy facing the net way
+        g = inv.ravel()[i]
+        if not seen[g] and net[g] != 0 and side[i] == np.sign(net[g]):
+            keep[i] = seen[g] = True
+    cancelled = int(((fcnt > 1) & (net == 0)).sum())
+    dropped = int(len(F) - keep.sum() - 2 * cancelled)
+    words = [f"{dropped} duplicate faces dropped"] if dropped else []
+    if cancelled:
+        words.append(f"{cancelled} pair{'s' if cancelled != 1 else ''} of opposite faces cancelled (parts glued "
+                     "face to face, or a fold)")
+    return F[keep], (int((fcnt > 1).sum()), ", ".join(words))
+
+
 def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = False) -> Cage:
     """A 3D cage. A clean closed manifold (``closed-mesh``) as before; anything else (open,
     non-manifold, inconsistently oriented, self-intersecting, duplicate faces) is refused with
@@ -681,12 +710,9 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
         found.append((f"face {int(np.argmin(area2))} is degenerate (zero area); remove it",
                       f"{int((area2 < 1e-14).sum())} degenerate faces dropped"))
         F = F[area2 >= 1e-14]
-    key = np.sort(F, axis=1)
-    _, first, fcnt = np.unique(key, axis=0, return_index=True, return_counts=True)
-    if (fcnt > 1).any():
-        found.append((f"{int((fcnt > 1).sum())} faces are repeated; remove the duplicates",
-                      f"{int((fcnt - 1).sum())} duplicate faces dropped"))
-        F = F[np.sort(first)]
+    F, repeated = _drop_repeated_faces(F)
+    if repeated:
+        found.append((f"{repeated[0]} faces are repeated; remove the duplicates", repeated[1]))
     directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     und = np.sort(directed, axis=1)
     _, cnt = np.unique(und, axis=0, return_counts=True)
