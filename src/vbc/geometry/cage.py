@@ -667,13 +667,11 @@ def _drop_repeated_faces(F: np.ndarray) -> tuple[np.ndarray, tuple[int, str] | N
     lo = np.argmin(F, axis=1)  # +1: F is a rotation of its sorted triple, -1: of the reverse
     nxt, prv = F[np.arange(len(F)), (lo + 1) % 3], F[np.arange(len(F)), (lo + 2) % 3]
     side = np.where(nxt < prv, 1, -1)
-    net = np.bincount(inv.ravel(), weights=side, minlength=len(uniq))
+    inv = inv.ravel()
+    net = np.bincount(inv, weights=side, minlength=len(uniq))
+    way = np.flatnonzero((net[inv] != 0) & (side == np.sign(net[inv])))  # copies facing the net way
     keep = np.zeros(len(F), bool)
-    seen = np.zeros(len(uniq), bool)
-    for i in range(len(F)):  # the first copy facing the net way
-        g = inv.ravel()[i]
-        if not seen[g] and net[g] != 0 and side[i] == np.sign(net[g]):
-            keep[i] = seen[g] = True
+    keep[way[np.unique(inv[way], return_index=True)[1]]] = True  # the first of them
     cancelled = int(((fcnt > 1) & (net == 0)).sum())
     dropped = int(len(F) - keep.sum() - 2 * cancelled)
     words = [f"{dropped} duplicate faces dropped"] if dropped else []
