@@ -4,8 +4,9 @@ sides (:mod:`vbc.simplices.crossings`).
 
 Cages (made here, seeded): the five of ``tests/test_cage_kinds.py::_soups`` (two cubes
 overlapping by half, a tilted cube through a cube, a cross of two bars, two overlapping cubes and
-a third apart, two cubes glued face to face), two unit boxes offset by (0.5, 0.3, 0.2), and a torus (24 x 8 sections) through
-a sphere (icosphere, 2 subdivisions, radius 0.8). Per cage and rule, one build in one process
+a third apart, two cubes glued face to face), two unit boxes offset by (0.5, 0.3, 0.2), a torus (24 x 8 sections) through
+a sphere (icosphere, 2 subdivisions, radius 0.8), and the shipped armadillo cage with a copy of
+it turned 0.5 rad about y and moved by 0.15 of its extent. Per cage and rule, one build in one process
 (kernels loaded first): its time, the kept simplices, the interior samples the build reports in
 no interior simplex, the share of 200,000 uniform interior points (seed 7) in no kept simplex,
 and the lowest winding number over 64 random points in each kept simplex (>= 0.5: none reaches
@@ -20,7 +21,7 @@ import warnings
 
 import numpy as np
 
-from bench.common import write_table
+from bench.common import DATA, write_table
 
 N_POINTS = 200_000
 
@@ -40,6 +41,11 @@ def _cages():
     s = trimesh.creation.icosphere(2, radius=0.8)
     yield "a torus through a sphere", vbc.make_cage(np.r_[t.vertices, s.vertices],
                                                     np.r_[t.faces, s.faces + len(t.vertices)])
+    a = vbc.read_cage(DATA / "3d/armadillo_cage.obj")
+    R = trimesh.transformations.rotation_matrix(0.5, [0, 1, 0])[:3, :3]
+    ctr, ext = a.V.mean(0), a.V.max(0) - a.V.min(0)
+    yield "two armadillos, one turned 0.5 rad and moved", vbc.make_cage(
+        np.r_[a.V, (a.V - ctr) @ R.T + ctr + 0.15 * ext], np.r_[a.F, a.F + len(a.V)])
 
 
 def main() -> None:

@@ -7,9 +7,12 @@ cage allows, had left 13-63% of overlapping boxes and 2.2% of a torus through a 
 interior simplex (``vbc eval`` refused those points; bench/bench_soups.md).
 
 For each face that strictly overlaps a candidate (the same separating-axis test as
-:mod:`vbc.simplices.enumerate`), a witness point of their intersection is found: the mean of
-the points where the candidate's edges pierce the face, the face's edges pierce the candidate's
-triangles, and the face's corners lie inside the candidate. The crossing is harmless when the
+:mod:`vbc.simplices.enumerate`), witness points of their intersection are found: the corners of
+the intersection polygon (where the candidate's edges pierce the face, the face's edges pierce
+the candidate's triangles, and the face's corners lie inside the candidate), each pulled 2%
+toward their mean, and the mean. One witness (the mean) had let 2 of 8,558 kept tetrahedra of
+two overlapping armadillos reach outside: a face partly inside the other part and partly its
+boundary. The crossing is harmless when the
 domain is on both sides of the face there: neither point ``STEP`` off the face on either side of
 the witness, within the candidate (along an edge, in a triangle's plane), is clearly outside
 (winding number < 1/2, exact sums, and farther than the contact tolerance from the surface: a
@@ -64,18 +67,27 @@ def _pierce(a, b, p0, p1, p2, out):
     return True
 
 
+MAX_WITNESSES = 22
+"""Witness points per crossed face at most: the mean, and each of at most 21 piercings."""
+PULL = 0.02
+"""Each piercing is moved this far (a fraction) toward their mean, into the face and the candidate."""
+
+
 @nb.njit(**_J)
-def _witness(Q, T, out):
-    """A point of convex hull(Q) (m = 2, 3 or 4 points) meeting triangle T (3, 3): into ``out``;
-    False when none of the piercings is found (a contact in a common plane)."""
+def _witnesses(Q, T, out):
+    """Points of convex hull(Q) (m = 2, 3 or 4 points) meeting triangle T (3, 3), into ``out``
+    (MAX_WITNESSES, 3): the mean of the piercings (the intersection polygon's corners) and each
+    piercing pulled toward it by ``PULL``. Returns how many (0: none found, a contact in a common
+    plane). A face whose part in the candidate is partly inside another part of a soup and partly
+    boundary shows it at some corner of that polygon when the change runs across it."""
     m = Q.shape[0]
-    acc = np.zeros(3)
+    pts = np.empty((MAX_WITNESSES - 1, 3))
     x = np.empty(3)
     cnt = 0
     for i in range(m):  # the candidate's edges through the face
         for j in range(i + 1, m):
             if _pierce(Q[i], Q[j], T[0], T[1], T[2], x):
-                acc += x
+                pts[cnt] = x
                 cnt += 1
     if m >= 3:  # the face's edges through the candidate's triangles
         for a in range(m):
@@ -83,7 +95,7 @@ def _witness(Q, T, out):
                 for c in range(b + 1, m):
                     for e in range(3):
                         if _pierce(T[e], T[(e + 1) % 3], Q[a], Q[b], Q[c], x):
-                            acc += x
+                            pts[cnt] = x
                             cnt += 1
     if m == 4:  # the face's corners inside the tetrahedron
         for k in range(3):
@@ -92,12 +104,18 @@ def _witness(Q, T, out):
             s2 = _orient(Q[0], Q[1], Q[3], T[k])
             s3 = _orient(Q[0], Q[2], Q[1], T[k])
             if (s0 > 0 and s1 > 0 and s2 > 0 and s3 > 0) or (s0 < 0 and s1 < 0 and s2 < 0 and s3 < 0):
-                acc += T[k]
+                pts[cnt] = T[k]
                 cnt += 1
     if cnt == 0:
-        return False
-    out[:] = acc / cnt
-    return True
+        return 0
+    g = np.zeros(3)
+    for i in range(cnt):
+        g += pts[i]
+    g /= cnt
+    out[0] = g
+    for i in range(cnt):
+        out[1 + i] = pts[i] + PULL * (g - pts[i])
+    return cnt + 1
 
 
 @nb.njit(**_J)
@@ -129,9 +147,10 @@ def _orient(a, b, c, p):
 
 @nb.njit(parallel=True, **_J)
 def _crossings(V, F, cand, tol, offsets, W, Nw, found):
-    """Per candidate (n, m) of vertex indices: the faces that strictly overlap it, counted (an
-    empty ``offsets``) or, from ``offsets[c]`` on, their witness points W, steps Nw across the face
-    within the candidate's span (:func:`_side_step`) and whether a witness was found."""
+    """Per candidate (n, m) of vertex indices: the witness points of the faces that strictly
+    overlap it (:func:`_witnesses`), counted (an empty ``offsets``) or written from
+    ``offsets[c]`` on: points W, steps Nw across their face within the candidate's span
+    (:func:`_side_step`), and whether a witness was found (one entry False where none was)."""
     P, Ed, N, lo, hi = _face_data(V, F)
     n, m = cand.shape
     counts = np.zeros(n, np.int64)
@@ -164,22 +183,30 @@ def _crossings(V, F, cand, tol, offsets, W, Nw, found):
             NQ[3] = pr.cross3(Q[2] - Q[0], Q[1] - Q[0])
         hit = np.empty(P.shape[0], np.int64)
         nk = faces_overlapping(Q, EQ, NQ, P, Ed, N, lo, hi, tol, hit)
-        counts[c] = nk
-        if fill:
-            x = np.empty(3)
-            for t in range(nk):
-                f = hit[t]
-                pos = offsets[c] + t
-                found[pos] = _witness(Q, P[f], x)
-                W[pos] = x
-                Nw[pos] = _side_step(Q, N[f, 0])
+        X = np.empty((MAX_WITNESSES, 3))
+        pos = offsets[c] if fill else 0
+        for t in range(nk):
+            f = hit[t]
+            nw = _witnesses(Q, P[f], X)
+            if fill:
+                step = _side_step(Q, N[f, 0])
+                if nw == 0:  # one entry saying so
+                    found[pos] = False
+                    W[pos] = P[f, 0]
+                    Nw[pos] = step
+                for i in range(nw):
+                    found[pos + i] = True
+                    W[pos + i] = X[i]
+                    Nw[pos + i] = step
+            pos += max(nw, 1)
+            counts[c] += max(nw, 1)
     return counts
 
 
 def inside_across(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float) -> np.ndarray:
     """(n,) bool per candidate cand (n, m) (edges, triangles or tetrahedra of V's vertices, unit
     frame) that strictly overlaps faces of F: the domain (winding number >= 1/2) lies on both
-    sides of every such face at its witness point (see the module docstring)."""
+    sides of every such face at each witness point (see the module docstring)."""
     from .enumerate import _clearly_outside
 
     if not ENABLED:
