@@ -33,7 +33,7 @@ import numba as nb
 import numpy as np
 
 from ..geometry import predicates as pr
-from .enumerate import _face_data, faces_overlapping
+from .enumerate import _clearly_outside, _face_data, faces_overlapping
 
 _J = dict(cache=True)
 
@@ -50,7 +50,7 @@ SLICE = 20000
 def _pierce(a, b, p0, p1, p2, out):
     """Where segment ab crosses the plane of triangle p0 p1 p2 inside the triangle (ab not in the
     plane): the point into ``out`` and True, else False."""
-    n = pr.cross3(p1 - p0, p2 - p0)
+    n = pr.tri_normal(p0, p1, p2)
     nn = math.sqrt(pr.dot3(n, n))
     if nn == 0.0:
         return False
@@ -142,7 +142,7 @@ def _side_step(Q, nf):
 
 @nb.njit(**_J)
 def _orient(a, b, c, p):
-    return pr.dot3(pr.cross3(b - a, c - a), p - a)
+    return pr.dot3(pr.tri_normal(a, b, c), p - a)
 
 
 @nb.njit(parallel=True, **_J)
@@ -207,8 +207,6 @@ def inside_across(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float) ->
     """(n,) bool per candidate cand (n, m) (edges, triangles or tetrahedra of V's vertices, unit
     frame) that strictly overlaps faces of F: the domain (winding number >= 1/2) lies on both
     sides of every such face at each witness point (see the module docstring)."""
-    from .enumerate import _clearly_outside
-
     if not ENABLED:
         return np.zeros(len(cand), bool)
     cand = np.ascontiguousarray(cand, dtype=np.int64)
