@@ -88,3 +88,20 @@ def test_sampled_tv_counts_a_jump_by_its_height_times_length(square_cage):
     for h in (1e-2, 2.5e-3):
         out = sampled_energies(_Step(square_cage), n=400000, h=h, seed=1)
         assert out["sampled_tv"] == pytest.approx(2.0, rel=0.05)
+
+
+@pytest.mark.parametrize("seed", [0, 7])
+def test_ruler_samples_are_not_a_fits_training_samples(square_cage, seed):
+    """The ruler draws from its own stream: with the fit's stream, its points at the fit's seed
+    were mostly the points the fit had trained on (both reject candidates of one sequence)."""
+    from scipy.spatial import cKDTree
+
+    from vbc.metrics import ruler_samples
+    from vbc.training import get_preset
+    from vbc.training.samples import SamplePool
+
+    tc = get_preset("fast").train(2)
+    pool = SamplePool(square_cage, tc.r, 20000, seed, "cpu").X.double().numpy()
+    X, _, _ = ruler_samples(square_cage, 20000, seed=seed)
+    dist, _ = cKDTree(pool).query(X)
+    assert (dist < 1e-6).mean() < 0.01  # float32 pool points: the same point lies within 1e-7

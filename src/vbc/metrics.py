@@ -32,6 +32,12 @@ from .errors import OutsideError, VBCError
 from .geometry.cage import Cage
 
 LOCALITY_EPS = 1e-3
+RULER_STREAM = 0x52554C45
+"""Salt of the ruler's random stream: ``default_rng([RULER_STREAM, seed])``, never the plain
+``default_rng(seed)`` a fit's sample pool draws from. With the same stream the ruler's points were
+mostly the training points of a fit with the same seed (both reject candidates from one sequence),
+and a fit's ruler energy read low: woody's default TV fit 6.62 at seed 0 against 6.65-6.66 on
+independent points."""
 
 
 def reference_mesh(cage: Cage, h: float | None = None, backend: str = "auto") -> InteriorMesh:
@@ -144,10 +150,11 @@ def arap_energy(coords, V_deformed: np.ndarray, V_mesh: np.ndarray, F_mesh: np.n
 def ruler_samples(cage, n: int = 200000, h: float = 2.5e-3, seed: int = 0):
     """The samples of :func:`sampled_energies`: (X (n, d) unit frame, uniform in the cage at least
     ``h`` from its boundary; U (n, d) one random unit direction each; each sample's distance to the
-    boundary (n,))."""
+    boundary (n,)), drawn from a stream of their own (:data:`RULER_STREAM`), so that no seed gives
+    the points a fit trained on."""
     from .geometry.sampling import sample_inside
 
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng([RULER_STREAM, seed])  # its own stream: never a fit's sample pool
     X, bd = sample_inside(cage, n, rng, min_boundary_dist=h, return_boundary_dist=True)
     U = rng.normal(size=(n, cage.dim))
     U /= np.linalg.norm(U, axis=1, keepdims=True)
