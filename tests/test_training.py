@@ -359,3 +359,19 @@ def test_fit_and_call_under_the_callers_torch_settings(l_cage, mode):
         torch.set_default_dtype(before)
     assert all(p.dtype == torch.float32 for p in m.parameters())
     assert np.allclose(W.sum(1), 1) and (W >= 0).all()
+
+
+def test_pool_size_follows_the_fits_sample_evaluations():
+    """One pool sample per POOL_VISITS evaluations (steps x batch), at most tc.pool, at least
+    100,000 and 20 batches; the default presets draw 300,000, a short run what it always drew."""
+    from vbc.training.fit import POOL_VISITS, pool_size_of
+
+    fast = get_preset("fast")
+    assert [pool_size_of(fast.train(d)) for d in (2, 3)] == [300_000, 300_000]
+    assert pool_size_of(fast.train2d.with_overrides(steps=30)) == 100_000
+    assert pool_size_of(TrainConfig(steps=10, batch=8000)) == 160_000  # 20 batches
+    tc = TrainConfig(steps=1000, batch=2000, pool=10**7)
+    assert pool_size_of(tc) == 1000 * 2000 // POOL_VISITS
+    assert pool_size_of(get_preset("paper").train2d) == 100_000  # the paper preset keeps its pool
+    with pytest.raises(VBCError, match="pool"):
+        TrainConfig(pool=0)

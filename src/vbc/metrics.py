@@ -36,8 +36,9 @@ RULER_STREAM = 0x52554C45
 """Salt of the ruler's random stream: ``default_rng([RULER_STREAM, seed])``, never the plain
 ``default_rng(seed)`` a fit's sample pool draws from. With the same stream the ruler's points were
 mostly the training points of a fit with the same seed (both reject candidates from one sequence),
-and a fit's ruler energy read low: woody's default TV fit 6.62 at seed 0 against 6.65-6.66 on
-independent points."""
+and a fit's ruler energy read low: 0.4-3.8% (TV) and 1.4-12.6% (Dirichlet) below the same model's
+on independent points (bench/bench_pool.md). Fit seeds are below 2^32, one word, so no fit's
+stream is this one."""
 
 
 def reference_mesh(cage: Cage, h: float | None = None, backend: str = "auto") -> InteriorMesh:

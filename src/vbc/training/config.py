@@ -22,6 +22,9 @@ MAX_BATCH = 1_000_000
 """Most samples per optimizer step. The presets use 1,000-3,000; a million already needs tens of
 GB for the paper's 5 x 256 network with its finite-difference stencil."""
 
+MAX_POOL = 20_000_000
+"""Most samples in a fit's pool (with their frames about 1 GB in 3D)."""
+
 MAX_SEED = 2 ** 32 - 1
 
 MAX_STEPS = 10_000_000
@@ -100,6 +103,11 @@ class TrainConfig(_Config):
     """Adam steps."""
     batch: int = 3000
     """Interior samples per step (at most :data:`MAX_BATCH`)."""
+    pool: int = 100_000
+    """Most interior samples drawn once per fit and walked in fixed batches with recurring stencils
+    (:func:`vbc.training.fit.pool_size_of`: one per 10 sample evaluations, at least 100,000 and 20
+    batches). The field overfits a small pool: after the default fit with 100,000 the energy on
+    fresh samples was 1.9-8.4% (TV) and 5.2-29% (Dirichlet) above the pool's own (bench/bench_pool.md)."""
     lr: float = 1e-3
     """Learning rate of the network (hash table and MLP)."""
     delta: float = 3000.0
@@ -146,6 +154,7 @@ class TrainConfig(_Config):
     def __post_init__(self):
         check_int("steps", self.steps, 1, MAX_STEPS)
         check_batch(self.batch)
+        check_int("pool", self.pool, 1, MAX_POOL)
         check_positive("lr", self.lr)
         check_positive("delta", self.delta)
         check_positive("r", self.r, allow_zero=True)

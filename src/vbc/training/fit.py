@@ -95,13 +95,26 @@ def check_energy(energy: str) -> None:
         raise VBCError(f"unknown energy {energy!r}; use one of {', '.join(ENERGIES)}")
 
 
+POOL_VISITS = 10
+"""A fit's default pool holds one sample per this many sample evaluations it may make."""
+
+
+def pool_size_of(tc: TrainConfig) -> int:
+    """Samples in the pool of a fit with settings ``tc``: one per :data:`POOL_VISITS` of its
+    ``steps * batch`` evaluations, at most ``tc.pool``, and at least 100,000 and 20 batches (a
+    short run keeps the pool it always had; the field overfits a pool it visits too often,
+    bench/bench_pool.md)."""
+    return max(20 * tc.batch, 100_000, min(tc.pool, tc.steps * tc.batch // POOL_VISITS))
+
+
 @with_torch_defaults
 def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: bool = True,
           pool_size: int | None = None, callback=None, memo_bytes: int = PAIR_MEMO_BYTES,
           progress: Progress | None = None) -> FitReport:
     """Optimize ``model`` in place with :class:`~vbc.training.optim.AdamLoop`.
 
-    Each step takes the next of the sample pool's fixed batches (a fresh order every epoch); a
+    Each step takes the next of the sample pool's fixed batches (a fresh order every epoch; the pool
+    holds ``pool_size`` samples, by default :func:`pool_size_of` ``(tc)``); a
     random-mode direction is row (epoch mod d) of each sample's own random orthonormal frame, so
     the stencils recur, and their located pairs are kept
     in a :class:`~vbc.training.samples.PairMemo` of at most ``memo_bytes`` (0: locate every
@@ -120,7 +133,7 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
     with flush_denormal():
         # a stencil point can leave the cage only if its sample lies within h of the boundary
         with bar.phase("fit: sample pool"):
-            pool = SamplePool(model.cage, tc.r, pool_size or max(20 * tc.batch, 100_000), seed, model.device,
+            pool = SamplePool(model.cage, tc.r, pool_size or pool_size_of(tc), seed, model.device,
                               near=tc.h * (1 + 1e-6))
         n_check = min(tc.batch, len(pool.X))
         memo = PairMemo(memo_bytes)

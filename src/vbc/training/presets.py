@@ -9,14 +9,15 @@ defaults from :data:`PRESETS`.
 - ``quality``: the ``fast`` field and stop rule with the batch/step trade-off (a third of the
   batch, three times the steps of every part of the rule) and, in 3D, M_p = 480 simplices per
   vertex: about 3x the time of ``fast`` on the horse, for lower energies where the default's
-  simplices limit the field (the armadillo: sampled TV 1.26x -> 1.007x LBC's, Dirichlet 1.68x
-  -> 0.918x harmonic's; both pass 1.02x in less time than LBC needs; bench/bench_convergence.md).
+  simplices limit the field (the armadillo: sampled TV 1.247x -> 1.002x LBC's, Dirichlet 1.584x
+  -> 0.875x harmonic's; both pass 1.02x in less time than LBC needs; bench/bench_convergence.md).
 - ``warm``: in 2D, a harmonic warm start (300 regression steps of 1,000 samples) and then a fixed
-  130 steps of 8,000 samples at three times the ``fast`` rate. Made for the Dirichlet energy:
-  within 1.02x of harmonic coordinates' Dirichlet energy in less time than LBC's set-up (median of
-  five repeats, woody 1.015 in 0.97x, gecko 1.013 in 0.97x; bench/bench_levers_2d_recipe.md),
-  where ``fast`` ends lower (0.99x) in 2.2-3.0x LBC's time (bench/bench_convergence.md). With
-  TV it stops short of ``fast``. In 3D it is ``fast`` (not measured there).
+  130 steps of 8,000 samples at three times the ``fast`` rate. Made for the Dirichlet energy, in
+  about LBC's set-up time: woody 1.026x harmonic coordinates' Dirichlet energy in 1.02x LBC's
+  time, gecko 1.024x in 1.09x (medians of five repeats, bench/bench_levers_2d_recipe.md; on the
+  ruler before it had a stream of its own, which read VBC low, 1.015 / 1.013 in 0.97x), where
+  ``fast`` ends lower (1.00x) in 3.2-3.6x LBC's time (bench/bench_convergence.md). With TV it
+  stops short of ``fast``. In 3D it is ``fast`` (not measured there).
 - ``fast`` (the default), each choice measured with the ruler used for every method (vbc.metrics:
   P1 on a fine reference mesh; woody, 2000 steps; bench/fit_sweep.md, previous default TV 8.39):
 
@@ -39,6 +40,11 @@ defaults from :data:`PRESETS`.
     400), replaces a constant 1e-3 / 5e-4 for a fixed 2,000 / 3,000 steps (sampled-ruler TV: woody
     6.61 after 1,150 steps, gecko 6.70 after 1,050, against 6.79 / 6.79 after 2,000 in
     bench/bench_baselines.md, a separate run);
+  - a pool of 300,000 samples instead of 100,000: the field overfits the pool's recurring stencils
+    (after the default fit with 100,000, fresh samples' energy was 1.9-8.4% (TV) and 5.2-29%
+    (Dirichlet) above the pool's own); with 300,000 the ruler's energies are 0.5-3.4% (TV) and
+    0.9-10.8% (Dirichlet) lower, at 0.95-1.5x the time per step (more stencils to locate, most in
+    3D; bench/bench_pool.md, woody, gecko, horse, armadillo);
   - ARAP fine-tuning: the paper's rates are for its 5 x 256 MLP and 2^19 table; on this field they
     left the armadillo's ARAP energy above MVC's on every deformed cage. A 30x network rate,
     rotations reset to their best fit every 25 steps and three times the steps reach below MVC
@@ -87,8 +93,12 @@ _FAST_STOP = dict(schedule="cosine", warmup=50, lr_final=0.01, stop="plateau", p
 """The default preset's rate schedule and stop rule (bench/bench_convergence.md)."""
 
 _FAST_FIELD = FieldConfig(levels=8, features=2, log2_table=15, max_resolution=64, hidden=64, layers=2, head="sparse")
-_FAST_2D = TrainConfig(steps=1200, batch=3000, lr=1e-2, delta=3000.0, r=5e-4, h=2.5e-3, fd="random", **_FAST_STOP)
-_FAST_3D = TrainConfig(steps=1500, batch=2000, lr=5e-3, delta=1000.0, r=8e-4, h=5e-3, fd="random", **_FAST_STOP)
+_FAST_POOL = 300_000
+"""Samples in the default fit's pool (bench/bench_pool.md: 100,000 before)."""
+_FAST_2D = TrainConfig(steps=1200, batch=3000, pool=_FAST_POOL, lr=1e-2, delta=3000.0, r=5e-4, h=2.5e-3, fd="random",
+                       **_FAST_STOP)
+_FAST_3D = TrainConfig(steps=1500, batch=2000, pool=_FAST_POOL, lr=5e-3, delta=1000.0, r=8e-4, h=5e-3, fd="random",
+                       **_FAST_STOP)
 _FAST_ARAP = ArapConfig(steps=3600, lr_net=3e-2, decay_every=450, refit_every=25)
 
 
