@@ -37,15 +37,11 @@ def fit_stream_ruler():
     """Within the block the ruler draws from ``default_rng(seed)``, the stream of a fit's pool
     (the library's ruler before it got a stream of its own)."""
     import vbc.metrics as metrics
-    from vbc.geometry.sampling import sample_inside
 
     saved = metrics.ruler_samples
 
     def shared(cage, n=200000, h=2.5e-3, seed=0):
-        rng = np.random.default_rng(seed)
-        X, bd = sample_inside(cage, n, rng, min_boundary_dist=h, return_boundary_dist=True)
-        U = rng.normal(size=(n, cage.dim))
-        return X, U / np.linalg.norm(U, axis=1, keepdims=True), bd
+        return metrics.draw_ruler_samples(cage, n, h, np.random.default_rng(seed))
 
     metrics.ruler_samples = shared
     try:

@@ -153,9 +153,14 @@ def ruler_samples(cage, n: int = 200000, h: float = 2.5e-3, seed: int = 0):
     ``h`` from its boundary; U (n, d) one random unit direction each; each sample's distance to the
     boundary (n,)), drawn from a stream of their own (:data:`RULER_STREAM`), so that no seed gives
     the points a fit trained on."""
+    rng = np.random.default_rng([RULER_STREAM, seed])  # its own stream: never a fit's sample pool
+    return draw_ruler_samples(cage, n, h, rng)
+
+
+def draw_ruler_samples(cage, n: int, h: float, rng: np.random.Generator):
+    """:func:`ruler_samples`'s (X, U, boundary distance) drawn from ``rng``."""
     from .geometry.sampling import sample_inside
 
-    rng = np.random.default_rng([RULER_STREAM, seed])  # its own stream: never a fit's sample pool
     X, bd = sample_inside(cage, n, rng, min_boundary_dist=h, return_boundary_dist=True)
     U = rng.normal(size=(n, cage.dim))
     U /= np.linalg.norm(U, axis=1, keepdims=True)

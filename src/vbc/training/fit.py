@@ -97,14 +97,16 @@ def check_energy(energy: str) -> None:
 
 POOL_VISITS = 10
 """A fit's default pool holds one sample per this many sample evaluations it may make."""
+POOL_FLOOR = 100_000
+"""The fewest samples in a fit's default pool (what every fit drew before :data:`POOL_VISITS`)."""
 
 
 def pool_size_of(tc: TrainConfig) -> int:
     """Samples in the pool of a fit with settings ``tc``: one per :data:`POOL_VISITS` of its
-    ``steps * batch`` evaluations, at most ``tc.pool``, and at least 100,000 and 20 batches (a
+    ``steps * batch`` evaluations, at most ``tc.pool``, and at least :data:`POOL_FLOOR` and 20 batches (a
     short run keeps the pool it always had; the field overfits a pool it visits too often,
     bench/bench_pool.md)."""
-    return max(20 * tc.batch, 100_000, min(tc.pool, tc.steps * tc.batch // POOL_VISITS))
+    return max(20 * tc.batch, POOL_FLOOR, min(tc.pool, tc.steps * tc.batch // POOL_VISITS))
 
 
 @with_torch_defaults
