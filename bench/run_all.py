@@ -6,7 +6,7 @@ import importlib
 import sys
 
 MODULES = ["bench_simplices", "bench_domains", "bench_model", "bench_baselines", "bench_deform", "bench_arap",
-           "bench_convergence", "bench_floor_2d", "bench_levers_2d", "bench_pair_memo", "bench_pool", "bench_simplex_budget", "bench_scale", "bench_export",
+           "bench_convergence", "bench_floor_2d", "bench_levers_2d", "bench_pair_memo", "bench_pool", "bench_checkpoints", "bench_simplex_budget", "bench_scale", "bench_export",
            "bench_coverage", "bench_hard_cages", "bench_soups", "bench_kernels"]
 
 

@@ -138,3 +138,29 @@ def test_the_memo_keeps_each_recurring_stencil_once(fd, kept, monkeypatch, l_sim
     (memo,) = made
     assert len({key for key, _call in memo._kept if key[0] == "fit"}) == kept
     assert memo.hits >= 12 - kept
+
+
+def test_held_out_checkpoints_are_measured_on_samples_no_step_trains_on(monkeypatch, l_simplices):
+    """checkpoint='held-out': the checkpoint energy is evaluated at a batch of its own stream (none of
+    the pool's points), the same batch at every checkpoint; 'pool' evaluates the pool's first batch."""
+    F = importlib.import_module("vbc.training.fit")
+    seen = {}
+    real = F.energy_of
+
+    def recording(model, energy, X, tc, **kw):
+        seen.setdefault(kw.get("key") if kw.get("key") == "checkpoint" else "fit", []).append(X.detach().clone())
+        return real(model, energy, X, tc, **kw)
+
+    monkeypatch.setattr(F, "energy_of", recording)
+    for mode in ("pool", "held-out"):
+        seen.clear()
+        tc = TrainConfig(steps=8, batch=300, lr=1e-2, eval_every=4, checkpoint=mode)
+        rep = train(VBCModel(l_simplices, small_config(), seed=1), "tv", tc, seed=1, pool_size=1200)
+        assert rep.steps_done == 8 and len(seen["checkpoint"]) == 3  # steps 0, 4, 8
+        first = seen["checkpoint"][0]
+        assert first.shape == (300, 2) and all(torch.equal(first, X) for X in seen["checkpoint"])
+        pool = SamplePool(l_simplices.cage, tc.r, 1200, 1, "cpu").X
+        shared = (first[:, None] == pool[None]).all(-1).any(1).sum().item()
+        assert shared == (300 if mode == "pool" else 0)
+    with pytest.raises(ValueError, match="checkpoint"):
+        TrainConfig(checkpoint="train")

@@ -125,6 +125,11 @@ class TrainConfig(_Config):
     eval_every: int = 50
     """Checkpoint period: the energy at fixed samples is measured every this many steps (and at
     the start and the last step); the lowest is the model kept (:class:`vbc.training.optim.AdamLoop`)."""
+    checkpoint: str = "pool"
+    """Samples the checkpoint energy is measured at: 'pool' (the pool's first ``batch``, training
+    samples) or 'held-out' (``batch`` samples of their own stream that no step trains on). The
+    default stays 'pool': with held-out checkpoints the default fit stopped earlier on 6 of 8
+    cage-energy pairs and its ruler energy moved by -0.7% to +1.8% (bench/bench_checkpoints.md)."""
     schedule: str = "step"
     """'step' (``lr_decay`` every ``lr_decay_every`` steps) or 'cosine' (linear warm-up over
     ``warmup`` steps, then a half cosine down to ``lr * lr_final`` at step ``steps``)."""
@@ -167,6 +172,8 @@ class TrainConfig(_Config):
         check_positive("lr_decay", self.lr_decay)
         check_int("lr_decay_every", self.lr_decay_every, 1)
         check_int("eval_every", self.eval_every, 1)
+        if self.checkpoint not in ("pool", "held-out"):
+            raise VBCError(f"checkpoint must be 'pool' or 'held-out', got {self.checkpoint!r}")
         if self.schedule not in ("step", "cosine"):
             raise VBCError(f"schedule must be 'step' or 'cosine', got {self.schedule!r}")
         check_int("warmup", self.warmup, 0)

@@ -95,6 +95,8 @@ def check_energy(energy: str) -> None:
         raise VBCError(f"unknown energy {energy!r}; use one of {', '.join(ENERGIES)}")
 
 
+CHECKPOINT_STREAM = 0x636B7074
+"""The stream of a fit's held-out checkpoint samples (``default_rng([CHECKPOINT_STREAM, seed])``)."""
 POOL_VISITS = 10
 """A fit's default pool holds one sample per this many sample evaluations it may make."""
 POOL_FLOOR = 100_000
@@ -138,11 +140,19 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
             pool = SamplePool(model.cage, tc.r, pool_size or pool_size_of(tc), seed, model.device,
                               near=tc.h * (1 + 1e-6))
         n_check = min(tc.batch, len(pool.X))
+        if tc.checkpoint == "held-out":  # samples no step trains on, so the kept model is not
+            # the one that fits the pool best
+            with bar.phase("fit: checkpoint samples"):
+                check = SamplePool(model.cage, tc.r, n_check, seed, model.device, near=tc.h * (1 + 1e-6),
+                                   stream=CHECKPOINT_STREAM)
+            X_check, near_check = check.X, check.near
+        else:
+            X_check, near_check = pool.X[:n_check], pool.near[:n_check]
         memo = PairMemo(memo_bytes)
 
         def checkpoint_energy() -> float:
             fixed = torch.Generator(device="cpu").manual_seed(seed + 2)  # same directions every time
-            return float(energy_of(model, energy, pool.X[:n_check], tc, generator=fixed, near=pool.near[:n_check],
+            return float(energy_of(model, energy, X_check, tc, generator=fixed, near=near_check,
                                    memo=memo, key="checkpoint"))
 
         frames = pool.frames(seed + 1) if tc.fd == "random" else None

@@ -24,10 +24,13 @@ class SamplePool:
     """Interior samples at least r from the boundary, drawn once, taken in fixed batches.
 
     ``near`` marks the samples closer than that to the boundary (unit frame): only their finite-
-    difference stencils can leave the cage, so only they may need the centre value."""
+    difference stencils can leave the cage, so only they may need the centre value. ``stream``
+    (optional) draws the points from ``default_rng([stream, seed])``, a stream apart from the
+    pool of the same seed."""
 
-    def __init__(self, cage: Cage, r: float, n: int, seed: int, device, near: float = 0.0):
-        rng = np.random.default_rng(seed)
+    def __init__(self, cage: Cage, r: float, n: int, seed: int, device, near: float = 0.0,
+                 stream: int | None = None):
+        rng = np.random.default_rng(seed if stream is None else [stream, seed])
         X, bdist = sample_inside(cage, n, rng, min_boundary_dist=r, return_boundary_dist=True)
         self.X = torch.as_tensor(X, dtype=torch.float32, device=device)
         self.near = torch.as_tensor(bdist < near, device=device)
