@@ -37,7 +37,7 @@ and with a smoothed TV annealed to TV; and bench/bench_levers_2d_averaging.md: t
 parameters averaged over its steps (:func:`parameter_averages`).
 
 Run: ``.venv/bin/python -m bench.bench_levers_2d [--cases woody gecko] [--quick] [--variance-only]
-[--recipes-only] [--solvers-only] [--estimators-only] [--averaging-only] [--repeats 5]``
+[--recipes-only] [--solvers-only] [--estimators-only] [--averaging-only] [--levers-only] [--repeats 5]``
 (about 20 min per cage; the variance table alone about 1 min per cage, the recipes alone about 7, the
 solvers and precision tables alone about 4, the estimators alone about 4, the averages alone about 3).
 """
@@ -777,11 +777,12 @@ def write_recipes(rows: list, quick: bool) -> None:
 
 def main(cases: list[str] | None = None, quick: bool = False, variance_only: bool = False,
          repeats: int = 5, recipes_only: bool = False, solvers_only: bool = False,
-         estimators_only: bool = False, averaging_only: bool = False) -> None:
+         estimators_only: bool = False, averaging_only: bool = False, levers_only: bool = False) -> None:
     """Every table, or only the ones asked for (``variance_only``, ``recipes_only``,
-    ``solvers_only``, ``estimators_only``, ``averaging_only``)."""
+    ``solvers_only``, ``estimators_only``, ``averaging_only``, ``levers_only``: the main table)."""
     only = [k for k, on in (("variance", variance_only), ("recipes", recipes_only), ("solvers", solvers_only),
-                            ("estimators", estimators_only), ("averaging", averaging_only)) if on]
+                            ("estimators", estimators_only), ("averaging", averaging_only),
+                            ("levers", levers_only)) if on]
     parts = set(only or ("recipes", "levers", "variance", "solvers", "estimators", "averaging"))
     rows, var_rows, rec_rows, sol_rows, prec_rows, est_rows, avg_rows = [], [], [], [], [], [], []
     for name, cage_f, mesh_f in CASES:
@@ -837,7 +838,8 @@ if __name__ == "__main__":
                     help="only the stratified-batch and smoothed-TV table")
     ap.add_argument("--averaging-only", action="store_true",
                     help="only the parameter-averaging table (about 3 min per cage)")
+    ap.add_argument("--levers-only", action="store_true", help="only the main table (bench/bench_levers_2d.md)")
     ap.add_argument("--repeats", type=int, default=5, help="repeats of each recipe against LBC (default 5)")
     a = ap.parse_args()
     main(a.cases, a.quick, a.variance_only, a.repeats, a.recipes_only, a.solvers_only, a.estimators_only,
-         a.averaging_only)
+         a.averaging_only, a.levers_only)
