@@ -1,4 +1,5 @@
 """vbc.progress: a job shows nothing in its first seconds, then every phase at once."""
+import sys
 import time
 
 from vbc.progress import Progress
@@ -34,3 +35,17 @@ def test_a_disabled_job_shows_nothing(capsys):
     bar.update(2)
     bar.close()
     assert capsys.readouterr().err == ""
+
+
+def test_the_clis_imports_show_a_status_line_on_a_terminal_only(capsys, monkeypatch):
+    """vbc's own imports (seconds on a cold start) get the job's status line after its quiet
+    window, on a terminal and without --quiet / --json; a log file gets nothing."""
+    from vbc.cli import _loading_line
+
+    for tty, argv, shown in ((True, ["fit", "c.txt"], True), (True, ["fit", "c.txt", "--json"], False),
+                             (True, ["fit", "-q"], False), (False, ["fit", "c.txt"], False)):
+        monkeypatch.setattr(sys.stderr, "isatty", lambda tty=tty: tty)
+        with _loading_line(argv, after=0.05):
+            time.sleep(0.4)
+        err = capsys.readouterr().err
+        assert ("vbc: loading torch" in err) == shown, (tty, argv, err)

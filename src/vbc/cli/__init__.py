@@ -67,10 +67,22 @@ def _glue_negative_values(argv: list[str]) -> list[str]:
     return out
 
 
+def _loading_line(argv: list[str], after: float | None = None):
+    """The status line of the CLI's own imports (torch, numba's cached kernels: seconds on a cold
+    start, before any command's bar can show): on a terminal, after 2 s, unless ``--quiet`` or
+    ``--json`` is among the arguments. A log file gets nothing (its first line stays the command's)."""
+    from ..progress import QUIET_SECONDS, Progress
+
+    quiet = any(a in ("-q", "--quiet", "--json") for a in argv)
+    return Progress(enabled=sys.stderr.isatty() and not quiet,
+                    after=QUIET_SECONDS if after is None else after).phase("vbc: loading torch and the kernels")
+
+
 def main(argv=None) -> int:
     argv = _glue_negative_values([str(a) for a in (sys.argv[1:] if argv is None else argv)])
     try:  # the command modules import torch (seconds): Ctrl-C meanwhile is a clean interrupt too
-        parser = build_parser()
+        with _loading_line(argv):
+            parser = build_parser()
         args = parser.parse_args(argv)
     except (KeyboardInterrupt, SystemError) as e:  # SystemError: Ctrl-C during a numba call
         return _interrupted(e)
