@@ -72,3 +72,20 @@ def test_compare_table_and_bad_method(tmp_path, capsys, square_file):
     assert rc == 0 and "total variation" in out and "harmonic" in out and "lbc" not in out
     rc, _, err = run_cli(["compare", str(square_file), "--methods", "mvc,foo", "--no-figure"], capsys)
     assert rc == 2 and "foo" in error_line(err)
+
+
+def test_coords_warns_when_float32_weights_cannot_reproduce_a_far_cage(tmp_path, capsys):
+    """A unit square 1e5 from the origin: float32 weights leave W V - x near 1e-3 of its size, so the
+    write says so (and how to fix it); float64 or a cage near the origin writes without a warning."""
+    for offset, flags, warned in ((1e5, [], True), (1e5, ["--float64"], False), (0.0, [], False)):
+        cage = tmp_path / "far.txt"
+        np.savetxt(cage, SQUARE + offset)
+        pts = tmp_path / "p.npy"
+        X = np.array([[0.3, 0.6], [0.71, 0.2]]) + offset
+        np.save(pts, X)
+        out = tmp_path / "W.npy"
+        rc, _, err = run_cli(["coords", "mvc", str(cage), str(pts), "-o", str(out), "-q", *flags], capsys)
+        assert rc == 0 and ("vbc: warning: the cage lies 1e+05 of its sizes from the origin" in err) == warned, err
+        if warned:
+            assert "--float64" in err and err.count("\n") == 1
+            assert np.abs(np.load(out).astype(np.float64) @ (SQUARE + offset) - X).max() > 1e-4  # the reason

@@ -20,7 +20,7 @@ from vbc.training import PRESETS, AdamLoop, Preset, TrainConfig, get_preset, mea
 from vbc.training.optim import flush_denormal, flush_denormal_enabled
 from vbc.training.presets import describe_default
 
-from .conftest import check_coordinates, error_line, run_cli, small_config, write_obj
+from .conftest import L_SHAPE, check_coordinates, error_line, run_cli, small_config, write_obj
 
 
 @pytest.fixture(scope="module")
@@ -375,3 +375,18 @@ def test_pool_size_follows_the_fits_sample_evaluations():
     assert pool_size_of(get_preset("paper").train2d) == 100_000  # the paper preset keeps its pool
     with pytest.raises(VBCError, match="pool"):
         TrainConfig(pool=0)
+
+
+def test_cli_eval_warns_when_float32_weights_cannot_reproduce_a_far_cage(tmp_path, capsys):
+    """The L-shape 1e5 of its sizes from the origin: `vbc eval` says float32 is too coarse there
+    (and names --dtype float64, which writes without the warning)."""
+    cage = tmp_path / "far.txt"
+    np.savetxt(cage, L_SHAPE + 1e5)
+    model = tmp_path / "far.vbc"
+    assert run_cli(["fit", cage, "--steps", "2", "--batch", "300", "-o", model, "-q"], capsys)[0] == 0
+    pts = tmp_path / "p.npy"
+    np.save(pts, np.array([[0.5, 0.5]]) + 1e5)
+    for flags, warned in (([], True), (["--dtype", "float64"], False)):
+        rc, _, err = run_cli(["eval", model, pts, "-o", tmp_path / "W.npy", "-q", *flags], capsys)
+        assert rc == 0 and ("float32 weights W V - x may be off" in err) == warned, err
+        assert ("--dtype float64" in err) == warned

@@ -5,7 +5,7 @@ from pathlib import Path
 
 from .. import registry
 from .common import (Timer, add_output_flags, check_output_path, emit_json, parse_int_list, progress,
-                     spinner)
+                     spinner, warn_if_float32_is_coarse)
 
 
 def register(sub) -> None:
@@ -74,6 +74,8 @@ def run_coords(args) -> int:
     with Timer() as t_eval, spinner(f"{args.method} on {len(X)} points", quiet):
         W = evaluate(coords, X, outside=args.outside)
     n_out = int(np.isnan(W[:, 0]).sum()) if len(W) else 0
+    if not args.float64:
+        warn_if_float32_is_coarse(cage, np.float32, "--float64")
     W = W if args.float64 else W.astype(np.float32)
     save_npy(args.output, W)
     out = {"method": args.method, "cage": str(args.cage), "output": args.output,

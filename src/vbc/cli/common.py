@@ -142,6 +142,29 @@ def check_writable_dir(folder) -> None:
     temp_file_in(folder, ".vbc-write-check.").unlink()
 
 
+FLOAT32_REPRODUCTION_WARN = 1e-4
+"""Warn before writing float32 weights when W V - x may be off by more than this share of the cage's size."""
+
+
+def warn_if_float32_is_coarse(cage, dtype, fix: str) -> None:
+    """A :class:`vbc.errors.VBCWarning` before weights of ``cage`` are written as float32 when its
+    rounding (eps 1.2e-7 per weight) times the cage's distance from the origin is more than
+    :data:`FLOAT32_REPRODUCTION_WARN` of the cage's size: W V then reproduces x only that well
+    (a cage 1e5 of its sizes away: 2e-3). ``fix``: the flag that writes float64."""
+    import warnings
+
+    from ..errors import VBCWarning
+
+    if np.dtype(dtype) != np.float32:
+        return
+    far = float(np.abs(cage.V).max()) * cage.norm.scale  # in the cage's sizes
+    bound = float(np.finfo(np.float32).eps) * far
+    if bound > FLOAT32_REPRODUCTION_WARN:
+        warnings.warn(f"the cage lies {far:.0e} of its sizes from the origin, so with float32 weights W V - x may "
+                      f"be off by up to {bound:.0e} of its size; write float64 ({fix}) or move the cage "
+                      "near the origin", VBCWarning, stacklevel=2)
+
+
 @contextmanager
 def warnings_as_lines():
     """Show :class:`vbc.errors.VBCWarning` as one ``vbc: warning: ...`` line on stderr while the

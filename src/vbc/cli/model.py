@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import Timer, add_output_flags, check_diverged, check_output_path, emit_json, resolve_device, spinner
+from .common import Timer, add_output_flags, check_diverged, check_output_path, emit_json, resolve_device, spinner, warn_if_float32_is_coarse
 
 
 def register(sub) -> None:
@@ -102,6 +102,7 @@ def run_eval(args) -> int:
     X = read_points(args.points, model.cage.dim)
     with Timer() as t, spinner("eval", args.quiet or args.json or len(X) < 200_000):
         W = evaluate(model, X, outside=args.outside)
+    warn_if_float32_is_coarse(model.cage, args.dtype, "--dtype float64")
     save_npy(args.output, W.astype(np.dtype(args.dtype)))
     if args.json:
         emit_json({"points": len(X), "cage_vertices": model.cage.n_vertices, "output": args.output,
