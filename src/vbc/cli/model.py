@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import Timer, add_output_flags, check_diverged, check_output_path, emit_json, resolve_device, spinner, warn_if_float32_is_coarse
+from .common import (Timer, add_output_flags, check_diverged, check_output_path, emit_json, resolve_device, spinner,
+                     warn_if_float32_is_coarse)
 
 
 def register(sub) -> None:

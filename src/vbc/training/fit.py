@@ -124,7 +124,8 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
     in a :class:`~vbc.training.samples.PairMemo` of at most ``memo_bytes`` (0: locate every
     step; the steps are the same either way). The model kept is the checkpoint (every
     ``tc.eval_every`` steps, the start and the end) with the lowest energy at fixed samples and
-    directions (the first ``tc.batch`` samples of the pool, the same at every checkpoint).
+    directions (``tc.checkpoint``: the first ``tc.batch`` samples of the pool, or as many held-out
+    ones; the same at every checkpoint).
     Ctrl-C stops and keeps that model. ``callback(step, loss)`` is called after every step.
     Seeded by ``seed`` through private generators; torch's global RNG and denormal mode are left
     as they were. ``progress``: the job whose progress the set-up's status lines join (default:
