@@ -155,15 +155,19 @@ def test_points_outside_the_cage_are_refused(rng):
 
 
 class _RefusesFarPoints:
-    """Coordinates that, as a model does, name the points they refuse by their index in the call."""
+    """Coordinates that, as a model does, name the points they refuse by their index in the call
+    (``plain``: in a message of their own, as a method outside vbc may)."""
 
-    def __init__(self, coords):
-        self.coords, self.cage, self.name = coords, coords.cage, "refuses-far"
+    def __init__(self, coords, plain: bool = False):
+        self.coords, self.cage, self.name, self.plain = coords, coords.cage, "refuses-far", plain
 
     def __call__(self, X):
         bad = np.flatnonzero(X[:, 0] > 3.0)
+        if bad.size and self.plain:
+            raise OutsideError(f"{bad.size} points refused at {bad[:10].tolist()}", bad)
         if bad.size:
-            raise OutsideError(f"{bad.size} points lie in no virtual simplex; first indices {bad[:10].tolist()}", bad)
+            raise OutsideError.listing(f"{bad.size} points lie in no virtual simplex; first indices "
+                                       f"{OutsideError.FIRST}", bad)
         return self.coords(X)
 
 
@@ -177,6 +181,11 @@ def test_a_refused_point_is_named_by_its_index_in_the_mesh_not_in_its_batch(rng)
     with pytest.raises(OutsideError, match=r"among points 28-34: 1 points .* first indices \[33\]$") as e:
         bind(_RefusesFarPoints(coords), X, batch_size=7)
     assert e.value.indices.tolist() == [33]
+    # a message vbc did not make is not rewritten: it says where its indices count from
+    with pytest.raises(OutsideError, match=r"^among points 30-39 \(the indices below count from point 30\): "
+                                           r"2 points refused at \[3, 7\]$") as e:
+        bind(_RefusesFarPoints(coords, plain=True), X, batch_size=10)
+    assert e.value.indices.tolist() == [33, 37]
 
 
 def test_save_load_roundtrip(tmp_path, rng):

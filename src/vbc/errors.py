@@ -30,11 +30,44 @@ class OutsideError(VBCError):
     ----------
     indices : (n,) int numpy array
         Indices of the offending points.
+    template : str or None
+        The message with ``{first}`` where it lists the first ten indices (made by
+        :meth:`listing`), so that :meth:`shifted` can renumber them; None for a plain message.
     """
 
-    def __init__(self, message: str, indices=None):
+    FIRST = "{first}"
+
+    def __init__(self, message: str, indices=None, template: str | None = None):
         super().__init__(message)
         self.indices = indices
+        self.template = template
+
+    @classmethod
+    def listing(cls, template: str, indices) -> OutsideError:
+        """The error whose message is ``template`` with :data:`FIRST` replaced by the first ten
+        ``indices`` as a list (``[3, 7]``)."""
+        import numpy as np
+
+        idx = np.asarray(indices).ravel()
+        return cls(template.replace(cls.FIRST, str(idx[:10].tolist())), idx, template)
+
+    def prefixed(self, prefix: str) -> OutsideError:
+        """The same error with ``prefix`` before its message."""
+        if self.template is None:
+            return OutsideError(prefix + str(self), self.indices)
+        return OutsideError.listing(prefix + self.template, self.indices)
+
+    def shifted(self, start: int, stop: int) -> OutsideError:
+        """The error of a method called on the points X[start:stop], renumbered as indices in X
+        (``among points start-(stop-1): ...``). A plain message cannot be renumbered, so it says
+        where its own indices count from."""
+        import numpy as np
+
+        new = np.asarray(self.indices).ravel() + start
+        where = f"among points {start}-{stop - 1}: "
+        if self.template is None:
+            return OutsideError(f"{where[:-2]} (the indices below count from point {start}): {self}", new)
+        return OutsideError.listing(where + self.template, new)
 
 
 class ModelFileError(VBCError):

@@ -280,21 +280,6 @@ def is_binding_file(path) -> bool:
         return False
 
 
-def _shifted(e: OutsideError, start: int, stop: int) -> OutsideError:
-    """``e``, raised for the points X[start:stop], with its indices (and the index list its
-    message shows) counted in X."""
-    old = np.asarray(e.indices).ravel()
-    new = old + start
-    msg = str(e)
-    for k in (min(10, old.size), 1):  # the messages show the first ten, or the first one
-        shown = ", ".join(map(str, old[:k].tolist()))
-        for form in (f"[{shown}", f"indices {shown}"):
-            if k and form in msg:
-                msg = msg.replace(form, form.replace(shown, ", ".join(map(str, new[:k].tolist()))), 1)
-                return OutsideError(f"among points {start}-{stop - 1}: {msg}", new)
-    return OutsideError(f"among points {start}-{stop - 1}: {msg}", new)
-
-
 def bind(coords, X, outside: str = "error", tol: float = 1e-6, prune_tol: float = PRUNE_TOL,
          batch_size: int = 20000, progress=None) -> Binding:
     """Evaluate ``coords`` at the points X once and keep the result as a sparse :class:`Binding`.
@@ -344,7 +329,7 @@ def bind(coords, X, outside: str = "error", tol: float = 1e-6, prune_tol: float 
         except OutsideError as e:  # the method names indices within this batch: name them in X
             if s == 0 or e.indices is None:
                 raise
-            raise _shifted(e, s, min(len(X), s + batch_size)) from None
+            raise e.shifted(s, min(len(X), s + batch_size)) from None
         if Wb.shape != (min(batch_size, len(X) - s), cage.n_vertices):
             raise VBCError(f"coordinate method {getattr(coords, 'name', coords)!r} returned shape "
                            f"{Wb.shape}; expected ({min(batch_size, len(X) - s)}, {cage.n_vertices})")

@@ -224,8 +224,8 @@ class VBCModel(nn.Module):
                     why = (f"{inside} of the first {min(bad.size, 1000)} are inside the cage, in a gap between "
                            "the model's virtual simplices that the coverage samples missed; fit with this mesh "
                            "(vbc fit --mesh MESH) so that every one of its vertices is covered")
-                raise OutsideError(f"{bad.size} points lie in no virtual simplex ({why}); "
-                                   f"first indices {bad[:10].tolist()}", bad)
+                raise OutsideError.listing(f"{bad.size} points lie in no virtual simplex ({why}); "
+                                           f"first indices {OutsideError.FIRST}", bad)
             if out is None:
                 return W
             out[s:s + batch] = W

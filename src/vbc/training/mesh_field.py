@@ -44,9 +44,9 @@ class MeshField:
         if not cov.all():
             if not drop_outside:
                 bad = np.flatnonzero(~cov)
-                raise OutsideError(f"{bad.size} {what} lie in no virtual simplex of the model (outside the "
-                                   f"cage, or the model was fit without this mesh: refit with --mesh); "
-                                   f"first indices {bad[:10].tolist()}", bad)
+                raise OutsideError.listing(f"{bad.size} {what} lie in no virtual simplex of the model (outside "
+                                           f"the cage, or the model was fit without this mesh: refit with --mesh); "
+                                           f"first indices {OutsideError.FIRST}", bad)
             idx = torch.as_tensor(self.keep, device=model.device)
             Xn, pairs = Xn[idx], subset_pairs(pairs, idx)
         self.Xn, self.pairs = Xn, pairs

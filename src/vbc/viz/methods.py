@@ -32,7 +32,7 @@ def evaluate_checked(coords: CoordinateFunction, X: np.ndarray, what: str = "poi
     try:
         W = np.asarray(evaluate(coords, X, tol=tol, hint="move them inside the cage"), dtype=np.float64)
     except OutsideError as e:
-        raise OutsideError(f"{what}: {e}", e.indices)
+        raise e.prefixed(f"{what}: ") from None
     K = coords.cage.n_vertices
     if W.shape != (len(X), K):
         raise VBCError(f"{getattr(coords, 'name', 'coordinates')}: returned shape {W.shape}, "
