@@ -697,11 +697,22 @@ def write_solvers(rows: list, prec_rows: list, quick: bool) -> None:
         "One training step of the default TV fit (estimate + parameter gradient; 3,000 samples, one random "
         "direction each, the same directions in every row) at the model after 300 default steps, seed 0; "
         "median of 6 timed repeats after one untimed. Autocast lowers the MLP's matrix products (the "
-        "coordinates' mixture stays float32); this CPU has AVX2 but no bfloat16 or float16 matrix "
-        "instructions. The rounded rows keep float32 arithmetic and round the coordinates at the stencil "
+        f"coordinates' mixture stays float32); {_cpu_16_bit()}. The rounded rows keep float32 arithmetic and round the coordinates at the stencil "
         "points (what storing them in 16 bits would do), timed like the others. CPU only: no GPU was lent.")
     _write("bench_levers_2d_precision", "Lower precision in one training step (2D, CPU)", header, prec_rows, notes,
            quick)
+
+
+def _cpu_16_bit() -> str:
+    """What this CPU has for 16-bit arithmetic, from /proc/cpuinfo's flags (Linux)."""
+    try:
+        flags = set(next(ln for ln in open("/proc/cpuinfo") if ln.startswith("flags")).split(":", 1)[1].split())
+    except (OSError, StopIteration):
+        return "this CPU's instruction set was not read"
+    has = [name for flag, name in (("avx512_bf16", "AVX-512 BF16"), ("amx_bf16", "AMX BF16"),
+                                   ("avx512_fp16", "AVX-512 FP16"), ("amx_fp16", "AMX FP16")) if flag in flags]
+    base = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
+    return f"this CPU has {base}" + (f" and {', '.join(has)}" if has else ", no 16-bit matrix instructions")
 
 
 RECIPES = (  # (label, fit settings over the default's, Dirichlet steps)
