@@ -77,7 +77,7 @@ class Preset:
     """ARAP fine-tuning settings for models fit with this preset."""
     max_per_vertex3d: int | None = None
     """M_p of the virtual simplices of 3D cages (None: the paper's 80); 2D keeps the paper's 28
-    (a larger M_p changed woody's TV by < 1%, bench/bench_simplex_budget.md)."""
+    (twice as many changed woody's and gecko's TV by < 1%, bench/bench_floor_2d.md)."""
 
     def train(self, dim: int) -> TrainConfig:
         """The fit settings for a ``dim``-dimensional cage."""
