@@ -18,7 +18,7 @@ Two tables, one cage at a time in one process:
   (the library's rule).
 
 Run: ``.venv/bin/python -m bench.bench_pair_memo [--cases woody gecko horse] [--quick]
-[--repeats 2] [--timing-only]`` (about 35 min for the four cages).
+[--repeats 2] [--timing-only]`` (21-35 min for the four cages).
 """
 from __future__ import annotations
 

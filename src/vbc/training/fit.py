@@ -162,8 +162,9 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
             # fixed batches; a random direction is row (epoch mod d) of the sample's own random
             # frame, so the stencils recur every d epochs (the memo locates their pairs once) and
             # each sample's d directions are orthogonal (one fixed direction per sample lets the
-            # field lower the estimate without lowering the energy: the ruler ends 0.8-3.2% higher
-            # on woody and gecko, bench/bench_pair_memo_directions.md)
+            # field lower the estimate without lowering the energy: with a pool of 100,000 the
+            # ruler ended 0.8-3.2% higher on woody and gecko, with 300,000 -0.4% to +0.6%;
+            # bench/bench_pair_memo_directions.md and its history)
             i, c, epoch = pool.fixed_batch(tc.batch)
             k = 0 if frames is None else epoch % model.cage.dim  # axes: the same stencils every epoch
             u = None if frames is None else frames[i, k:k + 1]
