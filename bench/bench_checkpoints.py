@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from .bench_convergence import CASES, PEER, RULER
+from .bench_convergence import PEER, RULER, selected_cases
 from .common import DATA, write_table
 
 MODES = ("pool", "held-out")
@@ -57,11 +57,7 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
 
 
 def main(cases: list[str] | None = None, quick: bool = False) -> None:
-    rows = []
-    for name, cage_f, mesh_f in CASES:
-        if (cases and name not in cases) or not (DATA / cage_f).exists():
-            continue
-        rows += run_cage(name, cage_f, mesh_f, quick)
+    rows = [row for case in selected_cases(cases) for row in run_cage(*case, quick)]
     header = ["cage", "energy", "checkpoint samples", "steps", "kept step", "stopped by", "fit s",
               "checkpoint energy", "ruler", "ratio to peer", "fit s / peer's set-up"]
     fmt = [[*r[:6], f"{r[6]:.1f}", f"{r[7]:.4g}", f"{r[8]:.4g}", f"{r[9]:.4f}", f"{r[6] / r[10]:.2f}"]

@@ -35,6 +35,14 @@ CASES = [  # name, cage, interior mesh (the simplices cover its vertices, as ben
     ("horse", "3d/horse_cage.obj", "3d/horse_mesh.obj"),
     ("armadillo", "3d/armadillo_cage.obj", "3d/armadillo_mesh.obj"),
 ]
+
+
+def selected_cases(cases: list[str] | None = None):
+    """The (name, cage file, mesh file) of CASES named in ``cases`` (all when None or empty) whose
+    cage file is in the shared data."""
+    return [c for c in CASES if (not cases or c[0] in cases) and (DATA / c[1]).exists()]
+
+
 PEER = {"tv": "lbc", "dirichlet": "harmonic"}
 RULER = {"tv": "sampled_tv", "dirichlet": "sampled_dirichlet"}
 GOAL = 1.02

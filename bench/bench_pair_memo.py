@@ -29,7 +29,7 @@ import time
 
 import torch
 
-from .bench_convergence import CASES, RULER
+from .bench_convergence import RULER, selected_cases
 from .common import DATA, write_table
 
 F = importlib.import_module("vbc.training.fit")  # the package's ``fit`` is the function
@@ -148,9 +148,7 @@ def directions(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
 
 def main(cases: list[str] | None = None, quick: bool = False, repeats: int = 2, timing_only: bool = False) -> None:
     t_rows, d_rows = [], []
-    for name, cage_f, mesh_f in CASES:
-        if (cases and name not in cases) or not (DATA / cage_f).exists():
-            continue
+    for name, cage_f, mesh_f in selected_cases(cases):
         t_rows += timing(name, cage_f, mesh_f, 1 if quick else repeats, quick)
         if not timing_only and cage_f.startswith("2d/"):
             d_rows += directions(name, cage_f, mesh_f, quick)

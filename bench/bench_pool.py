@@ -25,7 +25,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from .bench_convergence import CASES, PEER, RULER
+from .bench_convergence import PEER, RULER, selected_cases
 from .common import DATA, write_table
 
 POOLS = (100_000, 300_000, 1_000_000)
@@ -112,11 +112,7 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
 
 
 def main(cases: list[str] | None = None, quick: bool = False) -> None:
-    rows = []
-    for name, cage_f, mesh_f in CASES:
-        if (cases and name not in cases) or not (DATA / cage_f).exists():
-            continue
-        rows += run_cage(name, cage_f, mesh_f, quick)
+    rows = [row for case in selected_cases(cases) for row in run_cage(*case, quick)]
     header = ["cage", "energy", "pool", "steps", "stopped by", "fit s", "ms / step", "estimate on the pool",
               "estimate on fresh samples", "overfit gap", "ruler", "ratio to peer", "ruler on the fit's stream",
               "ratio to peer (fit's stream)"]
