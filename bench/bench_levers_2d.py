@@ -285,7 +285,7 @@ def gradient_variance(name: str, cage_f: str, mesh_f: str | None, quick: bool, b
         m = vbc.fit(cage, mesh_vertices=mesh_v, energy="dirichlet", preset=replace(fast, train2d=tc), steps=steps,
                     seed=0)
         m.train()
-        pool = fit_module.SamplePool(m.cage, tc.r, max(20 * tc.batch, 100_000), 0, m.device, near=tc.h * (1 + 1e-6))
+        pool = fit_module.fit_sample_pool(m.cage, tc, max(20 * tc.batch, 100_000), 0, m.device)
         control = HarmonicControl(m.cage, pool.X, seed=4)
         params = list(m.parameters())
         g_idx, g_dir = torch.Generator().manual_seed(7), torch.Generator().manual_seed(8)
@@ -362,7 +362,7 @@ def lbfgs_rounds(model, energy: str, tc, rounds: int, n: int = 20_000, iters: in
     memo, evals = PairMemo(), 0
     model.train()
     for k in range(rounds):
-        pool = fit_module.SamplePool(model.cage, tc.r, n, seed + k, model.device, near=tc.h * (1 + 1e-6))
+        pool = fit_module.fit_sample_pool(model.cage, tc, n, seed + k, model.device)
 
         def closure():
             nonlocal evals
@@ -425,7 +425,7 @@ def precision_levers(name: str, cage_f: str, quick: bool, repeats: int = 7) -> l
     tc = fast.train2d
     m = vbc.fit(cage, energy="tv", preset=fast, steps=10 if quick else 300, seed=0)
     m.train()
-    pool = fit_module.SamplePool(m.cage, tc.r, tc.batch, 7, m.device, near=tc.h * (1 + 1e-6))
+    pool = fit_module.fit_sample_pool(m.cage, tc, tc.batch, 7, m.device)
     params = [p for p in m.parameters() if p.requires_grad]
     exact = m.coords_mollified
 

@@ -73,8 +73,7 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
     from vbc.metrics import sampled_energies
     from vbc.simplices import build_virtual_simplices
     from vbc.training import get_preset
-    from vbc.training.fit import train
-    from vbc.training.samples import SamplePool
+    from vbc.training.fit import fit_sample_pool, train
 
     from .bench_convergence import timed_peers
 
@@ -90,7 +89,7 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
     rows = []
     for energy in ("tv", "dirichlet"):
         key = RULER[energy]
-        fresh = SamplePool(cage, tc.r, gap_n, 1000, "cpu", near=tc.h * (1 + 1e-6))
+        fresh = fit_sample_pool(cage, tc, gap_n, 1000, "cpu")
         fresh_frames = fresh.frames(1001)
         for size in POOLS if not quick else (10_000, 30_000):
             model = VBCModel(vs, ps.field, seed=0)
@@ -98,7 +97,7 @@ def run_cage(name: str, cage_f: str, mesh_f: str | None, quick: bool) -> list:
             rep = train(model, energy, tc, seed=0, pool_size=size)
             sec = time.perf_counter() - t0
             model.eval()
-            pool = SamplePool(cage, tc.r, size, 0, "cpu", near=tc.h * (1 + 1e-6))  # the fit's pool, drawn again
+            pool = fit_sample_pool(cage, tc, size, 0, "cpu")  # the fit's pool, drawn again
             on_pool = training_estimate(model, energy, tc, pool, pool.frames(1), min(gap_n, size))
             on_fresh = training_estimate(model, energy, tc, fresh, fresh_frames, gap_n)
             e = sampled_energies(model, n=n_ruler)[key]

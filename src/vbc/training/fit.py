@@ -103,6 +103,14 @@ POOL_FLOOR = 100_000
 """The fewest samples in a fit's default pool (what every fit drew before :data:`POOL_VISITS`)."""
 
 
+def fit_sample_pool(cage: Cage, tc: TrainConfig, n: int, seed: int, device, stream: int | None = None) -> SamplePool:
+    """The :class:`~vbc.training.samples.SamplePool` of n samples a fit with settings ``tc``
+    draws (seeded by ``seed``, on ``stream`` if given): samples at least ``tc.r`` from the
+    boundary, those within ``tc.h`` of it marked ``near`` (only their stencil points can leave
+    the cage)."""
+    return SamplePool(cage, tc.r, n, seed, device, near=tc.h * (1 + 1e-6), stream=stream)
+
+
 def pool_size_of(tc: TrainConfig) -> int:
     """Samples in the pool of a fit with settings ``tc``: one per :data:`POOL_VISITS` of its
     ``steps * batch`` evaluations, at most ``tc.pool``, and at least :data:`POOL_FLOOR` and 20 batches (a
@@ -136,16 +144,13 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
     t_start = time.perf_counter()
     bar = progress or Progress(not quiet)
     with flush_denormal():
-        # a stencil point can leave the cage only if its sample lies within h of the boundary
         with bar.phase("fit: sample pool"):
-            pool = SamplePool(model.cage, tc.r, pool_size or pool_size_of(tc), seed, model.device,
-                              near=tc.h * (1 + 1e-6))
+            pool = fit_sample_pool(model.cage, tc, pool_size or pool_size_of(tc), seed, model.device)
         n_check = min(tc.batch, len(pool.X))
         if tc.checkpoint == "held-out":  # samples no step trains on, so the kept model is not
             # the one that fits the pool best
             with bar.phase("fit: checkpoint samples"):
-                check = SamplePool(model.cage, tc.r, n_check, seed, model.device, near=tc.h * (1 + 1e-6),
-                                   stream=CHECKPOINT_STREAM)
+                check = fit_sample_pool(model.cage, tc, n_check, seed, model.device, stream=CHECKPOINT_STREAM)
             X_check, near_check = check.X, check.near
         else:
             X_check, near_check = pool.X[:n_check], pool.near[:n_check]
