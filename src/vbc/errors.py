@@ -64,10 +64,10 @@ class OutsideError(VBCError):
         import numpy as np
 
         new = np.asarray(self.indices).ravel() + start
-        where = f"among points {start}-{stop - 1}: "
+        where = f"among points {start}-{stop - 1}"
         if self.template is None:
-            return OutsideError(f"{where[:-2]} (the indices below count from point {start}): {self}", new)
-        return OutsideError.listing(where + self.template, new)
+            return OutsideError(f"{where} (the indices below count from point {start}): {self}", new)
+        return OutsideError.listing(f"{where}: {self.template}", new)
 
 
 class ModelFileError(VBCError):

@@ -74,9 +74,9 @@ def run_coords(args) -> int:
     with Timer() as t_eval, spinner(f"{args.method} on {len(X)} points", quiet):
         W = evaluate(coords, X, outside=args.outside)
     n_out = int(np.isnan(W[:, 0]).sum()) if len(W) else 0
-    if not args.float64:
-        warn_if_float32_is_coarse(cage, np.float32, "--float64")
-    W = W if args.float64 else W.astype(np.float32)
+    dtype = np.float64 if args.float64 else np.float32
+    warn_if_float32_is_coarse(cage, dtype, "--float64")
+    W = W.astype(dtype, copy=False)
     save_npy(args.output, W)
     out = {"method": args.method, "cage": str(args.cage), "output": args.output,
            "shape": list(W.shape), "dtype": str(W.dtype), "outside": n_out,
