@@ -150,7 +150,7 @@ def test_duplicate_vertices_every_method_keeps_the_constraints(method):
     W, Wv = np.asarray(co(X)), np.asarray(co(c.V))
     # discrete harmonic coordinates on a coarse TetGen mesh dip slightly below 0 (no 3D maximum
     # principle), with or without duplicates
-    neg = {"mvc": 1e-12, "harmonic": 1e-2, "lbc": 1e-4, "vbc": 1e-12}[method]
+    neg = {"mvc": 1e-12, "harmonic": 1e-2, "lbc": 0.0, "vbc": 1e-12}[method]
     check_coordinates(W, c.V, X, tol=1e-10, nonneg_tol=neg)
     if method in ("mvc", "harmonic"):  # the same as the method on the merged cage, copies' columns 0
         merged, keep = c.merged()

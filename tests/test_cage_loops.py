@@ -63,7 +63,7 @@ def test_classical_coordinates_with_holes_and_islands(method, path):
     cage = read_cage(path)
     X = cage.norm.from_unit(sample_inside(cage, 1500, np.random.default_rng(2)))
     co = build_method(method, cage)
-    neg = {"mvc": 1.0, "harmonic": 1e-9, "lbc": 1e-4}[method]  # MVC may be negative in concave cages
+    neg = {"mvc": 1.0, "harmonic": 1e-9, "lbc": 0.0}[method]  # MVC may be negative in concave cages
     check_coordinates(co(X), cage.V, X, tol=1e-9, nonneg_tol=neg)
     check_lagrange(co(cage.V), tol=1e-9)
 

@@ -465,7 +465,7 @@ def test_usd_keeps_negative_weights_with_a_warning(tmp_path, capsys):
 
 
 def test_round_off_negatives_are_zeroed_in_gltf_and_the_writer_refuses_real_ones(tmp_path):
-    """Weights in [-1e-5, 0) (LBC's ADMM leaves a few 1e-6) are set to 0 in glTF without a word; a
+    """Weights in [-1e-5, 0) (an iterative solver's round-off) are set to 0 in glTF without a word; a
     SkinnedMesh with negative weights handed to the glTF writer directly is refused."""
     import scipy.sparse as sp
 

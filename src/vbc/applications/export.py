@@ -154,8 +154,9 @@ def capped_error(W, W_capped, X, cage_V, poses, per_vertex: bool = False) -> dic
     return out
 
 
-# Weights above -NEGATIVE_TOL are solver round-off, not a coordinate's sign: LBC's ADMM leaves
-# negatives of a few 1e-6 (the bishop: -4e-6), MVC in a concave cage gives -1e-3 to -0.1.
+# Weights above -NEGATIVE_TOL are solver round-off, not a coordinate's sign (an iterative solver's
+# residual in weights made elsewhere: vbc's LBC returned -4e-6 on the bishop before its weights
+# were made exactly non-negative), MVC in a concave cage gives -1e-3 to -0.1.
 NEGATIVE_TOL = 1e-5
 NEGATIVE_MODES = ("error", "clamp", "keep")
 

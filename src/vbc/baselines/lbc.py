@@ -15,7 +15,9 @@ as the authors did, we use ADMM with the splittings Z = G W (gradients) and Y = 
 - Y-step: clipping at zero.
 
 The affine constraints hold exactly at every iterate; non-negativity holds to the ADMM residual
-``max(-W)``, which the stopping rule drives below ``tol``.
+``max(-W)``, which the stopping rule drives below ``tol``. The returned weights are then made
+exactly non-negative by :func:`restore_signs` (the ADMM's last few 1e-6 below zero become 0, the
+affine constraints kept to rounding), so LBC never hands out a negative weight.
 """
 from __future__ import annotations
 
@@ -35,8 +37,9 @@ class LBCInfo:
     iterations: int
     converged: bool
     primal_residual: float  # max |W - Y| (negativity) and relative |GW - Z|
-    min_weight: float
+    min_weight: float  # of the returned weights (>= 0; the ADMM iterate's is ``-sign_residual``)
     tv: float
+    sign_residual: float = 0.0  # max(-W) of the last ADMM iterate, removed by restore_signs
 
 
 def element_wtv_weights(mesh: InteriorMesh, Vn: np.ndarray, c: float = 0.1) -> np.ndarray:
@@ -151,7 +154,63 @@ def lbc_weights(mesh: InteriorMesh, weighting: str = "tv", rho: float = 1.0, mu:
                 info.converged = True
                 break
             tv_prev = tv
+    info.sign_residual = float(max(0.0, -W.min()))
+    W[I] = restore_signs(W[I], A, BI)
+    info.min_weight = float(W.min())
     return W, info
+
+
+def restore_signs(W: np.ndarray, A: np.ndarray, B: np.ndarray, rounds: int = 8) -> np.ndarray:
+    """The nearest non-negative weights with the same affine constraints, row by row.
+
+    W (n, K) weights with ``W @ A = B`` and a few entries slightly below 0 (an iterative solver's
+    residual); A (K, d+1) rows ``[1, v_i]``; B (n, d+1) rows ``[1, x]``. Each round clips at 0
+    and puts the affine residual ``r = W A - B`` back in proportion to the weights themselves,
+    ``W <- W (1 - A lam)`` with ``(A^T diag(W) A) lam = r``: weights at 0 stay 0, the others move
+    by about |r|, so a round keeps them positive once the residual is small. Rows still off
+    after ``rounds`` (a near-degenerate support) get the closest feasible weights in the L1 sense
+    from a small linear program. Returns (n, K) with W >= 0 exactly and ``W A = B`` to rounding.
+    """
+    W = np.clip(np.array(W, dtype=np.float64), 0.0, None)
+    B = np.asarray(B, dtype=np.float64)
+    # rounding of W A over K terms, against |[1, x]|
+    tol = 16 * A.shape[0] * np.finfo(np.float64).eps * (np.abs(B).max(axis=1, initial=0.0) + 1.0)
+    off = _proportional_rounds(W, A, B, tol, rounds)
+    for v in np.flatnonzero(off):
+        W[v] = _nearest_feasible_l1(W[v], A, B[v])
+    if off.any():  # HiGHS meets the equalities to ~1e-9: finish them the same way
+        _proportional_rounds(W, A, B, tol, rounds)
+    return W
+
+
+def _proportional_rounds(W: np.ndarray, A: np.ndarray, B: np.ndarray, tol: np.ndarray,
+                         rounds: int) -> np.ndarray:
+    """restore_signs's rounds on W (n, K) in place; returns the (n,) mask of rows still off."""
+    eye = np.eye(A.shape[1])
+    for _ in range(rounds):
+        bad = np.abs(W @ A - B).max(axis=1) > tol
+        if not bad.any():
+            return bad
+        Wb = W[bad]
+        M = np.einsum("vk,ki,kj->vij", Wb, A, A)
+        M += 1e-15 * np.trace(M, axis1=1, axis2=2)[:, None, None] * eye  # never exactly singular
+        lam = np.linalg.solve(M, (Wb @ A - B[bad])[..., None])[..., 0]
+        W[bad] = np.clip(Wb * (1.0 - lam @ A.T), 0.0, None)
+    return np.abs(W @ A - B).max(axis=1) > tol
+
+
+def _nearest_feasible_l1(w: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """min sum |u - w| over u >= 0 with A^T u = b, by HiGHS (the rare rows restore_signs's
+    rounds leave: the feasible set is not empty for any point in the cage's hull)."""
+    from scipy.optimize import linprog
+
+    K = len(w)
+    # u = w + p - q with p, q >= 0 and u >= 0: variables [u, p, q], u - p + q = w
+    c = np.concatenate([np.zeros(K), np.ones(2 * K)])
+    I = np.eye(K)
+    A_eq = np.block([[A.T, np.zeros((A.shape[1], 2 * K))], [I, -I, I]])
+    res = linprog(c, A_eq=A_eq, b_eq=np.concatenate([b, w]), bounds=(0, None), method="highs")
+    return np.clip(res.x[:K], 0.0, None) if res.status == 0 else w
 
 
 def _columns(mesh: InteriorMesh, keep: np.ndarray) -> InteriorMesh:
