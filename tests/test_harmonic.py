@@ -77,6 +77,56 @@ def test_bad_resolution_is_rejected(square_cage):
         interior_mesh(square_cage, 0.1, backend="nope")
 
 
+def test_the_mesh_budget_matches_the_unit_box_and_a_small_cap_refuses(square_cage, cube_cage):
+    from vbc.baselines.meshing import MESH_BUDGET, mesh_budget
+
+    for cage, h in ((square_cage, 0.1), (square_cage, 0.05), (cube_cage, 0.1)):
+        n = interior_mesh(cage, h).n_vertices  # the unit box (TetGen in 3D when installed)
+        c = MESH_BUDGET[cage.dim][1]
+        assert 0.75 * c <= n * h ** cage.dim <= 1.35 * c, (cage.dim, h, n)
+    assert mesh_budget(2, 0.02) == 200_000 and mesh_budget(2, 5e-4) == int(4 * 1.9 / 5e-4 ** 2)
+    with pytest.raises(VBCError, match=r"h=0.1 needs over 50 vertices more than the cage's own; it has a part "
+                                       r"far thinner than h.*max_vertices=N"):
+        interior_mesh(cube_cage, 0.1, max_vertices=50)
+    assert interior_mesh(square_cage, 0.1, max_vertices=1000).n_vertices < 1004
+    for bad in (0, -3, 2.5, True, "many"):
+        with pytest.raises(VBCError, match="max_vertices=.*positive whole number"):
+            interior_mesh(square_cage, 0.1, max_vertices=bad)
+
+
+def _hole_near_the_boundary(gap: float) -> str:
+    """A 2D cage file: a 10 x 10 square with a square hole ``gap`` of its size above the bottom edge."""
+    outer = "0 0\n10 0\n10 10\n0 10\n"
+    g = 10 * gap
+    return outer + f"\n2 {g!r}\n2 6\n8 6\n8 {g!r}\n"
+
+
+def test_a_gap_far_narrower_than_h_is_refused_in_one_line_not_meshed_for_minutes(tmp_path, capsys):
+    """Quality meshing grades down to a gap: a hole 1e-6 from the boundary asks Triangle for over a
+    million vertices at h = 0.02. The mesher stops at the budget and the cage is refused with
+    where the gap is; a gap of 1e-3 meshes as before."""
+    from vbc.geometry import read_cage
+
+    from .conftest import error_line, run_cli
+
+    path = tmp_path / "gap.txt"
+    path.write_text(_hole_near_the_boundary(1e-6))
+    cage = read_cage(path)
+    with pytest.raises(VBCError, match=r"needs over 200,000 vertices more than the cage's own; two of its "
+                                       r"edges come within 1.0e-06 of each other \(unit-box units, as h\) "
+                                       r"near \((2|8), 1e-05\)"):
+        interior_mesh(cage, 0.02)
+    np.save(tmp_path / "p.npy", np.array([[5.0, 8.0]]))
+    out = tmp_path / "W.npy"
+    for method in ("harmonic", "lbc"):
+        rc, _, err = run_cli(["coords", method, str(path), str(tmp_path / "p.npy"), "-o", str(out)], capsys)
+        assert rc == 2 and "needs over 200,000 vertices" in error_line(err) and "Traceback" not in err
+        assert not out.exists()
+    path.write_text(_hole_near_the_boundary(1e-3))
+    M = interior_mesh(read_cage(path), 0.02)
+    assert M.n_vertices < 20_000 and M.volumes.sum() > 0
+
+
 # ------------------------------------------------- 3D cages that are not clean closed manifolds
 def _unclean_cages():
     import warnings

@@ -208,6 +208,21 @@ MIN_MESH_H = {2: 5e-4, 3: 1e-2}
 8.5 million tetrahedra. Measured on 2 cores: a 2D harmonic solve at h = 1e-3 took 32 s and 2.5 GB
 (the gingerbread); a 3D one at h = 0.02 did not finish in 250 s (the sphere)."""
 
+MESH_BUDGET = {2: (200_000, 1.9), 3: (100_000, 2.75)}
+"""Per dimension (floor, c): the quality mesh of a unit box at h has about c / h^d vertices
+(Triangle 'q30', TetGen 'q1.5'; ``tests/test_meshing.py`` checks it). Quality meshing grades down
+to the cage's narrowest parts, so a gap far narrower than h (a hole 1e-6 from a 2D boundary, a
+cavity 1e-3 from a 3D face) asks for millions of vertices and minutes of meshing. By default
+(:func:`mesh_budget`) the mesher may add the larger of the floor and 4 c / h^d vertices to the
+cage's own, and stops there; :func:`interior_mesh` then refuses the cage with one line."""
+
+
+def mesh_budget(dim: int, h: float) -> int:
+    """The most vertices :func:`interior_mesh` adds to a ``dim``-D cage's own at edge length ``h``
+    by default (see :data:`MESH_BUDGET`)."""
+    floor, c = MESH_BUDGET[dim]
+    return int(max(floor, 4 * c / h ** dim))
+
 
 def check_mesh_h(h, flag: str | None = None, dim: int | None = None) -> float:
     """``h`` as a float if it is a usable target edge length (unit-box units), else a
@@ -225,7 +240,8 @@ def check_mesh_h(h, flag: str | None = None, dim: int | None = None) -> float:
     return v
 
 
-def interior_mesh(cage: Cage, h: float | None = None, backend: str = "auto") -> InteriorMesh:
+def interior_mesh(cage: Cage, h: float | None = None, backend: str = "auto",
+                  max_vertices: int | None = None) -> InteriorMesh:
     """Mesh the interior of a cage.
 
     Parameters
@@ -236,6 +252,10 @@ def interior_mesh(cage: Cage, h: float | None = None, backend: str = "auto") -> 
         / 0.05 (3D). The area bound is that of an equilateral triangle / regular tetrahedron of side h.
     backend : {'auto', 'triangle', 'tetgen', 'delaunay'}
         'auto': ``triangle`` in 2D, ``tetgen`` in 3D if installed, else ``delaunay``.
+    max_vertices : int, optional
+        The most vertices Triangle / TetGen may add to the cage's (default :func:`mesh_budget`);
+        a cage that needs more (a gap far narrower than h) is refused with a :class:`VBCError`.
+        The ``delaunay`` backend's size is set by h alone.
 
     Returns
     -------
@@ -254,10 +274,11 @@ def interior_mesh(cage: Cage, h: float | None = None, backend: str = "auto") -> 
     if h is None:
         h = 0.02 if d == 2 else 0.05
     h = check_mesh_h(h, dim=d)
+    budget = mesh_budget(d, h) if max_vertices is None else _check_budget(max_vertices)
     if d == 2:
         if backend not in ("auto", "triangle"):
             raise VBCError(f"unknown 2D meshing backend {backend!r}; use 'triangle'")
-        Vn, T = _triangulate_2d(merged, h)
+        Vn, T = _triangulate_2d(merged, h, budget)
         name, conforming = "triangle", True
     else:
         if backend not in ("auto", "tetgen", "delaunay"):
@@ -270,7 +291,7 @@ def interior_mesh(cage: Cage, h: float | None = None, backend: str = "auto") -> 
         if backend == "auto":
             backend = "tetgen" if _has_module("tetgen") else "delaunay"
         if backend == "tetgen":
-            Vn, T = _tetrahedralize_tetgen(merged, h)
+            Vn, T = _tetrahedralize_tetgen(merged, h, budget)
         else:
             Vn, T = _tetrahedralize_delaunay(merged, h)
         conforming = None
@@ -332,15 +353,45 @@ def _quiet_stdout():
         os.close(devnull)
 
 
-def _triangulate_2d(cage: Cage, h: float):
+def _check_budget(n) -> int:
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise VBCError(f"max_vertices={n!r}: give a positive whole number of vertices")
+    return int(n)
+
+
+def _too_big(cage: Cage, h: float, budget: int) -> VBCError:
+    """The one-line refusal of a cage whose quality mesh outgrows ``budget`` added vertices."""
+    where = "; it has a part far thinner than h (a narrow gap, thin wall or tiny feature)"
+    if cage.dim == 2:
+        from ..geometry.cage import _closest_edge_pair, _point_segment_distance
+
+        pair = _closest_edge_pair(cage.Vn, cage.F)
+        if pair is not None and pair[2] < h / 10:
+            i, j, g = pair
+            (p, q), (r, t) = cage.Vn[cage.F[i]], cage.Vn[cage.F[j]]
+            ends = np.array([p, q, r, t])  # the gap is at an end of one edge, off the other
+            k = int(np.argmin(_point_segment_distance(ends, np.array([r, r, p, p]), np.array([t, t, q, q]))))
+            x = cage.norm.from_unit(ends[k:k + 1])[0]
+            where = (f"; two of its edges come within {g:.1e} of each other (unit-box units, as h) near "
+                     f"({x[0]:.6g}, {x[1]:.6g})")
+    return VBCError(f"the interior mesh of harmonic / LBC coordinates at h={h:g} needs over {budget:,} "
+                    f"vertices more than the cage's own{where}: quality meshing grades down to such a "
+                    "part; widen it, use mvc or vbc (no interior mesh), or lift the cap with "
+                    "interior_mesh(cage, h, max_vertices=N) in Python")
+
+
+def _triangulate_2d(cage: Cage, h: float, budget: int | None = None):
     try:
         import triangle
     except ImportError:
         raise VBCError("2D interior meshing needs the 'triangle' package; "
                        "install it with: pip install vbc[meshing]") from None
     area = np.sqrt(3.0) / 4.0 * h * h
-    out = triangle.triangulate({"vertices": cage.Vn, "segments": cage.F}, f"pq30a{area:.12f}Q")
+    cap = "" if budget is None else f"S{budget}"  # S: Triangle stops adding vertices there
+    out = triangle.triangulate({"vertices": cage.Vn, "segments": cage.F}, f"pq30a{area:.12f}Q{cap}")
     Vn, T = np.asarray(out["vertices"], np.float64), np.asarray(out["triangles"], np.int64)
+    if budget is not None and len(Vn) - len(cage.Vn) >= budget:
+        raise _too_big(cage, h, budget)
     # Triangle meshes every region the segments enclose; holes (and the space between islands)
     # are dropped by the cage's winding number at the triangle centroids, then unused vertices
     T = T[cage.winding_number_unit(Vn[T].mean(1)) > 0.5]
@@ -350,7 +401,7 @@ def _triangulate_2d(cage: Cage, h: float):
     return Vn[used], remap[T]
 
 
-def _tetrahedralize_tetgen(cage: Cage, h: float):
+def _tetrahedralize_tetgen(cage: Cage, h: float, budget: int | None = None):
     try:
         import tetgen
     except ImportError:
@@ -361,11 +412,14 @@ def _tetrahedralize_tetgen(cage: Cage, h: float):
     try:
         with _quiet_stdout():
             # M: keep near-coplanar cage facets apart (merging them moves Steiner points off the cage)
-            out = tg.tetrahedralize(switches=f"pq1.5a{vol:.12g}MQ")
+            # S: TetGen stops adding vertices there
+            out = tg.tetrahedralize(switches=f"pq1.5a{vol:.12g}MQ" + ("" if budget is None else f"S{budget}"))
     except RuntimeError as e:
         raise VBCError(f"TetGen failed to tetrahedralize the cage ({e}); check that it is a closed, "
                        "non-self-intersecting surface or use backend='delaunay'") from None
     Vt, T = np.asarray(out[0], np.float64), np.asarray(out[1], np.int64)
+    if budget is not None and len(Vt) - len(cage.Vn) >= budget:
+        raise _too_big(cage, h, budget)
     from ..geometry.cage import mesh_report
 
     if mesh_report(cage.F, cage.n_vertices)["components"] > 1:
