@@ -372,3 +372,108 @@ def test_twinned_faces_are_faces_shared_across():
     tw = _twinned_faces(V, kept)
     assert tw[0, 3] and tw[1, 3] and tw[2, 3]
     assert not tw[0, :3].any()
+
+
+# ------------------------------------------------ thin parts of the cage: the boundary round
+def _spike_polygon(w: float) -> np.ndarray:
+    """A unit square with a spike on its top edge: base w wide, tip at height 1.5."""
+    return np.array([[0, 0], [1, 0], [1, 1], [0.5 + w / 2, 1], [0.5, 1.5], [0.5 - w / 2, 1], [0, 1]])
+
+
+def _extruded(P: np.ndarray):
+    """The prism P x [0, 1] (P (n, 2) counter-clockwise in (y, z)): vertices (2n, 3), outward faces."""
+    import triangle
+
+    n = len(P)
+    cap = triangle.triangulate({"vertices": P, "segments": np.c_[np.arange(n), (np.arange(n) + 1) % n]}, "p")
+    V = np.vstack([np.c_[np.zeros(n), P], np.c_[np.ones(n), P]])
+    i = np.arange(n)
+    j = (i + 1) % n
+    F = np.vstack([np.c_[i, j, n + j], np.c_[i, n + j, n + i], cap["triangles"][:, ::-1], cap["triangles"] + n])
+    vol = np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])).sum()
+    return V, (F if vol > 0 else F[:, ::-1])
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_spike_narrower_than_min_height_gets_thin_simplices_and_valid_coordinates(dim):
+    """A spike 3e-6 wide at its base: every simplex with its tip is flatter than the default
+    min_height (1e-5), and interior samples almost never land in it, so the build used to keep
+    none there and eval refused its tip. The boundary round finds the cage's vertices and edge /
+    face points in no simplex and covers them with the thin search (heights down to 2 tol)."""
+    import warnings
+
+    from vbc.field.model import VBCModel
+    from vbc.geometry.cage import make_polygons
+    from vbc.simplices.virtual import _uncovered, boundary_points
+
+    from .conftest import check_coordinates, small_config
+
+    P = _spike_polygon(3e-6)
+    if dim == 2:
+        cage = make_polygons(P, [np.arange(len(P))])
+        tips = np.array([4])
+        X = np.array([[0.5, 1.5], [0.5, 1.4], [0.5, 1.1], [0.5 + 7e-7, 1.0], [0.5, 1.2]])
+    else:
+        cage = make_cage(*_extruded(P))
+        tips = np.array([4, 11])
+        X = np.array([[0.0, 0.5, 1.5], [0.5, 0.5, 1.4], [0.3, 0.5, 1.2], [0.7, 0.5 + 7e-7, 1.05]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning: everything is covered
+        vs = build_virtual_simplices(cage, seed=0)
+    B, _ = boundary_points(cage)
+    assert _uncovered(cage, vs.simplices, B).size == 0
+    assert _uncovered(cage, vs.simplices, cage.norm.to_unit(X)).size == 0
+    for t in tips:
+        assert (vs.simplices == t).any(axis=1).any()  # a kept simplex has the tip as a corner
+    model = VBCModel(vs, small_config())
+    W = np.asarray(model(X))
+    check_coordinates(W, cage.V, X, tol=1e-9, nonneg_tol=0.0)
+    assert np.abs(np.asarray(model(cage.V[tips])) - np.eye(cage.n_vertices)[tips]).max() < 1e-9
+    # the default search alone keeps no simplex at the 2D tip (what the build did before)
+    from vbc.simplices.search import SimplexSearch
+
+    if dim == 2:
+        res = SimplexSearch(cage.Vn, cage.F).pruned(28)
+        assert not (res.simplices == 4).any()
+
+
+def test_a_part_too_thin_for_any_simplex_is_named_by_the_build():
+    """Below the thin search's height (2e-7 of the cage's size) but above the 1e-7 edge gap that
+    a cage file is refused at: the build warns in one line, naming the vertex."""
+    from vbc.errors import VBCWarning
+    from vbc.geometry.cage import make_polygons
+
+    P = _spike_polygon(2.2e-7)  # 1.5e-7 of the cage's size
+    cage = make_polygons(P, [np.arange(len(P))])
+    with pytest.warns(VBCWarning, match=r"1 of the cage's 7 vertices and points on 2 of its 7 edges lie in no "
+                                        r"virtual simplex \(first at \[0.5, 1.5\]\).*under 2e-07 of its size"):
+        build_virtual_simplices(cage, seed=0)
+
+
+def test_boundary_points_leave_out_vertices_outside_the_domain():
+    """A vertex that no face uses and that lies outside (the decimated armadillo's cancelled fold
+    leaves two) is not a boundary point, and the build does not warn of it; a point cloud's inner
+    points are boundary points."""
+    import warnings
+    from pathlib import Path
+
+    from vbc.geometry.cage import make_point_cloud_cage
+    from vbc.simplices.virtual import boundary_points
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the cage's own warning (the cancelled pair)
+        cage = read_cage(Path(__file__).parent / "data" / "armadillo_nonmanifold.obj")
+    P, owner = boundary_points(cage)
+    unused = np.setdiff1d(np.arange(cage.n_vertices), cage.F)
+    assert len(unused) == 2 and not np.isin(unused, owner).any()
+    assert set(owner[owner >= 0]) == set(np.unique(cage.F)) and len(P) == cage.n_vertices - 2 + 7 * len(cage.F)
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        build_virtual_simplices(cage, seed=0)
+    assert not [w for w in rec if "lie in no virtual simplex" in str(w.message)]
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [0.2, 0.2, 0.2]], float)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cloud = make_point_cloud_cage(V)
+    _, owner = boundary_points(cloud)
+    assert set(owner[owner >= 0]) == {0, 1, 2, 3, 4}

@@ -32,6 +32,14 @@ HOLE_SEARCH_VERTICES = 8
 """A hole probe is searched for at its nearest this many cage vertices (then given up: probes
 just beyond faces near the boundary can lie where no interior simplex goes, and a search over
 every vertex for each would take minutes)."""
+THIN_HEIGHT = 2.0
+"""The boundary round's second search (:func:`_cover_boundary`) keeps simplices down to this many
+times the tests' tolerance ``tol`` in height, where the default ``min_height`` (1e-5) leaves a
+part of the cage with no simplex at all: a spike narrower than that at its base, a thin slot."""
+BOUNDARY_SAMPLES = {2: np.array([[0.5, 0.5], [0.95, 0.05], [0.05, 0.95]]),
+                    3: np.array([[1 / 3, 1 / 3, 1 / 3], [0.9, 0.05, 0.05], [0.05, 0.9, 0.05], [0.05, 0.05, 0.9],
+                                 [0.5, 0.5, 0.0], [0.0, 0.5, 0.5], [0.5, 0.0, 0.5]])}
+"""Barycentric points on each cage edge (2D) / face (3D) that the boundary round checks."""
 SEARCH_METHOD = ("search by increasing longest edge, exact test of each candidate with an unsaturated "
                  "corner (vbc.simplices.search)")
 
@@ -171,6 +179,13 @@ def _build(cage: Cage, mesh_vertices, max_per_vertex, coverage, coverage_samples
         pts.append(cage.norm.to_unit(mesh_vertices))
     pts = np.concatenate(pts)
     kept, added, impossible = _cover(search, cage, kept, pts, coverage, bar, "simplices: coverage")
+    boundary = None
+    if coverage > 0 and cage.domain != "mesh":  # before the rounds, which then fill in around it
+        with bar.phase("simplices: cage boundary"):
+            P, owner = boundary_points(cage)
+            kept, more, left = _cover_boundary(search, cage, kept, P, coverage)
+        added += more
+        boundary = (P, left, owner)
     # volume probes: the interior samples jittered by about their spacing (near-uniform in the
     # domain; few land outside, so few need the inside test)
     h = (abs(cage.volume()) * cage.norm.scale ** d / len(base)) ** (1.0 / d)
@@ -200,6 +215,15 @@ def _build(cage: Cage, mesh_vertices, max_per_vertex, coverage, coverage_samples
         if more == 0:
             break
     with bar.phase("simplices: coverage check"):
+        if boundary is not None and len(boundary[1]):  # still in no simplex after the rounds
+            left = boundary[1][_uncovered(cage, kept, boundary[0][boundary[1]])]
+            if left.size:
+                import warnings
+
+                from ..errors import VBCWarning
+
+                warnings.warn(VBCWarning(_boundary_warning(cage, boundary[0], boundary[2], left, search)),
+                              stacklevel=2)
         if cage.domain == "mesh" and coverage > 0:
             _require_domain_covered(cage, kept, base)
         if mesh_vertices is not None and len(mesh_vertices) and coverage > 0:
@@ -251,12 +275,96 @@ def _cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, points: np.ndarr
         out = unc[~inside]
         outside = int((~loc.covered(torch.as_tensor(X[out]), SNAP_TOL).numpy()).sum()) if out.size else 0
     pbar = bar(total=int(inside.sum()), desc=desc)
-    new, none = search.cover(X[unc[inside]], per_point, progress=pbar, max_vertices=max_vertices)
+    new, none = _search_cover(search, cage, kept, X[unc[inside]], per_point, progress=pbar,
+                              max_vertices=max_vertices)
     pbar.close()
     if not new:
         return kept, 0, outside + none
     allk = np.unique(np.concatenate([kept] + new), axis=0)
     return allk, len(allk) - len(kept), outside + none
+
+
+def boundary_points(cage: Cage) -> tuple[np.ndarray, np.ndarray]:
+    """Points (n, d) of the cage's own boundary, unit frame: its vertices in the domain (on a
+    face, or inside it: a point cloud's inner points; not a vertex that only a cancelled fold
+    used), then :data:`BOUNDARY_SAMPLES` on each edge (2D) / face (3D); and (n,) which vertex
+    (>= 0) or face (-1 - face index) each is on."""
+    Vn, F = cage.Vn, cage.F
+    B = BOUNDARY_SAMPLES[cage.dim]
+    verts = np.zeros(len(Vn), bool)
+    verts[F.ravel()] = True
+    if not verts.all():
+        rest = np.flatnonzero(~verts)
+        verts[rest[cage.winding_number_unit(Vn[rest]) > 0.5]] = True
+    verts = np.flatnonzero(verts)
+    on_faces = np.einsum("sc,fcd->fsd", B, Vn[F]).reshape(-1, cage.dim) if len(F) else np.zeros((0, cage.dim))
+    owner = np.concatenate([verts, -1 - np.repeat(np.arange(len(F)), len(B))])
+    return np.concatenate([Vn[verts], on_faces]), owner
+
+
+def _cover_boundary(search: SimplexSearch, cage: Cage, kept: np.ndarray, P: np.ndarray, per_point: int):
+    """Cover the cage's own vertices and points on its edges / faces, P (n, d) of
+    :func:`boundary_points`: interior samples seldom land in a thin part (a spike a few 1e-6 wide
+    has 1e-6 of the area), so such a part could pass the build with no simplex and be refused
+    later by ``eval``. Points on the boundary are not inside by the winding number, so unlike
+    :func:`_cover` this takes them all. Returns (kept, number added, indices of P still in no
+    simplex)."""
+    unc = _uncovered(cage, kept, P)
+    if unc.size == 0:
+        return kept, 0, unc
+    n0 = len(kept)
+    new, _ = _search_cover(search, cage, kept, P[unc], per_point, max_vertices=HOLE_SEARCH_VERTICES)
+    if new:
+        kept = np.unique(np.concatenate([kept] + new), axis=0)
+        unc = unc[_uncovered(cage, kept, P[unc])]
+    return kept, len(kept) - n0, unc
+
+
+def _thin_search(search: SimplexSearch) -> SimplexSearch:
+    """The same search keeping simplices down to :data:`THIN_HEIGHT` times ``tol`` in height
+    (made once per search: the same edges, fresh memos of the height-dependent tests)."""
+    thin = getattr(search, "_thin", None)
+    if thin is None:
+        import copy
+
+        thin = copy.copy(search)
+        thin.min_height = min(search.min_height, THIN_HEIGHT * search.tol)
+        thin.status = {}
+        thin.tri_state = np.zeros_like(search.tri_state)
+        search._thin = thin
+    return thin
+
+
+def _search_cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, X: np.ndarray, per_point: int,
+                  progress=None, max_vertices: int | None = None) -> tuple[list[np.ndarray], int]:
+    """``search.cover(X, ...)``, then the points it found no interior simplex for once more with
+    :func:`_thin_search`: a thin part of the cage (a spike or slot narrower than ``min_height``)
+    holds only thin simplices, whose barycentrics are as exact in float64. Returns (simplices
+    to add, number of points still in none)."""
+    new, none = search.cover(X, per_point, progress=progress, max_vertices=max_vertices)
+    thin = _thin_search(search)
+    if none == 0 or thin.min_height >= search.min_height:
+        return new, none
+    allk = np.unique(np.concatenate([kept] + new), axis=0)
+    left = _uncovered(cage, allk, X)
+    if left.size == 0:
+        return new, 0
+    more, none = thin.cover(X[left], per_point, max_vertices=max_vertices)
+    return new + more, none
+
+
+def _boundary_warning(cage: Cage, P: np.ndarray, owner: np.ndarray, left: np.ndarray,
+                      search: SimplexSearch) -> str:
+    """The build's warning for boundary points P[left] that no kept simplex covers."""
+    verts = owner[left][owner[left] >= 0]
+    faces = np.unique(-1 - owner[left][owner[left] < 0])
+    first = cage.norm.from_unit(P[left[:1]])[0]
+    noun = "edges" if cage.dim == 2 else "faces"
+    return (f"{len(verts)} of the cage's {cage.n_vertices} vertices and points on {len(faces)} of its "
+            f"{len(cage.F)} {noun} lie in no virtual simplex (first at "
+            f"{np.array2string(first, precision=6, separator=', ')}): a part of the cage too thin for a "
+            f"simplex of its vertices (under {_thin_search(search).min_height:g} of its size), a flat fin, or "
+            "an opening; eval / bind refuse points there")
 
 
 def _gap_round(cage: Cage, kept: np.ndarray, rng: np.random.Generator, done: set,
