@@ -293,6 +293,22 @@ class SimplexSearch:
         self.status: dict[int, int] = {}  # candidate key -> exact status (0 = interior)
         self.tested = 0
 
+    def thinner(self, min_height: float) -> "SimplexSearch":
+        """The same search with a smaller ``min_height`` (made once, then reused): the same edges
+        (their tests do not depend on it), fresh memos of the tests that do."""
+        import copy
+
+        thin = self.__dict__.get("_thinner")
+        if thin is None or thin.min_height != min_height:
+            thin = copy.copy(self)
+            thin.min_height = float(min_height)
+            thin.status = {}
+            thin.tri_state = np.zeros_like(self.tri_state)
+            thin.tested = 0
+            thin.__dict__.pop("_thinner", None)
+            self._thinner = thin
+        return thin
+
     # ------------------------------------------------------------------ exact tests
     def _key(self, S: np.ndarray) -> np.ndarray:
         k = np.zeros(len(S), np.int64)

@@ -33,9 +33,10 @@ HOLE_SEARCH_VERTICES = 8
 just beyond faces near the boundary can lie where no interior simplex goes, and a search over
 every vertex for each would take minutes)."""
 THIN_HEIGHT = 2.0
-"""The boundary round's second search (:func:`_cover_boundary`) keeps simplices down to this many
-times the tests' tolerance ``tol`` in height, where the default ``min_height`` (1e-5) leaves a
-part of the cage with no simplex at all: a spike narrower than that at its base, a thin slot."""
+"""Where the search has no interior simplex for a point to cover (:func:`_search_cover`), a second
+search keeps simplices down to this many times the tests' tolerance ``tol`` in height: the
+default ``min_height`` (1e-5) leaves a part of the cage thinner than that (a spike, a slot) with
+no simplex at all."""
 BOUNDARY_SAMPLES = {2: np.array([[0.5, 0.5], [0.95, 0.05], [0.05, 0.95]]),
                     3: np.array([[1 / 3, 1 / 3, 1 / 3], [0.9, 0.05, 0.05], [0.05, 0.9, 0.05], [0.05, 0.05, 0.9],
                                  [0.5, 0.5, 0.0], [0.0, 0.5, 0.5], [0.5, 0.0, 0.5]])}
@@ -320,37 +321,27 @@ def _cover_boundary(search: SimplexSearch, cage: Cage, kept: np.ndarray, P: np.n
     return kept, len(kept) - n0, unc
 
 
-def _thin_search(search: SimplexSearch) -> SimplexSearch:
-    """The same search keeping simplices down to :data:`THIN_HEIGHT` times ``tol`` in height
-    (made once per search: the same edges, fresh memos of the height-dependent tests)."""
-    thin = getattr(search, "_thin", None)
-    if thin is None:
-        import copy
-
-        thin = copy.copy(search)
-        thin.min_height = min(search.min_height, THIN_HEIGHT * search.tol)
-        thin.status = {}
-        thin.tri_state = np.zeros_like(search.tri_state)
-        search._thin = thin
-    return thin
-
-
 def _search_cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, X: np.ndarray, per_point: int,
                   progress=None, max_vertices: int | None = None) -> tuple[list[np.ndarray], int]:
     """``search.cover(X, ...)``, then the points it found no interior simplex for once more with
-    :func:`_thin_search`: a thin part of the cage (a spike or slot narrower than ``min_height``)
+    :meth:`SimplexSearch.thinner`: a thin part of the cage (a spike or slot narrower than ``min_height``)
     holds only thin simplices, whose barycentrics are as exact in float64. Returns (simplices
     to add, number of points still in none)."""
     new, none = search.cover(X, per_point, progress=progress, max_vertices=max_vertices)
-    thin = _thin_search(search)
-    if none == 0 or thin.min_height >= search.min_height:
+    if none == 0 or THIN_HEIGHT * search.tol >= search.min_height:
         return new, none
     allk = np.unique(np.concatenate([kept] + new), axis=0)
     left = _uncovered(cage, allk, X)
     if left.size == 0:
         return new, 0
-    more, none = thin.cover(X[left], per_point, max_vertices=max_vertices)
-    return new + more, none
+    # a point of a part thinner than min_height lies within min_height of the boundary; the
+    # others (near an opening, say) would only be searched in vain a second time
+    thin_part = cage.boundary_distance_unit(X[left]) < search.min_height
+    if not thin_part.any():
+        return new, int(left.size)
+    thin = search.thinner(THIN_HEIGHT * search.tol)
+    more, none = thin.cover(X[left[thin_part]], per_point, max_vertices=max_vertices)
+    return new + more, none + int((~thin_part).sum())
 
 
 def _boundary_warning(cage: Cage, P: np.ndarray, owner: np.ndarray, left: np.ndarray,
@@ -363,7 +354,7 @@ def _boundary_warning(cage: Cage, P: np.ndarray, owner: np.ndarray, left: np.nda
     return (f"{len(verts)} of the cage's {cage.n_vertices} vertices and points on {len(faces)} of its "
             f"{len(cage.F)} {noun} lie in no virtual simplex (first at "
             f"{np.array2string(first, precision=6, separator=', ')}): a part of the cage too thin for a "
-            f"simplex of its vertices (under {_thin_search(search).min_height:g} of its size), a flat fin, or "
+            f"simplex of its vertices (under {min(search.min_height, THIN_HEIGHT * search.tol):g} of its size), a flat fin, or "
             "an opening; eval / bind refuse points there")
 
 
