@@ -161,7 +161,7 @@ def lbc_weights(mesh: InteriorMesh, weighting: str = "tv", rho: float = 1.0, mu:
 
 
 def restore_signs(W: np.ndarray, A: np.ndarray, B: np.ndarray, rounds: int = 8) -> np.ndarray:
-    """The nearest non-negative weights with the same affine constraints, row by row.
+    """Non-negative weights close to W with the same affine constraints, row by row.
 
     W (n, K) weights with ``W @ A = B`` and a few entries slightly below 0 (an iterative solver's
     residual); A (K, d+1) rows ``[1, v_i]``; B (n, d+1) rows ``[1, x]``. Each round clips at 0

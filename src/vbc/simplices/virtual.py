@@ -324,9 +324,9 @@ def _cover_boundary(search: SimplexSearch, cage: Cage, kept: np.ndarray, P: np.n
 def _search_cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, X: np.ndarray, per_point: int,
                   progress=None, max_vertices: int | None = None) -> tuple[list[np.ndarray], int]:
     """``search.cover(X, ...)``, then the points it found no interior simplex for once more with
-    :meth:`SimplexSearch.thinner`: a thin part of the cage (a spike or slot narrower than ``min_height``)
-    holds only thin simplices, whose barycentrics are as exact in float64. Returns (simplices
-    to add, number of points still in none)."""
+    :meth:`SimplexSearch.thinner`: a thin part of the cage (a spike or slot narrower than
+    ``min_height``) holds only thin simplices, whose barycentrics are as exact in float64.
+    Returns (simplices to add, number of points still in none)."""
     new, none = search.cover(X, per_point, progress=progress, max_vertices=max_vertices)
     if none == 0 or THIN_HEIGHT * search.tol >= search.min_height:
         return new, none
@@ -351,11 +351,12 @@ def _boundary_warning(cage: Cage, P: np.ndarray, owner: np.ndarray, left: np.nda
     faces = np.unique(-1 - owner[left][owner[left] < 0])
     first = cage.norm.from_unit(P[left[:1]])[0]
     noun = "edges" if cage.dim == 2 else "faces"
+    thinnest = min(search.min_height, THIN_HEIGHT * search.tol)
     return (f"{len(verts)} of the cage's {cage.n_vertices} vertices and points on {len(faces)} of its "
             f"{len(cage.F)} {noun} lie in no virtual simplex (first at "
             f"{np.array2string(first, precision=6, separator=', ')}): a part of the cage too thin for a "
-            f"simplex of its vertices (under {min(search.min_height, THIN_HEIGHT * search.tol):g} of its size), a flat fin, or "
-            "an opening; eval / bind refuse points there")
+            f"simplex of its vertices (under {thinnest:g} of its size), a flat fin, or an opening; "
+            "eval / bind refuse points there")
 
 
 def _gap_round(cage: Cage, kept: np.ndarray, rng: np.random.Generator, done: set,
