@@ -51,3 +51,24 @@ def test_mesh_outside_cage_exits_2(tmp_path, capsys):
 def test_console_script_runs_as_module():
     r = subprocess.run([sys.executable, "-m", "vbc", "--version"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.startswith("vbc ")
+
+
+def test_too_small_an_address_space_is_refused_in_one_line_before_the_imports(tmp_path, monkeypatch):
+    """Under ``ulimit -v`` of about 1 GB torch, numba and OpenBLAS fail with an OpenBLAS message
+    and exit 1, a hang or a traceback; the CLI refuses first (exit 2, one line, nothing written)."""
+    import resource
+
+    from vbc.cli import MIN_ADDRESS_SPACE, _address_space_refusal
+
+    def limited():
+        resource.setrlimit(resource.RLIMIT_AS, (2 ** 30, resource.getrlimit(resource.RLIMIT_AS)[1]))
+
+    cage = data_path("2d/woody_cage.txt")
+    r = subprocess.run([sys.executable, "-m", "vbc", "simplices", str(cage), "--plot", str(tmp_path / "s.png")],
+                       capture_output=True, text=True, preexec_fn=limited, timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and not list(tmp_path.iterdir())
+    assert r.stderr.count("\n") == 1 and "ulimit -v 1048576" in r.stderr and "at least 1310720" in r.stderr
+    monkeypatch.setattr(resource, "getrlimit", lambda which: (int(MIN_ADDRESS_SPACE), resource.RLIM_INFINITY))
+    assert _address_space_refusal() is None
+    monkeypatch.setattr(resource, "getrlimit", lambda which: (resource.RLIM_INFINITY, resource.RLIM_INFINITY))
+    assert _address_space_refusal() is None

@@ -8,6 +8,13 @@ import sys
 
 from ..errors import VBCError
 
+MIN_ADDRESS_SPACE = 1.25 * 2 ** 30
+"""The least address space (``ulimit -v``) the CLI starts with. Below it torch, numba and OpenBLAS
+fail in ways no handler turns into one line: measured on this project's 2-core VM with woody's
+``vbc simplices``, 1.2 GB gave vbc's one-line out-of-memory error, 1.0 GB an OpenBLAS message and
+exit 1, 0.9 GB a hang and 0.8 GB a traceback from llvmlite's import (``tests/test_cli.py`` checks
+the refusal)."""
+
 # module name -> registers these sub-commands
 COMMAND_MODULES = ["simplices", "model", "baselines", "deform", "finetune", "viz", "export", "batch"]
 
@@ -78,8 +85,27 @@ def _loading_line(argv: list[str], after: float | None = None):
                     after=QUIET_SECONDS if after is None else after).phase("vbc: loading torch and the kernels")
 
 
+def _address_space_refusal() -> str | None:
+    """The one-line error when ``ulimit -v`` leaves less than :data:`MIN_ADDRESS_SPACE`, else None."""
+    try:
+        import resource
+    except ImportError:  # not on POSIX: no such limit
+        return None
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY or soft >= MIN_ADDRESS_SPACE:
+        return None
+    return (f"this process may map at most {soft / 2 ** 30:.2f} GiB of memory (ulimit -v {soft // 1024}); "
+            f"vbc's libraries (torch, numba, OpenBLAS) need at least {MIN_ADDRESS_SPACE / 2 ** 30:.2f} GiB "
+            f"to load and run: raise the limit (ulimit -v unlimited, or at least "
+            f"{int(MIN_ADDRESS_SPACE) // 1024})")
+
+
 def main(argv=None) -> int:
     argv = _glue_negative_values([str(a) for a in (sys.argv[1:] if argv is None else argv)])
+    refusal = _address_space_refusal()  # before the imports that need it
+    if refusal:
+        print(f"vbc: error: {refusal}", file=sys.stderr)
+        return 2
     try:  # the command modules import torch (seconds): Ctrl-C meanwhile is a clean interrupt too
         with _loading_line(argv):
             parser = build_parser()
