@@ -186,3 +186,17 @@ def test_vertex_delaunay_fallback_is_a_valid_coordinate():
     Xn = sample_inside(cage, 2000, np.random.default_rng(1))
     check_coordinates(fb(Xn), cage.Vn, Xn, tol=1e-12)
     check_lagrange(fb(cage.Vn), tol=1e-12)
+
+
+def test_tetgen_prints_nothing_even_when_sys_stdout_is_redirected(cube_cage, capfd):
+    """TetGen prints "parsing switches" with C's printf (fd 1); ``vbc compare --json`` run in-process
+    under ``contextlib.redirect_stdout`` (the demo) let it through to the terminal."""
+    import contextlib
+    import io
+
+    pytest.importorskip("tetgen")
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        interior_mesh(cube_cage, 0.3, backend="tetgen")
+    out, _ = capfd.readouterr()
+    assert "parsing switches" not in out and "success" not in out and buf.getvalue() == ""

@@ -333,16 +333,22 @@ def _has_module(name: str) -> bool:
 
 @contextlib.contextmanager
 def _quiet_stdout():
-    """Silence C-level prints of a wrapped library (fd 1) for the duration."""
+    """Silence C-level prints of a wrapped library (fd 1) for the duration. C's stdout is fd 1
+    whatever ``sys.stdout`` is: under ``contextlib.redirect_stdout`` (the demo's ``--json``
+    capture) TetGen's "parsing switches" still reached the terminal."""
     import sys
 
+    for stream in (sys.stdout, sys.__stdout__):
+        try:
+            stream.flush()
+        except (AttributeError, OSError, ValueError):
+            pass
+    fd = 1
     try:
-        sys.stdout.flush()
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):
+        saved = os.dup(fd)
+    except OSError:  # no fd 1 at all: nothing to silence
         yield
         return
-    saved = os.dup(fd)
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, fd)
