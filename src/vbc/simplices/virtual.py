@@ -180,13 +180,12 @@ def _build(cage: Cage, mesh_vertices, max_per_vertex, coverage, coverage_samples
         pts.append(cage.norm.to_unit(mesh_vertices))
     pts = np.concatenate(pts)
     kept, added, impossible = _cover(search, cage, kept, pts, coverage, bar, "simplices: coverage")
-    boundary = None
+    b_left = np.zeros(0, np.int64)  # boundary points in no simplex
     if coverage > 0 and cage.domain != "mesh":  # before the rounds, which then fill in around it
         with bar.phase("simplices: cage boundary"):
-            P, owner = boundary_points(cage)
-            kept, more, left = _cover_boundary(search, cage, kept, P, coverage)
+            b_points, b_owner = boundary_points(cage)
+            kept, more, b_left = _cover_boundary(search, cage, kept, b_points, coverage)
         added += more
-        boundary = (P, left, owner)
     # volume probes: the interior samples jittered by about their spacing (near-uniform in the
     # domain; few land outside, so few need the inside test)
     h = (abs(cage.volume()) * cage.norm.scale ** d / len(base)) ** (1.0 / d)
@@ -215,29 +214,28 @@ def _build(cage: Cage, mesh_vertices, max_per_vertex, coverage, coverage_samples
         added += more
         if more == 0:
             break
+    notes = []  # the build's warnings
     with bar.phase("simplices: coverage check"):
-        if boundary is not None and len(boundary[1]):  # still in no simplex after the rounds
-            left = boundary[1][_uncovered(cage, kept, boundary[0][boundary[1]])]
-            if left.size:
-                import warnings
-
-                from ..errors import VBCWarning
-
-                warnings.warn(VBCWarning(_boundary_warning(cage, boundary[0], boundary[2], left, search)),
-                              stacklevel=2)
+        if b_left.size:  # still in no simplex after the rounds?
+            b_left = b_left[_uncovered(cage, kept, b_points[b_left])]
+            if b_left.size:
+                notes.append(_boundary_warning(cage, b_points, b_owner, b_left, search))
         if cage.domain == "mesh" and coverage > 0:
             _require_domain_covered(cage, kept, base)
         if mesh_vertices is not None and len(mesh_vertices) and coverage > 0:
             _require_mesh_covered(cage, kept, cage.norm.to_unit(mesh_vertices))
     if impossible:
+        notes.append(
+            f"{impossible} of {len(pts)} interior samples lie in no virtual simplex of cage vertices inside the "
+            "domain (where the cage's faces cross each other or leave openings); coordinates are undefined "
+            "there, and eval / bind refuse such points")
+    if notes:
         import warnings
 
         from ..errors import VBCWarning
 
-        warnings.warn(VBCWarning(
-            f"{impossible} of {len(pts)} interior samples lie in no virtual simplex of cage vertices inside the "
-            "domain (where the cage's faces cross each other or leave openings); coordinates are undefined "
-            "there, and eval / bind refuse such points"), stacklevel=2)
+        for note in notes:
+            warnings.warn(VBCWarning(note), stacklevel=2)
     interior = None
     if count_interior:
         with bar.phase("simplices: every interior simplex (--count-interior)"):
@@ -321,6 +319,11 @@ def _cover_boundary(search: SimplexSearch, cage: Cage, kept: np.ndarray, P: np.n
     return kept, len(kept) - n0, unc
 
 
+def _thin_height(search: SimplexSearch) -> float:
+    """The least height of the second search's simplices: :data:`THIN_HEIGHT` times ``tol``."""
+    return THIN_HEIGHT * search.tol
+
+
 def _search_cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, X: np.ndarray, per_point: int,
                   progress=None, max_vertices: int | None = None) -> tuple[list[np.ndarray], int]:
     """``search.cover(X, ...)``, then the points it found no interior simplex for once more with
@@ -328,7 +331,7 @@ def _search_cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, X: np.nda
     ``min_height``) holds only thin simplices, whose barycentrics are as exact in float64.
     Returns (simplices to add, number of points still in none)."""
     new, none = search.cover(X, per_point, progress=progress, max_vertices=max_vertices)
-    if none == 0 or THIN_HEIGHT * search.tol >= search.min_height:
+    if none == 0 or _thin_height(search) >= search.min_height:
         return new, none
     allk = np.unique(np.concatenate([kept] + new), axis=0)
     left = _uncovered(cage, allk, X)
@@ -339,7 +342,7 @@ def _search_cover(search: SimplexSearch, cage: Cage, kept: np.ndarray, X: np.nda
     thin_part = cage.boundary_distance_unit(X[left]) < search.min_height
     if not thin_part.any():
         return new, int(left.size)
-    thin = search.thinner(THIN_HEIGHT * search.tol)
+    thin = search.thinner(_thin_height(search))
     more, none = thin.cover(X[left[thin_part]], per_point, max_vertices=max_vertices)
     return new + more, none + int((~thin_part).sum())
 
@@ -351,7 +354,7 @@ def _boundary_warning(cage: Cage, P: np.ndarray, owner: np.ndarray, left: np.nda
     faces = np.unique(-1 - owner[left][owner[left] < 0])
     first = cage.norm.from_unit(P[left[:1]])[0]
     noun = "edges" if cage.dim == 2 else "faces"
-    thinnest = min(search.min_height, THIN_HEIGHT * search.tol)
+    thinnest = min(search.min_height, _thin_height(search))
     return (f"{len(verts)} of the cage's {cage.n_vertices} vertices and points on {len(faces)} of its "
             f"{len(cage.F)} {noun} lie in no virtual simplex (first at "
             f"{np.array2string(first, precision=6, separator=', ')}): a part of the cage too thin for a "
