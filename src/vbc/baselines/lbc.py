@@ -188,13 +188,14 @@ def _proportional_rounds(W: np.ndarray, A: np.ndarray, B: np.ndarray, tol: np.nd
     """restore_signs's rounds on W (n, K) in place; returns the (n,) mask of rows still off."""
     eye = np.eye(A.shape[1])
     for _ in range(rounds):
-        bad = np.abs(W @ A - B).max(axis=1) > tol
+        r = W @ A - B
+        bad = np.abs(r).max(axis=1) > tol
         if not bad.any():
             return bad
         Wb = W[bad]
         M = np.einsum("vk,ki,kj->vij", Wb, A, A)
         M += 1e-15 * np.trace(M, axis1=1, axis2=2)[:, None, None] * eye  # never exactly singular
-        lam = np.linalg.solve(M, (Wb @ A - B[bad])[..., None])[..., 0]
+        lam = np.linalg.solve(M, r[bad][..., None])[..., 0]
         W[bad] = np.clip(Wb * (1.0 - lam @ A.T), 0.0, None)
     return np.abs(W @ A - B).max(axis=1) > tol
 
