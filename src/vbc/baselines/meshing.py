@@ -212,7 +212,7 @@ MESH_BUDGET = {2: (200_000, 1.9), 3: (100_000, 2.75)}
 """Per dimension (floor, c): the quality mesh of a unit box at h has about c / h^d vertices
 (Triangle 'q30', TetGen 'q1.5'; ``tests/test_harmonic.py`` checks it). Quality meshing grades down
 to the cage's narrowest parts, so a gap far narrower than h (a hole 1e-6 from a 2D boundary, a
-cavity 1e-3 from a 3D face) asks for millions of vertices and minutes of meshing. By default
+cavity 1e-3 from a 3D face) asks for far more vertices than h does, and long meshing. By default
 (:func:`mesh_budget`) the mesher may add the larger of the floor and 4 c / h^d vertices to the
 cage's own, and stops there; :func:`interior_mesh` then refuses the cage with one line."""
 
