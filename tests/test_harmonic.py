@@ -127,6 +127,44 @@ def test_a_gap_far_narrower_than_h_is_refused_in_one_line_not_meshed_for_minutes
     assert M.n_vertices < 20_000 and M.volumes.sum() > 0
 
 
+def test_a_3d_gap_far_narrower_than_h_is_refused_naming_where_the_faces_come_close():
+    """A cavity 1e-3 above the bottom of a cube: TetGen grades down to it, stops at the budget, and
+    the refusal names the gap and a point of it (on the bottom face, under the cavity); a cavity
+    0.1 above meshes."""
+    from vbc.geometry import make_cage
+
+    from .conftest import cube_mesh
+
+    V, F = cube_mesh()
+    pytest.importorskip("tetgen")
+
+    def cavity(gap):
+        inner = V * np.array([0.6, 0.6, 0.5]) + np.array([0.2, 0.2, gap])
+        return make_cage(10.0 * np.vstack([V, inner]), np.vstack([F, F[:, ::-1] + len(V)]))
+
+    with pytest.raises(VBCError, match=r"needs over 2,000 vertices more than the cage's own; two of its faces "
+                                       r"come within 1.0e-03 of each other \(unit-box units, as h\) near "
+                                       r"\([28](\.0*)?, [28](\.0*)?, 0.005\)"):
+        interior_mesh(cavity(1e-3), 0.1, max_vertices=2000)
+    assert interior_mesh(cavity(0.1), 0.1).n_vertices < 10_000
+
+
+def test_the_closest_face_pair_is_exact_for_corners_and_crossing_edges():
+    from vbc.geometry.cage import _closest_face_pair
+
+    d = 1e-3
+    # two triangles in perpendicular planes whose closest points lie inside an edge of each
+    V = np.array([[0, 0, 0], [1, 0, 0], [0.5, 0, -1], [0.5, -0.5, d], [0.5, 0.5, d], [0.5, 0, d + 1]], float)
+    g, x = _closest_face_pair(V, np.array([[0, 1, 2], [3, 4, 5]]), 0.01)
+    assert abs(g - d) < 1e-15 and np.allclose(x, [0.5, 0, d / 2], atol=1e-15)
+    # a corner over the middle of a face; faces sharing a vertex are not pairs
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.2, 0.3, d], [1, 1, 1], [0.2, 1, 1]], float)
+    g, x = _closest_face_pair(V, np.array([[0, 1, 2], [3, 4, 5]]), 0.01)
+    assert abs(g - d) < 1e-15 and np.allclose(x, [0.2, 0.3, d / 2], atol=1e-15)
+    assert _closest_face_pair(V, np.array([[0, 1, 2], [3, 4, 5]]), d / 2) is None
+    assert _closest_face_pair(V, np.array([[0, 1, 2], [2, 3, 4]]), 0.01) is None
+
+
 # ------------------------------------------------- 3D cages that are not clean closed manifolds
 def _unclean_cages():
     import warnings

@@ -380,6 +380,14 @@ def _too_big(cage: Cage, h: float, budget: int) -> VBCError:
             x = cage.norm.from_unit(ends[k:k + 1])[0]
             where = (f"; two of its edges come within {g:.1e} of each other (unit-box units, as h) near "
                      f"({x[0]:.6g}, {x[1]:.6g})")
+    else:
+        from ..geometry.cage import _closest_face_pair
+
+        pair = _closest_face_pair(cage.Vn, cage.F, h / 10)
+        if pair is not None:
+            g, x = pair[0], cage.norm.from_unit(pair[1][None])[0]
+            where = (f"; two of its faces come within {g:.1e} of each other (unit-box units, as h) near "
+                     f"({x[0]:.6g}, {x[1]:.6g}, {x[2]:.6g})")
     return VBCError(f"the interior mesh of harmonic / LBC coordinates at h={h:g} needs over {budget:,} "
                     f"vertices more than the cage's own{where}: quality meshing grades down to such a "
                     "part; widen it, use mvc or vbc (no interior mesh), or lift the cap with "

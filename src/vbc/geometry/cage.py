@@ -563,7 +563,7 @@ the inside and simplex tests (``Cage.contains_unit``), below which loops count a
 
 
 def _point_segment_distance(P: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distances (n,) from points P (n, 2) to segments a b (n, 2) each."""
+    """Distances (n,) from points P (n, d) to segments a b (n, d) each."""
     ab = b - a
     t = np.clip(np.einsum("ij,ij->i", P - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0.0, 1.0)
     return np.linalg.norm(P - (a + t[:, None] * ab), axis=1)
@@ -587,6 +587,84 @@ def _closest_edge_pair(Vn: np.ndarray, E: np.ndarray):
         if best is None or d[k] < best[2]:
             best = (i, int(j[k]), float(d[k]))
     return best
+
+
+def _point_triangle_closest(X: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """Closest points (n, 3) to X (n, 3) on triangles A B C (n, 3) each, pair by pair: the
+    projection onto the plane where it falls inside, else the closest point of the nearest edge."""
+    ab, ac = B - A, C - A
+    nrm = np.cross(ab, ac)
+    nn = np.maximum(np.einsum("ij,ij->i", nrm, nrm), 1e-300)
+    ax = X - A
+    v = np.einsum("ij,ij->i", np.cross(ax, ac), nrm) / nn
+    w = np.einsum("ij,ij->i", np.cross(ab, ax), nrm) / nn
+    best = A + v[:, None] * ab + w[:, None] * ac
+    best_d = np.where((v >= 0) & (w >= 0) & (v + w <= 1), np.linalg.norm(X - best, axis=1), np.inf)
+    for a, b in ((A, B), (B, C), (C, A)):
+        e = b - a
+        t = np.clip(np.einsum("ij,ij->i", X - a, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-300), 0.0, 1.0)
+        p = a + t[:, None] * e
+        d = np.linalg.norm(X - p, axis=1)
+        closer = d < best_d
+        best[closer], best_d[closer] = p[closer], d[closer]
+    return best
+
+
+def _segment_pair_closest(a, b, c, d) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points (n, 3), (n, 3) of segments a b and c d (n, 3) each, pair by pair. Written
+    here because numpy, scipy and trimesh have no batched segment-segment distance: the clamped
+    two-parameter minimization (Ericson, *Real-Time Collision Detection*, 5.1.9), with a parallel
+    pair's first parameter clamped from one end."""
+    u, v, w = b - a, d - c, a - c
+    uu, vv = np.einsum("ij,ij->i", u, u), np.einsum("ij,ij->i", v, v)
+    uv, uw, vw = np.einsum("ij,ij->i", u, v), np.einsum("ij,ij->i", u, w), np.einsum("ij,ij->i", v, w)
+    den = uu * vv - uv * uv
+    tiny = 1e-300
+    s = np.where(den > 1e-14 * np.maximum(uu * vv, tiny), (uv * vw - vv * uw) / np.maximum(den, tiny), 0.0)
+    s = np.clip(s, 0.0, 1.0)
+    t = (uv * s + vw) / np.maximum(vv, tiny)
+    t = np.clip(t, 0.0, 1.0)  # t clamped: s again for that t, clamped
+    s = np.clip((uv * t - uw) / np.maximum(uu, tiny), 0.0, 1.0)
+    return a + s[:, None] * u, c + t[:, None] * v
+
+
+def _closest_face_pair(Vn: np.ndarray, F: np.ndarray, within: float, chunk: int = 512):
+    """(distance, point) of the two closest triangles of F (m, 3) that share no vertex, if they come
+    within ``within`` of each other, else None; ``point`` (3,) is the middle of their closest points.
+    The 3D twin of :func:`_closest_edge_pair`, for naming where a cage is thin. Face pairs are
+    found by their boxes grown by ``within`` (one chunk of faces against all at a time); a pair
+    that does not cross is closest at a corner of one against the other or between two edges."""
+    T = Vn[F]  # (m, 3, 3)
+    lo, hi = T.min(axis=1) - within, T.max(axis=1)
+    I, J = [], []
+    for s in range(0, len(F), chunk):
+        i = np.arange(s, min(s + chunk, len(F)))
+        near = (lo[i, None] <= hi[None]).all(-1) & (lo[None] <= hi[i, None]).all(-1)
+        near &= np.arange(len(F))[None] > i[:, None]
+        a, b = np.nonzero(near)
+        I.append(i[a])
+        J.append(b)
+    I, J = np.concatenate(I), np.concatenate(J)
+    apart = ~(F[I][:, :, None] == F[J][:, None, :]).any(axis=(1, 2))  # no shared vertex
+    I, J = I[apart], J[apart]
+    if not len(I):
+        return None
+    P, Q = [], []
+    for one, other in ((I, J), (J, I)):  # each corner of one face against the other face
+        for k in range(3):
+            P.append(T[one, k])
+            Q.append(_point_triangle_closest(T[one, k], T[other, 0], T[other, 1], T[other, 2]))
+    for k in range(3):  # edge against edge
+        for l in range(3):
+            p, q = _segment_pair_closest(T[I, k], T[I, (k + 1) % 3], T[J, l], T[J, (l + 1) % 3])
+            P.append(p)
+            Q.append(q)
+    P, Q = np.stack(P), np.stack(Q)  # (15, n, 3)
+    dist = np.linalg.norm(P - Q, axis=-1)
+    f, n = np.unravel_index(int(np.argmin(dist)), dist.shape)
+    if dist[f, n] > within:
+        return None
+    return float(dist[f, n]), (P[f, n] + Q[f, n]) / 2
 
 
 def _polygon_is_simple(Vn: np.ndarray, E: np.ndarray) -> bool:
