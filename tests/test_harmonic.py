@@ -90,7 +90,8 @@ def test_the_mesh_budget_matches_the_unit_box_and_a_small_cap_refuses(square_cag
         interior_mesh(cube_cage, 0.1, max_vertices=50)
     assert interior_mesh(square_cage, 0.1, max_vertices=1000).n_vertices < 1004
     for bad in (0, -3, 2.5, True, "many"):
-        with pytest.raises(VBCError, match="max_vertices=.*positive whole number"):
+        with pytest.raises(VBCError, match=r"max_vertices must be an integer >= 1, got .*; change the max_vertices "
+                                           r"argument"):
             interior_mesh(square_cage, 0.1, max_vertices=bad)
 
 

@@ -274,7 +274,13 @@ def interior_mesh(cage: Cage, h: float | None = None, backend: str = "auto",
     if h is None:
         h = 0.02 if d == 2 else 0.05
     h = check_mesh_h(h, dim=d)
-    budget = mesh_budget(d, h) if max_vertices is None else _check_budget(max_vertices)
+    if max_vertices is None:
+        budget = mesh_budget(d, h)
+    else:
+        from ..training.config import check_int
+
+        check_int("max_vertices", max_vertices, 1, flag="the max_vertices argument")
+        budget = int(max_vertices)
     if d == 2:
         if backend not in ("auto", "triangle"):
             raise VBCError(f"unknown 2D meshing backend {backend!r}; use 'triangle'")
@@ -357,12 +363,6 @@ def _quiet_stdout():
         os.dup2(saved, fd)
         os.close(saved)
         os.close(devnull)
-
-
-def _check_budget(n) -> int:
-    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise VBCError(f"max_vertices={n!r}: give a positive whole number of vertices")
-    return int(n)
 
 
 def _too_big(cage: Cage, h: float, budget: int) -> VBCError:
