@@ -29,6 +29,8 @@ import time
 
 import torch
 
+from vbc.training.samples import PAIR_MEMO_BYTES
+
 from .bench_convergence import RULER, selected_cases
 from .common import DATA, write_table
 
@@ -59,7 +61,7 @@ def _setup(name: str, cage_f: str, mesh_f: str | None):
     return cage, vs, ps
 
 
-def _fit(vs, ps, energy: str, seed: int, quick: bool, memo_bytes: int = F.PAIR_MEMO_BYTES):
+def _fit(vs, ps, energy: str, seed: int, quick: bool, memo_bytes: int = PAIR_MEMO_BYTES):
     from vbc.field.model import VBCModel
 
     tc = ps.train(vs.cage.dim)

@@ -760,19 +760,14 @@ def memory_needed(K: int, dim: int) -> int:
 
 
 def check_memory(K: int, dim: int) -> None:
-    """Raise VBCError (one line) when the search's tables would not fit in the available memory."""
+    """Raise VBCError (one line) when the search's tables would not fit in the memory this process
+    may still use (:func:`vbc.resources.available_memory`: a container's limit included)."""
+    from ..resources import available_memory
+
     need = memory_needed(K, dim)
-    try:
-        import psutil
-
-        avail = psutil.virtual_memory().available
-    except Exception:  # psutil missing: use the POSIX page counts
-        try:
-            import os
-
-            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-        except (ValueError, OSError, AttributeError):
-            return
+    avail = available_memory()
+    if avail is None:
+        return
     if need > 0.8 * avail:
         raise VBCError(f"a {K}-vertex {dim}D cage needs about {need / 2**30:.1f} GiB for its simplex "
-                       f"search and {avail / 2**30:.1f} GiB are free; decimate the cage (fewer vertices)")
+                       f"search and {avail / 2**30:.1f} GiB are free to this process; decimate the cage (fewer vertices)")

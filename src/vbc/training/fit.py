@@ -19,7 +19,7 @@ from ..simplices.virtual import VirtualSimplices, build_virtual_simplices
 from .config import TrainConfig, check_seed
 from .optim import AdamLoop, PlateauRule, flush_denormal, warmup_cosine
 from .presets import Preset, get_preset
-from .samples import PAIR_MEMO_BYTES, FixedBatches, PairMemo, SamplePool
+from .samples import FixedBatches, PairMemo, SamplePool, memo_budget
 
 
 @dataclass
@@ -121,7 +121,7 @@ def pool_size_of(tc: TrainConfig) -> int:
 
 @with_torch_defaults
 def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: bool = True,
-          pool_size: int | None = None, callback=None, memo_bytes: int = PAIR_MEMO_BYTES,
+          pool_size: int | None = None, callback=None, memo_bytes: int | None = None,
           progress: Progress | None = None) -> FitReport:
     """Optimize ``model`` in place with :class:`~vbc.training.optim.AdamLoop`.
 
@@ -129,8 +129,9 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
     holds ``pool_size`` samples, by default :func:`pool_size_of` ``(tc)``); a
     random-mode direction is row (epoch mod d) of each sample's own random orthonormal frame, so
     the stencils recur, and their located pairs are kept
-    in a :class:`~vbc.training.samples.PairMemo` of at most ``memo_bytes`` (0: locate every
-    step; the steps are the same either way). The model kept is the checkpoint (every
+    in a :class:`~vbc.training.samples.PairMemo` of at most ``memo_bytes`` (default
+    :func:`~vbc.training.samples.memo_budget`; 0: locate every step; the steps are the same
+    either way). The model kept is the checkpoint (every
     ``tc.eval_every`` steps, the start and the end) with the lowest energy at fixed samples and
     directions (``tc.checkpoint``: the first ``tc.batch`` samples of the pool, or as many held-out
     ones; the same at every checkpoint).
@@ -154,7 +155,7 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
             X_check, near_check = check.X, check.near
         else:
             X_check, near_check = pool.X[:n_check], pool.near[:n_check]
-        memo = PairMemo(memo_bytes)
+        memo = PairMemo(memo_budget(model.device) if memo_bytes is None else memo_bytes)
 
         def checkpoint_energy() -> float:
             fixed = torch.Generator(device="cpu").manual_seed(seed + 2)  # same directions every time

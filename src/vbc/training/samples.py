@@ -17,7 +17,19 @@ from ..geometry.sampling import sample_inside
 from ..simplices.locate import Pairs
 
 PAIR_MEMO_BYTES = 1 << 30
-"""Default memory a fit may keep located pairs in (on the fit's device)."""
+"""Most memory a fit keeps located pairs in by default (on the fit's device; see :func:`memo_budget`)."""
+
+
+def memo_budget(device) -> int:
+    """A fit's default pair-memo budget: :data:`PAIR_MEMO_BYTES`, or on the CPU a quarter of the
+    memory this process may still use (:func:`vbc.resources.available_memory`, a container's limit
+    included) where that is less. The memo changes no step, only how often pairs are located."""
+    if torch.device(device).type != "cpu":
+        return PAIR_MEMO_BYTES
+    from ..resources import available_memory
+
+    free = available_memory()
+    return PAIR_MEMO_BYTES if free is None else int(min(PAIR_MEMO_BYTES, free // 4))
 
 
 class SamplePool:
