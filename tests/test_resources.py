@@ -68,3 +68,21 @@ def test_the_simplex_search_and_the_pair_memo_heed_a_container_limit(monkeypatch
     assert memo_budget("cuda") == PAIR_MEMO_BYTES  # a CUDA fit keeps its memo on the GPU
     monkeypatch.setattr(resources, "cgroup_available", lambda: None)
     assert memo_budget("cpu") == min(PAIR_MEMO_BYTES, resources.machine_available() // 4)
+
+
+def test_an_animation_is_held_to_half_of_what_a_container_leaves(tmp_path, capsys, monkeypatch):
+    from vbc.applications.animate import MAX_FRAMES_BYTES, check_frames_memory, frames_budget
+    from vbc.demo import bundled
+
+    from .conftest import error_line, run_cli
+
+    monkeypatch.setattr(resources, "cgroup_available", lambda: GiB // 2)
+    assert frames_budget() == GiB // 4 < MAX_FRAMES_BYTES
+    check_frames_memory(1_000, 8_157, 3)  # 0.18 GiB
+    with pytest.raises(VBCError, match=r"--frames 2000: the deformed meshes \(8,157 vertices each\) would take "
+                                       r"0.4 GiB; use at most 1,371 frames"):
+        check_frames_memory(2_000, 8_157, 3)
+    bishop = [bundled(f"3d/bishop_{s}.obj") for s in ("cage", "mesh", "cage_deformed")]
+    rc, _, err = run_cli(["animate", "--coords", "mvc", "--cage", bishop[0], bishop[1], bishop[2], "--from-rest",
+                          "--frames", "2000", "--frames-dir", tmp_path / "fr"], capsys)
+    assert rc == 2 and "use at most 1,371 frames" in error_line(err) and not list(tmp_path.iterdir())

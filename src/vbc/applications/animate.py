@@ -36,6 +36,16 @@ MAX_FRAMES_BYTES = 4 << 30
 """Most memory the deformed meshes of one animation may take (float64): beyond, fewer frames."""
 
 
+def frames_budget() -> int:
+    """Bytes one animation's frames may take: :data:`MAX_FRAMES_BYTES`, or half the memory this
+    process may still use (:func:`vbc.resources.available_memory`, a container's limit included)
+    where that is less."""
+    from ..resources import available_memory
+
+    free = available_memory()
+    return MAX_FRAMES_BYTES if free is None else int(min(MAX_FRAMES_BYTES, free // 2))
+
+
 def check_frame_count(n_frames) -> None:
     """VBCError unless ``n_frames`` is an integer in 2..:data:`MAX_FRAMES`."""
     from ..training.config import check_int
@@ -46,10 +56,11 @@ def check_frame_count(n_frames) -> None:
 def check_frames_memory(n_frames: int, n_vertices: int, dim: int, flag: str = "--frames",
                         what: str = "the deformed meshes", smaller: str = "a smaller mesh") -> None:
     """VBCError if ``n_frames`` shapes of ``n_vertices`` points (deformed meshes; for an export the
-    animated cages) would exceed :data:`MAX_FRAMES_BYTES` as float64."""
+    animated cages) would exceed :func:`frames_budget` as float64."""
     need = int(n_frames) * int(n_vertices) * int(dim) * 8
-    if need > MAX_FRAMES_BYTES:
-        most = max(2, MAX_FRAMES_BYTES // max(1, n_vertices * dim * 8))
+    budget = frames_budget()
+    if need > budget:
+        most = max(2, budget // max(1, n_vertices * dim * 8))
         raise VBCError(f"{flag} {n_frames}: {what} ({n_vertices:,} vertices each) would take "
                        f"{need / 2**30:.1f} GiB; use at most {most:,} frames or {smaller}")
 

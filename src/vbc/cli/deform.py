@@ -282,7 +282,7 @@ def run_interpolate(args) -> int:
 
 def run_animate(args) -> int:
     from ..applications.animate import (CACHE_EXTS, VIDEO_EXTS, animate_mesh, check_video_path, inbetween,
-                                        MAX_FRAMES_BYTES, check_frames_dir, check_frames_memory,
+                                        check_frames_dir, check_frames_memory, frames_budget,
                                         write_frames_dir, write_point_cache, write_video)
     from ..applications.interpolate import values_to_colors
     from ..geometry.io import read_deformed_cage
@@ -306,7 +306,7 @@ def run_animate(args) -> int:
         check_frames_dir(args.frames_dir)  # before binding: new, or only an earlier run's frames
     if not 16 <= args.size <= MAX_VIDEO_SIZE:
         raise VBCError(f"--size {args.size}: give 16 to {MAX_VIDEO_SIZE} pixels")
-    if args.out and not cache and args.frames * args.size ** 2 * 3 > MAX_FRAMES_BYTES:  # rendered frames
+    if args.out and not cache and args.frames * args.size ** 2 * 3 > frames_budget():  # rendered frames
         raise VBCError(f"--frames {args.frames} --size {args.size}: the rendered video would take "
                        f"{args.frames * args.size ** 2 * 3 / 2**30:.1f} GiB; use fewer --frames or a smaller --size")
     if args.values and (cache or not args.out):
