@@ -770,4 +770,5 @@ def check_memory(K: int, dim: int) -> None:
         return
     if need > 0.8 * avail:
         raise VBCError(f"a {K}-vertex {dim}D cage needs about {need / 2**30:.1f} GiB for its simplex "
-                       f"search and {avail / 2**30:.1f} GiB are free to this process; decimate the cage (fewer vertices)")
+                       f"search and {avail / 2**30:.1f} GiB are free to this process; decimate the cage "
+                       "(fewer vertices)")
