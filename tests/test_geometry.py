@@ -43,7 +43,7 @@ def test_duplicate_vertex_is_merged_or_rejected_when_strict():
     from vbc.errors import VBCWarning
 
     V = np.array([[0, 0], [1, 0], [1, 0], [0, 1]], float)
-    with pytest.raises(CageError, match="exact duplicates"):
+    with pytest.raises(CageError, match=r"vertices 2 and 3 \(1-based\) are exact duplicates"):
         make_cage(V, strict=True)
     with pytest.warns(VBCWarning, match="duplicate"):
         c = make_cage(V)

@@ -15,7 +15,8 @@ def test_a_job_shows_nothing_in_its_quiet_window(capsys):
     assert capsys.readouterr().err == ""
 
 
-def test_after_the_quiet_window_every_phase_shows_at_once(capsys):
+def test_after_the_quiet_window_every_phase_shows_at_once(capsys, monkeypatch):
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
     p = Progress(after=0.2)
     time.sleep(0.25)
     with p.phase("coverage set-up"):
@@ -49,3 +50,23 @@ def test_the_clis_imports_show_a_status_line_on_a_terminal_only(capsys, monkeypa
             time.sleep(0.4)
         err = capsys.readouterr().err
         assert ("vbc: loading torch" in err) == shown, (tty, argv, err)
+
+
+def test_a_log_file_gets_no_status_line_and_a_short_command_none_at_all(tmp_path, capsys, monkeypatch):
+    """Status lines are redrawn with carriage returns: a log (not a terminal) gets none, so a failed
+    command's stderr is its one error line."""
+    import numpy as np
+
+    from .conftest import run_cli
+
+    p = Progress(after=0.0)
+    with p.phase("set-up"):
+        time.sleep(0.05)
+    assert capsys.readouterr().err == ""
+    np.save(tmp_path / "p.npy", np.array([[0.5, 0.5], [5.0, 5.0]]))
+    (tmp_path / "sq.txt").write_text("0 0\n1 0\n1 1\n0 1\n")
+    for tty in (False, True):  # a short command shows nothing on a terminal either (its first 2 s)
+        monkeypatch.setattr(sys.stderr, "isatty", lambda tty=tty: tty)
+        rc, _, err = run_cli(["coords", "mvc", str(tmp_path / "sq.txt"), str(tmp_path / "p.npy"), "-o",
+                              str(tmp_path / "w.npy")], capsys)
+        assert rc == 2 and err.startswith("vbc: error: 1 of 2 points lie outside") and "\r" not in err

@@ -44,9 +44,9 @@ class Progress:
 
     @contextmanager
     def phase(self, desc: str):
-        """A status line ``desc  <elapsed>`` while the block runs (refreshed on a terminal; a log
-        file gets it when it closes, if it was shown)."""
-        if not self.enabled:
+        """A status line ``desc  <elapsed>`` while the block runs, on a terminal only: a log file
+        gets nothing (the line is redrawn with carriage returns and erased when the block ends)."""
+        if not self.enabled or not sys.stderr.isatty():
             yield
             return
         from tqdm.auto import tqdm
@@ -60,12 +60,10 @@ class Progress:
                 bar.update(0)  # shows the line once its delay has passed; refreshes the time
 
         th = threading.Thread(target=tick, daemon=True)
-        if sys.stderr.isatty():  # a log file does not get a line per tick
-            th.start()
+        th.start()
         try:
             yield
         finally:
             stop.set()
-            if th.is_alive():
-                th.join()
+            th.join()
             bar.close()

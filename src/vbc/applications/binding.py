@@ -169,11 +169,9 @@ class Binding:
     @staticmethod
     def load(path) -> "Binding":
         """Read a binding written by :meth:`save`; refuse corrupt, foreign or newer files."""
-        from ..geometry.io import as_path
+        from ..geometry.io import need_file
 
-        p = as_path(path)
-        if not p.exists():
-            raise VBCError(f"{p}: no such file; check the path")
+        p = need_file(path)
         with open(p, "rb") as fh:  # np.load gives a bare array for a .npy file, not an archive
             if fh.read(6) == b"\x93NUMPY":
                 raise ModelFileError(f"{p}: not a vbc binding file (a .npy array); make one with 'vbc bind'")

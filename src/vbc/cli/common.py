@@ -44,10 +44,11 @@ def progress(total: int, desc: str, quiet: bool):
 
 @contextmanager
 def spinner(desc: str, quiet: bool):
-    """A status line for a single long step without sub-steps: its name and elapsed time on stderr."""
+    """A status line for a single long step without sub-steps: its name and elapsed time on stderr
+    (a terminal only), after the job's quiet 2 s like every other phase."""
     from ..progress import Progress
 
-    with Progress(not quiet, after=0.0).phase(desc):
+    with Progress(not quiet).phase(desc):
         yield
 
 

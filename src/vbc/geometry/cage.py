@@ -516,7 +516,7 @@ def _require_distinct(Vn: np.ndarray, name: str, noun: str = "vertices", fix: st
         i, j = int(idx[a]), int(idx[b])
         how = "are exact duplicates" if np.array_equal(P[idx == i], P[idx == j]) else \
             "coincide (closer than 1e-9 of the cage size, not equal)"
-        raise CageError(f"{name}: {noun} {min(i, j)} and {max(i, j)} {how}; {fix}")
+        raise CageError(f"{name}: {noun} {min(i, j) + 1} and {max(i, j) + 1} (1-based) {how}; {fix}")
 
 
 def _signed_area(Vn: np.ndarray, E: np.ndarray) -> float:

@@ -50,12 +50,16 @@ def as_path(path) -> Path:
 
 
 def need_file(path) -> Path:
-    """``path`` as a Path, or a :class:`VBCError` if it is missing or a directory."""
+    """``path`` as a Path, or a :class:`VBCError` if it is missing, a directory or not a regular
+    file (a FIFO would block the read)."""
     p = as_path(path)
     if not p.exists():
         raise VBCError(f"{p}: no such file; check the path")
     if p.is_dir():
         raise VBCError(f"{p}: is a directory, expected a file")
+    if not p.is_file():  # a FIFO or a device would block the read or never end
+        raise VBCError(f"{p}: not a regular file (a pipe, device or socket); save the data to a file "
+                       "and give its path")
     return p
 
 
@@ -152,6 +156,9 @@ def _parse_obj(p: Path, error=CageError, array_faces: bool = False):
         if 0 in seq:
             raise error(f"{p}: line {no}: a polyline or face uses vertex index 0; OBJ indices start at 1 "
                         "(or count back from -1)")
+        if max(map(abs, seq), default=0) > _MAX_INDEX:  # beyond int64 and any file: a typo or junk
+            raise error(f"{p}: line {no}: a polyline or face uses vertex index {max(seq, key=abs)}, beyond "
+                        "any file's vertex count; fix the index")
         seq = [i - 1 if i > 0 else len(V) + i for i in seq]
         if min(seq, default=0) < 0:
             raise error(f"{p}: line {no}: a negative index counts back past the first vertex "
@@ -163,6 +170,8 @@ def _parse_obj(p: Path, error=CageError, array_faces: bool = False):
 
 
 _SEP = (" ", "\t")
+_MAX_INDEX = 1 << 40
+"""OBJ indices beyond this name no vertex of any file (and some overflow int64)."""
 
 
 def _parse_obj_bulk(text: str):
