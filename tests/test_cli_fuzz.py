@@ -77,6 +77,8 @@ BAD_CAGES = {
     "garbage-ply": (_text("c.ply", JUNK), "not a valid PLY mesh"),
     "garbage-obj": (_text("c.obj", JUNK), "not a valid OBJ"),
     "text-off": (_text("c.off", "OFF\n3 1 0\n0 0 0\n1 0\n"), "not a valid OFF mesh"),
+    "huge-index-obj": (_text("c.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nl 1 2 3 99999999999999999999999\n"),
+                       "vertex index 99999999999999999999999, beyond any file's vertex count"),
 }
 
 
@@ -238,3 +240,16 @@ def test_mesh_outside_a_vbc_models_cage_is_not_told_to_use_outside_allow(tmp_pat
     rc, _, err = run_cli(["bind", model, far_mesh, "-o", out, "--outside", "allow"], capsys)
     assert rc == 2 and "a VBC model has no coordinates outside its cage" in error_line(err)
     assert not out.exists()
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "mkfifo"), reason="needs POSIX FIFOs")
+def test_a_fifo_as_an_input_is_refused_not_read_forever(tmp_path, capsys):
+    import os
+
+    for name in ("c.txt", "p.npy"):
+        os.mkfifo(tmp_path / name)
+    np.save(tmp_path / "q.npy", np.array([[0.5, 0.5]]))
+    for argv in (["simplices", tmp_path / "c.txt"], ["coords", "mvc", CAGE, tmp_path / "p.npy", "-o", tmp_path / "W.npy"]):
+        rc, _, err = run_cli(argv, capsys)
+        assert rc == 2 and "not a regular file" in error_line(err)
+    assert not (tmp_path / "W.npy").exists()
