@@ -77,6 +77,12 @@ BAD_CAGES = {
     "garbage-ply": (_text("c.ply", JUNK), "not a valid PLY mesh"),
     "garbage-obj": (_text("c.obj", JUNK), "not a valid OBJ"),
     "text-off": (_text("c.off", "OFF\n3 1 0\n0 0 0\n1 0\n"), "not a valid OFF mesh"),
+    "ply-face-count": (_text("c.ply", "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+                                      "property float z\nelement face 3\nproperty list uchar int vertex_indices\n"
+                                      "end_header\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n"),
+                       "the header counts 4 vertices and 3 faces (7 lines) but 8 lines follow"),
+    "off-face-lie": (_text("c.off", "OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n4 1 2 3\n"),
+                     "face 4 says it has 4 vertices but lists 3"),
     "huge-index-obj": (_text("c.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nl 1 2 3 99999999999999999999999\n"),
                        "vertex index 99999999999999999999999, beyond any file's vertex count"),
 }

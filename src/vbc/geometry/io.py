@@ -516,6 +516,51 @@ def _check_off_counts(p: Path) -> None:
         raise MeshError(f"{p}: not a valid OFF mesh: the header counts {nv} vertices and {nf} faces "
                         f"({nv + nf} lines) but "
                         f"{len(body)} lines follow; fix the counts or the data")
+    for i, row in enumerate(body[nv:]):  # "k i1 .. ik [colour]": a face with fewer indices than k
+        try:
+            k = int(row[0])
+        except ValueError:
+            raise MeshError(f"{p}: not a valid OFF mesh: face {i + 1} does not start with its vertex count")
+        if k < 0 or len(row) < 1 + k:
+            raise MeshError(f"{p}: not a valid OFF mesh: face {i + 1} says it has {k} vertices but lists "
+                            f"{len(row) - 1}; fix the face line")
+
+
+def _check_ply_counts(p: Path) -> None:
+    """Raise MeshError unless an ASCII PLY file has exactly the data lines its header's elements
+    count (trimesh takes the first counted lines and ignores the rest, or reads faces as vertices).
+    Binary PLY is left to trimesh (which refuses a wrong length)."""
+    try:
+        text = p.read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return  # binary
+    lines = text.splitlines()
+    if not lines or lines[0].strip() != "ply":
+        return  # trimesh names what is wrong
+    counts, end = [], None
+    for i, ln in enumerate(lines[1:], 1):
+        t = ln.split()
+        if not t:
+            continue
+        if t[0] == "format" and len(t) > 1 and t[1] != "ascii":
+            return
+        if t[0] == "element" and len(t) == 3:
+            try:
+                counts.append((t[1], int(t[2])))
+            except ValueError:
+                return
+        if t[0] == "end_header":
+            end = i
+            break
+    if end is None:
+        return
+    body = sum(1 for ln in lines[end + 1:] if ln.strip())
+    want = sum(n for _, n in counts)
+    if body != want:
+        plural = {"vertex": "vertices", "face": "faces", "edge": "edges"}
+        what = " and ".join(f"{n} {name if n == 1 else plural.get(name, name)}" for name, n in counts)
+        raise MeshError(f"{p}: not a valid PLY mesh: the header counts {what} ({want} lines) but {body} "
+                        "lines follow; fix the counts or the data")
 
 
 def read_mesh(path, dim: int | None = None) -> Mesh:
@@ -548,6 +593,8 @@ def read_mesh(path, dim: int | None = None) -> Mesh:
     else:
         if ext == ".off":
             _check_off_counts(p)
+        elif ext == ".ply":
+            _check_ply_counts(p)
         # a PLY's per-face texture coordinates must not split its vertices at the seams
         kw = {"fix_texture": False} if ext == ".ply" else {}
         try:
