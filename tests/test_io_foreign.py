@@ -176,3 +176,33 @@ def test_points_and_poses_with_comma_separated_coordinates(tmp_path):
     pose = tmp_path / "pose.txt"
     pose.write_text("".join(f"{x + 1}, {y}\n" for x, y in SQUARE_WITH_HOLE[:4]))
     assert np.array_equal(read_deformed_cage(pose, c), SQUARE_WITH_HOLE[:4] + [1, 0])
+
+
+def test_an_stl_pose_is_matched_to_the_rest_cage_through_its_faces(tmp_path):
+    """STL has no vertex list: its corners weld in their own order, not the rest cage's. A pose
+    written as STL (its triangles in the rest faces' order) reads as the same pose as its OBJ, in
+    the rest cage's vertex order; one whose triangles are in another order is refused."""
+    import trimesh
+
+    from vbc.demo import bundled
+    from vbc.geometry.io import read_deformed_cage
+
+    rest = read_cage(bundled("3d/sphere_cage.obj"))
+    pose = read_deformed_cage(bundled("3d/sphere_cage_deformed.obj"), rest)
+    m = trimesh.Trimesh(pose, rest.F, process=False)
+    m.export(tmp_path / "pose.stl")
+    got = read_deformed_cage(tmp_path / "pose.stl", rest)
+    assert np.abs(got - pose).max() < 1e-6 * np.ptp(pose)  # STL stores float32
+    welded = read_mesh(tmp_path / "pose.stl").V  # the weld order differs from the cage's
+    assert not np.allclose(welded, pose, atol=1e-5)
+    trimesh.Trimesh(pose, rest.F[::-1], process=False).export(tmp_path / "shuffled.stl")
+    with pytest.raises(CageError, match="do not list the rest cage's faces in the same order"):
+        read_deformed_cage(tmp_path / "shuffled.stl", rest)
+    trimesh.Trimesh(pose, rest.F[:-1], process=False).export(tmp_path / "short.stl")
+    with pytest.raises(CageError, match=f"{len(rest.F) - 1} triangles where the rest cage has {len(rest.F)}"):
+        read_deformed_cage(tmp_path / "short.stl", rest)
+    # an STL rest cage and an STL pose of it agree (both matched through the same faces)
+    trimesh.Trimesh(rest.V, rest.F, process=False).export(tmp_path / "rest.stl")
+    rest_stl = read_cage(tmp_path / "rest.stl")
+    got = read_deformed_cage(tmp_path / "pose.stl", rest_stl)
+    assert np.abs(got[rest_stl.F] - pose[rest.F]).max() < 1e-6 * np.ptp(pose)

@@ -707,6 +707,8 @@ def read_deformed_cage(path, rest_cage: Cage) -> np.ndarray:
             V = _obj_loops(p, V, lines, faces)[0]
     elif ext == ".xyz":  # a posed point cloud
         V = _load_txt(p, "deformed cage points", "give one 'x y z' line per cage point")
+    elif ext == ".stl":
+        V = _stl_pose(p, rest_cage)
     elif ext in MESH_EXTS:
         pts = _ply_points_without_faces(p) if ext == ".ply" else None
         V = pts if pts is not None else read_mesh(p, dim=d).V
@@ -716,6 +718,32 @@ def read_deformed_cage(path, rest_cage: Cage) -> np.ndarray:
         return np.ascontiguousarray(rest_cage.with_vertices(V))
     except CageError as e:
         raise CageError(f"{p}: {e}")
+
+
+def _stl_pose(p: Path, rest_cage: Cage) -> np.ndarray:
+    """The vertices (K, 3) of a pose written as STL, matched to ``rest_cage``'s through the faces.
+
+    STL has no vertex list, only triangles, so the order in which its corners are welded says
+    nothing about the rest cage's vertex order (an STL export of an OBJ cage's pose welds them in
+    another order). Its triangle f's corners are the rest face f's, in order (or all reversed),
+    when every rest vertex's copies then agree; otherwise the pose is refused."""
+    fix = "give the pose with its vertex list (.obj, .off, .ply, .npy or .txt, vertices in the rest cage's order)"
+    if rest_cage.dim != 3 or len(rest_cage.F) == 0:
+        raise CageError(f"{p}: an STL pose has no vertex list and this cage has no triangles to match its "
+                        f"faces to; {fix}")
+    m = read_mesh(p, dim=3)
+    T = m.V[m.F].reshape(-1, 3)  # the corners in file order
+    F = rest_cage.F
+    if len(m.F) != len(F):
+        raise CageError(f"{p}: an STL pose has no vertex list, so its vertices are matched through its "
+                        f"faces, and it has {len(m.F)} triangles where the rest cage has {len(F)}; {fix}")
+    for corners in (F, F[:, ::-1]):
+        V = np.full((rest_cage.n_vertices, 3), np.nan)
+        V[corners.ravel()] = T
+        if np.isfinite(V).all() and np.array_equal(V[corners.ravel()], T):
+            return V
+    raise CageError(f"{p}: an STL pose has no vertex list, and its triangles do not list the rest cage's "
+                    f"faces in the same order (or a cage vertex is on no face); {fix}")
 
 
 # --------------------------------------------------------------------------- writers
