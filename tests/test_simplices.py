@@ -437,6 +437,36 @@ def test_a_spike_narrower_than_min_height_gets_thin_simplices_and_valid_coordina
         assert not (res.simplices == 4).any()
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_points_within_the_boundary_tolerance_are_judged_by_distance_not_by_simplex_height(dim):
+    """The locator's snap is barycentric, so its reach is 1e-6 of the nearest simplex's height:
+    in a thin spike a point 1e-9 outside an edge or face (inside by Cage.contains, 1e-7) was
+    refused as lying in a gap, while in a big simplex a point 5e-7 outside (not inside by
+    contains) was given weights. Both are now judged by their distance to the boundary."""
+    from vbc.errors import OutsideError
+    from vbc.field.model import VBCModel
+    from vbc.geometry.cage import make_polygons
+
+    from .conftest import check_coordinates, small_config
+
+    P = _spike_polygon(1e-4)
+    cage = make_polygons(P, [np.arange(len(P))]) if dim == 2 else make_cage(*_extruded(P))
+    model = VBCModel(build_virtual_simplices(cage, seed=0), small_config())
+    a, b = P[3], P[4]  # the spike's right edge, counter-clockwise: outside is to its right
+    e = (b - a) / np.linalg.norm(b - a)
+    out = np.array([e[1], -e[0]])
+    size = 1.0 / cage.norm.scale
+    x = a + 0.5 * (b - a) + 1e-9 * size * out  # 1e-9 of the cage's size outside the spike
+    far = np.array([0.3, -5e-7 * size])  # 5e-7 below the bottom edge
+    if dim == 3:
+        x, far = np.r_[0.5, x], np.r_[0.5, far]
+    assert cage.contains(x[None])[0] and not cage.contains(far[None])[0]
+    W = np.asarray(model(x[None]))
+    check_coordinates(W, cage.V, x[None], tol=3e-9 * size, nonneg_tol=0.0)
+    with pytest.raises(OutsideError, match="outside the cage"):
+        model(far[None])
+
+
 def test_a_part_too_thin_for_any_simplex_is_named_by_the_build():
     """Below the thin search's height (2e-7 of the cage's size) but above the 1e-7 edge gap that
     a cage file is refused at: the build warns in one line, naming the vertex."""

@@ -17,6 +17,13 @@ from .. import __version__
 from ..errors import ModelFileError
 from ..geometry.cage import Cage, Normalization, check_points
 from ..simplices.locate import SNAP_TOL, Pairs, SimplexLocator
+
+BOUNDARY_TOL = 1e-7
+"""Distance (unit frame) within which a point counts as on the cage boundary, as in
+:meth:`vbc.geometry.Cage.contains` (its default ``tol``)."""
+SNAPPED = 1e-10
+"""|W V - x| (unit frame) above which a row was snapped to a simplex rather than inside one
+(inside, the constraints hold to round-off, about 1e-15)."""
 from ..simplices.virtual import SimplexStats, VirtualSimplices
 from .config import FieldConfig
 from .encoding import HashGridEncoding
@@ -202,14 +209,9 @@ class VBCModel(nn.Module):
         # round-off at cage vertices); the network reads them in float32
         Xn = torch.as_tensor(self.cage.norm.to_unit(X), dtype=torch.float64)
         out = None if len(X) <= batch else np.empty((len(X), self.K))  # one batch: no copy
-        fused = self.backend == "numba"
         for s in range(0, len(X), batch):
-            if fused:
-                W, cnt = self._coords_fused(Xn[s:s + batch])
-                cov = torch.from_numpy(cnt > 0)
-            else:
-                W, cov = self.coords_unit(Xn[s:s + batch].to(self.device))
-                W = W.double().cpu().numpy()
+            W, cov = self._coords_rows(Xn[s:s + batch])
+            W, cov = self._on_the_boundary(Xn[s:s + batch].numpy(), W, cov)
             if not bool(cov.all()):
                 from ..errors import OutsideError
 
@@ -230,6 +232,46 @@ class VBCModel(nn.Module):
                 return W
             out[s:s + batch] = W
         return out if out is not None else np.empty((0, self.K))
+
+    def _coords_rows(self, xn64: torch.Tensor) -> tuple[np.ndarray, torch.Tensor]:
+        """(W (n, K) float64 numpy, covered (n,) bool tensor) at unit-frame float64 points, by the
+        fused CPU kernel or the torch path."""
+        if self.backend == "numba":
+            W, cnt = self._coords_fused(xn64)
+            return W, torch.from_numpy(cnt > 0)
+        W, cov = self.coords_unit(xn64.to(self.device))
+        return W.double().cpu().numpy(), cov.cpu()
+
+    def _on_the_boundary(self, xn: np.ndarray, W: np.ndarray, cov: torch.Tensor):
+        """(W, covered) with the points near the boundary settled by distance, as
+        :meth:`Cage.contains` judges them (within :data:`BOUNDARY_TOL` of the boundary).
+
+        The locator's snap (``SNAP_TOL``) is barycentric, so its reach in distance scales with
+        the nearest simplex's height: far below the tolerance in a thin part, above it in a big
+        simplex. A point no simplex takes but within the tolerance of the boundary takes the
+        coordinates of its closest boundary point (a thin part's edge or face is covered by the
+        build's boundary round); a point that was snapped to a simplex (W V != x) but lies
+        outside the cage beyond the tolerance is not covered."""
+        cov = cov.numpy().copy()
+        res = np.abs(W @ self._unit_vertices() - xn).max(axis=1)
+        snapped = np.flatnonzero(cov & (res > SNAPPED))
+        if snapped.size:
+            cov[snapped] = self.cage.contains_unit(xn[snapped], BOUNDARY_TOL)
+        lost = np.flatnonzero(~cov)
+        if lost.size:
+            Y, dist = self.cage.closest_boundary_unit(xn[lost], BOUNDARY_TOL)
+            near = np.flatnonzero(dist <= BOUNDARY_TOL)
+            if near.size:
+                Wy, cy = self._coords_rows(torch.from_numpy(Y[near]))
+                ok = cy.numpy()
+                W[lost[near[ok]]] = Wy[ok]
+                cov[lost[near[ok]]] = True
+        return W, torch.from_numpy(cov)
+
+    def _unit_vertices(self) -> np.ndarray:
+        if not hasattr(self, "_Vn_np"):
+            self._Vn_np = self.cage.Vn
+        return self._Vn_np
 
     def forward(self, xn: torch.Tensor) -> torch.Tensor:
         return self.coords_unit(xn)[0]

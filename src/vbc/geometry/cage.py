@@ -161,6 +161,36 @@ class Cage:
             return pr.boundary_distance_2d(Xn, self.Vn, self.F)
         return pr.boundary_distance_3d(Xn, *self.boundary_unit)
 
+    def closest_boundary_unit(self, Xn: np.ndarray, within: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Y (n, d), dist (n,)): the closest boundary point of each point in the unit frame, for
+        points within ``within`` of the boundary; elsewhere Y = X and dist = inf. Meant for few
+        points near the boundary: each is tested against every edge / face's bounding box."""
+        Xn = np.ascontiguousarray(Xn, dtype=np.float64).reshape(-1, self.dim)
+        Vb, Fb = self.boundary_unit
+        Y, dist = Xn.copy(), np.full(len(Xn), np.inf)
+        if len(Fb) == 0:
+            return Y, dist
+        C = Vb[Fb]  # (m, d or 3, d)
+        lo, hi = C.min(axis=1) - within, C.max(axis=1) + within
+        for i, x in enumerate(Xn):
+            f = np.flatnonzero(((lo <= x) & (x <= hi)).all(axis=1))
+            if not len(f):
+                continue
+            P = np.broadcast_to(x, (len(f), self.dim))
+            if self.dim == 2:
+                a, b = C[f, 0], C[f, 1]
+                ab = b - a
+                t = np.clip(np.einsum("ij,ij->i", P - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300),
+                            0.0, 1.0)
+                Q = a + t[:, None] * ab
+            else:
+                Q = _point_triangle_closest(P, C[f, 0], C[f, 1], C[f, 2])
+            d = np.linalg.norm(Q - x, axis=1)
+            k = int(np.argmin(d))
+            if d[k] <= within:
+                Y[i], dist[i] = Q[k], d[k]
+        return Y, dist
+
     def contains_unit(self, Xn: np.ndarray, tol: float = 1e-7) -> np.ndarray:
         """(n,) bool: inside or on the boundary (within ``tol``), points in the unit frame."""
         Xn = np.ascontiguousarray(Xn, dtype=np.float64)
