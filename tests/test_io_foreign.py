@@ -206,3 +206,14 @@ def test_an_stl_pose_is_matched_to_the_rest_cage_through_its_faces(tmp_path):
     rest_stl = read_cage(tmp_path / "rest.stl")
     got = read_deformed_cage(tmp_path / "pose.stl", rest_stl)
     assert np.abs(got[rest_stl.F] - pose[rest.F]).max() < 1e-6 * np.ptp(pose)
+
+
+@pytest.mark.parametrize("encoding", ["latin-1", "utf-16"])
+def test_txt_cages_and_points_in_other_text_encodings_read_as_the_plain_file(tmp_path, encoding):
+    from vbc.geometry import read_points
+
+    body = "# café cage\n0 0\n1 0\n1 1\n0 1\n"
+    (tmp_path / "c.txt").write_bytes(body.encode(encoding))
+    assert np.array_equal(read_cage(tmp_path / "c.txt").V, [[0, 0], [1, 0], [1, 1], [0, 1]])
+    (tmp_path / "p.txt").write_bytes("# café\n0.5 0.5\n".encode(encoding))
+    assert np.array_equal(read_points(tmp_path / "p.txt", 2), [[0.5, 0.5]])

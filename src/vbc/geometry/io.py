@@ -82,11 +82,26 @@ def load_npy(path, what: str = "array") -> np.ndarray:
     return A
 
 
+def _read_text(p: Path) -> str:
+    """A text file's contents: UTF-8 (a byte-order mark dropped), UTF-16 with its byte-order mark,
+    else Latin-1 (an older editor's comments; the numbers are ASCII either way). Raises
+    UnicodeDecodeError for what is not text (NUL bytes)."""
+    data = p.read_bytes()
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        return data.decode("utf-16")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        if b"\0" in data:
+            raise
+        return data.decode("latin-1")
+
+
 def _load_txt(p: Path, what: str, hint: str) -> np.ndarray:
     """Numbers separated by whitespace or commas (``x, y`` as a spreadsheet writes them), one row
     per line (``#`` comments) -> (n, c) float64."""
     try:
-        text = p.read_text(encoding="utf-8-sig")  # a byte-order mark is not data
+        text = _read_text(p)
         with warnings.catch_warnings():  # numpy warns on an empty file; we raise instead
             warnings.simplefilter("ignore", UserWarning)
             A = np.loadtxt(text.replace(",", " ").splitlines(), ndmin=2, comments="#")
@@ -317,7 +332,7 @@ def _faces_share_vertices(faces) -> bool:
 def _read_txt_loops(p: Path) -> tuple[np.ndarray, list[np.ndarray]]:
     """A .txt cage: ``x y`` lines, loops separated by blank lines -> (V (K, 2), loops)."""
     try:
-        text = p.read_text(encoding="utf-8-sig")
+        text = _read_text(p)
     except UnicodeDecodeError:
         raise VBCError(f"{p}: not a text file; {_CAGE_TXT_HINT}")
     blocks, cur = [], []
