@@ -21,7 +21,7 @@ from .conftest import (check_coordinates, check_lagrange, cube_mesh, data_path, 
 
 def _cases():
     V, F = cube_mesh()
-    return {"open box": (V, F[2:]), "duplicate face": (V, np.r_[F, F[:1]]),
+    return {"open box": (V, F[2:]), "duplicate face": (V, np.r_[F[2:], F[2:3]]),
             "two cubes": (np.r_[V, V + [2.0, 0, 0]], np.r_[F, F + 8])}
 
 
@@ -413,3 +413,29 @@ def test_an_open_cages_volume_does_not_depend_on_where_it_sits():
         with pytest.warns(VBCWarning, match="open mesh"):
             vols.append(make_cage(V + shift, F[2:], name="open").volume())
     assert np.allclose(vols, vols[0]) and abs(vols[0] - 1.0) < 0.02
+
+
+def test_a_closed_cage_with_only_faces_that_add_nothing_stays_a_clean_closed_mesh(tmp_path, capsys):
+    """A zero-area face or a second copy of a face (an exporter's stray triangle) adds nothing to
+    the surface: dropped, the rest is the clean closed cube, so mean value coordinates and TetGen
+    still apply (it was a winding domain, where neither does). A vertex only such a face used, or
+    a copy facing the other way (it cancels, opening the surface), keeps the winding domain."""
+    V, F = cube_mesh()
+    for extra, words in ((np.array([[0, 0, 1]]), "1 degenerate faces dropped"),
+                         (F[:1], "1 duplicate faces dropped")):
+        with pytest.warns(VBCWarning, match=f"{words}; the rest is a clean closed mesh"):
+            c = make_cage(V, np.r_[F, extra], name="cube")
+        assert c.domain == "closed-mesh" and len(c.F) == len(F)
+        with pytest.raises(CageError, match="--strict"):
+            make_cage(V, np.r_[F, extra], name="cube", strict=True)
+        X = np.array([[0.3, 0.4, 0.5], [0.9, 0.1, 0.2]])
+        check_coordinates(build_method("mvc", c)(X), c.V, X, tol=1e-12)
+    with pytest.warns(VBCWarning, match="inside = winding number >= 0.5"):
+        c = make_cage(np.r_[V, [[0.5, 0.5, 0.5]]], np.r_[F, [[0, 8, 8]]], name="cube")  # vertex 9 on no face
+    assert c.domain == "winding"
+    with pytest.warns(VBCWarning, match="inside = winding number >= 0.5"):
+        assert make_cage(V, np.r_[F, F[:1, ::-1]], name="cube").domain == "winding"
+    path = write_obj(tmp_path / "c.obj", V, np.r_[F, F[:1]])
+    np.save(tmp_path / "X.npy", X)
+    rc, out, err = run_cli(["coords", "mvc", path, tmp_path / "X.npy", "-o", tmp_path / "W.npy"], capsys)
+    assert rc == 0 and "the rest is a clean closed mesh" in err

@@ -44,7 +44,7 @@ def test_horse_points_with_the_horse_cage_as_domain_keep_the_clean_cages_simplic
 @pytest.mark.parametrize("kind", ["open box", "duplicate face"])
 def test_soup_domain_simplices_inside_cover_and_constraints(kind, tmp_path, rng):
     V, F = cube_mesh()
-    F = F[2:] if kind == "open box" else np.r_[F, F[:1]]
+    F = F[2:] if kind == "open box" else np.r_[F[2:], F[2:3]]  # open, one face twice
     dom = write_obj(tmp_path / "dom.obj", V, F)
     P = _box_points(rng)
     np.save(tmp_path / "pts.npy", P)

@@ -179,7 +179,7 @@ def _unclean_cages():
     V, F = cube_mesh()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return {"open box": make_cage(V, F[2:]), "duplicate face": make_cage(V, np.r_[F, F[:1]]),
+        return {"open box": make_cage(V, F[2:]), "duplicate face": make_cage(V, np.r_[F[2:], F[2:3]]),
                 "point cloud": make_point_cloud_cage(np.random.default_rng(0).normal(size=(25, 3))),
                 "armadillo non-manifold": read_cage(Path(__file__).parent / "data" / "armadillo_nonmanifold.obj")}
 

@@ -762,12 +762,12 @@ def mesh_report(F: np.ndarray, K: int) -> dict:
     return {"components": int(comps), "holes": int(loops)}
 
 
-def _drop_repeated_faces(F: np.ndarray) -> tuple[np.ndarray, tuple[int, str] | None]:
+def _drop_repeated_faces(F: np.ndarray) -> tuple[np.ndarray, tuple[int, str, bool] | None]:
     """Faces F (m, 3) with each set of repeats of one vertex triple reduced to what it adds to the
     winding number: copies facing the same way count once, and a face and its reverse cancel (two
     parts glued face to face: keeping one of the pair made the winding number 0.83 inside one
     part and 1.17 inside the other). Returns the faces (in file order) and, when some repeat,
-    (how many triples, the warning's words)."""
+    (how many triples, the warning's words, whether any pair cancelled)."""
     key = np.sort(F, axis=1)
     uniq, inv, fcnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
     if not (fcnt > 1).any():
@@ -786,7 +786,7 @@ def _drop_repeated_faces(F: np.ndarray) -> tuple[np.ndarray, tuple[int, str] | N
     if cancelled:
         words.append(f"{cancelled} pair{'s' if cancelled != 1 else ''} of opposite faces cancelled (parts glued "
                      "face to face, or a fold)")
-    return F[keep], (int((fcnt > 1).sum()), ", ".join(words))
+    return F[keep], (int((fcnt > 1).sum()), ", ".join(words), cancelled > 0)
 
 
 def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = False) -> Cage:
@@ -812,13 +812,16 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
     a, b, c = Vn[F[:, 0]], Vn[F[:, 1]], Vn[F[:, 2]]
     area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
     found = []  # (message as strict mode says it, short form for the warning)
+    repaired = 0  # of them, the first ones that only drop faces adding nothing (zero area, copies)
     if area2.min() < 1e-14:
         found.append((f"face {int(np.argmin(area2))} is degenerate (zero area); remove it",
                       f"{int((area2 < 1e-14).sum())} degenerate faces dropped"))
         F = F[area2 >= 1e-14]
+        repaired = 1
     F, repeated = _drop_repeated_faces(F)
     if repeated:
         found.append((f"{repeated[0]} faces are repeated; remove the duplicates", repeated[1]))
+        repaired += 0 if repeated[2] else 1  # a cancelled pair changes the surface: not a repair
     directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     und = np.sort(directed, axis=1)
     _, cnt = np.unique(und, axis=0, return_counts=True)
@@ -834,13 +837,19 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
         found.append(("faces are not consistently oriented; reorient them (e.g. in MeshLab or "
                       "trimesh.repair.fix_normals)", "inconsistent orientation (reoriented)"))
         F = _orient_consistently(V, F)
-    if not found or strict:
+    if repaired and not np.isin(np.flatnonzero(copies == np.arange(K)), F).all():
+        repaired = 0  # a vertex only the dropped faces used is on no face: not a clean surface
+    clean_after_repairs = len(found) == repaired  # e.g. a stray zero-area face in a closed mesh
+    if clean_after_repairs or strict:
         bad = _self_intersection(Vn, F)
         if bad is not None:
             found.append((f"faces {bad[0]} and {bad[1]} intersect; the cage must not self-intersect",
                           "self-intersections"))
     if strict and found:
         raise CageError(f"{name}: {found[0][0]} (--strict)")
+    repairs = [f[1] for f in found] if len(found) == repaired else []
+    if repairs:  # what was dropped added nothing: the rest is a clean closed manifold
+        found = []
     if rep["components"] > 1:
         F, flipped = _orient_components(Vn, F)
         if flipped and not found:
@@ -857,8 +866,9 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
         F = F[:, ::-1].copy()
     note = [_merge_note(merged)] if merged else []
     if not found:
-        if note:
-            warnings.warn(f"{name}: {note[0]}", VBCWarning, stacklevel=2)
+        if note or repairs:
+            rest = "; the rest is a clean closed mesh" if repairs else ""
+            warnings.warn(f"{name}: {', '.join(note + repairs)}{rest}", VBCWarning, stacklevel=2)
         return Cage(V=V.copy(), F=np.ascontiguousarray(F), norm=norm)
     vol_unit = _require_some_inside(Vn, F, name)
     if rep["components"] > 1:
