@@ -259,3 +259,12 @@ def test_a_fifo_as_an_input_is_refused_not_read_forever(tmp_path, capsys):
         rc, _, err = run_cli(argv, capsys)
         assert rc == 2 and "not a regular file" in error_line(err)
     assert not (tmp_path / "W.npy").exists()
+
+
+def test_a_binding_given_to_a_plot_says_what_the_plot_needs(tmp_path, capsys):
+    sphere = [bundled(f"3d/sphere_{s}.obj") for s in ("cage", "mesh", "cage_deformed")]
+    rc, _, _ = run_cli(["bind", "--coords", "mvc", "--cage", sphere[0], sphere[1], "-o", tmp_path / "b.npz"], capsys)
+    assert rc == 0
+    rc, _, err = run_cli(["plot", "deformed", tmp_path / "b.npz", "--mesh", sphere[1], "--deformed", sphere[2],
+                          "-o", tmp_path / "d.png"], capsys)
+    assert rc == 2 and "a binding holds one mesh's weights" in error_line(err) and not (tmp_path / "d.png").exists()

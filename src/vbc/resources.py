@@ -42,7 +42,7 @@ def cgroup_available(root: str = CGROUP_ROOT, proc: str = PROC_CGROUP) -> int | 
     best = None
     for version, path in _groups(lines, Path(root)):
         for d in _up(path, Path(root) if version == 2 else Path(root) / "memory"):
-            free = _free_v2(d) if version == 2 else _free_v1(d)
+            free = _free(d, version)
             if free is not None:
                 best = free if best is None else min(best, free)
     return best
@@ -112,19 +112,17 @@ def _inactive_file(path: Path, key: str) -> int:
 
 # a version-1 "no limit" is the largest page-aligned 63-bit number; anything over 2^60 is none
 _NO_LIMIT = 1 << 60
+_FILES = {2: ("memory.max", "memory.current", "inactive_file"),
+          1: ("memory.limit_in_bytes", "memory.usage_in_bytes", "total_inactive_file")}
+"""Per cgroup version: the limit, the usage and the droppable page cache's key in memory.stat."""
 
 
-def _free_v2(d: Path) -> int | None:
-    limit = _read_int(d / "memory.max")
+def _free(d: Path, version: int) -> int | None:
+    """Bytes the group in ``d`` still allows (limit - usage + inactive page cache), or None where
+    it sets no limit."""
+    limit_file, usage_file, cache_key = _FILES[version]
+    limit = _read_int(d / limit_file)
     if limit is None or limit >= _NO_LIMIT:
         return None
-    used = _read_int(d / "memory.current") or 0
-    return max(0, limit - used + _inactive_file(d / "memory.stat", "inactive_file"))
-
-
-def _free_v1(d: Path) -> int | None:
-    limit = _read_int(d / "memory.limit_in_bytes")
-    if limit is None or limit >= _NO_LIMIT:
-        return None
-    used = _read_int(d / "memory.usage_in_bytes") or 0
-    return max(0, limit - used + _inactive_file(d / "memory.stat", "total_inactive_file"))
+    used = _read_int(d / usage_file) or 0
+    return max(0, limit - used + _inactive_file(d / "memory.stat", cache_key))
