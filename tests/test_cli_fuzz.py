@@ -249,16 +249,31 @@ def test_mesh_outside_a_vbc_models_cage_is_not_told_to_use_outside_allow(tmp_pat
 
 
 @pytest.mark.skipif(not hasattr(__import__("os"), "mkfifo"), reason="needs POSIX FIFOs")
-def test_a_fifo_as_an_input_is_refused_not_read_forever(tmp_path, capsys):
+def test_a_pipe_is_read_like_a_file_and_a_socket_is_refused(tmp_path, capsys):
+    """`vbc coords mvc cage <(python make_points.py) ...`: a pipe is read as cat reads it; a
+    socket cannot be read and is refused in one line."""
     import os
+    import socket
+    import threading
 
-    for name in ("c.txt", "p.npy"):
-        os.mkfifo(tmp_path / name)
-    np.save(tmp_path / "q.npy", np.array([[0.5, 0.5]]))
-    for argv in (["simplices", tmp_path / "c.txt"], ["coords", "mvc", CAGE, tmp_path / "p.npy", "-o", tmp_path / "W.npy"]):
-        rc, _, err = run_cli(argv, capsys)
-        assert rc == 2 and "not a regular file" in error_line(err)
-    assert not (tmp_path / "W.npy").exists()
+    os.mkfifo(tmp_path / "p.txt")
+
+    def write():
+        with open(tmp_path / "p.txt", "w") as fh:
+            fh.write("0.5 0.5\n")
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    rc, _, err = run_cli(["coords", "mvc", CAGE, tmp_path / "p.txt", "-o", tmp_path / "W.npy"], capsys)
+    writer.join()
+    assert rc == 0 and np.load(tmp_path / "W.npy").shape[0] == 1
+    sock = socket.socket(socket.AF_UNIX)
+    try:
+        sock.bind(str(tmp_path / "s.txt"))
+        rc, _, err = run_cli(["simplices", tmp_path / "s.txt"], capsys)
+        assert rc == 2 and "not a file or a pipe" in error_line(err)
+    finally:
+        sock.close()
 
 
 def test_a_binding_given_to_a_plot_says_what_the_plot_needs(tmp_path, capsys):

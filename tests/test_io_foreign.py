@@ -196,16 +196,28 @@ def test_an_stl_pose_is_matched_to_the_rest_cage_through_its_faces(tmp_path):
     welded = read_mesh(tmp_path / "pose.stl").V  # the weld order differs from the cage's
     assert not np.allclose(welded, pose, atol=1e-5)
     trimesh.Trimesh(pose, rest.F[::-1], process=False).export(tmp_path / "shuffled.stl")
-    with pytest.raises(CageError, match="do not list the rest cage's faces in the same order"):
+    with pytest.raises(CageError, match="do not follow the rest cage's"):
         read_deformed_cage(tmp_path / "shuffled.stl", rest)
     trimesh.Trimesh(pose, rest.F[:-1], process=False).export(tmp_path / "short.stl")
-    with pytest.raises(CageError, match=f"{len(rest.F) - 1} triangles where the rest cage has {len(rest.F)}"):
+    with pytest.raises(CageError, match=f"its {len(rest.F) - 1} triangles .* do not follow the rest cage's "
+                                        f"{len(rest.F)} faces"):
         read_deformed_cage(tmp_path / "short.stl", rest)
     # an STL rest cage and an STL pose of it agree (both matched through the same faces)
     trimesh.Trimesh(rest.V, rest.F, process=False).export(tmp_path / "rest.stl")
     rest_stl = read_cage(tmp_path / "rest.stl")
     got = read_deformed_cage(tmp_path / "pose.stl", rest_stl)
     assert np.abs(got[rest_stl.F] - pose[rest.F]).max() < 1e-6 * np.ptp(pose)
+    # an STL rest cage with a repeated triangle (dropped by vbc) and its STL pose: the welds
+    import warnings
+
+    trimesh.Trimesh(rest.V, np.r_[rest.F, rest.F[:1]], process=False).export(tmp_path / "rest2.stl")
+    trimesh.Trimesh(pose, np.r_[rest.F, rest.F[:1]], process=False).export(tmp_path / "pose2.stl")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rest2 = read_cage(tmp_path / "rest2.stl")
+    with pytest.warns(Warning, match="taken in the order they first appear"):
+        got = read_deformed_cage(tmp_path / "pose2.stl", rest2)
+    assert np.abs(got[rest2.F] - pose[rest.F]).max() < 1e-6 * np.ptp(pose)
 
 
 @pytest.mark.parametrize("encoding", ["latin-1", "utf-16"])

@@ -80,7 +80,8 @@ def test_an_animation_is_held_to_half_of_what_a_container_leaves(tmp_path, capsy
     assert frames_budget() == GiB // 4 < MAX_FRAMES_BYTES
     check_frames_memory(1_000, 8_157, 3)  # 0.18 GiB
     with pytest.raises(VBCError, match=r"--frames 2000: the deformed meshes \(8,157 vertices each\) would take "
-                                       r"0.4 GiB; use at most 1,371 frames"):
+                                       r"0.4 GiB \(of the 0.25 GiB allowed: half the memory free to this "
+                                       r"process\); use at most 1,371 frames"):
         check_frames_memory(2_000, 8_157, 3)
     bishop = [bundled(f"3d/bishop_{s}.obj") for s in ("cage", "mesh", "cage_deformed")]
     rc, _, err = run_cli(["animate", "--coords", "mvc", "--cage", bishop[0], bishop[1], bishop[2], "--from-rest",

@@ -440,9 +440,10 @@ def test_a_spike_narrower_than_min_height_gets_thin_simplices_and_valid_coordina
 @pytest.mark.parametrize("dim", [2, 3])
 def test_points_within_the_boundary_tolerance_are_judged_by_distance_not_by_simplex_height(dim):
     """The locator's snap is barycentric, so its reach is 1e-6 of the nearest simplex's height:
-    in a thin spike a point 1e-9 outside an edge or face (inside by Cage.contains, 1e-7) was
-    refused as lying in a gap, while in a big simplex a point 5e-7 outside (not inside by
-    contains) was given weights. Both are now judged by their distance to the boundary."""
+    in a thin spike a point 1e-9 outside an edge or face (inside by Cage.contains) was refused
+    as lying in a gap. Points near the boundary are now judged by their distance to it, with
+    bind's tolerance (1e-6 of the cage's size): within it a point takes its closest boundary
+    point's coordinates, beyond it a point is refused."""
     from vbc.errors import OutsideError
     from vbc.field.model import VBCModel
     from vbc.geometry.cage import make_polygons
@@ -457,10 +458,10 @@ def test_points_within_the_boundary_tolerance_are_judged_by_distance_not_by_simp
     out = np.array([e[1], -e[0]])
     size = 1.0 / cage.norm.scale
     x = a + 0.5 * (b - a) + 1e-9 * size * out  # 1e-9 of the cage's size outside the spike
-    far = np.array([0.3, -5e-7 * size])  # 5e-7 below the bottom edge
+    far = np.array([0.3, -2e-6 * size])  # 2e-6 below the bottom edge
     if dim == 3:
         x, far = np.r_[0.5, x], np.r_[0.5, far]
-    assert cage.contains(x[None])[0] and not cage.contains(far[None])[0]
+    assert cage.contains(x[None])[0] and not cage.contains(far[None], 1e-6)[0]
     W = np.asarray(model(x[None]))
     check_coordinates(W, cage.V, x[None], tol=3e-9 * size, nonneg_tol=0.0)
     with pytest.raises(OutsideError, match="outside the cage"):

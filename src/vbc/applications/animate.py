@@ -60,9 +60,12 @@ def check_frames_memory(n_frames: int, n_vertices: int, dim: int, flag: str = "-
     need = int(n_frames) * int(n_vertices) * int(dim) * 8
     budget = frames_budget()
     if need > budget:
-        most = max(2, budget // max(1, n_vertices * dim * 8))
+        most = budget // max(1, n_vertices * dim * 8)
+        room = "" if budget == MAX_FRAMES_BYTES else \
+            f" (of the {budget / 2**30:.2f} GiB allowed: half the memory free to this process)"
+        fix = f"use at most {most:,} frames or {smaller}" if most >= 2 else f"use {smaller} or free memory"
         raise VBCError(f"{flag} {n_frames}: {what} ({n_vertices:,} vertices each) would take "
-                       f"{need / 2**30:.1f} GiB; use at most {most:,} frames or {smaller}")
+                       f"{need / 2**30:.1f} GiB{room}; {fix}")
 
 
 # --------------------------------------------------------------------------- inbetweening

@@ -45,7 +45,7 @@ def progress(total: int, desc: str, quiet: bool):
 @contextmanager
 def spinner(desc: str, quiet: bool):
     """A status line for a single long step without sub-steps: its name and elapsed time on stderr
-    (a terminal only), after the job's quiet 2 s like every other phase."""
+    (a terminal only), after a quiet 2 s from its start (a job of its own)."""
     from ..progress import Progress
 
     with Progress(not quiet).phase(desc):

@@ -119,8 +119,9 @@ def _methods(args, models):
 
     for m in models or []:
         if is_binding_file(m):  # it holds one mesh's weights, not coordinates to evaluate anywhere
-            raise VBCError(f"{m}: a binding holds one mesh's weights, and the plots evaluate coordinates; "
-                           "give its model file or --coords/--cage (or apply the binding with vbc deform)")
+            raise VBCError(f"{m}: a binding holds one mesh's weights, and this command evaluates coordinates "
+                           "anywhere in the cage; give its model file or --coords/--cage (or apply the binding "
+                           "with vbc deform)")
     names = parse_method_names(args.coords)
     if not models and not names:
         names = ["mvc"] if args.cage else []

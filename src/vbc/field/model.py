@@ -18,9 +18,11 @@ from ..errors import ModelFileError
 from ..geometry.cage import Cage, Normalization, check_points
 from ..simplices.locate import SNAP_TOL, Pairs, SimplexLocator
 
-BOUNDARY_TOL = 1e-7
-"""Distance (unit frame) within which a point counts as on the cage boundary, as in
-:meth:`vbc.geometry.Cage.contains` (its default ``tol``)."""
+BOUNDARY_TOL = 1e-6
+"""Distance (unit frame) within which a point counts as on the cage boundary: the tolerance with
+which ``bind`` and the plots check their points (:meth:`vbc.geometry.Cage.contains` with
+``tol=1e-6``), so a point they pass is never refused here (a mesh vertex on a face written with
+six decimals lies up to 5e-7 off it)."""
 SNAPPED = 1e-10
 """|W V - x| (unit frame) above which a row was snapped to a simplex rather than inside one
 (inside, the constraints hold to round-off, about 1e-15)."""
@@ -244,20 +246,22 @@ class VBCModel(nn.Module):
 
     def _on_the_boundary(self, xn: np.ndarray, W: np.ndarray, cov: torch.Tensor):
         """(W, covered) with the points near the boundary settled by distance, as
-        :meth:`Cage.contains` judges them (within :data:`BOUNDARY_TOL` of the boundary).
+        :meth:`Cage.contains` with ``tol=BOUNDARY_TOL`` judges them.
 
         The locator's snap (``SNAP_TOL``) is barycentric, so its reach in distance scales with
-        the nearest simplex's height: far below the tolerance in a thin part, above it in a big
-        simplex. A point no simplex takes but within the tolerance of the boundary takes the
-        coordinates of its closest boundary point (a thin part's edge or face is covered by the
-        build's boundary round); a point that was snapped to a simplex (W V != x) but lies
-        outside the cage beyond the tolerance is not covered."""
+        the nearest simplex's height: far below the tolerance in a thin part. A point no simplex
+        takes but within the tolerance of the boundary takes the coordinates of its closest
+        boundary point (a thin part's edge or face is covered by the build's boundary round); a
+        point that was snapped to a simplex (W V != x) but lies outside the cage beyond the
+        tolerance is not covered (a guard: the snap reaches at most 1e-6 of a simplex's height)."""
         cov = cov.numpy().copy()
         res = np.abs(W @ self._unit_vertices() - xn).max(axis=1)
         snapped = np.flatnonzero(cov & (res > SNAPPED))
         if snapped.size:
             cov[snapped] = self.cage.contains_unit(xn[snapped], BOUNDARY_TOL)
         lost = np.flatnonzero(~cov)
+        if lost.size:  # only those near the boundary are projected (a fast distance first)
+            lost = lost[self.cage.boundary_distance_unit(xn[lost]) <= BOUNDARY_TOL]
         if lost.size:
             Y, dist = self.cage.closest_boundary_unit(xn[lost], BOUNDARY_TOL)
             near = np.flatnonzero(dist <= BOUNDARY_TOL)

@@ -658,43 +658,60 @@ def _segment_pair_closest(a, b, c, d) -> tuple[np.ndarray, np.ndarray]:
     return a + s[:, None] * u, c + t[:, None] * v
 
 
-def _closest_face_pair(Vn: np.ndarray, F: np.ndarray, within: float, chunk: int = 512):
+def _closest_face_pair(Vn: np.ndarray, F: np.ndarray, within: float, chunk: int = 200_000):
     """(distance, point) of the two closest triangles of F (m, 3) that share no vertex, if they come
     within ``within`` of each other, else None; ``point`` (3,) is the middle of their closest points.
     The 3D twin of :func:`_closest_edge_pair`, for naming where a cage is thin. Face pairs are
-    found by their boxes grown by ``within`` (one chunk of faces against all at a time); a pair
-    that does not cross is closest at a corner of one against the other or between two edges."""
+    found by their boxes grown by ``within`` (a sweep along x: each face against the faces whose
+    box starts before its own ends), and measured ``chunk`` pairs at a time; a pair that does
+    not cross is closest at a corner of one against the other or between two edges."""
     T = Vn[F]  # (m, 3, 3)
     lo, hi = T.min(axis=1) - within, T.max(axis=1)
-    I, J = [], []
-    for s in range(0, len(F), chunk):
-        i = np.arange(s, min(s + chunk, len(F)))
-        near = (lo[i, None] <= hi[None]).all(-1) & (lo[None] <= hi[i, None]).all(-1)
-        near &= np.arange(len(F))[None] > i[:, None]
-        a, b = np.nonzero(near)
-        I.append(i[a])
-        J.append(b)
-    I, J = np.concatenate(I), np.concatenate(J)
-    apart = ~(F[I][:, :, None] == F[J][:, None, :]).any(axis=(1, 2))  # no shared vertex
-    I, J = I[apart], J[apart]
-    if not len(I):
-        return None
-    P, Q = [], []
-    for one, other in ((I, J), (J, I)):  # each corner of one face against the other face
-        for k in range(3):
-            P.append(T[one, k])
-            Q.append(_point_triangle_closest(T[one, k], T[other, 0], T[other, 1], T[other, 2]))
-    for k in range(3):  # edge against edge
-        for l in range(3):
-            p, q = _segment_pair_closest(T[I, k], T[I, (k + 1) % 3], T[J, l], T[J, (l + 1) % 3])
-            P.append(p)
-            Q.append(q)
-    P, Q = np.stack(P), np.stack(Q)  # (15, n, 3)
-    dist = np.linalg.norm(P - Q, axis=-1)
-    f, n = np.unravel_index(int(np.argmin(dist)), dist.shape)
-    if dist[f, n] > within:
-        return None
-    return float(dist[f, n]), (P[f, n] + Q[f, n]) / 2
+    order = np.argsort(lo[:, 0], kind="stable")
+    lo_x = lo[order, 0]
+    ends = np.searchsorted(lo_x, hi[order, 0], side="right")
+    best = None
+    I, J, n = [], [], 0
+
+    def measure(I, J):
+        I, J = np.concatenate(I), np.concatenate(J)
+        apart = ~(F[I][:, :, None] == F[J][:, None, :]).any(axis=(1, 2))  # no shared vertex
+        I, J = I[apart], J[apart]
+        if not len(I):
+            return None
+        P, Q = [], []
+        for one, other in ((I, J), (J, I)):  # each corner of one face against the other face
+            for k in range(3):
+                P.append(T[one, k])
+                Q.append(_point_triangle_closest(T[one, k], T[other, 0], T[other, 1], T[other, 2]))
+        for k in range(3):  # edge against edge
+            for l in range(3):
+                p, q = _segment_pair_closest(T[I, k], T[I, (k + 1) % 3], T[J, l], T[J, (l + 1) % 3])
+                P.append(p)
+                Q.append(q)
+        P, Q = np.stack(P), np.stack(Q)  # (15, n, 3)
+        dist = np.linalg.norm(P - Q, axis=-1)
+        f, n = np.unravel_index(int(np.argmin(dist)), dist.shape)
+        return float(dist[f, n]), (P[f, n] + Q[f, n]) / 2
+
+    for a in range(len(order)):
+        if ends[a] <= a + 1:
+            continue
+        i, j = order[a], order[a + 1:ends[a]]
+        j = j[(lo[j, 1:] <= hi[i, 1:]).all(axis=1) & (lo[i, 1:] <= hi[j, 1:]).all(axis=1)]
+        if not len(j):
+            continue
+        I.append(np.full(len(j), i))
+        J.append(j)
+        n += len(j)
+        if n >= chunk:
+            got = measure(I, J)
+            best = got if best is None or (got is not None and got[0] < best[0]) else best
+            I, J, n = [], [], 0
+    if I:
+        got = measure(I, J)
+        best = got if best is None or (got is not None and got[0] < best[0]) else best
+    return best if best is not None and best[0] <= within else None
 
 
 def _polygon_is_simple(Vn: np.ndarray, E: np.ndarray) -> bool:
@@ -814,7 +831,7 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
     found = []  # (message as strict mode says it, short form for the warning)
     repaired = 0  # of them, the first ones that only drop faces adding nothing (zero area, copies)
     if area2.min() < 1e-14:
-        found.append((f"face {int(np.argmin(area2))} is degenerate (zero area); remove it",
+        found.append((f"face {int(np.argmin(area2)) + 1} (1-based) is degenerate (zero area); remove it",
                       f"{int((area2 < 1e-14).sum())} degenerate faces dropped"))
         F = F[area2 >= 1e-14]
         repaired = 1
@@ -843,7 +860,7 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
     if clean_after_repairs or strict:
         bad = _self_intersection(Vn, F)
         if bad is not None:
-            found.append((f"faces {bad[0]} and {bad[1]} intersect; the cage must not self-intersect",
+            found.append((f"faces {bad[0] + 1} and {bad[1] + 1} (1-based) intersect; the cage must not self-intersect",
                           "self-intersections"))
     if strict and found:
         raise CageError(f"{name}: {found[0][0]} (--strict)")

@@ -50,15 +50,16 @@ def as_path(path) -> Path:
 
 
 def need_file(path) -> Path:
-    """``path`` as a Path, or a :class:`VBCError` if it is missing, a directory or not a regular
-    file (a FIFO would block the read)."""
+    """``path`` as a Path, or a :class:`VBCError` if it is missing, a directory, or neither a file
+    nor a pipe (a socket, a block device). A pipe is read like a file, as ``cat`` reads it: a named
+    pipe nothing writes to waits for its writer."""
     p = as_path(path)
     if not p.exists():
         raise VBCError(f"{p}: no such file; check the path")
     if p.is_dir():
         raise VBCError(f"{p}: is a directory, expected a file")
-    if not p.is_file():  # a FIFO or a device would block the read or never end
-        raise VBCError(f"{p}: not a regular file (a pipe, device or socket); save the data to a file "
+    if not (p.is_file() or p.is_fifo() or p.is_char_device()):  # a pipe (<(cmd), /dev/stdin) is read
+        raise VBCError(f"{p}: not a file or a pipe (a socket or block device); save the data to a file "
                        "and give its path")
     return p
 
@@ -89,11 +90,11 @@ def _read_text(p: Path) -> str:
     data = p.read_bytes()
     if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
         return data.decode("utf-16")
+    if b"\0" in data:  # binary, or UTF-16 without its mark: not text vbc can read
+        raise UnicodeDecodeError("utf-8", data[:1], 0, 1, "NUL bytes (binary, or UTF-16 without a byte-order mark)")
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError:
-        if b"\0" in data:
-            raise
         return data.decode("latin-1")
 
 
@@ -139,13 +140,10 @@ def _parse_obj(p: Path, error=CageError, array_faces: bool = False):
     indices (``a``, ``a/b``, ``a//c``, ``a/b/c``; negative ones count back from the last vertex
     defined before the line). Raises ``error`` (one line naming the file) on what is not OBJ.
     ``array_faces``: faces may come as one (m, k) int64 array (when every face has k corners)."""
-    data = p.read_bytes()
     try:
-        text = data.decode("utf-8-sig")
+        text = _read_text(p)  # UTF-8, UTF-16 with its mark, else Latin-1 (an older exporter's names)
     except UnicodeDecodeError:
-        if b"\0" in data:
-            raise error(f"{p}: not a valid OBJ file (not text)")
-        text = data.decode("latin-1")  # an older exporter's comments or names; the numbers are ASCII
+        raise error(f"{p}: not a valid OBJ file (not text)")
     text = re.sub(r"\\[ \t]*\r?\n", " ", text)  # a line ending in a backslash continues
     bulk = _parse_obj_bulk(text)
     if bulk is not None:
@@ -481,6 +479,7 @@ def _ply_points_without_faces(p: Path):
     """The vertices of a .ply that has no faces (a point cloud), else None."""
     import trimesh
 
+    _check_ply_counts(p)  # trimesh keeps the first counted lines and drops the rest silently
     try:
         with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
             m = trimesh.load(str(p), file_type="ply", process=False)
@@ -749,16 +748,25 @@ def _stl_pose(p: Path, rest_cage: Cage) -> np.ndarray:
     m = read_mesh(p, dim=3)
     T = m.V[m.F].reshape(-1, 3)  # the corners in file order
     F = rest_cage.F
-    if len(m.F) != len(F):
-        raise CageError(f"{p}: an STL pose has no vertex list, so its vertices are matched through its "
-                        f"faces, and it has {len(m.F)} triangles where the rest cage has {len(F)}; {fix}")
-    for corners in (F, F[:, ::-1]):
-        V = np.full((rest_cage.n_vertices, 3), np.nan)
-        V[corners.ravel()] = T
-        if np.isfinite(V).all() and np.array_equal(V[corners.ravel()], T):
-            return V
-    raise CageError(f"{p}: an STL pose has no vertex list, and its triangles do not list the rest cage's "
-                    f"faces in the same order (or a cage vertex is on no face); {fix}")
+    if len(m.F) == len(F):
+        for corners in (F, F[:, ::-1]):
+            V = np.full((rest_cage.n_vertices, 3), np.nan)
+            V[corners.ravel()] = T
+            V = V[rest_cage.copies]  # merged duplicates move with their first copy
+            if np.isfinite(V).all() and np.array_equal(V[corners.ravel()], T):
+                return V
+    uniq, first = np.unique(F.ravel(), return_index=True)
+    first_use = np.array_equal(uniq[np.argsort(first)], np.arange(rest_cage.n_vertices))
+    if first_use and len(m.V) == rest_cage.n_vertices:  # e.g. an STL rest cage whose faces vbc
+        # changed (a copy dropped): its vertices are in first-use order, as the pose's welds are
+        import warnings
+
+        warnings.warn(f"{p}: its triangles do not follow the rest cage's faces, so its vertices are taken in "
+                      "the order they first appear (the rest cage's order only if it is an STL with the same "
+                      f"triangles); to be sure, {fix}", VBCWarning, stacklevel=3)
+        return m.V
+    raise CageError(f"{p}: an STL pose has no vertex list, and its {len(m.F)} triangles ({len(m.V)} vertices) do "
+                    f"not follow the rest cage's {len(F)} faces ({rest_cage.n_vertices} vertices); {fix}")
 
 
 # --------------------------------------------------------------------------- writers
