@@ -52,9 +52,9 @@ def test_the_clis_imports_show_a_status_line_on_a_terminal_only(capsys, monkeypa
         assert ("vbc: loading torch" in err) == shown, (tty, argv, err)
 
 
-def test_a_log_file_gets_no_status_line_and_a_short_command_none_at_all(tmp_path, capsys, monkeypatch):
-    """Status lines are redrawn with carriage returns: a log (not a terminal) gets none, so a failed
-    command's stderr is its one error line."""
+def test_a_log_file_gets_no_status_line_or_bar_and_a_short_command_none_at_all(tmp_path, capsys, monkeypatch):
+    """Status lines and bars are redrawn with carriage returns: a log (not a terminal) gets none,
+    so a failed command's stderr is its one error line."""
     import numpy as np
 
     from .conftest import run_cli
@@ -62,6 +62,9 @@ def test_a_log_file_gets_no_status_line_and_a_short_command_none_at_all(tmp_path
     p = Progress(after=0.0)
     with p.phase("set-up"):
         time.sleep(0.05)
+    bar = p(total=3, desc="points")
+    bar.update(3)
+    bar.close()
     assert capsys.readouterr().err == ""
     np.save(tmp_path / "p.npy", np.array([[0.5, 0.5], [5.0, 5.0]]))
     (tmp_path / "sq.txt").write_text("0 0\n1 0\n1 1\n0 1\n")

@@ -26,7 +26,8 @@ class Progress:
 
     ``progress(total=n, desc=...)`` opens a tqdm bar (``update``, ``close``); ``with
     progress.phase(desc):`` shows a status line with ``desc`` and the elapsed time while the block
-    runs. Disabled (``enabled=False``): both do nothing."""
+    runs. Both draw on a terminal only (redrawn with carriage returns, they would leave a log
+    file's stderr unreadable). Disabled (``enabled=False``): both do nothing."""
 
     def __init__(self, enabled: bool = True, after: float = QUIET_SECONDS):
         self.enabled = enabled
@@ -40,7 +41,7 @@ class Progress:
         from tqdm.auto import tqdm
 
         return tqdm(total=total, desc=desc, file=sys.stderr, delay=self._delay(), leave=False,
-                    dynamic_ncols=True, disable=not self.enabled)
+                    dynamic_ncols=True, disable=not self.enabled or not sys.stderr.isatty())
 
     @contextmanager
     def phase(self, desc: str):

@@ -35,11 +35,10 @@ def view_for(args, dim: int):
 
 
 def progress(total: int, desc: str, quiet: bool):
-    """A tqdm bar on stderr (disabled by --quiet)."""
-    from tqdm.auto import tqdm
+    """A tqdm bar on stderr (a terminal only, after a quiet 2 s; disabled by --quiet)."""
+    from ..progress import Progress
 
-    return tqdm(total=total, desc=desc, disable=quiet, file=sys.stderr, leave=False,
-                dynamic_ncols=True)
+    return Progress(not quiet)(total=total, desc=desc)
 
 
 @contextmanager
