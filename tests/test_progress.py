@@ -73,3 +73,6 @@ def test_a_log_file_gets_no_status_line_or_bar_and_a_short_command_none_at_all(t
         rc, _, err = run_cli(["coords", "mvc", str(tmp_path / "sq.txt"), str(tmp_path / "p.npy"), "-o",
                               str(tmp_path / "w.npy")], capsys)
         assert rc == 2 and err.startswith("vbc: error: 1 of 2 points lie outside") and "\r" not in err
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: False)  # a fit's step bar: a terminal's only too
+    rc, _, err = run_cli(["fit", str(tmp_path / "sq.txt"), "--steps", "5", "-o", str(tmp_path / "m.vbc")], capsys)
+    assert rc == 0 and "\r" not in err and "it/s" not in err

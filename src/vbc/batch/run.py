@@ -167,7 +167,8 @@ def run_batch(jobs: list[Job], outdir, engine: str = "local", workers: int | Non
     n_cpu = os.cpu_count() or 1
     t0 = time.perf_counter()
     records: dict[str, dict] = {}
-    bar = tqdm(total=len(jobs), desc="jobs", unit="job", file=sys.stderr, disable=quiet, dynamic_ncols=True)
+    bar = tqdm(total=len(jobs), desc="jobs", unit="job", file=sys.stderr, disable=quiet or not sys.stderr.isatty(),
+               dynamic_ncols=True)  # on a terminal only; the job lines (say) go to a log too
     say = log or (lambda s: tqdm.write(s, file=sys.stderr))
 
     def on_done(rec):

@@ -185,8 +185,8 @@ class AdamLoop:
         from tqdm.auto import tqdm
 
         t0 = time.perf_counter()
-        bar = tqdm(total=self.steps, desc=self.desc, disable=self.quiet, file=sys.stderr, dynamic_ncols=True,
-                   leave=False)
+        bar = tqdm(total=self.steps, desc=self.desc, disable=self.quiet or not sys.stderr.isatty(), file=sys.stderr,
+                   dynamic_ncols=True, leave=False)  # a log file gets no carriage-return redraws
         best_loss, best_step, best_state = math.inf, 0, None
         history, done, ema = [], 0, None
         stopped_by = "steps" if self.stop is None else "max_steps"
