@@ -60,10 +60,34 @@ def test_concave_polygon_triangles_stay_inside(l_cage, rng):
 def test_cube_tetrahedra_are_inside(cube_cage, rng):
     r = interior_simplices(cube_cage)
     assert r.possible == 70
-    # 8 cube corners: 58 non-degenerate tetrahedra, minus those containing a vertex (none: all
-    # corners are extreme points) = 58
-    assert r.interior == 58
+    # 8 cube corners: 58 non-degenerate tetrahedra (none holds another corner), less the 44 with
+    # an edge that runs through a square side across its triangles (the other diagonal)
+    assert r.interior == 14
     _dense_check(cube_cage, r.simplices, rng)
+
+
+@pytest.mark.parametrize("shape", ["cube", "L prism"])
+def test_points_on_a_flat_part_take_only_their_own_triangles_corners(shape, rng):
+    """A flat part of the surface made of several triangles (a box's square side, an L-shaped
+    cap): a point on one of its triangles lies only in simplices whose face there is that
+    triangle, so its coordinates are that triangle's (linear on the cage's faces, like mean value
+    and harmonic coordinates). Simplices with the flat part's other diagonal gave weight to a
+    corner off the point's triangle."""
+    from .conftest import L_SHAPE, cube_mesh
+
+    cage = make_cage(*(cube_mesh() if shape == "cube" else _extruded(L_SHAPE)))
+    vs = build_virtual_simplices(cage, coverage_samples=2000)
+    loc = vs.locator(dtype=torch.float64)
+    F, V = cage.F, cage.Vn
+    B = rng.dirichlet(np.ones(3), size=(len(F), 40))
+    X = np.einsum("fmk,fkd->fmd", B, V[F]).reshape(-1, 3)
+    face = np.repeat(np.arange(len(F)), 40)
+    pr = loc.pairs(torch.as_tensor(X))
+    assert (pr.counts > 0).all()
+    corners = vs.simplices[pr.sid.numpy()]
+    off = ~(corners[:, :, None] == F[face[pr.pt.numpy()]][:, None, :]).any(-1)
+    assert pr.bary.numpy()[off].max(initial=0.0) < 1e-9
+    _dense_check(cage, vs.simplices, rng, m=16)
 
 
 def test_notch_tetrahedron_through_an_edge_is_rejected(rng):

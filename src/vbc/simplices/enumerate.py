@@ -7,7 +7,14 @@ A candidate simplex (triangle in 2D, tetrahedron in 3D, corners = cage vertices)
    separating-axis test of every nearby cage edge/face against the simplex (touching contacts
    on the simplex boundary are allowed; a tetrahedron leaving the cage through a notch exactly at
    a cage edge is caught, because the faces at that edge enter its interior);
-4. its centroid lies inside the cage (so, with 3., the whole simplex does).
+4. its centroid lies inside the cage (so, with 3., the whole simplex does);
+5. (3D) none of its edges runs through a cage face in that face's plane unless it is an edge of
+   a cage face itself: on a flat part of the surface made of several triangles (a box's square
+   side) a simplex with the part's other diagonal has a face there that is not the cage's, so a
+   point of that triangle would take weight from a corner off it; with 5. the coordinates on
+   the cage's faces are the faces' own linear ones, like mean value and harmonic coordinates.
+   On a soup 5. also refuses such a diagonal where the face lies inside another part (fewer
+   simplices there, never an invalid one).
 
 On a winding-number domain (a soup) a face inside the domain is no boundary: 3. then allows a
 crossing with the domain on both sides of the face (:mod:`vbc.simplices.crossings`), and a
@@ -16,7 +23,8 @@ lattice test (:func:`lattice_inside`) stands in for 4. at openings.
 In 3D the candidates are not all tested: a tetrahedron can only be interior when its six edges
 and four faces lie in the closed cage, so edges, then triangles, then tetrahedra are filtered by
 necessary conditions (an edge or triangle that strictly crosses the cage surface, has a sample
-point clearly outside, or holds another cage vertex rules out every tetrahedron built on it).
+point clearly outside, or holds another cage vertex, or an edge that breaks 5., rules out every
+tetrahedron built on it).
 The ``interior`` count is still exact: only simplices that cannot pass are skipped.
 """
 from __future__ import annotations
@@ -180,11 +188,11 @@ def faces_overlapping(Q, EQ, NQ, P, Ed, N, lo, hi, tol, out):
 
 
 @nb.njit(parallel=True, **_J)
-def _valid_edges(V, F, cand, tol, nc):
+def _valid_edges(V, F, cand, tol, nc, cage_edge):
     P, Ed, N, lo, hi = _face_data(V, F)
     n = cand.shape[0]
     K = nc  # the other-vertex test runs over the cage vertices V[:nc] (the rest bound a domain mesh)
-    st = np.zeros(n, np.int8)  # 0 passes, 1 another vertex on it, 2 crosses the surface
+    st = np.zeros(n, np.int8)  # 0 passes, 1 another vertex on it, 2 crosses the surface, 3 a flat part's diagonal (5.)
     for c in nb.prange(n):
         i, j = cand[c, 0], cand[c, 1]
         a, b = V[i], V[j]
@@ -209,10 +217,45 @@ def _valid_edges(V, F, cand, tol, nc):
         NQ = np.zeros((1, 3))
         if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
             st[c] = 2
+        elif not cage_edge[c] and _through_face_in_plane(a, b, ab, P, Ed, N, lo, hi, tol):
+            st[c] = 3
     return st
 
 
-_valid_edges = chunked(_valid_edges, (2,), lambda V, F, cand, tol, nc: nc + F.shape[0])  # Ctrl-C between slices
+@nb.njit(**_J)
+def _through_face_in_plane(a, b, ab, P, Ed, N, lo, hi, tol):
+    """True if segment ab lies in the plane of a cage face (both ends within tol of it) and runs
+    through that face's open interior: the diagonal of a flat part made of several triangles (a
+    box's square side). A simplex with such an edge has a face in the cage's surface that is not
+    one of its triangles, so a point of the flat part would mix a corner that is not one of its
+    own triangle's (the strict-crossing test sees only a touch along the face's normal)."""
+    Q = np.empty((2, 3))
+    Q[0] = a
+    Q[1] = b
+    no_edges = np.empty((0, 3))
+    axes = np.empty((4, 3))
+    for f in range(P.shape[0]):
+        sep = False
+        for k in range(3):
+            if lo[f, k] > max(a[k], b[k]) + tol or hi[f, k] < min(a[k], b[k]) - tol:
+                sep = True
+        if sep:
+            continue
+        n = N[f, 0]
+        nn = math.sqrt(pr.dot3(n, n))
+        if nn < 1e-300:
+            continue
+        if abs(pr.dot3(a - P[f, 0], n)) > tol * nn or abs(pr.dot3(b - P[f, 0], n)) > tol * nn:
+            continue
+        axes[:3] = N[f, 1:]
+        axes[3] = pr.cross3(n, ab)
+        # in-plane axes only (no edge cross products: for coplanar edges those are the normal)
+        if pr.convex_overlap_strict(Q, no_edges, P[f], Ed[f], axes, tol):
+            return True
+    return False
+
+
+_valid_edges = chunked(_valid_edges, (2, 5), lambda V, F, cand, tol, nc, cage_edge: nc + F.shape[0])  # Ctrl-C between slices
 
 
 @nb.njit(parallel=True, **_J)
@@ -259,7 +302,7 @@ def valid_edges(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float,
     mesh appends its vertices after them, and F then indexes those (``--domain MESH``).
     ``winding``: a winding-number domain, where crossing a face with the domain on both sides
     is allowed (:mod:`vbc.simplices.crossings`)."""
-    st = _valid_edges(V, F, cand, tol, V.shape[0] if n_corners is None else int(n_corners))
+    st = _valid_edges(V, F, cand, tol, V.shape[0] if n_corners is None else int(n_corners), _is_face_edge(F, cand))
     ok = _allow_crossings(V, F, cand, tol, st, winding)
     idx = np.flatnonzero(ok)
     if idx.size:
@@ -267,6 +310,19 @@ def valid_edges(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float,
         X = np.concatenate([a + (s / 4.0) * (b - a) for s in (1, 2, 3)])
         ok[idx[_clearly_outside(X, V, F, tol).reshape(3, -1).any(0)]] = False
     return ok
+
+
+def _is_face_edge(F: np.ndarray, cand: np.ndarray) -> np.ndarray:
+    """(n,) bool: vertex pair cand[i] is an edge of some face of F. A face's own edge may run
+    through a coplanar face of another part of a soup (two bars crossing, their tops in one
+    plane); the points there lie on its own face, so it is no flat part's diagonal."""
+    cand = np.asarray(cand, np.int64)
+    if len(F) == 0 or len(cand) == 0:
+        return np.zeros(len(cand), bool)
+    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]).astype(np.int64), axis=1)
+    m = int(max(E.max(), cand.max())) + 1
+    c = np.sort(cand, axis=1)
+    return np.isin(c[:, 0] * m + c[:, 1], E[:, 0] * m + E[:, 1])
 
 
 def _allow_crossings(V, F, cand, tol, st, winding) -> np.ndarray:
