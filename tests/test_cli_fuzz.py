@@ -85,6 +85,8 @@ BAD_CAGES = {
                      "face 4 says it has 4 vertices but lists 3"),
     "huge-index-obj": (_text("c.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nl 1 2 3 99999999999999999999999\n"),
                        "vertex index 99999999999999999999999, beyond any file's vertex count"),
+    "obj-xy-among-xyz": (_text("c.obj", "v 0 0 0\nv 1 0 0\nv 0 1\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"),
+                         "line 3 gives a vertex 2 coordinates and line 1 gives one 3"),
 }
 
 

@@ -149,6 +149,29 @@ def test_off_with_merged_header_and_comments_reads(tmp_path):
     assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
 
 
+@pytest.mark.parametrize("header", ["off", "Off", "coff", "NOFF"])
+def test_off_headers_in_any_case_and_with_their_prefixes_read(tmp_path, header):
+    """trimesh looks for 'OFF' in capitals: a lowercase header was 'not enough values to unpack'."""
+    V, F = cube_mesh()
+    normals = " 0 0 1" if header == "NOFF" else ""
+    p = tmp_path / "c.off"
+    p.write_text(f"# by hand\n{header}\n8 12 0\n" + "".join(" ".join(map(str, v)) + normals + "\n" for v in V)
+                 + "".join(f"3 {a} {b} {c}\n" for a, b, c in F))
+    m = read_mesh(p)
+    assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
+    assert len(read_cage(p).F) == 12
+
+
+def test_obj_mixing_xy_and_xyz_vertices_is_refused(tmp_path):
+    """x y lines get z = 0 in a 2D file; among x y z lines that would move the vertex silently."""
+    p = tmp_path / "m.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0\nf 1 2 3\nf 1 2 4\n")
+    with pytest.raises(MeshError, match="line 4 gives a vertex 2 coordinates and line 1 gives one 3"):
+        read_mesh(p)
+    p.write_text("v 0 0\nv 1 0\nv 0 1\nf 1 2 3\n")
+    assert read_mesh(p).V.shape == (3, 2)
+
+
 def test_obj_with_latin1_comments_reads(tmp_path):
     V, F = cube_mesh()
     p = tmp_path / "m.obj"

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import io
 import os
 import re
 import tempfile
@@ -135,8 +136,8 @@ def _drop_closing_vertex(V: np.ndarray, p: Path, expected: int | None = None) ->
 # comments after data and a byte-order mark. Only ``v``, ``l`` and ``f`` matter; other lines
 # (vt, vn, o, g, s, usemtl, mtllib, ...) are skipped.
 def _parse_obj(p: Path, error=CageError, array_faces: bool = False):
-    """The ``v``, ``l`` and ``f`` lines of a text OBJ: V (n, 3) float64 (x y lines get z = 0;
-    a w or vertex colours after x y z are ignored), lines and faces as lists of 0-based vertex
+    """The ``v``, ``l`` and ``f`` lines of a text OBJ: V (n, 3) float64 (x y lines get z = 0, a
+    file that mixes them with x y z lines is refused; a w or vertex colours after x y z are ignored), lines and faces as lists of 0-based vertex
     indices (``a``, ``a/b``, ``a//c``, ``a/b/c``; negative ones count back from the last vertex
     defined before the line). Raises ``error`` (one line naming the file) on what is not OBJ.
     ``array_faces``: faces may come as one (m, k) int64 array (when every face has k corners)."""
@@ -150,6 +151,7 @@ def _parse_obj(p: Path, error=CageError, array_faces: bool = False):
         V, faces = bulk
         return V, [], faces if array_faces else faces.tolist()
     V, lines, faces = [], [], []
+    first_xy = first_xyz = None  # line numbers of the first "v x y" and "v x y z" lines
     for no, ln in enumerate(text.splitlines(), 1):
         t = ln.split("#", 1)[0].split()
         if not t or t[0] not in ("v", "l", "f"):
@@ -160,6 +162,10 @@ def _parse_obj(p: Path, error=CageError, array_faces: bool = False):
                 if len(v) < 2:
                     raise ValueError
                 V.append(v + [0.0] * (3 - len(v)))
+                if len(v) == 2:
+                    first_xy = first_xy or no
+                else:
+                    first_xyz = first_xyz or no
                 continue
             seq = [int(x.split("/", 1)[0]) for x in t[1:]]
         except ValueError:
@@ -179,6 +185,9 @@ def _parse_obj(p: Path, error=CageError, array_faces: bool = False):
         (lines if t[0] == "l" else faces).append(seq)
     if not V:
         raise error(f"{p}: no vertices found ('v x y z' lines)")
+    if first_xy and first_xyz:  # z = 0 would move those vertices silently
+        raise error(f"{p}: line {first_xy} gives a vertex 2 coordinates and line {first_xyz} gives one 3; "
+                    "write every 'v' line with x y (2D) or x y z (3D)")
     return np.asarray(V, dtype=np.float64), lines, faces
 
 
@@ -505,14 +514,15 @@ def _weld_exact(V: np.ndarray, F: np.ndarray):
     return U[order], rank[inv.ravel()][F]
 
 
-def _check_off_counts(p: Path) -> None:
+def _check_off_counts(p: Path) -> str | None:
     """Raise MeshError unless a text OFF file has exactly the vertex and face lines its header
     counts (trimesh reads a face line as a vertex, or drops faces, when they differ). Binary
-    OFF is left to trimesh."""
+    OFF is left to trimesh. Returns the file's text with its header in capitals (without its
+    comments) when the header is not (``off``, ``coff``: trimesh finds no header in them), else None."""
     try:
         text = p.read_bytes().decode("utf-8-sig")
     except UnicodeDecodeError:
-        return
+        return None
     rows = [r.split() for r in (ln.split("#", 1)[0] for ln in text.splitlines()) if r.strip()]
     if not rows:
         raise MeshError(f"{p}: not a valid OFF mesh: the file is empty; an OFF mesh starts with 'OFF' and its counts")
@@ -520,7 +530,7 @@ def _check_off_counts(p: Path) -> None:
     if not head[0].upper().endswith("OFF"):
         raise MeshError(f"{p}: not a valid OFF mesh (the first line is not an OFF header)")
     if "BINARY" in (t.upper() for t in head[1:]) or head[0].startswith(("4", "n")):
-        return  # binary, or the dimension given (nOFF): left to trimesh
+        return None  # binary, or the dimension given (nOFF): left to trimesh
     counts, body = (head[1:], rows[1:]) if len(head) > 1 else ((rows[1] if len(rows) > 1 else []), rows[2:])
     try:
         nv, nf = int(counts[0]), int(counts[1])
@@ -538,6 +548,9 @@ def _check_off_counts(p: Path) -> None:
         if k < 0 or len(row) < 1 + k:
             raise MeshError(f"{p}: not a valid OFF mesh: face {i + 1} says it has {k} vertices but lists "
                             f"{len(row) - 1}; fix the face line")
+    if head[0] == head[0].upper():
+        return None
+    return "\n".join(" ".join(r) for r in [[head[0].upper(), *head[1:]], *rows[1:]]) + "\n"
 
 
 def _check_ply_counts(p: Path) -> None:
@@ -605,15 +618,17 @@ def read_mesh(path, dim: int | None = None) -> Mesh:
         V, _, faces = _parse_obj(p, MeshError, array_faces=True)
         F = _obj_triangles(p, len(V), faces)
     else:
+        text = None
         if ext == ".off":
-            _check_off_counts(p)
+            text = _check_off_counts(p)
         elif ext == ".ply":
             _check_ply_counts(p)
         # a PLY's per-face texture coordinates must not split its vertices at the seams
         kw = {"fix_texture": False} if ext == ".ply" else {}
+        source = str(p) if text is None else io.BytesIO(text.encode())
         try:
             with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
-                m = trimesh.load(str(p), file_type=ext[1:], process=False, force="mesh", **kw)
+                m = trimesh.load(source, file_type=ext[1:], process=False, force="mesh", **kw)
             V = np.asarray(getattr(m, "vertices", np.zeros((0, 3))), dtype=np.float64)
             F = np.asarray(getattr(m, "faces", np.zeros((0, 3))), dtype=np.int64)
         except Exception as e:  # trimesh raises many kinds on junk
