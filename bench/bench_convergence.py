@@ -201,6 +201,7 @@ def run_cage(name: str, quick: bool = False, with_levers: bool = True) -> dict:
                 print(_budget_rows(name, res)[-1], flush=True)
                 save()
         res["complete"] = True
+        res["measured"] = time.strftime("%Y-%m-%d %H:%M")
         save()
         return res
     raise SystemExit(f"unknown cage {name!r}")
@@ -257,6 +258,9 @@ def main(cases: list[str] | None = None, quick: bool = False, with_levers: bool 
                      "ratio to peer", "time / LBC's", f"<= {GOAL} x first at (time / LBC's)",
                      f"goal (<= {GOAL} x in < LBC's time)"]
     notes = _notes(quick, lever_header, lever_rows, budget_header, budget_rows, jobs)
+    when = "; ".join(f"{n} {out[n].get('measured', '(no time recorded)')}" for n in out)
+    notes = notes.replace("\n", f" Each cage's run ended at: {when}; a table rebuilt with --from-parts may join runs of "
+                          "different times (each ratio compares figures of one cage's run).\n", 1)
     cut = [n for n in names if n not in out or not out[n].get("complete")]
     if cut:
         notes = (f"**Incomplete run**: the run was stopped before it finished {', '.join(cut)}; only the fits "

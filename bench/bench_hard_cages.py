@@ -77,9 +77,10 @@ if cage.dim == 3:
 """
 
 
-def main() -> None:
+def main(quick: bool = False) -> None:
+    """``quick``: the 2D circle only (checks the script; its table is not for quoting)."""
     rows = []
-    for kind, K in CAGES:
+    for kind, K in ([c for c in CAGES if c[0] == "2D circle"] if quick else CAGES):
         limit = TIMEOUT + (FIT_TIMEOUT if kind.startswith("3D") else 0)
         try:
             out = subprocess.run([sys.executable, "-c", CHILD, kind, str(K)], capture_output=True, text=True,
@@ -92,10 +93,10 @@ def main() -> None:
         else:
             rows.append(dict(cage=kind, K=K, build_s=None))
         print(rows[-1], flush=True)
-    _write(rows)
+    _write(rows, "bench_hard_cages_quick" if quick else "bench_hard_cages")
 
 
-def _write(rows: list[dict]) -> None:
+def _write(rows: list[dict], name: str = "bench_hard_cages") -> None:
     """The table and its JSON (``python -c "from bench.bench_hard_cages import *; ..."`` re-renders)."""
     lines = ["# Simplex build on round and clustered cages", "",
              f"Machine: {machine()}. One build per cage (`python -m bench.bench_hard_cages`); seeded cages, "
@@ -107,8 +108,8 @@ def _write(rows: list[dict]) -> None:
     lines += [f"| {r['cage']} | {r['K']} | {r['build_s']:.1f} | {r['search_s']:.1f} | {r['rss_mb']:.0f} | {r['kept']} | "
               f"{r['uncovered']} | {_fit(r)} |" if r["build_s"] is not None else
               f"| {r['cage']} | {r['K']} | not done in {TIMEOUT} s | | | | | | |" for r in rows]
-    (BENCH / "bench_hard_cages.md").write_text("\n".join(lines) + "\n")
-    (BENCH / "bench_hard_cages.json").write_text(json.dumps(rows, indent=1) + "\n")
+    (BENCH / f"{name}.md").write_text("\n".join(lines) + "\n")
+    (BENCH / f"{name}.json").write_text(json.dumps(rows, indent=1) + "\n")
 
 
 def _fit(r: dict) -> str:
@@ -121,4 +122,4 @@ def _fit(r: dict) -> str:
 
 
 if __name__ == "__main__":
-    main()
+    main(quick="--quick" in sys.argv[1:])

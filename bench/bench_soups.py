@@ -16,6 +16,7 @@ outside the union).
 """
 from __future__ import annotations
 
+import sys
 import time
 import warnings
 
@@ -48,7 +49,8 @@ def _cages():
         np.r_[a.V, (a.V - ctr) @ R.T + ctr + 0.15 * ext], np.r_[a.F, a.F + len(a.V)])
 
 
-def main() -> None:
+def main(quick: bool = False) -> None:
+    """``quick``: the first cage only (checks the script; its table is not for quoting)."""
     import torch
 
     import vbc.simplices.crossings as CR
@@ -61,7 +63,9 @@ def main() -> None:
     warnings.simplefilter("ignore")  # the soups' one-line notices and the old rule's coverage warnings
     rows = []
     first = True
-    for name, cage in _cages():
+    for i, (name, cage) in enumerate(_cages()):
+        if quick and i:
+            break
         if first:  # kernels loaded, not timed
             build_virtual_simplices(cage, seed=0)
             first = False
@@ -84,7 +88,7 @@ def main() -> None:
         CR.ENABLED = True
         rows.append(row)
         print(row, flush=True)
-    write_table("bench_soups", "Soups of overlapping parts: crossings of inner faces refused vs allowed",
+    write_table("bench_soups_quick" if quick else "bench_soups", "Soups of overlapping parts: crossings of inner faces refused vs allowed",
                 ["cage", "K", "build (s), refused", "kept", "samples in no simplex", "uncovered of 200k",
                  "min winding in kept", "build (s), allowed", "kept", "samples in no simplex", "uncovered of 200k",
                  "min winding in kept"], rows,
@@ -94,4 +98,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    main(quick="--quick" in sys.argv[1:])
