@@ -255,7 +255,9 @@ class VBCModel(nn.Module):
         point that was snapped to a simplex (W V != x) but lies outside the cage beyond the
         tolerance is not covered (a guard: the snap reaches at most 1e-6 of a simplex's height)."""
         cov = cov.numpy().copy()
-        res = np.abs(W @ self._unit_vertices() - xn).max(axis=1)
+        # torch's matmul, not numpy's: numpy's OpenBLAS threads spin after a call and slowed the
+        # next batch's torch and numba threads (2000 armadillo points took 2.6x as long)
+        res = np.abs((torch.from_numpy(W) @ torch.from_numpy(self._unit_vertices())).numpy() - xn).max(axis=1)
         snapped = np.flatnonzero(cov & (res > SNAPPED))
         if snapped.size:
             cov[snapped] = self.cage.contains_unit(xn[snapped], BOUNDARY_TOL)
