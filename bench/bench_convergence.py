@@ -257,10 +257,8 @@ def main(cases: list[str] | None = None, quick: bool = False, with_levers: bool 
     budget_header = ["cage", "energy", "budget", "simplices", "steps", "stopped by", "wall s", "ruler energy",
                      "ratio to peer", "time / LBC's", f"<= {GOAL} x first at (time / LBC's)",
                      f"goal (<= {GOAL} x in < LBC's time)"]
-    notes = _notes(quick, lever_header, lever_rows, budget_header, budget_rows, jobs)
     when = "; ".join(f"{n} {out[n].get('measured', '(no time recorded)')}" for n in out)
-    notes = notes.replace("\n", f" Each cage's run ended at: {when}; a table rebuilt with --from-parts may join runs of "
-                          "different times (each ratio compares figures of one cage's run).\n", 1)
+    notes = _notes(quick, lever_header, lever_rows, budget_header, budget_rows, jobs, when)
     cut = [n for n in names if n not in out or not out[n].get("complete")]
     if cut:
         notes = (f"**Incomplete run**: the run was stopped before it finished {', '.join(cut)}; only the fits "
@@ -316,7 +314,9 @@ def _rows(name: str, res: dict) -> list[list]:
     return rows
 
 
-def _notes(quick: bool, lever_header, lever_rows, budget_header=(), budget_rows=(), jobs: int = 1) -> str:
+def _notes(quick: bool, lever_header, lever_rows, budget_header=(), budget_rows=(), jobs: int = 1,
+           when: str = "") -> str:
+    """The table's notes; ``when``: each cage's end time (a --from-parts table may join runs)."""
     from .common import _fmt
 
     md = ["", "## Levers, one at a time (same run, same seed, same simplices)", "",
@@ -342,6 +342,9 @@ def _notes(quick: bool, lever_header, lever_rows, budget_header=(), budget_rows=
             "Curves in bench/bench_convergence.png: the ruler of the field at steps 250, 500, 1000 (2000) and "
             "of the kept model at the end, against wall time. Levers: added one at a time to the previous "
             "default at one short budget (400 steps 2D, 500 3D).")
+    if when:
+        text += (f" Each cage's run ended at: {when}; a table rebuilt with --from-parts may join runs of "
+                 "different times (each ratio compares figures of one cage's run).")
     if quick:
         text += " QUICK run (40 steps at most, 5k ruler points): not for quoting."
     return text + "\n" + "\n".join(md)

@@ -5,13 +5,17 @@ import time
 from vbc.progress import Progress
 
 
-def test_a_job_shows_nothing_in_its_quiet_window(capsys):
-    p = Progress(after=60.0)
+def _run_a_job(p: Progress, steps: int = 3) -> None:
+    """A phase, then a bar run to its end."""
     with p.phase("set-up"):
         time.sleep(0.05)
-    bar = p(total=10, desc="points")
-    bar.update(10)
+    bar = p(total=steps, desc="points")
+    bar.update(steps)
     bar.close()
+
+
+def test_a_job_shows_nothing_in_its_quiet_window(capsys):
+    _run_a_job(Progress(after=60.0), 10)
     assert capsys.readouterr().err == ""
 
 
@@ -29,12 +33,7 @@ def test_after_the_quiet_window_every_phase_shows_at_once(capsys, monkeypatch):
 
 
 def test_a_disabled_job_shows_nothing(capsys):
-    p = Progress(enabled=False, after=0.0)
-    with p.phase("set-up"):
-        pass
-    bar = p(total=2, desc="x")
-    bar.update(2)
-    bar.close()
+    _run_a_job(Progress(enabled=False, after=0.0), 2)
     assert capsys.readouterr().err == ""
 
 
@@ -59,12 +58,7 @@ def test_a_log_file_gets_no_status_line_or_bar_and_a_short_command_none_at_all(t
 
     from .conftest import run_cli
 
-    p = Progress(after=0.0)
-    with p.phase("set-up"):
-        time.sleep(0.05)
-    bar = p(total=3, desc="points")
-    bar.update(3)
-    bar.close()
+    _run_a_job(Progress(after=0.0))
     assert capsys.readouterr().err == ""
     np.save(tmp_path / "p.npy", np.array([[0.5, 0.5], [5.0, 5.0]]))
     (tmp_path / "sq.txt").write_text("0 0\n1 0\n1 1\n0 1\n")

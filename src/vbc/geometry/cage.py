@@ -241,8 +241,7 @@ class Cage:
         """(e, 2) unique undirected boundary edges."""
         if self.dim == 2:
             return np.sort(self.F, axis=1)
-        E = np.concatenate([self.F[:, [0, 1]], self.F[:, [1, 2]], self.F[:, [2, 0]]])
-        return np.unique(np.sort(E, axis=1), axis=0)
+        return triangle_edges(self.F)
 
     def with_vertices(self, V_new: np.ndarray) -> np.ndarray:
         """Check that ``V_new`` (K, d) is a pose of this cage: same vertex count, the cage's
@@ -527,6 +526,13 @@ def _normalize_and_merge(V: np.ndarray, name: str, strict: bool):
     if merged and strict:
         _require_distinct(Vn, name, "vertices", "merge them (--strict)")
     return norm, Vn, copies, merged
+
+
+def triangle_edges(F: np.ndarray) -> np.ndarray:
+    """(e, 2) int64: the unique undirected edges of triangles F (m, 3), each row sorted."""
+    F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    return np.unique(np.sort(E, axis=1), axis=0)
 
 
 def _require_distinct(Vn: np.ndarray, name: str, noun: str = "vertices", fix: str = "remove the duplicate",

@@ -38,7 +38,7 @@ import numpy as np
 
 from ..chunked import chunked
 from ..geometry import predicates as pr
-from ..geometry.cage import Cage
+from ..geometry.cage import Cage, triangle_edges
 
 _J = dict(cache=True)
 
@@ -319,7 +319,7 @@ def _is_face_edge(F: np.ndarray, cand: np.ndarray) -> np.ndarray:
     cand = np.asarray(cand, np.int64)
     if len(F) == 0 or len(cand) == 0:
         return np.zeros(len(cand), bool)
-    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]).astype(np.int64), axis=1)
+    E = triangle_edges(F)
     m = int(max(E.max(), cand.max())) + 1
     c = np.sort(cand, axis=1)
     return np.isin(c[:, 0] * m + c[:, 1], E[:, 0] * m + E[:, 1])
