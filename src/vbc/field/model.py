@@ -256,7 +256,7 @@ class VBCModel(nn.Module):
         tolerance is not covered (a guard: the snap reaches at most 1e-6 of a simplex's height)."""
         cov = cov.numpy().copy()
         # torch's matmul, not numpy's: numpy's OpenBLAS threads spin after a call and slowed the
-        # next batch's torch and numba threads (2000 armadillo points took 2.6x as long)
+        # next batch's torch and numba threads (bench_model's 3D inference, README *VBC fits*)
         res = np.abs((torch.from_numpy(W) @ torch.from_numpy(self._unit_vertices())).numpy() - xn).max(axis=1)
         snapped = np.flatnonzero(cov & (res > SNAPPED))
         if snapped.size:
