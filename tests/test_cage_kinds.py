@@ -300,6 +300,68 @@ def test_overlapping_parts_are_covered_by_simplices_inside_their_union(case, rng
     assert np.abs(W - np.eye(len(c.V))[first]).max() <= 1e-12
 
 
+def _union_boundary_points(V, F, rng, n=40):
+    """Points on the faces of a soup of convex parts (8 vertices and 12 faces each) that lie on
+    the union's boundary, farther than 0.01 outside every other part: (m, 3) and each one's face."""
+    from scipy.spatial import ConvexHull
+
+    X = np.einsum("fmk,fkd->fmd", rng.dirichlet(np.ones(3), size=(len(F), n)), V[F]).reshape(-1, 3)
+    face = np.repeat(np.arange(len(F)), n)
+    on = np.ones(len(X), bool)
+    for q in range(len(V) // 8):
+        eq = ConvexHull(V[8 * q:8 * q + 8]).equations
+        on &= (face // 12 == q) | ((X @ eq[:, :3].T + eq[:, 3]).max(1) > 0.01)
+    return X[on], face[on]
+
+
+def _weight_off_their_triangles(c, vs, X, face):
+    """The largest weight that points X on faces ``face`` of cage c take from corners off their
+    own triangle, over every kept simplex that holds them (each point must be in one)."""
+    pr = vs.locator(dtype=torch.float64).pairs(torch.as_tensor(c.norm.to_unit(X)))
+    assert (pr.counts > 0).all()
+    corners = vs.simplices[pr.sid.numpy()]
+    off = ~(corners[:, :, None] == c.F[face[pr.pt.numpy()]][:, None, :]).any(-1)
+    return pr.bary.numpy()[off].max(initial=0.0)
+
+
+def test_a_flat_parts_diagonal_passes_inside_another_part_and_not_on_the_boundary(rng):
+    """A box B poking out of a box A: B's side at x = 1 lies inside A, so its other diagonal (no
+    face's edge) is harmless there and is kept (it was refused like a diagonal of the boundary);
+    every point on the union's boundary still takes only its own triangle's corners (as on a clean
+    cage, tests/test_simplices.py), and the union is covered."""
+    from vbc.simplices import interior_simplices
+
+    V, F = cube_mesh()
+    A, B = V * 2.0, V * [2.0, 1.0, 1.0] + [1.0, 0.5, 0.5]
+    with pytest.warns(VBCWarning, match="inside = winding number >= 0.5"):
+        c = make_cage(np.r_[A, B], np.r_[F, F + 8], name="box through a box")
+    S = interior_simplices(c).simplices
+    inner = [8 + i for i in range(8) if B[i, 0] == 1.0]  # B's side inside A
+    face_edges = {tuple(sorted(e)) for f in F + 8 for e in ((f[0], f[1]), (f[1], f[2]), (f[0], f[2]))}
+    diag = [(a, b) for i, a in enumerate(inner) for b in inner[i + 1:] if (a, b) not in face_edges
+            and B[a - 8, 1] != B[b - 8, 1] and B[a - 8, 2] != B[b - 8, 2]]
+    assert len(diag) == 1
+    assert any(set(diag[0]) <= set(s) for s in S.tolist())
+    vs = build_virtual_simplices(c, seed=0)
+    assert vs.stats.uncoverable_points == 0
+    assert c.winding_number_unit(simplex_samples(vs.corners_unit, 64, rng)).min() > 0.5 - 1e-9
+    assert _weight_off_their_triangles(c, vs, *_union_boundary_points(c.V, c.F, rng)) < 1e-9
+
+
+@pytest.mark.parametrize("case", [k for k in _soups() if k != "two cubes glued face to face"])
+def test_points_on_a_soups_boundary_take_only_their_own_triangles_corners(case, rng):
+    """On the union's boundary a flat part's other diagonal stays refused even where it also
+    crosses another part's face (a crossing that passed let it through: points on the union's
+    boundary took up to 0.46 of their weight off their triangle in the tilted cube's case, 0.33 in
+    the cross's)."""
+    V, F = _soups()[case]
+    with pytest.warns(VBCWarning):
+        c = make_cage(V, F, name=case)
+    assert np.array_equal(c.F, F)
+    vs = build_virtual_simplices(c, seed=0)
+    assert _weight_off_their_triangles(c, vs, *_union_boundary_points(V, F, rng)) < 1e-9
+
+
 def test_a_face_and_its_reverse_cancel_and_same_way_copies_count_once():
     """Two cubes glued face to face (their shared vertices merge): the shared square appears once
     each way, which cancels in the winding number; keeping one of the pair had made it 0.83

@@ -18,7 +18,14 @@ the witness, within the candidate (along an edge, in a triangle's plane), is cle
 (winding number < 1/2, exact sums, and farther than the contact tolerance from the surface: a
 candidate's edge may run along another face or edge of the closed domain, where the winding
 number reads 1/2 or 1/4). A crossing with no
-witness (a degenerate, coplanar contact) counts as leaving the domain. The lattice test of
+witness (a degenerate, coplanar contact) counts as leaving the domain.
+
+The same holds for an edge that runs through a face in the face's plane (a flat part's other
+diagonal, refused on a clean cage so that a point on the cage's faces keeps its own triangle's
+corners): on a soup the face may lie inside another part (a box's side inside another box), where
+it is no boundary and the diagonal is harmless. Its witnesses are the middle and the two ends,
+pulled 2% inward, of the stretch of the edge inside the face, tested a step off the face along its
+normal on both sides (:func:`inside_along`). The lattice test of
 :func:`~vbc.simplices.enumerate.lattice_inside` still runs on every kept tetrahedron, for
 openings, where the winding number falls below 1/2 away from any face.
 
@@ -33,7 +40,7 @@ import numba as nb
 import numpy as np
 
 from ..geometry import predicates as pr
-from .enumerate import _clearly_outside, _face_data, faces_overlapping
+from .enumerate import _clearly_outside, _face_data, faces_in_plane, faces_overlapping
 
 _J = dict(cache=True)
 
@@ -209,6 +216,12 @@ def inside_across(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float) ->
     sides of every such face at each witness point (see the module docstring)."""
     if not ENABLED:
         return np.zeros(len(cand), bool)
+    return _both_sides(_crossings, V, F, cand, tol)
+
+
+def _both_sides(kernel, V, F, cand, tol) -> np.ndarray:
+    """(n,) bool per candidate: ``kernel`` (:func:`_crossings` or :func:`_along`) found witnesses
+    for it, and at each the points a step off the face on both sides are not clearly outside."""
     cand = np.ascontiguousarray(cand, dtype=np.int64)
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)
@@ -216,11 +229,11 @@ def inside_across(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float) ->
     none = np.zeros(0, np.int64)
     for a in range(0, len(cand), SLICE):
         C = cand[a:a + SLICE]
-        counts = _crossings(V, F, C, tol, none, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.bool_))
+        counts = kernel(V, F, C, tol, none, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.bool_))
         offsets = np.concatenate([[0], np.cumsum(counts)])
         total = int(offsets[-1])
         W, Nw, found = np.zeros((total, 3)), np.zeros((total, 3)), np.zeros(total, np.bool_)
-        _crossings(V, F, C, tol, offsets[:-1].copy(), W, Nw, found)
+        kernel(V, F, C, tol, offsets[:-1].copy(), W, Nw, found)
         h = max(STEP, 10 * tol)
         beyond = _clearly_outside(np.concatenate([W + h * Nw, W - h * Nw]), V, F, tol)
         good = found & ~beyond[:total] & ~beyond[total:]
@@ -228,3 +241,73 @@ def inside_across(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float) ->
         np.add.at(bad, np.repeat(np.arange(len(C)), counts), ~good)
         out[a:a + SLICE] = (counts > 0) & (bad == 0)
     return out
+
+
+@nb.njit(**_J)
+def _along_face(a, ab, T, nrm, out):
+    """The stretch t0 <= t <= t1 of a + t ab (t in [0, 1], in the plane of triangle T with normal
+    ``nrm``) inside T, as witnesses into ``out`` (3, 3): its middle and its ends pulled ``PULL``
+    toward it. Returns 3, or 0 where the stretch is empty (a contact at a point)."""
+    t0, t1 = 0.0, 1.0
+    for k in range(3):
+        inward = pr.cross3(nrm, T[(k + 1) % 3] - T[k])  # in the plane, toward the opposite corner
+        g0 = pr.dot3(inward, a - T[k])
+        g1 = pr.dot3(inward, ab)
+        if g1 > 0:
+            t0 = max(t0, -g0 / g1)
+        elif g1 < 0:
+            t1 = min(t1, -g0 / g1)
+        elif g0 < 0:
+            return 0
+    if not t1 > t0:
+        return 0
+    tm = 0.5 * (t0 + t1)
+    out[0] = a + tm * ab
+    out[1] = a + (t0 + PULL * (tm - t0)) * ab
+    out[2] = a + (t1 + PULL * (tm - t1)) * ab
+    return 3
+
+
+@nb.njit(parallel=True, **_J)
+def _along(V, F, cand, tol, offsets, W, Nw, found):
+    """Per edge cand (n, 2): the witnesses of the faces it runs through in their plane
+    (:func:`~vbc.simplices.enumerate.faces_in_plane`, :func:`_along_face`), counted (an empty
+    ``offsets``) or written from ``offsets[c]`` on, as :func:`_crossings` does; the step is the
+    face's unit normal."""
+    P, Ed, N, lo, hi = _face_data(V, F)
+    n = cand.shape[0]
+    counts = np.zeros(n, np.int64)
+    fill = offsets.shape[0] > 0
+    for c in nb.prange(n):
+        a = V[cand[c, 0]]
+        ab = V[cand[c, 1]] - a
+        hit = np.empty(P.shape[0], np.int64)
+        nk = faces_in_plane(a, V[cand[c, 1]], ab, P, Ed, N, lo, hi, tol, hit)
+        X = np.empty((3, 3))
+        pos = offsets[c] if fill else 0
+        for t in range(nk):
+            f = hit[t]
+            nf = N[f, 0]
+            nw = _along_face(a, ab, P[f], nf, X)
+            if fill:
+                step = nf / max(math.sqrt(pr.dot3(nf, nf)), 1e-300)
+                if nw == 0:
+                    found[pos] = False
+                    W[pos] = P[f, 0]
+                    Nw[pos] = step
+                for i in range(nw):
+                    found[pos + i] = True
+                    W[pos + i] = X[i]
+                    Nw[pos + i] = step
+            pos += max(nw, 1)
+            counts[c] += max(nw, 1)
+    return counts
+
+
+def inside_along(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float) -> np.ndarray:
+    """(n,) bool per edge cand (n, 2) (unit frame) that runs through faces of F in their planes:
+    the domain (winding number >= 1/2) lies on both sides of every such face at each witness
+    point, so none of them is the domain's boundary there (see the module docstring)."""
+    if not ENABLED:
+        return np.zeros(len(cand), bool)
+    return _both_sides(_along, V, F, cand, tol)

@@ -13,11 +13,10 @@ A candidate simplex (triangle in 2D, tetrahedron in 3D, corners = cage vertices)
    side) a simplex with the part's other diagonal has a face there that is not the cage's, so a
    point of that triangle would take weight from a corner off it; with 5. the coordinates on
    the cage's faces are the faces' own linear ones, like mean value and harmonic coordinates.
-   On a soup 5. also refuses such a diagonal where the face lies inside another part (fewer
-   simplices there, never an invalid one).
 
 On a winding-number domain (a soup) a face inside the domain is no boundary: 3. then allows a
-crossing with the domain on both sides of the face (:mod:`vbc.simplices.crossings`), and a
+crossing with the domain on both sides of the face, 5. a diagonal through a face with the domain
+on both sides of it (a box's side inside another box; :mod:`vbc.simplices.crossings`), and a
 lattice test (:func:`lattice_inside`) stands in for 4. at openings.
 
 In 3D the candidates are not all tested: a tetrahedron can only be interior when its six edges
@@ -188,11 +187,15 @@ def faces_overlapping(Q, EQ, NQ, P, Ed, N, lo, hi, tol, out):
 
 
 @nb.njit(parallel=True, **_J)
-def _valid_edges(V, F, cand, tol, nc, cage_edge):
+def _valid_edges(V, F, cand, tol, nc, cage_edge, flat_too):
+    """Per pair: the status (0 passes, 1 another vertex on it, 2 crosses the surface, 3 a flat
+    part's diagonal, 5.) and whether it runs through a face in its plane (5.), found for crossing
+    pairs too when ``flat_too`` (a soup, where a crossing may pass)."""
     P, Ed, N, lo, hi = _face_data(V, F)
     n = cand.shape[0]
     K = nc  # the other-vertex test runs over the cage vertices V[:nc] (the rest bound a domain mesh)
-    st = np.zeros(n, np.int8)  # 0 passes, 1 another vertex on it, 2 crosses the surface, 3 a flat part's diagonal (5.)
+    st = np.zeros(n, np.int8)
+    flat = np.zeros(n, np.bool_)
     for c in nb.prange(n):
         i, j = cand[c, 0], cand[c, 1]
         a, b = V[i], V[j]
@@ -215,25 +218,32 @@ def _valid_edges(V, F, cand, tol, nc, cage_edge):
         EQ = np.empty((1, 3))
         EQ[0] = ab
         NQ = np.zeros((1, 3))
-        if _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol):
+        crosses = _crosses_surface(Q, EQ, NQ, P, Ed, N, lo, hi, tol)
+        if crosses:
             st[c] = 2
-        elif not cage_edge[c] and _through_face_in_plane(a, b, ab, P, Ed, N, lo, hi, tol):
-            st[c] = 3
-    return st
+        if not cage_edge[c] and (flat_too or not crosses) and \
+                faces_in_plane(a, b, ab, P, Ed, N, lo, hi, tol, np.empty(0, np.int64)) > 0:
+            flat[c] = True
+            if not crosses:
+                st[c] = 3
+    return st, flat
 
 
 @nb.njit(**_J)
-def _through_face_in_plane(a, b, ab, P, Ed, N, lo, hi, tol):
-    """True if segment ab lies in the plane of a cage face (both ends within tol of it) and runs
-    through that face's open interior: the diagonal of a flat part made of several triangles (a
-    box's square side). A simplex with such an edge has a face in the cage's surface that is not
-    one of its triangles, so a point of the flat part would mix a corner that is not one of its
-    own triangle's (the strict-crossing test sees only a touch along the face's normal)."""
+def faces_in_plane(a, b, ab, P, Ed, N, lo, hi, tol, out):
+    """The cage faces (:func:`_face_data`) in whose plane segment ab lies (both ends within tol
+    of it) and through whose open interior it runs: their indices written to ``out`` and their
+    count returned (an empty ``out``: 1 at the first, 0 if none). Such a segment is the diagonal
+    of a flat part made of several triangles (a box's square side): a simplex with it has a face
+    in the cage's surface that is not one of its triangles, so a point of the flat part would mix
+    a corner that is not one of its own triangle's (the strict-crossing test sees only a touch
+    along the face's normal)."""
     Q = np.empty((2, 3))
     Q[0] = a
     Q[1] = b
     no_edges = np.empty((0, 3))
     axes = np.empty((4, 3))
+    cnt = 0
     for f in range(P.shape[0]):
         sep = False
         for k in range(3):
@@ -251,11 +261,14 @@ def _through_face_in_plane(a, b, ab, P, Ed, N, lo, hi, tol):
         axes[3] = pr.cross3(n, ab)
         # in-plane axes only (no edge cross products: for coplanar edges those are the normal)
         if pr.convex_overlap_strict(Q, no_edges, P[f], Ed[f], axes, tol):
-            return True
-    return False
+            if out.shape[0] == 0:
+                return 1
+            out[cnt] = f
+            cnt += 1
+    return cnt
 
 
-_valid_edges = chunked(_valid_edges, (2, 5), lambda V, F, cand, tol, nc, cage_edge: nc + F.shape[0])  # Ctrl-C between slices
+_valid_edges = chunked(_valid_edges, (2, 5), lambda V, F, cand, tol, nc, cage_edge, flat_too: nc + F.shape[0])  # Ctrl-C between slices
 
 
 @nb.njit(parallel=True, **_J)
@@ -301,9 +314,17 @@ def valid_edges(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float,
     ``n_corners``: V[:n_corners] are the cage vertices (all of V by default); a separate domain
     mesh appends its vertices after them, and F then indexes those (``--domain MESH``).
     ``winding``: a winding-number domain, where crossing a face with the domain on both sides
-    is allowed (:mod:`vbc.simplices.crossings`)."""
-    st = _valid_edges(V, F, cand, tol, V.shape[0] if n_corners is None else int(n_corners), _is_face_edge(F, cand))
+    is allowed, and so is running through a face in its plane with the domain on both sides of it
+    (:mod:`vbc.simplices.crossings`)."""
+    st, flat = _valid_edges(V, F, cand, tol, V.shape[0] if n_corners is None else int(n_corners),
+                            _is_face_edge(F, cand), bool(winding))
     ok = _allow_crossings(V, F, cand, tol, st, winding)
+    if winding:  # a flat part's diagonal passes where each face it runs through is inside the domain
+        idx = np.flatnonzero(flat & (ok | (st == 3)))
+        if idx.size:
+            from .crossings import inside_along
+
+            ok[idx] = inside_along(V, F, np.asarray(cand)[idx], tol)
     idx = np.flatnonzero(ok)
     if idx.size:
         a, b = V[cand[idx, 0]], V[cand[idx, 1]]
