@@ -48,7 +48,10 @@ defaults from :data:`PRESETS`.
   - ARAP fine-tuning: the paper's rates are for its 5 x 256 MLP and 2^19 table; on this field they
     left the armadillo's ARAP energy above MVC's on every deformed cage. A 30x network rate,
     rotations reset to their best fit every 25 steps and three times the steps reach below MVC
-    (bench/finetune_sweep.md, bench/bench_arap.md).
+    (bench/finetune_sweep.md, bench/bench_arap.md), and 4,096 vertices per step instead of 1,024:
+    after the flat-part rule the armadillo's cage 9 ended above MVC with 1,024 (3.65e-6 against
+    3.26e-6), with 4,096 below it (2.93e-6) at 1.6x the time; more steps did not (3.60e-6 with
+    6,000; bench/finetune_sweep_hard.md).
 """
 from __future__ import annotations
 
@@ -99,7 +102,7 @@ _FAST_2D = TrainConfig(steps=1200, batch=3000, pool=_FAST_POOL, lr=1e-2, delta=3
                        **_FAST_STOP)
 _FAST_3D = TrainConfig(steps=1500, batch=2000, pool=_FAST_POOL, lr=5e-3, delta=1000.0, r=8e-4, h=5e-3, fd="random",
                        **_FAST_STOP)
-_FAST_ARAP = ArapConfig(steps=3600, lr_net=3e-2, decay_every=450, refit_every=25)
+_FAST_ARAP = ArapConfig(steps=3600, batch=4096, lr_net=3e-2, decay_every=450, refit_every=25)
 
 
 _WARM_2D = replace(_FAST_2D, warm_start="harmonic", warm_steps=300, warm_batch=1000, steps=130, batch=8000,
