@@ -196,18 +196,24 @@ def _crossings(V, F, cand, tol, offsets, W, Nw, found):
             f = hit[t]
             nw = _witnesses(Q, P[f], X)
             if fill:
-                step = _side_step(Q, N[f, 0])
-                if nw == 0:  # one entry saying so
-                    found[pos] = False
-                    W[pos] = P[f, 0]
-                    Nw[pos] = step
-                for i in range(nw):
-                    found[pos + i] = True
-                    W[pos + i] = X[i]
-                    Nw[pos + i] = step
+                _put(found, W, Nw, pos, X, nw, P[f, 0], _side_step(Q, N[f, 0]))
             pos += max(nw, 1)
             counts[c] += max(nw, 1)
     return counts
+
+
+@nb.njit(**_J)
+def _put(found, W, Nw, pos, X, nw, corner, step):
+    """Write a face's ``nw`` witnesses X[:nw] and their step from ``pos`` on, or, where it has
+    none, one entry saying so (not found, at the face's corner)."""
+    if nw == 0:
+        found[pos] = False
+        W[pos] = corner
+        Nw[pos] = step
+    for i in range(nw):
+        found[pos + i] = True
+        W[pos + i] = X[i]
+        Nw[pos + i] = step
 
 
 def inside_across(V: np.ndarray, F: np.ndarray, cand: np.ndarray, tol: float) -> np.ndarray:
@@ -290,15 +296,7 @@ def _along(V, F, cand, tol, offsets, W, Nw, found):
             nf = N[f, 0]
             nw = _along_face(a, ab, P[f], nf, X)
             if fill:
-                step = nf / max(math.sqrt(pr.dot3(nf, nf)), 1e-300)
-                if nw == 0:
-                    found[pos] = False
-                    W[pos] = P[f, 0]
-                    Nw[pos] = step
-                for i in range(nw):
-                    found[pos + i] = True
-                    W[pos + i] = X[i]
-                    Nw[pos + i] = step
+                _put(found, W, Nw, pos, X, nw, P[f, 0], nf / max(math.sqrt(pr.dot3(nf, nf)), 1e-300))
             pos += max(nw, 1)
             counts[c] += max(nw, 1)
     return counts
