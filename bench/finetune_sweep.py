@@ -33,6 +33,8 @@ VARIANTS = [  # name, settings (the paper's unless given)
                                                 "decay_every": 450}),
 ]
 DEFAULT = {"lr_net": 3e-2, "refit_every": 25, "steps": 3600, "decay_every": 450}
+"""The fast preset's fine-tuning when --hard was run, over PAPER's batch of 1,024 (the preset now
+samples 4,096, the 'batch 4096' variant): the --hard table's 'default' row."""
 HARD_CAGES = (9,)
 HARD_VARIANTS = [  # name, settings (the default's unless given)
     ("default", {}),

@@ -329,6 +329,7 @@ def test_a_flat_parts_diagonal_passes_inside_another_part_and_not_on_the_boundar
     face's edge) is harmless there and is kept (it was refused like a diagonal of the boundary);
     every point on the union's boundary still takes only its own triangle's corners (as on a clean
     cage, tests/test_simplices.py), and the union is covered."""
+    from vbc.geometry.cage import triangle_edges
     from vbc.simplices import interior_simplices
 
     V, F = cube_mesh()
@@ -337,7 +338,7 @@ def test_a_flat_parts_diagonal_passes_inside_another_part_and_not_on_the_boundar
         c = make_cage(np.r_[A, B], np.r_[F, F + 8], name="box through a box")
     S = interior_simplices(c).simplices
     inner = [8 + i for i in range(8) if B[i, 0] == 1.0]  # B's side inside A
-    face_edges = {tuple(sorted(e)) for f in F + 8 for e in ((f[0], f[1]), (f[1], f[2]), (f[0], f[2]))}
+    face_edges = {tuple(e) for e in triangle_edges(F + 8).tolist()}
     diag = [(a, b) for i, a in enumerate(inner) for b in inner[i + 1:] if (a, b) not in face_edges
             and B[a - 8, 1] != B[b - 8, 1] and B[a - 8, 2] != B[b - 8, 2]]
     assert len(diag) == 1
