@@ -387,6 +387,21 @@ def test_gap_probes_lie_beyond_the_uncovered_part_of_a_face(d):
         assert len(P2) == 0
 
 
+def test_a_simplex_beyond_a_face_that_misses_it_leaves_the_face_whole():
+    """The face z = 0 of s, and t beyond it whose cross-section there (the triangle Q) misses the
+    face though no side of the face separates them (only a side of Q does) and their boxes
+    overlap: the face stays one piece, with one probe over its centroid, not pieces cut along the
+    lines of Q's sides."""
+    from vbc.simplices.gaps import PROBE_DEPTH, gap_probes
+
+    V = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0],
+                  [0.99, -0.05, 0.0], [1.2, 0.2, 0.0], [1.5, -0.3, 0.0], [1.2, -0.05, 1.0]])
+    kept = np.array([[0, 1, 2, 3], [4, 5, 6, 7]])
+    P, owner, complete = gap_probes(V, kept, np.array([[0, 3]]), np.random.default_rng(0))
+    assert len(P) == 1 and complete.all()
+    assert np.allclose(P[0], [1 / 3, 1 / 3, PROBE_DEPTH])  # beyond the face's centroid (height 1)
+
+
 def test_twinned_faces_are_faces_shared_across():
     from vbc.simplices.virtual import _twinned_faces
 

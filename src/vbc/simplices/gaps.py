@@ -103,29 +103,34 @@ def _clip_half(P, n, ax, ay, bx, by, keep_left, out):
 
 
 @nb.njit(cache=True)
-def _section_3d(V, t, a, n, u, w, Q, d, pts, ang, tmp):
+def _section_3d(V, t, a, n, u, w, T, Q, d, pts, ang, tmp):
     """Cross-section (CCW in the face's (u, w) coordinates) of tetrahedron t with the plane through
-    a with normal n, if t reaches beyond the plane (to +n); its corner count (0: none). d (4,),
-    pts (6, 3), ang (6,), tmp (6, 2): scratch."""
+    a with normal n, if t reaches beyond the plane (to +n) and the section may overlap the face
+    T (3, 2) (CCW, same coordinates; 0 when a side of T separates them); its corner count (0:
+    none). d (4,), pts (6, 3), ang (6,), tmp (6, 2): scratch."""
     hi = -1e300
     lo = 1e300
     for k in range(4):
-        x = V[t[k]]
-        d[k] = (x[0] - a[0]) * n[0] + (x[1] - a[1]) * n[1] + (x[2] - a[2]) * n[2]
+        x = t[k]
+        d[k] = (V[x, 0] - a[0]) * n[0] + (V[x, 1] - a[1]) * n[1] + (V[x, 2] - a[2]) * n[2]
         hi = max(hi, d[k])
         lo = min(lo, d[k])
     if hi <= PLANE_TOL or lo > PLANE_TOL:
         return 0
+    # scalar arithmetic throughout: array expressions here would allocate a temporary for each of
+    # the millions of sections a big kept set has (most of this kernel's time, in the threads' allocator)
     m = 0
     for k in range(4):
         if abs(d[k]) <= PLANE_TOL:
-            pts[m] = V[t[k]]
+            for c in range(3):
+                pts[m, c] = V[t[k], c]
             m += 1
     for k in range(4):
         for j in range(k + 1, 4):
             if (d[k] < -PLANE_TOL and d[j] > PLANE_TOL) or (d[k] > PLANE_TOL and d[j] < -PLANE_TOL):
                 s = d[k] / (d[k] - d[j])
-                pts[m] = V[t[k]] + s * (V[t[j]] - V[t[k]])
+                for c in range(3):
+                    pts[m, c] = V[t[k], c] + s * (V[t[j], c] - V[t[k], c])
                 m += 1
     if m < 3:
         return 0
@@ -133,11 +138,24 @@ def _section_3d(V, t, a, n, u, w, Q, d, pts, ang, tmp):
     cx = 0.0
     cy = 0.0
     for k in range(m):
-        y = pts[k] - a
-        Q[k, 0] = y[0] * u[0] + y[1] * u[1] + y[2] * u[2]
-        Q[k, 1] = y[0] * w[0] + y[1] * w[1] + y[2] * w[2]
+        y0 = pts[k, 0] - a[0]
+        y1 = pts[k, 1] - a[1]
+        y2 = pts[k, 2] - a[2]
+        Q[k, 0] = y0 * u[0] + y1 * u[1] + y2 * u[2]
+        Q[k, 1] = y0 * w[0] + y1 * w[1] + y2 * w[2]
         cx += Q[k, 0]
         cy += Q[k, 1]
+    for e in range(3):  # no overlap with the face (a side of it separates them): no section
+        g = (e + 1) % 3
+        ex = T[g, 0] - T[e, 0]
+        ey = T[g, 1] - T[e, 1]
+        sep = True
+        for k in range(m):
+            if ex * (Q[k, 1] - T[e, 1]) - ey * (Q[k, 0] - T[e, 0]) > 0:
+                sep = False
+                break
+        if sep:
+            return 0
     cx /= m
     cy /= m
     for k in range(m):
@@ -193,6 +211,7 @@ def _face_gaps_3d(V, S, lo, cell, res, ptr, items, blo, bhi, s, i, stamp, mark, 
     if _area(pieces[0], 3) < 0:
         for k in range(2):
             pieces[0, 1, k], pieces[0, 2, k] = pieces[0, 2, k], pieces[0, 1, k]
+    tri = pieces[0, :3].copy()
     area_f = abs(_area(pieces[0], 3))
     min_area = MIN_PIECE * area_f
     min_width = MIN_PIECE * math.sqrt(area_f)
@@ -207,10 +226,47 @@ def _face_gaps_3d(V, S, lo, cell, res, ptr, items, blo, bhi, s, i, stamp, mark, 
     c1 = np.empty(3, np.int64)
     _cell_range(f0, f1, lo, cell, res, c0, c1)
     d4, pts, ang, tmp = scratch
+    # only the cells that can meet the face itself: those its plane crosses, inside the prism over
+    # it (conservative box tests at each cell's centre). A simplex is listed in every cell it can
+    # meet, so one whose section overlaps the face is listed in one of these; the face's bounding
+    # box alone holds up to res times more cells for a face slanted across the domain
+    half = 0.5 * cell * (1 + 1e-6)
+    slab = half * (abs(n[0]) + abs(n[1]) + abs(n[2])) + 1e-9
+    en = np.empty((3, 3))  # inward in-plane normals of the face's edges (a->b, b->c, c->a)
+    eo = np.empty((3, 3))
+    esl = np.empty(3)
+    ctr = (a + b + c) / 3.0
+    for k in range(3):
+        p0 = a if k == 0 else (b if k == 1 else c)
+        p1 = b if k == 0 else (c if k == 1 else a)
+        ed = p1 - p0
+        mx = n[1] * ed[2] - n[2] * ed[1]
+        my = n[2] * ed[0] - n[0] * ed[2]
+        mz = n[0] * ed[1] - n[1] * ed[0]
+        if mx * (ctr[0] - p0[0]) + my * (ctr[1] - p0[1]) + mz * (ctr[2] - p0[2]) < 0:
+            mx, my, mz = -mx, -my, -mz
+        en[k, 0] = mx
+        en[k, 1] = my
+        en[k, 2] = mz
+        eo[k] = p0
+        esl[k] = half * (abs(mx) + abs(my) + abs(mz)) * (1 + 1e-6) + 1e-9 * (abs(mx) + abs(my) + abs(mz) + 1.0)
     ns = 0
     for z in range(c0[2], c1[2] + 1):
         for y in range(c0[1], c1[1] + 1):
             for x in range(c0[0], c1[0] + 1):
+                cx = lo[0] + (x + 0.5) * cell
+                cy = lo[1] + (y + 0.5) * cell
+                cz = lo[2] + (z + 0.5) * cell
+                if abs((cx - a[0]) * n[0] + (cy - a[1]) * n[1] + (cz - a[2]) * n[2]) > slab:
+                    continue
+                off = False
+                for k in range(3):
+                    if (cx - eo[k, 0]) * en[k, 0] + (cy - eo[k, 1]) * en[k, 1] + (cz - eo[k, 2]) * en[k, 2] \
+                            < -esl[k]:
+                        off = True
+                        break
+                if off:
+                    continue
                 cid = x + res * (y + res * z)
                 for q in range(ptr[cid], ptr[cid + 1]):
                     t = items[q]
@@ -220,7 +276,7 @@ def _face_gaps_3d(V, S, lo, cell, res, ptr, items, blo, bhi, s, i, stamp, mark, 
                     if blo[t, 0] > f1[0] or blo[t, 1] > f1[1] or blo[t, 2] > f1[2] or \
                             bhi[t, 0] < f0[0] or bhi[t, 1] < f0[1] or bhi[t, 2] < f0[2]:
                         continue
-                    nq = _section_3d(V, S[t], a, n, u, w, Q, d4, pts, ang, tmp)
+                    nq = _section_3d(V, S[t], a, n, u, w, tri, Q, d4, pts, ang, tmp)
                     if nq < 3:
                         continue
                     if ns >= secs.shape[0]:
@@ -254,6 +310,7 @@ def _face_gaps_3d(V, S, lo, cell, res, ptr, items, blo, bhi, s, i, stamp, mark, 
                 nn2 += 1
                 continue
             cur = pieces[p].copy()
+            first = nn2
             for e in range(nq):
                 g = (e + 1) % nq
                 k_out = _clip_half(cur, ncur, Qs[e, 0], Qs[e, 1], Qs[g, 0], Qs[g, 1], False, buf[0])
@@ -270,7 +327,13 @@ def _face_gaps_3d(V, S, lo, cell, res, ptr, items, blo, bhi, s, i, stamp, mark, 
                 k_in = _clip_half(cur, ncur, Qs[e, 0], Qs[e, 1], Qs[g, 0], Qs[g, 1], True, buf[1])
                 if k_in < 0:
                     return -1
-                if k_in < 3:
+                if k_in < 3:  # the section misses the piece: keep it whole, not cut along the lines
+                    nn2 = first  # of the section's edges (which only multiplies the pieces)
+                    if nn2 >= MAXP:
+                        return -1
+                    buf[2 + nn2, :cnt[p]] = pieces[p, :cnt[p]]
+                    cnt[MAXP + nn2] = cnt[p]
+                    nn2 += 1
                     break
                 cur[:k_in] = buf[1, :k_in]
                 ncur = k_in
