@@ -661,6 +661,8 @@ def _candidates_around(p, v, N, V, valid, length, tri_state, dim, slack, need):
     HS = np.empty((need, dim + 1), np.int64)
     size = 0
     more = False
+    row = np.empty(dim + 1, np.int64)  # one scratch row: a fresh array per containing candidate
+    # (millions of them for a point deep in a round cage) would spend the time in the allocator
     if dim == 2:
         cr = np.empty(nN)
         for x in range(nN):
@@ -682,12 +684,17 @@ def _candidates_around(p, v, N, V, valid, length, tri_state, dim, slack, need):
                 if alpha < -slack or beta < -slack or alpha + beta > 1 + slack:
                     continue
                 L = max(length[v, b], length[a, b])  # |v a| <= |v b|
-                tri = np.array([v, a, b])
-                tri.sort()
-                key = (tri[0] * K + tri[1]) * K + tri[2]
+                if size == need and L > HL[0]:  # worse than all kept: only "more" changes
+                    more = True
+                    continue
+                row[0] = v
+                row[1] = a
+                row[2] = b
+                row.sort()
+                key = (row[0] * K + row[1]) * K + row[2]
                 if size == need:
                     more = True
-                size = _offer(HL, HK, HS, size, L, key, tri)
+                size = _offer(HL, HK, HS, size, L, key, row)
         return _heap_sorted(HL, HK, HS, size, more)
     # D[x, y] = det(u_a, u_b, d) and Nv[x, y] = valid[a, b] for x < y, filled one new corner z at
     # a time; Dt / Nv's lower half hold the same by rows, so that the inner loop reads along rows
@@ -728,8 +735,15 @@ def _candidates_around(p, v, N, V, valid, length, tri_state, dim, slack, need):
                 wa, wb, wc = h / det, e / det, g / det
                 if wa < -slack or wb < -slack or wc < -slack or wa + wb + wc > 1 + slack:
                     continue
-                tet = np.array([v, a, b, c])
-                tet.sort()
+                if more and size == need and \
+                        max(length[v, c], max(length[a, b], max(length[a, c], length[b, c]))) > HL[0]:
+                    continue  # worse than all kept, and "more" is already set: nothing changes
+                row[0] = v
+                row[1] = a
+                row[2] = b
+                row[3] = c
+                row.sort()
+                tet = row
                 if tri_state.shape[0]:
                     if tri_state[_tri_index(tet[1], tet[2], tet[3])] == 2 or \
                             tri_state[_tri_index(tet[0], tet[2], tet[3])] == 2 or \
