@@ -286,6 +286,7 @@ def _face_gaps_3d(V, S, lo, cell, res, ptr, items, blo, bhi, s, i, stamp, mark, 
                     sarea[ns] = -_area(Q, nq)
                     ns += 1
     order = np.argsort(sarea[:ns])
+    cur = np.empty((MAXV, 2))  # the piece being cut (one buffer for every section and piece)
     for oi in range(ns):
         sq = order[oi]
         nq = nsec[sq]
@@ -309,7 +310,7 @@ def _face_gaps_3d(V, S, lo, cell, res, ptr, items, blo, bhi, s, i, stamp, mark, 
                 cnt[MAXP + nn2] = ncur
                 nn2 += 1
                 continue
-            cur = pieces[p].copy()
+            cur[:ncur] = pieces[p, :ncur]
             first = nn2
             for e in range(nq):
                 g = (e + 1) % nq
@@ -389,6 +390,9 @@ def _gaps_2d(V, S, faces, lo, cell, res, ptr, items, blo, bhi, nthreads, out, co
         stamp = np.full(S.shape[0], -1, np.int64)
         iv = np.empty((MAXP, 2))
         nv = np.empty((MAXP, 2))
+        dd = np.empty(3)
+        c0 = np.empty(2, np.int64)
+        c1 = np.empty(2, np.int64)
         for f in range(th, m, nthreads):
             s, i = faces[f, 0], faces[f, 1]
             e0 = S[s, (i + 1) % 3]
@@ -409,8 +413,6 @@ def _gaps_2d(V, S, faces, lo, cell, res, ptr, items, blo, bhi, nthreads, out, co
             npc = 1
             iv[0, 0] = 0.0
             iv[0, 1] = L
-            c0 = np.empty(2, np.int64)
-            c1 = np.empty(2, np.int64)
             _cell_range(np.minimum(a, b), np.maximum(a, b), lo, cell, res, c0, c1)
             bad = False
             for y in range(c0[1], c1[1] + 1):
@@ -421,7 +423,6 @@ def _gaps_2d(V, S, faces, lo, cell, res, ptr, items, blo, bhi, nthreads, out, co
                         if t == s or stamp[t] == f or npc == 0 or bad:
                             continue
                         stamp[t] = f
-                        dd = np.empty(3)
                         hi = -1e300
                         lw = 1e300
                         for k in range(3):
