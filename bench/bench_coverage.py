@@ -61,7 +61,8 @@ def main(quick: bool = False) -> None:
     import vbc.simplices.virtual as VV
     from vbc.geometry import sample_inside
 
-    VV.build_virtual_simplices(vbc.read_cage(DATA / "3d/horse_cage.obj"), seed=0)  # kernels loaded, not timed
+    for warm in ("3d/horse_cage.obj", "2d/gecko_cage.txt"):  # 3D and 2D kernels compiled / loaded, not timed
+        VV.build_virtual_simplices(vbc.read_cage(DATA / warm), seed=0)
     rows = []
     default_rounds = VV.GAP_ROUNDS
     for name, cage in _cages(quick):
