@@ -17,12 +17,21 @@ cages are then fit with the default preset (TV, its stopping rule), as the floor
 450-vertex cage (<= 5 min), within ``FIT_TIMEOUT`` s more.
 
 ``python -m bench.bench_hard_cages``
+
+``python -m bench.bench_hard_cages --against REV [--cages "3D cap cluster,..."] [--repeats N]``:
+the builds only (no fits), this tree's ``src`` against commit REV's (``git archive``), each side
+in fresh subprocesses taking turns N times (default 3), so both see the same state of a noisy
+machine; medians and their ratio go to ``bench/bench_hard_cages_against.md``.
 """
 from __future__ import annotations
 
 import json
+import os
+import statistics
 import subprocess
 import sys
+import tempfile
+from pathlib import Path
 
 from bench.common import BENCH, machine
 
@@ -67,7 +76,7 @@ s = vs.stats
 print(json.dumps(dict(cage=kind, K=cage.n_vertices, build_s=time.perf_counter() - t, search_s=s.search_seconds,
                       kept=s.used, uncovered=s.uncoverable_points,
                       rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)), flush=True)
-if cage.dim == 3:
+if cage.dim == 3 and sys.argv[3:] != ["nofit"]:
     from vbc.field.model import VBCModel
     from vbc.training import DEFAULT_PRESET, get_preset, train
     ps = get_preset(DEFAULT_PRESET)
@@ -112,6 +121,39 @@ def _write(rows: list[dict], name: str = "bench_hard_cages") -> None:
     (BENCH / f"{name}.json").write_text(json.dumps(rows, indent=1) + "\n")
 
 
+def against(rev: str, cages: list[str], repeats: int = 3) -> None:
+    """This tree's build against commit ``rev``'s on ``cages`` (names of :data:`CAGES`), turn by
+    turn; writes ``bench/bench_hard_cages_against.md`` (see the module docstring)."""
+    root = Path(__file__).resolve().parents[1]
+    sizes = dict(CAGES)
+    times: dict = {}
+    kept: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        archive = subprocess.run(["git", "-C", str(root), "archive", rev, "src"], capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive.stdout, check=True)
+        sides = {rev: Path(tmp) / "src", "this tree": root / "src"}
+        for _ in range(repeats):
+            for kind in cages:
+                for side, src in sides.items():
+                    env = {**os.environ, "PYTHONPATH": str(src)}
+                    out = subprocess.run([sys.executable, "-c", CHILD, kind, str(sizes[kind]), "nofit"], env=env,
+                                         capture_output=True, text=True, check=True, timeout=TIMEOUT).stdout
+                    r = json.loads([ln for ln in out.splitlines() if ln.startswith("{")][0])
+                    times.setdefault((kind, side), []).append(r["build_s"])
+                    kept[kind, side] = r["kept"]
+                    print(kind, side, f"{r['build_s']:.1f} s", r["kept"], flush=True)
+    lines = ["# Simplex build: this tree against an earlier commit, side by side", "",
+             f"Machine: {machine()}. `python -m bench.bench_hard_cages --against {rev}`: each build in a fresh "
+             f"subprocess, the two sides taking turns, {repeats} times; medians.", "",
+             f"| cage | K | build (s), {rev} | build (s), this tree | ratio | kept, {rev} | kept, this tree |",
+             "|---|---|---|---|---|---|---|"]
+    for kind in cages:
+        a, b = (statistics.median(times[kind, s]) for s in sides)
+        lines.append(f"| {kind} | {sizes[kind]} | {a:.1f} | {b:.1f} | {b / a:.2f} | {kept[kind, rev]} | "
+                     f"{kept[kind, 'this tree']} |")
+    (BENCH / "bench_hard_cages_against.md").write_text("\n".join(lines) + "\n")
+
+
 def _fit(r: dict) -> str:
     """The fit's two cells: 2D cages are not fit here; a fit past its time says so."""
     if "fit_s" not in r:
@@ -122,4 +164,15 @@ def _fit(r: dict) -> str:
 
 
 if __name__ == "__main__":
-    main(quick="--quick" in sys.argv[1:])
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="the 2D circle only (checks the script)")
+    ap.add_argument("--against", metavar="REV", help="builds only, this tree against commit REV, side by side")
+    ap.add_argument("--cages", default="3D cap cluster", help="with --against: comma-separated names of CAGES")
+    ap.add_argument("--repeats", type=int, default=3, help="with --against: turns per side")
+    args = ap.parse_args()
+    if args.against:
+        against(args.against, [c.strip() for c in args.cages.split(",")], args.repeats)
+    else:
+        main(quick=args.quick)
