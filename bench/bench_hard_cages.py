@@ -141,6 +141,7 @@ def against(rev: str, cages: list[str], repeats: int = 3) -> None:
                     r = json.loads([ln for ln in out.splitlines() if ln.startswith("{")][0])
                     times.setdefault((kind, side), []).append(r["build_s"])
                     kept[kind, side] = r["kept"]
+                    sizes[kind] = r["K"]  # the cage's own vertex count (the decimation's may differ)
                     print(kind, side, f"{r['build_s']:.1f} s", r["kept"], flush=True)
     lines = ["# Simplex build: this tree against an earlier commit, side by side", "",
              f"Machine: {machine()}. `python -m bench.bench_hard_cages --against {rev}`: each build in a fresh "
