@@ -118,7 +118,7 @@ def _section_3d(V, t, a, n, u, w, T, Q, d, pts, ang, tmp):
     if hi <= PLANE_TOL or lo > PLANE_TOL:
         return 0
     # scalar arithmetic throughout: array expressions here would allocate a temporary for each of
-    # the millions of sections a big kept set has (most of this kernel's time, in the threads' allocator)
+    # the millions of sections a big kept set has
     m = 0
     for k in range(4):
         if abs(d[k]) <= PLANE_TOL:
