@@ -390,3 +390,39 @@ def test_cli_eval_warns_when_float32_weights_cannot_reproduce_a_far_cage(tmp_pat
         rc, _, err = run_cli(["eval", model, pts, "-o", tmp_path / "W.npy", "-q", *flags], capsys)
         assert rc == 0 and ("float32 weights W V - x may be off" in err) == warned, err
         assert ("--dtype float64" in err) == warned
+
+
+_SEEDED_FIT = """
+import hashlib, sys
+from vbc.demo import bundled
+from vbc.field.model import VBCModel
+from vbc.geometry import read_cage
+from vbc.simplices import build_virtual_simplices
+from vbc.training import get_preset, train
+
+cage = read_cage(bundled("2d/gingerbread_cage.txt"))
+ps = get_preset("fast")
+model = VBCModel(build_virtual_simplices(cage, seed=0), ps.field, seed=0)
+train(model, "tv", ps.train(2).with_overrides(steps=int(sys.argv[1]), stop="fixed"), seed=0)
+h = hashlib.sha256()
+for p in model.parameters():
+    h.update(p.detach().numpy().tobytes())
+print(h.hexdigest())
+"""
+
+
+def test_a_seeded_fit_is_the_same_whether_its_kernels_compile_or_load(tmp_path):
+    """The first run after an install compiles the numba kernels, later runs load them from the
+    cache; with full fast-math the two were optimized differently (vbc.kernel_flags) and a seed
+    gave two models (on this cage after 10 steps; an L-shaped one did not show it)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
+    runs = [subprocess.run([sys.executable, "-c", _SEEDED_FIT, "10"], env=env, capture_output=True, text=True,
+                           timeout=600) for _ in range(2)]
+    assert all(r.returncode == 0 for r in runs), [r.stderr[-2000:] for r in runs]
+    compiled, cached = (r.stdout.split()[-1] for r in runs)
+    assert any((tmp_path / "numba-cache").rglob("*.nbi")), "the first run wrote no kernel cache"
+    assert compiled == cached
