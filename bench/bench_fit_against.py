@@ -2,8 +2,8 @@
 (bench/bench_fit_against.md).
 
 Each side (this tree's ``src``, and commit REV's from ``git archive``) runs in fresh subprocesses
-with its own empty numba cache (``NUMBA_CACHE_DIR``), the sides taking turns: the first turn of a
-side compiles its kernels, every later turn loads them from that cache, as a user's first and
+with its own empty numba cache (``NUMBA_CACHE_DIR``, one per side and cage: 2D and 3D fits share
+their kernels), the sides taking turns: the first turn of a side compiles its kernels, every later turn loads them from that cache, as a user's first and
 later runs do. Each turn builds the cage's simplices, fits the default preset for a fixed number
 of steps (seed 0) and evaluates 100,000 interior points (seeded) five times. The table gives, per
 side, the medians of the cached turns (training loop and inference), and whether the fit's
@@ -79,7 +79,7 @@ def against(rev: str, cases: list[str] | None, repeats: int, steps2d: int, steps
                 steps = steps2d if cage_f.startswith("2d/") else steps3d
                 for side, src in sides.items():
                     env = {**os.environ, "PYTHONPATH": str(src),
-                           "NUMBA_CACHE_DIR": str(Path(tmp) / f"cache-{list(sides).index(side)}")}
+                           "NUMBA_CACHE_DIR": str(Path(tmp) / f"cache-{name}-{list(sides).index(side)}")}
                     out = subprocess.run([sys.executable, "-c", CHILD, str(DATA / cage_f), str(steps)], env=env,
                                          capture_output=True, text=True, check=True).stdout
                     r = json.loads([ln for ln in out.splitlines() if ln.startswith("{")][-1])
