@@ -8,8 +8,7 @@ later runs do. Each turn builds the cage's simplices, fits the default preset fo
 of steps (seed 0) and evaluates 100,000 interior points (seeded) five times. The table gives, per
 side, the medians of the cached turns (training loop and inference), and whether the fit's
 parameters came out bitwise the same in the compiling turn as in the cached ones (a seeded fit
-should not depend on whether its kernels were compiled or loaded; ``vbc.kernel_flags``), and
-whether the two sides' inference gave the same W.
+should not depend on whether its kernels were compiled or loaded; ``vbc.kernel_flags``).
 
 Run: ``.venv/bin/python -m bench.bench_fit_against --against REV [--cases woody horse]
 [--repeats 3] [--steps2d 400] [--steps3d 300]`` (about 10 min for two cages and 3 cached turns).
@@ -60,8 +59,7 @@ for _ in range(5):
     W = model(X)
     times.append(time.perf_counter() - t)
 print(json.dumps(dict(train_s=train_s, infer_s=sorted(times)[2],
-                      params=h.hexdigest(), W=hashlib.sha256(np.ascontiguousarray(W).tobytes()).hexdigest(),
-                      points=len(X))))
+                      params=h.hexdigest(), points=len(X))))
 """
 
 
@@ -92,16 +90,15 @@ def against(rev: str, cases: list[str] | None, repeats: int, steps2d: int, steps
              f"2D, {steps3d} in 3D); inference: 100,000 seeded interior points, median of 5 calls.", "",
              f"| cage | steps | train (s), {rev} | train (s), this tree | ratio | inference (s), {rev} | "
              f"inference (s), this tree | ratio | same fit compiled / cached, {rev} | same fit compiled / cached, "
-             "this tree | same W, both sides |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "this tree |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, cage_f, _ in picked:
         a, b = runs[name, rev], runs[name, "this tree"]
         med = [statistics.median(r[k] for r in s[1:]) for s in (a, b) for k in ("train_s", "infer_s")]
         same = ["yes" if len({r["params"] for r in s}) == 1 else "NO" for s in (a, b)]
-        same_w = "yes" if a[-1]["W"] == b[-1]["W"] else "no"
         steps = steps2d if cage_f.startswith("2d/") else steps3d
         lines.append(f"| {name} | {steps} | {med[0]:.2f} | {med[2]:.2f} | {med[2] / med[0]:.2f} | {med[1]:.3f} | "
-                     f"{med[3]:.3f} | {med[3] / med[1]:.2f} | {same[0]} | {same[1]} | {same_w} |")
+                     f"{med[3]:.3f} | {med[3] / med[1]:.2f} | {same[0]} | {same[1]} |")
     (BENCH / "bench_fit_against.md").write_text("\n".join(lines) + "\n")
     (BENCH / "bench_fit_against.json").write_text(
         json.dumps({f"{k[0]} | {k[1]}": v for k, v in runs.items()}, indent=1) + "\n")

@@ -13,12 +13,12 @@ import numba as nb
 import numpy as np
 import torch
 
-from ..kernel_flags import ROUND_AS_WRITTEN
+from ..kernel_flags import FASTMATH_IN_ORDER
 from .mixture import CHI_FLOOR, LOG_LINEAR, LOGIT_MAX, TINY
 from .vecmath import sigmoid, softplus
 
 
-@nb.njit(inline="always", fastmath=ROUND_AS_WRITTEN, cache=True)
+@nb.njit(inline="always", fastmath=FASTMATH_IN_ORDER, cache=True)
 def head_logit(h, i, W, b, s):
     """The head's logit of simplex s at point i: b[s] + h[i] . W[s] (float32, as the network)."""
     acc = b[s]
@@ -27,7 +27,7 @@ def head_logit(h, i, W, b, s):
     return acc
 
 
-@nb.njit(parallel=True, cache=True, fastmath=ROUND_AS_WRITTEN)
+@nb.njit(parallel=True, cache=True, fastmath=FASTMATH_IN_ORDER)
 def pair_logits_forward(h, W, b, ptr, sid):
     n = h.shape[0]
     out = np.empty(sid.shape[0], np.float32)
@@ -37,7 +37,7 @@ def pair_logits_forward(h, W, b, ptr, sid):
     return out
 
 
-@nb.njit(parallel=True, cache=True, fastmath=ROUND_AS_WRITTEN)
+@nb.njit(parallel=True, cache=True, fastmath=FASTMATH_IN_ORDER)
 def pair_logits_backward(h, W, ptr, sid, g, chunks):
     n, H = h.shape
     S = W.shape[0]
@@ -81,14 +81,14 @@ class PairLogits(torch.autograd.Function):
         return torch.from_numpy(gh), torch.from_numpy(gW), torch.from_numpy(gb), None, None
 
 
-@nb.njit(inline="always", fastmath=ROUND_AS_WRITTEN, error_model="numpy", cache=True)
+@nb.njit(inline="always", fastmath=FASTMATH_IN_ORDER, error_model="numpy", cache=True)
 def mollifier(dist, r, delta, lo, span):
     """Smoothed simplex indicator of eq. 21-22 (as ``mixture.mollifier``), 0 below CHI_FLOOR."""
     c = (sigmoid(delta * min(max(dist / r, -1.0), 1.0)) - lo) / span
     return c if c >= CHI_FLOOR else 0.0
 
 
-@nb.njit(inline="always", fastmath=ROUND_AS_WRITTEN, error_model="numpy", cache=True)
+@nb.njit(inline="always", fastmath=FASTMATH_IN_ORDER, error_model="numpy", cache=True)
 def finish_row(l, chi, p, a, e, bad, t, one):
     """Mixture weights p[a:e] of one point's pairs, given p[a:e] = z_j = softplus(l_j) chi_j and
     t = sum z_j as the caller's own (vectorized) loops computed them: the rule of
@@ -150,13 +150,13 @@ def nonfinite_rows(logits: np.ndarray, ptr: np.ndarray) -> np.ndarray:
     return np.bincount(rows[nf], minlength=n) > 0
 
 
-@nb.njit(inline="always", fastmath=ROUND_AS_WRITTEN, error_model="numpy", cache=True)
+@nb.njit(inline="always", fastmath=FASTMATH_IN_ORDER, error_model="numpy", cache=True)
 def dlogsoftplus(x):
     """d/dl log(softplus(l)) = sigmoid(l) / softplus(l) (1 below LOG_LINEAR, as logsoftplus)."""
     return 1.0 if x < LOG_LINEAR else sigmoid(x) / softplus(x)
 
 
-@nb.njit(parallel=True, cache=True, fastmath=ROUND_AS_WRITTEN, error_model="numpy")
+@nb.njit(parallel=True, cache=True, fastmath=FASTMATH_IN_ORDER, error_model="numpy")
 def mix_forward(logits, dist, r, delta, bary, sid, simplices, ptr, K, bad):
     """W[i] = sum_j p_j B_j with p by the mixture rule (``finish_row``).
 
@@ -198,7 +198,7 @@ def mix_forward(logits, dist, r, delta, bary, sid, simplices, ptr, K, bad):
     return W, tot, mode, p, chi
 
 
-@nb.njit(parallel=True, cache=True, fastmath=ROUND_AS_WRITTEN, error_model="numpy")
+@nb.njit(parallel=True, cache=True, fastmath=FASTMATH_IN_ORDER, error_model="numpy")
 def mix_backward(logits, chi, bary, sid, simplices, ptr, tot, mode, p, G):
     """dL/dl_j = p_j dlogsoftplus(l_j) (g_j - sum_k p_k g_k), g_j = B_j . dL/dW[i]; on DIRECT rows
     p_j dlogsoftplus(l_j) = chi_j sigmoid(l_j) / t (no second softplus); 0 on FALLBACK rows, which

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import numba as nb
 
-from ..kernel_flags import ROUND_AS_WRITTEN
+from ..kernel_flags import FASTMATH_IN_ORDER
 
 
-@nb.njit(inline="always", fastmath=ROUND_AS_WRITTEN, error_model="numpy", cache=True)
+@nb.njit(inline="always", fastmath=FASTMATH_IN_ORDER, error_model="numpy", cache=True)
 def exp_neg(x):
     """exp(x) for x <= 0 (clamped at -700): Taylor series of exp(x / 1024), squared 10 times."""
     r = max(x, -700.0) * (1.0 / 1024.0)
@@ -39,7 +39,7 @@ def exp_neg(x):
     return p
 
 
-@nb.njit(inline="always", fastmath=ROUND_AS_WRITTEN, error_model="numpy", cache=True)
+@nb.njit(inline="always", fastmath=FASTMATH_IN_ORDER, error_model="numpy", cache=True)
 def softplus(l):
     """log(1 + e^l) = max(l, 0) + log1p(u), u = e^-|l|; log1p(u) = 2 atanh(u / (2 + u)) by its
     series in y^2 <= 1/9 (ten terms: below 1e-10 relative)."""
@@ -59,7 +59,7 @@ def softplus(l):
     return max(l, 0.0) + 2.0 * y * s
 
 
-@nb.njit(inline="always", fastmath=ROUND_AS_WRITTEN, error_model="numpy", cache=True)
+@nb.njit(inline="always", fastmath=FASTMATH_IN_ORDER, error_model="numpy", cache=True)
 def sigmoid(l):
     """1 / (1 + e^-l), from u = e^-|l| without overflow."""
     u = exp_neg(-abs(l))

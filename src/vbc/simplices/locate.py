@@ -22,7 +22,7 @@ import torch
 import numba as nb
 
 from ..geometry.barycentric import affine_inverse
-from ..kernel_flags import ROUND_AS_WRITTEN
+from ..kernel_flags import FASTMATH_IN_ORDER
 
 CONTAIN_TOL = 1e-12
 """Round-off allowed in a containing simplex's barycentrics (a point on a shared face)."""
@@ -51,7 +51,7 @@ def cell_of(X, i, lo, cell, res):
     return cid
 
 
-@nb.njit(cache=True, inline="always", fastmath=ROUND_AS_WRITTEN)
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH_IN_ORDER)
 def bary_of(A, o, s, X, i, d):
     """Barycentrics (b0, b1, b2, b3) of point X[i] in simplex s, b_{1..d} = A_s (x - o_s); b3 = 0
     in 2D. Unrolled per dimension: with loops over a run-time d the kernels ran about 2x slower
@@ -71,14 +71,14 @@ def bary_of(A, o, s, X, i, d):
     return 1.0 - b1 - b2 - b3, b1, b2, b3
 
 
-@nb.njit(cache=True, inline="always", fastmath=ROUND_AS_WRITTEN)
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH_IN_ORDER)
 def min_bary(b0, b1, b2, b3, d):
     """Smallest barycentric (b3 only in 3D)."""
     m = min(b0, min(b1, b2))
     return min(m, b3) if d == 3 else m
 
 
-@nb.njit(cache=True, inline="always", fastmath=ROUND_AS_WRITTEN)
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH_IN_ORDER)
 def clamp_normalize(b0, b1, b2, b3):
     """Barycentrics of a taken simplex clamped to >= 0 and renormalized to sum 1 (b3 = 0 in 2D)."""
     b0, b1, b2, b3 = max(b0, 0.0), max(b1, 0.0), max(b2, 0.0), max(b3, 0.0)
@@ -86,7 +86,7 @@ def clamp_normalize(b0, b1, b2, b3):
     return b0 * inv, b1 * inv, b2 * inv, b3 * inv
 
 
-@nb.njit(parallel=True, cache=True, fastmath=ROUND_AS_WRITTEN)
+@nb.njit(parallel=True, cache=True, fastmath=FASTMATH_IN_ORDER)
 def _best_kernel(X, lo, cell, res, ptr, items, A, o, out):
     """Largest smallest barycentric (n,) of each point over its cell's candidates (below
     NO_SIMPLEX: none)."""
@@ -100,7 +100,7 @@ def _best_kernel(X, lo, cell, res, ptr, items, A, o, out):
         out[i] = best
 
 
-@nb.njit(parallel=True, cache=True, fastmath=ROUND_AS_WRITTEN)
+@nb.njit(parallel=True, cache=True, fastmath=FASTMATH_IN_ORDER)
 def _pairs_kernel(X, lo, cell, res, ptr, items, A, o, ginv, dist, best, count_only, out_ptr,
                   out_pt, out_sid, out_bary, out_d, mark, moff):
     """Flat (CSR) point location. ``dist >= 0``: keep simplices within that distance, raw
