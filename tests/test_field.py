@@ -189,6 +189,30 @@ def test_torch_backend_matches_numba_kernels(which, request, rng):
         assert torch.allclose(ga, gb, atol=1e-4 * ga.abs().max())
 
 
+@pytest.mark.parametrize("hidden", [13, 64])
+def test_sparse_head_kernels_match_a_dense_product(hidden, rng):
+    """The numba head (eight partial sums, a remainder loop for widths not a multiple of 8) and
+    its backward pass against torch's dense product on the same pairs."""
+    from vbc.field.pairs_numba import PairLogits
+
+    n, S = 50, 9
+    h = torch.as_tensor(rng.standard_normal((n, hidden)), dtype=torch.float32).requires_grad_()
+    W = torch.as_tensor(rng.standard_normal((S, hidden)), dtype=torch.float32).requires_grad_()
+    b = torch.as_tensor(rng.standard_normal(S), dtype=torch.float32).requires_grad_()
+    counts = rng.integers(0, 5, n)
+    ptr = torch.as_tensor(np.r_[0, np.cumsum(counts)], dtype=torch.int64)
+    sid = torch.as_tensor(rng.integers(0, S, int(counts.sum())), dtype=torch.int64)
+    pt = torch.repeat_interleave(torch.arange(n), torch.as_tensor(counts))
+    g = torch.as_tensor(rng.standard_normal(len(sid)), dtype=torch.float32)
+    out = PairLogits.apply(h, W, b, ptr, sid)
+    ref = (h[pt] * W[sid]).sum(1) + b[sid]
+    assert torch.allclose(out, ref, atol=1e-5)
+    grads = torch.autograd.grad(out, (h, W, b), g)
+    want = torch.autograd.grad(ref, (h, W, b), g)
+    for a, e in zip(grads, want):
+        assert torch.allclose(a, e, atol=1e-5)
+
+
 def test_vectorizable_softplus_and_sigmoid_match_torch():
     import numba as nb
 

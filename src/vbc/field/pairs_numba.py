@@ -20,11 +20,29 @@ from .vecmath import sigmoid, softplus
 
 @nb.njit(inline="always", fastmath=FASTMATH_IN_ORDER, cache=True)
 def head_logit(h, i, W, b, s):
-    """The head's logit of simplex s at point i: b[s] + h[i] . W[s] (float32, as the network)."""
-    acc = b[s]
-    for k in range(h.shape[1]):
-        acc += h[i, k] * W[s, k]
-    return acc
+    """The head's logit of simplex s at point i: b[s] + h[i] . W[s] (float32, as the network).
+
+    Eight partial sums in a fixed order: without fast-math's reassociation (vbc.kernel_flags) one
+    running sum is a chain of dependent adds that LLVM may not vectorize; eight independent ones
+    it can, and the order stays the one written here."""
+    H = h.shape[1]
+    z = np.float32(0.0)
+    a0, a1, a2, a3, a4, a5, a6, a7 = z, z, z, z, z, z, z, z
+    k = 0
+    while k + 8 <= H:
+        a0 += h[i, k] * W[s, k]
+        a1 += h[i, k + 1] * W[s, k + 1]
+        a2 += h[i, k + 2] * W[s, k + 2]
+        a3 += h[i, k + 3] * W[s, k + 3]
+        a4 += h[i, k + 4] * W[s, k + 4]
+        a5 += h[i, k + 5] * W[s, k + 5]
+        a6 += h[i, k + 6] * W[s, k + 6]
+        a7 += h[i, k + 7] * W[s, k + 7]
+        k += 8
+    while k < H:
+        a0 += h[i, k] * W[s, k]
+        k += 1
+    return b[s] + (((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7)))
 
 
 @nb.njit(parallel=True, cache=True, fastmath=FASTMATH_IN_ORDER)
