@@ -25,12 +25,11 @@ import tempfile
 from pathlib import Path
 
 from .bench_convergence import selected_cases
-from .common import BENCH, DATA, machine
+from .common import BENCH, DATA, machine, rev_src
 
 CHILD = r"""
 import hashlib, json, sys, time
 import numpy as np
-import torch
 import vbc
 from vbc.field.model import VBCModel
 from vbc.simplices.virtual import build_virtual_simplices
@@ -64,21 +63,17 @@ print(json.dumps(dict(train_s=train_s, infer_s=sorted(times)[2],
 
 
 def against(rev: str, cases: list[str] | None, repeats: int, steps2d: int, steps3d: int) -> None:
-    root = Path(__file__).resolve().parents[1]
     runs: dict = {}
     picked = selected_cases(cases)
+    steps = {name: steps2d if cage_f.startswith("2d/") else steps3d for name, cage_f, _ in picked}
     with tempfile.TemporaryDirectory() as tmp:
-        archive = subprocess.run(["git", "-C", str(root), "archive", rev, "src"], capture_output=True, check=True)
-        os.makedirs(Path(tmp) / "rev")
-        subprocess.run(["tar", "-x", "-C", str(Path(tmp) / "rev")], input=archive.stdout, check=True)
-        sides = {rev: Path(tmp) / "rev" / "src", "this tree": root / "src"}
+        sides = {rev: rev_src(rev, Path(tmp)), "this tree": BENCH.parent / "src"}
         for turn in range(repeats + 1):
             for name, cage_f, _ in picked:
-                steps = steps2d if cage_f.startswith("2d/") else steps3d
                 for side, src in sides.items():
                     env = {**os.environ, "PYTHONPATH": str(src),
                            "NUMBA_CACHE_DIR": str(Path(tmp) / f"cache-{name}-{list(sides).index(side)}")}
-                    out = subprocess.run([sys.executable, "-c", CHILD, str(DATA / cage_f), str(steps)], env=env,
+                    out = subprocess.run([sys.executable, "-c", CHILD, str(DATA / cage_f), str(steps[name])], env=env,
                                          capture_output=True, text=True, check=True).stdout
                     r = json.loads([ln for ln in out.splitlines() if ln.startswith("{")][-1])
                     runs.setdefault((name, side), []).append(r)
@@ -92,12 +87,11 @@ def against(rev: str, cases: list[str] | None, repeats: int, steps2d: int, steps
              f"inference (s), this tree | ratio | same fit compiled / cached, {rev} | same fit compiled / cached, "
              "this tree |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    for name, cage_f, _ in picked:
+    for name, _, _ in picked:
         a, b = runs[name, rev], runs[name, "this tree"]
         med = [statistics.median(r[k] for r in s[1:]) for s in (a, b) for k in ("train_s", "infer_s")]
         same = ["yes" if len({r["params"] for r in s}) == 1 else "NO" for s in (a, b)]
-        steps = steps2d if cage_f.startswith("2d/") else steps3d
-        lines.append(f"| {name} | {steps} | {med[0]:.2f} | {med[2]:.2f} | {med[2] / med[0]:.2f} | {med[1]:.3f} | "
+        lines.append(f"| {name} | {steps[name]} | {med[0]:.2f} | {med[2]:.2f} | {med[2] / med[0]:.2f} | {med[1]:.3f} | "
                      f"{med[3]:.3f} | {med[3] / med[1]:.2f} | {same[0]} | {same[1]} |")
     (BENCH / "bench_fit_against.md").write_text("\n".join(lines) + "\n")
     (BENCH / "bench_fit_against.json").write_text(

@@ -33,7 +33,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from bench.common import BENCH, machine
+from bench.common import BENCH, machine, rev_src
 
 CAGES = [("3D sphere", 450), ("3D cap cluster", 450), ("2D circle", 1000), ("2D arc cluster", 1000)]
 TIMEOUT = 600
@@ -124,14 +124,11 @@ def _write(rows: list[dict], name: str = "bench_hard_cages") -> None:
 def against(rev: str, cages: list[str], repeats: int = 3) -> None:
     """This tree's build against commit ``rev``'s on ``cages`` (names of :data:`CAGES`), turn by
     turn; writes ``bench/bench_hard_cages_against.md`` (see the module docstring)."""
-    root = Path(__file__).resolve().parents[1]
     sizes = dict(CAGES)
     times: dict = {}
     kept: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
-        archive = subprocess.run(["git", "-C", str(root), "archive", rev, "src"], capture_output=True, check=True)
-        subprocess.run(["tar", "-x", "-C", tmp], input=archive.stdout, check=True)
-        sides = {rev: Path(tmp) / "src", "this tree": root / "src"}
+        sides = {rev: rev_src(rev, Path(tmp)), "this tree": BENCH.parent / "src"}
         for _ in range(repeats):
             for kind in cages:
                 for side, src in sides.items():

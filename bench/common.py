@@ -5,6 +5,7 @@ import json
 import os
 import platform
 import statistics
+import subprocess
 import time
 from pathlib import Path
 
@@ -25,6 +26,14 @@ def machine() -> str:
         pass
     dev = f", GPU {torch.cuda.get_device_name(0)}" if torch.cuda.is_available() else ""
     return f"{cpu}, {os.cpu_count()} cores, torch {torch.__version__}{dev}"
+
+
+def rev_src(rev: str, dest: Path) -> Path:
+    """Commit ``rev``'s ``src`` folder extracted under ``dest`` (``git archive``); its path, for a
+    subprocess's ``PYTHONPATH`` when a benchmark runs this tree against an earlier commit."""
+    archive = subprocess.run(["git", "-C", str(BENCH.parent), "archive", rev, "src"], capture_output=True, check=True)
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive.stdout, check=True)
+    return Path(dest) / "src"
 
 
 def median_time(fn, repeat: int = 7, warmup: int = 1) -> float:
