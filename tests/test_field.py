@@ -213,6 +213,45 @@ def test_sparse_head_kernels_match_a_dense_product(hidden, rng):
         assert torch.allclose(a, e, atol=1e-5)
 
 
+@pytest.mark.parametrize("hidden", [3, 8, 13, 64, 256])
+def test_the_heads_vector_dot_adds_in_the_order_of_eight_scalar_sums(hidden, rng):
+    """head_logit's 8-wide vector lanes (vecmath.lane_sums8) give the bits of eight scalar
+    running sums in block order, the remainder on the first, compiled with the same flags: the
+    fixed order that keeps a seeded fit the same whether its kernels compile or load."""
+    import numba as nb
+
+    from vbc.field.pairs_numba import head_logit
+    from vbc.kernel_flags import FASTMATH_IN_ORDER
+
+    @nb.njit(fastmath=FASTMATH_IN_ORDER)
+    def scalar(h, W, b):
+        out = np.empty((h.shape[0], W.shape[0]), np.float32)
+        for i in range(h.shape[0]):
+            for s in range(W.shape[0]):
+                a = np.zeros(8, np.float32)
+                for k in range(h.shape[1] - h.shape[1] % 8):
+                    a[k % 8] += h[i, k] * W[s, k]
+                for k in range(h.shape[1] - h.shape[1] % 8, h.shape[1]):
+                    a[0] += h[i, k] * W[s, k]
+                out[i, s] = b[s] + (((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7])))
+        return out
+
+    @nb.njit(fastmath=FASTMATH_IN_ORDER)
+    def vector(h, W, b):
+        out = np.empty((h.shape[0], W.shape[0]), np.float32)
+        for i in range(h.shape[0]):
+            for s in range(W.shape[0]):
+                out[i, s] = head_logit(h, i, W, b, s)
+        return out
+
+    h = rng.standard_normal((20, hidden)).astype(np.float32)
+    W = rng.standard_normal((7, hidden)).astype(np.float32)
+    b = rng.standard_normal(7).astype(np.float32)
+    got, want = vector(h, W, b), scalar(h, W, b)
+    assert np.array_equal(got, want)
+    assert np.allclose(got, h.astype(np.float64) @ W.T.astype(np.float64) + b, atol=1e-4)
+
+
 def test_vectorizable_softplus_and_sigmoid_match_torch():
     import numba as nb
 

@@ -15,33 +15,22 @@ import torch
 
 from ..kernel_flags import FASTMATH_IN_ORDER
 from .mixture import CHI_FLOOR, LOG_LINEAR, LOGIT_MAX, TINY
-from .vecmath import sigmoid, softplus
+from .vecmath import lane_sums8, sigmoid, softplus
 
 
 @nb.njit(inline="always", fastmath=FASTMATH_IN_ORDER, cache=True)
 def head_logit(h, i, W, b, s):
-    """The head's logit of simplex s at point i: b[s] + h[i] . W[s] (float32, as the network).
+    """The head's logit of simplex s at point i: b[s] + h[i] . W[s] (float32, as the network;
+    h (n, H) and W (S, H) C-contiguous).
 
-    Eight partial sums in a fixed order: without fast-math's reassociation (vbc.kernel_flags) one
-    running sum is a chain of dependent adds that LLVM may not vectorize; eight independent ones
-    it can, and the order stays the one written here."""
-    H = h.shape[1]
-    z = np.float32(0.0)
-    a0, a1, a2, a3, a4, a5, a6, a7 = z, z, z, z, z, z, z, z
-    k = 0
-    while k + 8 <= H:
-        a0 += h[i, k] * W[s, k]
-        a1 += h[i, k + 1] * W[s, k + 1]
-        a2 += h[i, k + 2] * W[s, k + 2]
-        a3 += h[i, k + 3] * W[s, k + 3]
-        a4 += h[i, k + 4] * W[s, k + 4]
-        a5 += h[i, k + 5] * W[s, k + 5]
-        a6 += h[i, k + 6] * W[s, k + 6]
-        a7 += h[i, k + 7] * W[s, k + 7]
-        k += 8
-    while k < H:
-        a0 += h[i, k] * W[s, k]
-        k += 1
+    Eight partial sums in a fixed order (:func:`vecmath.lane_sums8`, one 8-wide vector), the
+    H % 8 last products added to the first, then a fixed tree: without fast-math's
+    reassociation (vbc.kernel_flags) the order is the one written here."""
+    hi, ws = h[i], W[s]
+    a0, a1, a2, a3, a4, a5, a6, a7 = lane_sums8(hi, ws)
+    H = hi.shape[0]
+    for k in range(H - H % 8, H):
+        a0 += hi[k] * ws[k]
     return b[s] + (((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7)))
 
 

@@ -8,10 +8,16 @@ applies them over a buffer: about 5x faster than the libm calls, as fast as torc
 against torch.nn.functional.softplus over [-700, 50] (tests/test_field.py).
 Kernels that use them must compile with ``error_model="numpy"`` so that the division does not
 carry a zero check, which blocks vectorization.
+
+:func:`lane_sums8` is the dot product's inner loop, written as LLVM vector code: see there why.
 """
 from __future__ import annotations
 
 import numba as nb
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from ..kernel_flags import FASTMATH_IN_ORDER
 
@@ -64,3 +70,46 @@ def sigmoid(l):
     """1 / (1 + e^-l), from u = e^-|l| without overflow."""
     u = exp_neg(-abs(l))
     return 1.0 / (1.0 + u) if l >= 0 else u / (1.0 + u)
+
+
+_LANES = 8
+_VEC = ir.VectorType(ir.FloatType(), _LANES)
+_F32_ROW = types.Array(types.float32, 1, "C")
+
+
+@intrinsic
+def lane_sums8(typingctx, x, y):
+    """Eight partial sums of x . y (float32 rows (H,), C-contiguous): a_l = sum over the full
+    blocks b of x[8b + l] y[8b + l], in block order; the H % 8 last elements are left to the
+    caller. Returns the tuple (a_0, ..., a_7).
+
+    Why by hand: with every fast-math flag but ``reassoc`` (vbc.kernel_flags) each lane's sum
+    must be added in block order, and LLVM's loop vectorizer then keeps eight scalar chains
+    (gathering each one's stride-8 elements) instead of one 8-wide vector: the head's logits ran
+    about 5x slower than with full fast-math. Here the eight lanes are one ``<8 x float>``
+    register, loaded contiguously, multiplied and added in the same order and with the same
+    fast-math flags as eight scalar sums: the same bits as the scalar loop, and no
+    reassociation left for LLVM to choose (tests/test_field.py)."""
+    if x != _F32_ROW or y != _F32_ROW:
+        return None  # a typing error: the caller passes contiguous float32 rows
+    sig = types.UniTuple(types.float32, _LANES)(x, y)
+    flags = tuple(sorted(FASTMATH_IN_ORDER))
+
+    def codegen(context, builder, signature, args):
+        xa = context.make_array(signature.args[0])(context, builder, args[0])
+        ya = context.make_array(signature.args[1])(context, builder, args[1])
+        nx, ny = builder.extract_value(xa.shape, 0), builder.extract_value(ya.shape, 0)
+        n = builder.select(builder.icmp_signed("<", nx, ny), nx, ny)
+        width = ir.Constant(n.type, _LANES)
+        acc = cgutils.alloca_once_value(builder, ir.Constant(_VEC, [0.0] * _LANES))
+        with cgutils.for_range(builder, builder.sdiv(n, width)) as loop:
+            at = builder.mul(loop.index, width)
+            xv = builder.load(builder.bitcast(builder.gep(xa.data, [at]), _VEC.as_pointer()), align=4)
+            yv = builder.load(builder.bitcast(builder.gep(ya.data, [at]), _VEC.as_pointer()), align=4)
+            prod = builder.fmul(xv, yv, flags=flags)
+            builder.store(builder.fadd(builder.load(acc), prod, flags=flags), acc)
+        v = builder.load(acc)
+        lanes = [builder.extract_element(v, ir.Constant(ir.IntType(32), k)) for k in range(_LANES)]
+        return context.make_tuple(builder, signature.return_type, lanes)
+
+    return sig, codegen
