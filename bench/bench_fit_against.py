@@ -1,14 +1,16 @@
 """A seeded fit and inference, this tree against an earlier commit, side by side
-(bench/bench_fit_against.md).
+(bench/bench_fit_against_REV.md).
 
 Each side (this tree's ``src``, and commit REV's from ``git archive``) runs in fresh subprocesses
 with its own empty numba cache (``NUMBA_CACHE_DIR``, one per side and cage: 2D and 3D fits share
 their kernels), the sides taking turns: the first turn of a side compiles its kernels, every later turn loads them from that cache, as a user's first and
 later runs do. Each turn builds the cage's simplices, fits the default preset for a fixed number
 of steps (seed 0) and evaluates 100,000 interior points (seeded) five times. The table gives, per
-side, the medians of the cached turns (training loop and inference), and whether the fit's
+side, the medians of the cached turns (training loop and inference), whether the fit's
 parameters came out bitwise the same in the compiling turn as in the cached ones (a seeded fit
-should not depend on whether its kernels were compiled or loaded; ``vbc.kernel_flags``).
+should not depend on whether its kernels were compiled or loaded; ``vbc.kernel_flags``), and
+whether the two sides' cached fits are bitwise the same model (a change meant to be speed only).
+Tables go to ``bench/bench_fit_against_REV.md`` (and ``.json``), one per commit compared with.
 
 Run: ``.venv/bin/python -m bench.bench_fit_against --against REV [--cases woody horse]
 [--repeats 3] [--steps2d 400] [--steps3d 300]`` (about 10 min for two cages and 3 cached turns).
@@ -85,16 +87,17 @@ def against(rev: str, cases: list[str] | None, repeats: int, steps2d: int, steps
              f"2D, {steps3d} in 3D); inference: 100,000 seeded interior points, median of 5 calls.", "",
              f"| cage | steps | train (s), {rev} | train (s), this tree | ratio | inference (s), {rev} | "
              f"inference (s), this tree | ratio | same fit compiled / cached, {rev} | same fit compiled / cached, "
-             "this tree |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             f"this tree | same fit as {rev} |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, _, _ in picked:
         a, b = runs[name, rev], runs[name, "this tree"]
         med = [statistics.median(r[k] for r in s[1:]) for s in (a, b) for k in ("train_s", "infer_s")]
         same = ["yes" if len({r["params"] for r in s}) == 1 else "NO" for s in (a, b)]
+        alike = "yes" if {r["params"] for r in a[1:]} == {r["params"] for r in b[1:]} else "no"
         lines.append(f"| {name} | {steps[name]} | {med[0]:.2f} | {med[2]:.2f} | {med[2] / med[0]:.2f} | {med[1]:.3f} | "
-                     f"{med[3]:.3f} | {med[3] / med[1]:.2f} | {same[0]} | {same[1]} |")
-    (BENCH / "bench_fit_against.md").write_text("\n".join(lines) + "\n")
-    (BENCH / "bench_fit_against.json").write_text(
+                     f"{med[3]:.3f} | {med[3] / med[1]:.2f} | {same[0]} | {same[1]} | {alike} |")
+    (BENCH / f"bench_fit_against_{rev}.md").write_text("\n".join(lines) + "\n")
+    (BENCH / f"bench_fit_against_{rev}.json").write_text(
         json.dumps({f"{k[0]} | {k[1]}": v for k, v in runs.items()}, indent=1) + "\n")
 
 

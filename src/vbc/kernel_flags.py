@@ -16,4 +16,4 @@ every LLVM fast-math flag but ``reassoc``, so each sum is added in the order the
 it. No NaN / infinity semantics, as before (the callers send no non-finite values; see
 ``field/infer_numba.py``). Inference's fused kernel (``infer_coords``) keeps full fast-math: it
 is not iterated, so its last-bit differences stay in the last bit. The cost is measured side by
-side in ``bench/bench_fit_against.md``."""
+side in ``bench/bench_fit_against_81791b7.md``."""
