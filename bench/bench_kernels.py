@@ -5,6 +5,10 @@ Each row times two ways of doing one thing, side by side in one process (medians
   LLVM) vs numba calling libm's ``log1p(exp(.))`` per element, with torch's softplus beside them;
 - point location on woody (9,000 training points, pairs within r): the unrolled barycentric
   kernel vs the same loop over a run-time dimension;
+- the sparse head's logits on woody's pairs (6,000 points within r = 5e-3 of the default
+  preset's simplices, hidden width 64): ``pair_logits_forward`` (eight in-order partial sums as
+  one 8-wide vector, ``vecmath.lane_sums8``) vs the same eight sums as scalar chains under the
+  same flags (the previous kernel; equal bits), with full fast-math beside them;
 - LeakyReLU forward + backward on (9000, 64): ``F.leaky_relu`` vs ``max(x, 0.01 x)``;
 - one Adam step on the default hash table (8 x 2^15 x 2): ``fused=True`` vs the plain loop;
 - the boundary distance of 100,000 interior samples (what a fit's sample pool needs):
@@ -22,6 +26,7 @@ import numpy as np
 import torch
 
 from vbc.geometry.predicates import point_triangle_dist
+from vbc.kernel_flags import FASTMATH_IN_ORDER
 from vbc.simplices.locate import cell_of
 
 from .common import DATA, median_time, write_table
@@ -103,6 +108,73 @@ def _location_rows() -> list:
              t_old / t_new, "unrolled vs loops over d"]]
 
 
+@nb.njit(parallel=True, fastmath=FASTMATH_IN_ORDER)
+def _head_scalar_chains(h, W, b, ptr, sid):
+    """The head's logits as eight scalar running sums (the previous kernel)."""
+    H = h.shape[1]
+    out = np.empty(sid.shape[0], np.float32)
+    for i in nb.prange(h.shape[0]):
+        for j in range(ptr[i], ptr[i + 1]):
+            s = sid[j]
+            z = np.float32(0.0)
+            a0, a1, a2, a3, a4, a5, a6, a7 = z, z, z, z, z, z, z, z
+            k = 0
+            while k + 8 <= H:
+                a0 += h[i, k] * W[s, k]
+                a1 += h[i, k + 1] * W[s, k + 1]
+                a2 += h[i, k + 2] * W[s, k + 2]
+                a3 += h[i, k + 3] * W[s, k + 3]
+                a4 += h[i, k + 4] * W[s, k + 4]
+                a5 += h[i, k + 5] * W[s, k + 5]
+                a6 += h[i, k + 6] * W[s, k + 6]
+                a7 += h[i, k + 7] * W[s, k + 7]
+                k += 8
+            while k < H:
+                a0 += h[i, k] * W[s, k]
+                k += 1
+            out[j] = b[s] + (((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7)))
+    return out
+
+
+@nb.njit(parallel=True, fastmath=True)
+def _head_full_fastmath(h, W, b, ptr, sid):
+    """The head's logits as one running sum, reassociated by LLVM (not reproducible)."""
+    out = np.empty(sid.shape[0], np.float32)
+    for i in nb.prange(h.shape[0]):
+        for j in range(ptr[i], ptr[i + 1]):
+            s = sid[j]
+            a = np.float32(0.0)
+            for k in range(h.shape[1]):
+                a += h[i, k] * W[s, k]
+            out[j] = b[s] + a
+    return out
+
+
+def _head_rows() -> list:
+    from vbc.field.pairs_numba import pair_logits_forward
+    from vbc.geometry import read_cage, sample_inside
+    from vbc.simplices import build_virtual_simplices
+    from vbc.simplices.locate import SimplexLocator
+    from vbc.training import get_preset
+
+    cage = read_cage(DATA / "2d/woody_cage.txt")
+    vs = build_virtual_simplices(cage, max_per_vertex=get_preset("fast").max_per_vertex(2), seed=0)
+    r = 5e-3
+    X = sample_inside(cage, 6000, np.random.default_rng(1))  # unit frame
+    pairs = SimplexLocator(vs.corners_unit, dilate=r).pairs(torch.as_tensor(X), r)
+    ptr, sid = pairs.ptr.numpy(), pairs.sid.numpy()
+    rng = np.random.default_rng(2)
+    h = rng.standard_normal((len(X), 64)).astype(np.float32)
+    W = rng.standard_normal((len(vs.simplices), 64)).astype(np.float32)
+    b = rng.standard_normal(len(vs.simplices)).astype(np.float32)
+    f = {"vector": pair_logits_forward, "scalar": _head_scalar_chains, "full": _head_full_fastmath}
+    t = {k: median_time(lambda g=g: g(h, W, b, ptr, sid), repeat=31, warmup=2) for k, g in f.items()}
+    assert np.array_equal(pair_logits_forward(h, W, b, ptr, sid), _head_scalar_chains(h, W, b, ptr, sid))
+    return [[f"head logits, woody, {len(sid):,} pairs x 64", f"{1e3 * t['vector']:.2f} ms",
+             f"{1e3 * t['scalar']:.2f} ms", t["scalar"] / t["vector"],
+             f"8-wide vector vs 8 scalar chains (equal bits); full fast-math {1e3 * t['full']:.2f} ms"]]
+
+
 @nb.njit(parallel=True)
 def _distance_every_face(P, V, F):
     """The boundary distance as the minimum over every face (the previous kernel)."""
@@ -176,7 +248,7 @@ def _torch_rows() -> list:
 
 def main(quick: bool = False) -> None:
     torch.set_flush_denormal(True)
-    rows = _softplus_rows() + _location_rows() + _torch_rows() + _boundary_distance_rows() + _obj_rows()
+    rows = _softplus_rows() + _location_rows() + _head_rows() + _torch_rows() + _boundary_distance_rows() + _obj_rows()
     write_table("bench_kernels", "CPU kernel choices (microbenchmarks)",
                 ["what", "chosen", "alternative", "alternative / chosen", "note"], rows,
                 notes="Medians of repeated runs in one process; see bench/bench_kernels.py for each case.")
