@@ -81,7 +81,7 @@ def against(rev: str, cases: list[str] | None, repeats: int, steps2d: int, steps
                     runs.setdefault((name, side), []).append(r)
                     print(name, side, "compiling" if turn == 0 else "cached", r, flush=True)
     lines = ["# A seeded fit and inference: this tree against an earlier commit, side by side", "",
-             f"Machine: {machine()}. `python -m bench.bench_fit_against --against {rev}`: fresh subprocesses, the "
+             f"Machine: {machine()}. `python -m bench.bench_fit_against --against {rev} --repeats {repeats}`: fresh subprocesses, the "
              f"sides taking turns, each with its own numba cache: one compiling turn, then {repeats} cached "
              f"turns; medians of the cached turns. Default preset 'fast', TV, seed 0, fixed steps ({steps2d} in "
              f"2D, {steps3d} in 3D); inference: 100,000 seeded interior points, median of 5 calls.", "",

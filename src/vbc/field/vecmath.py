@@ -3,7 +3,7 @@
 Why by hand: numba calls libm's exp / log1p one element at a time (it vectorizes them only with
 Intel's SVML, which the pip builds of llvmlite do not link); in the CPU kernels of the field those
 calls dominated inference. These are plain polynomial loops that LLVM vectorizes when a kernel
-applies them over a buffer: about 5x faster than the libm calls, as fast as torch's softplus
+applies them over a buffer: about 7x faster than the libm calls, as fast as torch's softplus
 (bench/bench_kernels.md). Relative error about 1e-10
 against torch.nn.functional.softplus over [-700, 50] (tests/test_field.py).
 Kernels that use them must compile with ``error_model="numpy"`` so that the division does not

@@ -280,7 +280,7 @@ _boundary_distance_3d_slices = chunked(_boundary_distance_3d, (0, 1), lambda P, 
 
 def boundary_distance_3d(P: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """Distance (n,) from points P (n, 3) to the triangle mesh (V, F): the minimum over every
-    triangle, found 7-13x faster on the shipped cages (bench/bench_kernels.md).
+    triangle, found 4.7-11x faster on the shipped cages (bench/bench_kernels.md).
 
     Why by hand: scipy has no point-to-mesh distance, trimesh's needs rtree and is slow in bulk,
     and libigl is an optional copyleft extra. The nearest vertex on a face (a k-d tree) bounds

@@ -54,7 +54,7 @@ def cell_of(X, i, lo, cell, res):
 @nb.njit(cache=True, inline="always", fastmath=FASTMATH_IN_ORDER)
 def bary_of(A, o, s, X, i, d):
     """Barycentrics (b0, b1, b2, b3) of point X[i] in simplex s, b_{1..d} = A_s (x - o_s); b3 = 0
-    in 2D. Unrolled per dimension: with loops over a run-time d the kernels ran about 2x slower
+    in 2D. Unrolled per dimension: with loops over a run-time d the kernels ran up to 2x slower
     (bench/bench_kernels.md)."""
     if d == 2:
         y0 = X[i, 0] - o[s, 0]
