@@ -28,7 +28,7 @@ def head_logit(h, i, W, b, s):
     reassociation (vbc.kernel_flags) the order is the one written here."""
     hi, ws = h[i], W[s]
     a0, a1, a2, a3, a4, a5, a6, a7 = lane_sums8(hi, ws)
-    H = hi.shape[0]
+    H = min(hi.shape[0], ws.shape[0])  # as lane_sums8
     for k in range(H - H % 8, H):
         a0 += hi[k] * ws[k]
     return b[s] + (((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7)))

@@ -74,7 +74,11 @@ def sigmoid(l):
 
 _LANES = 8
 _VEC = ir.VectorType(ir.FloatType(), _LANES)
-_F32_ROW = types.Array(types.float32, 1, "C")
+
+
+def _is_f32_row(t) -> bool:
+    """A C-contiguous 1-d float32 array type, writable or not."""
+    return isinstance(t, types.Array) and t.dtype == types.float32 and t.ndim == 1 and t.layout == "C"
 
 
 @intrinsic
@@ -86,11 +90,11 @@ def lane_sums8(typingctx, x, y):
     Why by hand: with every fast-math flag but ``reassoc`` (vbc.kernel_flags) each lane's sum
     must be added in block order, and LLVM's loop vectorizer then keeps eight scalar chains
     (gathering each one's stride-8 elements) instead of one 8-wide vector: the head's logits ran
-    about 5x slower than with full fast-math. Here the eight lanes are one ``<8 x float>``
+    about 4x slower than with full fast-math (bench/bench_kernels.md). Here the eight lanes are one ``<8 x float>``
     register, loaded contiguously, multiplied and added in the same order and with the same
     fast-math flags as eight scalar sums: the same bits as the scalar loop, and no
     reassociation left for LLVM to choose (tests/test_field.py)."""
-    if x != _F32_ROW or y != _F32_ROW:
+    if not (_is_f32_row(x) and _is_f32_row(y)):
         return None  # a typing error: the caller passes contiguous float32 rows
     sig = types.UniTuple(types.float32, _LANES)(x, y)
     flags = tuple(sorted(FASTMATH_IN_ORDER))
