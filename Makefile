@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 # into .venv before running make; it is kept.
 TORCH  ?= torch==2.13.0
 
-.PHONY: setup demo test bench clean gpu-wheels gpu-check test-blender blender-env blender-addon
+.PHONY: setup demo test bench clean clean-kernels gpu-wheels gpu-check test-blender blender-env blender-addon
 
 setup: $(STAMP)
 
@@ -42,8 +42,12 @@ test: $(STAMP) $(GLTFV)
 bench: $(STAMP)
 	$(BIN)/python -m bench.run_all
 
-clean:
+clean: clean-kernels
 	rm -rf $(VENV) demo_out .pytest_cache tools/gltf-validator/node_modules
+
+# numba's on-disk kernel cache, which does not see a change in a helper inlined from another file
+clean-kernels:
+	find src -name '*.nbi' -delete -o -name '*.nbc' -delete
 
 # ---- the GPU check (issue 15): the GPU machine has Python 3.12 + CUDA torch and no network.
 # `make gpu-wheels` (here, with network) fills .whl/ (ignored) with the x86-64 CPython 3.12 wheels
