@@ -15,6 +15,6 @@ FASTMATH_IN_ORDER = {"nnan", "ninf", "nsz", "contract", "arcp", "afn"}
 every LLVM fast-math flag but ``reassoc``, so each sum is added in the order the source writes
 it. No NaN / infinity semantics, as before (the callers send no non-finite values; see
 ``field/infer_numba.py``). Inference's fused kernel (``infer_coords``) keeps full fast-math: it
-is not iterated, so its last-bit differences stay in the last bit; but its head logits are the
-training kernels' in-order sums (``head_logit``: ``vecmath.lane_sums8`` sets its own flags). The cost is measured side by
-side in ``bench/bench_fit_against_81791b7.md``."""
+is not iterated, so its last-bit differences stay in the last bit (its head's eight lanes,
+``vecmath.lane_sums8``, keep these flags there: they set their own). The cost is measured side
+by side in ``bench/bench_fit_against_81791b7.md``."""

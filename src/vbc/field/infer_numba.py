@@ -7,7 +7,8 @@ torch three times. Fused, a point's candidates are tested, scored and mixed whil
 cache, and nothing but W is written. Same function as ``VBCModel.coords_pairs``: the location rule
 of ``simplices/locate.py`` and the mixture rule of ``field/mixture.py`` (``finish_row``);
 barycentrics and the mixture in float64, the logits in float32 like the network, by the
-training kernels' in-order ``head_logit`` (the same logits bit for bit). Compiled with
+training kernels' ``head_logit`` (its eight in-order lanes; the tree adding them may be
+reassociated here). Compiled with
 fast-math, the kernel cannot see non-finite values: the caller sends a field with non-finite
 features or weights down the pair path instead (``VBCModel._coords_fused``).
 """

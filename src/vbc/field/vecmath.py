@@ -90,10 +90,12 @@ def lane_sums8(typingctx, x, y):
     Why by hand: with every fast-math flag but ``reassoc`` (vbc.kernel_flags) each lane's sum
     must be added in block order, and LLVM's loop vectorizer then keeps eight scalar chains
     (gathering each one's stride-8 elements) instead of one 8-wide vector: the head's logits ran
-    about 4x slower than with full fast-math (bench/bench_kernels.md). Here the eight lanes are one ``<8 x float>``
-    register, loaded contiguously, multiplied and added in the same order and with the same
-    fast-math flags as eight scalar sums: the same bits as the scalar loop, and no
-    reassociation left for LLVM to choose (tests/test_field.py)."""
+    about 4x slower than with full fast-math (bench/bench_kernels.md). Here the eight lanes are
+    one ``<8 x float>`` register, loaded contiguously, multiplied and added in the same order and
+    with the same fast-math flags as eight scalar sums: the same bits as the scalar loop, and no
+    reassociation left for LLVM to choose (tests/test_field.py). The flags are set on each
+    instruction, so a caller compiled with full fast-math (inference) does not add ``reassoc``:
+    numba's fast-math pass gives its flags only to float instructions that have none."""
     if not (_is_f32_row(x) and _is_f32_row(y)):
         return None  # a typing error: the caller passes contiguous float32 rows
     sig = types.UniTuple(types.float32, _LANES)(x, y)
