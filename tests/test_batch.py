@@ -278,6 +278,25 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def test_an_address_nothing_listens_at_fails_in_one_line_before_ray_joins(tmp_path, capsys):
+    """Not Ray's 90 s of connection retries: a TCP probe finds the closed port first."""
+    pytest.importorskip("ray", reason="Ray is not installed (pip install 'vbc[ray]')")
+    from vbc.batch.run import ray_head
+
+    assert ray_head("10.0.0.5:6379") == ("10.0.0.5", 6379)
+    assert ray_head("ray://head.example:10001") == ("head.example", 10001)
+    assert ray_head("[::1]:6379") == ("::1", 6379)
+    assert ray_head("auto") is None and ray_head("local") is None and ray_head("h:99999") is None
+    jf = write_jobs(tmp_path / "jobs.toml", [{"name": "a", "cage": str(G_CAGE)}])
+    port = _free_port()
+    rc, _, err = run_cli(["batch", jf, "-o", tmp_path / "o", "--engine", "ray", "--address",
+                          f"127.0.0.1:{port}"], capsys)
+    line = error_line(err)
+    assert rc == 2 and f"cannot join Ray at 127.0.0.1:{port}: cannot reach 127.0.0.1:{port} (" in line, err
+    assert f"ray start --head --port={port}" in line and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o" / "summary.json").exists()
+
+
 @pytest.fixture
 def ray_cluster(monkeypatch):
     """A real local Ray cluster on 127.0.0.1 with 2 CPUs (ray start --head ... ; ray stop)."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import sys
 import time
 from pathlib import Path
@@ -21,6 +22,8 @@ from .jobs import Job
 from .steps import run_phase
 
 ENGINES = ("local", "ray")
+PROBE_S = 5.0
+"""Seconds to wait for a TCP answer from ``--address`` before Ray is asked to join it."""
 INTERRUPTED = "interrupted; rerun the batch to resume"
 
 
@@ -84,9 +87,37 @@ def _ray():
     return ray
 
 
+def ray_head(address: str) -> tuple[str, int] | None:
+    """(host, port) that a Ray address names ("HOST:PORT", "ray://HOST:PORT", "[IPv6]:PORT"), or
+    None for one Ray resolves by itself ("auto", "local", no port)."""
+    a = address.strip().split("://", 1)[-1].split("/", 1)[0]
+    host, sep, port = a.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        return None
+    return host.strip("[]"), int(port)
+
+
+def probe_head(address: str, timeout: float = PROBE_S) -> None:
+    """Raise VBCError unless something accepts a TCP connection at the address's host and port.
+
+    Why: ``ray.init`` retries an address where nothing listens for over 90 s before it fails
+    (its GCS connection retries); a refused or silent port is known in at most ``timeout`` s."""
+    head = ray_head(address)
+    if head is None:
+        return
+    try:
+        socket.create_connection(head, timeout=timeout).close()
+    except OSError as e:
+        why = e.strerror or str(e) or type(e).__name__
+        raise VBCError(f"cannot join Ray at {address}: cannot reach {head[0]}:{head[1]} ({why}); "
+                       f"start the head there (ray start --head --port={head[1]}) or fix --address")
+
+
 def _run_ray(jobs, outdir, workers, address, on_done):
     ray = _ray()
     kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+    if address:
+        probe_head(address)
     try:
         if address:
             ray.init(address=address, **kw)
