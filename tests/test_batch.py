@@ -279,7 +279,7 @@ def _free_port() -> int:
 
 
 def test_an_address_nothing_listens_at_fails_in_one_line_before_ray_joins(tmp_path, capsys):
-    """Not Ray's 90 s of connection retries: a TCP probe finds the closed port first."""
+    """Not Ray's connection retries: a TCP probe finds the closed port first."""
     pytest.importorskip("ray", reason="Ray is not installed (pip install 'vbc[ray]')")
     from vbc.batch.run import ray_head
 

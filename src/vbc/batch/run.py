@@ -100,7 +100,7 @@ def ray_head(address: str) -> tuple[str, int] | None:
 def probe_head(address: str, timeout: float = PROBE_S) -> None:
     """Raise VBCError unless something accepts a TCP connection at the address's host and port.
 
-    Why: ``ray.init`` retries an address where nothing listens for over 90 s before it fails
+    Why: ``ray.init`` keeps retrying an address where nothing listens before it fails
     (its GCS connection retries); a refused or silent port is known in at most ``timeout`` s."""
     head = ray_head(address)
     if head is None:
