@@ -202,3 +202,116 @@ def test_gif_refuses_frame_rates_it_cannot_hold(tmp_path, fps):
                 fps=0.002)  # a 500 s frame is fine
     with pytest.raises(VBCError, match="2 equal frames in a row"):  # merged by Pillow into one of 1,000 s
         write_video(tmp_path / "c.gif", ims, fps=0.002)
+
+
+# --------------------------------------------------------------------------- streaming
+@pytest.fixture
+def gingerbread_frames():
+    from vbc.applications.animate import DeformedFrames
+
+    cage = read_cage(bundled("2d/gingerbread_cage.txt"))
+    mesh = read_mesh(bundled("2d/gingerbread_mesh.obj"))
+    b = bind(MeanValue2D(cage), mesh.V)
+    cages = inbetween(np.stack([cage.V, cage.V * 1.3 + 4.0, cage.V[::-1][np.r_[-1, : len(cage.V) - 1]]]), 9,
+                      "catmull-rom")
+    return DeformedFrames(b, cages), animate_mesh(b, cages), mesh.F
+
+
+def test_deformed_frames_are_the_animated_meshes_read_one_at_a_time(gingerbread_frames):
+    from vbc.applications.animate import DeformedFrames
+
+    lazy, frames, _ = gingerbread_frames
+    assert len(lazy) == 9 and lazy.reads == 0  # nothing deformed until read
+    for a, b in zip(lazy, frames, strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(lazy[-1], frames[-1])
+    assert lazy.reads == 10 and lazy.ms_per_frame >= 0
+    cages = [c for c in lazy.cages]
+    cages[7] = np.where(cages[7] == cages[7].max(), np.nan, cages[7])
+    with pytest.raises(VBCError, match="NaN"):  # every cage is checked up front, not when its frame is read
+        DeformedFrames(lazy.binding, cages)
+
+
+def test_point_caches_and_frame_folders_read_each_frame_once(gingerbread_frames, tmp_path):
+    """Streamed from DeformedFrames, a PC2 / USD cache / frame folder is the file of the stacked
+    array, byte for byte, and each frame is deformed exactly once."""
+    from vbc.applications.animate import write_point_cache
+
+    lazy, frames, F = gingerbread_frames
+    exts = [".pc2"]
+    try:
+        import pxr  # noqa: F401
+
+        exts.append(".usda")
+    except ImportError:
+        pass
+    for ext in exts:
+        reads = lazy.reads
+        write_point_cache(tmp_path / f"lazy{ext}", lazy, F, fps=12)
+        assert lazy.reads - reads == len(frames)
+        write_point_cache(tmp_path / f"array{ext}", frames, F, fps=12)
+        assert (tmp_path / f"lazy{ext}").read_bytes() == (tmp_path / f"array{ext}").read_bytes()
+    reads = lazy.reads
+    write_frames_dir(tmp_path / "lazy", lazy, F)
+    assert lazy.reads - reads == len(frames)
+    write_frames_dir(tmp_path / "array", frames, F)
+    for i in range(len(frames)):
+        name = f"frame_{i:04d}.obj"
+        assert (tmp_path / "lazy" / name).read_bytes() == (tmp_path / "array" / name).read_bytes()
+
+
+def test_a_cache_frame_of_another_size_or_beyond_float32_leaves_no_file(tmp_path):
+    from vbc.applications.animate import write_point_cache
+
+    V, F = cube_mesh()
+    for ext in (".pc2", ".usda") if _has_usd() else (".pc2",):
+        with pytest.raises(VBCError, match="frame 2 has 7 points, frame 0 8"):
+            write_point_cache(tmp_path / f"a{ext}", (v for v in [V, V, V[:7]]), F)
+        with pytest.raises(VBCError, match="frame 1 contains NaN or infinite .*float32"):
+            write_point_cache(tmp_path / f"a{ext}", [V, V * 1e39], F)
+    assert list(tmp_path.iterdir()) == []
+
+
+def _has_usd() -> bool:
+    try:
+        import pxr  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def test_a_renderer_and_a_video_read_from_a_stream_match_the_array(gingerbread_frames, tmp_path):
+    lazy, frames, F = gingerbread_frames
+    r_array = FrameRenderer(F, frames, size=64)
+    r_lazy = FrameRenderer(F, iter(lazy), size=64)  # one pass for the view box
+    np.testing.assert_array_equal(r_lazy.lo, r_array.lo)
+    np.testing.assert_array_equal(r_lazy.hi, r_array.hi)
+    images = [r_array.render(V) for V in frames]
+    write_video(tmp_path / "array.gif", images, fps=10)
+    write_video(tmp_path / "lazy.gif", (r_lazy.render(V) for V in lazy), fps=10)
+    assert (tmp_path / "lazy.gif").read_bytes() == (tmp_path / "array.gif").read_bytes()
+    with pytest.raises(VBCError, match="no frames to render"):
+        FrameRenderer(F, iter(()))
+
+
+@pytest.mark.parametrize("ext", [".gif", ".mp4"])
+def test_a_video_frame_of_another_size_or_a_failing_frame_leaves_no_file(tmp_path, ext):
+    if ext == ".mp4":
+        try:
+            ffmpeg_exe()
+        except VBCError:
+            pytest.skip("no ffmpeg (pip install imageio-ffmpeg)")
+    ims = [np.zeros((16, 16, 3), np.uint8), np.ones((16, 16, 3), np.uint8), np.zeros((16, 18, 3), np.uint8)]
+    with pytest.raises(VBCError, match="frame 2 is 18x16 pixels, frame 0 16x16"):
+        write_video(tmp_path / f"a{ext}", iter(ims), fps=10)
+
+    def failing():
+        yield ims[0]
+        yield ims[1]
+        raise RuntimeError("renderer failed")
+
+    with pytest.raises(RuntimeError, match="renderer failed"):
+        write_video(tmp_path / f"a{ext}", failing(), fps=10)
+    with pytest.raises(VBCError, match="no frames to write"):
+        write_video(tmp_path / f"a{ext}", iter(()), fps=10)
+    assert list(tmp_path.iterdir()) == []

@@ -1,6 +1,7 @@
 """Failures outside the input files: unwritable outputs, unsupported devices, flags checked
 only deep inside, coordinates beyond the computable range and OBJ index mistakes. Each gives
 one ``vbc: error`` line and exit code 2, and leaves no output file."""
+import importlib.util
 import os
 
 import numpy as np
@@ -293,15 +294,17 @@ def test_cage_flags_on_a_command_that_reads_no_cage_are_refused(tmp_path, capsys
 
 def test_sizes_beyond_the_machine_are_refused_up_front(tmp_path, capsys):
     """Sizes that used to run out of memory or time (a 100,000-pixel video, 10^8 frames, a 20,000-pixel
-    heat map) are refused before any work, naming the flag."""
+    heat map, and what a GIF or USD file keeps until written) are refused before any work, naming the flag."""
     bishop = [bundled(f"3d/bishop_{s}.obj") for s in ("cage", "mesh", "cage_deformed")]
     src = ["--coords", "mvc", "--cage", bishop[0], bishop[1], bishop[2], "--from-rest"]
     _expect(["animate", *src, "--size", "100000", "-o", tmp_path / "a.gif"], capsys,
             "--size 100000: give 16 to 4096 pixels")
     _expect(["animate", *src, "--frames", "20000", "--size", "1024", "-o", tmp_path / "a.gif"], capsys,
-            "the rendered video would take 58.6 GiB")
-    _expect(["animate", *src, "--frames", "30000", "--frames-dir", tmp_path / "fr"], capsys,
-            "--frames 30000: the deformed meshes (8,157 vertices each) would take 5.5 GiB; use at most")
+            "the GIF's frames, kept until written, would take 19.5 GiB")
+    if importlib.util.find_spec("pxr"):  # usd-core keeps every time sample; PC2 and frame folders stream
+        _expect(["animate", *src, "--frames", "100000", "-o", tmp_path / "a.usdc"], capsys,
+                "--frames 100000: the USD time samples in float32 (8,157 vertices each) would take 9.1 GiB; "
+                "use at most")
     _expect(["animate", *src, "--frames", "100000000", "--frames-dir", tmp_path / "fr"], capsys, "--frames")
     _expect(["export", "--coords", "mvc", "--cage", bishop[0], bishop[1], "--keys", bishop[2], "--from-rest",
              "--frames", "100000000", "--negative", "clamp", "-o", tmp_path / "a.glb"], capsys,

@@ -1,5 +1,7 @@
 """The memory a process may use: a container's cgroup limit (versions 1 and 2) counts, not only
 the machine's free memory, so a refusal comes in one line before the kernel's kill."""
+import re
+
 import pytest
 
 from vbc import resources
@@ -70,11 +72,8 @@ def test_the_simplex_search_and_the_pair_memo_heed_a_container_limit(monkeypatch
     assert memo_budget("cpu") == min(PAIR_MEMO_BYTES, resources.machine_available() // 4)
 
 
-def test_an_animation_is_held_to_half_of_what_a_container_leaves(tmp_path, capsys, monkeypatch):
+def test_an_animation_is_held_to_half_of_what_a_container_leaves(monkeypatch):
     from vbc.applications.animate import MAX_FRAMES_BYTES, check_frames_memory, frames_budget
-    from vbc.demo import bundled
-
-    from .conftest import error_line, run_cli
 
     monkeypatch.setattr(resources, "cgroup_available", lambda: GiB // 2)
     assert frames_budget() == GiB // 4 < MAX_FRAMES_BYTES
@@ -83,7 +82,32 @@ def test_an_animation_is_held_to_half_of_what_a_container_leaves(tmp_path, capsy
                                        r"0.4 GiB \(of the 0.25 GiB allowed: half the memory free to this "
                                        r"process\); use at most 1,371 frames"):
         check_frames_memory(2_000, 8_157, 3)
-    bishop = [bundled(f"3d/bishop_{s}.obj") for s in ("cage", "mesh", "cage_deformed")]
-    rc, _, err = run_cli(["animate", "--coords", "mvc", "--cage", bishop[0], bishop[1], bishop[2], "--from-rest",
-                          "--frames", "2000", "--frames-dir", tmp_path / "fr"], capsys)
-    assert rc == 2 and "use at most 1,371 frames" in error_line(err) and not list(tmp_path.iterdir())
+    with pytest.raises(VBCError, match=r"use at most 2,742 frames"):  # float32, as USD keeps time samples
+        check_frames_memory(4_000, 8_157, 3, itemsize=4)
+
+
+def test_an_animation_streams_where_it_can_and_is_sized_where_it_cannot(tmp_path, capsys, monkeypatch):
+    """PC2 and --frames-dir read the deformed meshes one at a time, so an animation whose meshes
+    would not fit the budget is written; USD (usd-core keeps the samples) and GIF (Pillow keeps the
+    frames) are refused in one line before binding, naming the frame count that fits."""
+    from vbc.demo import bundled
+    from vbc.geometry import read_mesh
+
+    from .conftest import error_line, run_cli
+
+    monkeypatch.setattr(resources, "cgroup_available", lambda: 2 << 20)  # budget 1 MiB
+    sphere = [bundled(f"3d/sphere_{s}.obj") for s in ("cage", "mesh", "cage_deformed")]
+    head = ["animate", "--coords", "mvc", "--cage", sphere[0], sphere[1], sphere[2], "--from-rest"]
+    n = len(read_mesh(sphere[1]).V)
+    assert 100 * n * 3 * 8 > 1 << 20  # the float64 meshes of 100 frames exceed the budget
+    rc, _, err = run_cli([*head, "--frames", "100", "-o", tmp_path / "a.pc2", "--frames-dir", tmp_path / "fr"],
+                         capsys)
+    assert rc == 0, err
+    assert (tmp_path / "a.pc2").stat().st_size == 32 + 100 * n * 12 and len(list((tmp_path / "fr").iterdir())) == 100
+    for out, match in (("b.usda", r"--frames 200: the USD time samples .* use at most 136 frames"),
+                       ("c.gif", r"--frames 200 --size 480: the GIF's frames, kept until written, would take")):
+        if out.endswith(".usda"):
+            pytest.importorskip("pxr")
+        rc, _, err = run_cli([*head, "--frames", "200", "-o", tmp_path / out], capsys)
+        assert rc == 2 and re.search(match, error_line(err)), err
+        assert not (tmp_path / out).exists()

@@ -1,19 +1,31 @@
 """Animation: keyframed cages inbetweened, applied to a bound mesh, written as GIF / MP4 / OBJs.
 
 * :func:`inbetween` — cage vertex positions for every frame (linear or Catmull-Rom).
-* :func:`animate_mesh` — the deformed mesh vertices for every frame (``Binding.deform`` per frame).
+* :class:`DeformedFrames` — the deformed mesh of every frame, deformed when read, so the writers
+  below hold one frame at a time; :func:`animate_mesh` stacks them all into one array.
 * :func:`write_video` — GIF (Pillow) or MP4 (ffmpeg through ``imageio-ffmpeg`` or on the PATH) of
   RGB frames; the frames are drawn by :class:`vbc.viz.render.FrameRenderer`.
 * :func:`write_frames_dir` — one mesh file per frame, written atomically.
 * :func:`write_point_cache` — the frames as a point cache: USD time-sampled points (usd-core) or
   PC2 (Blender's Mesh Cache modifier), written atomically (:mod:`vbc.applications.export`).
+
+Every writer takes its frames as any iterable (a sized one, such as :class:`DeformedFrames` or an
+array, where the count is written before the frames) and reads them once, in order. What stays in
+memory while writing: one frame for PC2, MP4 and ``--frames-dir``; every frame's points as float32
+for USD (usd-core keeps a layer's time samples until it is saved); every frame as 8-bit palette
+pixels for GIF (Pillow merges equal frames before writing); ``vbc animate`` sizes these with
+:func:`check_frames_memory` before binding.
 """
 from __future__ import annotations
 
+import contextlib
+import itertools
 import os
 import re
 import shutil
 import tempfile
+import time
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -54,13 +66,15 @@ def check_frame_count(n_frames) -> None:
 
 
 def check_frames_memory(n_frames: int, n_vertices: int, dim: int, flag: str = "--frames",
-                        what: str = "the deformed meshes", smaller: str = "a smaller mesh") -> None:
+                        what: str = "the deformed meshes", smaller: str = "a smaller mesh",
+                        itemsize: int = 8) -> None:
     """VBCError if ``n_frames`` shapes of ``n_vertices`` points (deformed meshes; for an export the
-    animated cages) would exceed :func:`frames_budget` as float64."""
-    need = int(n_frames) * int(n_vertices) * int(dim) * 8
+    animated cages) would exceed :func:`frames_budget` at ``itemsize`` bytes per coordinate
+    (8: float64; 4: float32, as USD keeps time samples)."""
+    need = int(n_frames) * int(n_vertices) * int(dim) * int(itemsize)
     budget = frames_budget()
     if need > budget:
-        most = budget // max(1, n_vertices * dim * 8)
+        most = budget // max(1, n_vertices * dim * itemsize)
         room = "" if budget == MAX_FRAMES_BYTES else \
             f" (of the {budget / 2**30:.2f} GiB allowed: half the memory free to this process)"
         fix = f"use at most {most:,} frames or {smaller}" if most >= 2 else f"use {smaller} or free memory"
@@ -122,12 +136,60 @@ def inbetween(keys, n_frames: int, method: str = "linear", loop: bool = False) -
                   + (-p0 + 3 * p1 - 3 * p2 + p3) * u3)
 
 
+class DeformedFrames(Sequence):
+    """The mesh deformed by each of T cages, computed when read: a sequence of T (n, d) arrays.
+
+    Every cage is checked up front (count, dimension, dtype, finite, scale: ``Binding.check_cage``),
+    so reading a frame cannot fail on its cage. Nothing is kept: each read deforms again (a sparse or
+    dense product, milliseconds per frame), so a writer that streams holds one frame, and two
+    writers each read the frames once. ``seconds`` and ``reads`` add up the time spent deforming
+    and the frames deformed.
+
+    Parameters
+    ----------
+    binding : vbc.applications.Binding
+    cages : (T, K, d) array or sequence of (K, d) arrays, T >= 1
+    """
+
+    def __init__(self, binding, cages):
+        self.binding = binding
+        self.cages = [binding.check_cage(c) for c in cages]
+        if not self.cages:
+            raise VBCError("no cages to animate")
+        self.seconds = 0.0
+        self.reads = 0
+
+    def __len__(self) -> int:
+        return len(self.cages)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        t0 = time.perf_counter()
+        V = self.binding.deform(self.cages[i], check=False)
+        self.seconds += time.perf_counter() - t0
+        self.reads += 1
+        return V
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        return (self[i] for i in range(len(self)))
+
+    @property
+    def ms_per_frame(self) -> float:
+        """Mean milliseconds one deformation took (NaN before any read)."""
+        return self.seconds * 1e3 / self.reads if self.reads else float("nan")
+
+
 def animate_mesh(binding, cages) -> np.ndarray:
-    """(T, n, d) deformed mesh vertices for T cages (T, K, d)."""
-    cages = [binding.check_cage(c) for c in cages]  # every frame: count, dimension, dtype, finite, scale
-    if not cages:
-        raise VBCError("no cages to animate")
-    return np.stack([binding.deform(c, check=False) for c in cages])
+    """(T, n, d) deformed mesh vertices for T cages (T, K, d), all in memory
+    (:class:`DeformedFrames` reads them one at a time)."""
+    return np.stack(list(DeformedFrames(binding, cages)))
+
+
+def sized(frames: Iterable) -> Sequence | np.ndarray:
+    """``frames`` itself if it has a length (an array, a list, :class:`DeformedFrames`), else a
+    list of it: writers that put the count before the frames need it first."""
+    return frames if hasattr(frames, "__len__") else list(frames)
 
 
 # --------------------------------------------------------------------------- writers
@@ -189,46 +251,80 @@ def ffmpeg_exe() -> str:
                    "or write a .gif instead")
 
 
+def _same_size_frames(images: Iterable) -> Iterator[np.ndarray]:
+    """The RGB uint8 (h, w, 3) part of each image, one at a time; VBCError on no image, or on one
+    whose size differs from the first's (a video has one frame size)."""
+    first = None
+    for i, im in enumerate(images):
+        im = np.asarray(im)
+        if im.ndim != 3 or im.shape[2] < 3:
+            raise VBCError(f"frame {i}: an image is an (h, w, 3) RGB array, got shape {im.shape}")
+        im = np.ascontiguousarray(im[..., :3], dtype=np.uint8)
+        if first is None:
+            first = im.shape
+        elif im.shape != first:
+            raise VBCError(f"frame {i} is {im.shape[1]}x{im.shape[0]} pixels, frame 0 {first[1]}x{first[0]}: "
+                           "every frame of a video has the same size")
+        yield im
+    if first is None:
+        raise VBCError("no frames to write")
+
+
 def write_video(path, images, fps: float = 24.0) -> None:
-    """Write RGB uint8 images (same size) as GIF (Pillow) or MP4 (H.264, ffmpeg), atomically."""
+    """Write RGB uint8 images (same size) as GIF (Pillow) or MP4 (H.264, ffmpeg), atomically.
+
+    ``images`` is any iterable, read once: an MP4 is piped to ffmpeg a frame at a time; a GIF's
+    frames are kept by Pillow (as 8-bit palette images) until it writes the file.
+    """
     import subprocess
 
     from ..geometry.io import atomic_path
 
     check_fps(fps)
     path = check_video_path(path, fps)
-    images = [np.ascontiguousarray(im[..., :3], dtype=np.uint8) for im in images]
-    if not images:
-        raise VBCError("no frames to write")
+    frames = _same_size_frames(images)
     with atomic_path(path) as tmp:
         if path.suffix.lower() == ".gif":
             from PIL import Image
 
             delay = int(round(1000 / fps))
-            run = longest = 1  # Pillow merges equal consecutive frames, adding up their delays
-            for a, b in zip(images, images[1:]):
-                run = run + 1 if np.array_equal(a, b) else 1
-                longest = max(longest, run)
-            if longest * delay > 655_350:
-                raise VBCError(f"--fps {fps:g}: {longest} equal frames in a row become one GIF frame of "
-                               f"{longest * delay / 1000:g} s, and a GIF frame lasts at most 655 s; raise "
-                               "--fps or write .mp4")
-            ims = [Image.fromarray(im) for im in images]
-            ims[0].save(tmp, format="GIF", save_all=True, append_images=ims[1:],
-                        duration=delay, loop=0, optimize=False)
+
+            def checked():
+                # Pillow merges equal consecutive frames, adding up their delays, and a GIF frame
+                # lasts at most 655.35 s: refuse a run of equal frames too long for one
+                prev, run = None, 0
+                for im in frames:
+                    run = run + 1 if prev is not None and np.array_equal(prev, im) else 1
+                    if run * delay > 655_350:
+                        raise VBCError(f"--fps {fps:g}: {run} equal frames in a row become one GIF frame of "
+                                       f"{run * delay / 1000:g} s, and a GIF frame lasts at most 655 s; raise "
+                                       "--fps or write .mp4")
+                    prev = im
+                    yield Image.fromarray(im)
+
+            ims = checked()
+            next(ims).save(tmp, format="GIF", save_all=True, append_images=ims,
+                           duration=delay, loop=0, optimize=False)
         else:
-            h, w = images[0].shape[:2]
+            first = next(frames)
+            h, w = first.shape[:2]
             h2, w2 = h - h % 2, w - w % 2  # yuv420p needs even sizes
             cmd = [ffmpeg_exe(), "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
                    "-s", f"{w2}x{h2}", "-r", f"{fps}", "-i", "-", "-an", "-vcodec", "libx264",
                    "-pix_fmt", "yuv420p", "-f", "mp4", str(tmp)]
             proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
             try:
-                for im in images:
+                for im in itertools.chain([first], frames):
                     proc.stdin.write(im[:h2, :w2].tobytes())
             except BrokenPipeError:
-                pass
-            proc.stdin.close()
+                pass  # ffmpeg stopped: its exit code and message say why
+            except BaseException:
+                proc.kill()  # a frame failed (or the user stopped): leave no ffmpeg behind
+                proc.wait()
+                raise
+            finally:
+                with contextlib.suppress(BrokenPipeError):
+                    proc.stdin.close()
             err = proc.stderr.read().decode(errors="replace").strip()
             if proc.wait() != 0:
                 raise VBCError(f"ffmpeg failed writing {path}: {err.splitlines()[-1] if err else 'unknown error'}")
@@ -271,11 +367,15 @@ def write_frames_dir(path, frames, F, pattern: str = "frame_{:04d}.obj", progres
     A new folder is written as a temp folder beside it and renamed into place. In a folder of an
     earlier run's frames, the new frames are written into a temp folder inside it first, then moved
     over the old ones, and old frames beyond the new count are removed: a failure while writing
-    leaves the old frames as they were, and no other file is ever touched.
+    leaves the old frames as they were, and no other file is ever touched. ``frames`` is read once,
+    a frame at a time.
     """
     from ..geometry.io import write_mesh
 
     path = check_frames_dir(path)
+    frames = sized(frames)
+    if not len(frames):
+        raise VBCError("no frames to write")
     names = [pattern.format(i) for i in range(len(frames))]
     if not all(FRAME_RE.match(n) for n in names):
         raise VBCError(f"pattern {pattern!r}: frame files must be named frame_NNNN.obj / .off / .ply / .stl")

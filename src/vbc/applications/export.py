@@ -30,6 +30,7 @@ from __future__ import annotations
 import base64
 import json
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -611,20 +612,45 @@ def write_usd_skel(path, sm: SkinnedMesh) -> None:
 
 
 def write_usd_points(path, frames, F, fps: float = 24.0) -> None:
-    """A point cache as USD: one Mesh whose ``points`` are time-sampled at time codes 0..T-1."""
+    """A point cache as USD: one Mesh whose ``points`` are time-sampled at time codes 0..T-1.
+
+    ``frames`` (T of (n, d)) is read once, a frame at a time; usd-core keeps the samples (float32)
+    in its layer until the file is written.
+    """
+    from .animate import sized
+
     Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt = import_pxr()
-    frames = [_as3d(V) for V in frames]
-    if not frames:
+    frames = sized(frames)
+    if not len(frames):
         raise VBCError("no frames to write")
     F = np.asarray(F, dtype=np.int64)
     stage = _new_stage(Usd, UsdGeom, fps, len(frames))
     xf = UsdGeom.Xform.Define(stage, "/Root")
     stage.SetDefaultPrim(xf.GetPrim())
-    mesh = _usd_mesh(stage, UsdGeom, Vt, "/Root/Mesh", frames[0], F)
-    pts = mesh.GetPointsAttr()
-    for i, V in enumerate(frames):
-        pts.Set(Vt.Vec3fArray.FromNumpy(V.astype(np.float32)), Usd.TimeCode(i))
+    mesh = pts = None
+    for i, V in enumerate(_float32_frames(frames)):
+        if mesh is None:
+            mesh = _usd_mesh(stage, UsdGeom, Vt, "/Root/Mesh", V, F)
+            pts = mesh.GetPointsAttr()
+        pts.Set(Vt.Vec3fArray.FromNumpy(V), Usd.TimeCode(i))
     _usd_export(path, stage)
+
+
+def _float32_frames(frames) -> Iterator[np.ndarray]:
+    """Each frame as (n, 3) float32 (2D gets z = 0), read one at a time; VBCError on a frame with
+    another point count than the first or a coordinate that is not finite in float32."""
+    n = None
+    for i, V in enumerate(frames):
+        with np.errstate(over="ignore", invalid="ignore"):  # beyond float32 becomes inf: refused below
+            A = _as3d(V).astype("<f4")
+        if n is None:
+            n = len(A)
+        elif len(A) != n:
+            raise VBCError(f"frame {i} has {len(A)} points, frame 0 {n}: every frame has the mesh's points")
+        if not np.isfinite(A).all():
+            raise VBCError(f"frame {i} contains NaN or infinite coordinates (or beyond float32's range); "
+                           "nothing was written")
+        yield A
 
 
 # --------------------------------------------------------------------------- PC2
@@ -636,21 +662,27 @@ def write_pc2(path, frames, start_frame: float = 0.0, sample_rate: float = 1.0) 
 
     Header: ``b"POINTCACHE2\\0"``, int32 version 1, int32 points, float32 start frame, float32
     sample rate (frames between samples), int32 samples; then float32 x y z per point per sample.
+    ``frames`` (T of (n, d)) is read once and written a frame at a time (a sized iterable, such as
+    :class:`vbc.applications.animate.DeformedFrames`, holds one frame in memory).
     """
     from ..geometry.io import atomic_path
+    from .animate import sized
 
-    frames = list(frames)
-    if not frames:
+    frames = sized(frames)
+    T = len(frames)
+    if not T:
         raise VBCError("no frames to write")
-    frames = np.stack([_as3d(V) for V in frames]).astype("<f4")
-    if not np.isfinite(frames).all():
-        raise VBCError("frames contain NaN or infinite coordinates; nothing was written")
-    T, n, _ = frames.shape
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
-            fh.write(PC2_MAGIC)
-            fh.write(struct.pack("<iiffi", 1, n, float(start_frame), float(sample_rate), T))
-            fh.write(frames.tobytes())
+            written = 0
+            for A in _float32_frames(frames):
+                if not written:
+                    fh.write(PC2_MAGIC)
+                    fh.write(struct.pack("<iiffi", 1, len(A), float(start_frame), float(sample_rate), T))
+                fh.write(A.tobytes())
+                written += 1
+            if written != T:
+                raise VBCError(f"{written} frames came of the {T} announced; nothing was written")
 
 
 # --------------------------------------------------------------------------- one call

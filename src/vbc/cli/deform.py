@@ -281,8 +281,8 @@ def run_interpolate(args) -> int:
 
 
 def run_animate(args) -> int:
-    from ..applications.animate import (CACHE_EXTS, VIDEO_EXTS, animate_mesh, check_video_path, inbetween,
-                                        check_frames_dir, check_frames_memory, frames_budget,
+    from ..applications.animate import (CACHE_EXTS, VIDEO_EXTS, DeformedFrames, check_frames_dir,
+                                        check_frames_memory, check_video_path, frames_budget, inbetween,
                                         write_frames_dir, write_point_cache, write_video)
     from ..applications.interpolate import values_to_colors
     from ..geometry.io import read_deformed_cage
@@ -306,9 +306,11 @@ def run_animate(args) -> int:
         check_frames_dir(args.frames_dir)  # before binding: new, or only an earlier run's frames
     if not 16 <= args.size <= MAX_VIDEO_SIZE:
         raise VBCError(f"--size {args.size}: give 16 to {MAX_VIDEO_SIZE} pixels")
-    if args.out and not cache and args.frames * args.size ** 2 * 3 > frames_budget():  # rendered frames
-        raise VBCError(f"--frames {args.frames} --size {args.size}: the rendered video would take "
-                       f"{args.frames * args.size ** 2 * 3 / 2**30:.1f} GiB; use fewer --frames or a smaller --size")
+    ext = Path(args.out).suffix.lower() if args.out else ""
+    gif_bytes = args.frames * args.size ** 2  # Pillow keeps a GIF's frames (8-bit palette) until it
+    if ext == ".gif" and gif_bytes > frames_budget():  # writes them; an MP4 is piped to ffmpeg
+        raise VBCError(f"--frames {args.frames} --size {args.size}: the GIF's frames, kept until written, would "
+                       f"take {gif_bytes / 2**30:.1f} GiB; use fewer --frames, a smaller --size or write .mp4")
     if args.values and (cache or not args.out):
         raise VBCError("--values colours the rendered video (-o .gif/.mp4); point caches and --frames-dir "
                        "meshes carry no colours: drop --values or add -o OUT.gif")
@@ -316,7 +318,10 @@ def run_animate(args) -> int:
     source = resolve_coordinates(model, args.coords, args.cage)
     view = view_for(args, source.cage.dim)
     V, F = _mesh_for(source, rest[0], args.outside)
-    check_frames_memory(args.frames, len(V), V.shape[1])
+    if ext in (".usd", ".usda", ".usdc"):  # usd-core keeps every time sample (float32) until it saves;
+        # PC2, --frames-dir and videos read the deformed meshes one at a time
+        check_frames_memory(args.frames, len(V), 3, what="the USD time samples in float32",
+                            smaller="a smaller mesh, or write .pc2, which is streamed", itemsize=4)
     cage = source.cage
     vals = vr = None
     if args.values:  # read and checked before binding and rendering
@@ -334,11 +339,9 @@ def run_animate(args) -> int:
     with Timer() as tb:
         b = _binding_for(source, V, args)
     b.deform(cages[0])  # warm-up (compiled kernel, dense copy) so the timing is per frame
-    with Timer() as td:
-        frames = animate_mesh(b, cages)
+    frames = DeformedFrames(b, cages)  # deformed as each writer reads them: one frame in memory
     res = {"method": b.method, "frames": len(frames), "n_vertices": len(V),
-           "bind_seconds": tb.seconds if b is not source else 0.0,
-           "deform_ms_per_frame": td.seconds * 1e3 / len(frames)}
+           "bind_seconds": tb.seconds if b is not source else 0.0}
     if args.frames_dir:
         with progress(len(frames), "mesh frames", quiet) as bar:
             write_frames_dir(args.frames_dir, frames, F, progress=bar.update)
@@ -354,14 +357,16 @@ def run_animate(args) -> int:
             r = FrameRenderer(F, frames, cage_E=None if args.no_cage else cage.edges(),
                               cages=None if args.no_cage else cages, size=args.size,
                               max_faces=args.max_faces, view=view, color=colors)
-            images = []
             with progress(len(frames), "rendering", quiet) as bar:
-                for i, Vf in enumerate(frames):
-                    images.append(r.render(Vf, None if args.no_cage else cages[i]))
-                    bar.update(1)
-            write_video(args.out, images, fps=args.fps)
+                def images():  # rendered as the writer reads them
+                    for i, Vf in enumerate(frames):
+                        yield r.render(Vf, None if args.no_cage else cages[i])
+                        bar.update(1)
+
+                write_video(args.out, images(), fps=args.fps)
         res["out"] = str(args.out)
         res["render_seconds"] = tr.seconds
+    res["deform_ms_per_frame"] = frames.ms_per_frame  # over every frame every writer read
     if args.json:
         emit_json(res)
     elif not args.quiet:

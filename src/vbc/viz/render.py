@@ -223,8 +223,9 @@ class FrameRenderer:
     ----------
     F : (m, 3) int array
         Mesh triangles.
-    frames : (T, n, d) array
-        Mesh vertices of every frame.
+    frames : (T, n, d) array, or any iterable of T (n, d) arrays
+        Mesh vertices of every frame, read once, in order, to fit the view box (a
+        :class:`vbc.applications.animate.DeformedFrames` is deformed frame by frame, not kept).
     cage_E : (e, 2) int array, optional
         Cage edges (``Cage.edges()``), drawn when :meth:`render` gets the cage vertices.
     cages : (T, K, d) array, optional
@@ -242,22 +243,35 @@ class FrameRenderer:
 
     def __init__(self, F, frames, cage_E=None, cages=None, size: int = 480, max_faces: int = 6000,
                  view=DEFAULT_VIEW, color=(0.78, 0.72, 0.62)):
-        frames = np.asarray(frames, dtype=np.float64)
-        self.dim = frames.shape[2]
+        it = iter(frames)
+        first = next(it, None)
+        if first is None:
+            raise VBCError("no frames to render")
+        first = np.asarray(first, dtype=np.float64)
+        if first.ndim != 2 or first.shape[1] not in (2, 3):
+            raise VBCError(f"a frame is an (n, 2) or (n, 3) array of mesh vertices, got shape {first.shape}")
+        self.dim = first.shape[1]
         self.size = int(size)
         self.cage_E = None if cage_E is None else np.asarray(cage_E, dtype=np.int64)
         self.R = view_rotation(*parse_view(view)) if self.dim == 3 else None
         if self.dim == 3:
-            self.decimation = decimate(frames[0], F, max_faces)
+            self.decimation = decimate(first, F, max_faces)
         else:
-            self.decimation = Decimation(np.arange(frames.shape[1]), np.asarray(F, dtype=np.int64))
+            self.decimation = Decimation(np.arange(len(first)), np.asarray(F, dtype=np.int64))
         col = np.asarray(color, dtype=np.float64)
         self.color = self.decimation.apply(col) if col.ndim == 2 else col
-        pts = [frames.reshape(-1, self.dim)]
+        P = project(first, self.R)
+        lo, hi = P.min(0), P.max(0)
+        for i, V in enumerate(it, 1):  # the view box of every frame, one frame in memory at a time
+            V = np.asarray(V, dtype=np.float64)
+            if V.shape != first.shape:
+                raise VBCError(f"frame {i} has shape {V.shape}, frame 0 {first.shape}: every frame is the same mesh")
+            P = project(V, self.R)
+            lo, hi = np.minimum(lo, P.min(0)), np.maximum(hi, P.max(0))
         if cages is not None and self.cage_E is not None:
-            pts.append(np.asarray(cages, dtype=np.float64).reshape(-1, self.dim))
-        P = project(np.concatenate(pts), self.R)
-        self.lo, self.hi = P.min(0), P.max(0)
+            P = project(np.asarray(cages, dtype=np.float64).reshape(-1, self.dim), self.R)
+            lo, hi = np.minimum(lo, P.min(0)), np.maximum(hi, P.max(0))
+        self.lo, self.hi = lo, hi
 
     def render(self, V: np.ndarray, cage_V: np.ndarray | None = None, title: str | None = None) -> np.ndarray:
         """(size, size, 3) uint8 image of the mesh at vertices V (n, d) and the cage at cage_V (K, d)."""
