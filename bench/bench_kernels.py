@@ -11,6 +11,9 @@ Each row times two ways of doing one thing, side by side in one process (medians
   same flags (the previous kernel; equal bits), with full fast-math beside them;
 - LeakyReLU forward + backward on (9000, 64): ``F.leaky_relu`` vs ``max(x, 0.01 x)``;
 - one Adam step on the default hash table (8 x 2^15 x 2): ``fused=True`` vs the plain loop;
+- the default hash grid's forward + backward pass on a step's points (2D: 9,000, 3D: 6,000;
+  uniform in the unit box): the backward pass from the corners the forward pass kept (pooled
+  arrays) vs recomputing them (the previous kernel; equal gradients, checked);
 - the boundary distance of 100,000 interior samples (what a fit's sample pool needs):
   ``vbc.geometry.predicates.boundary_distance_3d`` (nearest-vertex bound, triangles culled by
   their bounding boxes) vs the minimum over every triangle, on the horse and the armadillo;
@@ -246,9 +249,35 @@ def _torch_rows() -> list:
     return rows
 
 
+def _hashgrid_rows() -> list:
+    from vbc.field import hashgrid_numba as H
+    from vbc.field.encoding import HashGridEncoding
+    from vbc.training.presets import _FAST_FIELD as c
+
+    rows = []
+    for dim, n in ((2, 9_000), (3, 6_000)):
+        enc = HashGridEncoding(dim, c.levels, c.features, c.log2_table, c.base_resolution, c.max_resolution)
+        x = torch.rand(n, dim, generator=torch.Generator().manual_seed(0))
+        go = torch.randn(n, enc.out_dim, generator=torch.Generator().manual_seed(1))
+        res, dense = np.asarray(enc.resolutions, np.int64), enc.dense.numpy()
+
+        def step(keep):
+            out = H.HashGridFunction.apply(x, enc.table, res, dense, enc.smoothstep, keep)
+            return torch.autograd.grad(out, enc.table, go)[0]
+
+        assert torch.equal(step(True), step(False))
+        times = {}
+        for keep in (True, False, True, False):  # interleaved, the medians of the later round kept
+            times[keep] = median_time(lambda: step(keep), repeat=41, warmup=3)
+        rows.append([f"hash grid fwd + bwd, {dim}D default ({c.levels} x 2^{c.log2_table} x {c.features}), "
+                     f"{n:,} points", f"{1e3 * times[True]:.2f} ms", f"{1e3 * times[False]:.2f} ms",
+                     times[False] / times[True], "backward from kept corners vs recomputed (equal gradients)"])
+    return rows
+
+
 def main(quick: bool = False) -> None:
     torch.set_flush_denormal(True)
-    rows = _softplus_rows() + _location_rows() + _head_rows() + _torch_rows() + _boundary_distance_rows() + _obj_rows()
+    rows = _softplus_rows() + _location_rows() + _head_rows() + _torch_rows() + _hashgrid_rows() + _boundary_distance_rows() + _obj_rows()
     write_table("bench_kernels", "CPU kernel choices (microbenchmarks)",
                 ["what", "chosen", "alternative", "alternative / chosen", "note"], rows,
                 notes="Medians of repeated runs in one process; see bench/bench_kernels.py for each case.")

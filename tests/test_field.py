@@ -122,6 +122,39 @@ def test_numba_hash_grid_matches_torch(dim):
     assert torch.allclose(ga, gb, atol=1e-4)
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_hash_grid_backward_from_kept_corners_is_the_recomputed_one_bit_for_bit(dim, monkeypatch):
+    """A differentiated forward pass keeps its corners for the backward pass; the gradient is the
+    one recomputed from x, bit for bit, also through a second backward (retain_graph), and a pass
+    under no_grad keeps nothing."""
+    from vbc.field import hashgrid_numba as H
+
+    enc = HashGridEncoding(dim, levels=6, features=2, log2_table=12, base_resolution=4, max_resolution=256)
+    with torch.no_grad():
+        enc.table.normal_()
+    x = torch.rand(3000, dim, generator=torch.Generator().manual_seed(1))
+    g = torch.randn(3000, enc.out_dim, generator=torch.Generator().manual_seed(2))
+    res, dense = np.asarray(enc.resolutions, np.int64), enc.dense.numpy()
+    recomputed = torch.autograd.grad((H.HashGridFunction.apply(x, enc.table, res, dense, True, False) * g).sum(),
+                                     enc.table)[0]
+    out = enc(x)  # grad enabled: keeps
+    assert out.grad_fn is not None
+    first = torch.autograd.grad((out * g).sum(), enc.table, retain_graph=True)[0]
+    second = torch.autograd.grad((out * g).sum(), enc.table)[0]  # the kept corners went back to the pool
+    assert torch.equal(first, recomputed) and torch.equal(second, recomputed)
+    for _ in range(3):  # pooled arrays are reused, not piled up
+        torch.autograd.grad((enc(x) * g).sum(), enc.table)
+    assert len(H._POOL[(6, 3000, 2 ** dim)]) <= H.POOL_PER_SHAPE
+    def no_keeping(shape):
+        raise AssertionError("a pass that will not be differentiated kept its corners")
+
+    monkeypatch.setattr(H, "_take", no_keeping)
+    with torch.no_grad():
+        torch.testing.assert_close(enc(x), out.detach(), rtol=0, atol=0)
+    enc.table.requires_grad_(False)
+    torch.testing.assert_close(enc(x), out.detach(), rtol=0, atol=0)
+
+
 def test_mollified_coordinates_tend_to_exact_inside(l_cage, rng):
     m = _model(l_cage)
     x = torch.as_tensor(sample_inside(l_cage, 1000, rng, min_boundary_dist=0.01), dtype=torch.float32)

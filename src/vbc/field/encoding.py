@@ -78,7 +78,8 @@ class HashGridEncoding(nn.Module):
             if not hasattr(self, "_np_meta"):
                 self._np_meta = (np.asarray(self.resolutions, np.int64), self.dense.cpu().numpy())
             res, dense = self._np_meta
-            return HashGridFunction.apply(x.float(), self.table, res, dense, self.smoothstep)
+            keep = torch.is_grad_enabled() and self.table.requires_grad  # a backward pass will follow
+            return HashGridFunction.apply(x.float(), self.table, res, dense, self.smoothstep, keep)
         return self.forward_torch(x)
 
     def forward_torch(self, x: torch.Tensor) -> torch.Tensor:

@@ -4,6 +4,12 @@ Why by hand: in pure torch the backward pass of the table gather is a sort-based
 dominates a CPU training step (tens to hundreds of ms per step); here the forward pass runs in
 parallel over points and the backward pass in parallel over levels (each level owns its slice of
 the table, so there are no write races). Same indexing and weights as ``encoding.py``.
+
+A forward pass that will be differentiated keeps each point's corner rows and weights (L, n, 2^d)
+for its backward pass, which then only scatters (no cell or hash computed twice; the same float32
+weights added in the same order, so the gradient is the same bit for bit). The kept arrays come
+from a small pool and go back to it after the backward pass: fresh megabyte-sized arrays every
+step cost their page faults, which ate what keeping saves.
 """
 from __future__ import annotations
 
@@ -70,6 +76,44 @@ def hashgrid_forward(x, table, res, dense, smooth):
 
 
 @nb.njit(parallel=True, cache=True)
+def hashgrid_forward_keep(x, table, res, dense, smooth, rows, weights):
+    """:func:`hashgrid_forward`, also writing each corner's table row and weight into ``rows``
+    (L, n, 2^d) int32 and ``weights`` (L, n, 2^d) float32 for :func:`hashgrid_backward_kept`."""
+    n, dim = x.shape
+    L, T, F = table.shape
+    out = np.zeros((n, L * F), np.float32)
+    mask = np.uint64(T - 1)
+    for i in nb.prange(n):
+        b = np.zeros(3, np.int64)
+        f = np.zeros(3, np.float32)
+        for l in range(L):
+            _cell(x, i, dim, np.float32(res[l]), smooth, b, f)
+            for c in range(1 << dim):
+                row, w = _corner(c, b, f, dim, res[l] + 1, dense[l], mask)
+                rows[l, i, c] = row
+                weights[l, i, c] = w
+                for q in range(F):
+                    out[i, l * F + q] += w * table[l, row, q]
+    return out
+
+
+@nb.njit(parallel=True, cache=True)
+def hashgrid_backward_kept(rows, weights, grad_out, T, F):
+    """The table's gradient (L, T, F) from the kept corners: :func:`hashgrid_backward`'s sums,
+    term for term in the same order."""
+    L, n, C = rows.shape
+    g = np.zeros((L, T, F), np.float32)
+    for l in nb.prange(L):
+        for i in range(n):
+            for c in range(C):
+                row = rows[l, i, c]
+                w = weights[l, i, c]
+                for q in range(F):
+                    g[l, row, q] += w * grad_out[i, l * F + q]
+    return g
+
+
+@nb.njit(parallel=True, cache=True)
 def hashgrid_backward(x, grad_out, L, T, F, res, dense, smooth):
     n, dim = x.shape
     g = np.zeros((L, T, F), np.float32)
@@ -86,22 +130,62 @@ def hashgrid_backward(x, grad_out, L, T, F, res, dense, smooth):
     return g
 
 
+_POOL: dict[tuple, list] = {}
+"""Kept-corner arrays free for reuse, by shape (L, n, 2^d): at most :data:`POOL_PER_SHAPE` each,
+and :data:`POOL_SHAPES` shapes (a fit's batch sizes; the pool is emptied beyond)."""
+POOL_PER_SHAPE = 2
+POOL_SHAPES = 8
+
+
+def _take(shape: tuple) -> tuple[np.ndarray, np.ndarray]:
+    free = _POOL.get(shape)
+    if free:
+        return free.pop()
+    return np.empty(shape, np.int32), np.empty(shape, np.float32)
+
+
+def _give_back(kept: tuple[np.ndarray, np.ndarray]) -> None:
+    shape = kept[0].shape
+    if shape not in _POOL and len(_POOL) >= POOL_SHAPES:
+        _POOL.clear()
+    free = _POOL.setdefault(shape, [])
+    if len(free) < POOL_PER_SHAPE:
+        free.append(kept)
+
+
 class HashGridFunction(torch.autograd.Function):
-    """features = encode(x; table); gradients flow to the table only (not to x)."""
+    """features = encode(x; table); gradients flow to the table only (not to x).
+
+    ``keep``: the caller will differentiate (grad enabled, table requires grad), so the forward
+    pass keeps the corners for the backward pass; otherwise the backward pass recomputes them.
+    """
 
     @staticmethod
-    def forward(ctx, x, table, res, dense, smooth):
+    def forward(ctx, x, table, res, dense, smooth, keep=False):
         xn = x.detach().contiguous().numpy().astype(np.float32, copy=False)
         tn = table.detach().contiguous().numpy()
-        ctx.save_for_backward(x)
         ctx.meta = (res, dense, smooth, table.shape)
+        ctx.save_for_backward(x)  # a reference, no copy: what a second backward (retain_graph) recomputes from
+        if keep and len(xn):
+            L, T, F = table.shape
+            rows, weights = _take((L, len(xn), 1 << xn.shape[1]))
+            out = hashgrid_forward_keep(xn, tn, res, dense, smooth, rows, weights)
+            ctx.kept = (rows, weights)
+            return torch.from_numpy(out)
+        ctx.kept = None
         return torch.from_numpy(hashgrid_forward(xn, tn, res, dense, smooth))
 
     @staticmethod
     def backward(ctx, grad_out):
-        (x,) = ctx.saved_tensors
         res, dense, smooth, shape = ctx.meta
         L, T, F = shape
+        go = grad_out.detach().contiguous().float().numpy()
+        if ctx.kept is not None:
+            kept, ctx.kept = ctx.kept, None
+            g = hashgrid_backward_kept(kept[0], kept[1], go, T, F)
+            _give_back(kept)  # a second backward through this graph recomputes (retain_graph)
+            return None, torch.from_numpy(g), None, None, None, None
+        (x,) = ctx.saved_tensors
         g = hashgrid_backward(x.detach().contiguous().numpy().astype(np.float32, copy=False),
-                              grad_out.detach().contiguous().float().numpy(), L, T, F, res, dense, smooth)
-        return None, torch.from_numpy(g), None, None, None
+                              go, L, T, F, res, dense, smooth)
+        return None, torch.from_numpy(g), None, None, None, None
