@@ -138,10 +138,10 @@ POOL_SHAPES = 8
 
 
 def _take(shape: tuple) -> tuple[np.ndarray, np.ndarray]:
-    free = _POOL.get(shape)
-    if free:
-        return free.pop()
-    return np.empty(shape, np.int32), np.empty(shape, np.float32)
+    try:  # list.pop is atomic: fits in threads of one process never share a pair
+        return _POOL.get(shape, []).pop()
+    except IndexError:
+        return np.empty(shape, np.int32), np.empty(shape, np.float32)
 
 
 def _give_back(kept: tuple[np.ndarray, np.ndarray]) -> None:
