@@ -239,7 +239,7 @@ OBJ_BODIES = [
     "  v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n",                      # an indented line
     "v 0 0\nv 1 0\nv 1 1\nl 1 2 3 1\n",                           # 2D: x y lines and a polyline
     "v\t0\t0\t0\nv\t1\t0\t0\nv\t1\t1\t0\nf\t1\t2\t3\n",             # tabs
-    "v 1e-3 2.5E+2 -0\nv 1_0 0 0\nv 1 1 0\nf 1 2 3\n",             # exponents, an underscore
+    "v 1e-3 2.5E+2 -0\nv 10 0 0\nv 1 1 0\nf 1 2 3\n",               # exponents (1_0 is refused: test_io_foreign)
     "v 0 0 0\nv 1 0 0\nv\xa00 1 0\nf 1 2 3\n",                    # a no-break space separates too
 ]
 

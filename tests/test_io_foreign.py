@@ -252,3 +252,92 @@ def test_txt_cages_and_points_in_other_text_encodings_read_as_the_plain_file(tmp
     assert np.array_equal(read_cage(tmp_path / "c.txt").V, [[0, 0], [1, 0], [1, 1], [0, 1]])
     (tmp_path / "p.txt").write_bytes("# café\n0.5 0.5\n".encode(encoding))
     assert np.array_equal(read_points(tmp_path / "p.txt", 2), [[0.5, 0.5]])
+
+
+def _ply(V, F, index_type="int", fmt="ascii", comment=""):
+    head = (f"ply\nformat {fmt} 1.0\n{comment}element vertex {len(V)}\nproperty float x\nproperty float y\n"
+            f"property float z\nelement face {len(F)}\nproperty list uchar {index_type} vertex_indices\nend_header\n")
+    return head
+
+
+def test_off_comments_anywhere_and_latin1_comments_read_and_counts_are_always_checked(tmp_path):
+    """A comment after the counts or on a data line was 'invalid literal for int()'; a Latin-1
+    comment skipped the count check, and trimesh dropped the uncounted face silently."""
+    V, F = cube_mesh()
+    p = tmp_path / "c.off"
+    body = "".join(" ".join(map(str, v)) + (" # v\n# between\n" if i == 3 else "\n") for i, v in enumerate(V))
+    p.write_text("OFF\n8 12 0\n" + body + "".join(f"3 {a} {b} {c} # f\n" for a, b, c in F))
+    m = read_mesh(p)
+    assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
+    for header in ("OFF", "off"):
+        p.write_bytes((f"{header}\n# café\n8 12 0\n" + "".join(" ".join(map(str, v)) + "\n" for v in V)
+                       + "".join(f"3 {a} {b} {c}\n" for a, b, c in F)).encode("latin-1"))
+        m = read_mesh(p)
+        assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
+    p.write_bytes(("OFF\n# café\n8 11 0\n" + "".join(" ".join(map(str, v)) + "\n" for v in V)
+                   + "".join(f"3 {a} {b} {c}\n" for a, b, c in F)).encode("latin-1"))
+    with pytest.raises(MeshError, match="counts 8 vertices and 11 faces .* but 20 lines follow"):
+        read_mesh(p)
+
+
+def test_ply_face_indices_that_are_not_integers_are_refused(tmp_path):
+    """trimesh truncated them (2.5 -> 2), in ASCII and binary, int and float lists alike; integral
+    floats (2.0) still read."""
+    import struct
+
+    V, F = cube_mesh()
+    vlines = "".join(" ".join(map(str, v)) + "\n" for v in V)
+    p = tmp_path / "c.ply"
+    for index_type in ("int", "float"):
+        rows = [f"3 {a} {b} {c}" for a, b, c in F]
+        p.write_text(_ply(V, F, index_type) + vlines + "\n".join(rows[:-1] + [rows[-1] + ".5"]) + "\n")
+        with pytest.raises(MeshError, match="face 12 .* has a vertex index that is not an integer"):
+            read_mesh(p)
+    p.write_text(_ply(V, F, "float") + vlines + "".join(f"3 {a}.0 {b} {c}\n" for a, b, c in F))
+    assert np.array_equal(read_mesh(p).F, F)
+    for frac in (0.0, 0.5):
+        data = b"".join(struct.pack("<B", 3) + (f.astype("<f4") + np.float32(frac * (i == 11))).tobytes()
+                        for i, f in enumerate(F))
+        p.write_bytes(_ply(V, F, "float", "binary_little_endian").encode() + V.astype("<f4").tobytes() + data)
+        if frac:
+            with pytest.raises(MeshError, match="vertex index is not an integer"):
+                read_mesh(p)
+        else:
+            assert np.array_equal(read_mesh(p).F, F)
+
+
+def test_ascii_ply_with_blank_lines_or_latin1_comments_reads(tmp_path):
+    """A blank data line was an IndexError and a Latin-1 comment 'unrecognized content'."""
+    V, F = cube_mesh()
+    p = tmp_path / "c.ply"
+    p.write_bytes((_ply(V, F, comment="comment café\nobj_info Würfel\n") + "\n"
+                   + "".join(" ".join(map(str, v)) + "\n\n" for v in V)
+                   + "".join(f"3 {a} {b} {c}\n" for a, b, c in F)).encode("latin-1"))
+    m = read_mesh(p)
+    assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
+
+
+def test_binary_ply_of_mixed_polygons_says_what_it_may_be(tmp_path):
+    import struct
+
+    V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1]], "<f4")
+    p = tmp_path / "m.ply"
+    p.write_bytes(_ply(V, [0, 1], fmt="binary_little_endian").encode() + V.tobytes()
+                  + struct.pack("<B4i", 4, 0, 1, 2, 3) + struct.pack("<B3i", 3, 0, 1, 4))
+    with pytest.raises(MeshError, match="or its faces mix polygon sizes.*save them as ASCII PLY or OBJ"):
+        read_mesh(p)
+
+
+@pytest.mark.parametrize("line, bad", [("v 1_0 0 0", 2), ("f 1 2 1_0", 5), ("f 1/x 2 3", 5), ("f 1/2/3/4 2 3", 5)])
+def test_obj_refuses_python_number_syntax_and_junk_corners(tmp_path, line, bad):
+    """float() and int() read 1_0 as 10: such a token is refused, as is a corner that is not
+    a, a/b, a//c or a/b/c."""
+    rows = ["v 0 0 0", "v 1 0 0", "v 0 1 0", "v 0 0 1", "f 1 2 3"]
+    if line.startswith("v"):
+        rows[1] = line
+    else:
+        rows[4] = line
+    p = tmp_path / "m.obj"
+    p.write_text("\n".join(rows) + "\n")
+    with pytest.raises(MeshError, match=f"cannot parse line {bad}"):
+        read_mesh(p)

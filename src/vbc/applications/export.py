@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import base64
 import json
+import re
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -543,8 +544,16 @@ def _usd_export(path, stage) -> None:
     """Export an in-memory stage to ``path`` atomically (format from the extension; .usd = crate)."""
     from ..geometry.io import atomic_path
 
+    from pxr import Tf
+
     with atomic_path(path) as tmp:
-        if not stage.GetRootLayer().Export(str(tmp)):
+        try:
+            ok = stage.GetRootLayer().Export(str(tmp))
+        except Tf.ErrorException as e:  # a full disk, an I/O error: as atomic_path reports an OSError
+            found = re.findall(r"Error occurred writing file: ([^'\n]+)", str(e))
+            why = found[-1].strip().rstrip(".") if found else (str(e).strip().splitlines() or ["USD error"])[-1][:120]
+            raise OSError(0, why) from None
+        if not ok:
             raise VBCError(f"{path}: USD could not write the file")
 
 

@@ -158,7 +158,7 @@ def _parse_obj(p: Path, error=CageError, array_faces: bool = False):
             continue
         try:
             if t[0] == "v":
-                v = [float(x) for x in t[1:4]]
+                v = [_obj_float(x) for x in t[1:4]]
                 if len(v) < 2:
                     raise ValueError
                 V.append(v + [0.0] * (3 - len(v)))
@@ -167,7 +167,7 @@ def _parse_obj(p: Path, error=CageError, array_faces: bool = False):
                 else:
                     first_xyz = first_xyz or no
                 continue
-            seq = [int(x.split("/", 1)[0]) for x in t[1:]]
+            seq = [_obj_index(x) for x in t[1:]]
         except ValueError:
             shown = ln.strip()
             raise error(f"{p}: not a valid OBJ file (cannot parse line {no}: "
@@ -191,6 +191,29 @@ def _parse_obj(p: Path, error=CageError, array_faces: bool = False):
     return np.asarray(V, dtype=np.float64), lines, faces
 
 
+def _obj_float(x: str) -> float:
+    """A coordinate token; Python's own syntax beyond what OBJ writes (``1_0`` is 10 to
+    ``float``) is refused (ValueError)."""
+    if "_" in x:
+        raise ValueError(x)
+    return float(x)
+
+
+_INDEX_TOKEN = re.compile(r"[+-]?\d+(/([+-]?\d+)?(/[+-]?\d+)?)?")
+"""``a``, ``a/b``, ``a//c`` or ``a/b/c``: integer vertex, texture and normal indices."""
+
+
+_BAD_FACE_ROW = re.compile(r"(?m)^(?![ \t]*\d+(?:/\d*(?:/\d+)?)?(?:[ \t]+\d+(?:/\d*(?:/\d+)?)?)*[ \t]*$)")
+"""Finds a line of ``f`` corners that is not positive ``a``, ``a/b``, ``a//c``, ``a/b/c`` tokens."""
+
+
+def _obj_index(x: str) -> int:
+    """The vertex index of a face or polyline corner (ValueError on any other token)."""
+    if not _INDEX_TOKEN.fullmatch(x):
+        raise ValueError(x)
+    return int(x.split("/", 1)[0])
+
+
 _SEP = (" ", "\t")
 _MAX_INDEX = 1 << 40
 """OBJ indices beyond this name no vertex of any file (and some overflow int64)."""
@@ -212,6 +235,8 @@ def _parse_obj_bulk(text: str):
     fl = [r[2:] for r in rows if r[:1] == "f" and r[1:2] in _SEP]
     if not vl or any("#" in r or not r.strip() for r in vl) or any("#" in r or not r.strip() for r in fl):
         return None
+    if any("_" in r for r in vl) or (fl and _BAD_FACE_ROW.search("\n".join(fl))):
+        return None  # Python number syntax (1_0), or corners the line loop checks and names
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # e.g. "input contained no data": take the line loop
@@ -488,10 +513,10 @@ def _ply_points_without_faces(p: Path):
     """The vertices of a .ply that has no faces (a point cloud), else None."""
     import trimesh
 
-    _check_ply_counts(p)  # trimesh keeps the first counted lines and drops the rest silently
+    text = _check_ply_counts(p)  # trimesh keeps the first counted lines and drops the rest silently
     try:
         with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
-            m = trimesh.load(str(p), file_type="ply", process=False)
+            m = trimesh.load(str(p) if text is None else io.BytesIO(text.encode()), file_type="ply", process=False)
     except Exception:
         return None  # read_mesh reports what is wrong
     if isinstance(m, trimesh.PointCloud) and len(m.vertices):
@@ -503,6 +528,17 @@ def _reason(e: Exception) -> str:
     if isinstance(e, (ImportError, UnicodeError)):  # trimesh guessing the encoding of binary junk
         return "unrecognized content"
     return f"{type(e).__name__}: {e}"[:200]
+
+
+def _ply_reason(p: Path, e: Exception) -> str:
+    """:func:`_reason`, and for a binary PLY of the wrong length what else it may be: trimesh reads
+    a binary face list only when every face has the same corner count."""
+    why = _reason(e)
+    if "unexpected length" in str(e):
+        why += ("; the file is shorter or longer than its header says, or its faces mix polygon sizes, "
+                "which vbc's binary PLY reader (trimesh) does not read: triangulate the faces, or save them as "
+                "ASCII PLY or OBJ")
+    return why
 
 
 def _weld_exact(V: np.ndarray, F: np.ndarray):
@@ -517,12 +553,13 @@ def _weld_exact(V: np.ndarray, F: np.ndarray):
 def _check_off_counts(p: Path) -> str | None:
     """Raise MeshError unless a text OFF file has exactly the vertex and face lines its header
     counts (trimesh reads a face line as a vertex, or drops faces, when they differ). Binary
-    OFF is left to trimesh. Returns the file's text with its header in capitals (without its
-    comments) when the header is not (``off``, ``coff``: trimesh finds no header in them), else None."""
+    OFF is left to trimesh (None). Returns the text trimesh reads: the file's numbers, line by line,
+    without comments or blank lines (trimesh refuses a comment after the counts) and with the header
+    in capitals (in ``off``, ``coff`` trimesh finds no header); Latin-1 comments are read, as in OBJ."""
     try:
-        text = p.read_bytes().decode("utf-8-sig")
+        text = _read_text(p)
     except UnicodeDecodeError:
-        return None
+        return None  # binary
     rows = [r.split() for r in (ln.split("#", 1)[0] for ln in text.splitlines()) if r.strip()]
     if not rows:
         raise MeshError(f"{p}: not a valid OFF mesh: the file is empty; an OFF mesh starts with 'OFF' and its counts")
@@ -537,7 +574,7 @@ def _check_off_counts(p: Path) -> str | None:
     except (IndexError, ValueError):
         raise MeshError(f"{p}: not a valid OFF mesh (no vertex and face counts after the header)")
     if len(body) != nv + nf:
-        raise MeshError(f"{p}: not a valid OFF mesh: the header counts {nv} vertices and {nf} faces "
+        raise MeshError(f"{p}: not a valid OFF mesh: the header counts {nv} vertices and {nf} face{'s' * (nf != 1)} "
                         f"({nv + nf} lines) but "
                         f"{len(body)} lines follow; fix the counts or the data")
     for i, row in enumerate(body[nv:]):  # "k i1 .. ik [colour]": a face with fewer indices than k
@@ -548,46 +585,109 @@ def _check_off_counts(p: Path) -> str | None:
         if k < 0 or len(row) < 1 + k:
             raise MeshError(f"{p}: not a valid OFF mesh: face {i + 1} says it has {k} vertices but lists "
                             f"{len(row) - 1}; fix the face line")
-    if head[0] == head[0].upper():
-        return None
     return "\n".join(" ".join(r) for r in [[head[0].upper(), *head[1:]], *rows[1:]]) + "\n"
 
 
-def _check_ply_counts(p: Path) -> None:
+_PLY_INDEX_LISTS = ("vertex_indices", "vertex_index")
+"""Names exporters give a face's list of vertex indices (trimesh reads either)."""
+
+
+def _check_ply_counts(p: Path) -> str | None:
     """Raise MeshError unless an ASCII PLY file has exactly the data lines its header's elements
-    count (trimesh takes the first counted lines and ignores the rest, or reads faces as vertices).
-    Binary PLY is left to trimesh (which refuses a wrong length)."""
+    count (trimesh takes the first counted lines and ignores the rest, or reads faces as vertices)
+    and its faces' vertex indices are integers (trimesh truncates ``2.5`` to 2). Returns the text
+    trimesh reads: the file without blank lines and with its ``comment`` / ``obj_info`` lines
+    dropped (trimesh fails on a blank line and on a Latin-1 comment), or None for binary PLY (left
+    to trimesh, which refuses a wrong length; :func:`_check_ply_float_indices` checks its faces)."""
     try:
-        text = p.read_bytes().decode("utf-8-sig")
+        text = _read_text(p)
     except UnicodeDecodeError:
-        return  # binary
+        return None  # binary
     lines = text.splitlines()
     if not lines or lines[0].strip() != "ply":
-        return  # trimesh names what is wrong
-    counts, end = [], None
+        return None  # trimesh names what is wrong
+    elements, end = [], None  # [name, count, [(name, is_list), ...]]
     for i, ln in enumerate(lines[1:], 1):
         t = ln.split()
         if not t:
             continue
         if t[0] == "format" and len(t) > 1 and t[1] != "ascii":
-            return
+            return None
         if t[0] == "element" and len(t) == 3:
             try:
-                counts.append((t[1], int(t[2])))
+                elements.append([t[1], int(t[2]), []])
             except ValueError:
-                return
+                return None
+        if t[0] == "property" and elements and len(t) >= 3:
+            elements[-1][2].append((t[-1], t[1] == "list"))
         if t[0] == "end_header":
             end = i
             break
     if end is None:
-        return
-    body = sum(1 for ln in lines[end + 1:] if ln.strip())
-    want = sum(n for _, n in counts)
-    if body != want:
+        return None
+    body = [ln for ln in lines[end + 1:] if ln.strip()]
+    want = sum(n for _, n, _ in elements)
+    if len(body) != want:
         plural = {"vertex": "vertices", "face": "faces", "edge": "edges"}
-        what = " and ".join(f"{n} {name if n == 1 else plural.get(name, name)}" for name, n in counts)
-        raise MeshError(f"{p}: not a valid PLY mesh: the header counts {what} ({want} lines) but {body} "
+        what = " and ".join(f"{n} {name if n == 1 else plural.get(name, name)}" for name, n, _ in elements)
+        raise MeshError(f"{p}: not a valid PLY mesh: the header counts {what} ({want} lines) but {len(body)} "
                         "lines follow; fix the counts or the data")
+    start = 0
+    for name, n, props in elements:
+        if name == "face":
+            for k, row in enumerate(body[start:start + n]):
+                if not _ply_face_indices_are_integers(row.split(), props):
+                    raise MeshError(f"{p}: not a valid PLY mesh: face {k + 1} ({row.strip()[:60]!r}) has a vertex "
+                                    "index that is not an integer; fix the face")
+        start += n
+    header = [ln for ln in lines[:end + 1] if ln.split()[:1] not in (["comment"], ["obj_info"])]
+    return "\n".join(header + body) + "\n"
+
+
+def _ply_face_indices_are_integers(tokens: list[str], props) -> bool:
+    """Whether the vertex-index list among a face row's ``tokens`` (laid out as ``props``:
+    (name, is_list) each) holds integers (``2`` or ``2.0``); True where the row cannot be laid out
+    (trimesh names that)."""
+    at = 0
+    for name, is_list in props:
+        if at >= len(tokens):
+            return True
+        if not is_list:
+            at += 1
+            continue
+        try:
+            k = int(float(tokens[at]))
+            vals = [float(x) for x in tokens[at + 1:at + 1 + k]]
+        except ValueError:
+            return True
+        if name in _PLY_INDEX_LISTS and any(not v.is_integer() for v in vals):
+            return False
+        at += 1 + k
+    return True
+
+
+def _check_ply_float_indices(p: Path, m) -> None:
+    """MeshError if a PLY stores its faces' vertex indices as floats (trimesh's raw elements) and
+    one is not an integer: trimesh would truncate it."""
+    try:
+        face = m.metadata["_ply_raw"]["face"]["data"]
+    except (AttributeError, KeyError, TypeError):
+        return
+    for name in _PLY_INDEX_LISTS:
+        try:
+            vals = face[name]
+            vals = vals["f1"] if getattr(vals, "dtype", None) is not None and vals.dtype.names else vals
+        except (KeyError, ValueError, IndexError):
+            continue
+        try:
+            arr = np.concatenate([np.ravel(np.asarray(v, dtype=np.float64)) for v in vals]) \
+                if isinstance(vals, (list, tuple)) else np.asarray(vals, dtype=np.float64)
+        except (TypeError, ValueError):
+            return
+        if arr.size and not np.all(np.isfinite(arr) & (arr == np.floor(arr))):
+            raise MeshError(f"{p}: not a valid PLY mesh: a face's vertex index is not an integer "
+                            "(the file stores indices as floats); fix the faces")
+        return
 
 
 def read_mesh(path, dim: int | None = None) -> Mesh:
@@ -622,7 +722,7 @@ def read_mesh(path, dim: int | None = None) -> Mesh:
         if ext == ".off":
             text = _check_off_counts(p)
         elif ext == ".ply":
-            _check_ply_counts(p)
+            text = _check_ply_counts(p)
         # a PLY's per-face texture coordinates must not split its vertices at the seams
         kw = {"fix_texture": False} if ext == ".ply" else {}
         source = str(p) if text is None else io.BytesIO(text.encode())
@@ -632,7 +732,9 @@ def read_mesh(path, dim: int | None = None) -> Mesh:
             V = np.asarray(getattr(m, "vertices", np.zeros((0, 3))), dtype=np.float64)
             F = np.asarray(getattr(m, "faces", np.zeros((0, 3))), dtype=np.int64)
         except Exception as e:  # trimesh raises many kinds on junk
-            raise MeshError(f"{p}: not a valid {fmt} mesh ({_reason(e)})")
+            raise MeshError(f"{p}: not a valid {fmt} mesh ({_ply_reason(p, e) if ext == '.ply' else _reason(e)})")
+        if ext == ".ply":
+            _check_ply_float_indices(p, m)
     return _checked_mesh(p, ext, V, F, dim)
 
 
