@@ -142,9 +142,13 @@ def test_hash_grid_backward_from_kept_corners_is_the_recomputed_one_bit_for_bit(
     first = torch.autograd.grad((out * g).sum(), enc.table, retain_graph=True)[0]
     second = torch.autograd.grad((out * g).sum(), enc.table)[0]  # the kept corners went back to the pool
     assert torch.equal(first, recomputed) and torch.equal(second, recomputed)
-    for _ in range(3):  # pooled arrays are reused, not piled up
-        torch.autograd.grad((enc(x) * g).sum(), enc.table)
-    assert len(H._POOL[(6, 3000, 2 ** dim)]) <= H.POOL_PER_SHAPE
+    pooled = {id(r) for r, _ in H._POOL}
+    for m in (3000, 2900, 2950, 2800):  # a step's point count varies: the pooled pair serves nearby counts
+        grads = torch.autograd.grad((enc(x[:m]) * g[:m]).sum(), enc.table)[0]
+        if m == 2800:
+            ref = H.HashGridFunction.apply(x[:m], enc.table, res, dense, True, False)
+            assert torch.equal(grads, torch.autograd.grad((ref * g[:m]).sum(), enc.table)[0])
+    assert len(H._POOL) <= H.POOL_SIZE and pooled & {id(r) for r, _ in H._POOL}
     def no_keeping(shape):
         raise AssertionError("a pass that will not be differentiated kept its corners")
 

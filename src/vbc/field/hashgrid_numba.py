@@ -130,27 +130,34 @@ def hashgrid_backward(x, grad_out, L, T, F, res, dense, smooth):
     return g
 
 
-_POOL: dict[tuple, list] = {}
-"""Kept-corner arrays free for reuse, by shape (L, n, 2^d): at most :data:`POOL_PER_SHAPE` each,
-and :data:`POOL_SHAPES` shapes (a fit's batch sizes; the pool is emptied beyond)."""
-POOL_PER_SHAPE = 2
-POOL_SHAPES = 8
+_POOL: list[tuple[np.ndarray, np.ndarray]] = []
+"""Flat kept-corner arrays (int32 rows, float32 weights) free for reuse, at most
+:data:`POOL_SIZE`. A step's point count varies (the stencil centres it evaluates), so a pair
+serves any pass that fits its capacity, as a view of its first L * n * 2^d entries."""
+POOL_SIZE = 4
+HEADROOM = 1.25
+"""A new pair holds this many times the entries asked for, so the next steps' counts fit it."""
 
 
 def _take(shape: tuple) -> tuple[np.ndarray, np.ndarray]:
-    try:  # list.pop is atomic: fits in threads of one process never share a pair
-        return _POOL.get(shape, []).pop()
-    except IndexError:
-        return np.empty(shape, np.int32), np.empty(shape, np.float32)
+    need = int(np.prod(shape))
+    for _ in range(len(_POOL)):
+        try:  # list.pop is atomic: fits in threads of one process never share a pair
+            rows, weights = _POOL.pop()
+        except IndexError:
+            break
+        if rows.size >= need:
+            return rows[:need].reshape(shape), weights[:need].reshape(shape)
+        # too small for this pass: dropped, and a bigger pair made below
+    cap = int(need * HEADROOM) + 1
+    rows, weights = np.empty(cap, np.int32), np.empty(cap, np.float32)
+    return rows[:need].reshape(shape), weights[:need].reshape(shape)
 
 
 def _give_back(kept: tuple[np.ndarray, np.ndarray]) -> None:
-    shape = kept[0].shape
-    if shape not in _POOL and len(_POOL) >= POOL_SHAPES:
-        _POOL.clear()
-    free = _POOL.setdefault(shape, [])
-    if len(free) < POOL_PER_SHAPE:
-        free.append(kept)
+    rows, weights = (a.base if a.base is not None else a for a in kept)  # the flat pair
+    if len(_POOL) < POOL_SIZE:
+        _POOL.append((rows, weights))
 
 
 class HashGridFunction(torch.autograd.Function):
