@@ -341,3 +341,29 @@ def test_obj_refuses_python_number_syntax_and_junk_corners(tmp_path, line, bad):
     p.write_text("\n".join(rows) + "\n")
     with pytest.raises(MeshError, match=f"cannot parse line {bad}"):
         read_mesh(p)
+
+
+def test_points_from_an_obj_or_ply_point_cloud_read(tmp_path):
+    """Points given as OBJ / PLY without faces were refused as 'no triangles found'."""
+    from vbc.geometry.io import read_points
+
+    P = np.array([[0.5, 0.25, 0.0], [0.125, 0.75, 0.0]])
+    obj, ply = tmp_path / "p.obj", tmp_path / "p.ply"
+    obj.write_text(_v_lines(P))
+    ply.write_text("ply\nformat ascii 1.0\nelement vertex 2\nproperty double x\nproperty double y\n"
+                   "property double z\nend_header\n" + "".join(" ".join(map(str, p)) + "\n" for p in P))
+    for f in (obj, ply):
+        assert np.array_equal(read_points(f, 3), P) and np.array_equal(read_points(f, 2), P[:, :2])
+    obj.write_text(_v_lines(P + [0, 0, 1]))
+    with pytest.raises(MeshError, match="non-zero z but the cage is 2D"):
+        read_points(obj, 2)
+
+
+def test_a_ply_of_triangle_strips_is_refused_not_taken_for_a_point_cloud(tmp_path):
+    p = tmp_path / "s.ply"
+    p.write_text("ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+                 "element tristrips 1\nproperty list int int vertex_indices\nend_header\n"
+                 "0 0 0\n1 0 0\n0 1 0\n0 0 1\n4 0 1 2 3\n")
+    for read in (read_cage, read_mesh):
+        with pytest.raises(MeshError, match="triangles as strips"):
+            read(p)

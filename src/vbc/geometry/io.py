@@ -509,10 +509,23 @@ def _read_cage_with_domain_mesh(path, domain, strict: bool) -> Cage:
     return with_domain_mesh(cage, dm.V, dm.F, name=d.name, strict=strict)
 
 
+def _refuse_ply_strips(p: Path) -> None:
+    """MeshError if a PLY stores its surface as triangle strips (``element tristrips``) and no
+    faces: trimesh reads no faces from it, so it would pass for a point cloud."""
+    with open(p, "rb") as fh:
+        head = fh.read(1 << 16)
+    head = head.split(b"end_header", 1)[0].decode("latin-1")
+    names = [t[1] for t in (ln.split() for ln in head.splitlines()) if len(t) >= 2 and t[0] == "element"]
+    if "tristrips" in names and "face" not in names:
+        raise MeshError(f"{p}: the PLY stores its triangles as strips (element tristrips), which vbc does not "
+                        "read; save the mesh with a face element (e.g. from Blender or MeshLab)")
+
+
 def _ply_points_without_faces(p: Path):
     """The vertices of a .ply that has no faces (a point cloud), else None."""
     import trimesh
 
+    _refuse_ply_strips(p)
     text = _check_ply_counts(p)  # trimesh keeps the first counted lines and drops the rest silently
     try:
         with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
@@ -722,6 +735,7 @@ def read_mesh(path, dim: int | None = None) -> Mesh:
         if ext == ".off":
             text = _check_off_counts(p)
         elif ext == ".ply":
+            _refuse_ply_strips(p)
             text = _check_ply_counts(p)
         # a PLY's per-face texture coordinates must not split its vertices at the seams
         kw = {"fix_texture": False} if ext == ".ply" else {}
@@ -805,7 +819,17 @@ def read_points(path, dim: int) -> np.ndarray:
     if ext == ".npy":
         X = load_npy(p, "points")
     elif ext in MESH_EXTS:
-        X = read_mesh(p, dim=dim).V
+        X = None
+        if ext == ".obj":  # its vertices, with or without faces (a point cloud has none)
+            X = _parse_obj(p, MeshError)[0]
+        elif ext == ".ply":
+            X = _ply_points_without_faces(p)  # a point cloud, else the mesh below
+        if X is None:
+            X = read_mesh(p, dim=dim).V
+        elif X.shape[1] == 3 and dim == 2:
+            if np.abs(X[:, 2]).max(initial=0) != 0:
+                raise MeshError(f"{p}: the points have non-zero z but the cage is 2D; give 2D points (z = 0)")
+            X = X[:, :2]
     else:
         X = _load_txt(p, "points", _POINTS_HINT)
     X = check_points(X, dim, what=f"the points in {p}")
