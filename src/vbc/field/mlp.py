@@ -7,7 +7,7 @@ from torch import nn
 
 class LeakyReLU(nn.Module):
     """LeakyReLU (slope 0.01). torch's own kernel: written as max(x, a x), forward and backward
-    (where / eq / masked_fill) cost 22-25x more on the CPU (bench/bench_kernels.md)."""
+    (where / eq / masked_fill) cost 22-27x more on the CPU (bench/bench_kernels.md)."""
 
     def __init__(self, slope: float = 0.01):
         super().__init__()

@@ -3,7 +3,7 @@
 Why by hand: numba calls libm's exp / log1p one element at a time (it vectorizes them only with
 Intel's SVML, which the pip builds of llvmlite do not link); in the CPU kernels of the field those
 calls dominated inference. These are plain polynomial loops that LLVM vectorizes when a kernel
-applies them over a buffer: about 7x faster than the libm calls, as fast as torch's softplus
+applies them over a buffer: about 7-8x faster than the libm calls, as fast as torch's softplus
 (bench/bench_kernels.md). Relative error about 1e-10
 against torch.nn.functional.softplus over [-700, 50] (tests/test_field.py).
 Kernels that use them must compile with ``error_model="numpy"`` so that the division does not
@@ -90,7 +90,7 @@ def lane_sums8(typingctx, x, y):
     Why by hand: with every fast-math flag but ``reassoc`` (vbc.kernel_flags) each lane's sum
     must be added in block order, and LLVM's loop vectorizer then keeps eight scalar chains
     (gathering each one's stride-8 elements) instead of one 8-wide vector: the head's logits ran
-    about 4x slower than with full fast-math (bench/bench_kernels.md). Here the eight lanes are
+    about 4-5x slower than with full fast-math (bench/bench_kernels.md). Here the eight lanes are
     one ``<8 x float>`` register, loaded contiguously, multiplied and added in the same order and
     with the same fast-math flags as eight scalar sums: the same bits as the scalar loop, and no
     reassociation left for LLVM to choose (tests/test_field.py). The flags are set on each

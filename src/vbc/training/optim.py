@@ -32,7 +32,7 @@ EMA_KEEP, EMA_NEW = 0.95, 0.05
 
 def adam(params, lr: float) -> torch.optim.Adam:
     """``torch.optim.Adam`` with ``fused=True`` when the build supports it (CPU and CUDA in torch
-    >= 2.4: one pass over each parameter instead of a chain of elementwise ops; about 3x faster
+    >= 2.4: one pass over each parameter instead of a chain of elementwise ops; 2.6-3x faster
     on the hash table's 0.5M entries, bench/bench_kernels.md), plain Adam otherwise."""
     try:
         return torch.optim.Adam(params, lr=lr, fused=True)
