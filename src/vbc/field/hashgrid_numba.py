@@ -58,11 +58,15 @@ def _corner(c, b, f, dim, r1, dense, mask):
 
 
 @nb.njit(parallel=True, cache=True)
-def hashgrid_forward(x, table, res, dense, smooth):
+def hashgrid_forward(x, table, res, dense, smooth, rows, weights):
+    """Features (n, L * F) of points x (n, d). With ``rows`` (L, n, 2^d) int32 and ``weights``
+    (L, n, 2^d) float32 (not empty: :data:`NOT_KEPT` keeps nothing), also each corner's table row
+    and weight, for :func:`hashgrid_backward_kept`."""
     n, dim = x.shape
     L, T, F = table.shape
     out = np.zeros((n, L * F), np.float32)
     mask = np.uint64(T - 1)
+    keep = rows.size > 0
     for i in nb.prange(n):
         b = np.zeros(3, np.int64)
         f = np.zeros(3, np.float32)
@@ -70,37 +74,22 @@ def hashgrid_forward(x, table, res, dense, smooth):
             _cell(x, i, dim, np.float32(res[l]), smooth, b, f)
             for c in range(1 << dim):
                 row, w = _corner(c, b, f, dim, res[l] + 1, dense[l], mask)
+                if keep:
+                    rows[l, i, c] = row
+                    weights[l, i, c] = w
                 for q in range(F):
                     out[i, l * F + q] += w * table[l, row, q]
     return out
 
 
-@nb.njit(parallel=True, cache=True)
-def hashgrid_forward_keep(x, table, res, dense, smooth, rows, weights):
-    """:func:`hashgrid_forward`, also writing each corner's table row and weight into ``rows``
-    (L, n, 2^d) int32 and ``weights`` (L, n, 2^d) float32 for :func:`hashgrid_backward_kept`."""
-    n, dim = x.shape
-    L, T, F = table.shape
-    out = np.zeros((n, L * F), np.float32)
-    mask = np.uint64(T - 1)
-    for i in nb.prange(n):
-        b = np.zeros(3, np.int64)
-        f = np.zeros(3, np.float32)
-        for l in range(L):
-            _cell(x, i, dim, np.float32(res[l]), smooth, b, f)
-            for c in range(1 << dim):
-                row, w = _corner(c, b, f, dim, res[l] + 1, dense[l], mask)
-                rows[l, i, c] = row
-                weights[l, i, c] = w
-                for q in range(F):
-                    out[i, l * F + q] += w * table[l, row, q]
-    return out
+NOT_KEPT = (np.empty((0, 0, 0), np.int32), np.empty((0, 0, 0), np.float32))
+"""What :func:`hashgrid_forward` gets as ``rows, weights`` to keep no corners."""
 
 
 @nb.njit(parallel=True, cache=True)
 def hashgrid_backward_kept(rows, weights, grad_out, T, F):
-    """The table's gradient (L, T, F) from the kept corners: :func:`hashgrid_backward`'s sums,
-    term for term in the same order."""
+    """The table's gradient (L, T, F) from the corners :func:`hashgrid_forward` kept:
+    :func:`hashgrid_backward`'s sums, term for term in the same order."""
     L, n, C = rows.shape
     g = np.zeros((L, T, F), np.float32)
     for l in nb.prange(L):
@@ -176,11 +165,11 @@ class HashGridFunction(torch.autograd.Function):
         if keep and len(xn):
             L, T, F = table.shape
             rows, weights = _take((L, len(xn), 1 << xn.shape[1]))
-            out = hashgrid_forward_keep(xn, tn, res, dense, smooth, rows, weights)
+            out = hashgrid_forward(xn, tn, res, dense, smooth, rows, weights)
             ctx.kept = (rows, weights)
             return torch.from_numpy(out)
         ctx.kept = None
-        return torch.from_numpy(hashgrid_forward(xn, tn, res, dense, smooth))
+        return torch.from_numpy(hashgrid_forward(xn, tn, res, dense, smooth, *NOT_KEPT))
 
     @staticmethod
     def backward(ctx, grad_out):
