@@ -647,7 +647,8 @@ def _check_ply_counts(p: Path) -> str | None:
                         "lines follow; fix the counts or the data")
     start = 0
     for name, n, props in elements:
-        if name == "face":
+        if name == "face" and re.search(r"[^\d\s+-]", "\n".join(body[start:start + n])):
+            # only where a token is more than digits (a point, an exponent, nan): a row at a time
             for k, row in enumerate(body[start:start + n]):
                 if not _ply_face_indices_are_integers(row.split(), props):
                     raise MeshError(f"{p}: not a valid PLY mesh: face {k + 1} ({row.strip()[:60]!r}) has a vertex "
