@@ -284,6 +284,7 @@ def run_animate(args) -> int:
     from ..applications.animate import (CACHE_EXTS, VIDEO_EXTS, DeformedFrames, check_frames_dir,
                                         check_frames_memory, check_video_path, frames_budget, inbetween,
                                         write_frames_dir, write_point_cache, write_video)
+    from ..applications.export import USD_EXTS, import_pxr
     from ..applications.interpolate import values_to_colors
     from ..geometry.io import read_deformed_cage
     from ..viz.render import FrameRenderer, parse_view
@@ -292,13 +293,12 @@ def run_animate(args) -> int:
     model, rest = _split_inputs(args, 2, "[MODEL | BINDING.npz] MESH KEY1 [KEY2 ...]", at_least=True)
     if not args.out and not args.frames_dir:
         raise VBCError("nothing to write: give -o OUT.gif/.mp4/.usd/.pc2 and/or --frames-dir DIR")
-    cache = bool(args.out) and Path(args.out).suffix.lower() in CACHE_EXTS
+    ext = Path(args.out).suffix.lower() if args.out else ""
+    cache = ext in CACHE_EXTS
     if args.out:
         check_output_path(args.out, VIDEO_EXTS + CACHE_EXTS)
         if cache:
-            if Path(args.out).suffix.lower() != ".pc2":
-                from ..applications.export import import_pxr
-
+            if ext in USD_EXTS:
                 import_pxr()  # usd-core present, before binding
         else:
             check_video_path(args.out, args.fps)  # and ffmpeg for .mp4, and the fps a GIF holds
@@ -306,7 +306,6 @@ def run_animate(args) -> int:
         check_frames_dir(args.frames_dir)  # before binding: new, or only an earlier run's frames
     if not 16 <= args.size <= MAX_VIDEO_SIZE:
         raise VBCError(f"--size {args.size}: give 16 to {MAX_VIDEO_SIZE} pixels")
-    ext = Path(args.out).suffix.lower() if args.out else ""
     gif_bytes = args.frames * args.size ** 2  # Pillow keeps a GIF's frames (8-bit palette) until it
     if ext == ".gif" and gif_bytes > frames_budget():  # writes them; an MP4 is piped to ffmpeg
         raise VBCError(f"--frames {args.frames} --size {args.size}: the GIF's frames, kept until written, would "
@@ -318,7 +317,7 @@ def run_animate(args) -> int:
     source = resolve_coordinates(model, args.coords, args.cage)
     view = view_for(args, source.cage.dim)
     V, F = _mesh_for(source, rest[0], args.outside)
-    if ext in (".usd", ".usda", ".usdc"):  # usd-core keeps every time sample (float32) until it saves;
+    if ext in USD_EXTS:  # usd-core keeps every time sample (float32) until it saves;
         # PC2, --frames-dir and videos read the deformed meshes one at a time
         check_frames_memory(args.frames, len(V), 3, what="the USD time samples in float32",
                             smaller="a smaller mesh, or write .pc2, which is streamed", itemsize=4)
