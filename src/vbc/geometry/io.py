@@ -682,7 +682,8 @@ def _ply_face_indices_are_integers(tokens: list[str], props) -> bool:
 
 def _check_ply_float_indices(p: Path, m) -> None:
     """MeshError if a PLY stores its faces' vertex indices as floats (trimesh's raw elements) and
-    one is not an integer: trimesh would truncate it."""
+    one is not an integer: trimesh would truncate it. Integer lists are left alone (an ASCII file's
+    text is checked by :func:`_check_ply_counts`)."""
     try:
         face = m.metadata["_ply_raw"]["face"]["data"]
     except (AttributeError, KeyError, TypeError):
@@ -693,12 +694,8 @@ def _check_ply_float_indices(p: Path, m) -> None:
             vals = vals["f1"] if getattr(vals, "dtype", None) is not None and vals.dtype.names else vals
         except (KeyError, ValueError, IndexError):
             continue
-        try:
-            arr = np.concatenate([np.ravel(np.asarray(v, dtype=np.float64)) for v in vals]) \
-                if isinstance(vals, (list, tuple)) else np.asarray(vals, dtype=np.float64)
-        except (TypeError, ValueError):
-            return
-        if arr.size and not np.all(np.isfinite(arr) & (arr == np.floor(arr))):
+        arr = np.asarray(vals)
+        if arr.dtype.kind == "f" and not np.all(np.isfinite(arr) & (arr == np.floor(arr))):
             raise MeshError(f"{p}: not a valid PLY mesh: a face's vertex index is not an integer "
                             "(the file stores indices as floats); fix the faces")
         return
