@@ -278,6 +278,51 @@ def test_a_pipe_is_read_like_a_file_and_a_socket_is_refused(tmp_path, capsys):
         sock.close()
 
 
+@pytest.mark.skipif(not hasattr(__import__("os"), "mkfifo"), reason="needs POSIX FIFOs")
+def test_a_binary_ply_mesh_through_a_pipe_is_read_once(tmp_path):
+    """A pipe can be read only once: the PLY checks and trimesh read the same bytes (the strips
+    check took the first 64 KiB of a pipe, and trimesh then found the rest)."""
+    import os
+    import threading
+
+    from vbc.geometry import read_mesh
+
+    from .conftest import cube_mesh
+
+    V, F = cube_mesh()
+    head = (f"ply\nformat binary_little_endian 1.0\nelement vertex 8\nproperty float x\nproperty float y\n"
+            f"property float z\nelement face 12\nproperty list uchar int vertex_indices\nend_header\n").encode()
+    faces = np.zeros(12, [("n", "u1"), ("i", "<i4", (3,))])
+    faces["n"], faces["i"] = 3, F
+    os.mkfifo(tmp_path / "m.ply")
+
+    def write():
+        with open(tmp_path / "m.ply", "wb") as fh:
+            fh.write(head + V.astype("<f4").tobytes() + faces.tobytes())
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    try:
+        m = read_mesh(tmp_path / "m.ply")
+    finally:
+        writer.join()
+    assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
+
+
+@pytest.mark.skipif(not __import__("os").path.exists("/dev/zero"), reason="needs /dev/zero")
+def test_a_device_that_never_ends_is_refused_in_one_line(tmp_path, capsys, monkeypatch):
+    """`/dev/zero` as points was read until memory ran out; text stops at its first NUL byte,
+    and any stream at the limit (half the free memory; made small here)."""
+    import vbc.geometry.io as vio
+
+    rc, _, err = run_cli(["coords", "mvc", CAGE, "/dev/zero", "-o", tmp_path / "W.npy"], capsys)
+    assert rc == 2 and "not a text file" in error_line(err) and not (tmp_path / "W.npy").exists()
+    monkeypatch.setattr(vio, "_stream_limit", lambda: 1 << 22)
+    (tmp_path / "zero.ply").symlink_to("/dev/zero")
+    rc, _, err = run_cli(["simplices", tmp_path / "zero.ply"], capsys)
+    assert rc == 2 and "gave over 0.0 GiB without ending" in error_line(err)
+
+
 def test_a_binding_given_to_a_plot_says_what_the_plot_needs(tmp_path, capsys):
     sphere = [bundled(f"3d/sphere_{s}.obj") for s in ("cage", "mesh", "cage_deformed")]
     rc, _, _ = run_cli(["bind", "--coords", "mvc", "--cage", sphere[0], sphere[1], "-o", tmp_path / "b.npz"], capsys)

@@ -317,14 +317,109 @@ def test_ascii_ply_with_blank_lines_or_latin1_comments_reads(tmp_path):
     assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
 
 
-def test_binary_ply_of_mixed_polygons_says_what_it_may_be(tmp_path):
+def test_ascii_ply_rows_spread_over_lines_read_token_by_token(tmp_path):
+    """PLY readers that read tokens accept a row over two lines, or two rows on one line; the
+    count check refused such a file. Tokens that do not add up to the header are still refused."""
+    V, F = cube_mesh()
+    vlines = [" ".join(map(str, v)) for v in V]
+    vlines[2] = vlines[2].replace(" ", "\n", 1)  # one vertex over two lines
+    flines = [f"3 {a} {b} {c}" for a, b, c in F]
+    flines[0:2] = [flines[0] + " " + flines[1]]  # two faces on one line
+    p = tmp_path / "c.ply"
+    p.write_text(_ply(V, F) + "\n".join(vlines + flines) + "\n")
+    m = read_mesh(p)
+    assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
+    p.write_text(_ply(V, F) + "\n".join(vlines + flines[:-1]) + "\n")
+    with pytest.raises(MeshError, match="the header counts 8 vertices and 12 faces"):
+        read_mesh(p)
+
+
+def _mixed_polygons(rng, n_faces=60, n_vertices=40):
+    """Vertices (n, 3) float32 and a list of faces of 3 to 7 corners (some degenerate 1-2)."""
+    V = rng.random((n_vertices, 3)).astype(np.float32)
+    sizes = rng.choice([1, 2, 3, 3, 4, 4, 5, 7], size=n_faces)
+    sizes[0] = 4
+    return V, [rng.choice(n_vertices, k, replace=False) for k in sizes]
+
+
+def _binary_ply(V, faces, order="<", count="uchar", index="int", extra=False):
+    """A binary PLY of ``faces`` (lists of any length); ``extra``: a face colour before the
+    list, a texcoord list after it and an edge element after the faces, as exporters add them."""
     import struct
 
-    V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1]], "<f4")
+    code = {"uchar": "B", "ushort": "H", "int": "i", "uint": "I", "float": "f", "double": "d", "char": "b"}
+    fmt = {"<": "binary_little_endian", ">": "binary_big_endian"}[order]
+    head = (f"ply\nformat {fmt} 1.0\ncomment made by a test\nelement vertex {len(V)}\nproperty float x\n"
+            f"property float y\nproperty float z\nelement face {len(faces)}\n"
+            + ("property uchar red\n" if extra else "") + f"property list {count} {index} vertex_indices\n"
+            + ("property list uchar float texcoord\nelement edge 2\nproperty int vertex1\nproperty int vertex2\n"
+               if extra else "") + "end_header\n")
+    body = V.astype(order + "f4").tobytes()
+    for f in faces:
+        row = (struct.pack(order + "B", 200) if extra else b"") + struct.pack(order + code[count], len(f))
+        row += struct.pack(order + code[index] * len(f), *f)
+        if extra:
+            row += struct.pack(order + "B2f", 2, 0.5, 0.25)
+        body += row
+    if extra:
+        body += struct.pack(order + "4i", 0, 1, 1, 2)
+    return head.encode() + body
+
+
+def _ascii_ply(V, faces):
+    head = (f"ply\nformat ascii 1.0\nelement vertex {len(V)}\nproperty float x\nproperty float y\n"
+            f"property float z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
+    return (head + "".join(" ".join(repr(float(x)) for x in v) + "\n" for v in V)
+            + "".join(f"{len(f)} " + " ".join(map(str, f)) + "\n" for f in faces))
+
+
+@pytest.mark.parametrize("order, count, index, extra", [("<", "uchar", "int", False), (">", "uchar", "int", True),
+                                                        ("<", "ushort", "uint", True), ("<", "uchar", "float", False),
+                                                        (">", "int", "double", False)])
+def test_binary_ply_of_mixed_polygons_reads_as_its_ascii_twin(tmp_path, order, count, index, extra):
+    """trimesh reads a binary list with the first row's length for every row: 'unexpected
+    length', or garbage when the lengths happen to add up. vbc walks the rows and gives the
+    triangles trimesh gives for the same faces in ASCII."""
+    import trimesh
+
+    rng = np.random.default_rng(3)
+    V, faces = _mixed_polygons(rng)
+    (tmp_path / "a.ply").write_text(_ascii_ply(V, faces))
+    (tmp_path / "b.ply").write_bytes(_binary_ply(V, faces, order, count, index, extra))
+    a, b = read_mesh(tmp_path / "a.ply"), read_mesh(tmp_path / "b.ply")
+    assert np.array_equal(a.V, b.V) and np.array_equal(a.F, b.F)
+    assert np.array_equal(b.F, trimesh.geometry.triangulate_quads([f for f in faces if len(f) >= 3]))
+
+
+def test_binary_ply_whose_mixed_lengths_add_up_is_not_misread(tmp_path):
+    """A quad, a triangle and a pentagon are 12 corners: 3 rows of 4 to trimesh, which read the
+    triangle's row into the pentagon's without a word."""
+    V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1]], np.float32)
+    faces = [[0, 1, 2, 3], [0, 1, 4], [1, 2, 4, 3, 0]]
     p = tmp_path / "m.ply"
-    p.write_bytes(_ply(V, [0, 1], fmt="binary_little_endian").encode() + V.tobytes()
-                  + struct.pack("<B4i", 4, 0, 1, 2, 3) + struct.pack("<B3i", 3, 0, 1, 4))
-    with pytest.raises(MeshError, match="or its faces mix polygon sizes.*save them as ASCII PLY or OBJ"):
+    p.write_bytes(_binary_ply(V, faces))
+    assert read_mesh(p).F.tolist() == [[0, 1, 4], [0, 1, 2], [2, 3, 0], [1, 2, 4], [1, 4, 3], [1, 3, 0]]
+
+
+@pytest.mark.parametrize("cut, match", [(-3, "ends inside its face data"), (5, "5 bytes follow the data"),
+                                        ("negative", "negative length"), ("huge", "ends inside its face data"),
+                                        ("fraction", "not an integer")])
+def test_binary_ply_of_mixed_polygons_refuses_a_wrong_length_with_one_line(tmp_path, cut, match):
+    V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1]], np.float32)
+    faces = [[0, 1, 2, 3], [0, 1, 4]]
+    if cut == "fraction":
+        data = _binary_ply(V, [[0, 1, 2, 3], [0, 1, 4.5]], index="float")
+    elif cut == "negative":
+        data = _binary_ply(V, [[0, 1, 2, 3], [0, 1, 4]], count="char")
+        data = data[:-13] + b"\xff" + data[-12:]  # the triangle's count byte: -1
+    elif cut == "huge":  # a header count of 10^15 faces must not allocate 10^15 rows
+        data = _binary_ply(V, faces).replace(b"element face 2", b"element face 1000000000000000")
+    else:
+        data = _binary_ply(V, faces)
+        data = data[:cut] if cut < 0 else data + b"\0" * cut
+    p = tmp_path / "m.ply"
+    p.write_bytes(data)
+    with pytest.raises(MeshError, match=match):
         read_mesh(p)
 
 

@@ -4,7 +4,8 @@ One reader per kind of input, each validating what it returns:
 
 * :func:`read_cage` -- a cage (validated by :func:`vbc.geometry.make_cage`);
 * :func:`read_mesh` -- a triangle mesh ``.obj/.off/.ply/.stl`` (OBJ parsed here, the others by
-  trimesh with ``process=False``: vertex count and order exactly as in the file);
+  trimesh with ``process=False``: vertex count and order exactly as in the file; a binary PLY of
+  mixed polygons by :mod:`vbc.geometry.ply_binary`);
 * :func:`read_interior_mesh` / :func:`check_interior_mesh` -- a mesh that must lie inside a cage;
 * :func:`read_points` -- query points (``.npy`` or text);
 * :func:`read_deformed_cage` -- a pose of a cage: only vertex count, dimension and finiteness are
@@ -84,11 +85,41 @@ def load_npy(path, what: str = "array") -> np.ndarray:
     return A
 
 
-def _read_text(p: Path) -> str:
-    """A text file's contents: UTF-8 (a byte-order mark dropped), UTF-16 with its byte-order mark,
+STREAM_CHUNK = 1 << 20
+
+
+def _stream_limit() -> int:
+    """The most bytes read from a pipe or device (which has no size): half the memory this
+    process may still use, else 16 GiB."""
+    from ..resources import available_memory
+
+    free = available_memory()
+    return (16 << 30) if free is None else max(free // 2, 1 << 26)
+
+
+def _read_bytes(p: Path, text: bool = False) -> bytes:
+    """A file's bytes. A pipe or device is read a chunk at a time, so that one that never ends
+    (``/dev/zero``, ``yes``) is refused: ``text`` files at the first NUL byte (raising
+    UnicodeDecodeError, as :func:`_decode_text` does), any at :func:`_stream_limit` bytes."""
+    if p.is_file():
+        return p.read_bytes()
+    chunks, total, limit = [], 0, _stream_limit()
+    with open(p, "rb") as fh:
+        while chunk := fh.read(STREAM_CHUNK):
+            if text and b"\0" in chunk and (chunks[0] if chunks else chunk)[:2] not in (b"\xff\xfe", b"\xfe\xff"):
+                raise UnicodeDecodeError("utf-8", chunk[:1], 0, 1, "NUL bytes (binary, or UTF-16 without a byte-order mark)")
+            chunks.append(chunk)
+            total += len(chunk)
+            if total > limit:
+                raise VBCError(f"{p}: the pipe or device gave over {limit / 2**30:.1f} GiB without ending (e.g. "
+                               "/dev/zero); give the path of a file")
+    return b"".join(chunks)
+
+
+def _decode_text(data: bytes) -> str:
+    """Text from bytes: UTF-8 (a byte-order mark dropped), UTF-16 with its byte-order mark,
     else Latin-1 (an older editor's comments; the numbers are ASCII either way). Raises
     UnicodeDecodeError for what is not text (NUL bytes)."""
-    data = p.read_bytes()
     if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
         return data.decode("utf-16")
     if b"\0" in data:  # binary, or UTF-16 without its mark: not text vbc can read
@@ -97,6 +128,11 @@ def _read_text(p: Path) -> str:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError:
         return data.decode("latin-1")
+
+
+def _read_text(p: Path) -> str:
+    """A text file's contents (:func:`_decode_text`); a pipe or device read as :func:`_read_bytes` reads it."""
+    return _decode_text(_read_bytes(p, text=True))
 
 
 def _load_txt(p: Path, what: str, hint: str) -> np.ndarray:
@@ -473,11 +509,12 @@ def read_cage(path, dim: int | None = None, strict: bool | None = None, domain: 
             return make_point_cloud_cage(V, name=name)
         mesh = _checked_mesh(p, ext, V, _obj_triangles(p, len(V), faces), None)  # parsed once
     else:
+        data = _read_bytes(p)
         if ext == ".ply":
-            pts = _ply_points_without_faces(p)
+            pts = _ply_points_without_faces(p, data)
             if pts is not None:
                 return make_point_cloud_cage(pts, name=name)
-        mesh = read_mesh(p, dim=3 if dim == 3 else None)
+        mesh = _mesh_of(p, ext, data, 3 if dim == 3 else None)
     if mesh.V.shape[1] == 2:
         raise CageError(f"{p}: this is a 2D triangle mesh, not a cage; give the polygon as an 'l' loop")
     if domain == "hull":
@@ -509,27 +546,25 @@ def _read_cage_with_domain_mesh(path, domain, strict: bool) -> Cage:
     return with_domain_mesh(cage, dm.V, dm.F, name=d.name, strict=strict)
 
 
-def _refuse_ply_strips(p: Path) -> None:
-    """MeshError if a PLY stores its surface as triangle strips (``element tristrips``) and no
-    faces: trimesh reads no faces from it, so it would pass for a point cloud."""
-    with open(p, "rb") as fh:
-        head = fh.read(1 << 16)
-    head = head.split(b"end_header", 1)[0].decode("latin-1")
+def _refuse_ply_strips(p: Path, data: bytes) -> None:
+    """MeshError if a PLY (its bytes ``data``) stores its surface as triangle strips (``element
+    tristrips``) and no faces: trimesh reads no faces from it, so it would pass for a point cloud."""
+    head = data[:1 << 16].split(b"end_header", 1)[0].decode("latin-1")
     names = [t[1] for t in (ln.split() for ln in head.splitlines()) if len(t) >= 2 and t[0] == "element"]
     if "tristrips" in names and "face" not in names:
         raise MeshError(f"{p}: the PLY stores its triangles as strips (element tristrips), which vbc does not "
                         "read; save the mesh with a face element (e.g. from Blender or MeshLab)")
 
 
-def _ply_points_without_faces(p: Path):
-    """The vertices of a .ply that has no faces (a point cloud), else None."""
+def _ply_points_without_faces(p: Path, data: bytes):
+    """The vertices of a .ply (its bytes ``data``) that has no faces (a point cloud), else None."""
     import trimesh
 
-    _refuse_ply_strips(p)
-    text = _check_ply_counts(p)  # trimesh keeps the first counted lines and drops the rest silently
+    _refuse_ply_strips(p, data)
+    text = _check_ply_counts(p, data)  # trimesh keeps the first counted lines and drops the rest silently
     try:
         with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
-            m = trimesh.load(str(p) if text is None else io.BytesIO(text.encode()), file_type="ply", process=False)
+            m = trimesh.load(io.BytesIO(data if text is None else text.encode()), file_type="ply", process=False)
     except Exception:
         return None  # read_mesh reports what is wrong
     if isinstance(m, trimesh.PointCloud) and len(m.vertices):
@@ -543,17 +578,6 @@ def _reason(e: Exception) -> str:
     return f"{type(e).__name__}: {e}"[:200]
 
 
-def _ply_reason(p: Path, e: Exception) -> str:
-    """:func:`_reason`, and for a binary PLY of the wrong length what else it may be: trimesh reads
-    a binary face list only when every face has the same corner count."""
-    why = _reason(e)
-    if "unexpected length" in str(e):
-        why += ("; the file is shorter or longer than its header says, or its faces mix polygon sizes, "
-                "which vbc's binary PLY reader (trimesh) does not read: triangulate the faces, or save them as "
-                "ASCII PLY or OBJ")
-    return why
-
-
 def _weld_exact(V: np.ndarray, F: np.ndarray):
     """Merge exactly equal vertices (STL stores three per face); first occurrences keep file order."""
     U, first, inv = np.unique(V, axis=0, return_index=True, return_inverse=True)
@@ -563,14 +587,15 @@ def _weld_exact(V: np.ndarray, F: np.ndarray):
     return U[order], rank[inv.ravel()][F]
 
 
-def _check_off_counts(p: Path) -> str | None:
+def _check_off_counts(p: Path, data: bytes) -> str | None:
     """Raise MeshError unless a text OFF file has exactly the vertex and face lines its header
     counts (trimesh reads a face line as a vertex, or drops faces, when they differ). Binary
     OFF is left to trimesh (None). Returns the text trimesh reads: the file's numbers, line by line,
     without comments or blank lines (trimesh refuses a comment after the counts) and with the header
-    in capitals (in ``off``, ``coff`` trimesh finds no header); Latin-1 comments are read, as in OBJ."""
+    in capitals (in ``off``, ``coff`` trimesh finds no header); Latin-1 comments are read, as in OBJ.
+    ``data``: the file's bytes."""
     try:
-        text = _read_text(p)
+        text = _decode_text(data)
     except UnicodeDecodeError:
         return None  # binary
     rows = [r.split() for r in (ln.split("#", 1)[0] for ln in text.splitlines()) if r.strip()]
@@ -605,15 +630,16 @@ _PLY_INDEX_LISTS = ("vertex_indices", "vertex_index")
 """Names exporters give a face's list of vertex indices (trimesh reads either)."""
 
 
-def _check_ply_counts(p: Path) -> str | None:
+def _check_ply_counts(p: Path, data: bytes) -> str | None:
     """Raise MeshError unless an ASCII PLY file has exactly the data lines its header's elements
     count (trimesh takes the first counted lines and ignores the rest, or reads faces as vertices)
     and its faces' vertex indices are integers (trimesh truncates ``2.5`` to 2). Returns the text
     trimesh reads: the file without blank lines and with its ``comment`` / ``obj_info`` lines
     dropped (trimesh fails on a blank line and on a Latin-1 comment), or None for binary PLY (left
-    to trimesh, which refuses a wrong length; :func:`_check_ply_float_indices` checks its faces)."""
+    to trimesh, which refuses a wrong length; :func:`_check_ply_float_indices` checks its faces).
+    ``data``: the file's bytes."""
     try:
-        text = _read_text(p)
+        text = _decode_text(data)
     except UnicodeDecodeError:
         return None  # binary
     lines = text.splitlines()
@@ -640,12 +666,16 @@ def _check_ply_counts(p: Path) -> str | None:
         return None
     body = [ln for ln in lines[end + 1:] if ln.strip()]
     want = sum(n for _, n, _ in elements)
-    if len(body) != want:
+    rows = _ply_rows_of_tokens(body, elements)  # a row may spread over lines, or share one, as in rply
+    if rows is None and len(body) == want:
+        raise MeshError(f"{p}: not a valid PLY mesh: a data line has fewer or more values than the header's "
+                        "properties name (or a list count is not a whole number); fix the data")
+    if rows is None:
         plural = {"vertex": "vertices", "face": "faces", "edge": "edges"}
         what = " and ".join(f"{n} {name if n == 1 else plural.get(name, name)}" for name, n, _ in elements)
         raise MeshError(f"{p}: not a valid PLY mesh: the header counts {what} ({want} lines) but {len(body)} "
                         "lines follow; fix the counts or the data")
-    start = 0
+    body, start = rows, 0
     for name, n, props in elements:
         if name == "face" and re.search(r"[^\d\s+-]", "\n".join(body[start:start + n])):
             # only where a token is more than digits (a point, an exponent, nan): a row at a time
@@ -656,6 +686,66 @@ def _check_ply_counts(p: Path) -> str | None:
         start += n
     header = [ln for ln in lines[:end + 1] if ln.split()[:1] not in (["comment"], ["obj_info"])]
     return "\n".join(header + body) + "\n"
+
+
+_FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+
+
+def _ply_rows_of_tokens(body: list[str], elements) -> list[str] | None:
+    """The data ``body`` (lines) of an ASCII PLY as one line per row of ``elements`` ([name,
+    count, [(name, is_list), ...]] each), read token by token: a scalar property takes one token,
+    a list its count and that many; None unless the tokens are exactly what the header counts."""
+    toks = " ".join(body).split()
+    rows, at = [], 0
+    for _, n, props in elements:
+        if not any(is_list for _, is_list in props):  # fixed rows: one slice each
+            w = len(props)
+            if at + n * w > len(toks):
+                return None
+            rows += [" ".join(toks[at + i * w:at + (i + 1) * w]) for i in range(n)]
+            at += n * w
+            continue
+        w = _ply_uniform_width(toks, at, n, props)
+        if w:  # every row as wide as the first (all triangles): one slice each
+            rows += [" ".join(toks[at + i * w:at + (i + 1) * w]) for i in range(n)]
+            at += n * w
+            continue
+        for _ in range(n):
+            start = at
+            for _, is_list in props:
+                if at >= len(toks):
+                    return None
+                if is_list:
+                    try:
+                        k = int(toks[at])
+                    except ValueError:  # "3.0", as some writers put it
+                        k = float(toks[at]) if _FLOAT.fullmatch(toks[at]) else -1.5
+                        if not k.is_integer():
+                            return None
+                    if k < 0:
+                        return None
+                    at += int(k)
+                at += 1
+            if at > len(toks):
+                return None
+            rows.append(" ".join(toks[start:at]))
+    return rows if at == len(toks) else None
+
+
+def _ply_uniform_width(toks: list[str], at: int, n: int, props) -> int:
+    """The width in tokens of ``n`` rows of ``props`` from token ``at`` where every row's list
+    counts are the first row's (the same tokens), else 0."""
+    w, counts = 0, []
+    for _, is_list in props:
+        if is_list:
+            if at + w >= len(toks) or not toks[at + w].isdigit():
+                return 0
+            counts.append((w, toks[at + w]))
+            w += int(toks[at + w])
+        w += 1
+    if n == 0 or at + n * w > len(toks):
+        return 0
+    return w if all(toks[at + c:at + n * w:w].count(k) == n for c, k in counts) else 0
 
 
 def _ply_face_indices_are_integers(tokens: list[str], props) -> bool:
@@ -701,6 +791,24 @@ def _check_ply_float_indices(p: Path, m) -> None:
         return
 
 
+def _ply_lists_vary(m) -> bool:
+    """Whether trimesh read a binary PLY's faces with the first face's corner count for all of
+    them while the file's counts differ (mixed polygons whose total length happens to fit: trimesh
+    then reads garbage without a word)."""
+    try:
+        face = m.metadata["_ply_raw"]["face"]["data"]
+    except (AttributeError, KeyError, TypeError):
+        return False
+    for name in _PLY_INDEX_LISTS:
+        try:
+            vals = face[name]
+            k = vals["f0"] if getattr(vals, "dtype", None) is not None and vals.dtype.names else None
+        except (KeyError, ValueError, IndexError):
+            continue
+        return k is not None and len(k) > 0 and bool(np.any(k != k[0]))
+    return False
+
+
 def read_mesh(path, dim: int | None = None) -> Mesh:
     """Read a triangle mesh (``.obj/.off/.ply/.stl``) with its vertices in file order.
 
@@ -717,13 +825,19 @@ def read_mesh(path, dim: int | None = None) -> Mesh:
         V (n, d) float64, finite; F (m, 3) int64, indices in range; n, m > 0. Polygon faces are
         split into triangles; an STL's repeated corners are welded (exact matches only).
     """
-    import trimesh
-
     p = need_file(path)
     ext = p.suffix.lower()
     if ext not in MESH_EXTS:
         raise MeshError(f"{p}: unknown mesh format {p.suffix!r}; use .obj, .off, .ply or .stl")
     _check_dim(dim, allow_none=True)
+    return _mesh_of(p, ext, None if ext == ".obj" else _read_bytes(p), dim)
+
+
+def _mesh_of(p: Path, ext: str, data: bytes | None, dim: int | None) -> Mesh:
+    """:func:`read_mesh` of the file ``p`` of format ``ext`` whose bytes are ``data`` (read once:
+    a pipe cannot be read twice; None for OBJ, which is parsed from its text)."""
+    import trimesh
+
     fmt = ext[1:].upper()
     if ext == ".obj":
         V, _, faces = _parse_obj(p, MeshError, array_faces=True)
@@ -731,21 +845,27 @@ def read_mesh(path, dim: int | None = None) -> Mesh:
     else:
         text = None
         if ext == ".off":
-            text = _check_off_counts(p)
+            text = _check_off_counts(p, data)
         elif ext == ".ply":
-            _refuse_ply_strips(p)
-            text = _check_ply_counts(p)
+            _refuse_ply_strips(p, data)
+            text = _check_ply_counts(p, data)
         # a PLY's per-face texture coordinates must not split its vertices at the seams
         kw = {"fix_texture": False} if ext == ".ply" else {}
-        source = str(p) if text is None else io.BytesIO(text.encode())
+        source = io.BytesIO(data if text is None else text.encode())
         try:
             with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
                 m = trimesh.load(source, file_type=ext[1:], process=False, force="mesh", **kw)
             V = np.asarray(getattr(m, "vertices", np.zeros((0, 3))), dtype=np.float64)
             F = np.asarray(getattr(m, "faces", np.zeros((0, 3))), dtype=np.int64)
         except Exception as e:  # trimesh raises many kinds on junk
-            raise MeshError(f"{p}: not a valid {fmt} mesh ({_ply_reason(p, e) if ext == '.ply' else _reason(e)})")
-        if ext == ".ply":
+            if not (ext == ".ply" and text is None and "unexpected length" in str(e)):
+                raise MeshError(f"{p}: not a valid {fmt} mesh ({_reason(e)})")
+            m = None  # a binary PLY whose lists vary in length (mixed polygons), or of the wrong length
+        if ext == ".ply" and text is None and (m is None or _ply_lists_vary(m)):
+            from .ply_binary import read_binary_ply
+
+            V, F = read_binary_ply(p, data)
+        elif ext == ".ply":
             _check_ply_float_indices(p, m)
     return _checked_mesh(p, ext, V, F, dim)
 
@@ -763,14 +883,19 @@ def _checked_mesh(p: Path, ext: str, V: np.ndarray, F: np.ndarray, dim: int | No
         raise MeshError(f"{p}: {why}")
     if ext == ".stl":
         V, F = _weld_exact(V, F)
+    return Mesh(V=np.ascontiguousarray(_in_dim(p, V, dim, "mesh")), F=np.ascontiguousarray(F))
+
+
+def _in_dim(p: Path, V: np.ndarray, dim: int | None, what: str) -> np.ndarray:
+    """Vertices (n, 2 or 3) read from ``p`` in dimension ``dim``: 2 drops z (MeshError unless
+    every z is 0), 3 gives x y rows z = 0, None is 2 where every z is 0, else 3."""
     if V.shape[1] == 2:
         V = np.concatenate([V, np.zeros((len(V), 1))], axis=1)
-    flat = np.abs(V[:, 2]).max() == 0
+    flat = np.abs(V[:, 2]).max(initial=0) == 0
     if dim == 2 and not flat:
-        raise MeshError(f"{p}: the mesh has non-zero z but the cage is 2D; give a 2D mesh (z = 0)")
-    if dim == 2 or (dim is None and flat):
-        V = V[:, :2]
-    return Mesh(V=np.ascontiguousarray(V), F=np.ascontiguousarray(F))
+        has, give = {"mesh": ("the mesh has", "a 2D mesh"), "points": ("the points have", "2D points")}[what]
+        raise MeshError(f"{p}: {has} non-zero z but the cage is 2D; give {give} (z = 0)")
+    return V[:, :2] if dim == 2 or (dim is None and flat) else V
 
 
 def check_interior_mesh(mesh: Mesh, cage: Cage, what: str = "mesh", outside: str = "error",
@@ -817,17 +942,12 @@ def read_points(path, dim: int) -> np.ndarray:
     if ext == ".npy":
         X = load_npy(p, "points")
     elif ext in MESH_EXTS:
-        X = None
         if ext == ".obj":  # its vertices, with or without faces (a point cloud has none)
             X = _parse_obj(p, MeshError)[0]
-        elif ext == ".ply":
-            X = _ply_points_without_faces(p)  # a point cloud, else the mesh below
-        if X is None:
-            X = read_mesh(p, dim=dim).V
-        elif X.shape[1] == 3 and dim == 2:
-            if np.abs(X[:, 2]).max(initial=0) != 0:
-                raise MeshError(f"{p}: the points have non-zero z but the cage is 2D; give 2D points (z = 0)")
-            X = X[:, :2]
+        else:
+            data = _read_bytes(p)
+            X = _ply_points_without_faces(p, data) if ext == ".ply" else None  # a point cloud, else the mesh
+        X = _mesh_of(p, ext, data, dim).V if X is None else _in_dim(p, X, dim, "points")
     else:
         X = _load_txt(p, "points", _POINTS_HINT)
     X = check_points(X, dim, what=f"the points in {p}")
@@ -863,8 +983,9 @@ def read_deformed_cage(path, rest_cage: Cage) -> np.ndarray:
     elif ext == ".stl":
         V = _stl_pose(p, rest_cage)
     elif ext in MESH_EXTS:
-        pts = _ply_points_without_faces(p) if ext == ".ply" else None
-        V = pts if pts is not None else read_mesh(p, dim=d).V
+        data = _read_bytes(p)
+        pts = _ply_points_without_faces(p, data) if ext == ".ply" else None
+        V = pts if pts is not None else _mesh_of(p, ext, data, d).V
     else:
         raise CageError(f"{p}: unknown deformed-cage format {ext!r}; use .txt, .obj, .off, .ply, .stl, .xyz or .npy")
     try:

@@ -1,0 +1,179 @@
+"""Binary PLY files whose list properties vary in length from row to row (a mesh of mixed
+triangles, quads and n-gons, as Blender and MeshLab save it).
+
+trimesh reads a binary PLY in one ``np.frombuffer`` with the first row's list lengths for every
+row, so such a file is "unexpected length" to it; no well-kept MIT library reads it (plyfile is
+GPL-3, meshio's reader walks rows in Python). The walk is sequential by nature -- a row's start
+depends on every list length before it -- so it is a small numba loop over the bytes, and the
+vertex indices are then gathered and split into triangles with numpy.
+
+:func:`read_binary_ply` is used by :func:`vbc.geometry.io.read_mesh` only where trimesh refuses
+a binary PLY's length; it reads the same triangles trimesh reads from the ASCII file.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from ..errors import MeshError
+
+_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+          "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+          "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
+"""PLY's scalar type names -> numpy type codes (without the byte order)."""
+
+_INDEX_LISTS = ("vertex_indices", "vertex_index")
+
+_TRUNCATED = -1
+_NEGATIVE = -2
+
+
+def _header(data: bytes, p) -> tuple[str, list, int]:
+    """(byte order '<' or '>', elements [(name, count, [(name, type, count_type or None)]), data
+    offset) of a binary PLY's header; MeshError on what is not one."""
+    end = data.find(b"end_header")
+    if not data.startswith(b"ply") or end < 0:
+        raise MeshError(f"{p}: not a valid PLY mesh (no 'ply' header ending in 'end_header')")
+    nl = data.find(b"\n", end)
+    start = len(data) if nl < 0 else nl + 1
+    order, elements = None, []
+    for ln in data[:end].decode("latin-1").splitlines()[1:]:
+        t = ln.split()
+        if not t or t[0] in ("comment", "obj_info"):
+            continue
+        try:
+            if t[0] == "format":
+                order = {"binary_little_endian": "<", "binary_big_endian": ">"}[t[1]]
+            elif t[0] == "element":
+                elements.append((t[1], int(t[2]), []))
+            elif t[0] == "property" and t[1] == "list":
+                if _TYPES[t[2]][0] == "f":
+                    raise KeyError(t[2])
+                elements[-1][2].append((t[4], _TYPES[t[3]], _TYPES[t[2]]))
+            elif t[0] == "property":
+                elements[-1][2].append((t[2], _TYPES[t[1]], None))
+        except (IndexError, KeyError, ValueError):
+            raise MeshError(f"{p}: not a valid PLY mesh (header line {ln.strip()[:60]!r} is not PLY)")
+    if order is None:
+        raise MeshError(f"{p}: not a valid binary PLY mesh (no 'format binary_...' line)")
+    if any(n < 0 for _, n, _ in elements):
+        raise MeshError(f"{p}: not a valid PLY mesh (an element has a negative count)")
+    return order, elements, start
+
+
+@nb.njit(cache=True)
+def _walk_rows(buf, at, n, sizes, count_sizes, count_signed, big, target, starts, counts):  # pragma: no cover
+    """Walk ``n`` rows from byte ``at`` of ``buf`` (uint8): per property j a scalar of sizes[j]
+    bytes (count_sizes[j] == 0) or a list of a count (count_sizes[j] bytes, signed or not) then
+    that many items of sizes[j] bytes. The rows' starts and lengths of list ``target`` go to
+    ``starts``/``counts`` (n,). Returns the end byte, or _TRUNCATED / _NEGATIVE."""
+    L = buf.size
+    for r in range(n):
+        for j in range(sizes.size):
+            cs = count_sizes[j]
+            if cs == 0:
+                at += sizes[j]
+                continue
+            if at + cs > L:
+                return -1
+            c = 0
+            for b in range(cs):
+                c = (c << 8) | np.int64(buf[at + b] if big else buf[at + cs - 1 - b])
+            if count_signed[j] and c >= (np.int64(1) << (8 * cs - 1)):
+                c -= np.int64(1) << (8 * cs)
+            if c < 0:
+                return -2
+            at += cs
+            if j == target:
+                starts[r] = at
+                counts[r] = c
+            at += c * sizes[j]
+        if at > L:
+            return -1
+    return at
+
+
+def _triangles(counts: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """(m, 3) int64 triangles of polygons given as corner ``counts`` (f,) and their corners
+    ``flat`` (sum(counts),), in trimesh's order (``triangulate_quads``): the triangles, then each
+    quad's (a b c) and then (c d a), then larger polygons fanned from their first corner; faces of
+    fewer than 3 corners are dropped."""
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    tri = flat[first[counts == 3, None] + np.arange(3)]
+    quad = flat[first[counts == 4, None] + np.arange(4)]
+    big = np.flatnonzero(counts > 4)
+    fans = counts[big] - 2  # triangles per polygon
+    owner = np.repeat(big, fans)
+    j = np.arange(fans.sum()) - np.repeat(np.cumsum(fans) - fans, fans) + 1  # 1 .. k-2 per polygon
+    poly = np.stack([flat[first[owner]], flat[first[owner] + j], flat[first[owner] + j + 1]], axis=1)
+    return np.concatenate([tri, quad[:, [0, 1, 2]], quad[:, [2, 3, 0]], poly]).astype(np.int64).reshape(-1, 3)
+
+
+def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """V (n, 2 or 3) float64 (the vertex element's x, y[, z]) and F (m, 3) int64 triangles of a
+    binary PLY whose lists may vary in length, read from ``data`` (else the file ``p``).
+
+    Raises MeshError (one line naming the file) where the data is shorter or longer than the
+    header counts, a list has a negative length, a vertex index is not an integer, or the vertex
+    element has no x and y. Indices are not range-checked here (read_mesh does that).
+    """
+    if data is None:
+        with open(p, "rb") as fh:
+            data = fh.read()
+    order, elements, at = _header(data, p)
+    buf = np.frombuffer(data, np.uint8)
+    V, F = None, np.zeros((0, 3), np.int64)
+    for name, n, props in elements:
+        left = len(data) - at
+        if not props:
+            continue
+        if all(c is None for _, _, c in props):  # fixed-size rows: one frombuffer
+            dt = np.dtype([(f"p{j}", order + t) for j, (_, t, _) in enumerate(props)])
+            if n * dt.itemsize > left:
+                raise MeshError(_short(p, name))
+            rows = np.frombuffer(data, dt, count=n, offset=at)
+            at += n * dt.itemsize
+            if name == "vertex":
+                cols = {pn: j for j, (pn, _, _) in enumerate(props)}
+                if "x" not in cols or "y" not in cols:
+                    raise MeshError(f"{p}: not a valid PLY mesh (its vertices have no x and y properties)")
+                V = np.stack([rows[f"p{cols[c]}"].astype(np.float64) for c in "xyz" if c in cols], axis=1)
+            continue
+        sizes = np.array([np.dtype(t).itemsize for _, t, _ in props], np.int64)
+        count_sizes = np.array([0 if c is None else np.dtype(c).itemsize for _, _, c in props], np.int64)
+        signed = np.array([c is not None and c[0] == "i" for _, _, c in props], np.bool_)
+        least = int(count_sizes.sum() + sizes[count_sizes == 0].sum())  # a row of empty lists
+        if n * least > left:  # also keeps a huge count from allocating
+            raise MeshError(_short(p, name))
+        target = next((j for j, (pn, _, c) in enumerate(props) if c is not None and pn in _INDEX_LISTS), -1)
+        starts, counts = np.zeros(n, np.int64), np.zeros(n, np.int64)
+        end = _walk_rows(buf, at, n, sizes, count_sizes, signed, order == ">", target, starts, counts)
+        if end == _TRUNCATED:
+            raise MeshError(_short(p, name))
+        if end == _NEGATIVE:
+            raise MeshError(f"{p}: not a valid PLY mesh (a {name} list has a negative length)")
+        at = int(end)
+        if name == "vertex":
+            raise MeshError(f"{p}: not a valid PLY mesh (its vertices have list properties, which vbc does not read)")
+        if name == "face" and target >= 0:
+            t = props[target][1]
+            size = np.dtype(t).itemsize
+            pos = np.repeat(starts, counts) + size * (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts,
+                                                                                         counts))
+            flat = buf[pos[:, None] + np.arange(size)].reshape(-1).view(order + t)
+            if flat.dtype.kind == "f":
+                if not np.all(np.isfinite(flat) & (flat == np.floor(flat))):
+                    raise MeshError(f"{p}: not a valid PLY mesh: a face's vertex index is not an integer "
+                                    "(the file stores indices as floats); fix the faces")
+            F = _triangles(counts, flat.astype(np.int64))
+    if at != len(data):
+        raise MeshError(f"{p}: not a valid PLY mesh: {len(data) - at} bytes follow the data its header counts; "
+                        "fix the counts or the data")
+    if V is None:
+        raise MeshError(f"{p}: not a valid PLY mesh (no vertex element)")
+    return V, F
+
+
+def _short(p, name: str) -> str:
+    return (f"{p}: not a valid PLY mesh: the file ends inside its {name} data (it is shorter than its header "
+            "says); fix the counts or the data")
