@@ -462,3 +462,31 @@ def test_a_ply_of_triangle_strips_is_refused_not_taken_for_a_point_cloud(tmp_pat
     for read in (read_cage, read_mesh):
         with pytest.raises(MeshError, match="triangles as strips"):
             read(p)
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "mkfifo"), reason="needs POSIX FIFOs")
+def test_a_2d_pose_of_closed_loops_through_a_pipe_is_read_once(tmp_path):
+    """Loops written closed, from a pipe: the text is read once (the loops were a second read,
+    which waited for a writer that had gone)."""
+    import os
+    import threading
+
+    from vbc.geometry import read_deformed_cage
+
+    rows = lambda L: "".join(f"{x} {y}\n" for x, y in [*L, L[0]])  # noqa: E731
+    (tmp_path / "c.txt").write_text(rows(SQUARE_WITH_HOLE[:4]) + "\n" + rows(SQUARE_WITH_HOLE[4:]))
+    cage = read_cage(tmp_path / "c.txt")
+    pose = SQUARE_WITH_HOLE * 2
+    os.mkfifo(tmp_path / "pose.txt")
+
+    def write():
+        with open(tmp_path / "pose.txt", "w") as fh:
+            fh.write(rows(pose[:4]) + "\n" + rows(pose[4:]))
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    try:
+        V = read_deformed_cage(tmp_path / "pose.txt", cage)
+    finally:
+        writer.join()
+    assert np.array_equal(V, pose)

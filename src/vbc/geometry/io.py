@@ -135,11 +135,11 @@ def _read_text(p: Path) -> str:
     return _decode_text(_read_bytes(p, text=True))
 
 
-def _load_txt(p: Path, what: str, hint: str) -> np.ndarray:
+def _load_txt(p: Path, what: str, hint: str, text: str | None = None) -> np.ndarray:
     """Numbers separated by whitespace or commas (``x, y`` as a spreadsheet writes them), one row
-    per line (``#`` comments) -> (n, c) float64."""
+    per line (``#`` comments) -> (n, c) float64; from ``text`` where given (else the file's)."""
     try:
-        text = _read_text(p)
+        text = _read_text(p) if text is None else text
         with warnings.catch_warnings():  # numpy warns on an empty file; we raise instead
             warnings.simplefilter("ignore", UserWarning)
             A = np.loadtxt(text.replace(",", " ").splitlines(), ndmin=2, comments="#")
@@ -397,10 +397,11 @@ def _faces_share_vertices(faces) -> bool:
     return len(idx) != len(set(idx))
 
 
-def _read_txt_loops(p: Path) -> tuple[np.ndarray, list[np.ndarray]]:
-    """A .txt cage: ``x y`` lines, loops separated by blank lines -> (V (K, 2), loops)."""
+def _read_txt_loops(p: Path, text: str | None = None) -> tuple[np.ndarray, list[np.ndarray]]:
+    """A .txt cage: ``x y`` lines, loops separated by blank lines -> (V (K, 2), loops); from
+    ``text`` where given (else the file's)."""
     try:
-        text = _read_text(p)
+        text = _read_text(p) if text is None else text
     except UnicodeDecodeError:
         raise VBCError(f"{p}: not a text file; {_CAGE_TXT_HINT}")
     blocks, cur = [], []
@@ -531,7 +532,7 @@ def _read_cage_with_domain_mesh(path, domain, strict: bool) -> Cage:
     if d.suffix.lower() not in MESH_EXTS:
         raise CageError(f"{d}: a domain must be a triangle mesh (.obj/.off/.ply/.stl), got {d.suffix!r}")
     cage = read_cage(p, strict=False, domain="hull")  # its vertices (merged copies: one warning)
-    if p.suffix.lower() in MESH_EXTS:
+    if p.suffix.lower() in MESH_EXTS and p.is_file():  # (a pipe cannot be read twice: the hull's faces stay)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:
@@ -971,9 +972,14 @@ def read_deformed_cage(path, rest_cage: Cage) -> np.ndarray:
     if ext == ".npy":
         V = load_npy(p, "deformed cage")
     elif ext == ".txt":
-        V = _load_txt(p, "deformed cage vertices", "give one 'x y [z]' line per cage vertex")
+        hint = "give one 'x y [z]' line per cage vertex"
+        try:
+            text = _read_text(p)  # once: a pipe cannot be read twice
+        except UnicodeDecodeError:
+            raise VBCError(f"{p}: not a text file; {hint}")
+        V = _load_txt(p, "deformed cage vertices", hint, text)
         if d == 2 and len(V) != K:  # loops written closed (a pose's own vertices may coincide)
-            V = _read_txt_loops(p)[0] if len(V) > K + 1 else _drop_closing_vertex(V, p, expected=K)
+            V = _read_txt_loops(p, text)[0] if len(V) > K + 1 else _drop_closing_vertex(V, p, expected=K)
     elif ext == ".obj":
         V, lines, faces = _parse_obj(p)
         if d == 2 and (lines or faces):

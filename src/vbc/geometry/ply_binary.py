@@ -165,6 +165,7 @@ def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarra
                 if not np.all(np.isfinite(flat) & (flat == np.floor(flat))):
                     raise MeshError(f"{p}: not a valid PLY mesh: a face's vertex index is not an integer "
                                     "(the file stores indices as floats); fix the faces")
+                flat = np.where(np.abs(flat) < 2.0**62, flat, -1)  # read_mesh refuses -1: a missing vertex
             F = _triangles(counts, flat.astype(np.int64))
     if at != len(data):
         raise MeshError(f"{p}: not a valid PLY mesh: {len(data) - at} bytes follow the data its header counts; "
