@@ -290,8 +290,8 @@ def test_a_binary_ply_mesh_through_a_pipe_is_read_once(tmp_path):
     from .conftest import cube_mesh
 
     V, F = cube_mesh()
-    head = (f"ply\nformat binary_little_endian 1.0\nelement vertex 8\nproperty float x\nproperty float y\n"
-            f"property float z\nelement face 12\nproperty list uchar int vertex_indices\nend_header\n").encode()
+    head = ("ply\nformat binary_little_endian 1.0\nelement vertex 8\nproperty float x\nproperty float y\n"
+            "property float z\nelement face 12\nproperty list uchar int vertex_indices\nend_header\n").encode()
     faces = np.zeros(12, [("n", "u1"), ("i", "<i4", (3,))])
     faces["n"], faces["i"] = 3, F
     os.mkfifo(tmp_path / "m.ply")
