@@ -83,6 +83,57 @@ def test_deform_3d_cube_cage(tmp_path, capsys):
     assert np.abs(read_mesh(out).V - want).max() < 1e-6
 
 
+def _quad_grid(n=6, lo=0.3, hi=0.7):
+    """A 3D grid patch of n x n quads and one pentagon row end: V (m, 3), faces (lists)."""
+    g = np.linspace(lo, hi, n + 1)
+    V = np.array([[x, y, 0.5 + 0.1 * x * y] for y in g for x in g])
+    at = lambda i, j: j * (n + 1) + i  # noqa: E731
+    faces = [[at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)] for j in range(n) for i in range(n)]
+    V = np.vstack([V, [[0.5, 0.25, 0.5]]])
+    faces.append([at(0, 0), len(V) - 1, at(1, 0)])  # a triangle under the first row
+    return V, faces
+
+
+@pytest.mark.parametrize("ext", [".obj", ".off", ".ply"])
+def test_deform_keeps_the_meshs_quads_and_ngons(tmp_path, capsys, ext):
+    """A Blender quad mesh came back triangulated; deform, interpolate and --frames-dir now
+    write the file's own faces (STL, triangles only, and glTF stay triangles)."""
+    from vbc.geometry import write_mesh
+
+    V, F = cube_mesh()
+    cage = tmp_path / "cube.obj"
+    write_mesh(cage, V, F)
+    Vm, faces = _quad_grid()
+    src = tmp_path / f"grid{ext}"
+    lines = ("".join(f"v {float(x)!r} {float(y)!r} {float(z)!r}\n" for x, y, z in Vm) + "".join("f " + " ".join(str(i + 1) for i in f) + "\n"
+                                                                    for f in faces))
+    (tmp_path / "grid.obj").write_text(lines)
+    m = read_mesh(tmp_path / "grid.obj")
+    write_mesh(src, m.V, m.F, polygons=m.polygons)
+    dc = tmp_path / "cube_d.npy"
+    np.save(dc, V * np.array([1.0, 2.0, 0.5]))
+    out = tmp_path / f"out{ext}"
+    rc, _, err = run_cli(["deform", "--coords", "pl", "--cage", cage, src, dc, "-o", out, "-q"], capsys)
+    assert rc == 0, err
+    d = read_mesh(out)
+    assert [list(f) for f in d.polygons.rows()] == faces and np.array_equal(d.F, m.F)
+    assert np.abs(d.V - m.V * np.array([1.0, 2.0, 0.5])).max() < 1e-9
+    if ext == ".obj":
+        assert out.read_text().count("\nf ") == len(faces)  # one line per face
+        vals = tmp_path / "vals.npy"
+        np.save(vals, np.arange(8.0)[:, None])
+        rc, _, err = run_cli(["interpolate", "--coords", "pl", "--cage", cage, src, "--values", vals, "-o",
+                              tmp_path / "c.ply", "-q"], capsys)
+        assert rc == 0, err
+        assert [list(f) for f in read_mesh(tmp_path / "c.ply").polygons.rows()] == faces
+        rc, _, err = run_cli(["animate", "--coords", "pl", "--cage", cage, src, cage, dc, "--frames", "2",
+                              "--frames-dir", tmp_path / "fr", "-q"], capsys)
+        assert rc == 0, err
+        assert [list(f) for f in read_mesh(tmp_path / "fr" / "frame_0001.obj").polygons.rows()] == faces
+    rc, _, err = run_cli(["deform", "--coords", "pl", "--cage", cage, src, dc, "-o", tmp_path / "t.stl", "-q"], capsys)
+    assert rc == 0 and read_mesh(tmp_path / "t.stl").polygons is None
+
+
 @pytest.mark.parametrize("args,msg", [
     (["deform", "--coords", "mvc2d", MESH2, CAGE2, "-o", "x.obj"], "needs the rest cage"),
     (["deform", MESH2, CAGE2, "-o", "x.obj"], "expected [MODEL"),

@@ -318,6 +318,44 @@ def test_animate_usd_point_cache(sphere, tmp_path, capsys):
         assert _rel(np.array(pts.Get(t)), frames[t], mesh.V) < 1e-6
 
 
+@needs_usd
+def test_usd_keeps_the_meshs_quads_and_ngons(tmp_path, capsys):
+    """A quad mesh goes to USD as quads (faceVertexCounts 4), skinned and as a point cache, and
+    still skins exactly; glTF, triangles only, gets the triangles."""
+    from pxr import Usd, UsdGeom
+
+    cage = read_cage(CAGE)
+    lo, hi = cage.V.min(0), cage.V.max(0)
+    c, r = (lo + hi) / 2, (hi - lo).min() / 8
+    g = np.linspace(-r, r, 5)
+    V = np.array([c + [x, y, 0.3 * x * y / r] for y in g for x in g])
+    faces = [[j * 5 + i, j * 5 + i + 1, (j + 1) * 5 + i + 1, (j + 1) * 5 + i] for j in range(4) for i in range(4)]
+    faces[-1] = faces[-1] + [len(V)]
+    V = np.vstack([V, c + [r * 1.2, r * 1.2, 0]])
+    src = tmp_path / "grid.obj"
+    src.write_text("".join("v " + " ".join(map(repr, map(float, v))) + "\n" for v in V)
+                   + "".join("f " + " ".join(str(i + 1) for i in f) + "\n" for f in faces))
+    m = read_mesh(src)
+    assert [len(f) for f in m.polygons.rows()] == [4] * 15 + [5]
+    out = tmp_path / "q.usda"
+    rc, _, err = run_cli(["export", "--coords", "mvc", "--cage", CAGE, src, "-o", out, "--keys", DEFORMED,
+                          "--from-rest", "--frames", "3", "-q"], capsys)
+    assert rc == 0, err
+    stage, _, _, skinned = _usd_skinned(out, range(3))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Root/Mesh"))
+    assert list(mesh.GetFaceVertexCountsAttr().Get()) == [4] * 15 + [5]
+    assert list(mesh.GetFaceVertexIndicesAttr().Get()) == [i for f in faces for i in f]
+    b = bind(registry.build_method("mvc", cage), m.V)
+    assert _rel(skinned[-1], b.deform(read_deformed_cage(DEFORMED, cage)), m.V) < TOL
+    cache = tmp_path / "q.usdc"
+    rc, _, err = run_cli(["animate", "--coords", "mvc", "--cage", CAGE, src, DEFORMED, "--from-rest",
+                          "--frames", "2", "-o", cache, "-q"], capsys)
+    assert rc == 0, err
+    stage = Usd.Stage.Open(str(cache))  # kept: a prim is valid while its stage lives
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Root/Mesh"))
+    assert list(mesh.GetFaceVertexCountsAttr().Get()) == [4] * 15 + [5]
+
+
 # --------------------------------------------------------------------------- bad input
 def _bad_cases(tmp_path, b):
     bpath = tmp_path / "b.npz"

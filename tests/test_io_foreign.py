@@ -379,16 +379,21 @@ def _ascii_ply(V, faces):
 def test_binary_ply_of_mixed_polygons_reads_as_its_ascii_twin(tmp_path, order, count, index, extra):
     """trimesh reads a binary list with the first row's length for every row: 'unexpected
     length', or garbage when the lengths happen to add up. vbc walks the rows and gives the
-    triangles trimesh gives for the same faces in ASCII."""
-    import trimesh
-
+    triangles of the same faces in ASCII PLY, OFF and OBJ (split in file order), and keeps the
+    faces themselves (mesh.polygons)."""
     rng = np.random.default_rng(3)
     V, faces = _mixed_polygons(rng)
     (tmp_path / "a.ply").write_text(_ascii_ply(V, faces))
     (tmp_path / "b.ply").write_bytes(_binary_ply(V, faces, order, count, index, extra))
-    a, b = read_mesh(tmp_path / "a.ply"), read_mesh(tmp_path / "b.ply")
-    assert np.array_equal(a.V, b.V) and np.array_equal(a.F, b.F)
-    assert np.array_equal(b.F, trimesh.geometry.triangulate_quads([f for f in faces if len(f) >= 3]))
+    (tmp_path / "c.off").write_text(f"OFF\n{len(V)} {len(faces)} 0\n" + "".join(" ".join(map(repr, map(float, v))) + "\n" for v in V)
+                                    + "".join(f"{len(f)} " + " ".join(map(str, f)) + "\n" for f in faces))
+    (tmp_path / "d.obj").write_text(_v_lines(V) + _f_lines([f for f in faces if len(f) >= 3]))
+    meshes = [read_mesh(tmp_path / n) for n in ("a.ply", "b.ply", "c.off", "d.obj")]
+    kept = [f for f in faces if len(f) >= 3]
+    for m in meshes:
+        assert np.array_equal(m.V, meshes[0].V) and np.array_equal(m.F, meshes[-1].F)
+        assert [list(f) for f in m.polygons.rows()] == [list(f) for f in kept]
+    assert np.array_equal(meshes[0].V, V.astype(float))
 
 
 def test_binary_ply_whose_mixed_lengths_add_up_is_not_misread(tmp_path):
@@ -398,7 +403,7 @@ def test_binary_ply_whose_mixed_lengths_add_up_is_not_misread(tmp_path):
     faces = [[0, 1, 2, 3], [0, 1, 4], [1, 2, 4, 3, 0]]
     p = tmp_path / "m.ply"
     p.write_bytes(_binary_ply(V, faces))
-    assert read_mesh(p).F.tolist() == [[0, 1, 4], [0, 1, 2], [2, 3, 0], [1, 2, 4], [1, 4, 3], [1, 3, 0]]
+    assert read_mesh(p).F.tolist() == [[0, 1, 2], [2, 3, 0], [0, 1, 4], [1, 2, 4], [1, 4, 3], [1, 3, 0]]
 
 
 @pytest.mark.parametrize("cut, match", [(-3, "ends inside its face data"), (5, "5 bytes follow the data"),
@@ -490,3 +495,19 @@ def test_a_2d_pose_of_closed_loops_through_a_pipe_is_read_once(tmp_path):
     finally:
         writer.join()
     assert np.array_equal(V, pose)
+
+
+def test_write_mesh_refuses_polygons_that_do_not_fit(tmp_path):
+    from vbc.errors import VBCError
+    from vbc.geometry import Polygons, write_mesh
+
+    V, F = cube_mesh()
+    for bad in (Polygons(np.array([4]), np.array([0, 1, 2, 8])), Polygons(np.array([4]), np.array([0, 1, 2])),
+                Polygons(np.array([2, 3]), np.array([0, 1, 0, 1, 2])), [[0, 1, 2, 3]]):
+        with pytest.raises(VBCError, match="polygons"):
+            write_mesh(tmp_path / "m.obj", V, F, polygons=bad)
+    assert not (tmp_path / "m.obj").exists()
+    big = Polygons(np.array([4, 300]), np.r_[0, 1, 2, 3, np.arange(300) % 8])  # PLY: uint counts past 255
+    for ext in (".off", ".ply", ".obj"):
+        write_mesh(tmp_path / f"m{ext}", V, F, polygons=big)
+        assert read_mesh(tmp_path / f"m{ext}").polygons.counts.tolist() == [4, 300]

@@ -197,8 +197,9 @@ VIDEO_EXTS = (".gif", ".mp4")
 CACHE_EXTS = (".usd", ".usda", ".usdc", ".pc2")  # point caches: no rendering
 
 
-def write_point_cache(path, frames, F, fps: float = 24.0) -> None:
-    """Write the deformed vertices of every frame (T, n, d) as a point cache, atomically.
+def write_point_cache(path, frames, F, fps: float = 24.0, polygons=None) -> None:
+    """Write the deformed vertices of every frame (T, n, d) as a point cache, atomically
+    (``polygons``: the mesh's own faces, which a USD cache holds instead of F).
 
     ``.usd`` / ``.usda`` / ``.usdc``: one Mesh with ``points`` time-sampled at time codes 0..T-1
     (``timeCodesPerSecond`` = ``fps``; needs usd-core). ``.pc2``: PC2, start frame 0, one sample
@@ -213,7 +214,7 @@ def write_point_cache(path, frames, F, fps: float = 24.0) -> None:
     if ext == ".pc2":
         write_pc2(path, frames)
     else:
-        write_usd_points(path, frames, F, fps=fps)
+        write_usd_points(path, frames, F, fps=fps, polygons=polygons)
 
 
 GIF_FPS = (1 / 655.35, 50.0)
@@ -361,14 +362,15 @@ def check_frames_dir(path) -> Path:
     return path
 
 
-def write_frames_dir(path, frames, F, pattern: str = "frame_{:04d}.obj", progress=None) -> list[Path]:
+def write_frames_dir(path, frames, F, pattern: str = "frame_{:04d}.obj", progress=None,
+                     polygons=None) -> list[Path]:
     """Write one mesh per frame into the folder ``path`` (:func:`check_frames_dir` says where).
 
     A new folder is written as a temp folder beside it and renamed into place. In a folder of an
     earlier run's frames, the new frames are written into a temp folder inside it first, then moved
     over the old ones, and old frames beyond the new count are removed: a failure while writing
     leaves the old frames as they were, and no other file is ever touched. ``frames`` is read once,
-    a frame at a time.
+    a frame at a time. ``polygons``: the mesh's own faces (quads, n-gons), written instead of F.
     """
     from ..geometry.io import write_mesh
 
@@ -387,7 +389,7 @@ def write_frames_dir(path, frames, F, pattern: str = "frame_{:04d}.obj", progres
         os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700; give the folder the usual permissions
     try:
         for name, V in zip(names, frames):
-            write_mesh(tmp / name, V, F)
+            write_mesh(tmp / name, V, F, polygons=polygons)
             if progress is not None:
                 progress(1)
         if not existing:

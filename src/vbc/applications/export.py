@@ -324,6 +324,8 @@ class SkinnedMesh:
     cage_V : (K, 3) float64 rest cage vertices = joint rest translations.
     frames : (T, K, 3) float64 cage poses (joint translations) per frame, or None.
     fps : frames per second of ``frames``.
+    polygons : the mesh file's own faces (:class:`vbc.geometry.io.Polygons`), or None: USD
+        writes them; glTF, triangles only, writes F.
     """
 
     V: np.ndarray
@@ -334,6 +336,7 @@ class SkinnedMesh:
     fps: float = 24.0
     name: str = "mesh"
     meta: dict = field(default_factory=dict)
+    polygons: object = None
 
     def __post_init__(self):
         self.V = _as3d(self.V)
@@ -557,11 +560,14 @@ def _usd_export(path, stage) -> None:
             raise VBCError(f"{path}: USD could not write the file")
 
 
-def _usd_mesh(stage, UsdGeom, Vt, prim_path, V, F):
+def _usd_mesh(stage, UsdGeom, Vt, prim_path, V, F, polygons=None):
+    """A UsdGeom.Mesh of the triangles F, or of ``polygons`` (a mesh file's quads and n-gons,
+    which USD holds as they are)."""
     mesh = UsdGeom.Mesh.Define(stage, prim_path)
     mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(V.astype(np.float32)))
-    mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(F), 3, dtype=np.int32)))
-    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(F.astype(np.int32).ravel()))
+    counts, corners = (np.full(len(F), 3), F.ravel()) if polygons is None else (polygons.counts, polygons.corners)
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(counts.astype(np.int32)))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(corners.astype(np.int32)))
     mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
     return mesh
 
@@ -599,7 +605,7 @@ def write_usd_skel(path, sm: SkinnedMesh) -> None:
     mats = Vt.Matrix4dArray.FromNumpy(rest)
     skel.CreateRestTransformsAttr(mats)
     skel.CreateBindTransformsAttr(mats)
-    mesh = _usd_mesh(stage, UsdGeom, Vt, "/Root/Mesh", sm.V, sm.F)
+    mesh = _usd_mesh(stage, UsdGeom, Vt, "/Root/Mesh", sm.V, sm.F, sm.polygons)
     J, Wt = padded_influences(sm.W)
     E = J.shape[1]
     mb = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
@@ -620,7 +626,7 @@ def write_usd_skel(path, sm: SkinnedMesh) -> None:
     _usd_export(path, stage)
 
 
-def write_usd_points(path, frames, F, fps: float = 24.0) -> None:
+def write_usd_points(path, frames, F, fps: float = 24.0, polygons=None) -> None:
     """A point cache as USD: one Mesh whose ``points`` are time-sampled at time codes 0..T-1.
 
     ``frames`` (T of (n, d)) is read once, a frame at a time; usd-core keeps the samples (float32)
@@ -639,7 +645,11 @@ def write_usd_points(path, frames, F, fps: float = 24.0) -> None:
     mesh = pts = None
     for i, V in enumerate(_float32_frames(frames)):
         if mesh is None:
-            mesh = _usd_mesh(stage, UsdGeom, Vt, "/Root/Mesh", V, F)
+            if polygons is not None:
+                from ..geometry.io import Polygons
+
+                polygons = Polygons.check(polygons, len(V), f"{Path(path).name}: polygons")
+            mesh = _usd_mesh(stage, UsdGeom, Vt, "/Root/Mesh", V, F, polygons)
             pts = mesh.GetPointsAttr()
         pts.Set(Vt.Vec3fArray.FromNumpy(V), Usd.TimeCode(i))
     _usd_export(path, stage)
@@ -696,7 +706,7 @@ def write_pc2(path, frames, start_frame: float = 0.0, sample_rate: float = 1.0) 
 
 # --------------------------------------------------------------------------- one call
 def export_binding(path, binding, F, frames=None, fps: float = 24.0, max_influences: int | None = None,
-                   poses=None, name: str = "mesh", negative: str | None = None) -> dict:
+                   poses=None, name: str = "mesh", negative: str | None = None, polygons=None) -> dict:
     """Write a bound mesh as a skinned mesh and report what was written.
 
     Parameters
@@ -718,6 +728,8 @@ def export_binding(path, binding, F, frames=None, fps: float = 24.0, max_influen
         weight is reported.
     negative : {"error", "clamp", "keep"}, optional
         Negative weights: see :func:`skin_weights` (glTF refuses them unless clamped; USD keeps them).
+    polygons : vbc.geometry.io.Polygons, optional
+        The mesh file's own faces (``Mesh.polygons``): USD writes them instead of F.
 
     Returns
     -------
@@ -730,6 +742,10 @@ def export_binding(path, binding, F, frames=None, fps: float = 24.0, max_influen
 
     path = check_export_path(path)  # before capping
     F = check_triangles(F, binding.n_points, "export faces")
+    if polygons is not None:
+        from ..geometry.io import Polygons
+
+        polygons = Polygons.check(polygons, binding.n_points, "export polygons")
     check_fps(fps)
     if frames is not None and len(frames) == 0:
         raise VBCError("frames: no cages given; pass (T, K, d) cages or None")
@@ -744,7 +760,8 @@ def export_binding(path, binding, F, frames=None, fps: float = 24.0, max_influen
     meta = {"method": binding.method, "max_influences": None if max_influences is None else int(max_influences)}
     if "clamped" in changes:
         meta["negative_weights"] = "clamped"
-    sm = SkinnedMesh(V=binding.X, F=F, W=W, cage_V=binding.cage_V, frames=frames, fps=fps, name=name, meta=meta)
+    sm = SkinnedMesh(V=binding.X, F=F, W=W, cage_V=binding.cage_V, frames=frames, fps=fps, name=name, meta=meta,
+                     polygons=polygons)
     write_skinned(path, sm)
     report.update(max_influences=sm.max_influences,
                   weight_sets=-(-max(1, sm.max_influences) // INFLUENCES_PER_SET),

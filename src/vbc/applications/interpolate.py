@@ -134,12 +134,14 @@ def values_to_colors(F: np.ndarray, cmap: str = "viridis", vrange=None) -> np.nd
                    "mapped to a colormap; write other attributes to a .npy output instead")
 
 
-def write_values(path, V, F_mesh, values: np.ndarray, cmap: str = "viridis", vrange=None) -> None:
-    """Write interpolated values: a mesh file (vertex colors) or ``.npy`` (the raw (n, c) values)."""
+def write_values(path, V, F_mesh, values: np.ndarray, cmap: str = "viridis", vrange=None, polygons=None) -> None:
+    """Write interpolated values: a mesh file (vertex colors; ``polygons``: the mesh's own faces,
+    written instead of F_mesh, as :func:`~vbc.geometry.io.write_mesh` does) or ``.npy`` (the raw
+    (n, c) values)."""
     from ..geometry.io import save_npy, write_mesh
 
     path = Path(path)
     if path.suffix.lower() == ".npy":
         save_npy(path, np.asarray(values))
         return
-    write_mesh(path, V, F_mesh, colors=values_to_colors(values, cmap, vrange))
+    write_mesh(path, V, F_mesh, colors=values_to_colors(values, cmap, vrange), polygons=polygons)

@@ -64,7 +64,8 @@ MAX_VIDEO_SIZE = 4096  # pixels along a side of an animation frame (50 MB a fram
 
 
 def _mesh_for(source, mesh_path, outside: str = "error"):
-    """Read the interior mesh: (V (n, d), F). Checked against a binding (same vertices), else as an
+    """Read the interior mesh: a :class:`~vbc.geometry.io.Mesh` (V (n, d), F, and the file's
+    polygons where it has quads or n-gons, which outputs write back). Checked against a binding (same vertices), else as an
     interior mesh of the cage (vertices inside unless ``outside="allow"``)."""
     from ..applications.binding import Binding
     from ..errors import MeshError
@@ -79,8 +80,7 @@ def _mesh_for(source, mesh_path, outside: str = "error"):
                            "(--coords mvc, harmonic or lbc); a VBC model has no coordinates outside its cage")
         hint = ("move them inside the cage, or refit on a cage that encloses the whole mesh" if inside_only
                 else OUTSIDE_HINT)
-        m = read_interior_mesh(mesh_path, source.cage, outside=outside, hint=hint)
-        return m.V, m.F
+        return read_interior_mesh(mesh_path, source.cage, outside=outside, hint=hint)
     mesh = read_mesh(mesh_path, dim=source.dim)
     V = mesh.V
     if len(V) != source.n_points:
@@ -90,7 +90,7 @@ def _mesh_for(source, mesh_path, outside: str = "error"):
     if np.abs(V - source.X).max() > 1e-6 * ext:
         raise MeshError(f"{mesh_path}: the mesh's vertices differ from the ones bound; bind this "
                         "mesh with 'vbc bind'")
-    return V, mesh.F
+    return mesh
 
 
 def _binding_for(source, V, args, desc="binding"):
@@ -195,7 +195,7 @@ def run_bind(args) -> int:
     source = resolve_coordinates(model, args.coords, args.cage)
     if isinstance(source, Binding):
         raise VBCError(f"{model}: is already a binding; 'vbc bind' needs a MODEL or --coords")
-    V, _ = _mesh_for(source, rest[0], args.outside)
+    V = _mesh_for(source, rest[0], args.outside).V
     with Timer() as t:
         b = _binding_for(source, V, args)
     b.meta["mesh"] = Path(rest[0]).name
@@ -225,7 +225,8 @@ def run_deform(args) -> int:
                                          "(or --coords M --cage C MESH DEFORMED_CAGE)")
     out = check_output_path(args.out, MESH_EXTS)
     source = resolve_coordinates(model, args.coords, args.cage)
-    V, F = _mesh_for(source, rest[0], args.outside)
+    mesh = _mesh_for(source, rest[0], args.outside)
+    V, F = mesh.V, mesh.F
     cage = source.cage
     Vc = read_deformed_cage(rest[1], cage)  # before the (slow) bind: fail fast
     with Timer() as tb:
@@ -234,7 +235,7 @@ def run_deform(args) -> int:
     t0 = time.perf_counter()
     Vd = b.deform(Vc)
     deform_ms = (time.perf_counter() - t0) * 1e3
-    write_mesh(out, Vd, F)
+    write_mesh(out, Vd, F, polygons=mesh.polygons)  # the file's own quads and n-gons
     res = {"out": str(out), "method": b.method, "n_vertices": len(Vd), "n_cage": b.n_cage,
            "bind_seconds": tb.seconds if b is not source else 0.0, "deform_ms": deform_ms}
     if args.json:
@@ -260,7 +261,8 @@ def run_interpolate(args) -> int:
     model, rest = _split_inputs(args, 1, "[MODEL | BINDING.npz] MESH (or --coords M --cage C MESH)")
     out = check_output_path(args.out, (".ply", ".obj", ".npy"))  # our STL and OFF writers keep no vertex colors
     source = resolve_coordinates(model, args.coords, args.cage)
-    V, F = _mesh_for(source, rest[0], args.outside)
+    mesh = _mesh_for(source, rest[0], args.outside)
+    V, F = mesh.V, mesh.F
     K = source.n_cage if hasattr(source, "n_cage") else source.cage.n_vertices
     vals = _load_values(args.values, K, args.seed)
     vr = (float(vals.min()), float(vals.max()))  # the cage's values decide the colour scale
@@ -269,7 +271,7 @@ def run_interpolate(args) -> int:
     with Timer() as t:
         b = _binding_for(source, V, args)
         Fv = b.interpolate(vals)
-    write_values(out, V, F, Fv, cmap=args.cmap, vrange=vr)
+    write_values(out, V, F, Fv, cmap=args.cmap, vrange=vr, polygons=mesh.polygons)
     res = {"out": str(out), "method": b.method, "n_vertices": len(V), "channels": int(vals.shape[1]),
            "min": Fv.min(0), "max": Fv.max(0), "seconds": t.seconds}
     if args.json:
@@ -316,7 +318,8 @@ def run_animate(args) -> int:
     parse_view(args.view)  # its syntax, before any work
     source = resolve_coordinates(model, args.coords, args.cage)
     view = view_for(args, source.cage.dim)
-    V, F = _mesh_for(source, rest[0], args.outside)
+    mesh = _mesh_for(source, rest[0], args.outside)
+    V, F = mesh.V, mesh.F
     if ext in USD_EXTS:  # usd-core keeps every time sample (float32) until it saves;
         # PC2, --frames-dir and videos read the deformed meshes one at a time
         check_frames_memory(args.frames, len(V), 3, what="the USD time samples in float32",
@@ -343,10 +346,10 @@ def run_animate(args) -> int:
            "bind_seconds": tb.seconds if b is not source else 0.0}
     if args.frames_dir:
         with progress(len(frames), "mesh frames", quiet) as bar:
-            write_frames_dir(args.frames_dir, frames, F, progress=bar.update)
+            write_frames_dir(args.frames_dir, frames, F, progress=bar.update, polygons=mesh.polygons)
         res["frames_dir"] = str(args.frames_dir)
     if cache:
-        write_point_cache(args.out, frames, F, fps=args.fps)
+        write_point_cache(args.out, frames, F, fps=args.fps, polygons=mesh.polygons)
         res["out"] = str(args.out)
     elif args.out:
         colors = (0.78, 0.72, 0.62)

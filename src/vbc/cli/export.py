@@ -74,7 +74,8 @@ def run_export(args) -> int:
     fps = 24.0 if args.fps is None else args.fps
     check_fps(fps)
     source = resolve_coordinates(model, args.coords, args.cage)
-    V, F = _mesh_for(source, rest[0], args.outside)
+    mesh = _mesh_for(source, rest[0], args.outside)
+    V, F = mesh.V, mesh.F
     cage = source.cage
     keys = [read_deformed_cage(k, cage) for k in (args.keys or [])]
     frames = None
@@ -92,7 +93,7 @@ def run_export(args) -> int:
         b = _binding_for(source, V, args)
     with Timer() as tw:
         res = export_binding(out, b, F, frames=frames, fps=fps, max_influences=args.max_influences,
-                             poses=keys, name=Path(rest[0]).stem, negative=args.negative)
+                             poses=keys, name=Path(rest[0]).stem, negative=args.negative, polygons=mesh.polygons)
     res.update(bind_seconds=tb.seconds if b is not source else 0.0, write_seconds=tw.seconds)
     if args.json:
         emit_json(res)

@@ -3,9 +3,10 @@
 One reader per kind of input, each validating what it returns:
 
 * :func:`read_cage` -- a cage (validated by :func:`vbc.geometry.make_cage`);
-* :func:`read_mesh` -- a triangle mesh ``.obj/.off/.ply/.stl`` (OBJ parsed here, the others by
-  trimesh with ``process=False``: vertex count and order exactly as in the file; a binary PLY of
-  mixed polygons by :mod:`vbc.geometry.ply_binary`);
+* :func:`read_mesh` -- a triangle mesh ``.obj/.off/.ply/.stl`` (OBJ and text OFF parsed here, the
+  others by trimesh with ``process=False``: vertex count and order exactly as in the file; a
+  binary PLY of mixed polygons by :mod:`vbc.geometry.ply_binary`), with the file's own polygons
+  (:class:`Polygons`) where it has quads or n-gons, which :func:`write_mesh` writes back;
 * :func:`read_interior_mesh` / :func:`check_interior_mesh` -- a mesh that must lie inside a cage;
 * :func:`read_points` -- query points (``.npy`` or text);
 * :func:`read_deformed_cage` -- a pose of a cage: only vertex count, dimension and finiteness are
@@ -36,11 +37,65 @@ MESH_EXTS = (".obj", ".off", ".ply", ".stl")
 
 
 @dataclass(frozen=True)
+class Polygons:
+    """Faces of any corner count, face after face: ``counts`` (f,) int64, each >= 3, and
+    ``corners`` (counts.sum(),) int64, 0-based vertex indices. A mesh file's own faces (quads,
+    n-gons), which :func:`write_mesh` writes back as they were."""
+
+    counts: np.ndarray
+    corners: np.ndarray
+
+    @classmethod
+    def of(cls, faces) -> Polygons | None:
+        """Polygons of ``faces`` ((m, k) array, or sequences of indices), those of fewer than 3
+        corners dropped; None when every face is a triangle (F says it all)."""
+        if isinstance(faces, np.ndarray) and faces.ndim == 2:
+            if faces.shape[1] <= 3:
+                return None
+            return cls(np.full(len(faces), faces.shape[1], np.int64), np.ascontiguousarray(faces, np.int64).ravel())
+        faces = [f for f in faces if len(f) >= 3]
+        counts = np.fromiter(map(len, faces), np.int64, len(faces))
+        if not np.any(counts != 3):
+            return None
+        return cls(counts, np.concatenate([np.asarray(f, np.int64) for f in faces]))
+
+    @classmethod
+    def of_counts(cls, counts: np.ndarray, corners: np.ndarray) -> Polygons | None:
+        """:meth:`of` for faces given as ``counts`` and ``corners`` (faces of < 3 corners dropped)."""
+        counts, corners = np.asarray(counts, np.int64), np.asarray(corners, np.int64)
+        keep = counts >= 3
+        if not np.any(counts[keep] != 3):
+            return None
+        if not keep.all():
+            corners = corners[np.repeat(keep, counts)]
+        return cls(counts[keep], corners)
+
+    def rows(self) -> list[np.ndarray]:
+        """The faces as a list of index arrays."""
+        return np.split(self.corners, np.cumsum(self.counts)[:-1])
+
+    @staticmethod
+    def check(polygons, n: int, what: str) -> Polygons:
+        """``polygons`` if it is a :class:`Polygons` over ``n`` vertices (counts >= 3 adding up to
+        the corners, corners in range), else a :class:`VBCError` naming ``what``."""
+        if not isinstance(polygons, Polygons):
+            raise VBCError(f"{what}: polygons must be a vbc.geometry.io.Polygons (a Mesh's .polygons), "
+                           f"got {type(polygons).__name__}")
+        c, k = polygons.corners, polygons.counts
+        if (c.size and (c.min() < 0 or c.max() >= n)) or k.sum() != c.size or k.min(initial=3) < 3:
+            raise VBCError(f"{what}: the polygons do not fit the {n} vertices (a corner out of range, or counts "
+                           "that do not add up); give the mesh's own polygons")
+        return polygons
+
+
+@dataclass(frozen=True)
 class Mesh:
-    """A triangle mesh: V (n, d) float64, F (m, 3) int64 (d = 2 or 3)."""
+    """A triangle mesh: V (n, d) float64, F (m, 3) int64 (d = 2 or 3). ``polygons``: the file's
+    faces where some is not a triangle (F is their triangulation), else None."""
 
     V: np.ndarray
     F: np.ndarray
+    polygons: Polygons | None = None
 
 
 # --------------------------------------------------------------------------- files and arrays
@@ -588,13 +643,16 @@ def _weld_exact(V: np.ndarray, F: np.ndarray):
     return U[order], rank[inv.ravel()][F]
 
 
-def _check_off_counts(p: Path, data: bytes) -> str | None:
-    """Raise MeshError unless a text OFF file has exactly the vertex and face lines its header
-    counts (trimesh reads a face line as a vertex, or drops faces, when they differ). Binary
-    OFF is left to trimesh (None). Returns the text trimesh reads: the file's numbers, line by line,
-    without comments or blank lines (trimesh refuses a comment after the counts) and with the header
-    in capitals (in ``off``, ``coff`` trimesh finds no header); Latin-1 comments are read, as in OBJ.
-    ``data``: the file's bytes."""
+def _parse_off_text(p: Path, data: bytes) -> tuple[np.ndarray, np.ndarray, Polygons | None] | None:
+    """V (n, 3) float64, F (m, 3) int64 and the faces as :class:`Polygons` (where some is not a
+    triangle, else None) of a text OFF file (``data``: its bytes); None for binary OFF and for
+    nOFF / 4OFF (left to trimesh). Parsed here: trimesh reads a face line as a vertex, or drops
+    faces, when the counts differ, refuses a comment after the counts and fails on a face of more
+    than 4 corners. Comments anywhere, Latin-1 comments, ``off`` / ``COFF`` / ``NOFF`` / ``STOFF``
+    headers (the columns after x y z are skipped) and the face colours are read; MeshError (one
+    line naming the file) unless the file has exactly the vertex and face lines its header counts,
+    each face its count's indices, all integers. Polygons are split as in OBJ
+    (:func:`_polygon_triangles`)."""
     try:
         text = _decode_text(data)
     except UnicodeDecodeError:
@@ -616,7 +674,18 @@ def _check_off_counts(p: Path, data: bytes) -> str | None:
         raise MeshError(f"{p}: not a valid OFF mesh: the header counts {nv} vertices and {nf} face{'s' * (nf != 1)} "
                         f"({nv + nf} lines) but "
                         f"{len(body)} lines follow; fix the counts or the data")
-    for i, row in enumerate(body[nv:]):  # "k i1 .. ik [colour]": a face with fewer indices than k
+    vrows = body[:nv]
+    if any(len(r) < 3 for r in vrows):
+        i = next(i for i, r in enumerate(vrows) if len(r) < 3)
+        raise MeshError(f"{p}: not a valid OFF mesh: vertex {i + 1} has {len(vrows[i])} coordinates, not 3; fix the line")
+    try:
+        if any("_" in t for r in vrows for t in r[:3]):
+            raise ValueError("'_' in a number")  # float() reads 1_0 as 10
+        V = np.array([r[:3] for r in vrows], dtype=np.float64).reshape(nv, 3)
+    except ValueError as e:
+        raise MeshError(f"{p}: not a valid OFF mesh: a vertex coordinate is not a number ({e}); fix the vertex lines")
+    sizes, corners = np.zeros(nf, np.int64), []
+    for i, row in enumerate(body[nv:]):  # "k i1 .. ik [colour]"
         try:
             k = int(row[0])
         except ValueError:
@@ -624,7 +693,30 @@ def _check_off_counts(p: Path, data: bytes) -> str | None:
         if k < 0 or len(row) < 1 + k:
             raise MeshError(f"{p}: not a valid OFF mesh: face {i + 1} says it has {k} vertices but lists "
                             f"{len(row) - 1}; fix the face line")
-    return "\n".join(" ".join(r) for r in [[head[0].upper(), *head[1:]], *rows[1:]]) + "\n"
+        try:
+            corners += [int(x) for x in row[1:1 + k]]
+        except ValueError:
+            raise MeshError(f"{p}: not a valid OFF mesh: face {i + 1} ({' '.join(row)[:60]!r}) has a vertex index "
+                            "that is not an integer; fix the face")
+        sizes[i] = k
+    corners = np.asarray(corners, np.int64)
+    return V, _polygon_triangles(sizes, corners), Polygons.of_counts(sizes, corners)
+
+
+def _polygon_triangles(counts: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """(m, 3) int64 triangles of polygons given as corner ``counts`` (f,) and their ``corners``
+    (counts.sum(),), face after face as the OBJ reader splits them (:func:`_obj_triangles`): a
+    quad (a b c), (c d a), larger polygons fanned from their first corner; faces of fewer than 3
+    corners are dropped."""
+    first = np.cumsum(counts) - counts
+    fans = np.maximum(counts - 2, 0)  # triangles per face
+    owner = np.repeat(np.arange(len(counts)), fans)
+    j = np.arange(fans.sum()) - np.repeat(np.cumsum(fans) - fans, fans) + 1  # 1 .. k-2 per face
+    at = first[owner]
+    T = np.stack([corners[at], corners[at + j], corners[at + j + 1]], axis=1).astype(np.int64).reshape(-1, 3)
+    second = (counts[owner] == 4) & (j == 2)  # a quad's (a c d) written (c d a)
+    T[second] = np.roll(T[second], -1, axis=1)
+    return T
 
 
 _PLY_INDEX_LISTS = ("vertex_indices", "vertex_index")
@@ -810,6 +902,30 @@ def _ply_lists_vary(m) -> bool:
     return False
 
 
+def _ply_raw_polygons(m) -> Polygons | None:
+    """The faces of a PLY as trimesh read them (its raw face element) as :class:`Polygons`,
+    where some is not a triangle: an (m, k) array, a structured one (binary: count, indices), or
+    one array per face (ASCII of mixed sizes)."""
+    try:
+        face = m.metadata["_ply_raw"]["face"]["data"]
+    except (AttributeError, KeyError, TypeError):
+        return None
+    for name in _PLY_INDEX_LISTS:
+        try:
+            vals = face[name]
+        except (KeyError, ValueError, IndexError):
+            continue
+        try:
+            if getattr(vals, "dtype", None) is not None and vals.dtype.names:
+                vals = vals["f1"]
+            if isinstance(vals, np.ndarray) and vals.dtype != object:
+                return Polygons.of(vals.reshape(len(vals), -1).astype(np.int64))
+            return Polygons.of([np.asarray(f).astype(np.int64) for f in vals])
+        except (ValueError, TypeError, KeyError):
+            return None
+    return None
+
+
 def read_mesh(path, dim: int | None = None) -> Mesh:
     """Read a triangle mesh (``.obj/.off/.ply/.stl``) with its vertices in file order.
 
@@ -840,14 +956,16 @@ def _mesh_of(p: Path, ext: str, data: bytes | None, dim: int | None) -> Mesh:
     import trimesh
 
     fmt = ext[1:].upper()
+    polygons = None
     if ext == ".obj":
         V, _, faces = _parse_obj(p, MeshError, array_faces=True)
         F = _obj_triangles(p, len(V), faces)
+        polygons = Polygons.of(faces)
+    elif ext == ".off" and (off := _parse_off_text(p, data)) is not None:
+        V, F, polygons = off
     else:
         text = None
-        if ext == ".off":
-            text = _check_off_counts(p, data)
-        elif ext == ".ply":
+        if ext == ".ply":
             _refuse_ply_strips(p, data)
             text = _check_ply_counts(p, data)
         # a PLY's per-face texture coordinates must not split its vertices at the seams
@@ -865,14 +983,21 @@ def _mesh_of(p: Path, ext: str, data: bytes | None, dim: int | None) -> Mesh:
         if ext == ".ply" and text is None and (m is None or _ply_lists_vary(m)):
             from .ply_binary import read_binary_ply
 
-            V, F = read_binary_ply(p, data)
+            V, F, counts, corners = read_binary_ply(p, data)
+            polygons = Polygons.of_counts(counts, corners)
         elif ext == ".ply":
             _check_ply_float_indices(p, m)
-    return _checked_mesh(p, ext, V, F, dim)
+            polygons = _ply_raw_polygons(m)
+        if polygons is not None and len(F) == int(np.maximum(polygons.counts - 2, 0).sum()):
+            F = _polygon_triangles(polygons.counts, polygons.corners)  # in file order, as OBJ's
+    return _checked_mesh(p, ext, V, F, dim, polygons)
 
 
-def _checked_mesh(p: Path, ext: str, V: np.ndarray, F: np.ndarray, dim: int | None) -> Mesh:
-    """:func:`read_mesh`'s checks and conventions on the arrays read from ``p`` (of format ``ext``)."""
+def _checked_mesh(p: Path, ext: str, V: np.ndarray, F: np.ndarray, dim: int | None,
+                  polygons: Polygons | None = None) -> Mesh:
+    """:func:`read_mesh`'s checks and conventions on the arrays read from ``p`` (of format
+    ``ext``); ``polygons`` (the file's faces, if not all triangles) are kept where their indices
+    are the triangles' (else dropped: F is what vbc uses)."""
     fmt = ext[1:].upper()
     if len(V) == 0 or len(F) == 0 or V.ndim != 2 or F.ndim != 2 or F.shape[1] != 3:
         raise MeshError(f"{p}: not a valid {fmt} mesh (no triangles found); a mesh needs vertices and triangle faces")
@@ -884,7 +1009,9 @@ def _checked_mesh(p: Path, ext: str, V: np.ndarray, F: np.ndarray, dim: int | No
         raise MeshError(f"{p}: {why}")
     if ext == ".stl":
         V, F = _weld_exact(V, F)
-    return Mesh(V=np.ascontiguousarray(_in_dim(p, V, dim, "mesh")), F=np.ascontiguousarray(F))
+    if polygons is not None and (polygons.corners.min() < 0 or polygons.corners.max() >= len(V)):
+        polygons = None
+    return Mesh(V=np.ascontiguousarray(_in_dim(p, V, dim, "mesh")), F=np.ascontiguousarray(F), polygons=polygons)
 
 
 def _in_dim(p: Path, V: np.ndarray, dim: int | None, what: str) -> np.ndarray:
@@ -919,7 +1046,7 @@ def check_interior_mesh(mesh: Mesh, cage: Cage, what: str = "mesh", outside: str
                             f"(indices {shown}); {hint}")
     elif outside != "allow":
         raise VBCError(f"outside={outside!r}: use 'error' or 'allow'")
-    return Mesh(V=V, F=mesh.F)
+    return Mesh(V=V, F=mesh.F, polygons=mesh.polygons)
 
 
 def read_interior_mesh(path, cage: Cage, outside: str = "error",
@@ -1092,12 +1219,15 @@ def save_npy(path, A: np.ndarray) -> None:
             np.save(fh, A)
 
 
-def write_mesh(path, V: np.ndarray, F: np.ndarray, colors: np.ndarray | None = None) -> None:
+def write_mesh(path, V: np.ndarray, F: np.ndarray, colors: np.ndarray | None = None,
+               polygons: Polygons | None = None) -> None:
     """Write a triangle mesh (.obj/.off/.ply/.stl) atomically; 2D vertices get z = 0.
 
     OBJ and OFF are written with 17 significant digits and PLY with doubles, so
     :func:`read_mesh` gets the vertices back bit for bit (STL is float32 by format).
     ``colors`` (n, 3|4) in [0, 1] become vertex colors (PLY, and OBJ as ``v x y z r g b``).
+    ``polygons`` (a :class:`Mesh`'s own, the file's quads and n-gons) are written instead of the
+    triangles F, in OBJ, OFF and PLY (STL holds only triangles: F).
     """
     from .cage import check_triangles, real_array, vertex_array
 
@@ -1110,6 +1240,10 @@ def write_mesh(path, V: np.ndarray, F: np.ndarray, colors: np.ndarray | None = N
         V = np.concatenate([V, np.zeros((len(V), 1))], axis=1)
     # no faces is a point set, which OBJ, OFF and PLY hold (read_mesh refuses it as a mesh)
     F = np.zeros((0, 3), np.int64) if np.size(F) == 0 else check_triangles(F, len(V), f"{path.name}: faces")
+    P = None
+    if polygons is not None and ext != ".stl":
+        polygons = Polygons.check(polygons, len(V), path.name)
+        P = [polygons.counts, polygons.corners]
     c = None
     if colors is not None:
         if ext not in (".obj", ".ply"):  # OFF and STL as written here keep no vertex colors
@@ -1128,22 +1262,44 @@ def write_mesh(path, V: np.ndarray, F: np.ndarray, colors: np.ndarray | None = N
                     np.savetxt(fh, V, fmt="v %.17g %.17g %.17g")
                 else:
                     np.savetxt(fh, np.concatenate([V, c[:, :3]], axis=1), fmt="v %.17g %.17g %.17g %.6g %.6g %.6g")
-                np.savetxt(fh, F + 1, fmt="f %d %d %d")
+                if P is None:
+                    np.savetxt(fh, F + 1, fmt="f %d %d %d")
+                else:
+                    _write_polygon_lines(fh, "f", P[0], P[1] + 1)
         elif ext == ".off":
             with open(tmp, "w") as fh:
-                fh.write(f"OFF\n{len(V)} {len(F)} 0\n")
+                fh.write(f"OFF\n{len(V)} {len(F) if P is None else len(P[0])} 0\n")
                 np.savetxt(fh, V, fmt="%.17g %.17g %.17g")
-                np.savetxt(fh, F, fmt="3 %d %d %d")
+                if P is None:
+                    np.savetxt(fh, F, fmt="3 %d %d %d")
+                else:
+                    _write_polygon_lines(fh, None, P[0], P[1])
         elif ext == ".ply":
-            _write_ply(tmp, V, F, c)
+            _write_ply(tmp, V, F, c, P)
         else:
             import trimesh
 
             trimesh.Trimesh(vertices=V, faces=F, process=False).export(str(tmp), file_type="stl")
 
 
-def _write_ply(path, V: np.ndarray, F: np.ndarray, c: np.ndarray | None) -> None:
-    """Binary little-endian PLY: double x y z (+ uchar RGBA), faces as int32 triangles."""
+def _write_polygon_lines(fh, tag: str | None, counts: np.ndarray, corners: np.ndarray) -> None:
+    """One line per polygon, in order: ``tag i j k ...`` (OBJ's ``f``), or ``n i j k ...`` (OFF)
+    for ``tag`` None."""
+    strs = list(map(str, corners.tolist()))
+    out, s = [], 0
+    for k in counts.tolist():
+        out.append(f"{tag if tag is not None else k} {' '.join(strs[s:s + k])}")
+        s += k
+        if len(out) >= 65536:
+            fh.write("\n".join(out) + "\n")
+            out = []
+    if out:
+        fh.write("\n".join(out) + "\n")
+
+
+def _write_ply(path, V: np.ndarray, F: np.ndarray, c: np.ndarray | None, P=None) -> None:
+    """Binary little-endian PLY: double x y z (+ uchar RGBA), faces as int32 triangles, or the
+    polygons ``P`` = (counts, corners) (each a uchar count and that many int32 indices)."""
     vdt = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
     props = "property double x\nproperty double y\nproperty double z\n"
     if c is not None:
@@ -1155,10 +1311,24 @@ def _write_ply(path, V: np.ndarray, F: np.ndarray, c: np.ndarray | None) -> None
         rgba = (c * 255).round().astype(np.uint8)
         for k, name in enumerate(("red", "green", "blue", "alpha")):
             vert[name] = rgba[:, k]
-    face = np.empty(len(F), dtype=[("n", "u1"), ("v", "<i4", (3,))])
-    face["n"], face["v"] = 3, F
+    if P is None:
+        face = np.empty(len(F), dtype=[("n", "u1"), ("v", "<i4", (3,))])
+        face["n"], face["v"] = 3, F
+        n_faces = len(F)
+    else:  # rows of a count and k int32 corners, bytes put in place (uint counts past 255 corners)
+        counts, corners = P
+        ctype, cdt = ("uchar", np.dtype("u1")) if counts.max(initial=0) <= 255 else ("uint", np.dtype("<u4"))
+        size = cdt.itemsize + 4 * counts
+        start = np.cumsum(size) - size
+        face = np.zeros(int(size.sum()), np.uint8)
+        face[(start[:, None] + np.arange(cdt.itemsize)).ravel()] = counts.astype(cdt).view(np.uint8)
+        j = np.arange(corners.size) - np.repeat(np.cumsum(counts) - counts, counts)
+        at = np.repeat(start + cdt.itemsize, counts) + 4 * j
+        face[(at[:, None] + np.arange(4)).ravel()] = corners.astype("<i4").view(np.uint8)
+        n_faces = len(counts)
     header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(V)}\n{props}"
-              f"element face {len(F)}\nproperty list uchar int vertex_indices\nend_header\n")
+              f"element face {n_faces}\nproperty list {'uchar' if P is None else ctype} int vertex_indices\n"
+              "end_header\n")
     with open(path, "wb") as fh:
         fh.write(header.encode("ascii"))
         fh.write(vert.tobytes())

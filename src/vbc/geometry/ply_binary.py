@@ -16,6 +16,7 @@ import numba as nb
 import numpy as np
 
 from ..errors import MeshError
+from .io import _polygon_triangles
 
 _TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
           "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
@@ -93,24 +94,9 @@ def _walk_rows(buf, at, n, sizes, count_sizes, count_signed, big, target, starts
     return at
 
 
-def _triangles(counts: np.ndarray, flat: np.ndarray) -> np.ndarray:
-    """(m, 3) int64 triangles of polygons given as corner ``counts`` (f,) and their corners
-    ``flat`` (sum(counts),), in trimesh's order (``triangulate_quads``): the triangles, then each
-    quad's (a b c) and then (c d a), then larger polygons fanned from their first corner; faces of
-    fewer than 3 corners are dropped."""
-    first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-    tri = flat[first[counts == 3, None] + np.arange(3)]
-    quad = flat[first[counts == 4, None] + np.arange(4)]
-    big = np.flatnonzero(counts > 4)
-    fans = counts[big] - 2  # triangles per polygon
-    owner = np.repeat(big, fans)
-    j = np.arange(fans.sum()) - np.repeat(np.cumsum(fans) - fans, fans) + 1  # 1 .. k-2 per polygon
-    poly = np.stack([flat[first[owner]], flat[first[owner] + j], flat[first[owner] + j + 1]], axis=1)
-    return np.concatenate([tri, quad[:, [0, 1, 2]], quad[:, [2, 3, 0]], poly]).astype(np.int64).reshape(-1, 3)
-
-
-def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """V (n, 2 or 3) float64 (the vertex element's x, y[, z]) and F (m, 3) int64 triangles of a
+def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """V (n, 2 or 3) float64 (the vertex element's x, y[, z]), F (m, 3) int64 triangles, and the
+    faces as the file has them, corner counts (f,) and corners (counts.sum(),) int64, of a
     binary PLY whose lists may vary in length, read from ``data`` (else the file ``p``).
 
     Raises MeshError (one line naming the file) where the data is shorter or longer than the
@@ -123,6 +109,7 @@ def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarra
     order, elements, at = _header(data, p)
     buf = np.frombuffer(data, np.uint8)
     V, F = None, np.zeros((0, 3), np.int64)
+    counts = corners = np.zeros(0, np.int64)
     for name, n, props in elements:
         left = len(data) - at
         if not props:
@@ -146,8 +133,8 @@ def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarra
         if n * least > left:  # also keeps a huge count from allocating
             raise MeshError(_short(p, name))
         target = next((j for j, (pn, _, c) in enumerate(props) if c is not None and pn in _INDEX_LISTS), -1)
-        starts, counts = np.zeros(n, np.int64), np.zeros(n, np.int64)
-        end = _walk_rows(buf, at, n, sizes, count_sizes, signed, order == ">", target, starts, counts)
+        starts, lengths = np.zeros(n, np.int64), np.zeros(n, np.int64)
+        end = _walk_rows(buf, at, n, sizes, count_sizes, signed, order == ">", target, starts, lengths)
         if end == _TRUNCATED:
             raise MeshError(_short(p, name))
         if end == _NEGATIVE:
@@ -158,6 +145,7 @@ def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarra
         if name == "face" and target >= 0:
             t = props[target][1]
             size = np.dtype(t).itemsize
+            counts = lengths
             pos = np.repeat(starts, counts) + size * (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts,
                                                                                          counts))
             flat = buf[pos[:, None] + np.arange(size)].reshape(-1).view(order + t)
@@ -166,13 +154,14 @@ def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarra
                     raise MeshError(f"{p}: not a valid PLY mesh: a face's vertex index is not an integer "
                                     "(the file stores indices as floats); fix the faces")
                 flat = np.where(np.abs(flat) < 2.0**62, flat, -1)  # read_mesh refuses -1: a missing vertex
-            F = _triangles(counts, flat.astype(np.int64))
+            corners = flat.astype(np.int64)
+            F = _polygon_triangles(counts, corners)
     if at != len(data):
         raise MeshError(f"{p}: not a valid PLY mesh: {len(data) - at} bytes follow the data its header counts; "
                         "fix the counts or the data")
     if V is None:
         raise MeshError(f"{p}: not a valid PLY mesh (no vertex element)")
-    return V, F
+    return V, F, counts, corners
 
 
 def _short(p, name: str) -> str:
