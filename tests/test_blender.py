@@ -694,3 +694,33 @@ def test_blender_plays_vbc_animate_point_caches(tmp_path, ext):
             P = np.stack([P[:, 0], P[:, 2], -P[:, 1]], 1)  # Blender is Z up
         assert rel_err(P, expect[f], c.V) < TOL, f
     assert rel_err(expect[3], m.V, c.V) > 0.1
+
+
+@pytest.mark.parametrize("ext", [".obj", ".ply", ".usda"])
+def test_blenders_importers_read_vbcs_quads_and_ngons_back(tmp_path, ext):
+    """A quad mesh deformed by ``vbc deform`` (OBJ, PLY) or exported by ``vbc export`` (USD) is
+    read by Blender's own importers with its own faces: the same polygons, corner for corner."""
+    g = np.linspace(-0.3, 0.3, 5)
+    V = np.array([[x, y, 0.2 * x * y] for y in g for x in g])
+    faces = [[j * 5 + i, j * 5 + i + 1, (j + 1) * 5 + i + 1, (j + 1) * 5 + i] for j in range(4) for i in range(4)]
+    faces[-1] = faces[-1] + [len(V)]  # a pentagon
+    V = np.vstack([V, [0.36, 0.36, 0.0]])
+    src = tmp_path / "grid.obj"
+    src.write_text("".join("v " + " ".join(map(repr, map(float, v))) + "\n" for v in V)
+                   + "".join("f " + " ".join(str(i + 1) for i in f) + "\n" for f in faces))
+    cage = [str(DATA3 / "sphere_cage.obj")]
+    if ext == ".usda":
+        _need_usd_writer()
+        cmd = [str(MAIN_PYTHON), "-m", "vbc", "export", "--coords", "mvc", "--cage", *cage, str(src),
+               "-o", str(tmp_path / f"q{ext}"), "-q"]
+    else:
+        cmd = [sys.executable, "-m", "vbc", "deform", "--coords", "mvc", "--cage", *cage, str(src),
+               str(DATA3 / "sphere_cage_deformed.obj"), "-o", str(tmp_path / f"q{ext}"), "-q"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    importer = {".obj": bpy.ops.wm.obj_import, ".ply": bpy.ops.wm.ply_import, ".usda": bpy.ops.wm.usd_import}[ext]
+    assert importer(filepath=str(tmp_path / f"q{ext}")) == {"FINISHED"}
+    (obj,) = [o for o in bpy.context.scene.objects if o.type == "MESH"]
+    shown = [list(poly.vertices) for poly in obj.data.polygons]
+    assert shown == faces
