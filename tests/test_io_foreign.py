@@ -3,7 +3,7 @@ file, or one clear error. (OBJ is parsed by vbc itself; see vbc.geometry.io.)"""
 import numpy as np
 import pytest
 
-from vbc.errors import CageError, MeshError
+from vbc.errors import CageError, MeshError, VBCWarning
 from vbc.geometry import read_cage, read_mesh
 
 from .conftest import cube_mesh
@@ -480,7 +480,8 @@ def test_a_2d_pose_of_closed_loops_through_a_pipe_is_read_once(tmp_path):
 
     rows = lambda L: "".join(f"{x} {y}\n" for x, y in [*L, L[0]])  # noqa: E731
     (tmp_path / "c.txt").write_text(rows(SQUARE_WITH_HOLE[:4]) + "\n" + rows(SQUARE_WITH_HOLE[4:]))
-    cage = read_cage(tmp_path / "c.txt")
+    with pytest.warns(VBCWarning, match="closed loop"):
+        cage = read_cage(tmp_path / "c.txt")
     pose = SQUARE_WITH_HOLE * 2
     os.mkfifo(tmp_path / "pose.txt")
 
@@ -491,7 +492,8 @@ def test_a_2d_pose_of_closed_loops_through_a_pipe_is_read_once(tmp_path):
     writer = threading.Thread(target=write)
     writer.start()
     try:
-        V = read_deformed_cage(tmp_path / "pose.txt", cage)
+        with pytest.warns(VBCWarning, match="closed loop"):
+            V = read_deformed_cage(tmp_path / "pose.txt", cage)
     finally:
         writer.join()
     assert np.array_equal(V, pose)
