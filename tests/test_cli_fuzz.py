@@ -309,18 +309,42 @@ def test_a_binary_ply_mesh_through_a_pipe_is_read_once(tmp_path):
     assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
 
 
-@pytest.mark.skipif(not __import__("os").path.exists("/dev/zero"), reason="needs /dev/zero")
+@pytest.mark.skipif(not __import__("os").path.exists("/dev/zero") or not hasattr(__import__("os"), "mkfifo"),
+                    reason="needs /dev/zero and FIFOs")
 def test_a_device_that_never_ends_is_refused_in_one_line(tmp_path, capsys, monkeypatch):
-    """`/dev/zero` as points was read until memory ran out; text stops at its first NUL byte,
-    and any stream at the limit (half the free memory; made small here)."""
+    """`/dev/zero` as points was read until memory ran out: a stream of NUL bytes alone stops at
+    its first MiB, text at its first NUL byte, and any stream at the limit (half the free memory;
+    made small here)."""
     import vbc.geometry.io as vio
 
     rc, _, err = run_cli(["coords", "mvc", CAGE, "/dev/zero", "-o", tmp_path / "W.npy"], capsys)
-    assert rc == 2 and "not a text file" in error_line(err) and not (tmp_path / "W.npy").exists()
-    monkeypatch.setattr(vio, "_stream_limit", lambda: 1 << 22)
+    assert rc == 2 and error_line(err) == ("vbc: error: /dev/zero: the pipe or device gives only NUL bytes (e.g. "
+                                           "/dev/zero); give the path of a file")
+    assert not (tmp_path / "W.npy").exists()
+    pipe = tmp_path / "p.txt"
+    __import__("os").mkfifo(pipe)
+    import threading
+
+    def write():  # text with a NUL byte, then more than the limit: refused at the NUL
+        with open(pipe, "wb") as fh:
+            try:
+                fh.write(b"0.5 0.5\n\0" + b"1 1\n" * (1 << 20))
+            except BrokenPipeError:
+                pass
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    rc, _, err = run_cli(["coords", "mvc", CAGE, pipe, "-o", tmp_path / "W.npy"], capsys)
+    writer.join()
+    assert rc == 2 and "not a text file" in error_line(err)
     (tmp_path / "zero.ply").symlink_to("/dev/zero")
     rc, _, err = run_cli(["simplices", tmp_path / "zero.ply"], capsys)
-    assert rc == 2 and "gave over 0.0 GiB without ending" in error_line(err)
+    assert rc == 2 and "gives only NUL bytes" in error_line(err)
+    monkeypatch.setattr(vio, "_stream_limit", lambda: 1 << 22)
+    if __import__("os").path.exists("/dev/urandom"):
+        (tmp_path / "random.ply").symlink_to("/dev/urandom")
+        rc, _, err = run_cli(["simplices", tmp_path / "random.ply"], capsys)
+        assert rc == 2 and "gave over 0.0 GiB without ending" in error_line(err)
 
 
 def test_a_binding_given_to_a_plot_says_what_the_plot_needs(tmp_path, capsys):

@@ -319,18 +319,52 @@ def test_ascii_ply_with_blank_lines_or_latin1_comments_reads(tmp_path):
 
 def test_ascii_ply_rows_spread_over_lines_read_token_by_token(tmp_path):
     """PLY readers that read tokens accept a row over two lines, or two rows on one line; the
-    count check refused such a file. Tokens that do not add up to the header are still refused."""
+    count check refused such a file. Where the lines are as many as the header's rows they are
+    read one row per line, as before (a line with an undeclared extra value reads, one missing a
+    value is refused); tokens that do not add up to the header are refused."""
     V, F = cube_mesh()
     vlines = [" ".join(map(str, v)) for v in V]
-    vlines[2] = vlines[2].replace(" ", "\n", 1)  # one vertex over two lines
+    vlines[2] = vlines[2].replace(" ", "\n", 1)  # two vertices over two lines each
+    vlines[5] = vlines[5].replace(" ", "\n", 1)
     flines = [f"3 {a} {b} {c}" for a, b, c in F]
     flines[0:2] = [flines[0] + " " + flines[1]]  # two faces on one line
     p = tmp_path / "c.ply"
     p.write_text(_ply(V, F) + "\n".join(vlines + flines) + "\n")
     m = read_mesh(p)
     assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
-    p.write_text(_ply(V, F) + "\n".join(vlines + flines[:-1]) + "\n")
+    p.write_text(_ply(V, F) + "\n".join(vlines + flines[:-2]) + "\n")
     with pytest.raises(MeshError, match="the header counts 8 vertices and 12 faces"):
+        read_mesh(p)
+    plain = [" ".join(map(str, v)) for v in V]
+    p.write_text(_ply(V, F) + "\n".join([r + " 7" for r in plain] + [f"3 {a} {b} {c} 7" for a, b, c in F]) + "\n")
+    m = read_mesh(p)
+    assert np.array_equal(m.V, V) and np.array_equal(m.F, F)
+    plain[1] = "1.0 0.0"  # a missing z, on as many lines as rows: never re-read as tokens
+    p.write_text(_ply(V, F) + "\n".join(plain + [f"3 {a} {b} {c}" for a, b, c in F]) + "\n")
+    with pytest.raises(MeshError):
+        read_mesh(p)
+
+
+@pytest.mark.parametrize("what", ["negative count", "unicode digit", "off overflow", "inf count"])
+def test_bad_counts_and_indices_are_one_line_errors(tmp_path, what):
+    """Each was a traceback (IndexError, ValueError, OverflowError) in the token reader and the
+    OFF parser."""
+    V, F = cube_mesh()
+    vl = "".join(" ".join(map(str, v)) + "\n" for v in V)
+    fl = [f"3 {a} {b} {c}\n" for a, b, c in F]
+    p = tmp_path / ("m.off" if what == "off overflow" else "m.ply")
+    if what == "negative count":
+        p.write_text(_ply(V, F).replace("element vertex 8", "element vertex -10") + vl + "".join(fl))
+        match = "the header counts -10 vertex rows"
+    elif what in ("unicode digit", "inf count"):
+        fl[0] = "\u00b3 0 1 2\n" if what == "unicode digit" else "inf 0 1.5 2\n"
+        p.write_text(_ply(V, F) + vl + "".join(fl))
+        match = "not a valid PLY mesh"
+    else:
+        fl[0] = "3 0 1 99999999999999999999\n"
+        p.write_text("OFF\n8 12 0\n" + vl + "".join(fl))
+        match = "missing vertices"
+    with pytest.raises(MeshError, match=match):
         read_mesh(p)
 
 
@@ -396,13 +430,15 @@ def test_binary_ply_of_mixed_polygons_reads_as_its_ascii_twin(tmp_path, order, c
     assert np.array_equal(meshes[0].V, V.astype(float))
 
 
-def test_binary_ply_whose_mixed_lengths_add_up_is_not_misread(tmp_path):
+@pytest.mark.parametrize("extra", [False, True])
+def test_binary_ply_whose_mixed_lengths_add_up_is_not_misread(tmp_path, extra):
     """A quad, a triangle and a pentagon are 12 corners: 3 rows of 4 to trimesh, which read the
-    triangle's row into the pentagon's without a word."""
+    triangle's row into the pentagon's without a word (with per-face texcoords, it failed in its
+    texture code instead: an IndexError)."""
     V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1]], np.float32)
     faces = [[0, 1, 2, 3], [0, 1, 4], [1, 2, 4, 3, 0]]
     p = tmp_path / "m.ply"
-    p.write_bytes(_binary_ply(V, faces))
+    p.write_bytes(_binary_ply(V, faces, extra=extra))
     assert read_mesh(p).F.tolist() == [[0, 1, 2], [2, 3, 0], [0, 1, 4], [1, 2, 4], [1, 4, 3], [1, 3, 0]]
 
 
@@ -505,10 +541,14 @@ def test_write_mesh_refuses_polygons_that_do_not_fit(tmp_path):
 
     V, F = cube_mesh()
     for bad in (Polygons(np.array([4]), np.array([0, 1, 2, 8])), Polygons(np.array([4]), np.array([0, 1, 2])),
-                Polygons(np.array([2, 3]), np.array([0, 1, 0, 1, 2])), [[0, 1, 2, 3]]):
+                Polygons(np.array([2, 3]), np.array([0, 1, 0, 1, 2])), [[0, 1, 2, 3]],
+                Polygons(np.zeros(0, int), np.zeros(0, int)), Polygons(np.array([3.0]), np.array([0, 1, 2.5])),
+                Polygons(np.array([[3]]), np.array([[0, 1, 2]]))):
         with pytest.raises(VBCError, match="polygons"):
             write_mesh(tmp_path / "m.obj", V, F, polygons=bad)
     assert not (tmp_path / "m.obj").exists()
+    write_mesh(tmp_path / "l.obj", V, F, polygons=Polygons([4], [0, 1, 2, 3]))  # lists are arrays enough
+    assert read_mesh(tmp_path / "l.obj").polygons.counts.tolist() == [4]
     big = Polygons(np.array([4, 300]), np.r_[0, 1, 2, 3, np.arange(300) % 8])  # PLY: uint counts past 255
     for ext in (".off", ".ply", ".obj"):
         write_mesh(tmp_path / f"m{ext}", V, F, polygons=big)

@@ -81,11 +81,16 @@ class Polygons:
         if not isinstance(polygons, Polygons):
             raise VBCError(f"{what}: polygons must be a vbc.geometry.io.Polygons (a Mesh's .polygons), "
                            f"got {type(polygons).__name__}")
-        c, k = polygons.corners, polygons.counts
-        if (c.size and (c.min() < 0 or c.max() >= n)) or k.sum() != c.size or k.min(initial=3) < 3:
+        k, c = (np.asarray(a) for a in (polygons.counts, polygons.corners))
+        if k.ndim != 1 or c.ndim != 1 or k.dtype.kind not in "iu" or c.dtype.kind not in "iu":
+            raise VBCError(f"{what}: polygons need 1-D integer counts and corners, got {k.dtype} {k.shape} and "
+                           f"{c.dtype} {c.shape}")
+        if not k.size:
+            raise VBCError(f"{what}: the polygons hold no face; pass polygons=None to write the triangles")
+        if (c.size and (c.min() < 0 or c.max() >= n)) or k.sum() != c.size or k.min() < 3:
             raise VBCError(f"{what}: the polygons do not fit the {n} vertices (a corner out of range, or counts "
                            "that do not add up); give the mesh's own polygons")
-        return polygons
+        return Polygons(k.astype(np.int64), c.astype(np.int64))
 
 
 @dataclass(frozen=True)
@@ -154,13 +159,19 @@ def _stream_limit() -> int:
 
 def _read_bytes(p: Path, text: bool = False) -> bytes:
     """A file's bytes. A pipe or device is read a chunk at a time, so that one that never ends
-    (``/dev/zero``, ``yes``) is refused: ``text`` files at the first NUL byte (raising
-    UnicodeDecodeError, as :func:`_decode_text` does), any at :func:`_stream_limit` bytes."""
+    (``/dev/zero``, ``yes``) is refused: one of NUL bytes alone at its first MiB, ``text`` files
+    at the first NUL byte (raising UnicodeDecodeError, as :func:`_decode_text` does), any at
+    :func:`_stream_limit` bytes."""
     if p.is_file():
         return p.read_bytes()
     chunks, total, limit = [], 0, _stream_limit()
     with open(p, "rb") as fh:
+        nul_only = True  # so far
         while chunk := fh.read(STREAM_CHUNK):
+            nul_only = nul_only and not chunk.strip(b"\0")
+            if nul_only and total + len(chunk) >= STREAM_CHUNK:
+                raise VBCError(f"{p}: the pipe or device gives only NUL bytes (e.g. /dev/zero); give the path "
+                               "of a file")
             if text and b"\0" in chunk and (chunks[0] if chunks else chunk)[:2] not in (b"\xff\xfe", b"\xfe\xff"):
                 raise UnicodeDecodeError("utf-8", chunk[:1], 0, 1, "NUL bytes (binary, or UTF-16 without a byte-order mark)")
             chunks.append(chunk)
@@ -200,6 +211,8 @@ def _load_txt(p: Path, what: str, hint: str, text: str | None = None) -> np.ndar
             A = np.loadtxt(text.replace(",", " ").splitlines(), ndmin=2, comments="#")
     except UnicodeDecodeError:
         raise VBCError(f"{p}: not a text file; {hint}")
+    except VBCError:  # a stream refused by _read_bytes (a VBCError is a ValueError)
+        raise
     except ValueError as e:
         raise VBCError(f"{p}: cannot read the {what} ({e}); {hint}")
     if A.size == 0:
@@ -699,7 +712,11 @@ def _parse_off_text(p: Path, data: bytes) -> tuple[np.ndarray, np.ndarray, Polyg
             raise MeshError(f"{p}: not a valid OFF mesh: face {i + 1} ({' '.join(row)[:60]!r}) has a vertex index "
                             "that is not an integer; fix the face")
         sizes[i] = k
-    corners = np.asarray(corners, np.int64)
+    try:
+        corners = np.asarray(corners, np.int64)
+    except OverflowError:
+        raise MeshError(f"{p}: not a valid OFF mesh (a face refers to a vertex index beyond any file's; faces "
+                        "refer to missing vertices)")
     return V, _polygon_triangles(sizes, corners), Polygons.of_counts(sizes, corners)
 
 
@@ -757,12 +774,14 @@ def _check_ply_counts(p: Path, data: bytes) -> str | None:
             break
     if end is None:
         return None
+    if any(n < 0 for _, n, _ in elements):
+        name, n, _ = next(e for e in elements if e[1] < 0)
+        raise MeshError(f"{p}: not a valid PLY mesh: the header counts {n} {name} rows; fix the count")
     body = [ln for ln in lines[end + 1:] if ln.strip()]
     want = sum(n for _, n, _ in elements)
-    rows = _ply_rows_of_tokens(body, elements)  # a row may spread over lines, or share one, as in rply
-    if rows is None and len(body) == want:
-        raise MeshError(f"{p}: not a valid PLY mesh: a data line has fewer or more values than the header's "
-                        "properties name (or a list count is not a whole number); fix the data")
+    # one row per line, as trimesh reads it (a line with an undeclared extra column reads); where
+    # the lines disagree with the header, rows spread over lines or sharing one (rply reads tokens)
+    rows = body if len(body) == want else _ply_rows_of_tokens(body, elements)
     if rows is None:
         plural = {"vertex": "vertices", "face": "faces", "edge": "edges"}
         what = " and ".join(f"{n} {name if n == 1 else plural.get(name, name)}" for name, n, _ in elements)
@@ -810,7 +829,7 @@ def _ply_rows_of_tokens(body: list[str], elements) -> list[str] | None:
                     return None
                 if is_list:
                     try:
-                        k = int(toks[at])
+                        k = int(toks[at]) if toks[at].isascii() else -1
                     except ValueError:  # "3.0", as some writers put it
                         k = float(toks[at]) if _FLOAT.fullmatch(toks[at]) else -1.5
                         if not k.is_integer():
@@ -831,7 +850,7 @@ def _ply_uniform_width(toks: list[str], at: int, n: int, props) -> int:
     w, counts = 0, []
     for _, is_list in props:
         if is_list:
-            if at + w >= len(toks) or not toks[at + w].isdigit():
+            if at + w >= len(toks) or not (toks[at + w].isascii() and toks[at + w].isdigit()):
                 return 0
             counts.append((w, toks[at + w]))
             w += int(toks[at + w])
@@ -855,7 +874,7 @@ def _ply_face_indices_are_integers(tokens: list[str], props) -> bool:
         try:
             k = int(float(tokens[at]))
             vals = [float(x) for x in tokens[at + 1:at + 1 + k]]
-        except ValueError:
+        except (ValueError, OverflowError):  # nan / inf as a count: trimesh names the row
             return True
         if name in _PLY_INDEX_LISTS and any(not v.is_integer() for v in vals):
             return False
@@ -977,9 +996,11 @@ def _mesh_of(p: Path, ext: str, data: bytes | None, dim: int | None) -> Mesh:
             V = np.asarray(getattr(m, "vertices", np.zeros((0, 3))), dtype=np.float64)
             F = np.asarray(getattr(m, "faces", np.zeros((0, 3))), dtype=np.int64)
         except Exception as e:  # trimesh raises many kinds on junk
-            if not (ext == ".ply" and text is None and "unexpected length" in str(e)):
+            if not (ext == ".ply" and text is None and data.startswith(b"ply")):
                 raise MeshError(f"{p}: not a valid {fmt} mesh ({_reason(e)})")
-            m = None  # a binary PLY whose lists vary in length (mixed polygons), or of the wrong length
+            # a binary PLY whose lists vary in length (mixed polygons: "unexpected length", or an
+            # IndexError in its texture code where the lengths add up): vbc's walk reads or names it
+            m = None
         if ext == ".ply" and text is None and (m is None or _ply_lists_vary(m)):
             from .ply_binary import read_binary_ply
 
