@@ -502,3 +502,16 @@ def test_a_closed_cage_with_only_faces_that_add_nothing_stays_a_clean_closed_mes
     np.save(tmp_path / "X.npy", X)
     rc, out, err = run_cli(["coords", "mvc", path, tmp_path / "X.npy", "-o", tmp_path / "W.npy"], capsys)
     assert rc == 0 and "the rest is a clean closed mesh" in err
+
+
+@pytest.mark.parametrize("body, match", [
+    ("v 0 0 1\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 3 2\n", "no face is left once 1 pair of opposite faces cancelled"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 5 5 5\nv 6 5 5\nv 5 6 5\nf 1 2 3\nf 4 5 6\n", "the mesh encloses nothing"),
+])
+def test_a_cage_of_nothing_but_cancelled_or_flat_parts_is_one_line(tmp_path, capsys, body, match):
+    """Two flat triangles apart were a traceback (ValueError in the parts' orientation), and a
+    face with its opposite would have left no face to look at."""
+    p = tmp_path / "c.obj"
+    p.write_text(body)
+    rc, _, err = run_cli(["simplices", p], capsys)
+    assert rc == 2 and match in error_line(err)

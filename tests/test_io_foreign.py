@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from vbc.errors import CageError, MeshError, VBCWarning
-from vbc.geometry import read_cage, read_mesh
+from vbc.geometry import read_cage, read_mesh, read_points
 
 from .conftest import cube_mesh
 
@@ -495,14 +495,34 @@ def test_points_from_an_obj_or_ply_point_cloud_read(tmp_path):
         read_points(obj, 2)
 
 
-def test_a_ply_of_triangle_strips_is_refused_not_taken_for_a_point_cloud(tmp_path):
+@pytest.mark.parametrize("fmt", ["ascii", "binary_little_endian", "binary_big_endian"])
+@pytest.mark.parametrize("rows", [[[0, 1, 2, 3, 4, -1, 5, 6, 7]], [[0, 1, 2, 3, 4], [5, 6, 7], [0, 1, 1, 5, 7]]])
+def test_a_ply_of_triangle_strips_is_read_not_taken_for_a_point_cloud(tmp_path, fmt, rows):
+    """Old scans store triangle strips (element tristrips, -1 between strips); trimesh read no
+    faces from them, so the file passed for a point cloud. A strip a b c d e is (a b c), (c b d),
+    (c d e); the zero-area triangles that join strips are dropped."""
+    import struct
+
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [0, 2, 1], [3, 0, 0], [4, 0, 0], [3, 1, 1]], float)
+    head = (f"ply\nformat {fmt} 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\n"
+            f"element tristrips {len(rows)}\nproperty list int int vertex_indices\nend_header\n")
     p = tmp_path / "s.ply"
-    p.write_text("ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
-                 "element tristrips 1\nproperty list int int vertex_indices\nend_header\n"
-                 "0 0 0\n1 0 0\n0 1 0\n0 0 1\n4 0 1 2 3\n")
-    for read in (read_cage, read_mesh):
-        with pytest.raises(MeshError, match="triangles as strips"):
-            read(p)
+    if fmt == "ascii":
+        p.write_text(head + "".join(" ".join(map(str, v)) + "\n" for v in V)
+                     + "".join(f"{len(r)} " + " ".join(map(str, r)) + "\n" for r in rows))
+    else:
+        o = "<" if "little" in fmt else ">"
+        p.write_bytes(head.encode() + V.astype(o + "f4").tobytes()
+                      + b"".join(struct.pack(f"{o}i{len(r)}i", len(r), *r) for r in rows))
+    want = [[0, 1, 2], [2, 1, 3], [2, 3, 4], [5, 6, 7]]
+    if len(rows) > 1:
+        want += [[1, 5, 7]]  # 0 1 1 5 7: (0 1 1) and (1 1 5) dropped, (1 5 7) even: kept as it is
+    m = read_mesh(p)
+    assert np.array_equal(m.V, V)
+    assert m.F.tolist() == want
+    c = read_cage(p) if len(rows) == 1 else None
+    assert c is None or c.F.shape[0] > 0  # a cage of faces, not a point cloud
+    assert np.array_equal(read_points(p, 3), V)
 
 
 @pytest.mark.skipif(not hasattr(__import__("os"), "mkfifo"), reason="needs POSIX FIFOs")

@@ -845,6 +845,9 @@ def _make_polyhedron(V: np.ndarray, F: np.ndarray, name: str, strict: bool = Fal
     if repeated:
         found.append((f"{repeated[0]} faces are repeated; remove the duplicates", repeated[1]))
         repaired += 0 if repeated[2] else 1  # a cancelled pair changes the surface: not a repair
+    if len(F) == 0:  # every face degenerate, or cancelled by its opposite
+        raise CageError(f"{name}: no face is left once {'; '.join(f[1] for f in found)}: the mesh encloses "
+                        "nothing; give a closed cage")
     directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     und = np.sort(directed, axis=1)
     _, cnt = np.unique(und, axis=0, return_counts=True)
@@ -910,7 +913,10 @@ EMPTY_DOMAIN_SAMPLES = 20_000
 
 def _winding_volume_unit(Vn: np.ndarray, F: np.ndarray) -> float:
     """Unit-frame volume of the region of winding number >= 1/2 of triangles F over Vn: the share
-    of EMPTY_DOMAIN_SAMPLES seeded samples of the faces' box (0.0 for a flat box)."""
+    of EMPTY_DOMAIN_SAMPLES seeded samples of the faces' box (0.0 for a flat box, or no faces:
+    all cancelled in opposite pairs)."""
+    if len(F) == 0:
+        return 0.0
     used = Vn[np.unique(F)]
     lo, hi = used.min(0), used.max(0)
     if (hi - lo).min() <= 1e-9 * (hi - lo).max():
@@ -957,6 +963,8 @@ def _orient_components(Vn: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
         a, b, d = Vn[T[:, 0]] - c, Vn[T[:, 1]] - c, Vn[T[:, 2]] - c
         vol.append(float(np.einsum("ij,ij->i", a, np.cross(b, d)).sum() / 6.0))
     solid = [i for i in range(n) if abs(vol[i]) >= 1e-12]
+    if not solid:  # every part flat (fins): nothing to turn
+        return F, 0
     verts = [np.unique(F[parts[i]]) for i in solid]
     P = Vn[np.concatenate(verts)]
     owner = np.repeat(np.arange(len(solid)), [len(v) for v in verts])

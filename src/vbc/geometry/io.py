@@ -615,21 +615,36 @@ def _read_cage_with_domain_mesh(path, domain, strict: bool) -> Cage:
     return with_domain_mesh(cage, dm.V, dm.F, name=d.name, strict=strict)
 
 
-def _refuse_ply_strips(p: Path, data: bytes) -> None:
-    """MeshError if a PLY (its bytes ``data``) stores its surface as triangle strips (``element
-    tristrips``) and no faces: trimesh reads no faces from it, so it would pass for a point cloud."""
+def _ply_has_strips(data: bytes) -> bool:
+    """Whether a PLY (its bytes) stores its surface as triangle strips (``element tristrips``,
+    as old Stanford and Cyberware scans do) and no faces."""
     head = data[:1 << 16].split(b"end_header", 1)[0].decode("latin-1")
     names = [t[1] for t in (ln.split() for ln in head.splitlines()) if len(t) >= 2 and t[0] == "element"]
-    if "tristrips" in names and "face" not in names:
-        raise MeshError(f"{p}: the PLY stores its triangles as strips (element tristrips), which vbc does not "
-                        "read; save the mesh with a face element (e.g. from Blender or MeshLab)")
+    return "tristrips" in names and "face" not in names
+
+
+def _strip_triangles(counts: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """(m, 3) int64 triangles of triangle strips: rows of ``counts`` (r,) indices in ``flat``,
+    each row one or more strips separated by -1. A strip a b c d ... gives (a b c), (c b d),
+    (c d e), ...: every other triangle flipped so that all keep the first one's orientation;
+    triangles with a repeated corner (the zero-area joins strips use) are dropped."""
+    ends = np.cumsum(counts)
+    seq = np.insert(np.asarray(flat, np.int64), ends, -1)  # a -1 after every row
+    i = np.flatnonzero((seq[:-2] >= 0) & (seq[1:-1] >= 0) & (seq[2:] >= 0))
+    sep = np.where(seq < 0, np.arange(len(seq)), -1)
+    start = np.maximum.accumulate(sep)[i] + 1  # each triangle's strip begins after the last -1
+    odd = (i - start) % 2 == 1
+    a, b, c = seq[i], seq[i + 1], seq[i + 2]
+    T = np.stack([np.where(odd, b, a), np.where(odd, a, b), c], axis=1)
+    return T[(T[:, 0] != T[:, 1]) & (T[:, 1] != T[:, 2]) & (T[:, 0] != T[:, 2])]
 
 
 def _ply_points_without_faces(p: Path, data: bytes):
     """The vertices of a .ply (its bytes ``data``) that has no faces (a point cloud), else None."""
     import trimesh
 
-    _refuse_ply_strips(p, data)
+    if _ply_has_strips(data):
+        return None  # a mesh of strips: read_mesh reads it
     text = _check_ply_counts(p, data)  # trimesh keeps the first counted lines and drops the rest silently
     try:
         with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
@@ -921,28 +936,38 @@ def _ply_lists_vary(m) -> bool:
     return False
 
 
-def _ply_raw_polygons(m) -> Polygons | None:
-    """The faces of a PLY as trimesh read them (its raw face element) as :class:`Polygons`,
-    where some is not a triangle: an (m, k) array, a structured one (binary: count, indices), or
-    one array per face (ASCII of mixed sizes)."""
+def _ply_raw_lists(m, element: str = "face") -> tuple[np.ndarray, np.ndarray] | None:
+    """The vertex-index lists of a PLY element as trimesh read them (its raw data): (counts
+    (r,), indices (counts.sum(),)) int64, from an (r, k) array, a structured one (binary: count,
+    indices) or one array per row (ASCII of mixed sizes); None where there are none."""
     try:
-        face = m.metadata["_ply_raw"]["face"]["data"]
+        data = m.metadata["_ply_raw"][element]["data"]
     except (AttributeError, KeyError, TypeError):
         return None
     for name in _PLY_INDEX_LISTS:
         try:
-            vals = face[name]
-        except (KeyError, ValueError, IndexError):
+            vals = data[name]
+        except (KeyError, ValueError, IndexError, TypeError):
             continue
         try:
             if getattr(vals, "dtype", None) is not None and vals.dtype.names:
                 vals = vals["f1"]
             if isinstance(vals, np.ndarray) and vals.dtype != object:
-                return Polygons.of(vals.reshape(len(vals), -1).astype(np.int64))
-            return Polygons.of([np.asarray(f).astype(np.int64) for f in vals])
-        except (ValueError, TypeError, KeyError):
+                vals = vals.reshape(len(vals), -1)
+                return np.full(len(vals), vals.shape[1], np.int64), vals.astype(np.int64).ravel()
+            rows = [np.asarray(f).astype(np.int64).ravel() for f in vals]
+            return (np.fromiter(map(len, rows), np.int64, len(rows)),
+                    np.concatenate(rows) if rows else np.zeros(0, np.int64))
+        except (ValueError, TypeError, KeyError, OverflowError):
             return None
     return None
+
+
+def _ply_raw_polygons(m) -> Polygons | None:
+    """The faces of a PLY as trimesh read them (:func:`_ply_raw_lists`) as :class:`Polygons`,
+    where some is not a triangle."""
+    lists = _ply_raw_lists(m)
+    return None if lists is None else Polygons.of_counts(*lists)
 
 
 def read_mesh(path, dim: int | None = None) -> Mesh:
@@ -985,14 +1010,16 @@ def _mesh_of(p: Path, ext: str, data: bytes | None, dim: int | None) -> Mesh:
     else:
         text = None
         if ext == ".ply":
-            _refuse_ply_strips(p, data)
             text = _check_ply_counts(p, data)
         # a PLY's per-face texture coordinates must not split its vertices at the seams
         kw = {"fix_texture": False} if ext == ".ply" else {}
+        strips = ext == ".ply" and _ply_has_strips(data)
+        if not strips:  # (a PLY of strips loads as a point cloud, which keeps its raw elements)
+            kw["force"] = "mesh"
         source = io.BytesIO(data if text is None else text.encode())
         try:
             with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
-                m = trimesh.load(source, file_type=ext[1:], process=False, force="mesh", **kw)
+                m = trimesh.load(source, file_type=ext[1:], process=False, **kw)
             V = np.asarray(getattr(m, "vertices", np.zeros((0, 3))), dtype=np.float64)
             F = np.asarray(getattr(m, "faces", np.zeros((0, 3))), dtype=np.int64)
         except Exception as e:  # trimesh raises many kinds on junk
@@ -1009,6 +1036,11 @@ def _mesh_of(p: Path, ext: str, data: bytes | None, dim: int | None) -> Mesh:
         elif ext == ".ply":
             _check_ply_float_indices(p, m)
             polygons = _ply_raw_polygons(m)
+            if strips:  # trimesh reads no faces from strips
+                lists = _ply_raw_lists(m, "tristrips")
+                if lists is None:
+                    raise MeshError(f"{p}: not a valid PLY mesh (its triangle strips cannot be read)")
+                F = _strip_triangles(*lists)
         if polygons is not None and len(F) == int(np.maximum(polygons.counts - 2, 0).sum()):
             F = _polygon_triangles(polygons.counts, polygons.corners)  # in file order, as OBJ's
     return _checked_mesh(p, ext, V, F, dim, polygons)

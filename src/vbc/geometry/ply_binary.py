@@ -16,7 +16,7 @@ import numba as nb
 import numpy as np
 
 from ..errors import MeshError
-from .io import _polygon_triangles
+from .io import _polygon_triangles, _strip_triangles
 
 _TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
           "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
@@ -142,20 +142,22 @@ def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarra
         at = int(end)
         if name == "vertex":
             raise MeshError(f"{p}: not a valid PLY mesh (its vertices have list properties, which vbc does not read)")
-        if name == "face" and target >= 0:
+        if name in ("face", "tristrips") and target >= 0:
             t = props[target][1]
             size = np.dtype(t).itemsize
-            counts = lengths
-            pos = np.repeat(starts, counts) + size * (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts,
-                                                                                         counts))
+            first = np.cumsum(lengths) - lengths
+            pos = np.repeat(starts, lengths) + size * (np.arange(lengths.sum()) - np.repeat(first, lengths))
             flat = buf[pos[:, None] + np.arange(size)].reshape(-1).view(order + t)
             if flat.dtype.kind == "f":
                 if not np.all(np.isfinite(flat) & (flat == np.floor(flat))):
                     raise MeshError(f"{p}: not a valid PLY mesh: a face's vertex index is not an integer "
                                     "(the file stores indices as floats); fix the faces")
-                flat = np.where(np.abs(flat) < 2.0**62, flat, -1)  # read_mesh refuses -1: a missing vertex
-            corners = flat.astype(np.int64)
-            F = _polygon_triangles(counts, corners)
+                flat = np.where(np.abs(flat) < 2.0**62, flat, -(2**62))  # read_mesh refuses it: a missing vertex
+            if name == "face":
+                counts, corners = lengths, flat.astype(np.int64)
+                F = _polygon_triangles(counts, corners)
+            elif not any(e[0] == "face" for e in elements):  # strips, where the file has no faces
+                F = _strip_triangles(lengths, flat.astype(np.int64))
     if at != len(data):
         raise MeshError(f"{p}: not a valid PLY mesh: {len(data) - at} bytes follow the data its header counts; "
                         "fix the counts or the data")
