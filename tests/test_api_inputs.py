@@ -321,3 +321,37 @@ def test_registry_says_which_methods_are_defined_outside_the_cage(square_model):
         bind(square_model, X, outside="allow")
     b = bind(build_method("mvc", square_model.cage), X, outside="allow")
     assert np.allclose(b.W @ square_model.cage.V, X)
+
+
+SQ = [[0, 0], [1, 0], [1, 1], [0, 1]]
+TET = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: vbc.make_cage(TET, [[0, 1, 2], [0, 1]]), "not a rectangular array"),
+    (lambda: vbc.make_cage(TET, [[0, 1, 2, 3]]), "needs triangles"),
+    (lambda: __import__("vbc.geometry.cage").geometry.cage.make_polygons(SQ, []), "no loop given"),
+    (lambda: __import__("vbc.geometry.cage").geometry.cage.make_polygons(SQ, None), "loops must be a list"),
+    (lambda: __import__("vbc.geometry.cage").geometry.cage.make_polygons(SQ, [[[0, 1], [2, 3]]]), "1-D array"),
+    (lambda: __import__("vbc.geometry.cage").geometry.cage.make_polygons([[0, 0], [1], [1, 1]], [[0, 1, 2]]),
+     "not a rectangular array"),
+    (lambda: build_virtual_simplices(vbc.make_cage(SQ), coverage_samples=float("nan")), "coverage_samples"),
+    (lambda: build_virtual_simplices(vbc.make_cage(SQ), max_per_vertex=10**30), "max_per_vertex"),
+    (lambda: build_virtual_simplices(vbc.make_cage(SQ), tol="a"), "tol must be a finite number"),
+    (lambda: build_virtual_simplices(vbc.make_cage(SQ), tol=float("nan")), "tol must be a finite number"),
+    (lambda: build_virtual_simplices(vbc.make_cage(SQ), tol=1.0), r"tolerance in \(0, 0.001\]"),
+    (lambda: build_virtual_simplices(vbc.make_cage(SQ), min_height="x"), "min_height must be a finite number"),
+])
+def test_cage_and_simplex_arguments_are_one_line_errors(call, match):
+    """Each was a numpy or numba traceback (a ragged face list, loops that are not lists, NaN
+    sample counts, an M_p past int64), or a wrong build blamed on the cage (tol = NaN kept one
+    triangle of the square)."""
+    with pytest.raises(VBCError, match=match):
+        call()
+
+
+def test_a_txt_cage_read_as_3d_is_refused(tmp_path):
+    p = tmp_path / "sq.txt"
+    p.write_text("0 0\n1 0\n1 1\n0 1\n")
+    with pytest.raises(VBCError, match="a .txt cage is a 2D polygon, and dim=3"):
+        vbc.read_cage(p, dim=3)

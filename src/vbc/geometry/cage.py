@@ -365,14 +365,14 @@ def make_cage(V, F=None, name: str = "cage", strict: bool = False) -> Cage:
     if V.ndim != 2 or V.shape[1] not in (2, 3) or V.shape[0] < 3:
         raise CageError(f"{name}: expected a (K, 2) or (K, 3) vertex array with K >= 3, got {V.shape}")
     check_cage_coordinates(V, name)
-    if F is None or (np.asarray(F).ndim == 1):
-        loop = np.arange(V.shape[0]) if F is None else _index_array(F, name, "the loop")
+    F = None if F is None else _index_array(F, name, "faces")  # a ragged list: one line, not numpy's error
+    if F is None or F.ndim == 1:
+        loop = np.arange(V.shape[0]) if F is None else F
         if V.shape[1] == 3:
             if np.abs(V[:, 2]).max() > 0:  # z would be dropped: refuse rather than flatten
                 raise CageError(f"{name}: a 3D cage needs (m, 3) faces; a 2D cage (a loop) needs z = 0")
             V = V[:, :2]
         return _make_polygon(V, loop, name, strict)
-    F = _index_array(F, name, "faces")
     if V.shape[1] == 2:
         raise CageError(f"{name}: a 2D cage is a polygon loop, not a face list")
     return _make_polyhedron(V, F, name, strict)
@@ -454,12 +454,18 @@ def make_polygons(V, loops, name: str = "cage", strict: bool = False) -> Cage:
     (clockwise), so the winding number is 1 in the domain and 0 in holes and outside. ``F`` of
     the cage holds every loop's directed edges. ``strict`` accepts one loop only.
     """
-    V = np.asarray(V, dtype=np.float64)
+    V = real_array(V, f"{name}: the vertices", CageError)
     if V.ndim != 2 or V.shape[1] != 2 or V.shape[0] < 3:
         raise CageError(f"{name}: expected a (K, 2) vertex array with K >= 3, got {V.shape}")
     check_cage_coordinates(V, name)
     K = V.shape[0]
-    loops = [np.asarray(lp, dtype=np.int64) for lp in loops]
+    if isinstance(loops, (str, bytes)) or not hasattr(loops, "__iter__"):
+        raise CageError(f"{name}: loops must be a list of (k,) vertex-index arrays, got {type(loops).__name__}")
+    loops = [_index_array(lp, name, "a loop's indices") for lp in loops]
+    if not loops:
+        raise CageError(f"{name}: no loop given; a 2D cage needs at least one loop of 3 or more vertices")
+    if any(lp.ndim != 1 for lp in loops):
+        raise CageError(f"{name}: each loop must be a 1-D array of vertex indices")
     if strict and len(loops) > 1:
         raise CageError(f"{name}: {len(loops)} loops (holes or islands) (--strict); give one simple polygon")
     if any(lp.size == 0 for lp in loops):

@@ -559,6 +559,9 @@ def read_cage(path, dim: int | None = None, strict: bool | None = None, domain: 
     if ext == ".txt":
         if domain == "hull":
             raise CageError(f"{p}: --domain hull is for 3D cages")
+        if dim == 3:
+            raise CageError(f"{p}: a .txt cage is a 2D polygon, and dim=3 was asked; give a 3D cage file "
+                            "(.obj/.off/.ply/.stl, or .xyz points)")
         return make_polygons(*_read_txt_loops(p), name=name, strict=strict)
     if ext in POINT_CLOUD_EXTS:
         V = load_npy(p, "cage points") if ext == ".npy" else _load_txt(p, "cage points", "one 'x y z' line per point")

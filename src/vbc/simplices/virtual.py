@@ -97,6 +97,12 @@ class VirtualSimplices:
         return SimplexLocator(self.corners_unit, device=device, **kw)
 
 
+MAX_COUNT = 2**31 - 1
+"""Largest M_p / M_c accepted (the numba kernels index in int64; more is no different)."""
+MAX_COVERAGE_SAMPLES = 100_000_000
+"""Largest number of coverage samples (2.4 GB of 3D points)."""
+
+
 def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
                             max_per_vertex: int | None = None, coverage: int = DEFAULT_COVERAGE,
                             coverage_samples: int | None = None, seed: int = 0,
@@ -133,12 +139,18 @@ def build_virtual_simplices(cage: Cage, mesh_vertices: np.ndarray | None = None,
     if not isinstance(cage, Cage):
         raise VBCError(f"build_virtual_simplices needs a Cage (vbc.read_cage(path) or vbc.make_cage(V, F)), "
                        f"got {type(cage).__name__}")
-    from ..training.config import check_int, check_seed
+    from ..training.config import check_int, check_positive, check_seed
 
     check_seed(seed)
     if max_per_vertex is not None:
-        check_int("max_per_vertex", max_per_vertex, 1, flag="--max-per-vertex")
-    check_int("coverage", coverage, 0, flag="--coverage")
+        check_int("max_per_vertex", max_per_vertex, 1, MAX_COUNT, flag="--max-per-vertex")
+    check_int("coverage", coverage, 0, MAX_COUNT, flag="--coverage")
+    if coverage_samples is not None:
+        check_int("coverage_samples", coverage_samples, 0, MAX_COVERAGE_SAMPLES, flag="--samples")
+    for name, value, hi in (("tol", tol, 1e-3), ("min_height", min_height, 0.1)):
+        check_positive(name, value, flag=f"build_virtual_simplices' {name}")  # API only: no CLI flag
+        if value > hi:  # relative to the cage's size: more refuses every simplex, blaming the cage
+            raise VBCError(f"{name}={value!r}: give a tolerance in (0, {hi:g}] of the cage's size")
     if mesh_vertices is not None:  # as points are checked; outside ones are named, not blamed on the cage
         mesh_vertices = check_points(mesh_vertices, cage.dim, what="mesh vertices")
         cage.require_inside(mesh_vertices)
