@@ -515,3 +515,20 @@ def test_a_cage_of_nothing_but_cancelled_or_flat_parts_is_one_line(tmp_path, cap
     p.write_text(body)
     rc, _, err = run_cli(["simplices", p], capsys)
     assert rc == 2 and match in error_line(err)
+
+
+@pytest.mark.parametrize("extra", [[[0.5, 0.5, 0.0]], [[0.5, 0.0, 0.0]], [[0.25, 0.5, 1.0], [0.75, 0.5, 1.0]]])
+def test_a_point_cloud_with_points_on_its_hull_faces_is_covered(extra):
+    """qhull left a point on a hull face or edge out of its triangles: a cage vertex on no face,
+    inside hull triangles, which blocked the simplices through them (a cube's face centre left
+    4,903 of 20,000 samples uncovered; on a tetrahedron's face no simplex was left at all). The
+    hull's planes through such points are triangulated through them."""
+    cube = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], float)
+    P = np.vstack([cube, extra])
+    cage = make_point_cloud_cage(P)
+    assert np.isin(np.arange(len(P)), cage.F).all()  # every point is on a face
+    n = np.cross(P[cage.F[:, 1]] - P[cage.F[:, 0]], P[cage.F[:, 2]] - P[cage.F[:, 0]])
+    assert (np.einsum("ij,ij->i", n, P[cage.F].mean(1) - 0.5) > 0).all()  # outward
+    assert abs(np.linalg.norm(n, axis=1).sum() / 2 - 6.0) < 1e-12  # the cube's area, once
+    vs = build_virtual_simplices(cage, seed=0)
+    assert vs.stats.uncoverable_points == 0  # of the build's 20,000 interior samples

@@ -1023,7 +1023,7 @@ def make_point_cloud_cage(V, name: str = "cage") -> Cage:
         raise CageError(f"{name}: the points are coplanar (no volume); a 3D cage needs points that span a volume")
     if hull.volume < 1e-12:
         raise CageError(f"{name}: the points are coplanar (no volume); a 3D cage needs points that span a volume")
-    T = keep[hull.simplices]
+    T = keep[_hull_triangles_through_surface_points(Vn[keep], hull)]
     if len(keep) < len(V):
         import warnings
 
@@ -1031,9 +1031,54 @@ def make_point_cloud_cage(V, name: str = "cage") -> Cage:
 
         warnings.warn(f"{name}: {_merge_note(len(V) - len(keep))}", VBCWarning, stacklevel=2)
     a, b, c = Vn[T[:, 0]], Vn[T[:, 1]], Vn[T[:, 2]]
-    flip = np.einsum("ij,ij->i", np.cross(b - a, c - a), hull.equations[:, :3]) < 0
+    inner = Vn[keep[hull.vertices]].mean(0)  # inside a convex hull: each face's outside is away from it
+    flip = np.einsum("ij,ij->i", np.cross(b - a, c - a), (a + b + c) / 3 - inner) < 0
     T[flip] = T[flip][:, ::-1]
     return Cage(V=V.copy(), F=np.ascontiguousarray(T), norm=norm, domain="hull")
+
+
+HULL_SURFACE_TOL = 1e-9
+"""Distance (unit frame) within which a point counts as on a face of the convex hull."""
+
+
+def _hull_triangles_through_surface_points(P: np.ndarray, hull) -> np.ndarray:
+    """(m, 3) triangles of the convex hull of P (n, 3) with every point that lies on its surface
+    as a vertex: qhull leaves a point on a face or an edge out of its triangles, so the cage has
+    a vertex on no face, lying inside hull triangles, which then block every simplex that would
+    use them (a point at a cube's face centre left a quarter of the cube uncovered). Each plane
+    of the hull that holds such a point is triangulated again (Delaunay, in its plane) through all
+    the points on it; the others keep qhull's triangles. Orientation is left to the caller."""
+    from scipy.spatial import Delaunay
+
+    E = hull.equations  # (m, 4): n . x + d <= 0 inside, |n| = 1
+    on_hull = np.zeros(len(P), bool)
+    on_hull[hull.vertices] = True
+    rest = np.flatnonzero(~on_hull)
+    if not rest.size:
+        return hull.simplices
+    near = np.concatenate([P[rest[i:i + 4096]] @ E[:, :3].T + E[:, 3] > -HULL_SURFACE_TOL  # (r, m), in slices
+                           for i in range(0, len(rest), 4096)])
+    rest, near = rest[near.any(1)], near[near.any(1)]
+    if not rest.size:
+        return hull.simplices
+    replaced, seen, new = np.zeros(len(E), bool), np.zeros(len(E), bool), []
+    for f in np.flatnonzero(near.any(0)):
+        if seen[f]:
+            continue
+        same = (E[:, :3] @ E[f, :3] > 1 - 1e-12) & (np.abs(E[:, 3] - E[f, 3]) < HULL_SURFACE_TOL)
+        seen |= same
+        candidates = on_hull.copy()
+        candidates[rest] = True
+        idx = np.flatnonzero(candidates & (np.abs(P @ E[f, :3] + E[f, 3]) < HULL_SURFACE_TOL))
+        u = np.cross(E[f, :3], [1.0, 0, 0] if abs(E[f, 0]) < 0.9 else [0, 1.0, 0])
+        u /= np.linalg.norm(u)
+        w = np.cross(E[f, :3], u)
+        tri = Delaunay(np.stack([P[idx] @ u, P[idx] @ w], axis=1))
+        if len(tri.coplanar):  # a point Delaunay left out: this plane keeps qhull's triangles
+            continue
+        replaced |= same
+        new.append(idx[tri.simplices])
+    return np.concatenate([hull.simplices[~replaced], *new]) if new else hull.simplices
 
 
 def _self_intersection(Vn: np.ndarray, F: np.ndarray):
