@@ -532,3 +532,18 @@ def test_a_point_cloud_with_points_on_its_hull_faces_is_covered(extra):
     assert abs(np.linalg.norm(n, axis=1).sum() / 2 - 6.0) < 1e-12  # the cube's area, once
     vs = build_virtual_simplices(cage, seed=0)
     assert vs.stats.uncoverable_points == 0  # of the build's 20,000 interior samples
+
+
+def test_parts_laid_face_on_face_are_not_a_clean_closed_mesh():
+    """Two unit cubes overlapping by half, as separate parts: their faces on y = 0, y = 1, z = 0,
+    z = 1 overlap in their planes, which the 3D overlap test read as touching, so the soup passed
+    for a clean closed mesh of volume 2 and its build said no simplex fits (a thin cage). It is
+    a self-intersecting soup now (the winding domain, with the warning)."""
+    V, F = cube_mesh()
+    V2, F2 = np.vstack([V, V + [0.5, 0, 0]]), np.vstack([F, F + 8])
+    with pytest.warns(VBCWarning, match="self-intersections"):
+        cage = make_cage(V2, F2)
+    assert cage.domain == "winding"
+    with pytest.raises(CageError, match="intersect"):
+        make_cage(V2, F2, strict=True)
+    assert make_cage(V, F).domain == "closed-mesh"  # a cube's own coplanar triangles touch, no more

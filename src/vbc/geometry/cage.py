@@ -1151,6 +1151,16 @@ def _self_intersection_kernel(Vn, F, tol):
                     if pr.dot3(pr.cross3(e, p - s0), pr.cross3(e, q - s0)) > 0:
                         return f, g
                 continue
+            lnA = np.sqrt(pr.dot3(nA, nA))
+            lnB = np.sqrt(pr.dot3(nB, nB))
+            if lnA > 0 and lnB > 0 and abs(pr.dot3(nA, nB)) >= (1 - 1e-12) * lnA * lnB:
+                off = 0.0
+                for k in range(3):
+                    off = max(off, abs(pr.dot3(B[k] - A[0], nA)) / lnA)
+                if off < tol:  # coplanar: the 3D test reads any overlap in the plane as a touch
+                    if pr.convex_overlap_strict(A, eA[:0], B, eB[:0], normals[2:8], tol):
+                        return f, g  # their interiors overlap in the plane (parts laid face on face)
+                    continue
             if pr.convex_overlap_strict(A, eA, B, eB, normals, tol):
                 return f, g
     return -1, -1
