@@ -904,66 +904,60 @@ def _check_ply_float_indices(p: Path, m) -> None:
     """MeshError if a PLY stores its faces' vertex indices as floats (trimesh's raw elements) and
     one is not an integer: trimesh would truncate it. Integer lists are left alone (an ASCII file's
     text is checked by :func:`_check_ply_counts`)."""
-    try:
-        face = m.metadata["_ply_raw"]["face"]["data"]
-    except (AttributeError, KeyError, TypeError):
+    vals = _ply_raw_index_list(m)
+    if vals is None:
         return
-    for name in _PLY_INDEX_LISTS:
-        try:
-            vals = face[name]
-            vals = vals["f1"] if getattr(vals, "dtype", None) is not None and vals.dtype.names else vals
-        except (KeyError, ValueError, IndexError):
-            continue
-        arr = np.asarray(vals)
-        if arr.dtype.kind == "f" and not np.all(np.isfinite(arr) & (arr == np.floor(arr))):
-            raise MeshError(f"{p}: not a valid PLY mesh: a face's vertex index is not an integer "
-                            "(the file stores indices as floats); fix the faces")
-        return
+    arr = np.asarray(vals["f1"] if getattr(vals, "dtype", None) is not None and vals.dtype.names else vals)
+    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr) & (arr == np.floor(arr))):
+        raise MeshError(f"{p}: not a valid PLY mesh: a face's vertex index is not an integer "
+                        "(the file stores indices as floats); fix the faces")
 
 
-def _ply_lists_vary(m) -> bool:
-    """Whether trimesh read a binary PLY's faces with the first face's corner count for all of
-    them while the file's counts differ (mixed polygons whose total length happens to fit: trimesh
-    then reads garbage without a word)."""
-    try:
-        face = m.metadata["_ply_raw"]["face"]["data"]
-    except (AttributeError, KeyError, TypeError):
-        return False
-    for name in _PLY_INDEX_LISTS:
-        try:
-            vals = face[name]
-            k = vals["f0"] if getattr(vals, "dtype", None) is not None and vals.dtype.names else None
-        except (KeyError, ValueError, IndexError):
-            continue
-        return k is not None and len(k) > 0 and bool(np.any(k != k[0]))
-    return False
-
-
-def _ply_raw_lists(m, element: str = "face") -> tuple[np.ndarray, np.ndarray] | None:
-    """The vertex-index lists of a PLY element as trimesh read them (its raw data): (counts
-    (r,), indices (counts.sum(),)) int64, from an (r, k) array, a structured one (binary: count,
-    indices) or one array per row (ASCII of mixed sizes); None where there are none."""
+def _ply_raw_index_list(m, element: str = "face"):
+    """The raw vertex-index list of a PLY element as trimesh read it (``vertex_indices`` or
+    ``vertex_index``: an (r, k) array, a structured one of count ``f0`` and indices ``f1`` from a
+    binary file, or one array per row), else None."""
     try:
         data = m.metadata["_ply_raw"][element]["data"]
     except (AttributeError, KeyError, TypeError):
         return None
     for name in _PLY_INDEX_LISTS:
         try:
-            vals = data[name]
+            return data[name]
         except (KeyError, ValueError, IndexError, TypeError):
             continue
-        try:
-            if getattr(vals, "dtype", None) is not None and vals.dtype.names:
-                vals = vals["f1"]
-            if isinstance(vals, np.ndarray) and vals.dtype != object:
-                vals = vals.reshape(len(vals), -1)
-                return np.full(len(vals), vals.shape[1], np.int64), vals.astype(np.int64).ravel()
-            rows = [np.asarray(f).astype(np.int64).ravel() for f in vals]
-            return (np.fromiter(map(len, rows), np.int64, len(rows)),
-                    np.concatenate(rows) if rows else np.zeros(0, np.int64))
-        except (ValueError, TypeError, KeyError, OverflowError):
-            return None
     return None
+
+
+def _ply_lists_vary(m) -> bool:
+    """Whether trimesh read a binary PLY's faces with the first face's corner count for all of
+    them while the file's counts differ (mixed polygons whose total length happens to fit: trimesh
+    then reads garbage without a word)."""
+    vals = _ply_raw_index_list(m)
+    if vals is None or getattr(vals, "dtype", None) is None or not vals.dtype.names:
+        return False
+    k = vals["f0"]
+    return len(k) > 0 and bool(np.any(k != k[0]))
+
+
+def _ply_raw_lists(m, element: str = "face") -> tuple[np.ndarray, np.ndarray] | None:
+    """The vertex-index lists of a PLY element as trimesh read them (its raw data): (counts
+    (r,), indices (counts.sum(),)) int64, from an (r, k) array, a structured one (binary: count,
+    indices) or one array per row (ASCII of mixed sizes); None where there are none."""
+    vals = _ply_raw_index_list(m, element)
+    if vals is None:
+        return None
+    try:
+        if getattr(vals, "dtype", None) is not None and vals.dtype.names:
+            vals = vals["f1"]
+        if isinstance(vals, np.ndarray) and vals.dtype != object:
+            vals = vals.reshape(len(vals), -1)
+            return np.full(len(vals), vals.shape[1], np.int64), vals.astype(np.int64).ravel()
+        rows = [np.asarray(f).astype(np.int64).ravel() for f in vals]
+        return (np.fromiter(map(len, rows), np.int64, len(rows)),
+                np.concatenate(rows) if rows else np.zeros(0, np.int64))
+    except (ValueError, TypeError, KeyError, OverflowError):
+        return None
 
 
 def _ply_raw_polygons(m) -> Polygons | None:
