@@ -330,6 +330,7 @@ TET = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]
 @pytest.mark.parametrize("call, match", [
     (lambda: vbc.make_cage(TET, [[0, 1, 2], [0, 1]]), "not a rectangular array"),
     (lambda: vbc.make_cage(TET, [[0, 1, 2, 3]]), "needs triangles"),
+    (lambda: vbc.make_cage(TET, np.array([[0, 1, 2**63 + 5]], np.uint64)), "vertex 9223372036854775813"),
     (lambda: __import__("vbc.geometry.cage").geometry.cage.make_polygons(SQ, []), "no loop given"),
     (lambda: __import__("vbc.geometry.cage").geometry.cage.make_polygons(SQ, None), "loops must be a list"),
     (lambda: __import__("vbc.geometry.cage").geometry.cage.make_polygons(SQ, [[[0, 1], [2, 3]]]), "1-D array"),

@@ -411,6 +411,8 @@ def _index_array(F, name: str, what: str) -> np.ndarray:
         A = A.astype(np.int64)
     if A.size and A.dtype.kind not in "iu":
         raise CageError(f"{name}: {what} must be integer vertex indices, got dtype {A.dtype}")
+    if A.size and A.dtype.kind == "u" and A.max() > np.iinfo(np.int64).max:  # would wrap to negative
+        raise CageError(f"{name}: {what} refer to vertex {A.max()}, past any array's length")
     return A.astype(np.int64, copy=False)
 
 
