@@ -520,8 +520,9 @@ def test_a_ply_of_triangle_strips_is_read_not_taken_for_a_point_cloud(tmp_path, 
     m = read_mesh(p)
     assert np.array_equal(m.V, V)
     assert m.F.tolist() == want
-    c = read_cage(p) if len(rows) == 1 else None
-    assert c is None or c.F.shape[0] > 0  # a cage of faces, not a point cloud
+    if len(rows) == 1:
+        with pytest.warns(VBCWarning, match="open mesh"):  # two open strips, a cage of faces
+            assert read_cage(p).F.shape[0] > 0  # not a point cloud
     assert np.array_equal(read_points(p, 3), V)
 
 
