@@ -1063,14 +1063,14 @@ def _hull_triangles_through_surface_points(P: np.ndarray, hull) -> np.ndarray:
     rest, near = rest[near.any(1)], near[near.any(1)]
     if not rest.size:
         return hull.simplices
+    candidates = on_hull.copy()  # the hull's vertices and the points on its surface
+    candidates[rest] = True
     replaced, seen, new = np.zeros(len(E), bool), np.zeros(len(E), bool), []
     for f in np.flatnonzero(near.any(0)):
         if seen[f]:
             continue
         same = (E[:, :3] @ E[f, :3] > 1 - 1e-12) & (np.abs(E[:, 3] - E[f, 3]) < HULL_SURFACE_TOL)
         seen |= same
-        candidates = on_hull.copy()
-        candidates[rest] = True
         idx = np.flatnonzero(candidates & (np.abs(P @ E[f, :3] + E[f, 3]) < HULL_SURFACE_TOL))
         u = np.cross(E[f, :3], [1.0, 0, 0] if abs(E[f, 0]) < 0.9 else [0, 1.0, 0])
         u /= np.linalg.norm(u)

@@ -53,11 +53,8 @@ class Polygons:
             if faces.shape[1] <= 3:
                 return None
             return cls(np.full(len(faces), faces.shape[1], np.int64), np.ascontiguousarray(faces, np.int64).ravel())
-        faces = [f for f in faces if len(f) >= 3]
         counts = np.fromiter(map(len, faces), np.int64, len(faces))
-        if not np.any(counts != 3):
-            return None
-        return cls(counts, np.concatenate([np.asarray(f, np.int64) for f in faces]))
+        return cls.of_counts(counts, np.fromiter((i for f in faces for i in f), np.int64, int(counts.sum())))
 
     @classmethod
     def of_counts(cls, counts: np.ndarray, corners: np.ndarray) -> Polygons | None:
@@ -373,21 +370,11 @@ def _obj_triangles(p: Path, n: int, faces, error=MeshError) -> np.ndarray:
     (a b c), (c d a), larger polygons fanned from their first vertex; faces of fewer than 3
     vertices are skipped. Raises ``error`` if a face refers to a missing vertex."""
     if isinstance(faces, np.ndarray):  # (m, k): every face has k corners
-        k = faces.shape[1]
-        if k < 3:
-            tris = np.zeros((0, 3), np.int64)
-        elif k == 4:  # (a b c), (c d a) per quad, in face order
-            tris = np.stack([faces[:, [0, 1, 2]], faces[:, [2, 3, 0]]], axis=1)
-        else:  # fanned from the first corner, in face order
-            tris = np.stack([faces[:, [0, j, j + 1]] for j in range(1, k - 1)], axis=1)
-        return _check_obj_indices(p, np.ascontiguousarray(tris.reshape(-1, 3)), n, "a face", error)
-    tris = []
-    for f in faces:
-        if len(f) == 4:
-            tris += [(f[0], f[1], f[2]), (f[2], f[3], f[0])]
-        else:
-            tris += [(f[0], f[k], f[k + 1]) for k in range(1, len(f) - 1)]
-    return _check_obj_indices(p, np.asarray(tris, dtype=np.int64).reshape(-1, 3), n, "a face", error)
+        counts, corners = np.full(len(faces), faces.shape[1], np.int64), faces.ravel()
+    else:
+        counts = np.fromiter(map(len, faces), np.int64, len(faces))
+        corners = np.fromiter((i for f in faces for i in f), np.int64, int(counts.sum()))
+    return _check_obj_indices(p, _polygon_triangles(counts, corners), n, "a face", error)
 
 
 def _chain_segments(p: Path, segs: list) -> list[list[int]]:
@@ -738,15 +725,23 @@ def _parse_off_text(p: Path, data: bytes) -> tuple[np.ndarray, np.ndarray, Polyg
     return V, _polygon_triangles(sizes, corners), Polygons.of_counts(sizes, corners)
 
 
+def _place_in_row(counts: np.ndarray) -> np.ndarray:
+    """(counts.sum(),) int64: each item's place 0 .. k-1 in its row, for rows of ``counts`` items
+    laid end to end (ragged faces, lists)."""
+    return np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+
+
 def _polygon_triangles(counts: np.ndarray, corners: np.ndarray) -> np.ndarray:
     """(m, 3) int64 triangles of polygons given as corner ``counts`` (f,) and their ``corners``
     (counts.sum(),), face after face as the OBJ reader splits them (:func:`_obj_triangles`): a
     quad (a b c), (c d a), larger polygons fanned from their first corner; faces of fewer than 3
     corners are dropped."""
+    if np.all(counts == 3):
+        return np.ascontiguousarray(corners, np.int64).reshape(-1, 3)
     first = np.cumsum(counts) - counts
     fans = np.maximum(counts - 2, 0)  # triangles per face
     owner = np.repeat(np.arange(len(counts)), fans)
-    j = np.arange(fans.sum()) - np.repeat(np.cumsum(fans) - fans, fans) + 1  # 1 .. k-2 per face
+    j = _place_in_row(fans) + 1  # 1 .. k-2 per face
     at = first[owner]
     T = np.stack([corners[at], corners[at + j], corners[at + j + 1]], axis=1).astype(np.int64).reshape(-1, 3)
     second = (counts[owner] == 4) & (j == 2)  # a quad's (a c d) written (c d a)
@@ -828,15 +823,11 @@ def _ply_rows_of_tokens(body: list[str], elements) -> list[str] | None:
     toks = " ".join(body).split()
     rows, at = [], 0
     for _, n, props in elements:
-        if not any(is_list for _, is_list in props):  # fixed rows: one slice each
-            w = len(props)
+        fixed = not any(is_list for _, is_list in props)
+        w = len(props) if fixed else _ply_uniform_width(toks, at, n, props)
+        if fixed or w:  # rows of one width (no lists, or every list as long as the first): a slice each
             if at + n * w > len(toks):
                 return None
-            rows += [" ".join(toks[at + i * w:at + (i + 1) * w]) for i in range(n)]
-            at += n * w
-            continue
-        w = _ply_uniform_width(toks, at, n, props)
-        if w:  # every row as wide as the first (all triangles): one slice each
             rows += [" ".join(toks[at + i * w:at + (i + 1) * w]) for i in range(n)]
             at += n * w
             continue
@@ -1038,8 +1029,8 @@ def _mesh_of(p: Path, ext: str, data: bytes | None, dim: int | None) -> Mesh:
                 if lists is None:
                     raise MeshError(f"{p}: not a valid PLY mesh (its triangle strips cannot be read)")
                 F = _strip_triangles(*lists)
-        if polygons is not None and len(F) == int(np.maximum(polygons.counts - 2, 0).sum()):
-            F = _polygon_triangles(polygons.counts, polygons.corners)  # in file order, as OBJ's
+            elif polygons is not None and len(F) == int(np.maximum(polygons.counts - 2, 0).sum()):
+                F = _polygon_triangles(polygons.counts, polygons.corners)  # file order, not trimesh's
     return _checked_mesh(p, ext, V, F, dim, polygons)
 
 
@@ -1372,8 +1363,7 @@ def _write_ply(path, V: np.ndarray, F: np.ndarray, c: np.ndarray | None, P=None)
         start = np.cumsum(size) - size
         face = np.zeros(int(size.sum()), np.uint8)
         face[(start[:, None] + np.arange(cdt.itemsize)).ravel()] = counts.astype(cdt).view(np.uint8)
-        j = np.arange(corners.size) - np.repeat(np.cumsum(counts) - counts, counts)
-        at = np.repeat(start + cdt.itemsize, counts) + 4 * j
+        at = np.repeat(start + cdt.itemsize, counts) + 4 * _place_in_row(counts)
         face[(at[:, None] + np.arange(4)).ravel()] = corners.astype("<i4").view(np.uint8)
         n_faces = len(counts)
     header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(V)}\n{props}"

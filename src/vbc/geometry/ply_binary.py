@@ -12,11 +12,13 @@ a binary PLY's length; it reads the same triangles trimesh reads from the ASCII 
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numba as nb
 import numpy as np
 
 from ..errors import MeshError
-from .io import _polygon_triangles, _strip_triangles
+from .io import _place_in_row, _polygon_triangles, _read_bytes, _strip_triangles
 
 _TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
           "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
@@ -104,8 +106,7 @@ def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarra
     element has no x and y. Indices are not range-checked here (read_mesh does that).
     """
     if data is None:
-        with open(p, "rb") as fh:
-            data = fh.read()
+        data = _read_bytes(Path(p))
     order, elements, at = _header(data, p)
     buf = np.frombuffer(data, np.uint8)
     V, F = None, np.zeros((0, 3), np.int64)
@@ -145,8 +146,7 @@ def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarra
         if name in ("face", "tristrips") and target >= 0:
             t = props[target][1]
             size = np.dtype(t).itemsize
-            first = np.cumsum(lengths) - lengths
-            pos = np.repeat(starts, lengths) + size * (np.arange(lengths.sum()) - np.repeat(first, lengths))
+            pos = np.repeat(starts, lengths) + size * _place_in_row(lengths)
             flat = buf[pos[:, None] + np.arange(size)].reshape(-1).view(order + t)
             if flat.dtype.kind == "f":
                 if not np.all(np.isfinite(flat) & (flat == np.floor(flat))):
