@@ -313,8 +313,8 @@ def test_a_binary_ply_mesh_through_a_pipe_is_read_once(tmp_path):
                     reason="needs /dev/zero and FIFOs")
 def test_a_device_that_never_ends_is_refused_in_one_line(tmp_path, capsys, monkeypatch):
     """`/dev/zero` as points was read until memory ran out: a stream of NUL bytes alone stops at
-    its first MiB, text at its first NUL byte, and any stream at the limit (half the free memory;
-    made small here)."""
+    its first MiB, text at its first NUL byte, a mesh whose first bytes are not its format's
+    (/dev/urandom) at once, and any stream at the limit (half the free memory; made small here)."""
     import vbc.geometry.io as vio
 
     rc, _, err = run_cli(["coords", "mvc", CAGE, "/dev/zero", "-o", tmp_path / "W.npy"], capsys)
@@ -341,10 +341,12 @@ def test_a_device_that_never_ends_is_refused_in_one_line(tmp_path, capsys, monke
     rc, _, err = run_cli(["simplices", tmp_path / "zero.ply"], capsys)
     assert rc == 2 and "gives only NUL bytes" in error_line(err)
     monkeypatch.setattr(vio, "_stream_limit", lambda: 1 << 22)
-    if __import__("os").path.exists("/dev/urandom"):
-        (tmp_path / "random.ply").symlink_to("/dev/urandom")
-        rc, _, err = run_cli(["simplices", tmp_path / "random.ply"], capsys)
-        assert rc == 2 and "gave over 0.0 GiB without ending" in error_line(err)
+    if __import__("os").path.exists("/dev/urandom"):  # refused at its first bytes, not at the limit
+        for ext, says in [(".ply", "does not start with 'ply'"), (".off", "the first line is not an OFF header"),
+                          (".stl", "binary STL header counts"), (".obj", "(not text)")]:
+            (tmp_path / f"random{ext}").symlink_to("/dev/urandom")
+            rc, _, err = run_cli(["simplices", tmp_path / f"random{ext}"], capsys)
+            assert rc == 2 and says in error_line(err), (ext, err)
 
 
 def test_a_binding_given_to_a_plot_says_what_the_plot_needs(tmp_path, capsys):

@@ -376,19 +376,24 @@ def _mixed_polygons(rng, n_faces=60, n_vertices=40):
     return V, [rng.choice(n_vertices, k, replace=False) for k in sizes]
 
 
-def _binary_ply(V, faces, order="<", count="uchar", index="int", extra=False):
+def _binary_ply(V, faces, order="<", count="uchar", index="int", extra=False, vertex_lists=False):
     """A binary PLY of ``faces`` (lists of any length); ``extra``: a face colour before the
-    list, a texcoord list after it and an edge element after the faces, as exporters add them."""
+    list, a texcoord list after it and an edge element after the faces, as exporters add them;
+    ``vertex_lists``: a list of 0-3 floats between each vertex's x and y."""
     import struct
 
     code = {"uchar": "B", "ushort": "H", "int": "i", "uint": "I", "float": "f", "double": "d", "char": "b"}
     fmt = {"<": "binary_little_endian", ">": "binary_big_endian"}[order]
     head = (f"ply\nformat {fmt} 1.0\ncomment made by a test\nelement vertex {len(V)}\nproperty float x\n"
-            f"property float y\nproperty float z\nelement face {len(faces)}\n"
+            + ("property list uchar float weights\n" if vertex_lists else "")
+            + f"property float y\nproperty float z\nelement face {len(faces)}\n"
             + ("property uchar red\n" if extra else "") + f"property list {count} {index} vertex_indices\n"
             + ("property list uchar float texcoord\nelement edge 2\nproperty int vertex1\nproperty int vertex2\n"
                if extra else "") + "end_header\n")
     body = V.astype(order + "f4").tobytes()
+    if vertex_lists:
+        body = b"".join(struct.pack(order + "fB" + "f" * (i % 4) + "ff", v[0], i % 4, *[0.5] * (i % 4), v[1], v[2])
+                        for i, v in enumerate(V))
     for f in faces:
         row = (struct.pack(order + "B", 200) if extra else b"") + struct.pack(order + code[count], len(f))
         row += struct.pack(order + code[index] * len(f), *f)
@@ -407,18 +412,20 @@ def _ascii_ply(V, faces):
             + "".join(f"{len(f)} " + " ".join(map(str, f)) + "\n" for f in faces))
 
 
-@pytest.mark.parametrize("order, count, index, extra", [("<", "uchar", "int", False), (">", "uchar", "int", True),
-                                                        ("<", "ushort", "uint", True), ("<", "uchar", "float", False),
-                                                        (">", "int", "double", False)])
-def test_binary_ply_of_mixed_polygons_reads_as_its_ascii_twin(tmp_path, order, count, index, extra):
+@pytest.mark.parametrize("order, count, index, extra, vertex_lists",
+                         [("<", "uchar", "int", False, False), (">", "uchar", "int", True, False),
+                          ("<", "ushort", "uint", True, False), ("<", "uchar", "float", False, False),
+                          (">", "int", "double", False, False), ("<", "uchar", "int", True, True),
+                          (">", "ushort", "int", False, True)])
+def test_binary_ply_of_mixed_polygons_reads_as_its_ascii_twin(tmp_path, order, count, index, extra, vertex_lists):
     """trimesh reads a binary list with the first row's length for every row: 'unexpected
     length', or garbage when the lengths happen to add up. vbc walks the rows and gives the
     triangles of the same faces in ASCII PLY, OFF and OBJ (split in file order), and keeps the
-    faces themselves (mesh.polygons)."""
+    faces themselves (mesh.polygons); x, y and z are found between a vertex's lists."""
     rng = np.random.default_rng(3)
     V, faces = _mixed_polygons(rng)
     (tmp_path / "a.ply").write_text(_ascii_ply(V, faces))
-    (tmp_path / "b.ply").write_bytes(_binary_ply(V, faces, order, count, index, extra))
+    (tmp_path / "b.ply").write_bytes(_binary_ply(V, faces, order, count, index, extra, vertex_lists))
     (tmp_path / "c.off").write_text(f"OFF\n{len(V)} {len(faces)} 0\n" + "".join(" ".join(map(repr, map(float, v))) + "\n" for v in V)
                                     + "".join(f"{len(f)} " + " ".join(map(str, f)) + "\n" for f in faces))
     (tmp_path / "d.obj").write_text(_v_lines(V) + _f_lines([f for f in faces if len(f) >= 3]))
@@ -459,6 +466,50 @@ def test_binary_ply_of_mixed_polygons_refuses_a_wrong_length_with_one_line(tmp_p
         data = _binary_ply(V, faces)
         data = data[:cut] if cut < 0 else data + b"\0" * cut
     p = tmp_path / "m.ply"
+    p.write_bytes(data)
+    with pytest.raises(MeshError, match=match):
+        read_mesh(p)
+
+
+def _binary_off(V, faces, key="OFF", face_colours=0):
+    """A binary OFF (big-endian int32 / float32) of ``faces`` (lists of any length): ``key``'s
+    N / C / ST add 3 / 4 / 2 floats per vertex, and each face has ``face_colours`` floats."""
+    import struct
+
+    extra = 3 * ("N" in key[:-3]) + 4 * ("C" in key[:-3]) + 2 * key.startswith("ST")
+    body = b"".join(struct.pack(">3f", *v) + struct.pack(f">{extra}f", *[0.5] * extra) for v in V)
+    for f in faces:
+        body += struct.pack(f">i{len(f)}ii", len(f), *f, face_colours) + struct.pack(f">{face_colours}f",
+                                                                                    *[0.25] * face_colours)
+    return f"{key} BINARY\n".encode() + struct.pack(">3i", len(V), len(faces), 0) + body
+
+
+@pytest.mark.parametrize("key, colours", [("OFF", 0), ("COFF", 3), ("NOFF", 4), ("STCNOFF", 1)])
+def test_binary_off_reads_as_its_text_twin(tmp_path, key, colours):
+    """trimesh does not read binary OFF (it was 'not a valid OFF mesh'): vbc reads Geomview's
+    layout, the vertices' normals / colours / texture coordinates and the faces' colours skipped,
+    and keeps the polygons."""
+    V, faces = _mixed_polygons(np.random.default_rng(5))
+    (tmp_path / "a.off").write_text(f"OFF\n{len(V)} {len(faces)} 0\n" + "".join(" ".join(map(repr, map(float, v))) + "\n"
+                                                                            for v in V)
+                                    + "".join(f"{len(f)} " + " ".join(map(str, f)) + "\n" for f in faces))
+    (tmp_path / "b.off").write_bytes(_binary_off(V, faces, key, colours))
+    a, b = read_mesh(tmp_path / "a.off"), read_mesh(tmp_path / "b.off")
+    assert np.array_equal(a.V, b.V) and np.array_equal(a.F, b.F)
+    assert [list(f) for f in b.polygons.rows()] == [list(f) for f in faces if len(f) >= 3]
+
+
+@pytest.mark.parametrize("change, match", [("cut", "ends inside its face data"), ("more", "4 bytes follow the data"),
+                                           ("negative", "negative length"), ("4OFF", "not '4OFF'"),
+                                           ("huge", "ends inside its vertex data"), ("index", "missing vertices"),
+                                           ("counts", "ends inside its binary counts")])
+def test_binary_off_refuses_what_its_counts_do_not_say_in_one_line(tmp_path, change, match):
+    V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1]], np.float32)
+    data = _binary_off(V, [[0, 1, 2, 3], [0, 1, 4]])
+    data = {"cut": data[:-3], "more": data + bytes(4), "negative": data[:-24] + b"\xff" * 4 + data[-20:],
+            "4OFF": data.replace(b"OFF", b"4OFF", 1), "index": data[:-8] + bytes([0, 0, 0, 9]) + data[-4:],
+            "huge": data[:11] + bytes([0x7f, 0xff, 0xff, 0xff]) + data[15:], "counts": data[:15]}[change]
+    p = tmp_path / "m.off"
     p.write_bytes(data)
     with pytest.raises(MeshError, match=match):
         read_mesh(p)
@@ -554,6 +605,43 @@ def test_a_2d_pose_of_closed_loops_through_a_pipe_is_read_once(tmp_path):
     finally:
         writer.join()
     assert np.array_equal(V, pose)
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "mkfifo"), reason="needs POSIX FIFOs")
+@pytest.mark.parametrize("tail", [0, 7])
+def test_a_binary_stl_and_a_binary_off_through_a_pipe_read_as_files(tmp_path, tail):
+    """A stream is read up to the length a binary STL's header gives (its first bytes are checked
+    before the rest is read); a longer one is refused as the file would be."""
+    import os
+    import threading
+
+    import trimesh
+
+    V, F = cube_mesh()
+    stl = trimesh.Trimesh(V, F, process=False).export(file_type="stl") + bytes(tail)
+    off = _binary_off(V, F) + bytes(tail)
+    for name, data in (("m.stl", stl), ("m.off", off)):
+        (tmp_path / f"file_{name}").write_bytes(data)
+        os.mkfifo(tmp_path / name)
+
+        def write():
+            with open(tmp_path / name, "wb") as fh:
+                try:
+                    fh.write(data)
+                except BrokenPipeError:
+                    pass
+
+        writer = threading.Thread(target=write)
+        writer.start()
+        try:
+            if tail:
+                with pytest.raises(MeshError, match="not a valid"):
+                    read_mesh(tmp_path / name)
+            else:
+                m, f = read_mesh(tmp_path / name), read_mesh(tmp_path / f"file_{name}")
+                assert np.array_equal(m.V, f.V) and np.array_equal(m.F, f.F) and len(m.F) == 12
+        finally:
+            writer.join()
 
 
 def test_write_mesh_refuses_polygons_that_do_not_fit(tmp_path):

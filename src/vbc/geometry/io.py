@@ -156,15 +156,18 @@ def _stream_limit() -> int:
 
 def _read_bytes(p: Path, text: bool = False) -> bytes:
     """A file's bytes. A pipe or device is read a chunk at a time, so that one that never ends
-    (``/dev/zero``, ``yes``) is refused: one of NUL bytes alone at its first MiB, ``text`` files
-    at the first NUL byte (raising UnicodeDecodeError, as :func:`_decode_text` does), any at
+    (``/dev/zero``, ``yes``, ``/dev/urandom``) is refused: one of NUL bytes alone at its first
+    MiB, ``text`` files at the first NUL byte (raising UnicodeDecodeError, as :func:`_decode_text`
+    does), a mesh whose first bytes are not its format's (named by ``p``'s extension,
+    :func:`_stream_length`) at once, a binary STL at the length its header gives, any at
     :func:`_stream_limit` bytes."""
     if p.is_file():
         return p.read_bytes()
     chunks, total, limit = [], 0, _stream_limit()
+    want, checked = None, text  # the length the format's header gives; whether the head was checked
     with open(p, "rb") as fh:
         nul_only = True  # so far
-        while chunk := fh.read(STREAM_CHUNK):
+        while chunk := fh.read(STREAM_CHUNK if want is None else max(0, min(STREAM_CHUNK, want + 1 - total))):
             nul_only = nul_only and not chunk.strip(b"\0")
             if nul_only and total + len(chunk) >= STREAM_CHUNK:
                 raise VBCError(f"{p}: the pipe or device gives only NUL bytes (e.g. /dev/zero); give the path "
@@ -173,10 +176,40 @@ def _read_bytes(p: Path, text: bool = False) -> bytes:
                 raise UnicodeDecodeError("utf-8", chunk[:1], 0, 1, "NUL bytes (binary, or UTF-16 without a byte-order mark)")
             chunks.append(chunk)
             total += len(chunk)
+            if not checked and total >= 4096:
+                want, checked = _stream_length(p, b"".join(chunks), limit), True
             if total > limit:
                 raise VBCError(f"{p}: the pipe or device gave over {limit / 2**30:.1f} GiB without ending (e.g. "
                                "/dev/zero); give the path of a file")
-    return b"".join(chunks)
+    data = b"".join(chunks)
+    if not checked:
+        _stream_length(p, data, limit)
+    return data
+
+
+def _stream_length(p: Path, head: bytes, limit: int) -> int | None:
+    """The length in bytes of the mesh file whose first bytes (4 KiB at least, or all) are
+    ``head``, where its header gives it (binary STL), else None; MeshError where they are not
+    the format of ``p``'s extension (PLY: ``ply``; OFF: a text or binary OFF header line before
+    any other; binary STL: a length over ``limit``). What the head cannot judge is left to the
+    readers."""
+    ext = p.suffix.lower()
+    if ext == ".ply" and not head.removeprefix(b"\xef\xbb\xbf").startswith(b"ply"):
+        raise MeshError(f"{p}: not a valid PLY mesh (the stream does not start with 'ply')")
+    if ext == ".off" and not _is_binary_off(head):
+        for ln in head.split(b"\n")[:-1]:  # whole lines only
+            t = ln.split(b"#", 1)[0].split()
+            if t:
+                if not t[0].upper().endswith(b"OFF"):
+                    raise MeshError(f"{p}: not a valid OFF mesh (the first line is not an OFF header)")
+                break
+    if ext == ".stl" and len(head) >= 84 and not (head.lstrip()[:5].lower() == b"solid" and b"\0" not in head):
+        n = int(np.frombuffer(head, "<u4", 1, 80)[0])
+        if 84 + 50 * n > limit:
+            raise MeshError(f"{p}: the binary STL header counts {n:,} triangles ({(84 + 50 * n) / 2**30:.1f} GiB), "
+                            f"more than the {limit / 2**30:.1f} GiB a stream may take; give the path of a file")
+        return 84 + 50 * n
+    return None
 
 
 def _decode_text(data: bytes) -> str:
@@ -605,12 +638,22 @@ def _read_cage_with_domain_mesh(path, domain, strict: bool) -> Cage:
     return with_domain_mesh(cage, dm.V, dm.F, name=d.name, strict=strict)
 
 
+def _ply_elements(data: bytes) -> list[str]:
+    """The element names of a PLY's header (its bytes)."""
+    head = data[:1 << 16].split(b"end_header", 1)[0].decode("latin-1")
+    return [t[1] for t in (ln.split() for ln in head.splitlines()) if len(t) >= 2 and t[0] == "element"]
+
+
 def _ply_has_strips(data: bytes) -> bool:
     """Whether a PLY (its bytes) stores its surface as triangle strips (``element tristrips``,
     as old Stanford and Cyberware scans do) and no faces."""
-    head = data[:1 << 16].split(b"end_header", 1)[0].decode("latin-1")
-    names = [t[1] for t in (ln.split() for ln in head.splitlines()) if len(t) >= 2 and t[0] == "element"]
+    names = _ply_elements(data)
     return "tristrips" in names and "face" not in names
+
+
+def _ply_has_faces(data: bytes) -> bool:
+    """Whether a PLY's header (its bytes) has a face or triangle-strip element."""
+    return bool({"face", "tristrips"} & set(_ply_elements(data)))
 
 
 def _strip_triangles(counts: np.ndarray, flat: np.ndarray) -> np.ndarray:
@@ -640,7 +683,12 @@ def _ply_points_without_faces(p: Path, data: bytes):
         with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
             m = trimesh.load(io.BytesIO(data if text is None else text.encode()), file_type="ply", process=False)
     except Exception:
-        return None  # read_mesh reports what is wrong
+        if text is not None or not data.startswith(b"ply"):
+            return None  # read_mesh reports what is wrong
+        from .ply_binary import read_binary_ply  # binary rows trimesh cannot read (lists on the vertices)
+
+        V, F, _, _ = read_binary_ply(p, data)
+        return V if len(F) == 0 and len(V) and not _ply_has_faces(data) else None
     if isinstance(m, trimesh.PointCloud) and len(m.vertices):
         return np.asarray(m.vertices, dtype=np.float64)
     return None
@@ -723,6 +771,13 @@ def _parse_off_text(p: Path, data: bytes) -> tuple[np.ndarray, np.ndarray, Polyg
         raise MeshError(f"{p}: not a valid OFF mesh (a face refers to a vertex index beyond any file's; faces "
                         "refer to missing vertices)")
     return V, _polygon_triangles(sizes, corners), Polygons.of_counts(sizes, corners)
+
+
+def _is_binary_off(data: bytes) -> bool:
+    """Whether a file's bytes start with a binary OFF header line (``OFF BINARY``)."""
+    nl = data.find(b"\n", 0, 256)
+    head = data[:nl].split() if nl > 0 else []
+    return len(head) >= 2 and head[0].upper().endswith(b"OFF") and head[1].upper() == b"BINARY"
 
 
 def _place_in_row(counts: np.ndarray) -> np.ndarray:
@@ -995,6 +1050,11 @@ def _mesh_of(p: Path, ext: str, data: bytes | None, dim: int | None) -> Mesh:
         polygons = Polygons.of(faces)
     elif ext == ".off" and (off := _parse_off_text(p, data)) is not None:
         V, F, polygons = off
+    elif ext == ".off" and _is_binary_off(data):
+        from .off_binary import read_binary_off
+
+        V, F, counts, corners = read_binary_off(p, data)
+        polygons = Polygons.of_counts(counts, corners)
     else:
         text = None
         if ext == ".ply":
