@@ -1,5 +1,7 @@
 """Cage and mesh files as other tools write them: the same vertices, in file order, as the plain
 file, or one clear error. (OBJ is parsed by vbc itself; see vbc.geometry.io.)"""
+import re
+
 import numpy as np
 import pytest
 
@@ -468,6 +470,29 @@ def test_binary_ply_of_mixed_polygons_refuses_a_wrong_length_with_one_line(tmp_p
     p = tmp_path / "m.ply"
     p.write_bytes(data)
     with pytest.raises(MeshError, match=match):
+        read_mesh(p)
+
+
+@pytest.mark.parametrize("fmt", ["ascii", "binary_little_endian"])
+@pytest.mark.parametrize("change, says", [("property float y\n", "header line 'property float' is not PLY"),
+                                          ("element vertex", "'property float x' comes before any element"),
+                                          ("format", "its header has no 'format' line"),
+                                          ("end_header", "its header does not end with 'end_header'"),
+                                          ("uchar", "header line 'property list float int vertex_indices' is not")])
+def test_a_ply_header_is_read_one_way_for_ascii_and_binary(tmp_path, fmt, change, says):
+    """One reader of PLY headers (ASCII checks, binary rows, strips): the same broken line gives
+    the same one-line error in either format."""
+    V, faces = _mixed_polygons(np.random.default_rng(2), n_faces=6, n_vertices=8)
+    data = _ascii_ply(V, faces).encode() if fmt == "ascii" else _binary_ply(V, faces)
+    head, body = data.split(b"end_header\n", 1)
+    head = head.decode()
+    head = {"property float y\n": head.replace("property float y\n", "property float\n"),
+            "element vertex": head.replace("element vertex 8\n", ""),
+            "format": "\n".join(ln for ln in head.split("\n") if not ln.startswith("format")),
+            "end_header": head, "uchar": head.replace("list uchar", "list float")}[change]
+    p = tmp_path / "m.ply"
+    p.write_bytes(head.encode() + (b"end_header\n" if change != "end_header" else b"") + body)
+    with pytest.raises(MeshError, match=re.escape(says)):
         read_mesh(p)
 
 

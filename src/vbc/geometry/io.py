@@ -638,10 +638,73 @@ def _read_cage_with_domain_mesh(path, domain, strict: bool) -> Cage:
     return with_domain_mesh(cage, dm.V, dm.F, name=d.name, strict=strict)
 
 
+PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+             "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+             "int64": "i8", "uint64": "u8", "float16": "f2", "float": "f4", "float32": "f4", "double": "f8",
+             "float64": "f8"}
+"""PLY's scalar type names (those trimesh reads) -> numpy type codes (without the byte order)."""
+
+
+@dataclass(frozen=True)
+class PlyElement:
+    """One element of a PLY header: ``props`` are (name, type, count type or None) each, types
+    as numpy codes without the byte order (:data:`PLY_TYPES`); a list property has a count type."""
+
+    name: str
+    count: int
+    props: tuple[tuple[str, str, str | None], ...]
+
+
+def ply_header_lines(lines, p) -> tuple[str, list[PlyElement], int]:
+    """(format, elements, index of the ``end_header`` line) of a PLY file's ``lines`` (str;
+    the first is ``ply``). The one reading of PLY headers (the ASCII checks, the binary rows,
+    strips and point clouds). MeshError, one line naming ``p``, where a line is not PLY, an
+    element's count is negative, or the header does not end."""
+    fmt, elements = None, []
+    for i, ln in enumerate(lines):
+        t = ln.split()
+        if i == 0:
+            if t != ["ply"]:
+                raise MeshError(f"{p}: not a valid PLY mesh (it does not start with 'ply')")
+            continue
+        if not t or t[0] in ("comment", "obj_info"):
+            continue
+        if t[0] == "end_header":
+            if fmt is None:
+                raise MeshError(f"{p}: not a valid PLY mesh (its header has no 'format' line)")
+            return fmt, [PlyElement(n, c, tuple(ps)) for n, c, ps in elements], i
+        try:
+            if t[0] == "format":
+                if t[1] not in ("ascii", "binary_little_endian", "binary_big_endian"):
+                    raise KeyError(t[1])
+                fmt = t[1]
+            elif t[0] == "element":
+                if len(t) != 3:
+                    raise ValueError(ln)
+                elements.append((t[1], int(t[2]), []))
+            elif t[0] == "property" and t[1] == "list":
+                if len(t) != 5 or PLY_TYPES[t[2]][0] == "f":
+                    raise ValueError(ln)
+                elements[-1][2].append((t[4], PLY_TYPES[t[3]], PLY_TYPES[t[2]]))
+            elif t[0] == "property":
+                if len(t) != 3:
+                    raise ValueError(ln)
+                elements[-1][2].append((t[2], PLY_TYPES[t[1]], None))
+        except (IndexError, KeyError, ValueError):
+            why = "comes before any element" if t[0] == "property" and not elements and len(t) > 2 else "is not PLY"
+            raise MeshError(f"{p}: not a valid PLY mesh (header line {ln.strip()[:60]!r} {why})")
+        if t[0] == "element" and elements[-1][1] < 0:
+            raise MeshError(f"{p}: not a valid PLY mesh: the header counts {t[2]} {t[1]} rows; fix the count")
+    raise MeshError(f"{p}: not a valid PLY mesh (its header does not end with 'end_header')")
+
+
 def _ply_elements(data: bytes) -> list[str]:
-    """The element names of a PLY's header (its bytes)."""
-    head = data[:1 << 16].split(b"end_header", 1)[0].decode("latin-1")
-    return [t[1] for t in (ln.split() for ln in head.splitlines()) if len(t) >= 2 and t[0] == "element"]
+    """The element names of a PLY's header (its bytes); none where it is not one."""
+    head = data[:1 << 20].removeprefix(b"\xef\xbb\xbf").split(b"end_header", 1)
+    try:
+        return [e.name for e in ply_header_lines((head[0] + b"end_header").decode("latin-1").splitlines(), "")[1]]
+    except MeshError:
+        return []
 
 
 def _ply_has_strips(data: bytes) -> bool:
@@ -823,40 +886,21 @@ def _check_ply_counts(p: Path, data: bytes) -> str | None:
     lines = text.splitlines()
     if not lines or lines[0].strip() != "ply":
         return None  # trimesh names what is wrong
-    elements, end = [], None  # [name, count, [(name, is_list), ...]]
-    for i, ln in enumerate(lines[1:], 1):
-        t = ln.split()
-        if not t:
-            continue
-        if t[0] == "format" and len(t) > 1 and t[1] != "ascii":
-            return None
-        if t[0] == "element" and len(t) == 3:
-            try:
-                elements.append([t[1], int(t[2]), []])
-            except ValueError:
-                return None
-        if t[0] == "property" and elements and len(t) >= 3:
-            elements[-1][2].append((t[-1], t[1] == "list"))
-        if t[0] == "end_header":
-            end = i
-            break
-    if end is None:
+    fmt, elements, end = ply_header_lines(lines, p)
+    if fmt != "ascii":
         return None
-    if any(n < 0 for _, n, _ in elements):
-        name, n, _ = next(e for e in elements if e[1] < 0)
-        raise MeshError(f"{p}: not a valid PLY mesh: the header counts {n} {name} rows; fix the count")
     body = [ln for ln in lines[end + 1:] if ln.strip()]
-    want = sum(n for _, n, _ in elements)
+    want = sum(e.count for e in elements)
     # one row per line, as trimesh reads it (a line with an undeclared extra column reads); where
     # the lines disagree with the header, rows spread over lines or sharing one (rply reads tokens)
     rows = body if len(body) == want else _ply_rows_of_tokens(body, elements)
     if rows is None:
         plural = {"vertex": "vertices", "face": "faces", "edge": "edges"}
-        what = " and ".join(f"{n} {name if n == 1 else plural.get(name, name)}" for name, n, _ in elements)
+        what = " and ".join(f"{e.count} {e.name if e.count == 1 else plural.get(e.name, e.name)}" for e in elements)
         raise MeshError(f"{p}: not a valid PLY mesh: the header counts {what} ({want} lines) but {len(body)} "
                         "lines follow; fix the counts or the data")
     body, start = rows, 0
-    for name, n, props in elements:
+    for name, n, props in ((e.name, e.count, e.props) for e in elements):
         if name == "face" and re.search(r"[^\d\s+-]", "\n".join(body[start:start + n])):
             # only where a token is more than digits (a point, an exponent, nan): a row at a time
             for k, row in enumerate(body[start:start + n]):
@@ -871,14 +915,14 @@ def _check_ply_counts(p: Path, data: bytes) -> str | None:
 _FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
 
 
-def _ply_rows_of_tokens(body: list[str], elements) -> list[str] | None:
-    """The data ``body`` (lines) of an ASCII PLY as one line per row of ``elements`` ([name,
-    count, [(name, is_list), ...]] each), read token by token: a scalar property takes one token,
-    a list its count and that many; None unless the tokens are exactly what the header counts."""
+def _ply_rows_of_tokens(body: list[str], elements: list[PlyElement]) -> list[str] | None:
+    """The data ``body`` (lines) of an ASCII PLY as one line per row of ``elements``, read token
+    by token: a scalar property takes one token, a list its count and that many; None unless the
+    tokens are exactly what the header counts."""
     toks = " ".join(body).split()
     rows, at = [], 0
-    for _, n, props in elements:
-        fixed = not any(is_list for _, is_list in props)
+    for n, props in ((e.count, e.props) for e in elements):
+        fixed = not any(c is not None for _, _, c in props)
         w = len(props) if fixed else _ply_uniform_width(toks, at, n, props)
         if fixed or w:  # rows of one width (no lists, or every list as long as the first): a slice each
             if at + n * w > len(toks):
@@ -888,10 +932,10 @@ def _ply_rows_of_tokens(body: list[str], elements) -> list[str] | None:
             continue
         for _ in range(n):
             start = at
-            for _, is_list in props:
+            for _, _, count_type in props:
                 if at >= len(toks):
                     return None
-                if is_list:
+                if count_type is not None:
                     try:
                         k = int(toks[at]) if toks[at].isascii() else -1
                     except ValueError:  # "3.0", as some writers put it
@@ -909,11 +953,11 @@ def _ply_rows_of_tokens(body: list[str], elements) -> list[str] | None:
 
 
 def _ply_uniform_width(toks: list[str], at: int, n: int, props) -> int:
-    """The width in tokens of ``n`` rows of ``props`` from token ``at`` where every row's list
-    counts are the first row's (the same tokens), else 0."""
+    """The width in tokens of ``n`` rows of ``props`` (:class:`PlyElement`'s) from token ``at``
+    where every row's list counts are the first row's (the same tokens), else 0."""
     w, counts = 0, []
-    for _, is_list in props:
-        if is_list:
+    for _, _, count_type in props:
+        if count_type is not None:
             if at + w >= len(toks) or not (toks[at + w].isascii() and toks[at + w].isdigit()):
                 return 0
             counts.append((w, toks[at + w]))
@@ -925,14 +969,14 @@ def _ply_uniform_width(toks: list[str], at: int, n: int, props) -> int:
 
 
 def _ply_face_indices_are_integers(tokens: list[str], props) -> bool:
-    """Whether the vertex-index list among a face row's ``tokens`` (laid out as ``props``:
-    (name, is_list) each) holds integers (``2`` or ``2.0``); True where the row cannot be laid out
-    (trimesh names that)."""
+    """Whether the vertex-index list among a face row's ``tokens`` (laid out as ``props``,
+    :class:`PlyElement`'s) holds integers (``2`` or ``2.0``); True where the row cannot be laid
+    out (trimesh names that)."""
     at = 0
-    for name, is_list in props:
+    for name, _, count_type in props:
         if at >= len(tokens):
             return True
-        if not is_list:
+        if count_type is None:
             at += 1
             continue
         try:

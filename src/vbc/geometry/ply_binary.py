@@ -20,12 +20,7 @@ import numba as nb
 import numpy as np
 
 from ..errors import MeshError
-from .io import _place_in_row, _polygon_triangles, _read_bytes, _strip_triangles
-
-_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
-          "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-          "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
-"""PLY's scalar type names -> numpy type codes (without the byte order)."""
+from .io import PlyElement, _place_in_row, _polygon_triangles, _read_bytes, _strip_triangles, ply_header_lines
 
 _INDEX_LISTS = ("vertex_indices", "vertex_index")
 
@@ -33,37 +28,16 @@ _TRUNCATED = -1
 _NEGATIVE = -2
 
 
-def _header(data: bytes, p) -> tuple[str, list, int]:
-    """(byte order '<' or '>', elements [(name, count, [(name, type, count_type or None)]), data
-    offset) of a binary PLY's header; MeshError on what is not one."""
+def _header(data: bytes, p) -> tuple[str, list[PlyElement], int]:
+    """(byte order '<' or '>', elements, data offset) of a binary PLY's header
+    (:func:`vbc.geometry.io.ply_header_lines`); MeshError on what is not one."""
     end = data.find(b"end_header")
-    if not data.startswith(b"ply") or end < 0:
-        raise MeshError(f"{p}: not a valid PLY mesh (no 'ply' header ending in 'end_header')")
+    head = data[:end + len(b"end_header")] if end >= 0 else data[:1 << 20]
+    fmt, elements, _ = ply_header_lines(head.decode("latin-1").splitlines(), p)
     nl = data.find(b"\n", end)
-    start = len(data) if nl < 0 else nl + 1
-    order, elements = None, []
-    for ln in data[:end].decode("latin-1").splitlines()[1:]:
-        t = ln.split()
-        if not t or t[0] in ("comment", "obj_info"):
-            continue
-        try:
-            if t[0] == "format":
-                order = {"binary_little_endian": "<", "binary_big_endian": ">"}[t[1]]
-            elif t[0] == "element":
-                elements.append((t[1], int(t[2]), []))
-            elif t[0] == "property" and t[1] == "list":
-                if _TYPES[t[2]][0] == "f":
-                    raise KeyError(t[2])
-                elements[-1][2].append((t[4], _TYPES[t[3]], _TYPES[t[2]]))
-            elif t[0] == "property":
-                elements[-1][2].append((t[2], _TYPES[t[1]], None))
-        except (IndexError, KeyError, ValueError):
-            raise MeshError(f"{p}: not a valid PLY mesh (header line {ln.strip()[:60]!r} is not PLY)")
-    if order is None:
+    if fmt == "ascii":
         raise MeshError(f"{p}: not a valid binary PLY mesh (no 'format binary_...' line)")
-    if any(n < 0 for _, n, _ in elements):
-        raise MeshError(f"{p}: not a valid PLY mesh (an element has a negative count)")
-    return order, elements, start
+    return {"binary_little_endian": "<", "binary_big_endian": ">"}[fmt], elements, len(data) if nl < 0 else nl + 1
 
 
 @nb.njit(cache=True)
@@ -156,7 +130,7 @@ def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarra
     buf = np.frombuffer(data, np.uint8)
     V, F = None, np.zeros((0, 3), np.int64)
     counts = corners = np.zeros(0, np.int64)
-    for name, n, props in elements:
+    for name, n, props in ((e.name, e.count, e.props) for e in elements):
         if not props:
             continue
         names = {pn: j for j, (pn, _, _) in enumerate(props)}
@@ -186,7 +160,7 @@ def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarra
             if name == "face":
                 counts, corners = lengths[:, 0], flat
                 F = _polygon_triangles(counts, corners)
-            elif not any(e[0] == "face" for e in elements):  # strips, where the file has no faces
+            elif not any(e.name == "face" for e in elements):  # strips, where the file has no faces
                 F = _strip_triangles(lengths[:, 0], flat)
     if at != len(data):
         raise MeshError(f"{p}: not a valid PLY mesh: {len(data) - at} bytes follow the data its header counts; "
