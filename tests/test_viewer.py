@@ -221,6 +221,10 @@ def test_network_server_accepts_the_token_as_query_header_or_the_cookie_the_page
     meta, blob = scene2d.payload()
     assert _request(srv, "GET", "/api/scene", headers=jar)[2] == meta
     assert _request(srv, "GET", "/static/viewer.js", headers=jar)[0] == 200
+    # another site's cookies on this host (cookies ignore the port) that SimpleCookie refuses whole
+    for other in ("msg=hello world", 'prefs={"theme":"dark"}', "caf\u00e9=1", "=;;", 'q="a b"'):
+        for both in (f"{jar['Cookie']}; {other}", f"{other}; {jar['Cookie']}"):
+            assert _request(srv, "GET", "/api/scene", headers={"Cookie": both.encode().decode("latin-1")})[2] == meta
     assert _request(srv, "GET", "/api/scene.bin", headers={"Authorization": f"token {tok}"})[2] == blob
     assert _request(srv, "GET", f"/api/health?token={tok}")[0] == 200
     V2 = scene2d.cage.V * 2.0
@@ -807,6 +811,11 @@ PROTOCOL_ERRORS = {
     "too many headers": (b"GET / HTTP/1.1\r\n" + b"X-A: b\r\n" * 150 + b"\r\n", 431, "header"),
     "Content-Length not ASCII": ("POST /api/deform HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: \xb2\r\n\r\n"
                                  .encode("latin-1"), 400, "Content-Length"),
+    "two Content-Lengths": (b"POST /api/deform HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 2\r\n"
+                            b"Content-Length: 5\r\n\r\n{}", 400, "more than one Content-Length"),
+    "chunked": (b"POST /api/deform HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: chunked\r\n\r\n"
+                b"2\r\n{}\r\n0\r\n\r\n", 400, "chunked or encoded bodies are not read"),
+    "no Host": (b"GET /api/health HTTP/1.0\r\n\r\n", 403, "no Host header"),
 }
 
 
@@ -838,3 +847,54 @@ def test_viewer_serves_ipv6_loopback_and_names_a_bad_host(scene2d):
         assert line.split()[1] == b"200" and json.loads(body)["ok"]
     with pytest.raises(VBCError, match="--host no.such.host.invalid: not an address of this machine"):
         ViewerServer(scene2d, host="no.such.host.invalid", port=0)
+    with pytest.raises(VBCError, match=r"--host \[::1\]:80: not an address"):  # named as given
+        ViewerServer(scene2d, host="[::1]:80", port=0)
+    with pytest.raises(VBCError, match="--host '': give an address of this machine"):
+        ViewerServer(scene2d, host=" ", port=0)
+
+
+def test_view_binds_its_port_before_binding_the_mesh_and_opens_no_browser_in_its_way(tmp_path, capsys,
+                                                                                      monkeypatch):
+    """A port in use was found only after the whole binding (minutes for a trained model);
+    --open waited for a text-mode browser (w3m) to exit before serving, and said nothing when
+    no browser could be opened."""
+    import socket
+    import threading
+    import webbrowser
+
+    import vbc.viz.viewer as viewer
+    from vbc.cli import main
+    from vbc.cli.viz import _open_browser
+
+    called, real_build = [], viewer.build_scene
+    monkeypatch.setattr(viewer, "build_scene", lambda *a, **k: called.append(1))
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        rc = main(["view", "--coords", "mvc", "--cage", str(DATA / "2d" / "gingerbread_cage.txt"),
+                   str(DATA / "2d" / "gingerbread_mesh.obj"), "--port", str(port), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and f"cannot listen on 127.0.0.1:{port}" in err and not called
+    monkeypatch.setattr(webbrowser, "open", lambda url: False)
+    _open_browser("http://127.0.0.1:1/")
+    assert capsys.readouterr().err == ("vbc: warning: no browser could be opened (--open); open "
+                                       "http://127.0.0.1:1/ yourself\n")
+    gate = threading.Event()
+    monkeypatch.setattr(webbrowser, "open", lambda url: gate.wait(30))  # a browser that does not return
+    monkeypatch.setattr(viewer, "build_scene", real_build)
+    served = {}
+
+    def serve_forever(self):  # the server is reached while the browser still runs
+        t = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
+        t.start()
+        served["health"] = _request(self, "GET", "/api/health")[0]
+        gate.set()
+        self.httpd.shutdown()
+        t.join(5)
+        self.httpd.server_close()
+
+    monkeypatch.setattr(viewer.ViewerServer, "serve_forever", serve_forever)
+    rc = main(["view", "--coords", "mvc", "--cage", str(DATA / "2d" / "gingerbread_cage.txt"),
+               str(DATA / "2d" / "gingerbread_mesh.obj"), "--port", "0", "--quiet", "--open"])
+    assert rc == 0 and served["health"] == 200

@@ -116,6 +116,8 @@ def compute_in_process(X, cage_V, cage_F, method, model_path="", frames=None, ou
     t0 = time.perf_counter()
     X = np.asarray(X, np.float64)
     cage_V = np.asarray(cage_V, np.float64)
+    if X.ndim != 2 or len(X) == 0:
+        raise BindError("the mesh has no vertices to bind")
     frames = frames or {"world": np.eye(4)}
     caught = warnings.catch_warnings(record=True)  # vbc's warnings become the operator's
     seen = caught.__enter__()
@@ -124,13 +126,21 @@ def compute_in_process(X, cage_V, cage_F, method, model_path="", frames=None, ou
         if method == "model":
             if not model_path:
                 raise BindError("method 'model' needs a vbc model file (from 'vbc fit')")
+            if os.path.isdir(model_path):
+                raise BindError(f"{model_path}: is a folder, not a vbc model file (from 'vbc fit')")
             coords = registry.load_method(model_path, "vbc")
             MV = coords.cage.V
+            if MV.shape[1] != cage_V.shape[1]:
+                raise BindError(f"{os.path.basename(model_path)}: a {MV.shape[1]}D model; a Blender cage needs a "
+                                "3D one (fit it on a 3D cage)")
             ext = float(np.ptp(MV, axis=0).max())
             frame = None
             if MV.shape == cage_V.shape:
                 for name, T in frames.items():
-                    Vf = _apply(np.linalg.inv(T), cage_V)
+                    try:
+                        Vf = _apply(np.linalg.inv(T), cage_V)
+                    except np.linalg.LinAlgError:  # a frame with an axis scaled to 0 holds no cage
+                        continue
                     if np.abs(Vf - MV).max() <= MATCH_TOL * ext:
                         frame = name
                         break

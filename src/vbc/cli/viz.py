@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import sys
+import threading
 from pathlib import Path
 
 from ..viz.render import parse_view
@@ -13,8 +14,8 @@ METHODS_HELP = "classical coordinates, comma-separated: mvc, harmonic, lbc"
 
 def _add_coord_args(p, mesh_positional: bool = False) -> None:
     if mesh_positional:
-        p.add_argument("inputs", nargs="+", metavar="[MODEL ...] MESH",
-                       help="trained VBC model files, then the interior mesh (or give --mesh)")
+        p.add_argument("inputs", nargs="+", metavar="INPUT",
+                       help="[MODEL ...] MESH: trained VBC model files, then the interior mesh (or give --mesh)")
         p.add_argument("--mesh", help="interior mesh (then every positional argument is a model)")
     else:
         p.add_argument("models", nargs="*", metavar="MODEL", help="trained VBC model files")
@@ -209,6 +210,17 @@ def run_simplices(args) -> int:
     return 0
 
 
+def _open_browser(url: str) -> None:
+    import webbrowser
+
+    try:
+        opened = webbrowser.open(url)
+    except Exception:  # a broken $BROWSER entry
+        opened = False
+    if not opened:
+        print(f"vbc: warning: no browser could be opened (--open); open {url} yourself", file=sys.stderr)
+
+
 def run_view(args) -> int:
     from ..errors import VBCError
     from ..geometry.io import read_deformed_cage, read_interior_mesh
@@ -223,18 +235,22 @@ def run_view(args) -> int:
     cage, methods = _methods(args, models)
     mesh = read_interior_mesh(mesh_path, cage)
     target = read_deformed_cage(args.deformed, cage) if args.deformed else None
-    with spinner("binding mesh", args.quiet):
-        scene = build_scene(methods, mesh, cage_target=target, name=Path(mesh_path).stem)
-    srv = ViewerServer(scene, host=args.host, port=args.port)
+    srv = ViewerServer(None, host=args.host, port=args.port)  # the port first: a port in use fails at once
+    try:
+        with spinner("binding mesh", args.quiet):
+            scene = build_scene(methods, mesh, cage_target=target, name=Path(mesh_path).stem)
+        srv.set_scene(scene)
+    except BaseException:
+        srv.httpd.server_close()
+        raise
     if srv.token is not None:
-        print(f"vbc view: listening on {args.host}, reachable from other machines; only requests "
+        where = "every interface" if srv.host in ("0.0.0.0", "::") else srv.host
+        print(f"vbc view: listening on {where}, reachable from other machines; only requests "
               "that carry the token of the printed URL are answered", file=sys.stderr)
     print(f"vbc view: serving {srv.url}  (methods: {', '.join(scene.weights)}; Ctrl-C to stop)",
           flush=True)
-    if args.open:
-        import webbrowser
-
-        webbrowser.open(srv.url)
+    if args.open:  # in a thread: webbrowser waits for a text-mode browser (w3m, lynx) to exit
+        threading.Thread(target=_open_browser, args=(srv.url,), daemon=True).start()
     try:
         srv.serve_forever()
     except KeyboardInterrupt:

@@ -31,7 +31,6 @@ import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from http import HTTPStatus
-from http.cookies import CookieError, SimpleCookie
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from urllib.parse import parse_qs, urlsplit
@@ -235,7 +234,9 @@ def _json_object(body: bytes, shape: str) -> dict:
     except RecursionError:
         raise VBCError(f"the JSON body is nested too deeply; send {shape}") from None
     except ValueError as e:  # JSONDecodeError, UnicodeDecodeError, too many digits
-        raise VBCError(f"the body is not JSON ({str(e).splitlines()[0]}); send {shape}") from None
+        why = ("a number has more digits than Python converts" if "int_max_str_digits" in str(e)
+               else str(e).splitlines()[0])
+        raise VBCError(f"the body is not JSON ({why}); send {shape}") from None
     if not isinstance(req, dict):
         raise VBCError(f"the JSON body must be an object; send {shape}")
     if not isinstance(req.get("method"), str):
@@ -279,11 +280,11 @@ def parse_export_request(body: bytes) -> tuple[str, int | None, list | None, str
     if cap == "all":
         cap = None
     if cap is not None and (isinstance(cap, bool) or not isinstance(cap, int) or cap < 1):
-        raise VBCError(f"'max_influences' {str(cap)[:40]}: give a whole number >= 1, or null / \"all\" for every "
+        raise VBCError(f"'max_influences' {repr(cap)[:40]}: give a whole number >= 1, or null / \"all\" for every "
                        f"weight; send {EXPORT_BODY}")
     negative = req.get("negative", "error")
     if negative not in ("error", "clamp"):
-        raise VBCError(f"'negative' {str(negative)[:40]}: give \"error\" or \"clamp\"; send {EXPORT_BODY}")
+        raise VBCError(f"'negative' {repr(negative)[:40]}: give \"error\" or \"clamp\"; send {EXPORT_BODY}")
     cage = req.get("cage")
     return req["method"], cap, None if cage is None else _check_cage_list(cage, EXPORT_BODY), negative
 
@@ -312,12 +313,13 @@ class _Handler(BaseHTTPRequestHandler):
         scheme, _, value = (self.headers.get("Authorization") or "").strip().partition(" ")
         if scheme.lower() in ("token", "bearer"):
             got.append(value.strip())
-        try:
-            morsel = SimpleCookie(self.headers.get("Cookie") or "").get(self.server.cookie_name)
-        except CookieError:
-            morsel = None
-        if morsel is not None:
-            got.append(morsel.value)
+        # each Cookie header split by hand: SimpleCookie drops them all if any one (another site's on
+        # this host: cookies ignore the port) is not to its taste, spaces or JSON in a value
+        for header in self.headers.get_all("Cookie") or ():
+            for part in header.split(";"):
+                name, eq, value = part.strip().partition("=")
+                if eq and name.strip() == self.server.cookie_name:
+                    got.append(value.strip().strip('"'))
         return got
 
     def _refusal(self) -> str | None:
@@ -329,6 +331,8 @@ class _Handler(BaseHTTPRequestHandler):
         """
         token = self.server.token
         if token is None:
+            if not (self.headers.get("Host") or "").strip():
+                return "the request has no Host header; send one naming this viewer (localhost:PORT)"
             return None if self._host_ok() else "this viewer answers localhost only"
         want = token.encode()
         if any(hmac.compare_digest(t.encode("utf-8", "replace"), want) for t in self._offered_tokens()):
@@ -367,6 +371,8 @@ class _Handler(BaseHTTPRequestHandler):
         if path.startswith("/static/") and path[8:] in STATIC_FILES:
             name = path[8:]
             return self._send(200, _static_bytes(name), STATIC_FILES[name])
+        if path.startswith("/api/") and self.server.scene is None:
+            return self._json(HTTPStatus.SERVICE_UNAVAILABLE, {"error": "the scene is still being computed"})
         if path == "/api/scene":
             return self._send(200, self.server.scene.payload()[0], "application/json")
         if path == "/api/scene.bin":
@@ -410,7 +416,17 @@ class _Handler(BaseHTTPRequestHandler):
             return self._json(HTTPStatus.NOT_FOUND, {"error": f"no such endpoint {self.path}"})
         shape = DEFORM_BODY if path == "/api/deform" else EXPORT_BODY
         scene = self.server.scene
+        if scene is None:
+            self.close_connection = True
+            return self._json(HTTPStatus.SERVICE_UNAVAILABLE, {"error": "the scene is still being computed"})
         limit = MAX_BODY_BASE + MAX_BODY_PER_NUMBER * scene.cage.V.size
+        if self.headers.get("Transfer-Encoding"):
+            self.close_connection = True
+            return self._bad_request(f"Transfer-Encoding {self.headers['Transfer-Encoding'][:40]!r}: chunked or "
+                                     f"encoded bodies are not read; send a Content-Length and {shape}")
+        if len(self.headers.get_all("Content-Length") or ()) > 1:
+            self.close_connection = True
+            return self._bad_request("the request has more than one Content-Length header; send one")
         length = (self.headers.get("Content-Length") or "").strip()
         if not (length.isascii() and length.isdigit() and 0 < int(length) <= limit):  # "²".isdigit()
             self.close_connection = True
@@ -442,7 +458,7 @@ class _Server(ThreadingHTTPServer):
 
     daemon_threads = True
 
-    def __init__(self, address, scene: Scene, token: str | None, verbose: bool):
+    def __init__(self, address, scene: Scene | None, token: str | None, verbose: bool):
         if ":" in address[0]:  # an IPv6 address (::1, ::)
             self.address_family = socket.AF_INET6
         super().__init__(address, _Handler)
@@ -463,7 +479,8 @@ class ViewerServer:
 
     Parameters
     ----------
-    scene : Scene
+    scene : Scene or None
+        None: bind the port now and give the scene later (:meth:`set_scene`).
     host : str
         Interface to bind; 127.0.0.1 by default (loopback only).
     port : int
@@ -485,25 +502,39 @@ class ViewerServer:
     >>> srv.start(); print(srv.url); srv.stop()   # doctest: +SKIP
     """
 
-    def __init__(self, scene: Scene, host: str = "127.0.0.1", port: int = 8765, verbose: bool = False,
+    def __init__(self, scene: Scene | None, host: str = "127.0.0.1", port: int = 8765, verbose: bool = False,
                  require_token: bool | None = None):
-        host = host.strip().strip("[]")  # "[::1]" as in a URL: the address itself
+        given = host
+        host = host.strip()
+        if host.startswith("[") and host.endswith("]"):  # "[::1]" as in a URL: the address itself
+            host = host[1:-1]
+        if not host:
+            raise VBCError("--host '': give an address of this machine, e.g. 127.0.0.1 (default), ::1, or 0.0.0.0 "
+                           "for every interface")
         if require_token is None:
             require_token = not is_loopback(host)
         self.token = secrets.token_urlsafe(TOKEN_BYTES) if require_token else None
         try:
             self.httpd = _Server((host, port), scene, self.token, verbose)
         except socket.gaierror as e:
-            raise VBCError(f"--host {host}: not an address of this machine ({e.strerror or e}); give an IPv4 "
+            raise VBCError(f"--host {given}: not an address of this machine ({e.strerror or e}); give an IPv4 "
                            "or IPv6 address or name, e.g. 127.0.0.1 (default), ::1 or 0.0.0.0") from None
         except OSError as e:
             fix = ("pick another --port (0 = any free port)" if e.errno in (errno.EADDRINUSE, errno.EACCES)
                    else "give an address of this machine as --host (127.0.0.1, ::1, 0.0.0.0)")
-            raise VBCError(f"cannot listen on {host}:{port} ({e.strerror or e}); {fix}") from None
+            raise VBCError(f"cannot listen on {given}:{port} ({e.strerror or e}); {fix}") from None
         self.host = host
         self.port = int(self.httpd.server_address[1])
         self._thread: threading.Thread | None = None
-        scene.payload()  # build once before the first request
+        if scene is not None:
+            self.set_scene(scene)
+
+    def set_scene(self, scene: Scene) -> None:
+        """Show ``scene`` (its payload built now, before the first request). A server made with no
+        scene holds its port while the scene is computed (``vbc view`` binds first, so a port in
+        use is refused before minutes of binding) and answers its API with 503 until then."""
+        scene.payload()
+        self.httpd.scene = scene
 
     @property
     def url(self) -> str:

@@ -10,6 +10,10 @@ function fail(msg) {
   api.error = String(msg);
   $('error').textContent = String(msg);
 }
+function clearError() {
+  api.error = null;
+  $('error').textContent = '';
+}
 
 // diverging map (blue - white - red), value in [-1, 1]
 const C_NEG = [0.129, 0.4, 0.675], C_MID = [0.969, 0.969, 0.969], C_POS = [0.698, 0.094, 0.169];
@@ -303,6 +307,7 @@ async function main() {
       document.body.appendChild(a); a.click(); a.remove();
       setTimeout(() => URL.revokeObjectURL(url), 10000);
       api.lastExport = out.report;
+      clearError();  // an earlier refusal (e.g. negative weights before 'clamp') is over
       $('exportInfo').textContent = `${out.filename}: ` + describe(out.report);
     } catch (e) {
       $('exportInfo').textContent = '';
