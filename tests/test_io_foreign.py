@@ -439,6 +439,19 @@ def test_binary_ply_of_mixed_polygons_reads_as_its_ascii_twin(tmp_path, order, c
     assert np.array_equal(meshes[0].V, V.astype(float))
 
 
+def test_a_binary_ply_point_cloud_with_vertex_lists_reads_as_points(tmp_path):
+    """trimesh refuses vertex rows of varying length; the row walk reads x, y, z between them."""
+    from vbc.geometry import read_deformed_cage
+
+    V = np.random.default_rng(4).random((7, 3)).astype(np.float32)
+    data = _binary_ply(V, [], vertex_lists=True).replace(b"element face 0\nproperty list uchar int vertex_indices\n", b"")
+    p = tmp_path / "pc.ply"
+    p.write_bytes(data)
+    assert np.array_equal(read_points(p, 3), V.astype(float))
+    cage = read_cage(p)
+    assert cage.n_vertices == 7 and np.array_equal(read_deformed_cage(p, cage), V.astype(float))
+
+
 @pytest.mark.parametrize("extra", [False, True])
 def test_binary_ply_whose_mixed_lengths_add_up_is_not_misread(tmp_path, extra):
     """A quad, a triangle and a pentagon are 12 corners: 3 rows of 4 to trimesh, which read the

@@ -746,12 +746,12 @@ def _ply_points_without_faces(p: Path, data: bytes):
         with open(os.devnull, "w") as devnull, contextlib.redirect_stderr(devnull):
             m = trimesh.load(io.BytesIO(data if text is None else text.encode()), file_type="ply", process=False)
     except Exception:
-        if text is not None or not data.startswith(b"ply"):
+        if text is not None or not data.startswith(b"ply") or _ply_has_faces(data):
             return None  # read_mesh reports what is wrong
         from .ply_binary import read_binary_ply  # binary rows trimesh cannot read (lists on the vertices)
 
-        V, F, _, _ = read_binary_ply(p, data)
-        return V if len(F) == 0 and len(V) and not _ply_has_faces(data) else None
+        V = read_binary_ply(p, data)[0]
+        return V if len(V) else None
     if isinstance(m, trimesh.PointCloud) and len(m.vertices):
         return np.asarray(m.vertices, dtype=np.float64)
     return None

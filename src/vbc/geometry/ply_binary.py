@@ -20,9 +20,8 @@ import numba as nb
 import numpy as np
 
 from ..errors import MeshError
-from .io import PlyElement, _place_in_row, _polygon_triangles, _read_bytes, _strip_triangles, ply_header_lines
-
-_INDEX_LISTS = ("vertex_indices", "vertex_index")
+from .io import (_PLY_INDEX_LISTS, PlyElement, _place_in_row, _polygon_triangles, _read_bytes, _strip_triangles,
+                 ply_header_lines)
 
 _TRUNCATED = -1
 _NEGATIVE = -2
@@ -153,7 +152,7 @@ def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarra
             V = np.stack([gather(buf, starts[:, i], lengths[:, i], order + props[j][1]).astype(np.float64)
                           for i, j in enumerate(xyz)], axis=1)
             continue
-        target = next((j for j, (pn, _, c) in enumerate(props) if c is not None and pn in _INDEX_LISTS), -1)
+        target = next((j for j, (pn, _, c) in enumerate(props) if c is not None and pn in _PLY_INDEX_LISTS), -1)
         at, starts, lengths = walk_rows(buf, at, n, props, order, [target] if target >= 0 else [], name, p)
         if name in ("face", "tristrips") and target >= 0:
             flat = integer_indices(p, gather(buf, starts[:, 0], lengths[:, 0], order + props[target][1]))
