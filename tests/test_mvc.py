@@ -108,6 +108,31 @@ def test_real_3d_cage_reproduces(rng):
     check_lagrange(mean_value_coordinates(cage, cage.V), tol=1e-12)
 
 
+def _l_prism():
+    """An L-shaped polygon extruded to z in [0, 1] (12 vertices): its inner wall's plane x = 1
+    runs through the inside of the lower box."""
+    from vbc.geometry import make_cage
+
+    P = np.array([(0, 0), (2, 0), (2, 1), (1, 1), (1, 2), (0, 2)], float)
+    n = len(P)
+    V = np.vstack([np.c_[P, np.zeros(n)], np.c_[P, np.ones(n)]])
+    F = [f for i in range(n) for f in ((i, (i + 1) % n, n + (i + 1) % n), (i, n + (i + 1) % n, n + i))]
+    F += [f for a, b in [(4, 5), (5, 0), (0, 1), (1, 2)] for f in ((3, b, a), (n + 3, n + a, n + b))]
+    return make_cage(V, np.array(F))
+
+
+@pytest.mark.parametrize("eps", [0.0, 1e-15, 1e-14, 1e-13, 1e-12, 1e-10, 1e-8, 1e-6])
+def test_3d_points_near_a_face_s_plane_keep_w_v_equal_to_x(eps):
+    """Far inside the cage but eps from the plane of a face (beyond the face): Ju et al.'s closed
+    form (Cramer's rule) had lost reproduction there, |W V - x| about 4e-16 / eps of the cage
+    (3e-3 at eps = 1e-14); the per-face solve with pivoting keeps it at rounding."""
+    cage = _l_prism()
+    X = np.array([[1 + eps, 0.5, 0.5], [1 - eps, 0.25, 0.3], [0.5, 1 + eps, 0.5], [0.3, 1 - eps, 0.9]])
+    W = mean_value_coordinates(cage, X)
+    assert np.abs(W.sum(1) - 1).max() < 1e-14
+    assert np.abs(W @ cage.V - X).max() < 1e-14
+
+
 def test_rejects_bad_points(square_cage):
     from vbc.errors import VBCError
 

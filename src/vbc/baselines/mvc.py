@@ -8,9 +8,12 @@ Robustness. In 2D ``tan(alpha_i / 2)`` is computed from ``A_i = det(s_i, s_{i+1}
 ``D_i = s_i . s_{i+1}`` as ``A / (r r' + D)`` when ``D >= 0`` and ``(r r' - D) / A`` otherwise, which
 avoids cancellation for every angle; points within 1e-12 (unit frame, relative) of a vertex or
 edge get the exact vertex / linear-edge values. In 3D points within 1e-12 of a face use the
-planar barycentric coordinates of that face (this also covers edges); angles use ``atan2`` and the
-dihedral sines the triple product, which keeps reproduction at machine precision down to
-1e-12 from a face (Ju et al.'s ``sqrt(1 - c^2)`` loses half the digits there).
+planar barycentric coordinates of that face (this also covers edges); angles use ``atan2``, and
+each face's weights solve its mean vector in the basis of its corners' directions with partial
+pivoting (:func:`_solve3`) instead of Ju et al.'s closed form (Cramer's rule, with
+``sqrt(1 - c^2)`` for the dihedral sines), which lost reproduction near the face (half the
+digits) and near the face's plane beyond it (|W V - x| about 4e-16 / distance, 3e-3 at 1e-14):
+reproduction is at rounding wherever the point is.
 """
 from __future__ import annotations
 
@@ -100,6 +103,31 @@ def _on_face(x, A, B, C, bary):
     return True
 
 
+@nb.njit(cache=True)
+def _solve3(M, b, x):
+    """x = M^-1 b for a 3x3 M by Gaussian elimination with partial pivoting (M and b are
+    overwritten); backward stable: M x = b holds to rounding even where M is near singular."""
+    for c in range(3):
+        piv = c
+        for r in range(c + 1, 3):
+            if abs(M[r, c]) > abs(M[piv, c]):
+                piv = r
+        if piv != c:
+            for k in range(3):
+                M[c, k], M[piv, k] = M[piv, k], M[c, k]
+            b[c], b[piv] = b[piv], b[c]
+        for r in range(c + 1, 3):
+            g = M[r, c] / M[c, c]
+            for k in range(c, 3):
+                M[r, k] -= g * M[c, k]
+            b[r] -= g * b[c]
+    for c in range(2, -1, -1):
+        t = b[c]
+        for k in range(c + 1, 3):
+            t -= M[c, k] * x[k]
+        x[c] = t / M[c, c]
+
+
 @nb.njit(parallel=True, cache=True)
 def _mvc3d_kernel(X, V, F, out):
     n = X.shape[0]
@@ -137,50 +165,43 @@ def _mvc3d_kernel(X, V, F, out):
             continue
         th = np.empty(3)
         sn = np.empty(3)
-        c = np.empty(3)
-        s = np.empty(3)
+        q = np.empty((3, 3))
+        M = np.empty((3, 3))
+        mv = np.empty(3)
+        lam = np.empty(3)
         for f in range(m):
             i0 = F[f, 0]
             i1 = F[f, 1]
             i2 = F[f, 2]
             idx = (i0, i1, i2)
-            hsum = 0.0
             for k in range(3):
                 a = idx[(k + 1) % 3]
                 b = idx[(k + 2) % 3]
                 # angle between u_a and u_b; atan2 stays accurate near 0 and pi (asin does not)
-                q0 = u[a, 1] * u[b, 2] - u[a, 2] * u[b, 1]
-                q1 = u[a, 2] * u[b, 0] - u[a, 0] * u[b, 2]
-                q2 = u[a, 0] * u[b, 1] - u[a, 1] * u[b, 0]
+                q[k, 0] = u[a, 1] * u[b, 2] - u[a, 2] * u[b, 1]
+                q[k, 1] = u[a, 2] * u[b, 0] - u[a, 0] * u[b, 2]
+                q[k, 2] = u[a, 0] * u[b, 1] - u[a, 1] * u[b, 0]
                 dt = u[a, 0] * u[b, 0] + u[a, 1] * u[b, 1] + u[a, 2] * u[b, 2]
-                sn[k] = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+                sn[k] = np.sqrt(q[k, 0] * q[k, 0] + q[k, 1] * q[k, 1] + q[k, 2] * q[k, 2])
                 th[k] = np.arctan2(sn[k], dt)
-                hsum += th[k]
-            h = 0.5 * hsum
             det = (u[i0, 0] * (u[i1, 1] * u[i2, 2] - u[i1, 2] * u[i2, 1])
                    - u[i0, 1] * (u[i1, 0] * u[i2, 2] - u[i1, 2] * u[i2, 0])
                    + u[i0, 2] * (u[i1, 0] * u[i2, 1] - u[i1, 1] * u[i2, 0]))
-            if abs(det) <= 1e-14:
+            if abs(det) <= 1e-14 or sn[0] <= 1e-300 or sn[1] <= 1e-300 or sn[2] <= 1e-300:
                 continue  # x in the face's plane, outside the face: no contribution (Ju et al.)
-            skip = False
+            # The face's mean vector m = -1/2 sum_k th_k n_k (n_k the unit normal of the plane through
+            # x and the edge opposite corner k) in the basis u_i0, u_i1, u_i2: M lam = m, solved with
+            # partial pivoting. Ju et al.'s closed form is Cramer's rule on this system, which near
+            # the face's plane (det -> 0) lost W V = x (an error of 4e-16 / distance); the pivoted
+            # solve is backward stable, so sum_k lam_k u_k = m to rounding however thin the face
+            # looks from x, and reproduction holds.
+            for r in range(3):
+                mv[r] = -0.5 * (th[0] * q[0, r] / sn[0] + th[1] * q[1, r] / sn[1] + th[2] * q[2, r] / sn[2])
+                for k in range(3):
+                    M[r, k] = u[idx[k], r]
+            _solve3(M, mv, lam)
             for k in range(3):
-                kp = (k + 1) % 3
-                km = (k + 2) % 3
-                den = sn[kp] * sn[km]
-                if den <= 1e-300:
-                    skip = True
-                    break
-                c[k] = 2.0 * np.sin(h) * np.sin(h - th[k]) / den - 1.0
-                # sine of the dihedral angle from the triple product: accurate near the face,
-                # where sqrt(1 - c^2) loses half the digits
-                s[k] = det / den
-            if skip:
-                continue
-            for k in range(3):
-                kp = (k + 1) % 3
-                km = (k + 2) % 3
-                out[p, idx[k]] += (th[k] - c[kp] * th[km] - c[km] * th[kp]) / (
-                    d[idx[k]] * sn[kp] * s[km])
+                out[p, idx[k]] += lam[k] / d[idx[k]]
         tot = 0.0
         for k in range(K):
             tot += out[p, k]
