@@ -239,3 +239,39 @@ def test_tetgen_prints_nothing_even_when_sys_stdout_is_redirected(cube_cage, cap
         interior_mesh(cube_cage, 0.3, backend="tetgen")
     out, _ = capfd.readouterr()
     assert "parsing switches" not in out and "success" not in out and buf.getvalue() == ""
+
+
+def test_a_point_just_outside_a_thin_spike_gets_its_nearest_mesh_point_coordinates():
+    """Accepted as on the boundary (within 1e-7), a point beside a spike 1e-5 wide had the
+    clamped barycentrics of a sliver: the coordinates of a point far along the spike
+    (|W V - x| up to 4e-3). Now those of its nearest point on the mesh: off by its distance."""
+    from vbc.coordinates import evaluate
+    from vbc.geometry import make_cage
+
+    w = 1e-5
+    V = np.array([(0, 0), (1, 0), (1, 0.5), (0.5 + w / 2, 0.5), (0.5, 1.0), (0.5 - w / 2, 0.5), (0, 0.5)])
+    hc = HarmonicCoordinates(make_cage(V))
+    y = np.array([0.6, 0.75, 0.9, 0.99])
+    for d in (1e-8, 5e-8, 9e-8):
+        X = np.c_[0.5 + (w / 2) * (1 - (y - 0.5) / 0.5) + d, y]
+        W = evaluate(hc, X)
+        assert W.min() >= 0 and np.abs(W.sum(1) - 1).max() < 1e-14
+        assert np.linalg.norm(W @ V - X, axis=1).max() < 1.01 * d
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_the_nearest_point_of_a_simplex_is_no_farther_than_any_of_its_points(d):
+    from vbc.baselines.meshing import _closest_in_simplices
+
+    rng = np.random.default_rng(d)
+    S = rng.normal(size=(50, 3, d + 1, d))
+    X = rng.normal(size=(50, d)) * 2
+    B, dist = _closest_in_simplices(X, S)
+    assert B.min() >= 0 and np.allclose(B.sum(-1), 1)
+    np.testing.assert_allclose(np.linalg.norm(np.einsum("pcn,pcnd->pcd", B, S) - X[:, None], axis=-1), dist,
+                               atol=1e-12)
+    # against many points of each simplex (random barycentrics, its corners and edge midpoints)
+    R = rng.dirichlet(np.ones(d + 1), size=4000)
+    R = np.vstack([R, np.eye(d + 1), (np.eye(d + 1)[:, None] + np.eye(d + 1)[None]).reshape(-1, d + 1) / 2])
+    P = np.einsum("rn,pcnd->pcrd", R, S)
+    assert (dist <= np.linalg.norm(P - X[:, None, None], axis=-1).min(-1) + 1e-12).all()

@@ -148,7 +148,8 @@ class InteriorMesh:
         """Simplex and barycentric coordinates of points given in the unit frame.
 
         Points outside every simplex (outside the cage, or in a sliver between a non-conforming mesh
-        and the cage) get the nearest candidate simplex with barycentrics clamped to it.
+        and the cage) get the barycentrics of the nearest point of the nearest candidate simplex,
+        so that ``B @ corners`` is off by the point's distance from the mesh, no more.
 
         Returns
         -------
@@ -190,6 +191,17 @@ class InteriorMesh:
                 break
             todo = todo[~done]
             k *= 4
+        out = np.flatnonzero(best_min < -1e-10)
+        if out.size:  # the nearest point of the nearest simplex (clamped barycentrics of a sliver
+            # had given the coordinates of a point far along it: 4e-3 off for a point 1e-7 outside)
+            kk = min(k, m, 64)
+            for part in np.array_split(out, -(-out.size // 2048)):  # bounded memory for many points
+                _, cand = tree.query(Xn[part], k=kk)
+                cand = cand.reshape(len(part), kk)
+                Bc, dist = _closest_in_simplices(Xn[part], self.Vn[self.T[cand]])
+                j = dist.argmin(1)
+                r = np.arange(len(part))
+                idx[part], B[part] = cand[r, j], Bc[r, j]
         B = np.clip(B, 0.0, None)
         B /= B.sum(1, keepdims=True)
         if return_inside:
@@ -200,6 +212,41 @@ class InteriorMesh:
         """P1 interpolation of per-vertex ``values`` (n_vertices, k) at unit-frame points -> (n, k)."""
         idx, B = self.locate(Xn)
         return np.einsum("pc,pck->pk", B, values[self.T[idx]])
+
+
+def _closest_in_simplices(X: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Barycentric coordinates (p, c, d+1) of the point nearest to X[i] (p, d) in each simplex
+    S[i, j] (p, c, d+1, d), and its distance (p, c). The nearest point lies inside some face of
+    the simplex (a corner, an edge, a triangle, ...), where it is the projection onto that face's
+    span with every barycentric >= 0: every face is tried (7 in 2D, 15 in 3D), the nearest such
+    projection kept."""
+    p, c, n, d = S.shape
+    best_B = np.zeros((p, c, n))
+    best = np.full((p, c), np.inf)
+    for mask in range(1, 1 << n):
+        face = [i for i in range(n) if mask >> i & 1]
+        A = S[:, :, face]  # (p, c, s, d)
+        base, E = A[:, :, 0], A[:, :, 1:] - A[:, :, :1]  # (p, c, s-1, d) edges from the first corner
+        y = X[:, None, :] - base
+        if len(face) > 1:
+            G = np.einsum("pcid,pcjd->pcij", E, E)
+            ok = np.abs(np.linalg.det(G)) > 1e-300
+            G[~ok] = np.eye(len(face) - 1)
+            t = np.linalg.solve(G, np.einsum("pcid,pcd->pci", E, y)[..., None])[..., 0]  # (p, c, s-1)
+            b = np.concatenate([1.0 - t.sum(-1, keepdims=True), t], axis=-1)
+            ok &= b.min(-1) >= 0.0
+            proj = base + np.einsum("pci,pcid->pcd", t, E)
+        else:
+            b = np.ones((p, c, 1))
+            ok = np.ones((p, c), bool)
+            proj = base
+        dist = np.linalg.norm(X[:, None, :] - proj, axis=-1)
+        take = ok & (dist < best)
+        best = np.where(take, dist, best)
+        full = np.zeros((p, c, n))
+        full[..., face] = b
+        best_B[take] = full[take]
+    return best_B, best
 
 
 # ---------------------------------------------------------------------- construction
