@@ -128,7 +128,7 @@ def test_local_batch_equals_single_commands_and_rerun_does_no_work(assets, tmp_p
     s = summary_of(out)
     assert [s[n]["status"] for n in ("ginger", "sphere", "ginger_wtv", "broken")] == ["done"] * 3 + ["failed"]
     assert "intersects itself" in s["broken"]["error"] and "\n" not in s["broken"]["error"]
-    assert s["broken"]["error"].startswith("simplices: ")
+    assert s["broken"]["error"].startswith("inputs: cage: ")  # refused as the job starts, before any step
     assert "broken: failed" in err and "ginger: done" in err  # per-job status lines
     assert set(s["ginger"]["outputs"]) == {f"ginger/{f}" for f in (
         "simplices.json", "model.vbc", "finetuned_ginger_pose.vbc", "binding.npz", "deformed_ginger_pose.obj",
@@ -223,10 +223,17 @@ def test_interrupted_step_resumes(assets, tmp_path, capsys):
     ('[[job]]\nname = "a"\ncage = "{cage}"\nfigures = ["coords"]\nfigure_vertices = [0, 999]\n',
      "job 'a' (#1): figure_vertices: vertex 999 is out of range; the cage has"),
     ('[[job]]\nname = "a"\ncage = "{mesh}"\nfigures = ["coords"]\n', "job 'a' (#1): cage:"),
+    ('[defaults]\ncolour = 1\n[[job]]\nname = "a"\ncage = "{cage}"\n', "defaults: colour: unknown key"),
+    ('[[job]]\nname = "summary.json"\ncage = "{cage}"\n', "name: 'summary.json' is the batch's own"),
+    ('[[job]]\nname = "a"\ncage = "."\n', "job 'a' (#1): cage: .: is a folder"),
+    ('[[job]]\nname = "a"\ncage = "{cage}"\nmesh = "{mesh}"\ndeform = ["{pose}", "{pose_arap}"]\n'
+     'finetune = ["{pose}"]\n', "steps deform_arap:x and deform:x_arap would both write deformed_x_arap.obj"),
 ])
 def test_bad_jobs_file_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, body, where):
     jf = tmp_path / "jobs.toml"
-    jf.write_text(body.format(cage=G_CAGE, mesh=G_MESH))
+    for name in ("x", "x_arap"):
+        shutil.copy(G_CAGE, tmp_path / f"{name}.txt")
+    jf.write_text(body.format(cage=G_CAGE, mesh=G_MESH, pose=tmp_path / "x.txt", pose_arap=tmp_path / "x_arap.txt"))
     out = tmp_path / "out"
     rc, _, err = run_cli(["batch", jf, "-o", out], capsys)
     assert rc == 2
@@ -250,6 +257,9 @@ def test_bad_engine_flags(tmp_path, capsys):
     jf = write_jobs(tmp_path / "jobs.toml", [{"name": "a", "cage": str(G_CAGE)}])
     rc, _, err = run_cli(["batch", jf, "-o", tmp_path / "o", "--workers", "0"], capsys)
     assert rc == 2 and "--workers 0" in error_line(err)
+    rc, _, err = run_cli(["batch", jf, "-o", tmp_path / "o", "--workers", str(2**31)], capsys)  # was a traceback
+    assert rc == 2 and "--workers 2147483648: must be 1 to 4096" in error_line(err)
+    assert not (tmp_path / "o").exists()
     rc, _, err = run_cli(["batch", jf, "-o", tmp_path / "o", "--address", "127.0.0.1:1"], capsys)
     assert rc == 2 and "--engine ray" in error_line(err)
 
@@ -388,3 +398,57 @@ def test_ray_cluster_batch_equals_single_commands_survives_killed_worker(assets,
     s3 = summary_of(out2)
     assert [s3[j["name"]]["status"] for j in jobs[:3]] == ["skipped"] * 3
     assert mtimes(out2) == before
+
+
+def test_an_input_inside_the_outputs_is_refused_before_anything_runs(tmp_path, capsys):
+    """A mesh kept at OUTDIR/j/deformed_x.obj was overwritten by job j's own deform step (and the
+    next rerun failed on it): refused in one line, nothing written."""
+    out = tmp_path / "out"
+    (out / "j").mkdir(parents=True)
+    shutil.copy(G_MESH, out / "j" / "deformed_x.obj")
+    shutil.copy(G_CAGE, tmp_path / "x.txt")
+    before = (out / "j" / "deformed_x.obj").read_bytes()
+    jf = write_jobs(tmp_path / "jobs.toml", [{"name": "j", "cage": str(G_CAGE), "mesh": str(out / "j" / "deformed_x.obj"),
+                                             "deform": [str(tmp_path / "x.txt")], **TINY}])
+    rc, _, err = run_cli(["batch", jf, "-o", out, "-q"], capsys)
+    assert rc == 2 and "job 'j': mesh:" in error_line(err) and "is written by job 'j''s deform:x step" in err
+    assert (out / "j" / "deformed_x.obj").read_bytes() == before and not (out / "summary.json").exists()
+
+
+def test_a_job_with_a_bad_pose_fails_as_it_starts_and_a_corrupt_output_is_redone(tmp_path, capsys):
+    """A pose of another size failed only after the job's fit; now before any step, while the other
+    jobs run. A truncated output of a done step (same inputs) was trusted by the rerun; now its
+    digest differs and the step runs again."""
+    np.savetxt(tmp_path / "short.txt", np.loadtxt(G_CAGE)[:-1])
+    jf = write_jobs(tmp_path / "jobs.toml", [{"name": "bad", "cage": str(G_CAGE), "mesh": str(G_MESH),
+                                             "deform": [str(tmp_path / "short.txt")]},
+                                            {"name": "good", "cage": str(G_CAGE), "simplices": False}],
+                    defaults=TINY)
+    out = tmp_path / "out"
+    rc, _, err = run_cli(["batch", jf, "-o", out, "-q"], capsys)
+    s = summary_of(out)
+    assert rc == 1 and s["bad"]["error"].startswith("inputs: deform: ") and s["good"]["status"] == "done"
+    assert error_line(err).startswith("vbc: error: job 'bad' failed: inputs: deform: ")  # -q still says why
+    assert not (out / "bad" / "model.vbc").exists()
+    model = out / "good" / "model.vbc"
+    data = model.read_bytes()
+    model.write_bytes(data[:1000])
+    rc, _, err = run_cli(["batch", jf, "-o", out, "-q"], capsys)
+    s = summary_of(out)
+    assert [x["status"] for x in s["good"]["steps"]] == ["done"] and len(model.read_bytes()) == len(data)
+    from vbc import load_model
+
+    assert load_model(model).cage.n_vertices == len(np.loadtxt(G_CAGE))
+
+
+def test_a_cuda_job_on_a_ray_cluster_without_gpus_is_refused_not_left_waiting(tmp_path, capsys):
+    """Its train task asked for a GPU that no node has: Ray waited for one forever."""
+    pytest.importorskip("ray", reason="Ray is not installed (pip install 'vbc[ray]')")
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    jf = write_jobs(tmp_path / "jobs.toml", [{"name": "g", "cage": str(G_CAGE), "device": "cuda", **TINY}])
+    rc, _, err = run_cli(["batch", jf, "-o", tmp_path / "out", "--engine", "ray", "--workers", "1", "-q"], capsys)
+    assert rc == 2 and "job 'g': device: 'cuda', but the Ray cluster has no GPU" in error_line(err)
+    assert not (tmp_path / "out").exists()

@@ -1,7 +1,10 @@
 """The JOBS file: a TOML list of ``[[job]]`` tables, read and checked field by field.
 
 Every problem is one line naming the job and the field (:class:`JobsFileError`, exit 2 on the
-CLI); nothing runs until the whole file is valid. Paths are relative to the JOBS file.
+CLI); nothing runs until the whole file is valid (its keys, values, paths and planned outputs). The
+files' contents (a cage that does not validate, a mesh outside its cage, a pose of another size, a
+CUDA device this machine lacks) fail their own job as it starts, before its fit
+(:func:`check_inputs`), while the other jobs run. Paths are relative to the JOBS file.
 
 Keys of a job (a ``[defaults]`` table may set any of them except ``name``):
 
@@ -25,7 +28,7 @@ Keys of a job (a ``[defaults]`` table may set any of them except ``name``):
 ``figure_vertices``       cage vertices drawn by the ``coords`` figure (default ``[0]``)
 ``device``                ``cpu`` | ``cuda`` | ``auto`` for the fits (default ``cpu``)
 ``num_cpus``              CPUs the job's tasks ask for (default 1)
-``retries``               times a task whose worker died is retried (Ray; default 3)
+``retries``               times a job (Ray: a task) whose worker died is run again (default 3)
 ``export``                formats of ``vbc export`` (``glb``, ``gltf``, ``usd`` ...): ``skinned.<ext>``,
                           the ``deform`` cages as its keyframes (needs ``mesh``)
 ========================  ==========================================================================
@@ -120,12 +123,16 @@ def load_jobs(path) -> list[Job]:
     import tomllib
 
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise JobsFileError(f"{p}: no such JOBS file; check the path")
+    if p.is_dir():
+        raise JobsFileError(f"{p}: is a folder; give the JOBS file (TOML)")
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        data = tomllib.loads(p.read_bytes().decode("utf-8"))  # a pipe too (read once)
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise JobsFileError(f"{p}: not a valid TOML file: {str(e).splitlines()[0]}")
+    except OSError as e:
+        raise JobsFileError(f"{p}: cannot read the JOBS file ({e.strerror or e})")
     unknown = sorted(set(data) - {"job", "defaults"})
     if unknown:
         raise JobsFileError(f"{p}: unknown top-level key {unknown[0]!r}; use [[job]] tables and an "
@@ -135,6 +142,9 @@ def load_jobs(path) -> list[Job]:
         raise JobsFileError(f"{p}: [defaults] must be a table")
     if "name" in defaults:
         raise JobsFileError(f"{p}: defaults: name: each job needs its own name")
+    unknown = sorted(set(defaults) - KEYS)
+    if unknown:
+        raise JobsFileError(f"{p}: defaults: {unknown[0]}: unknown key; known keys: {', '.join(sorted(KEYS))}")
     tables = data.get("job")
     if isinstance(tables, dict):
         raise JobsFileError(f"{p}: [job] is a single table; write each job as [[job]] (double brackets)")
@@ -146,8 +156,28 @@ def load_jobs(path) -> list[Job]:
         if job.name in seen:
             raise JobsFileError(f"{p}: job {job.name!r} (#{i}): name: already used by job #{seen[job.name]}")
         seen[job.name] = i
+        _check_outputs(p, i, job)
         jobs.append(job)
     return jobs
+
+
+RESERVED = ("summary.json", "summary.md")
+"""Files ``vbc batch`` writes in OUTDIR itself: no job may be named so."""
+
+
+def _check_outputs(p: Path, i: int, job: Job) -> None:
+    """JobsFileError where two steps of ``job`` would write one file (a deform cage named
+    ``x_arap`` beside ``x`` fine-tuned: both ``deformed_x_arap.obj``)."""
+    from .steps import plan
+
+    owner: dict[str, str] = {}
+    for step in plan(job, Path("/job")):
+        for f in step.outputs:
+            if f in owner:
+                key = "finetune" if "arap" in step.name or "arap" in owner[f] else "deform"
+                raise JobsFileError(f"{p}: job {job.name!r} (#{i}): {key}: steps {owner[f]} and {step.name} would "
+                                    f"both write {f}; rename one of the deformed cages")
+            owner[f] = step.name
 
 
 def _check_job(p: Path, i: int, t: dict) -> Job:
@@ -169,6 +199,8 @@ def _check_job(p: Path, i: int, t: dict) -> Job:
         raise bad("name", f"required: {rule}")
     if not isinstance(name, str) or not NAME_RE.match(name):
         raise bad("name", f"{name!r} is not a folder name: use {rule}")
+    if name.lower() in RESERVED:
+        raise bad("name", f"{name!r} is the batch's own {name.lower()} in OUTDIR; name the job otherwise")
 
     def setting(key, e: VBCError):
         # a SettingError names the vbc fit flag to change; here the fix is the JOBS key itself,
@@ -191,6 +223,8 @@ def _check_job(p: Path, i: int, t: dict) -> Job:
         if not isinstance(v, str) or not v:
             raise bad(key, f"must be a file path (a string), got {v!r}")
         f = (p.parent / v).resolve()
+        if f.is_dir():
+            raise bad(key, f"{v}: is a folder, not a file (paths are relative to the JOBS file)")
         if not f.is_file():
             raise bad(key, f"{v}: no such file (paths are relative to the JOBS file)")
         return str(f)
@@ -293,3 +327,35 @@ def _check_job(p: Path, i: int, t: dict) -> Job:
                figure_vertices=tuple(fv), device=device, num_cpus=num_cpus, retries=retries,
                export=export)
 
+
+def check_inputs(job: Job) -> None:
+    """VBCError ("key: what is wrong") unless the job's cage, mesh and poses are what its steps
+    will accept (read as they read them: the cage, the mesh inside it, each pose the cage's size)
+    and its device exists here. Run as a job starts, so that a bad file fails the job at once
+    instead of after its fit, while the other jobs run."""
+    from ..geometry.io import read_cage, read_deformed_cage, read_interior_mesh
+
+    def first(e):
+        return str(e).splitlines()[0]
+
+    try:
+        cage = read_cage(job.cage)
+    except VBCError as e:
+        raise VBCError(f"cage: {first(e)}")
+    if job.mesh is not None:
+        try:
+            read_interior_mesh(job.mesh, cage)
+        except VBCError as e:
+            raise VBCError(f"mesh: {first(e)}")
+    for key, poses in (("deform", job.deform), ("finetune", job.finetune)):
+        for x in poses:
+            try:
+                read_deformed_cage(x, cage)
+            except VBCError as e:
+                raise VBCError(f"{key}: {first(e)}")
+    if job.device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise VBCError(f"device: {job.device!r}, but this machine has no CUDA GPU (torch sees none); use "
+                           "device = \"cpu\" or \"auto\"")

@@ -25,6 +25,8 @@ ENGINES = ("local", "ray")
 PROBE_S = 5.0
 """Seconds to wait for a TCP answer from ``--address`` before Ray is asked to join it."""
 INTERRUPTED = "interrupted; rerun the batch to resume"
+MAX_WORKERS = 4096
+"""The most local processes or local Ray CPUs (``--workers``; as a job's ``num_cpus``)."""
 
 
 def _blank(job: Job, error: str) -> dict:
@@ -45,29 +47,56 @@ def _init_worker(threads: int) -> None:
 
 
 def _run_local(jobs, outdir, workers, on_done):
+    """Each job a task of a process pool. A worker that dies (killed, out of memory) breaks the
+    pool and every task in it: the jobs that had not finished run again in a new pool, and a job
+    that was running (its :data:`~vbc.batch.steps.RUNNING` marker is there) counts an attempt,
+    failing after its ``retries``."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
+    from .steps import RUNNING
+
     threads = max(1, (os.cpu_count() or 1) // workers)
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=_init_worker, initargs=(threads,))
-    futs = {ex.submit(run_phase, j.as_dict(), str(outdir)): j for j in jobs}
-    try:
-        for f in as_completed(futs):
-            try:
-                on_done(f.result())
-            except BrokenProcessPool:
-                on_done(_blank(futs[f], "its worker process died"))
-        ex.shutdown()
-    except KeyboardInterrupt:
-        procs = list((getattr(ex, "_processes", None) or {}).values())
-        ex.shutdown(wait=False, cancel_futures=True)
-        for p in procs:  # steps in flight are lost (their outputs are written atomically)
-            p.terminate()
-        for p in procs:
-            p.join(5)
-        raise
+    # a killed worker leaves its semaphores to multiprocessing's resource tracker, which warns about
+    # them at exit (two lines after the summary): the tracker is started with this environment
+    quiet_tracker = "ignore::UserWarning:multiprocessing.resource_tracker"
+    if quiet_tracker not in os.environ.get("PYTHONWARNINGS", ""):
+        os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [os.environ.get("PYTHONWARNINGS"), quiet_tracker]))
+    deaths = {j.name: 0 for j in jobs}
+    for j in jobs:  # markers an earlier, killed batch left
+        (Path(outdir) / j.name / RUNNING).unlink(missing_ok=True)
+    todo = list(jobs)
+    while todo:
+        ex = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_init_worker, initargs=(threads,))
+        futs = {ex.submit(run_phase, j.as_dict(), str(outdir)): j for j in todo}
+        broken = []
+        try:
+            for f in as_completed(futs):
+                try:
+                    on_done(f.result())
+                except BrokenProcessPool:
+                    broken.append(futs[f])
+            ex.shutdown()
+        except KeyboardInterrupt:
+            procs = list((getattr(ex, "_processes", None) or {}).values())
+            ex.shutdown(wait=False, cancel_futures=True)
+            for p in procs:  # steps in flight are lost (their outputs are written atomically)
+                p.terminate()
+            for p in procs:
+                p.join(5)
+            raise
+        todo = []
+        for j in broken:
+            marker = Path(outdir) / j.name / RUNNING
+            if marker.exists():  # it was running when a worker died
+                deaths[j.name] += 1
+                marker.unlink(missing_ok=True)
+            if deaths[j.name] > j.retries:
+                on_done(_blank(j, f"its worker process died ({deaths[j.name]} times; out of memory, or killed)"))
+            else:
+                todo.append(j)
 
 
 # --------------------------------------------------------------------------- ray engine
@@ -126,6 +155,11 @@ def _run_ray(jobs, outdir, workers, address, on_done):
     except Exception as e:  # noqa: BLE001 - ConnectionError and Ray's own errors
         raise VBCError(f"cannot start or join Ray{f' at {address}' if address else ''}: "
                        f"{str(e).splitlines()[0] if str(e) else type(e).__name__}")
+    need = next((j for j in jobs if j.num_gpus), None)
+    if need is not None and not ray.cluster_resources().get("GPU", 0):
+        ray.shutdown()
+        raise VBCError(f"job {need.name!r}: device: {need.device!r}, but the Ray cluster has no GPU (its tasks "
+                       "would wait for one forever); use device = \"cpu\" or \"auto\", or join a cluster with GPUs")
     task = ray.remote(vbc_batch_phase)
     refs = {}
     try:
@@ -150,6 +184,32 @@ def _run_ray(jobs, outdir, workers, address, on_done):
         raise
     finally:
         ray.shutdown()  # disconnects from a cluster; stops the instance started here
+
+
+# --------------------------------------------------------------------------- checks
+def check_outputs_spare_inputs(jobs: list[Job], outdir: Path) -> None:
+    """VBCError where a job's input file is a file some job writes under ``outdir`` (a mesh kept
+    at ``OUTDIR/j/deformed_x.obj`` that job j's deform step would overwrite, or another job's
+    output, which the jobs, running at once, would race on)."""
+    from .steps import plan
+
+    written = {}
+    for j in jobs:
+        jobdir = (outdir / j.name).resolve()
+        for step in plan(j, jobdir):
+            for f in step.outputs:
+                written[str(jobdir / f)] = (j.name, step.name)
+    for f in ("summary.json", "summary.md"):
+        written[str((outdir / f).resolve())] = ("", "summary")
+    for j in jobs:
+        for key, paths in (("cage", [j.cage]), ("mesh", [j.mesh] if j.mesh else []), ("deform", j.deform),
+                           ("finetune", j.finetune)):
+            for x in paths:
+                w = written.get(str(Path(x).resolve()))
+                if w is not None:
+                    who = "the batch's summary" if not w[0] else f"job {w[0]!r}'s {w[1]} step"
+                    raise VBCError(f"job {j.name!r}: {key}: {x} is written by {who} in {outdir}; keep the "
+                                   "inputs outside the jobs' output folders (or give another -o)")
 
 
 # --------------------------------------------------------------------------- batch
@@ -185,8 +245,8 @@ def run_batch(jobs: list[Job], outdir, engine: str = "local", workers: int | Non
 
     if engine not in ENGINES:
         raise VBCError(f"unknown engine {engine!r}; use local or ray")
-    if workers is not None and workers < 1:
-        raise VBCError(f"--workers {workers}: must be at least 1")
+    if workers is not None and not 1 <= workers <= MAX_WORKERS:
+        raise VBCError(f"--workers {workers}: must be 1 to {MAX_WORKERS}")
     if address and engine != "ray":
         raise VBCError("--address joins a Ray cluster: add --engine ray")
     if engine == "ray":
@@ -194,6 +254,8 @@ def run_batch(jobs: list[Job], outdir, engine: str = "local", workers: int | Non
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():
         raise VBCError(f"{outdir}: exists and is not a folder; give a folder for -o")
+    check_outputs_spare_inputs(jobs, outdir)
+    made = not outdir.exists()
     outdir.mkdir(parents=True, exist_ok=True)
     n_cpu = os.cpu_count() or 1
     t0 = time.perf_counter()
@@ -220,6 +282,13 @@ def run_batch(jobs: list[Job], outdir, engine: str = "local", workers: int | Non
             _run_ray(jobs, outdir, workers or n_cpu, address, on_done)
     except KeyboardInterrupt:
         interrupted = True
+    except VBCError:  # the engine could not start (nothing ran): leave no empty OUTDIR behind
+        if made and not records:
+            try:
+                outdir.rmdir()
+            except OSError:
+                pass
+        raise
     finally:
         bar.close()
     summary = {"jobs": [records.get(j.name) or _blank(j, INTERRUPTED) for j in jobs], "engine": engine,

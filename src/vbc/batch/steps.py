@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
 import time
 import warnings
 from contextlib import redirect_stdout
@@ -24,9 +25,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import VBCError, is_interrupt
-from .jobs import Job
+from .jobs import Job, check_inputs
 
 STATE_FILE = ".batch-state.json"
+RUNNING = ".batch-running"
+"""Present in a job's folder while a process runs the job (the local engine retries a job whose
+worker died while it ran)."""
 PHASES = ("train", "apply")
 
 
@@ -214,7 +218,18 @@ def run_phase(job_dict: dict, outdir: str, phase: str | None = None, previous: d
     jobdir = Path(outdir) / job.name
     t0 = time.perf_counter()
     try:
-        jobdir.mkdir(parents=True, exist_ok=True)
+        if jobdir.exists() and not jobdir.is_dir():
+            raise StepFailed(f"{jobdir} exists and is not a folder (the job's outputs go there); move it away")
+        try:
+            jobdir.mkdir(parents=True, exist_ok=True)
+            (jobdir / RUNNING).write_text(str(os.getpid()))
+        except OSError as e:
+            raise StepFailed(f"cannot make the job's folder {jobdir} ({e.strerror or e})")
+        if phase in (None, "train"):
+            try:
+                check_inputs(job)
+            except VBCError as e:
+                raise StepFailed(f"inputs: {str(e).splitlines()[0]}")
         state = load_state(jobdir)
         for step in plan(job, jobdir):
             if phase is not None and step.phase != phase:
@@ -225,18 +240,20 @@ def run_phase(job_dict: dict, outdir: str, phase: str | None = None, previous: d
             except OSError as e:
                 raise StepFailed(f"{step.name}: cannot read an input: {e}")
             old = state["steps"].get(step.name)
-            if old and old.get("key") == key and all((jobdir / f).is_file() for f in step.outputs):
+            if old and old.get("key") == key and _outputs_intact(jobdir, step, old):
                 status, result = "skipped", old.get("result", {})
             else:
                 try:
                     result = run_command(step.argv)
-                except StepFailed as e:
-                    raise StepFailed(f"{step.name}: {e}")
-                if step.report:
-                    _write_json(jobdir / step.report, result)
-                state["steps"][step.name] = {"key": key, "outputs": step.outputs, "result": result,
-                                             "seconds": time.perf_counter() - ts}
-                save_state(jobdir, state)
+                    if step.report:
+                        _write_json(jobdir / step.report, result)
+                    state["steps"][step.name] = {"key": key, "outputs": step.outputs, "result": result,
+                                                 "digests": {f: file_digest(jobdir / f) for f in step.outputs
+                                                             if (jobdir / f).is_file()},
+                                                 "seconds": time.perf_counter() - ts}
+                    save_state(jobdir, state)
+                except (StepFailed, VBCError) as e:
+                    raise StepFailed(f"{step.name}: {str(e).splitlines()[0]}")
                 status = "done"
             rec["steps"].append({"name": step.name, "status": status, "seconds": time.perf_counter() - ts})
             rec["results"][step.name] = result
@@ -249,5 +266,22 @@ def run_phase(job_dict: dict, outdir: str, phase: str | None = None, previous: d
         rec["status"], rec["error"] = "failed", "interrupted; rerun the batch to resume"
     except Exception as e:  # noqa: BLE001 - one job's bug must not stop the others
         rec["status"], rec["error"] = "failed", f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+    finally:
+        try:
+            (jobdir / RUNNING).unlink(missing_ok=True)
+        except OSError:  # no folder (it was a file)
+            pass
     rec["seconds"] += time.perf_counter() - t0
     return rec
+
+
+def _outputs_intact(jobdir: Path, step: Step, old: dict) -> bool:
+    """Whether a done step's outputs are still the files it wrote (their digests; a state file
+    from before digests were kept: that they exist). A truncated or edited output runs the
+    step again instead of failing every later step."""
+    digests = old.get("digests")
+    try:
+        return all((jobdir / f).is_file() and (digests is None or file_digest(jobdir / f) == digests.get(f))
+                   for f in step.outputs)
+    except OSError:
+        return False

@@ -37,7 +37,11 @@ def run(args) -> int:
         n = sum(r["status"] != "failed" for r in summary["jobs"])
         print(f"vbc: interrupted: {n} of {len(jobs)} jobs finished; finished steps are kept, rerun the same "
               f"command to resume", file=sys.stderr)
-    elif not args.quiet:
+    elif args.quiet:  # no progress, but why a job failed (exit 1) is still said
+        for r in summary["jobs"]:
+            if r["status"] == "failed":
+                print(f"vbc: error: job {r['name']!r} failed: {r['error']}", file=sys.stderr)
+    else:
         n = {s: sum(r["status"] == s for r in summary["jobs"]) for s in ("done", "skipped")}
         print(f"{len(jobs)} jobs in {summary['seconds']:.1f} s: {n['done']} done, {n['skipped']} unchanged, "
               f"{n_failed} failed; summary in {args.output}/summary.md")
