@@ -433,3 +433,20 @@ def test_a_file_after_an_option_gets_a_hint(tmp_path, capsys):
     line = error_line(capsys.readouterr().err)
     assert e.value.code == 2 and "unrecognized arguments: mesh.obj" in line
     assert "give every file before the options" in line
+
+
+def test_json_output_is_strict_json_with_non_finite_numbers_as_null(capsys):
+    """A diverged run's energy was written as a bare Infinity, which strict JSON readers refuse."""
+    import json
+
+    import numpy as np
+
+    from vbc.cli.common import emit_json
+
+    emit_json({"a": float("inf"), "b": [np.float32("nan"), 1.5], "c": {"d": -np.inf}, "e": np.arange(2)})
+    out = capsys.readouterr().out
+
+    def refuse(name):
+        raise ValueError(name)
+
+    assert json.loads(out, parse_constant=refuse) == {"a": None, "b": [None, 1.5], "c": {"d": None}, "e": [0, 1]}

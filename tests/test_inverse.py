@@ -160,7 +160,32 @@ def test_cli_invert(sphere, tmp_path, capsys):
                         (["--target", tgt, "--cage-only", "--cage-out", tmp_path / "c.txt"], "c.txt"),
                         (["--target", tgt, "--cage-only", "--batch", "0"], "--batch"),
                         (["--target", tgt, "--cage-only", "--seed", "-2"], "seed"),
-                        (["--target", tgt, "-o", tmp_path / "d.vbc", "--cage-only"], "directory")):
+                        (["--target", tgt, "-o", tmp_path / "d.vbc", "--cage-only"], "directory"),
+                        (["--target", tgt, "--cage-only", "--samples", str(10**20)], "in 1..10,000,000"),
+                        (["--target", tgt, "--cage-only", "--samples", str(2**31)], "in 1..10,000,000")):
         rc, _, err = run_cli(base + extra, capsys)
         assert rc == 2 and what in error_line(err)
     assert not c3.exists()
+
+
+def test_cli_invert_writes_its_model_and_cage_together_or_neither(sphere, tmp_path, capsys, monkeypatch):
+    """The cage was written before the model, so a full disk left a cage beside no model."""
+    import vbc.geometry.io as vio
+    from vbc.errors import VBCError
+
+    cage, mesh, vs, V_true = sphere
+    src = tmp_path / "m.vbc"
+    VBCModel(vs, small_config(), seed=0).save(src)
+    tgt = tmp_path / "target.obj"
+    write_mesh(tgt, mesh.V * 1.05, mesh.F)
+
+    def full(*a, **k):
+        raise VBCError("cage2.obj: writing failed (No space left on device); nothing was written")
+
+    monkeypatch.setattr(vio, "write_mesh", full)
+    out, c2 = tmp_path / "m2.vbc", tmp_path / "cage2.obj"
+    rc, _, err = run_cli(["invert", src, "--mesh", bundled("3d/sphere_mesh.obj"), "--target", tgt, "--cage-out", c2,
+                          "-o", out, "--steps", "2", "--global-steps", "2", "--cage-steps", "2", "--batch", "64",
+                          "--samples", "500", "-q"], capsys)
+    assert rc == 2 and "No space left" in error_line(err)
+    assert not out.exists() and not c2.exists() and not list(tmp_path.glob(".m2.vbc*"))

@@ -99,7 +99,10 @@ def test_loop_stops_on_non_finite_parameters_and_keeps_the_best_finite_ones():
 
     loop = AdamLoop([p], 0.1, 60, lambda: 0.0 if not torch.isfinite(p) else abs(float(p) - 1.0), 5,
                     callback=lambda step, _: seen.setdefault(step, float(p.detach())))
-    rep = loop.run(loss)
+    from vbc.errors import VBCWarning
+
+    with pytest.warns(VBCWarning, match="training diverged at step 10 .* kept the parameters of step 5"):
+        rep = loop.run(loss)  # said by the loop, for the API as for the CLI
     assert rep.stopped_by == "diverged" and rep.steps_done == 10
     assert [s for s, _ in rep.history] == [0, 5, 10] and rep.history[-1][1] == float("inf")
     assert rep.best_step == 5 and float(p.detach()) == seen[5]  # an evaluate() of 0 for NaN is not believed
@@ -426,3 +429,12 @@ def test_a_seeded_fit_is_the_same_whether_its_kernels_compile_or_load(tmp_path):
     compiled, cached = (r.stdout.split()[-1] for r in runs)
     assert any((tmp_path / "numba-cache").rglob("*.nbi")), "the first run wrote no kernel cache"
     assert compiled == cached
+
+
+def test_a_fit_that_diverges_from_the_start_is_an_error_in_the_api_too():
+    """vbc.fit returned the untrained model without a word; the CLI alone refused it."""
+    import vbc
+    from vbc.errors import VBCError
+
+    with pytest.raises(VBCError, match=r"training diverged: .* no checkpoint improved on the start; lower lr \(--lr\)"):
+        vbc.fit(vbc.make_cage([[0, 0], [1, 0], [1, 1], [0, 1]]), steps=3, batch=64, lr=1e300)

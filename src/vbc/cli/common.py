@@ -61,8 +61,23 @@ def _default(o):
     raise TypeError(type(o).__name__)
 
 
+def _finite(o):
+    """``o`` with NaN and infinite floats as None: JSON has no such numbers (``json.dumps`` writes
+    ``Infinity``, which strict readers refuse); a diverged run's energy is then null."""
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _finite(o.tolist())
+    if isinstance(o, (float, np.floating)):
+        return float(o) if np.isfinite(o) else None
+    return o
+
+
 def emit_json(obj: dict) -> None:
-    print(json.dumps(obj, default=_default))
+    """Print ``obj`` as one line of strict JSON (non-finite numbers as null)."""
+    print(json.dumps(_finite(obj), default=_default, allow_nan=False))
 
 
 class Timer:
@@ -116,22 +131,6 @@ def check_fps(fps: float) -> None:
     from ..applications.animate import check_fps as check
 
     check(fps, "--fps")
-
-
-def check_diverged(rep, flag: str = "--lr") -> None:
-    """After a fit / fine-tuning whose loop stopped because its parameters became NaN or infinite
-    (``rep.stopped_by == "diverged"``): an error if no checkpoint improved on the start (nothing
-    is written), else one warning line (the best finite checkpoint is kept and saved)."""
-    from ..errors import VBCError
-
-    if getattr(rep, "stopped_by", None) != "diverged":
-        return
-    if rep.best_step == 0:
-        raise VBCError(f"training diverged: the parameters became NaN or infinite by step {rep.steps_done} "
-                       f"and no checkpoint improved on the start; lower {flag}")
-    print(f"vbc: warning: training diverged at step {rep.steps_done} (NaN or infinite parameters); kept "
-          f"the model of step {rep.best_step}, the best finite checkpoint; a lower {flag} may do better",
-          file=sys.stderr)
 
 
 def check_writable_dir(folder) -> None:

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import VBCError
-from .common import Timer, add_output_flags, check_diverged, check_output_path, emit_json, resolve_device
+from .common import Timer, add_output_flags, check_output_path, emit_json, resolve_device
 
 MODEL_EXTS = (".vbc", ".safetensors")
 
@@ -109,7 +109,6 @@ def run_finetune(args) -> int:
     quiet = args.quiet or args.json
     with Timer() as t:
         model, rep = finetune_arap(model, mesh.V, mesh.F, Vd, seed=args.seed, quiet=quiet, **given)
-    check_diverged(rep)
     model.meta["finetune"].update(mesh=Path(args.mesh).name, deformed_cage_file=Path(args.deformed_cage).name,
                                   source_model=Path(args.model).name)
     model.save(args.output)
@@ -153,12 +152,17 @@ def run_invert(args) -> int:
     with Timer() as t:
         model, Vd, rep = invert_deformation(model, mesh.V, mesh.F, target.V, cage_only=args.cage_only,
                                             seed=args.seed, quiet=quiet, **given)
-    write_cage(Vd, model.cage.F)
     if args.output:
+        from ..geometry.io import atomic_path
+
         if not args.cage_only:
             model.meta["finetune"].update(mesh=Path(args.mesh).name, target=Path(args.target).name,
                                           source_model=Path(args.model).name)
-        model.save(args.output)
+        with atomic_path(args.output) as tmp:  # both files or neither (the cage was written first)
+            model.save(tmp)
+            write_cage(Vd, model.cage.F)
+    else:
+        write_cage(Vd, model.cage.F)
     st = rep.stages
     out = {"mode": rep.mode, "cage_out": args.cage_out, "model": args.output,
            "energy_before": rep.energy_before, "energy_after": rep.energy_after,

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import (Timer, add_output_flags, check_diverged, check_output_path, emit_json, resolve_device, spinner,
+from .common import (Timer, add_output_flags, check_output_path, emit_json, resolve_device, spinner,
                      warn_if_float32_is_coarse)
 
 
@@ -73,7 +73,6 @@ def run_fit(args) -> int:
                     lr=args.lr, seed=args.seed, device=dev, quiet=quiet, max_per_vertex=args.max_per_vertex)
     vs = model.vs
     rep = model.report
-    check_diverged(rep)
     model.save(args.output)
     out = {"cage": args.cage, "model": args.output, "dim": cage.dim, "cage_vertices": cage.n_vertices,
            "simplices": int(len(vs.simplices)), "energy": args.energy, "preset": args.preset,

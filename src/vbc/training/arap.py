@@ -164,6 +164,7 @@ def finetune_arap(model: VBCModel, mesh_V, mesh_F, deformed_cage, config: ArapCo
         loop = AdamLoop([{"params": list(model.parameters()), "lr": cfg.lr_net}, {"params": [ft.rot], "lr": cfg.lr_rot}],
                         cfg.lr_net, cfg.steps, ft.energy, cfg.eval_every or cfg.decay_every, lr_decay=cfg.lr_decay,
                         decay_every=cfg.decay_every, desc="finetune arap", quiet=quiet, callback=callback,
+                        hint="lr_net or lr_rot (--lr, --lr-rot)",
                         after_step=(lambda s: ft.refit_rotations() if s % cfg.refit_every == 0 else None)
                         if cfg.refit_every else None)
         r = loop.run(lambda step: ft.loss(*ft.sample(cfg.batch, gen)))

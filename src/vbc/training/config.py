@@ -30,6 +30,10 @@ MAX_SEED = 2 ** 32 - 1
 MAX_STEPS = 10_000_000
 """Most optimizer steps of one run (days on a GPU at the presets' batches); a larger count is a typo."""
 
+MAX_SAMPLES = 10_000_000
+"""Most surface samples of an inverse deformation (``--samples``): each keeps its coordinates
+(K floats) for the whole run, so 2^31 of them asked for tens of GB and the kernel's kill."""
+
 
 def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
@@ -267,7 +271,7 @@ class InverseConfig(_Config):
         for name in ("lr_global", "lr_cage", "lr_net", "lr_decay"):
             check_positive(name, getattr(self, name))
         check_positive("lam", self.lam, flag="--lambda", allow_zero=True)
-        check_int("n_samples", self.n_samples, 1, flag="--samples")
+        check_int("n_samples", self.n_samples, 1, MAX_SAMPLES, flag="--samples")
         for name in ("decay_every", "eval_every"):
             if getattr(self, name) is not None:
                 check_int(name, getattr(self, name), 1)

@@ -187,7 +187,7 @@ def train(model: VBCModel, energy: str, tc: TrainConfig, seed: int = 0, quiet: b
         schedule = warmup_cosine(tc.steps, tc.warmup, tc.lr_final) if tc.schedule == "cosine" else None
         stop = PlateauRule(tc.plateau_window, tc.plateau_tol, tc.min_steps) if tc.stop == "plateau" else None
         with bar.phase("fit: optimizer"):  # torch's Adam imports torch._dynamo the first time (1-2 s)
-            loop = AdamLoop(model.parameters(), tc.lr, tc.steps, checkpoint_energy, tc.eval_every,
+            loop = AdamLoop(model.parameters(), tc.lr, tc.steps, checkpoint_energy, tc.eval_every, hint="lr (--lr)",
                             lr_decay=tc.lr_decay, decay_every=tc.lr_decay_every, desc=f"fit {energy}", quiet=quiet,
                             callback=callback, schedule=schedule, stop=stop)
         r = loop.run(loss)
@@ -228,7 +228,7 @@ def warm_start(model: VBCModel, tc: TrainConfig, pool: SamplePool, seed: int, qu
 
     fixed = torch.arange(min(n, b), device=X.device)  # the first batch
     with bar.phase("warm start: optimizer"):  # torch's first Adam imports torch._dynamo (1-2 s)
-        loop = AdamLoop(model.parameters(), tc.lr, tc.warm_steps, lambda: float(mse(fixed, 0)), tc.warm_steps,
+        loop = AdamLoop(model.parameters(), tc.lr, tc.warm_steps, lambda: float(mse(fixed, 0)), tc.warm_steps, hint="lr (--lr)",
                         desc="warm start", quiet=quiet)
     r = loop.run(step_loss)
     r.seconds = time.perf_counter() - t0

@@ -234,7 +234,7 @@ def _invert(model, mesh_V, mesh_F, target_V, cage_only, cfg: InverseConfig, seed
             history.extend((name, s, v) for s, v in r.history)
 
     def stage(name, params, lr, steps, loss, evaluate, eval_every) -> LoopReport:
-        loop = AdamLoop(params, lr, steps, evaluate, eval_every, lr_decay=cfg.lr_decay,
+        loop = AdamLoop(params, lr, steps, evaluate, eval_every, hint="lam (--lambda) or the rates", lr_decay=cfg.lr_decay,
                         decay_every=cfg.decay_every or steps // 8, desc=f"invert: {name}", quiet=quiet,
                         callback=callback)
         return loop.run(loss)

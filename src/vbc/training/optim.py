@@ -19,12 +19,13 @@ from __future__ import annotations
 import math
 import sys
 import time
+import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import torch
 
-from ..errors import is_interrupt
+from ..errors import VBCError, VBCWarning, is_interrupt
 
 EMA_KEEP, EMA_NEW = 0.95, 0.05
 """Smoothing of the displayed / reported training loss: ema = 0.95 ema + 0.05 loss."""
@@ -155,8 +156,9 @@ class AdamLoop:
 
     def __init__(self, params, lr: float, steps: int, evaluate, eval_every: int, lr_decay: float = 1.0,
                  decay_every: int = 1, desc: str = "optimize", quiet: bool = True, after_step=None,
-                 callback=None, schedule=None, stop=None):
+                 callback=None, schedule=None, stop=None, hint: str = "lr"):
         self.opt = adam(params, lr)
+        self.hint = hint  # what to lower when the run diverges (the settings' names, API and CLI)
         if schedule is None:
             self.sched = torch.optim.lr_scheduler.StepLR(self.opt, step_size=max(1, decay_every), gamma=lr_decay)
         else:
@@ -247,6 +249,13 @@ class AdamLoop:
             self._restore(best_state)
         else:  # interrupted during the first evaluation: the parameters are untouched
             best_loss = math.nan
+        if stopped_by == "diverged":  # said here, once, for the API and the CLI alike
+            if best_step == 0:
+                raise VBCError(f"training diverged: the parameters became NaN or infinite by step {done} and no "
+                               f"checkpoint improved on the start; lower {self.hint}")
+            warnings.warn(VBCWarning(f"training diverged at step {done} (NaN or infinite parameters); kept the "
+                                     f"parameters of step {best_step}, the best finite checkpoint; a lower "
+                                     f"{self.hint} may do better"), stacklevel=2)
         return LoopReport(steps_done=done, best_step=best_step, best_loss=best_loss, stopped_by=stopped_by,
                           train_loss=math.nan if ema is None else ema, seconds=time.perf_counter() - t0,
                           history=history)
