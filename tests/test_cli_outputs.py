@@ -87,10 +87,10 @@ class _Parser:
     def __init__(self, func):
         self.func = func
 
-    def parse_args(self, argv):
+    def parse_known_args(self, argv):
         import argparse
 
-        return argparse.Namespace(func=self.func)
+        return argparse.Namespace(func=self.func), []
 
 
 @pytest.mark.parametrize("device", ["mps", "meta", "xla", "cpu:1"])
@@ -428,11 +428,25 @@ def test_bad_vertices_and_pipe_outputs_are_refused_before_any_method_is_built(tm
 
 
 def test_a_file_after_an_option_gets_a_hint(tmp_path, capsys):
-    with pytest.raises(SystemExit) as e:
-        run_cli(["view", "m.vbc", "--quiet", "mesh.obj"], capsys)
-    line = error_line(capsys.readouterr().err)
-    assert e.value.code == 2 and "unrecognized arguments: mesh.obj" in line
-    assert "give every file before the options" in line
+    rc, _, err = run_cli(["view", "m.vbc", "--quiet", "mesh.obj"], capsys)
+    line = error_line(err)
+    assert rc == 2 and "unrecognized arguments: mesh.obj" in line
+    assert "give every file before the options" in line and "see 'vbc view --help'" in line
+
+
+@pytest.mark.parametrize("argv, line", [
+    (["compare", "c.txt", "--view", "1,1"], "vbc: error: compare: no option --view; see 'vbc compare --help'"),
+    (["eval", "m.vbc", "p.npy", "-o", "x.npy", "--steps", "5"], "vbc: error: eval: no option --steps; see 'vbc eval --help'"),
+    (["plot", "coords", "m.vbc", "--vertices", "0", "-o", "a.png", "--fps=3"], "vbc: error: plot coords: no option --fps; see 'vbc plot coords --help'"),
+    (["batch", "j.toml", "-o", "o", "--strict"], "vbc: error: batch: no option --strict; see 'vbc batch --help'"),
+    ([], "vbc: error: give a command; see 'vbc --help'"),
+    (["plot"], "vbc: error: give a figure; see 'vbc plot --help'"),
+])
+def test_an_unknown_option_or_no_command_is_one_line_naming_the_command(capsys, argv, line):
+    """The top parser answered for its sub-commands ('vbc --help', a hint about file order), and
+    no command printed the 27-line usage."""
+    rc, out, err = run_cli(argv, capsys)
+    assert rc == 2 and err == line + "\n" and not out
 
 
 def test_json_output_is_strict_json_with_non_finite_numbers_as_null(capsys):
@@ -450,3 +464,23 @@ def test_json_output_is_strict_json_with_non_finite_numbers_as_null(capsys):
         raise ValueError(name)
 
     assert json.loads(out, parse_constant=refuse) == {"a": None, "b": [None, 1.5], "c": {"d": None}, "e": [0, 1]}
+
+
+def test_an_output_that_is_one_of_the_inputs_is_refused_and_the_input_kept(tmp_path, capsys):
+    """vbc deform ... -o MESH replaced the rest mesh, vbc eval ... -o POINTS the points (exit 0)."""
+    import shutil
+
+    mesh, cage = tmp_path / "m.obj", bundled("3d/sphere_cage.obj")
+    shutil.copy(bundled("3d/sphere_mesh.obj"), mesh)
+    before = mesh.read_bytes()
+    rc, _, err = run_cli(["deform", "--coords", "mvc", "--cage", cage, mesh, bundled("3d/sphere_cage_deformed.obj"),
+                          "-o", mesh], capsys)
+    assert rc == 2 and error_line(err) == (f"vbc: error: {mesh}: is also an input of this command; write the "
+                                           "output to another file, so that the input stays whole")
+    assert mesh.read_bytes() == before
+    pts = tmp_path / "p.npy"
+    np.save(pts, np.zeros((2, 3)))
+    link = tmp_path / "link.npy"
+    link.symlink_to(pts)  # the same file by another name
+    rc, _, err = run_cli(["coords", "mvc", cage, pts, "-o", link], capsys)
+    assert rc == 2 and "is also an input" in error_line(err) and np.load(pts).shape == (2, 3)

@@ -46,7 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_cage_flags(sub) -> None:
     """``--strict`` and ``--domain`` on every command (they set how cages are read)."""
-    for parser in sub.choices.values():
+    for name, parser in sub.choices.items():
+        if name == "batch":  # its cages come from the JOBS file
+            continue
         nested = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
         if nested:
             for a in nested:
@@ -109,17 +111,28 @@ def main(argv=None) -> int:
     try:  # the command modules import torch (seconds): Ctrl-C meanwhile is a clean interrupt too
         with _loading_line(argv):
             parser = build_parser()
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
     except (KeyboardInterrupt, SystemError) as e:  # SystemError: Ctrl-C during a numba call
         return _interrupted(e)
+    if extra:  # named for the command they were given to, with its help
+        cmd = " ".join(getattr(args, k) for k in ("command", "plot_command") if getattr(args, k, None))
+        opt = next((a.split("=", 1)[0] for a in extra if a.startswith("-") and len(a) > 1), None)
+        why = (f"{cmd}: no option {opt}" if opt else
+               f"unrecognized arguments: {' '.join(extra)[:80]} (give every file before the options, e.g. "
+               "'vbc view MODEL MESH --quiet')")
+        print(f"vbc: error: {why}; see 'vbc {cmd} --help'".replace("vbc  ", "vbc "), file=sys.stderr)
+        return 2
     if not getattr(args, "func", None):
-        parser.print_help(sys.stderr)
+        cmd = getattr(args, "command", None)
+        print(f"vbc: error: give a {'figure' if cmd == 'plot' else 'command'}; see 'vbc {cmd + ' ' if cmd else ''}"
+              "--help'", file=sys.stderr)
         return 2
     from .common import warnings_as_lines
 
     from ..geometry.io import cage_options
 
     try:
+        _refuse_output_over_input(args)
         if (getattr(args, "strict", False) or getattr(args, "domain", None) is not None) \
                 and getattr(args, "cage", None) is None:
             flags = " / ".join(f for f, on in (("--strict", args.strict), ("--domain", args.domain is not None))
@@ -149,6 +162,29 @@ def main(argv=None) -> int:
         print(f"vbc: error: {where}{e.strerror or e}; check the path, its permissions and the free disk space",
               file=sys.stderr)
         return 2
+
+
+OUTPUT_DESTS = ("output", "out", "figure", "plot", "cage_out")
+"""The argument names that hold a command's output files (``-o``, ``--figure``, ``--cage-out`` ...)."""
+
+
+def _refuse_output_over_input(args) -> None:
+    """VBCError when an output path is one of the command's input files (``vbc deform M m.obj
+    c2.obj -o m.obj`` replaced the rest mesh; ``vbc eval M p.npy -o p.npy`` the points)."""
+    import os
+
+    outs = [v for k in OUTPUT_DESTS if isinstance(v := getattr(args, k, None), str) and os.path.isfile(v)]
+    if not outs or getattr(args, "command", None) == "batch":  # batch: its OUTDIR, checked by the batch
+        return
+    for k, v in vars(args).items():
+        if k in OUTPUT_DESTS:
+            continue
+        for x in v if isinstance(v, list) else [v]:
+            if isinstance(x, str) and os.path.isfile(x):
+                for o in outs:
+                    if os.path.samefile(o, x):
+                        raise VBCError(f"{o}: is also an input of this command; write the output to another "
+                                       "file, so that the input stays whole")
 
 
 def _interrupted(e: BaseException) -> int:

@@ -92,10 +92,16 @@ class Timer:
 def parse_int_list(s: str) -> list[int]:
     from ..errors import VBCError
 
+    import argparse
+
+    class IntListError(VBCError, argparse.ArgumentTypeError):
+        """As an argparse type argparse names the flag ("argument --vertices: ..."); called
+        directly, it is the usual one-line VBCError."""
+
     try:
         return [int(x) for x in s.split(",") if x.strip()]
     except ValueError:
-        raise VBCError(f"expected a comma-separated list of integers, got {s!r}")
+        raise IntListError(f"expected a comma-separated list of integers, got {s!r}")
 
 
 def resolve_device(name: str):

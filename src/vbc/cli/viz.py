@@ -94,7 +94,7 @@ def register(sub) -> None:
     tv.add_argument("--size", default=None, metavar="WxH")
     add_output_flags(tv)
     tv.set_defaults(func=run_tv)
-    p.set_defaults(func=lambda a: (p.print_help(sys.stderr), 2)[1])
+    p.set_defaults(func=None)  # no figure named: vbc.cli.main says so in one line
 
     v = sub.add_parser("view", help="interactive viewer: drag cage vertices, the mesh deforms live",
                        description="Serve a local web page showing the cage and the bound mesh. Drag cage "
