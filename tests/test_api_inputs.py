@@ -68,6 +68,35 @@ def test_fit_arguments(square_model):
     assert m.meta["seed"] == 3
 
 
+def test_api_inputs_from_torch_and_by_mistake_are_read_or_named(square_model):
+    """From helper-31's fuzz: a tensor that requires grad was torch's RuntimeError in make_cage
+    (model(X) took it), bfloat16 a TypeError, simplices="junk" an AttributeError, a Mesh for
+    the mesh vertices 'dtype object', strict="no" taken as true, a ragged list numpy's error."""
+    import torch
+
+    V = torch.tensor(SQUARE, dtype=torch.float64, requires_grad=True)
+    assert np.array_equal(vbc.make_cage(V).V, np.asarray(SQUARE, float))
+    with pytest.raises(VBCError, match="strict must be True or False, got 'no'"):
+        vbc.make_cage(SQUARE, strict="no")
+    with pytest.raises(VBCError, match="BFloat16; give float32 or float64"):
+        square_model(torch.tensor([[0.5, 0.5]], dtype=torch.bfloat16))
+    with pytest.raises(VBCError, match="not a rectangular array of numbers"):
+        square_model([[0.5, 0.5], [0.2]])
+    with pytest.raises(VBCError, match="simplices must be a VirtualSimplices"):
+        vbc.fit(vbc.make_cage(SQUARE), steps=2, simplices="junk")
+    mesh = vbc.geometry.io.Mesh(V=np.array([[0.5, 0.5], [0.6, 0.5], [0.5, 0.6]]), F=np.array([[0, 1, 2]]))
+    with pytest.raises(VBCError, match=r"a Mesh: pass mesh.V"):
+        vbc.fit(vbc.make_cage(SQUARE), mesh, steps=2)
+
+
+def test_arap_refuses_a_deformed_cage_of_no_extent(square_model):
+    from vbc.training.arap import finetune_arap
+
+    X = np.array([[0.5, 0.5], [0.6, 0.5], [0.5, 0.6]])
+    with pytest.raises(VBCError, match="the deformed cage has no extent"):
+        finetune_arap(square_model, X, np.array([[0, 1, 2]]), np.full((4, 2), 0.3), steps=2)
+
+
 @pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="a CUDA GPU is present")
 def test_cuda_without_a_gpu_is_a_vbc_error(tmp_path, square_model):
     with pytest.raises(VBCError, match="no CUDA GPU"):

@@ -328,9 +328,15 @@ def check_points(X, dim: int, what: str = "points") -> np.ndarray:
     """Validate an (n, dim) finite real array -> float64; accept (n, 3) with z = 0 for 2D.
 
     Refuses complex, object, structured and boolean arrays (instead of truncating or guessing)."""
-    X = np.asarray(X)
+    try:
+        X = np.asarray(_plain(X))
+    except ValueError:  # ragged lists
+        raise VBCError(f"{what} are not a rectangular array of numbers; give an (n, {dim}) array")
+    except TypeError as e:  # a torch dtype numpy lacks (bfloat16)
+        raise VBCError(f"{what}: {str(e).splitlines()[0]}; give float32 or float64 values")
     if X.dtype.kind not in "iuf":
-        raise VBCError(f"{what} have dtype {X.dtype}; give an (n, {dim}) array of real numbers")
+        hint = " (a Mesh: pass mesh.V)" if X.dtype == object and X.ndim == 0 and hasattr(X.item(), "V") else ""
+        raise VBCError(f"{what} have dtype {X.dtype}{hint}; give an (n, {dim}) array of real numbers")
     X = X.astype(np.float64, copy=False)
     if X.ndim == 1 and X.shape[0] == dim:
         X = X[None]
@@ -361,6 +367,8 @@ def make_cage(V, F=None, name: str = "cage", strict: bool = False) -> Cage:
         3D triangles (required in 3D). 2D: an optional (K,) int array, the vertex indices in
         boundary order (each once); the vertices, and so the columns of every W, keep V's order.
     """
+    if not isinstance(strict, (bool, np.bool_)):
+        raise CageError(f"{name}: strict must be True or False, got {strict!r}")
     V = real_array(V, f"{name}: the vertices", CageError)
     if V.ndim != 2 or V.shape[1] not in (2, 3) or V.shape[0] < 3:
         raise CageError(f"{name}: expected a (K, 2) or (K, 3) vertex array with K >= 3, got {V.shape}")
@@ -378,11 +386,18 @@ def make_cage(V, F=None, name: str = "cage", strict: bool = False) -> Cage:
     return _make_polyhedron(V, F, name, strict)
 
 
+def _plain(A):
+    """A torch tensor (one that requires grad too, which numpy refuses) as a numpy array; else ``A``."""
+    if hasattr(A, "detach") and hasattr(A, "cpu"):
+        return A.detach().cpu().numpy()
+    return A
+
+
 def real_array(A, what: str, error=VBCError) -> np.ndarray:
     """``A`` as a float64 array, refusing ragged lists and bool, complex, object and string data
-    (not guessed) with ``error`` naming ``what``."""
+    (not guessed) with ``error`` naming ``what``; a torch tensor is read as its values."""
     try:
-        A = np.asarray(A)
+        A = np.asarray(_plain(A))
     except ValueError:  # ragged lists
         raise error(f"{what} are not a rectangular array of numbers")
     if A.dtype.kind not in "iuf":

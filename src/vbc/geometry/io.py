@@ -244,7 +244,8 @@ def _load_txt(p: Path, what: str, hint: str, text: str | None = None) -> np.ndar
     except VBCError:  # a stream refused by _read_bytes (a VBCError is a ValueError)
         raise
     except ValueError as e:
-        raise VBCError(f"{p}: cannot read the {what} ({e}); {hint}")
+        why = str(e).split("; use `usecols`")[0]  # numpy's advice is for its own API, not this file
+        raise VBCError(f"{p}: cannot read the {what} ({why}); {hint}")
     if A.size == 0:
         raise VBCError(f"{p}: no {what} found (the file is empty); {hint}")
     return A

@@ -73,6 +73,9 @@ class ARAPFinetuner:
         self.model = model
         self.V, self.F = check_mesh(model, mesh_V, mesh_F)
         self.Vd = cage.with_vertices(deformed_cage)
+        if np.ptp(self.Vd, axis=0).max() <= 1e-9 * np.ptp(cage.V, axis=0).max():
+            raise VBCError("the deformed cage has no extent (every vertex at one point): there is no shape to "
+                           "keep as rigid as possible; give a pose of the cage")
         dev = model.device
         self.field = MeshField(model, self.V)
         self.ptr, self.nbr = mesh_edges(self.F, len(self.V))

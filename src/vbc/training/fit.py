@@ -281,6 +281,9 @@ def fit(cage: Cage, mesh_vertices: np.ndarray | None = None, energy: str = "tv",
     dev = torch_device(device)
     if max_per_vertex is None:
         max_per_vertex = ps.max_per_vertex(cage.dim)
+    if simplices is not None and not isinstance(simplices, VirtualSimplices):
+        raise VBCError(f"simplices must be a VirtualSimplices (vbc.simplices.build_virtual_simplices), got "
+                       f"{type(simplices).__name__}")
     bar = Progress(not quiet)  # one job: nothing shows in its first 2 s, every phase after them
     vs = simplices or build_virtual_simplices(cage, mesh_vertices, max_per_vertex=max_per_vertex, seed=seed,
                                               progress=bar)
