@@ -204,3 +204,22 @@ def test_real_baselines_plot_if_available(tmp_path):
     assert main(["plot", "coords", "--coords", "mvc", "--cage", GB_CAGE, "--vertices", "0,5",
                  "--resolution", "60", "-o", str(out), "--quiet"]) == 0
     assert png_size(out) == (380, 600)
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["coords", "--coords", "mvc", "--cage", "3d/sphere_cage.obj", "--mesh", "3d/sphere_mesh.obj", "--vertices", "0",
+      "--resolution", "0"], "--resolution"),
+    (["coords", "--coords", "mvc", "--cage", "2d/gingerbread_cage.txt", "--vertices", "0", "--max-faces=-1"],
+     "--max-faces"),
+    (["deformed", "--coords", "mvc", "--cage", "2d/gingerbread_cage.txt", "--mesh", "2d/gingerbread_mesh.obj",
+      "--deformed", "2d/gingerbread_cage.txt", "--max-faces=-3"], "--max-faces"),
+])
+def test_a_size_option_the_figure_does_not_use_is_still_checked(tmp_path, capsys, argv, flag):
+    """A painted 3D figure took --resolution 0 and a 2D one --max-faces -1 without a word."""
+    from vbc.demo import bundled
+
+    from .conftest import error_line, run_cli
+
+    args = [str(bundled(a)) if a.startswith(("2d/", "3d/")) else a for a in argv]
+    rc, _, err = run_cli(["plot", *args, "-o", tmp_path / "f.png"], capsys)
+    assert rc == 2 and flag in error_line(err) and not (tmp_path / "f.png").exists()

@@ -193,6 +193,11 @@ def plot_coords(methods: Sequence[CoordinateFunction], vertices: Sequence[int], 
     cage = methods[0].cage
     K, dim = cage.n_vertices, cage.dim
     vertices = _check_vertices(vertices, K)
+    from ..training.config import check_int
+
+    # both, whichever the figure draws (a heat map or a painted mesh): a typo is refused either way
+    check_int("resolution", resolution, 2, MAX_RESOLUTION, "--resolution")
+    check_int("max_faces", max_faces, 1, None, "--max-faces")
     labels = list(labels) if labels is not None else method_labels(methods)
     if mesh is not None and mesh.V.shape[1] != dim:
         raise VBCError(f"the mesh is {mesh.V.shape[1]}D but the cage is {dim}D; pass a mesh of the cage")
@@ -287,6 +292,9 @@ def plot_deformed(methods: Sequence[CoordinateFunction], mesh: Mesh, cage_deform
         raise VBCError(f"the mesh is {mesh.V.shape[1]}D but the cage is {dim}D; pass a mesh of the cage")
     Vc2 = cage.with_vertices(cage_deformed)
     labels = method_labels(methods)
+    from ..training.config import check_int
+
+    check_int("max_faces", max_faces, 1, None, "--max-faces")  # a 2D figure draws every face; a typo still is one
     deformed = [deform_mesh(m, mesh, Vc2) for m in methods]
     size = tuple(size) if size else default_size(1 + len(methods), 1, colorbar=False)
     fig = _figure(size)
