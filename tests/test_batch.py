@@ -452,3 +452,14 @@ def test_a_cuda_job_on_a_ray_cluster_without_gpus_is_refused_not_left_waiting(tm
     rc, _, err = run_cli(["batch", jf, "-o", tmp_path / "out", "--engine", "ray", "--workers", "1", "-q"], capsys)
     assert rc == 2 and "job 'g': device: 'cuda', but the Ray cluster has no GPU" in error_line(err)
     assert not (tmp_path / "out").exists()
+
+
+def test_a_job_folder_that_is_a_file_fails_that_job_in_one_line(tmp_path, capsys):
+    """It was "FileExistsError: [Errno 17] ..." (and a traceback where the run marker was cleared)."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "a").write_text("not a folder")
+    jf = write_jobs(tmp_path / "jobs.toml", [{"name": "a", "cage": str(G_CAGE), "simplices": False, **TINY}])
+    rc, _, err = run_cli(["batch", jf, "-o", out, "-q"], capsys)
+    assert rc == 1 and error_line(err) == (f"vbc: error: job 'a' failed: {out / 'a'} exists and is not a folder "
+                                           "(the job's outputs go there); move it away")

@@ -65,7 +65,10 @@ def _run_local(jobs, outdir, workers, on_done):
         os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [os.environ.get("PYTHONWARNINGS"), quiet_tracker]))
     deaths = {j.name: 0 for j in jobs}
     for j in jobs:  # markers an earlier, killed batch left
-        (Path(outdir) / j.name / RUNNING).unlink(missing_ok=True)
+        try:
+            (Path(outdir) / j.name / RUNNING).unlink(missing_ok=True)
+        except OSError:  # OUTDIR/<job> is a file: the job says so when it runs
+            pass
     todo = list(jobs)
     while todo:
         ex = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=multiprocessing.get_context("spawn"),
