@@ -315,3 +315,13 @@ def test_a_video_frame_of_another_size_or_a_failing_frame_leaves_no_file(tmp_pat
     with pytest.raises(VBCError, match="no frames to write"):
         write_video(tmp_path / f"a{ext}", iter(()), fps=10)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("exe", ["/nonexistent/ffmpeg", "{tmp}"])
+def test_an_ffmpeg_path_that_cannot_run_is_named_before_rendering(tmp_path, monkeypatch, exe):
+    """imageio-ffmpeg returns $IMAGEIO_FFMPEG_EXE as given: the MP4 failed after every frame was
+    rendered, as 'writing failed (No such file or directory) ... free disk space'."""
+    pytest.importorskip("imageio_ffmpeg")
+    monkeypatch.setenv("IMAGEIO_FFMPEG_EXE", exe.format(tmp=tmp_path))  # a path that is missing, or a folder
+    with pytest.raises(VBCError, match="is not a program that can run; fix or unset IMAGEIO_FFMPEG_EXE"):
+        ffmpeg_exe()

@@ -58,9 +58,11 @@ def test_parse_view_reads_azimuth_then_elevation(spec, expect):
     assert parse_view(spec) == expect
 
 
-@pytest.mark.parametrize("spec", ["15", "1,2,3", "a,b", "nan,0", "1,inf", ""])
+@pytest.mark.parametrize("spec", ["15", "1,2,3", "a,b", "nan,0", "1,inf", "", "0,91", "0,1e300", "1e300,0",
+                                  "0,-90.5"])
 def test_parse_view_refuses_anything_else(spec):
-    with pytest.raises(VBCError, match="AZIM,ELEV|finite"):
+    """Past 90 degrees of elevation a view flips, and 1e300 degrees is no angle (both were drawn)."""
+    with pytest.raises(VBCError, match="AZIM,ELEV|finite|elevation in -90..90"):
         parse_view(spec)
 
 

@@ -243,11 +243,16 @@ def ffmpeg_exe() -> str:
     try:
         import imageio_ffmpeg
 
-        return imageio_ffmpeg.get_ffmpeg_exe()
+        exe = imageio_ffmpeg.get_ffmpeg_exe()
     except (ImportError, RuntimeError):
         exe = shutil.which("ffmpeg")
         if exe:
             return exe
+    else:  # imageio-ffmpeg returns $IMAGEIO_FFMPEG_EXE as given: it must be a program (found before rendering)
+        if os.path.isfile(exe) and os.access(exe, os.X_OK) or shutil.which(exe):
+            return exe
+        raise VBCError(f"ffmpeg {exe!r} (from imageio-ffmpeg, e.g. $IMAGEIO_FFMPEG_EXE) is not a program that can "
+                       "run; fix or unset IMAGEIO_FFMPEG_EXE, or write a .gif instead")
     raise VBCError("writing MP4 needs ffmpeg: pip install imageio-ffmpeg (or install ffmpeg), "
                    "or write a .gif instead")
 

@@ -254,8 +254,9 @@ def skin_weights(W, X, cage_V, fmt: str, negative: str | None = None, max_influe
         what = (f"{method}: {neg['weights']} negative weights at {neg['vertices']} mesh vertices "
                 f"(min {neg['min']:.3g})")
         if negative == "error":
-            raise VBCError(f"{what}; glTF forbids negative skin weights: export .usd / .usdc (which keeps "
-                           "them), use coordinates that are non-negative (a vbc model, harmonic), or "
+            why = ("glTF forbids negative skin weights: export .usd / .usdc (which keeps them)" if gltf else
+                   "--negative error refuses them: keep them (--negative keep, which USD allows)")
+            raise VBCError(f"{what}; {why}, use coordinates that are non-negative (a vbc model, harmonic), or "
                            f"{clamp_hint} (sets them to 0 and renormalizes; inexact when posed)")
         if negative == "clamp":
             Wf = clamp_negative(W)

@@ -67,6 +67,9 @@ def parse_view(spec: str | Sequence[float] | None) -> tuple[float, float]:
         raise VBCError(f"--view {spec}: expected AZIM,ELEV in degrees, e.g. --view -35,20")
     if not (np.isfinite(a) and np.isfinite(e)):
         raise VBCError(f"--view {spec}: the angles must be finite numbers of degrees, e.g. -35,20")
+    if not (-90 <= e <= 90 and abs(a) <= 3600):  # past them a view flips, or is no angle (1e300 degrees)
+        raise VBCError(f"--view {spec}: give an azimuth in -3600..3600 and an elevation in -90..90 degrees, "
+                       "e.g. -35,20")
     return a, e
 
 
