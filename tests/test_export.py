@@ -500,6 +500,12 @@ def test_usd_keeps_negative_weights_with_a_warning(tmp_path, capsys):
     b = bind(registry.build_method("mvc", cage), mesh.V)
     _, _, _, (S,) = _usd_skinned(tmp_path / "b.usdc", [0])
     assert _rel(S, b.deform(read_deformed_cage(key, cage)), mesh.V) < TOL
+    # --negative error refuses them, and for USD does not say "glTF forbids ... export .usd"
+    rc, _, err = run_cli(["export", "--coords", "mvc", "--cage", cage_f, mesh_f, "-o", tmp_path / "e.usda",
+                          "--negative", "error"], capsys)
+    line = error_line(err)
+    assert rc == 2 and "--negative error refuses them" in line and "glTF" not in line
+    assert not (tmp_path / "e.usda").exists()
 
 
 def test_round_off_negatives_are_zeroed_in_gltf_and_the_writer_refuses_real_ones(tmp_path):
