@@ -440,6 +440,7 @@ def test_a_file_after_an_option_gets_a_hint(tmp_path, capsys):
     (["plot", "coords", "m.vbc", "--vertices", "0", "-o", "a.png", "--fps=3"], "vbc: error: plot coords: no option --fps; see 'vbc plot coords --help'"),
     (["batch", "j.toml", "-o", "o", "--strict"], "vbc: error: batch: no option --strict; see 'vbc batch --help'"),
     ([], "vbc: error: give a command; see 'vbc --help'"),
+    (["--foo"], "vbc: error: no option --foo; see 'vbc --help'"),
     (["plot"], "vbc: error: give a figure; see 'vbc plot --help'"),
 ])
 def test_an_unknown_option_or_no_command_is_one_line_naming_the_command(capsys, argv, line):

@@ -115,12 +115,14 @@ def main(argv=None) -> int:
     except (KeyboardInterrupt, SystemError) as e:  # SystemError: Ctrl-C during a numba call
         return _interrupted(e)
     if extra:  # named for the command they were given to, with its help
-        cmd = " ".join(getattr(args, k) for k in ("command", "plot_command") if getattr(args, k, None))
+        words = [getattr(args, k) for k in ("command", "plot_command") if getattr(args, k, None)]
         opt = next((a.split("=", 1)[0] for a in extra if a.startswith("-") and len(a) > 1), None)
-        why = (f"{cmd}: no option {opt}" if opt else
+        why = (f"no option {opt}" if opt else
                f"unrecognized arguments: {' '.join(extra)[:80]} (give every file before the options, e.g. "
                "'vbc view MODEL MESH --quiet')")
-        print(f"vbc: error: {why}; see 'vbc {cmd} --help'".replace("vbc  ", "vbc "), file=sys.stderr)
+        cmd = " ".join(words)
+        print(f"vbc: error: {cmd + ': ' if cmd else ''}{why}; see '{' '.join(['vbc', *words, '--help'])}'",
+              file=sys.stderr)
         return 2
     if not getattr(args, "func", None):
         cmd = getattr(args, "command", None)
