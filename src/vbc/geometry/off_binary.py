@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import MeshError
 from .io import _polygon_triangles
-from .ply_binary import gather, integer_indices, walk_rows
+from .ply_binary import gather, integer_indices, short, trailing, walk_rows
 
 _FACE_ROW = [("vertex_indices", "i4", "i4"), ("colour", "f4", "i4")]
 """A face's row as walk_rows reads it: (name, item type, count type)."""
@@ -43,15 +43,13 @@ def read_binary_off(p, data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     if nv < 0 or nf < 0:
         raise MeshError(f"{p}: not a valid OFF mesh: the header counts {nv} vertices and {nf} faces; fix the counts")
     if nv * per_vertex * 4 > len(data) - at:
-        raise MeshError(f"{p}: not a valid OFF mesh: the file ends inside its vertex data (it is shorter than "
-                        "its counts say); fix the counts or the data")
+        raise MeshError(short(p, "vertex", "OFF"))
     V = np.frombuffer(data, ">f4", nv * per_vertex, at).reshape(nv, per_vertex)[:, :3].astype(np.float64)
     at += nv * per_vertex * 4
     buf = np.frombuffer(data, np.uint8)
     at, starts, lengths = walk_rows(buf, at, nf, _FACE_ROW, ">", [0], "face", p, "OFF")
     if at != len(data):
-        raise MeshError(f"{p}: not a valid OFF mesh: {len(data) - at} bytes follow the data its counts say; fix "
-                        "the counts or the data")
+        raise MeshError(trailing(p, len(data) - at, "OFF"))
     counts = lengths[:, 0]
     corners = integer_indices(p, gather(buf, starts[:, 0], counts, ">i4"), "OFF")
     return V, _polygon_triangles(counts, corners), counts, corners

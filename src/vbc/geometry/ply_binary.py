@@ -83,13 +83,13 @@ def walk_rows(buf: np.ndarray, at: int, n: int, props: list, order: str, wanted:
     signed = np.array([c is not None and c[0] == "i" for _, _, c in props], np.bool_)
     least = int(count_sizes.sum() + sizes[count_sizes == 0].sum())  # a row of empty lists
     if n * least > buf.size - at:  # also keeps a huge count from allocating
-        raise MeshError(_short(p, what, fmt))
+        raise MeshError(short(p, what, fmt))
     column = np.full(len(props), -1, np.int64)
     column[wanted] = np.arange(len(wanted))
     starts, lengths = np.zeros((n, len(wanted)), np.int64), np.zeros((n, len(wanted)), np.int64)
     end = _walk_rows(buf, at, n, sizes, count_sizes, signed, order == ">", column, starts, lengths)
     if end == _TRUNCATED:
-        raise MeshError(_short(p, what, fmt))
+        raise MeshError(short(p, what, fmt))
     if end == _NEGATIVE:
         raise MeshError(f"{p}: not a valid {fmt} mesh (a {what} list has a negative length)")
     return int(end), starts, lengths
@@ -138,7 +138,7 @@ def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarra
         if all(c is None for _, _, c in props):  # fixed-size rows: one frombuffer
             dt = np.dtype([(f"p{j}", order + t) for j, (_, t, _) in enumerate(props)])
             if n * dt.itemsize > len(data) - at:
-                raise MeshError(_short(p, name))
+                raise MeshError(short(p, name))
             rows = np.frombuffer(data, dt, count=n, offset=at)
             at += n * dt.itemsize
             if name == "vertex":
@@ -162,13 +162,18 @@ def read_binary_ply(p, data: bytes | None = None) -> tuple[np.ndarray, np.ndarra
             elif not any(e.name == "face" for e in elements):  # strips, where the file has no faces
                 F = _strip_triangles(lengths[:, 0], flat)
     if at != len(data):
-        raise MeshError(f"{p}: not a valid PLY mesh: {len(data) - at} bytes follow the data its header counts; "
-                        "fix the counts or the data")
+        raise MeshError(trailing(p, len(data) - at))
     if V is None:
         raise MeshError(f"{p}: not a valid PLY mesh (no vertex element)")
     return V, F, counts, corners
 
 
-def _short(p, name: str, fmt: str = "PLY") -> str:
+def short(p, name: str, fmt: str = "PLY") -> str:
+    """The error for a binary file that ends inside its ``name`` element's data."""
     return (f"{p}: not a valid {fmt} mesh: the file ends inside its {name} data (it is shorter than its header "
             "says); fix the counts or the data")
+
+
+def trailing(p, n: int, fmt: str = "PLY") -> str:
+    """The error for ``n`` bytes after the data a binary file's header counts."""
+    return f"{p}: not a valid {fmt} mesh: {n} bytes follow the data its header counts; fix the counts or the data"
